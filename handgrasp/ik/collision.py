@@ -1,0 +1,346 @@
+"""Hand-object and finger-finger distances with coal through a Pinocchio GeometryModel.
+
+The hand's collision geometry is the URDF's (boxes and spheres for the
+Allegro). The object is a watertight ``trimesh.Trimesh`` in the object frame,
+which is also the IK world frame. A convex object is one coal ``Convex``; a
+non-convex object is split into convex pieces (V-HACD through trimesh and
+vhacdx) so that a hand primitive lying *inside* the object is reported with a
+negative distance (penetration depth from GJK/EPA) instead of the positive
+distance to the nearest surface a plain mesh-to-primitive distance would give.
+
+Signed distances are in metres: positive is clearance, negative penetration.
+A cheap broad phase (bounding spheres) runs before any coal call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+import trimesh
+
+from handgrasp.exceptions import MeshError
+from handgrasp.hands import Hand
+
+__all__ = ["CollisionChecker", "ObjectGeometry", "Proximity", "object_geometry"]
+
+
+@dataclass(frozen=True)
+class Proximity:
+    """A near or penetrating pair of collision primitives.
+
+    Attributes
+    ----------
+    name : str
+        ``"<hand geometry>"`` for hand-object pairs, ``"<finger>/<finger>"`` for
+        finger-finger pairs.
+    distance : float
+        Signed distance [m]; negative means penetration.
+    point : np.ndarray, shape (3,)
+        Witness point on the (first) hand primitive, world frame [m].
+    other_point : np.ndarray, shape (3,)
+        Witness point on the object piece or on the second finger [m].
+    direction : np.ndarray, shape (3,)
+        Unit vector along which moving ``point`` increases the distance.
+    joint : int
+        Pinocchio joint id carrying the (first) hand primitive.
+    other_joint : int
+        Pinocchio joint id carrying the second primitive (0 for the object).
+    """
+
+    name: str
+    distance: float
+    point: np.ndarray
+    other_point: np.ndarray
+    direction: np.ndarray
+    joint: int
+    other_joint: int
+
+
+@dataclass(frozen=True)
+class ObjectGeometry:
+    """Convex pieces of an object mesh, ready for coal.
+
+    Attributes
+    ----------
+    pieces : tuple of coal.ConvexBase
+        Convex pieces in the object frame.
+    centres : np.ndarray, shape (k, 3)
+        Bounding-sphere centres of the pieces [m].
+    radii : np.ndarray, shape (k,)
+        Bounding-sphere radii [m].
+    convex : bool
+        True if the mesh was convex (one exact piece).
+    digest : str
+        Hash of the mesh vertices and faces, used as a cache key.
+    """
+
+    pieces: tuple[Any, ...]
+    centres: np.ndarray
+    radii: np.ndarray
+    convex: bool
+    digest: str
+
+
+def _mesh_digest(mesh: trimesh.Trimesh) -> str:
+    h = hashlib.sha1(usedforsecurity=False)
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=float).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+class _MeshKey:
+    """Hashable wrapper so that :func:`functools.lru_cache` can key on a mesh."""
+
+    def __init__(self, mesh: trimesh.Trimesh) -> None:
+        self.mesh = mesh
+        self.digest = _mesh_digest(mesh)
+
+    def __hash__(self) -> int:
+        return hash(self.digest)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _MeshKey) and other.digest == self.digest
+
+
+def _convex_from_points(points: np.ndarray) -> Any:
+    verts = coal.StdVec_Vec3s()
+    for p in np.asarray(points, dtype=float):
+        verts.append(np.array(p))
+    return coal.Convex.convexHull(verts, False, "")
+
+
+def object_geometry(mesh: trimesh.Trimesh) -> ObjectGeometry:
+    """Convex pieces of a watertight mesh (computed once per distinct mesh).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Watertight object surface in the object frame [m].
+
+    Returns
+    -------
+    ObjectGeometry
+
+    Raises
+    ------
+    MeshError
+        If the mesh is not a watertight ``trimesh.Trimesh`` or cannot be decomposed.
+    """
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"obstacle must be a non-empty trimesh.Trimesh, got {type(mesh).__name__}")
+    if not mesh.is_watertight:
+        raise MeshError("obstacle mesh is not watertight; hand-object penetration needs a volume")
+    return _object_geometry_cached(_MeshKey(mesh))
+
+
+@lru_cache(maxsize=16)
+def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
+    mesh = key.mesh
+    convex = bool(mesh.is_convex)
+    if convex:
+        parts = [np.asarray(mesh.vertices, dtype=float)]
+    else:
+        try:
+            decomposed = mesh.convex_decomposition()
+        except Exception as exc:  # vhacdx missing or failing: say so plainly
+            raise MeshError(
+                f"convex decomposition of the non-convex obstacle failed: {exc}"
+            ) from exc
+        if isinstance(decomposed, trimesh.Trimesh):
+            decomposed = [decomposed]
+        parts = [np.asarray(m.vertices, dtype=float) for m in decomposed if len(m.vertices) >= 4]
+        if not parts:
+            raise MeshError("convex decomposition of the obstacle returned no pieces")
+    pieces = tuple(_convex_from_points(p) for p in parts)
+    centres = np.array([0.5 * (p.min(axis=0) + p.max(axis=0)) for p in parts])
+    radii = np.array(
+        [np.linalg.norm(p - c, axis=1).max() for p, c in zip(parts, centres, strict=True)]
+    )
+    centres.flags.writeable = False
+    radii.flags.writeable = False
+    return ObjectGeometry(pieces, centres, radii, convex, key.digest)
+
+
+def _bounding_radius(geometry: Any) -> float:
+    if isinstance(geometry, coal.Sphere):
+        return float(geometry.radius)
+    if isinstance(geometry, coal.Box):
+        return float(np.linalg.norm(geometry.halfSide))
+    aabb = geometry.aabb_local
+    return float(np.linalg.norm(np.maximum(np.abs(aabb.min_), np.abs(aabb.max_))))
+
+
+class CollisionChecker:
+    """Distances between the hand primitives, the object pieces and other fingers.
+
+    Build one per (hand, object) with :meth:`for_hand`; it is cached and
+    shared. Per solve, call :meth:`create_data` and pass the result to the
+    query methods together with Pinocchio data whose placements are current.
+
+    Attributes
+    ----------
+    geometry_model : pinocchio.GeometryModel
+        Hand primitives followed by the object pieces (attached to the universe).
+    hand_geoms : np.ndarray, shape (g,)
+        Geometry ids of hand primitives.
+    tip_geoms : frozenset of int
+        Geometry ids of fingertip spheres.
+    """
+
+    def __init__(self, hand: Hand, model: Any, obstacle: ObjectGeometry | None) -> None:
+        package_dirs = [str(p) for p in hand.package_dirs]
+        gm = pin.buildGeomFromUrdf(
+            model, str(hand.urdf), pin.GeometryType.COLLISION, package_dirs=package_dirs
+        )
+        n_hand = len(gm.geometryObjects)
+        joint_names = list(model.names)
+        finger_of_joint: dict[int, str] = {}
+        for finger in hand.fingers:
+            for j in finger.joints:
+                finger_of_joint[joint_names.index(j)] = finger.role
+        tip_frames = {f.tip_frame for f in hand.fingers}
+        self.hand_finger: list[str] = []
+        self.hand_joint = np.zeros(n_hand, dtype=int)
+        tips: set[int] = set()
+        radii = np.zeros(n_hand)
+        for gid, go in enumerate(gm.geometryObjects):
+            self.hand_joint[gid] = go.parentJoint
+            self.hand_finger.append(finger_of_joint.get(go.parentJoint, "palm"))
+            if model.frames[go.parentFrame].name in tip_frames:
+                tips.add(gid)
+            radii[gid] = _bounding_radius(go.geometry)
+        self.tip_geoms = frozenset(tips)
+        self.hand_radii = radii
+        self.hand_names = [go.name.rsplit("_", 1)[0] for go in gm.geometryObjects]
+        self.n_hand = n_hand
+        self.hand_geoms = np.arange(n_hand)
+
+        self.object = obstacle
+        self.object_pairs = np.zeros((n_hand, 0), dtype=int)
+        if obstacle is not None:
+            ids = []
+            for k, piece in enumerate(obstacle.pieces):
+                go = pin.GeometryObject(f"object_{k}", 0, 0, pin.SE3.Identity(), piece)
+                ids.append(gm.addGeometryObject(go))
+            table = np.zeros((n_hand, len(ids)), dtype=int)
+            for g in range(n_hand):
+                for k, oid in enumerate(ids):
+                    gm.addCollisionPair(pin.CollisionPair(g, oid))
+                    table[g, k] = len(gm.collisionPairs) - 1
+            self.object_pairs = table
+
+        # Finger-finger pairs: primitives of two different fingers (the palm is
+        # excluded: finger bases sit in it by construction).
+        ff: list[tuple[int, int, int]] = []
+        for a in range(n_hand):
+            for b in range(a + 1, n_hand):
+                fa, fb = self.hand_finger[a], self.hand_finger[b]
+                if fa == "palm" or fb == "palm" or fa == fb:
+                    continue
+                gm.addCollisionPair(pin.CollisionPair(a, b))
+                ff.append((a, b, len(gm.collisionPairs) - 1))
+        self.finger_pairs = np.array(ff, dtype=int).reshape(-1, 3)
+        self.geometry_model = gm
+
+    @staticmethod
+    def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
+        """Cached checker for a hand and an optional obstacle mesh."""
+        geo = None if obstacle is None else object_geometry(obstacle)
+        key = "collision:" + ("none" if geo is None else geo.digest)
+
+        def build() -> CollisionChecker:
+            return CollisionChecker(hand, model, geo)
+
+        return hand.cached(key, build)
+
+    def create_data(self) -> Any:
+        """Fresh ``pinocchio.GeometryData`` for one solve."""
+        return self.geometry_model.createData()
+
+    def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        res = pin.computeDistance(self.geometry_model, gdata, int(pair))
+        p1 = np.array(res.getNearestPoint1())
+        p2 = np.array(res.getNearestPoint2())
+        # coal's normal points from the first object to the second; moving the
+        # first object against it increases the distance.
+        direction = -np.array(res.normal)
+        norm = np.linalg.norm(direction)
+        if norm > 1e-12:
+            direction = direction / norm
+        return float(res.min_distance), p1, p2, direction
+
+    def update(self, model: Any, data: Any, gdata: Any) -> None:
+        """Refresh primitive placements from the current Pinocchio ``data``."""
+        pin.updateGeometryPlacements(model, data, self.geometry_model, gdata)
+
+    def hand_centres(self, gdata: Any) -> np.ndarray:
+        """World centres of the hand primitives, shape (g, 3) [m]."""
+        return np.array([gdata.oMg[i].translation for i in range(self.n_hand)])
+
+    def hand_object(
+        self, gdata: Any, margin: float, *, include_tips: bool = True
+    ) -> list[Proximity]:
+        """Hand-object pairs closer than ``margin`` [m] (after a bounding-sphere cull).
+
+        For each hand primitive only its nearest object piece is reported.
+        """
+        obj = self.object
+        if obj is None:
+            return []
+        centres = self.hand_centres(gdata)
+        gap = (
+            np.linalg.norm(centres[:, None, :] - obj.centres[None, :, :], axis=2)
+            - self.hand_radii[:, None]
+            - obj.radii[None, :]
+        )
+        out: list[Proximity] = []
+        for g in np.flatnonzero(gap.min(axis=1) < margin):
+            if not include_tips and g in self.tip_geoms:
+                continue
+            best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+            for k in np.flatnonzero(gap[g] < margin):
+                r = self._pair(gdata, self.object_pairs[g, k])
+                if best is None or r[0] < best[0]:
+                    best = r
+            if best is not None and best[0] < margin:
+                d, p1, p2, direction = best
+                out.append(
+                    Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+                )
+        return out
+
+    def finger_finger(self, gdata: Any, margin: float) -> list[Proximity]:
+        """Pairs of primitives on different fingers closer than ``margin`` [m]."""
+        if len(self.finger_pairs) == 0:
+            return []
+        centres = self.hand_centres(gdata)
+        a, b = self.finger_pairs[:, 0], self.finger_pairs[:, 1]
+        gap = (
+            np.linalg.norm(centres[a] - centres[b], axis=1)
+            - self.hand_radii[a]
+            - self.hand_radii[b]
+        )
+        out: list[Proximity] = []
+        for i in np.flatnonzero(gap < margin):
+            ga, gb, pair = self.finger_pairs[i]
+            d, p1, p2, direction = self._pair(gdata, pair)
+            if d < margin:
+                name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
+                out.append(
+                    Proximity(
+                        name,
+                        d,
+                        p1,
+                        p2,
+                        direction,
+                        int(self.hand_joint[ga]),
+                        int(self.hand_joint[gb]),
+                    )
+                )
+        return out

@@ -1,0 +1,551 @@
+"""Precision-grasp IK with Pinocchio: damped least squares on frame Jacobians.
+
+Unknowns: the palm pose (free flyer, 6 DoF) and the finger joints. Per
+iteration one Levenberg-Marquardt step solves
+
+    min_dq  sum_i |J_p,i dq - (t_i - p_i)|^2                  fingertip sphere centres
+          + w_pad^2 sum_i (u_i^T J_w,i dq - (theta_i - theta*))^2   pad axes, when theta_i > theta*
+          + sum_c (n_c^T J_c dq - (d_safe - d_c))^2              active collision pairs
+          + w_post^2 |dq_f - (q0_f - q_f)|^2                    posture (decays to 0)
+          + lambda^2 |dq|^2
+
+with t_i = P_i + r n_i the sphere-centre target, theta_i the angle between the
+pad axis a_i and the inward normal -n_i, u_i = a_i x (-n_i) / |...| the axis
+that turns a_i towards -n_i, and theta* half the friction-cone half-angle.
+Joint limits are hard: the step is projected (columns of joints pushing into a
+limit are frozen) and the configuration clipped. Several starts (postures and
+palm rolls) are tried; the loop stops at the first feasible one.
+
+This module also holds :class:`PinocchioHandModel` (the kinematic model loaded
+once per hand) and :func:`evaluate`, the feasibility test shared by every
+backend, so that both are judged by the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import trimesh
+
+from handgrasp.hands import Hand
+from handgrasp.ik.collision import CollisionChecker
+from handgrasp.ik.result import IKResult
+from handgrasp.ik.tolerances import IKTolerances
+
+__all__ = [
+    "GraspTargets",
+    "PinocchioHandModel",
+    "evaluate",
+    "solve_pinocchio",
+    "warm_starts",
+]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class PinocchioHandModel:
+    """Kinematic model of a hand with a free-flyer palm (built once per hand).
+
+    Attributes
+    ----------
+    model : pinocchio.Model
+        nq = 7 + n joints (free-flyer quaternion x, y, z, w), nv = 6 + n.
+    tip_frames : list of int
+        Frame ids of the tip frames, in the order of ``hand.fingers``.
+    pad_axes : np.ndarray, shape (4, 3)
+        Pad axes in the tip frames.
+    radii : np.ndarray, shape (4,)
+        Fingertip sphere radii [m].
+    joint_names : list of str
+        URDF joint name of ``q[7 + k]``.
+    lower, upper : np.ndarray, shape (n,)
+        Limits of ``q[7:]`` [rad].
+    """
+
+    def __init__(self, hand: Hand) -> None:
+        self.hand = hand
+        self.model = pin.buildModelFromUrdf(str(hand.urdf), pin.JointModelFreeFlyer())
+        model = self.model
+        self.tip_frames = [model.getFrameId(f.tip_frame) for f in hand.fingers]
+        self.pad_axes = np.array([f.pad_axis for f in hand.fingers])
+        self.radii = np.array([f.tip_radius for f in hand.fingers])
+        self.roles = [f.role for f in hand.fingers]
+        names: list[str] = [""] * (model.nq - 7)
+        for jid in range(2, model.njoints):
+            names[model.joints[jid].idx_q - 7] = model.names[jid]
+        self.joint_names = names
+        self.lower = np.array(model.lowerPositionLimit[7:])
+        self.upper = np.array(model.upperPositionLimit[7:])
+        # Columns of the Jacobian that move each finger (for per-finger work).
+        self.finger_v = []
+        for f in hand.fingers:
+            self.finger_v.append([6 + names.index(j) for j in f.joints])
+
+    @staticmethod
+    def for_hand(hand: Hand) -> PinocchioHandModel:
+        """The cached model of ``hand``."""
+        return hand.cached("pinocchio", lambda: PinocchioHandModel(hand))
+
+    def q_from_joints(self, palm: pin.SE3, joints: dict[str, float]) -> np.ndarray:
+        """Configuration vector from a palm pose and joint angles by URDF name."""
+        q = np.zeros(self.model.nq)
+        q[:7] = pin.SE3ToXYZQUAT(palm)
+        q[7:] = [joints[n] for n in self.joint_names]
+        return q
+
+    def joints_from_q(self, q: np.ndarray) -> dict[str, float]:
+        """Joint angles by URDF name, in the hand's finger order."""
+        by_name = dict(zip(self.joint_names, (float(v) for v in q[7:]), strict=True))
+        return {n: by_name[n] for n in self.hand.joint_names}
+
+    def tip_poses(self, data: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sphere centres (4, 3) [m] and pad axes (4, 3) in the world frame."""
+        pin.framesForwardKinematics(self.model, data, q)
+        pos = np.array([data.oMf[f].translation for f in self.tip_frames])
+        axes = np.array(
+            [data.oMf[f].rotation @ a for f, a in zip(self.tip_frames, self.pad_axes, strict=True)]
+        )
+        return pos, axes
+
+
+@dataclass(frozen=True)
+class GraspTargets:
+    """IK targets in the hand's finger order (thumb, index, middle, ring).
+
+    Attributes
+    ----------
+    contacts : np.ndarray, shape (4, 3)
+        Contact points P [m], object frame.
+    centres : np.ndarray, shape (4, 3)
+        Sphere-centre targets P + r n [m].
+    inward : np.ndarray, shape (4, 3)
+        Inward unit normals -n (the friction-cone axes).
+    alpha : float
+        Friction-cone half-angle atan(mu) [rad].
+    assignment : Mapping[str, int]
+        Finger role -> contact index.
+    """
+
+    contacts: np.ndarray
+    centres: np.ndarray
+    inward: np.ndarray
+    alpha: float
+    assignment: Any
+
+    @staticmethod
+    def build(
+        hand: Hand,
+        contacts: np.ndarray,
+        normals: np.ndarray,
+        mu: float,
+        assignment: dict[str, int],
+    ) -> GraspTargets:
+        """Targets for a finger assignment ``role -> contact index``."""
+        order = [assignment[f.role] for f in hand.fingers]
+        radii = np.array([f.tip_radius for f in hand.fingers])
+        p = np.asarray(contacts, dtype=float)[order]
+        n = np.asarray(normals, dtype=float)[order]
+        return GraspTargets(
+            p, p + radii[:, None] * n, -n, math.atan(mu), MappingProxyType(dict(assignment))
+        )
+
+
+def evaluate(
+    pm: PinocchioHandModel,
+    q: np.ndarray,
+    targets: GraspTargets,
+    checker: CollisionChecker | None,
+    tolerances: IKTolerances,
+    *,
+    backend: str,
+    iterations: int,
+    time_ms: float,
+    starts: int = 1,
+) -> IKResult:
+    """Judge a configuration against the targets (shared by every backend).
+
+    Parameters
+    ----------
+    pm : PinocchioHandModel
+    q : np.ndarray, shape (nq,)
+        Pinocchio configuration (free-flyer quaternion x, y, z, w).
+    targets : GraspTargets
+    checker : CollisionChecker or None
+        With an object, hand-object distances are measured; finger-finger
+        collisions are always checked when a checker is given.
+    tolerances : IKTolerances
+
+    Returns
+    -------
+    IKResult
+    """
+    model = pm.model
+    data = model.createData()
+    pos, axes = pm.tip_poses(data, q)
+    roles = pm.roles
+    err = np.linalg.norm(pos - targets.centres, axis=1)
+    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
+    angle = np.arccos(cosang)
+    reasons: list[str] = []
+    for role, e in zip(roles, err, strict=True):
+        if e > tolerances.tip_m:
+            reasons.append(f"tip_error: {role} {e * 1e3:.1f} mm > {tolerances.tip_m * 1e3:g} mm")
+    limit = targets.alpha - tolerances.pad_margin_rad
+    for role, a in zip(roles, angle, strict=True):
+        if a >= limit:
+            reasons.append(
+                f"pad_outside_cone: {role} {math.degrees(a):.1f} deg"
+                f" > {math.degrees(limit):.1f} deg"
+            )
+    qj = q[7:]
+    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
+    if margin < -tolerances.joint_limit_rad:
+        bad = [
+            n
+            for n, v, lo, hi in zip(pm.joint_names, qj, pm.lower, pm.upper, strict=True)
+            if v < lo - tolerances.joint_limit_rad or v > hi + tolerances.joint_limit_rad
+        ]
+        reasons.append("joint_limit: " + ", ".join(bad))
+    min_distance = math.nan
+    if checker is not None:
+        gdata = checker.create_data()
+        checker.update(model, data, gdata)
+        if checker.object is not None:
+            near = checker.hand_object(gdata, 0.05)
+            if near:
+                min_distance = min(p.distance for p in near)
+            else:
+                min_distance = 0.05
+            for p in sorted(near, key=lambda p: p.distance):
+                if p.distance < -tolerances.penetration_m:
+                    reasons.append(f"penetration: {p.name} {-p.distance * 1e3:.1f} mm")
+        seen: set[str] = set()
+        for p in checker.finger_finger(gdata, tolerances.finger_clearance_m):
+            if p.distance < tolerances.finger_clearance_m and p.name not in seen:
+                seen.add(p.name)
+                reasons.append(f"finger_collision: {p.name}")
+    xyzw = q[3:7] / np.linalg.norm(q[3:7])
+    return IKResult(
+        feasible=not reasons,
+        reasons=tuple(reasons),
+        tip_error_mm=MappingProxyType({r: float(e * 1e3) for r, e in zip(roles, err, strict=True)}),
+        pad_angle_deg=MappingProxyType(
+            {r: math.degrees(a) for r, a in zip(roles, angle, strict=True)}
+        ),
+        min_distance_mm=float(min_distance * 1e3),
+        joint_margin_rad=margin,
+        palm_position=np.array(q[:3], dtype=float),
+        palm_quaternion_wxyz=np.array([xyzw[3], xyzw[0], xyzw[1], xyzw[2]]),
+        joints=MappingProxyType(pm.joints_from_q(q)),
+        iterations=int(iterations),
+        time_ms=float(time_ms),
+        backend=backend,
+        assignment=MappingProxyType(dict(targets.assignment)),
+        starts=starts,
+    )
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimising sum w |R src + t - dst|^2."""
+    w = w / w.sum()
+    cs = w @ src
+    cd = w @ dst
+    h = (src - cs).T @ ((dst - cd) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, cd - rot @ cs
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    return np.asarray(pin.AngleAxis(angle, axis / np.linalg.norm(axis)).matrix())
+
+
+def warm_starts(
+    pm: PinocchioHandModel,
+    targets: GraspTargets,
+    rng: np.random.Generator,
+    count: int,
+) -> list[tuple[float, np.ndarray]]:
+    """Start configurations, most promising first, with their rigid-fit residual.
+
+    For each named posture the palm is placed by a weighted rigid fit (Kabsch)
+    of the posture's sphere centres and points 3 cm along the pad axes onto the
+    targets and points 3 cm along the inward normals. Further starts roll the
+    palm about the thumb-to-fingers axis and perturb the posture (seeded).
+
+    Returns
+    -------
+    list of (residual [m], q)
+        ``count`` starts sorted by rigid-fit RMS residual.
+    """
+    model = pm.model
+    data = model.createData()
+    hand = pm.hand
+    reach = 0.03
+    dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
+    weights = np.r_[np.ones(4), 0.5 * np.ones(4)]
+    starts: list[tuple[float, np.ndarray]] = []
+    identity = pin.SE3.Identity()
+    for name in hand.postures:
+        q = pm.q_from_joints(identity, hand.posture(name))
+        pos, axes = pm.tip_poses(data, q)
+        src = np.vstack([pos, pos + reach * axes])
+        rot, trans = _kabsch(src, dst, weights)
+        fit = src @ rot.T + trans
+        res = float(np.sqrt(np.mean(np.sum((fit - dst) ** 2, axis=1))))
+        starts.append((res, pm.q_from_joints(pin.SE3(rot, trans), hand.posture(name))))
+    starts.sort(key=lambda s: s[0])
+    base = list(starts)
+    axis = targets.centres[1:].mean(axis=0) - targets.centres[0]
+    if np.linalg.norm(axis) < 1e-9:
+        axis = np.array([0.0, 0.0, 1.0])
+    centre = targets.centres.mean(axis=0)
+    k = 0
+    while len(starts) < count:
+        res, q0 = base[k % len(base)]
+        roll = (0.35 + 0.25 * (k // (2 * len(base)))) * (1 if k % 2 == 0 else -1)
+        k += 1
+        palm = pin.XYZQUATToSE3(q0[:7])
+        rot = _axis_rotation(axis, roll)
+        new_palm = pin.SE3(rot @ palm.rotation, rot @ (palm.translation - centre) + centre)
+        q = q0.copy()
+        q[:7] = pin.SE3ToXYZQUAT(new_palm)
+        q[7:] = np.clip(q[7:] + rng.normal(0.0, 0.1, q.size - 7), pm.lower, pm.upper)
+        starts.append((res + 1.0, q))
+    return starts[:count]
+
+
+@dataclass(frozen=True)
+class _Settings:
+    max_iterations: int = 60
+    pad_weight: float = 0.05  # [m/rad]: 1 rad of pad excess weighs like 5 cm of tip error
+    posture_weight: float = 0.02  # [m/rad], decays by posture_decay per iteration
+    posture_decay: float = 0.8
+    damping: float = 1e-6  # lambda^2 [m^2]
+    damping_error: float = 0.05  # adds this * |e|^2 to lambda^2
+    stall_iterations: int = 10  # stop a start after this many iterations without progress
+    collision_active: float = 2e-3  # [m] pairs closer than this get a row
+    collision_safe: float = 1e-3  # [m] the distance those rows push to
+    max_joint_step: float = 0.3  # [rad]
+    max_palm_step: float = 0.02  # [m]
+
+
+def _point_jacobian(model: Any, data: Any, joint: int, point: np.ndarray) -> np.ndarray:
+    """Linear-velocity Jacobian (3, nv) of a world point rigidly attached to ``joint``."""
+    jac = pin.getJointJacobian(model, data, joint, _LWA)
+    r = point - data.oMi[joint].translation
+    # v_point = v_joint + w x r = v_joint - r x w
+    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    return jac[:3] - skew @ jac[3:]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _solve_from(
+    pm: PinocchioHandModel,
+    q: np.ndarray,
+    targets: GraspTargets,
+    checker: CollisionChecker | None,
+    tolerances: IKTolerances,
+    s: _Settings,
+) -> tuple[np.ndarray, int]:
+    """One damped-least-squares descent from ``q``; returns the best q and iterations.
+
+    Collisions are only queried once the tips and pads have converged (most
+    grasps never need a collision row); from the first violation on, the
+    near pairs are re-queried every iteration and each gets a row.
+    """
+    model = pm.model
+    data = model.createData()
+    gdata = checker.create_data() if checker is not None else None
+    nv = model.nv
+    q0_fingers = q[7:].copy()
+    theta_goal = 0.5 * targets.alpha
+    theta_ok = targets.alpha - tolerances.pad_margin_rad - math.radians(0.5)
+    tip_ok = 0.25 * tolerances.tip_m
+    best_q, best_merit = q.copy(), math.inf
+    stall = 0
+    it = 0
+    w_post = s.posture_weight
+    collision_mode = False
+    eye = np.eye(nv)
+    post = np.zeros((nv - 6, nv))
+    post[:, 6:] = np.eye(nv - 6)
+    for it in range(1, s.max_iterations + 1):
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows: list[np.ndarray] = []
+        rhs: list[np.ndarray] = []
+        sq_err = 0.0
+        max_err = 0.0
+        pad_ok = True
+        pad_excess = 0.0
+        for i, fid in enumerate(pm.tip_frames):
+            oMf = data.oMf[fid]
+            jac = pin.getFrameJacobian(model, data, fid, _LWA)
+            e = targets.centres[i] - oMf.translation
+            e2 = float(e @ e)
+            sq_err += e2
+            max_err = max(max_err, e2)
+            rows.append(jac[:3])
+            rhs.append(e)
+            a = oMf.rotation @ pm.pad_axes[i]
+            d = targets.inward[i]
+            theta = math.acos(max(-1.0, min(1.0, float(a @ d))))
+            if theta > theta_ok:
+                pad_ok = False
+                pad_excess += theta - theta_ok
+            if theta > theta_goal:
+                c = _cross(a, d)
+                cn = math.sqrt(float(c @ c))
+                if cn < 1e-9:  # pad exactly opposite: any axis orthogonal to a will do
+                    c = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+                    cn = math.sqrt(float(c @ c))
+                rows.append(s.pad_weight * ((c / cn) @ jac[3:])[None, :])
+                rhs.append(np.array([s.pad_weight * (theta - theta_goal)]))
+        max_err = math.sqrt(max_err)
+        violation = 0.0
+        collision_ok = True
+        if (
+            gdata is not None
+            and checker is not None
+            and (collision_mode or (max_err < tip_ok and pad_ok))
+        ):
+            checker.update(model, data, gdata)
+            near = checker.hand_object(gdata, s.collision_active, include_tips=False)
+            near += checker.finger_finger(gdata, s.collision_active)
+            for p in near:
+                if p.other_joint == 0:
+                    if p.distance < -0.5 * tolerances.penetration_m:
+                        collision_ok = False
+                    jac_p = _point_jacobian(model, data, p.joint, p.point)
+                else:
+                    if p.distance < tolerances.finger_clearance_m + 1e-4:
+                        collision_ok = False
+                    jac_p = _point_jacobian(model, data, p.joint, p.point) - _point_jacobian(
+                        model, data, p.other_joint, p.other_point
+                    )
+                violation += max(0.0, -p.distance)
+                rows.append((p.direction @ jac_p)[None, :])
+                rhs.append(np.array([s.collision_safe - p.distance]))
+            if not collision_ok:
+                collision_mode = True
+        merit = sq_err + (s.pad_weight * pad_excess) ** 2 + violation**2
+        if merit < best_merit - 1e-12:
+            best_merit, best_q, stall = merit, q.copy(), 0
+        else:
+            stall += 1
+        if max_err < tip_ok and pad_ok and collision_ok:
+            return q, it
+        if stall >= s.stall_iterations:
+            break
+        if w_post > 1e-5:
+            rows.append(w_post * post)
+            rhs.append(w_post * (q0_fingers - q[7:]))
+            w_post *= s.posture_decay
+        jac_all = np.vstack(rows)
+        e_all = np.concatenate(rhs)
+        lam = s.damping + s.damping_error * float(e_all @ e_all)
+        jtj = jac_all.T @ jac_all
+        jte = jac_all.T @ e_all
+        dq = np.linalg.solve(jtj + lam * eye, jte)
+        # Freeze joints that would be pushed through a limit, and re-solve.
+        qj = q[7:]
+        blocked = ((qj <= pm.lower + 1e-9) & (dq[6:] < 0)) | (
+            (qj >= pm.upper - 1e-9) & (dq[6:] > 0)
+        )
+        if blocked.any():
+            free = np.r_[np.ones(6, bool), ~blocked]
+            sub = np.ix_(free, free)
+            dq = np.zeros(nv)
+            dq[free] = np.linalg.solve(jtj[sub] + lam * np.eye(int(free.sum())), jte[free])
+        scale = max(
+            1.0,
+            float(np.abs(dq[6:]).max()) / s.max_joint_step,
+            math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
+            math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
+        )
+        q = pin.integrate(model, q, dq / scale)
+        q[7:] = np.clip(q[7:], pm.lower, pm.upper)
+    return best_q, it
+
+
+def solve_pinocchio(
+    hand: Hand,
+    targets: GraspTargets,
+    *,
+    obstacle: trimesh.Trimesh | None,
+    tolerances: IKTolerances,
+    rng: np.random.Generator,
+    max_starts: int = 6,
+    max_iterations: int = 60,
+    check_finger_collisions: bool = True,
+) -> IKResult:
+    """Solve one finger assignment with the Pinocchio backend.
+
+    Parameters
+    ----------
+    hand : Hand
+    targets : GraspTargets
+    obstacle : trimesh.Trimesh or None
+        Object mesh in the object frame; None skips hand-object checks.
+    tolerances : IKTolerances
+    rng : numpy.random.Generator
+        Source of the perturbed starts.
+    max_starts : int
+        Starts tried before giving up (stops at the first feasible one).
+    max_iterations : int
+        Iterations per start.
+
+    Returns
+    -------
+    IKResult
+        The first feasible solution, else the least bad one.
+    """
+    t0 = time.perf_counter()
+    pm = PinocchioHandModel.for_hand(hand)
+    checker = (
+        CollisionChecker.for_hand(hand, pm.model, obstacle)
+        if (obstacle is not None or check_finger_collisions)
+        else None
+    )
+    settings = _Settings(max_iterations=max_iterations)
+    best: IKResult | None = None
+    total_it = 0
+    starts = warm_starts(pm, targets, rng, max_starts)
+    tried = 0
+    for k, (_, q_start) in enumerate(starts, start=1):
+        tried = k
+        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings)
+        total_it += its
+        res = evaluate(
+            pm,
+            q,
+            targets,
+            checker,
+            tolerances,
+            backend="pinocchio",
+            iterations=total_it,
+            time_ms=(time.perf_counter() - t0) * 1e3,
+            starts=k,
+        )
+        if best is None or res.badness() < best.badness():
+            best = res
+        if res.feasible:
+            break
+    if best is None:
+        raise ValueError("max_starts must be >= 1")
+    return replace(
+        best, iterations=total_it, time_ms=(time.perf_counter() - t0) * 1e3, starts=tried
+    )
