@@ -70,6 +70,8 @@ class ObjectGeometry:
     ----------
     pieces : tuple of coal.ConvexBase
         Convex pieces in the object frame.
+    vertices : tuple of np.ndarray, shape (m_k, 3)
+        The points whose convex hull is each piece [m].
     centres : np.ndarray, shape (k, 3)
         Bounding-sphere centres of the pieces [m].
     radii : np.ndarray, shape (k,)
@@ -81,6 +83,7 @@ class ObjectGeometry:
     """
 
     pieces: tuple[Any, ...]
+    vertices: tuple[np.ndarray, ...]
     centres: np.ndarray
     radii: np.ndarray
     convex: bool
@@ -164,7 +167,7 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     )
     centres.flags.writeable = False
     radii.flags.writeable = False
-    return ObjectGeometry(pieces, centres, radii, convex, key.digest)
+    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest)
 
 
 def _bounding_radius(geometry: Any) -> float:
