@@ -193,8 +193,8 @@ def solve_mink(
     ]
     for task, centre in zip(pos_tasks, targets.centres, strict=True):
         task.set_target(mink.SE3.from_translation(centre))
-    for task, d in zip(pad_tasks, targets.inward, strict=True):
-        task.set_target(d)
+    for pad_task, d in zip(pad_tasks, targets.inward, strict=True):
+        pad_task.set_target(d)
     posture = mink.PostureTask(model, cost=posture_cost)
     limits: list[Any] = [mink.ConfigurationLimit(model)]
     pairs = _collision_pairs(mm)
@@ -222,7 +222,7 @@ def solve_mink(
             total_it += 1
             data = config.data
             err = np.linalg.norm(data.site_xpos[mm.site_ids] - targets.centres, axis=1)
-            active = []
+            active: list[Any] = []
             pads_ok = True
             excess = 0.0
             for i, sid in enumerate(mm.site_ids):
