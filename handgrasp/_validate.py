@@ -75,7 +75,9 @@ def as_positive(name: str, value: Any) -> float:
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise InvalidArgumentError(name, value, f"{name} must be a positive finite number") from None
+        raise InvalidArgumentError(
+            name, value, f"{name} must be a positive finite number"
+        ) from None
     if not math.isfinite(out) or out <= 0.0:
         raise InvalidArgumentError(name, value, f"{name} must be a positive finite number")
     return out

@@ -55,8 +55,9 @@ from handgrasp.exceptions import DegenerateContactsError, ShapeError
 BOUNDARY_TOL = 1e-9
 #: Relative distance below which contacts count as coincident or collinear.
 DEGENERACY_TOL = 1e-9
-#: Bisection steps for the margin of a three-contact grasp (pi/2 / 2**40 ~ 1.4e-12 rad).
-MARGIN_BISECTION_STEPS = 40
+#: Resolution [rad] of the friction-angle margin of three-contact grasps (the
+#: verdict itself does not depend on it).
+MARGIN_RESOLUTION = 1e-9
 
 _HALF_PI = 0.5 * math.pi
 # Largest half-angle tried: a cone of half-angle pi/2 is a half-space.
@@ -126,7 +127,24 @@ class Proposition1Result:
 # --------------------------------------------------------------------------- #
 
 _PAIRS = np.array(list(itertools.combinations(range(6), 2)))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (np.cross is slow on small batches)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 _TRIPLES = np.array(list(itertools.combinations(range(6), 3)))
+_PAIR_INDEX = {(int(a), int(b)): k for k, (a, b) in enumerate(_PAIRS)}
+# For a triple (p, q, r): the indices of the pairs (q, r), (p, r), (p, q); with
+# a_r x a_p = -(a_p x a_r) the Cramer numerator is x_qr - x_pr + x_pq.
+_TRIPLE_PAIRS = np.array(
+    [[_PAIR_INDEX[(q, r)], _PAIR_INDEX[(p, r)], _PAIR_INDEX[(p, q)]] for p, q, r in _TRIPLES]
+)
 
 
 @dataclass(frozen=True)
@@ -137,6 +155,7 @@ class _TripleGeometry:
     cos_phi: np.ndarray  # (n, 3): cos of the angle between u_i and the grasp plane
     w: np.ndarray  # (n, 3, 3): unit in-plane projection of u_i
     w_perp: np.ndarray  # (n, 3, 3): nu x w
+    sin_phi2: np.ndarray  # (n, 3): sin^2 of that angle
     valid: np.ndarray  # (n,): non-collinear
 
 
@@ -147,7 +166,7 @@ def _triple_geometry(points: np.ndarray, normals: np.ndarray) -> _TripleGeometry
         [np.linalg.norm(e01, axis=1), np.linalg.norm(e02, axis=1), np.linalg.norm(e12, axis=1)]
     )
     scale = np.where(scale > 0.0, scale, 1.0)
-    nu = np.cross(e01, e02)
+    nu = _cross(e01, e02)
     area2 = np.linalg.norm(nu, axis=1)
     valid = area2 > DEGENERACY_TOL * scale * scale
     nu = nu / np.where(area2 > 0.0, area2, 1.0)[:, None]
@@ -156,7 +175,7 @@ def _triple_geometry(points: np.ndarray, normals: np.ndarray) -> _TripleGeometry
     w = u - s[:, :, None] * nu[:, None, :]
     cos_phi = np.linalg.norm(w, axis=2)
     w = w / np.where(cos_phi > 1e-15, cos_phi, 1.0)[:, :, None]
-    w_perp = np.cross(nu[:, None, :], w)
+    w_perp = _cross(nu[:, None, :], w)
     # Unit edges (c is then measured in units of force per unit edge; only the
     # sign of the test depends on it, never the verdict).
     inv = 1.0 / scale[:, None]
@@ -168,44 +187,60 @@ def _triple_geometry(points: np.ndarray, normals: np.ndarray) -> _TripleGeometry
         ],
         axis=1,
     )
-    return _TripleGeometry(edges, cos_phi, w, w_perp, valid)
+    return _TripleGeometry(edges, cos_phi, w, w_perp, s * s, valid)
 
 
 # Where each contact's two edge coefficients sit in c = (c01, c02, c12).
 _C_SLOTS = ((0, 1), (0, 2), (1, 2))
 
 
-def _depth(geom: _TripleGeometry, alpha: np.ndarray) -> np.ndarray:
-    """``s*`` of the planar test for half-angles ``alpha`` (shape ``(n,)``); > 0 iff FC."""
+def _depth(geom: _TripleGeometry, alpha: np.ndarray, *, raw: bool = False) -> np.ndarray:
+    """``s*`` of the planar test for half-angles ``alpha`` (shape ``(n,)``); > 0 iff FC.
+
+    With ``raw`` the value is not masked where a wedge is empty: it is then a
+    continuous, non-decreasing function of alpha above ``max phi_i`` (the
+    feasible set of c grows with the wedges), used for root finding.
+    """
     n = geom.valid.shape[0]
-    cos_b = np.cos(alpha)[:, None] / np.where(geom.cos_phi > 0.0, geom.cos_phi, 1.0)
-    open_wedge = (geom.cos_phi > np.cos(alpha)[:, None]) & (cos_b < 1.0)
-    cos_b = np.clip(cos_b, -1.0, 1.0)
-    sin_b = np.sqrt(1.0 - cos_b * cos_b)
+    # cos(beta) = cos(alpha)/cos(phi); sin(beta) from sin^2(alpha) - sin^2(phi)
+    # keeps full precision for tiny cones.
+    safe_cos_phi = np.where(geom.cos_phi > 0.0, geom.cos_phi, 1.0)
+    sin_a2 = (np.sin(alpha) ** 2)[:, None]
+    open_wedge = geom.sin_phi2 < sin_a2
+    cos_b = np.cos(alpha)[:, None] / safe_cos_phi
+    sin_b = np.sqrt(np.maximum(sin_a2 - geom.sin_phi2, 0.0)) / safe_cos_phi
     # Inward normals of the two wedge edges, (n, 3, 2, 3).
     m_plus = sin_b[..., None] * geom.w - cos_b[..., None] * geom.w_perp
     m_minus = sin_b[..., None] * geom.w + cos_b[..., None] * geom.w_perp
     m = np.stack([m_plus, m_minus], axis=2)
-    rows = np.zeros((n, 3, 2, 3))
+    grid = np.zeros((n, 3, 2, 3))
     proj = np.einsum("nisk,niek->nise", m, geom.edges)  # (n, contact, side, edge)
     for i, (a, b) in enumerate(_C_SLOTS):
-        rows[:, i, :, a] = proj[:, i, :, 0]
-        rows[:, i, :, b] = proj[:, i, :, 1]
-    rows = rows.reshape(n, 6, 3)
+        grid[:, i, :, a] = proj[:, i, :, 0]
+        grid[:, i, :, b] = proj[:, i, :, 1]
+    rows = grid.reshape(n, 6, 3)
     rows /= np.maximum(np.linalg.norm(rows, axis=2, keepdims=True), 1e-300)
-    # Candidates for the max-min direction.
-    bis = rows[:, _PAIRS[:, 0]] + rows[:, _PAIRS[:, 1]]
-    bis /= np.maximum(np.linalg.norm(bis, axis=2, keepdims=True), 1e-300)
-    mats = rows[:, _TRIPLES]  # (n, 20, 3, 3)
-    det = np.linalg.det(mats)
-    ok = np.abs(det) > 1e-12
-    safe = np.where(ok[..., None, None], mats, np.eye(3))
-    sol = np.linalg.solve(safe, np.ones((n, len(_TRIPLES), 3, 1)))[..., 0]
-    sol /= np.maximum(np.linalg.norm(sol, axis=2, keepdims=True), 1e-300)
-    sol = np.where(ok[..., None], sol, 0.0)
+    # Candidates for the max-min direction: rows, bisectors of pairs, and for
+    # three rows (a, b, c) the solution of [a; b; c] x = 1, which is
+    # (b x c + c x a + a x b) / det (Cramer's rule).
+    ra, rb = rows[:, _PAIRS[:, 0]], rows[:, _PAIRS[:, 1]]
+    bis = ra + rb
+    cross = _cross(ra, rb)  # (n, 15, 3), pair (p, q) -> a_p x a_q
+    ta, tb, tc = _TRIPLE_PAIRS.T
+    sol = cross[:, ta] - cross[:, tb] + cross[:, tc]
+    det = np.einsum("ntk,ntk->nt", rows[:, _TRIPLES[:, 0]], cross[:, ta])
+    # Every unit candidate c gives a lower bound min_k a_k.c <= s*, so a
+    # spurious candidate (det ~ 0) can never overstate the depth.
+    sol *= np.where(det >= 0.0, 1.0, -1.0)[..., None]
     cand = np.concatenate([rows, bis, sol], axis=1)  # (n, 41, 3)
+    cand_norm = np.linalg.norm(cand, axis=2)
+    cand /= np.maximum(cand_norm, 1e-300)[..., None]
     values = np.einsum("nck,nrk->ncr", cand, rows).min(axis=2)
+    # A zero candidate is no direction: leave it out (it would cap s* at 0).
+    values = np.where(cand_norm > 1e-300, values, -2.0)
     depth = values.max(axis=1)
+    if raw:
+        return depth
     feasible = geom.valid & open_wedge.all(axis=1)
     return np.where(feasible, depth, -1.0)
 
@@ -228,8 +263,9 @@ def force_closure_triples(
     mu : float
         Coulomb friction coefficient.
     margin : bool
-        Also compute the friction-angle margins (40 bisection steps of the
-        same vectorised test); the verdicts alone are much faster.
+        Also compute the friction-angle margins (to ``MARGIN_RESOLUTION``, by
+        bisection with the same vectorised test); the verdicts alone are
+        about 30 times faster.
 
     Collinear or coincident triples are simply not force closure here (no
     error), so that a batch of random triples can be tested at once.
@@ -249,16 +285,27 @@ def force_closure_triples(
     verdict = _depth(geom, np.full(n, alpha)) > 0.0
     if not margin:
         return BatchForceClosure(readonly(verdict), readonly(np.full(n, np.nan)))
-    alpha_star = _bisect_alpha_star(geom)
-    return BatchForceClosure(readonly(verdict), readonly(alpha - alpha_star))
+    margins = alpha - _bisect_alpha_star(geom)
+    # Within the bisection resolution the direct verdict decides the sign.
+    margins = np.where(verdict, np.maximum(margins, 0.0), np.minimum(margins, 0.0))
+    return BatchForceClosure(readonly(verdict), readonly(margins))
 
 
 def _bisect_alpha_star(geom: _TripleGeometry) -> np.ndarray:
+    """alpha* per triple, by bisection on the (monotone) verdict.
+
+    The depth itself is useless for secant steps: it sits at exactly 0 over
+    whole ranges of alpha (whenever two contacts alone are antipodal, c can
+    leave the third force at zero), so plain bisection it is.
+    """
     n = geom.valid.shape[0]
-    lo = np.zeros(n)
+    # alpha must exceed every phi_i (the plane must cut every cone): start there.
+    lo = np.arcsin(np.sqrt(np.clip(geom.sin_phi2.max(axis=1), 0.0, 1.0)))
     hi = np.full(n, _ALPHA_MAX)
     never = _depth(geom, hi) <= 0.0
-    for _ in range(MARGIN_BISECTION_STEPS):
+    lo = np.minimum(lo, hi)
+    steps = math.ceil(math.log2(_HALF_PI / MARGIN_RESOLUTION))
+    for _ in range(steps):
         mid = 0.5 * (lo + hi)
         fc = _depth(geom, mid) > 0.0
         hi = np.where(fc, mid, hi)
@@ -340,28 +387,26 @@ def _check_degenerate(pts: np.ndarray) -> None:
 def _result_from_margin(verdict: bool, margin: float, alpha: float) -> ForceClosureResult:
     alpha_star = alpha - margin
     min_mu = math.inf if alpha_star >= _HALF_PI - 1e-9 else math.tan(max(alpha_star, 0.0))
-    return ForceClosureResult(
-        verdict, margin, min_mu, abs(margin) < BOUNDARY_TOL, "planar-exact"
-    )
+    return ForceClosureResult(verdict, margin, min_mu, abs(margin) < BOUNDARY_TOL, "planar-exact")
 
 
 def _force_closure_many(pts: np.ndarray, nrm: np.ndarray, alpha: float) -> ForceClosureResult:
     triples = np.array(list(itertools.combinations(range(pts.shape[0]), 3)))
     batch = force_closure_triples(pts[triples], nrm[triples], math.tan(alpha))
-    best_triple = float(np.max(batch.margin))
     lp = _PyramidLP(pts, nrm)
-    verdict, boundary = lp.decide(math.tan(alpha))
+    # An FC triple decides the verdict exactly and bounds alpha* from above.
+    triple_star = alpha - float(np.max(batch.margin))
     if np.any(batch.is_force_closure):
         verdict, boundary = True, False
-    # alpha* of the whole grasp, bracketed by the pyramids; an FC triple bounds it too.
-    t_lo, t_hi = lp.threshold_bracket()
+    else:
+        verdict, boundary = lp.decide(math.tan(alpha))
+    hi = math.tan(triple_star) if triple_star < _HALF_PI - 1e-9 else math.inf
+    t_lo, t_hi = lp.threshold_bracket(hi)
     alpha_star = math.atan(0.5 * (t_lo + t_hi)) if math.isfinite(t_hi) else _HALF_PI
-    alpha_star = min(alpha_star, alpha - best_triple)
+    alpha_star = min(alpha_star, triple_star)
     margin = alpha - alpha_star
-    if verdict and margin <= 0.0:
-        margin = 0.0  # inside the bracket: FC proven, margin below resolution
-    if not verdict and margin > 0.0:
-        margin = 0.0
+    # Inside the pyramid bracket the verdict (decided more finely) wins.
+    margin = max(margin, 0.0) if verdict else min(margin, 0.0)
     min_mu = math.inf if alpha_star >= _HALF_PI - 1e-9 else math.tan(max(alpha_star, 0.0))
     return ForceClosureResult(verdict, margin, min_mu, boundary, "pyramid-lp")
 
@@ -429,11 +474,17 @@ class _PyramidLP:
                 return False, True
             m *= 4
 
-    def threshold_bracket(self, m: int = 32, steps: int = 30) -> tuple[float, float]:
-        """Bracket ``[lo, hi]`` on ``tan(alpha*)`` from m-sided pyramids."""
-        hi = 1e6
-        if self.depth(hi, m) <= 1e-10:
-            return math.inf, math.inf
+    def threshold_bracket(
+        self, hi: float = math.inf, m: int = 32, steps: int = 20
+    ) -> tuple[float, float]:
+        """Bracket ``[lo, hi]`` on ``tan(alpha*)`` from m-sided pyramids.
+
+        ``hi`` is a known upper bound on ``tan(alpha*)`` (e.g. from an FC triple).
+        """
+        if not math.isfinite(hi):
+            hi = 1e6
+            if self.depth(hi, m) <= 1e-10:
+                return math.inf, math.inf
         lo = 0.0
         for _ in range(steps):
             mid = 0.5 * (lo + hi) if hi < 10.0 else math.sqrt(max(lo, 1e-3) * hi)
@@ -441,8 +492,8 @@ class _PyramidLP:
                 hi = mid
             else:
                 lo = mid
-        # Polygon threshold r*: circumscribed pyramid at t FC needs t >= r*, the
-        # inscribed one proves FC once t cos(pi/m) > r*.
+        # Polygon threshold r*: the circumscribed pyramid at t is FC only if
+        # t > r*; the inscribed one proves FC once t cos(pi/m) > r*.
         return lo, hi / math.cos(math.pi / m)
 
 

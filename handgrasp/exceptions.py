@@ -130,8 +130,10 @@ class NotForceClosureError(ContactError):
         self.margin = margin
         self.mu = mu
         self.min_mu = min_mu
-        need = "no friction coefficient suffices" if min_mu == float("inf") else (
-            f"it would need mu > {min_mu:.4g}"
+        need = (
+            "no friction coefficient suffices"
+            if min_mu == float("inf")
+            else (f"it would need mu > {min_mu:.4g}")
         )
         super().__init__(
             f"the initial grasp is not force closure with mu = {mu:g} ({need}); "

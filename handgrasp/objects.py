@@ -37,7 +37,9 @@ def _frustum14() -> trimesh.Trimesh:
     # sides are not parallel (the taper), the caps are.
     k, r_bottom, r_top, height = 12, 0.035, 0.026, 0.06
     ang = 2.0 * math.pi * np.arange(k) / k
-    bottom = np.column_stack([r_bottom * np.cos(ang), r_bottom * np.sin(ang), np.full(k, -height / 2)])
+    bottom = np.column_stack(
+        [r_bottom * np.cos(ang), r_bottom * np.sin(ang), np.full(k, -height / 2)]
+    )
     top = np.column_stack([r_top * np.cos(ang), r_top * np.sin(ang), np.full(k, height / 2)])
     return trimesh.convex.convex_hull(np.vstack([bottom, top]))
 
@@ -46,7 +48,9 @@ def _pentakis60() -> trimesh.Trimesh:
     # A pentakis dodecahedron (60 triangles) stretched into an ovoid, so that
     # face sizes and angles vary over the object.
     phi = (1.0 + math.sqrt(5.0)) / 2.0
-    dodeca = [(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+    dodeca: list[tuple[float, float, float]] = [
+        (x, y, z) for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)
+    ]
     for a in (-1, 1):
         for b in (-1, 1):
             dodeca += [(0, a / phi, b * phi), (a / phi, b * phi, 0), (a * phi, 0, b / phi)]
@@ -65,7 +69,9 @@ def _pentakis60() -> trimesh.Trimesh:
 
 
 def _l_block() -> trimesh.Trimesh:
-    outline = shapely.Polygon([(0, 0), (0.08, 0), (0.08, 0.03), (0.03, 0.03), (0.03, 0.07), (0, 0.07)])
+    outline = shapely.Polygon(
+        [(0, 0), (0.08, 0), (0.08, 0.03), (0.03, 0.03), (0.03, 0.07), (0, 0.07)]
+    )
     mesh = _extrude(outline, 0.04)
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
     return mesh
@@ -116,7 +122,7 @@ def get(name: str) -> Polyhedron:
     return _get_cached(name)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _get_cached(name: str) -> Polyhedron:
     return Polyhedron.from_trimesh(_BUILDERS[name][0](), source=f"builtin:{name}")
 

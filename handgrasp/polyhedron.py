@@ -163,9 +163,11 @@ class Polyhedron:
         try:
             loaded = trimesh.load(str(p), force="mesh", process=True)
         except Exception as exc:  # trimesh raises many types for bad files
-            raise MeshLoadError(source, f"not a readable mesh ({type(exc).__name__}: {exc})") from None
+            raise MeshLoadError(
+                source, f"not a readable mesh ({type(exc).__name__}: {exc})"
+            ) from None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-            raise MeshLoadError(source, "the file holds no triangles")
+            raise MeshLoadError(source, "the file holds no triangles (not a mesh, or an empty one)")
         return cls.from_trimesh(loaded, scale=scale, source=source, tolerances=tolerances)
 
     @classmethod
@@ -197,8 +199,10 @@ class Polyhedron:
             raise MeshLoadError(source, "vertex coordinates include NaN or infinity")
         # Triangles whose vertices merged into one another are artefacts; drop them.
         faces = m.faces
-        collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (
-            faces[:, 0] == faces[:, 2]
+        collapsed = (
+            (faces[:, 0] == faces[:, 1])
+            | (faces[:, 1] == faces[:, 2])
+            | (faces[:, 0] == faces[:, 2])
         )
         if collapsed.any():
             m.update_faces(~collapsed)
@@ -217,7 +221,9 @@ class Polyhedron:
             )
         if not m.is_watertight:
             open_edges = _count_open_edges(m)
-            raise NonWatertightMeshError(source, f"{open_edges} edge(s) are not shared by two triangles")
+            raise NonWatertightMeshError(
+                source, f"{open_edges} edge(s) are not shared by two triangles"
+            )
         if not m.is_winding_consistent:
             raise NonWatertightMeshError(source, "triangle winding is inconsistent")
         if m.volume < 0.0:
@@ -328,7 +334,9 @@ def _merge_planar_faces(
     order = np.argsort(labels, kind="stable")
     splits = np.flatnonzero(np.diff(labels[order])) + 1
     for comp in np.split(order, splits):
-        groups.extend(_split_until_flat(comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol))
+        groups.extend(
+            _split_until_flat(comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol)
+        )
     # Deterministic order: by descending area, ties by lowest triangle index.
     areas = np.asarray(m.area_faces)
     groups.sort(key=lambda g: (-float(areas[g].sum()), int(g.min())))
@@ -380,8 +388,10 @@ def _split_until_flat(
         while stack:
             t = stack.pop()
             for nb in neighbours[t]:
-                if nb in unassigned and normals[nb] @ ns > cos_tol and np.all(
-                    np.abs(tris[nb] @ ns - off) <= dist_tol
+                if (
+                    nb in unassigned
+                    and normals[nb] @ ns > cos_tol
+                    and np.all(np.abs(tris[nb] @ ns - off) <= dist_tol)
                 ):
                     unassigned.discard(nb)
                     region.append(nb)

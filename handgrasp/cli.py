@@ -1,0 +1,299 @@
+"""The ``handgrasp`` command line.
+
+Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
+1 internal error. Heavy modules are imported inside the command that needs
+them, so that ``handgrasp objects`` starts fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+from handgrasp.exceptions import HandGraspError, InvalidArgumentError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from handgrasp.polyhedron import Polyhedron
+
+DEFAULT_MU = 0.36
+
+
+# --------------------------------------------------------------------------- #
+# Argument helpers.
+# --------------------------------------------------------------------------- #
+
+
+def parse_vectors(text: str, count: int | None, option: str) -> np.ndarray:
+    """Parse ``"x,y,z;x,y,z;..."`` into an ``(n, 3)`` array.
+
+    Raises:
+        InvalidArgumentError: not ``count`` triples of numbers.
+    """
+    import numpy as np
+
+    what = f"{count} points" if count else "points"
+    valid = f"give {what} as 'x,y,z;x,y,z;...' in metres (semicolons between points)"
+    rows = [r for r in text.replace("\n", ";").split(";") if r.strip()]
+    try:
+        values = [[float(v) for v in r.replace(" ", ",").split(",") if v.strip()] for r in rows]
+    except ValueError:
+        raise InvalidArgumentError(option, text, valid) from None
+    if not values or any(len(v) != 3 for v in values):
+        raise InvalidArgumentError(option, text, valid)
+    if count is not None and len(values) != count:
+        raise InvalidArgumentError(
+            option, text, f"expected {count} points, got {len(values)}; {valid}"
+        )
+    arr = np.array(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise InvalidArgumentError(option, text, "coordinates must be finite numbers")
+    return arr
+
+
+def load_object(spec: str, scale: float = 1.0) -> Polyhedron:
+    """A built-in object by name, or a mesh file by path, scaled to metres."""
+    from pathlib import Path
+
+    from handgrasp import objects
+    from handgrasp.exceptions import UnknownObjectError
+    from handgrasp.polyhedron import Polyhedron
+
+    if spec not in objects.names() and not Path(spec).suffix and not Path(spec).exists():
+        raise UnknownObjectError(spec, objects.names())
+    if spec in objects.names():
+        base = objects.get(spec)
+        if scale == 1.0:
+            return base
+        return Polyhedron.from_trimesh(base.mesh, scale=scale, source=base.source)
+    return Polyhedron.from_file(spec, scale=scale)
+
+
+def _mu(value: str) -> float:
+    try:
+        mu = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid mu {value!r}: mu must be a positive finite number"
+        ) from None
+    if not math.isfinite(mu) or mu <= 0.0:
+        raise argparse.ArgumentTypeError(
+            f"invalid mu {value!r}: mu must be a positive finite number"
+        )
+    return mu
+
+
+def _positive(name: str) -> Callable[[str], float]:
+    def parse(value: str) -> float:
+        try:
+            x = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"invalid {name} {value!r}: expected a positive number"
+            ) from None
+        if not math.isfinite(x) or x <= 0.0:
+            raise argparse.ArgumentTypeError(
+                f"invalid {name} {value!r}: expected a positive number"
+            )
+        return x
+
+    return parse
+
+
+def _add_mesh_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "mesh", metavar="MESH", help="mesh file (STL, OBJ, PLY, OFF, GLB) or built-in object name"
+    )
+    p.add_argument(
+        "--scale", type=_positive("scale"), default=1.0, help="mesh units to metres (default 1)"
+    )
+
+
+def _add_mu(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mu", type=_mu, default=DEFAULT_MU, help=f"friction coefficient (default {DEFAULT_MU})"
+    )
+
+
+def _add_output(p: argparse.ArgumentParser, *, html: bool = False) -> None:
+    p.add_argument("--json", metavar="OUT", help="write the JSON report to OUT")
+    if html:
+        p.add_argument("--html", metavar="OUT", help="write the HTML report to OUT")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace output files even if handgrasp did not write them",
+    )
+
+
+# --------------------------------------------------------------------------- #
+# Commands.
+# --------------------------------------------------------------------------- #
+
+
+def cmd_objects(args: argparse.Namespace) -> int:
+    from handgrasp import objects
+
+    width = max(len(n) for n in objects.names())
+    for name in objects.names():
+        obj = objects.get(name)
+        print(f"{name:<{width}}  {obj.n_faces:3d} faces  {objects.describe(name)}")
+    return 0
+
+
+def cmd_hands(args: argparse.Namespace) -> int:
+    from handgrasp.hands import hand_names, load_hand
+
+    names = hand_names()
+    width = max(len(n) for n in names)
+    for name in names:
+        hand = load_hand(name)
+        roles = ", ".join(f.role for f in hand.fingers)
+        print(f"{name:<{width}}  {len(hand.joint_names):2d} joints  fingers: {roles}  {hand.description}")
+    return 0
+
+
+def cmd_ik(args: argparse.Namespace) -> int:
+    from handgrasp.ik.command import run_ik
+
+    return run_ik(args, load_object)
+
+
+def cmd_closure(args: argparse.Namespace) -> int:
+    from handgrasp._io import check_output_path, write_json
+    from handgrasp.closure import force_closure
+
+    out = check_output_path(args.json, force=args.force) if args.json else None
+    poly = load_object(args.mesh, args.scale)
+    pts = parse_vectors(args.contacts, None, "--contacts")
+    contacts = poly.snap(pts)
+    result = force_closure(contacts.points, contacts.normals, args.mu)
+    _print_closure(contacts.points, contacts.faces, result, args.mu)
+    if out is not None:
+        write_json(
+            out,
+            {
+                "schema": "handgrasp.closure/1",
+                "object": poly.describe(),
+                "mu": args.mu,
+                "contacts": _contacts_json(contacts.points, contacts.faces, contacts.normals),
+                "force_closure": result.is_force_closure,
+                "margin_rad": result.margin,
+                "min_mu": None if math.isinf(result.min_mu) else result.min_mu,
+                "boundary": result.boundary,
+                "method": result.method,
+            },
+        )
+    return 0
+
+
+def _contacts_json(
+    points: np.ndarray, faces: np.ndarray, normals: np.ndarray
+) -> list[dict[str, object]]:
+    return [
+        {"point": p.tolist(), "face": int(f), "normal": n.tolist()}
+        for p, f, n in zip(points, faces, normals, strict=True)
+    ]
+
+
+def _print_closure(points: np.ndarray, faces: np.ndarray, result: object, mu: float) -> None:
+    from handgrasp.closure import ForceClosureResult
+
+    assert isinstance(result, ForceClosureResult)
+    for i, (p, f) in enumerate(zip(points, faces, strict=True)):
+        print(f"  P{i + 1} = ({p[0]: .4f}, {p[1]: .4f}, {p[2]: .4f}) m   face {int(f)}")
+    verdict = "FORCE CLOSURE" if result.is_force_closure else "not force closure"
+    need = "no mu suffices" if math.isinf(result.min_mu) else f"min mu {result.min_mu:.4f}"
+    print(
+        f"  {verdict}  (mu = {mu:g}, friction-angle margin {math.degrees(result.margin):+.2f} deg, "
+        f"{need}{', boundary case' if result.boundary else ''})"
+    )
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from handgrasp import objects
+    from handgrasp.closure import force_closure
+
+    poly = objects.get("box")
+    print(f"object: box, {poly.n_faces} faces ({objects.describe('box')})")
+    pts = np.array([[0.04, 0.005, 0.0], [-0.04, -0.005, 0.0], [0.0, 0.03, 0.01]])
+    contacts = poly.snap(pts)
+    result = force_closure(contacts.points, contacts.normals, DEFAULT_MU)
+    print("three-finger grasp:")
+    _print_closure(contacts.points, contacts.faces, result, DEFAULT_MU)
+    return 0
+
+
+# --------------------------------------------------------------------------- #
+# Parser and entry point.
+# --------------------------------------------------------------------------- #
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``handgrasp`` command."""
+    from handgrasp import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="handgrasp",
+        description="Four-finger gaiting grasps on polyhedra: force closure, fourth-finger "
+        "regions, hand inverse kinematics.",
+    )
+    parser.add_argument("--version", action="version", version=f"handgrasp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("objects", help="list the built-in objects")
+    p.set_defaults(func=cmd_objects)
+
+    p = sub.add_parser("hands", help="list the bundled hand models")
+    p.set_defaults(func=cmd_hands)
+
+    from handgrasp.ik.command import add_ik_arguments
+
+    p = sub.add_parser("ik", help="precision-grasp IK feasibility of four contacts")
+    add_ik_arguments(p)
+    p.set_defaults(func=cmd_ik)
+
+    p = sub.add_parser("closure", help="force-closure test of contacts on an object")
+    _add_mesh_args(p)
+    _add_mu(p)
+    p.add_argument("--contacts", required=True, help="contact points 'x,y,z;x,y,z;...' [m]")
+    _add_output(p)
+    p.set_defaults(func=cmd_closure)
+
+    p = sub.add_parser("demo", help="run the built-in demonstration")
+    p.add_argument("--html", metavar="OUT", default="demo_report.html", help="report file")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except HandGraspError as exc:
+        print(f"handgrasp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("handgrasp: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        traceback.print_exc()
+        print(
+            f"handgrasp {args.command}: internal error (a bug; please report it with the "
+            "command line above)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

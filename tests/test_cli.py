@@ -1,0 +1,151 @@
+"""The command line as a new user meets it: outputs, exit codes, error messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from handgrasp.cli import main
+
+GRASP = "0.04,0.005,0;-0.04,-0.005,0;0,0.03,0.01"
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def run_argparse(capsys, *argv):
+    with pytest.raises(SystemExit) as exc:
+        main(list(argv))
+    out, err = capsys.readouterr()
+    return exc.value.code, out, err
+
+
+def test_objects_lists_builtins(capsys):
+    code, out, _ = run(capsys, "objects")
+    assert code == 0
+    assert "pentakis60   60 faces" in out and "frustum14    14 faces" in out
+
+
+def test_closure_verdict_and_json(capsys, tmp_path):
+    out_path = tmp_path / "fc.json"
+    code, out, _ = run(capsys, "closure", "box", "--contacts", GRASP, "--json", str(out_path))
+    assert code == 0 and "FORCE CLOSURE" in out
+    data = json.loads(out_path.read_text())
+    assert data["schema"] == "handgrasp.closure/1" and data["force_closure"] is True
+    assert data["margin_rad"] > 0 and len(data["contacts"]) == 3
+
+
+def test_demo_prints_verdict(capsys):
+    code, out, _ = run(capsys, "demo")
+    assert code == 0 and "FORCE CLOSURE" in out and "margin" in out
+
+
+def _bad_meshes(tmp_path):
+    (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 not a mesh at all")
+    (tmp_path / "empty.obj").write_text("# no faces\n")
+    open_box = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    open_box.update_faces(np.arange(len(open_box.faces)) != 0)
+    open_box.export(tmp_path / "open.stl")
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    ("mesh", "message"),
+    [
+        ("missing.stl", "cannot load mesh '{d}/missing.stl': no such file"),
+        ("garbage.stl", "cannot load mesh '{d}/garbage.stl': the file holds no triangles"),
+        ("empty.obj", "the file holds no triangles"),
+        ("open.stl", "is not watertight: 3 edge(s) are not shared by two triangles"),
+        ("sphere", "unknown object 'sphere'; built-in objects: box, prism"),
+    ],
+)
+def test_bad_mesh_inputs(capsys, tmp_path, mesh, message):
+    d = _bad_meshes(tmp_path)
+    target = mesh if mesh == "sphere" else str(d / mesh)
+    code, out, err = run(capsys, "closure", target, "--contacts", GRASP)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert message.format(d=d) in err
+
+
+@pytest.mark.parametrize(
+    ("contacts", "message"),
+    [
+        (
+            "0.1,0,0;-0.04,0,0;0,0.03,0",
+            "contact 0 at (0.1, 0, 0) is 0.06 m from the object surface",
+        ),
+        ("0.04,0,0;0.04,0,0;0,0.03,0", "contacts 0 and 1 coincide"),
+        ("0.04,0,0;0.04,0.01,0;0.04,0.02,0", "collinear"),
+        ("0.04,0;-0.04,0,0;0,0.03,0", "invalid --contacts"),
+        ("0.04,nan,0;-0.04,0,0;0,0.03,0", "coordinates must be finite"),
+        ("0.04,inf,0;-0.04,0,0;0,0.03,0", "coordinates must be finite"),
+        ("a,b,c", "invalid --contacts"),
+    ],
+)
+def test_bad_contacts(capsys, contacts, message):
+    code, out, err = run(capsys, "closure", "box", "--contacts", contacts)
+    assert code == 2 and out == "" and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("mu", ["0", "-0.3", "nan", "inf", "abc"])
+def test_bad_mu(capsys, mu):
+    code, _, err = run_argparse(capsys, "closure", "box", "--mu", mu, "--contacts", GRASP)
+    assert code == 2 and "mu must be a positive finite number" in err
+
+
+@pytest.mark.parametrize("scale", ["0", "-1", "nan"])
+def test_bad_scale(capsys, scale):
+    code, _, err = run_argparse(capsys, "closure", "box", "--scale", scale, "--contacts", GRASP)
+    assert code == 2 and "invalid scale" in err
+
+
+def test_does_not_overwrite_foreign_files(capsys, tmp_path):
+    precious = tmp_path / "notes.json"
+    precious.write_text('{"mine": true}\n')
+    code, _, err = run(capsys, "closure", "box", "--contacts", GRASP, "--json", str(precious))
+    assert code == 2 and "was not written by handgrasp" in err
+    assert precious.read_text() == '{"mine": true}\n'
+    code, _, _ = run(
+        capsys, "closure", "box", "--contacts", GRASP, "--json", str(precious), "--force"
+    )
+    assert code == 0 and json.loads(precious.read_text())["schema"] == "handgrasp.closure/1"
+    # Our own output may be replaced without --force.
+    code, _, _ = run(capsys, "closure", "box", "--contacts", GRASP, "--json", str(precious))
+    assert code == 0
+
+
+def test_failed_run_leaves_no_output(capsys, tmp_path):
+    out_path = tmp_path / "out.json"
+    code, _, _ = run(
+        capsys, "closure", "box", "--contacts", "1,1,1;0,0,0;2,2,2", "--json", str(out_path)
+    )
+    assert code == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_console_script_bad_input_has_no_traceback(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "handgrasp.cli",
+            "closure",
+            str(tmp_path / "nope.stl"),
+            "--contacts",
+            GRASP,
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().startswith("handgrasp closure: error: cannot load mesh")
+    assert "Traceback" not in proc.stderr
