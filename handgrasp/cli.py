@@ -154,7 +154,8 @@ def cmd_hands(args: argparse.Namespace) -> int:
     for name in names:
         hand = load_hand(name)
         roles = ", ".join(f.role for f in hand.fingers)
-        print(f"{name:<{width}}  {len(hand.joint_names):2d} joints  fingers: {roles}  {hand.description}")
+        joints = len(hand.joint_names)
+        print(f"{name:<{width}}  {joints:2d} joints  fingers: {roles}  {hand.description}")
     return 0
 
 
