@@ -1,0 +1,143 @@
+"""Initial three-contact force-closure grasps, for users who give none.
+
+Triples of points are drawn uniformly over the surface (seeded), tested with
+the batched exact test, and ranked by friction-angle margin; the best ones on
+distinct face triples are kept, and among those, grasps whose fourth-finger
+regions are not empty come first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from handgrasp._validate import as_mu
+from handgrasp.closure import force_closure_triples
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.polyhedron import Polyhedron
+
+
+@dataclass(frozen=True)
+class InitialGrasp:
+    """A three-contact force-closure grasp found on an object."""
+
+    #: Contact points [m], shape (3, 3).
+    points: np.ndarray
+    #: Face index of each contact, shape (3,).
+    faces: np.ndarray
+    #: Outward unit normals, shape (3, 3).
+    normals: np.ndarray
+    #: Friction-angle margin [rad].
+    margin: float
+    #: Total area [m^2] of the fourth-finger regions (NaN if not computed).
+    region_area: float = math.nan
+
+
+def find_initial_grasps(
+    polyhedron: Polyhedron,
+    mu: float,
+    rng: np.random.Generator | None = None,
+    count: int = 5,
+    *,
+    samples: int = 6000,
+    edge_clearance: float = 0.1,
+    check_regions: bool = True,
+) -> list[InitialGrasp]:
+    """Find up to ``count`` three-contact FC grasps, best first.
+
+    Parameters
+    ----------
+    polyhedron : Polyhedron
+        The object.
+    mu : float
+        Friction coefficient.
+    rng : numpy.random.Generator, optional
+        Source of randomness (default: a generator seeded with 0, so results
+        are reproducible).
+    count : int
+        Number of grasps wanted (fewer are returned if fewer are found).
+    samples : int
+        Random triples tested.
+    edge_clearance : float
+        Contacts are kept at least this fraction of the face's inradius-like
+        size (sqrt of area) away from the face boundary, since fingertips
+        on an edge are fragile.
+    check_regions : bool
+        Compute the fourth-finger regions of the best candidates and put
+        grasps with non-empty regions first.
+
+    Raises:
+        InvalidFrictionError: bad ``mu``.
+        InvalidArgumentError: ``count`` or ``samples`` not positive.
+    """
+    mu = as_mu(mu)
+    if int(count) < 1:
+        raise InvalidArgumentError("count", count, "count must be a positive integer")
+    if int(samples) < 1:
+        raise InvalidArgumentError("samples", samples, "samples must be a positive integer")
+    rng = np.random.default_rng(0) if rng is None else rng
+    pts, faces = _sample_points(polyhedron, rng, 3 * int(samples), edge_clearance)
+    n = len(pts) // 3
+    if n == 0:
+        return []
+    pts, faces = pts[: 3 * n].reshape(n, 3, 3), faces[: 3 * n].reshape(n, 3)
+    nrm = polyhedron.normals[faces]
+    fc = force_closure_triples(pts, nrm, mu, margin=False).is_force_closure
+    if not fc.any():
+        return []
+    idx = np.flatnonzero(fc)
+    margins = force_closure_triples(pts[idx], nrm[idx], mu).margin
+    order = idx[np.argsort(-margins, kind="stable")]
+    margin_of = dict(zip(idx.tolist(), margins.tolist(), strict=True))
+    # Best grasp per set of faces, so that the candidates differ.
+    chosen: list[int] = []
+    seen: set[tuple[int, ...]] = set()
+    for k in order:
+        key = tuple(sorted(faces[k].tolist()))
+        if key in seen:
+            continue
+        seen.add(key)
+        chosen.append(int(k))
+        if len(chosen) >= (3 * count if check_regions else count):
+            break
+    grasps = [InitialGrasp(pts[k], faces[k], nrm[k], float(margin_of[k])) for k in chosen]
+    if check_regions:
+        from handgrasp.regions import contact_regions
+
+        scored = []
+        for g in grasps:
+            regions = contact_regions(polyhedron, g.points, mu)
+            area = float(sum(r.area for r in regions.regions))
+            scored.append(InitialGrasp(g.points, g.faces, g.normals, g.margin, area))
+        scored.sort(key=lambda g: (g.region_area <= 0.0, -g.margin))
+        grasps = scored
+    return grasps[:count]
+
+
+def _sample_points(
+    poly: Polyhedron, rng: np.random.Generator, n: int, clearance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform surface points, keeping those away from their face's boundary."""
+    import shapely
+
+    pts, tri = trimesh.sample.sample_surface(poly.mesh, 2 * n, seed=int(rng.integers(2**31)))
+    pts = np.asarray(pts)
+    faces = poly.triangle_faces[np.asarray(tri)]
+    keep = np.zeros(len(pts), dtype=bool)
+    for f in np.unique(faces):
+        sel = np.flatnonzero(faces == f)
+        face = poly.faces[int(f)]
+        inner = face.polygon.buffer(-clearance * math.sqrt(face.area))
+        if inner.is_empty:
+            continue
+        uv = face.to_plane(pts[sel])
+        keep[sel] = shapely.contains_xy(inner, uv[:, 0], uv[:, 1])
+    pts, faces = pts[keep][:n], faces[keep][:n]
+    # Exactly on the face planes.
+    normals = poly.normals[faces]
+    offsets = np.array([poly.faces[f].offset for f in faces])
+    pts = pts - (np.einsum("ij,ij->i", pts, normals) - offsets)[:, None] * normals
+    return pts, faces

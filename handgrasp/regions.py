@@ -1,0 +1,793 @@
+"""Contact regions for a fourth finger (the paper's section II-B, and its completion).
+
+Given an initial three-contact force-closure grasp P_0, P_1, P_2 (cone axes
+``u_a = -n_a``, half-angle ``alpha``), a point X on a face A_l (outward normal
+``n_l``) is a good fourth contact with lift set L when, for every ``c`` in L,
+the triple ``T_c`` = (the two initial contacts other than ``c``, X) is force
+closure: then contact ``c`` can be lifted, and so can X (the initial grasp).
+
+Certificates. Each triple (A, B, X) is certified by a sufficient condition
+(the note after the paper's Proposition 1): a pair of its contacts whose
+segment lies strictly inside both friction cones (an *antipodal* pair), and
+the line of that pair meeting the open cone of the third contact. With
+internal force ``f = (pair squeeze) + eps * (edge tensions toward a point y of
+the line inside the third cone)`` every force is strictly inside its cone, so
+the triple is FC. For ``T = (a, b, X)`` there are three such certificates:
+
+* ``(a, X)`` antipodal, line a-X meets C_b:  X in K_a & O_a & M_ab
+* ``(b, X)`` antipodal, line b-X meets C_a:  X in K_b & O_b & M_ba
+* ``(a, b)`` antipodal, line a-b meets C_X:  X in Q_ab   (only if a, b antipodal)
+
+with, on the face plane, ``K_a = C_fa`` (X - P_a inside cone a), ``O_a = C_fo``
+(X - P_a within alpha of n_l, i.e. P_a inside the cone at X), ``M_ab`` = {X :
+line P_a-X meets C_b} and ``Q_ab`` = {X : line P_a-P_b meets the cone at X}.
+
+The paper's R_i is the first certificate used for both triples containing
+P_i: ``R_i = A_l & C_fi & C_fo & M_ij & M_ik`` (lift {j, k}). Its step 3 uses the
+wedges S_ij (planes through L_ij that cut C_fj); a line meeting C_fj lies in
+such a plane, so ``M_ij`` is inside ``S_ij`` and is what the proof of 3.2-3.4
+actually needs; with ``L_ij`` inside ``C_fj`` (case 3.1) ``M_ij`` is the whole
+plane, exactly as in the paper. The step-1 test (angle between n_l and -n_i
+below 2 alpha) prunes faces. Every other combination of certificates is the
+*completion* (``source: "completion"``), which covers the C1 pairs inside the
+initial grasp that the paper's construction misses.
+
+Polygons. Every set above is convex (a section of a convex cone, or of a line
+plus a cone, by the face plane). Each is approximated from *inside* by the
+convex hull of boundary points found along rays from an interior point, with
+chords refined until they are within ``tolerance`` of the true boundary; so a
+point strictly inside a returned region satisfies the certificates exactly,
+whatever the approximation. Regions are then intersected with the face,
+which may be non-convex and have holes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from handgrasp._validate import as_mu, as_points, as_positive
+from handgrasp.closure import force_closure
+from handgrasp.cones import direction_in_cone
+from handgrasp.exceptions import NotForceClosureError
+from handgrasp.polyhedron import Contacts, Polyhedron
+
+#: Default approximation bound, as a fraction of the object size (bounding-box diagonal).
+DEFAULT_TOLERANCE = 1e-3
+_RAYS = 48
+_BISECTION_STEPS = 22
+_REFINE_ROUNDS = 5
+
+# Kinds of convex set (the oracle each one uses).
+_CONE, _RAY_POS, _RAY_NEG, _LINE, _CHAIN = 0, 1, 2, 3, 4
+_CHAIN_CONES = 3
+
+
+@dataclass(frozen=True, eq=False)
+class Region:
+    """A region of one face where a fourth contact keeps its lift promise."""
+
+    #: Face index in the polyhedron.
+    face: int
+    #: Initial contacts (0..2) each of which may be lifted with P4 anywhere inside.
+    lift: tuple[int, ...]
+    #: ``"paper"`` (the paper's R_i) or ``"completion"``.
+    source: str
+    #: The paper's case ("3.1".."3.4") of the contact i whose R_i this is; None
+    #: for completion regions.
+    case: str | None
+    #: The region in the face's 2-D frame (shapely Polygon or MultiPolygon) [m].
+    polygon: BaseGeometry
+
+    @property
+    def area(self) -> float:
+        """Area [m^2]."""
+        return float(self.polygon.area)
+
+
+@dataclass(frozen=True, eq=False)
+class RegionSet:
+    """All fourth-finger regions for an initial grasp on an object."""
+
+    polyhedron: Polyhedron
+    #: The initial contacts, snapped onto the object.
+    contacts: Contacts
+    mu: float
+    #: Approximation bound of the region boundaries [m].
+    tolerance: float
+    regions: tuple[Region, ...]
+    #: Friction-angle margin [rad] of the initial grasp.
+    initial_margin: float
+    #: Wall time of the construction [s].
+    seconds: float = field(default=0.0, compare=False)
+
+    def __len__(self) -> int:
+        return len(self.regions)
+
+    @property
+    def empty(self) -> bool:
+        """True when no face admits a fourth contact with a lift promise."""
+        return not self.regions
+
+    def lift_at(self, points: npt.ArrayLike, faces: npt.ArrayLike) -> list[tuple[int, ...]]:
+        """The promised lift set at each point (union over the regions holding it).
+
+        Points on the boundary of a region do not count as inside it.
+        """
+        pts = as_points("points", points)
+        face_idx = np.asarray(faces, dtype=int).reshape(-1)
+        out: list[set[int]] = [set() for _ in range(len(pts))]
+        for region in self.regions:
+            sel = np.flatnonzero(face_idx == region.face)
+            if not len(sel):
+                continue
+            uv = self.polyhedron.faces[region.face].to_plane(pts[sel])
+            inside = shapely.contains_xy(region.polygon, uv[:, 0], uv[:, 1])
+            for k in sel[inside]:
+                out[k].update(region.lift)
+        return [tuple(sorted(s)) for s in out]
+
+    def polygons_3d(self, region: Region) -> list[dict[str, Any]]:
+        """The region's polygons as 3-D point lists (regions JSON layout)."""
+        face = self.polyhedron.faces[region.face]
+        geoms = getattr(region.polygon, "geoms", [region.polygon])
+        out = []
+        for g in geoms:
+            if g.is_empty or g.geom_type != "Polygon":
+                continue
+            out.append(
+                {
+                    "exterior": face.from_plane(np.asarray(g.exterior.coords)[:-1]).tolist(),
+                    "holes": [
+                        face.from_plane(np.asarray(h.coords)[:-1]).tolist() for h in g.interiors
+                    ],
+                }
+            )
+        return out
+
+    def to_json(self, candidates: Iterable[Any] = ()) -> dict[str, Any]:
+        """The ``handgrasp.regions/1`` document (DESIGN.md)."""
+        c = self.contacts
+        return {
+            "schema": "handgrasp.regions/1",
+            "object": self.polyhedron.describe(),
+            "mu": self.mu,
+            "contacts": [
+                {"point": p.tolist(), "face": int(f), "normal": n.tolist()}
+                for p, f, n in zip(c.points, c.faces, c.normals, strict=True)
+            ],
+            "regions": [
+                {
+                    "face": r.face,
+                    "lift": list(r.lift),
+                    "source": r.source,
+                    "case": r.case,
+                    "polygons": self.polygons_3d(r),
+                    "area": r.area,
+                }
+                for r in self.regions
+            ],
+            "candidates": [cand.to_json() for cand in candidates],
+            "tolerance": self.tolerance,
+            "initial_margin_rad": self.initial_margin,
+        }
+
+
+# --------------------------------------------------------------------------- #
+# Oracles: membership of points X (n, 3) in the convex sets, row-wise params.
+# --------------------------------------------------------------------------- #
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _ray_meets_cone(
+    origin: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> np.ndarray:
+    """Rays ``origin + t d, t > 0`` meeting open cones (rows; ``cos2 = cos^2 alpha``)."""
+    d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
+    w = origin - apex
+    du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
+    qa = du * du - cos2
+    qb = wu * du - cos2 * wd
+    qc = wu * wu - cos2 * ww
+    disc = qb * qb - qa * qc
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(qa != 0.0, qa, 1.0)
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    start_inside = (qc > 0.0) & (wu > 0.0)
+    # Direction inside the double cone: positive nappe at t -> +inf if du > 0,
+    # else at t -> -inf (then the ray reaches it only if the smaller root > 0).
+    open_dir = (qa > 0.0) & ((du > 0.0) | (t_lo > 0.0))
+    # Bounded interval (t_lo, t_hi) in one nappe, read off at its middle.
+    mid = 0.5 * (t_lo + t_hi)
+    bounded = (qa < 0.0) & (disc > 0.0) & (t_hi > 0.0) & (wu + mid * du > 0.0)
+    return start_inside | open_dir | bounded
+
+
+def _line_meets_cone(
+    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> np.ndarray:
+    return _ray_meets_cone(point, direction, apex, axis, cos2) | _ray_meets_cone(
+        point, -direction, apex, axis, cos2
+    )
+
+
+def _cone_interval(
+    w0: np.ndarray, e: np.ndarray, axis: np.ndarray, cos2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The open interval of t with ``w0 + t e`` strictly inside the cone (apex 0).
+
+    Rows; empty intervals have ``lo >= hi``. A zero ``e`` gives all t or none.
+    Directions exactly on the cone surface (a measure-zero case) give an empty
+    interval, which can only shrink a region, never make it unsound.
+    """
+    ek, wk = _dot(e, axis), _dot(w0, axis)
+    qa = ek * ek - cos2 * _dot(e, e)
+    qb = wk * ek - cos2 * _dot(w0, e)
+    qc = wk * wk - cos2 * _dot(w0, w0)
+    disc = qb * qb - qa * qc
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(qa != 0.0, qa, 1.0)
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    inf = np.full_like(qa, np.inf)
+    lo = np.full_like(qa, np.inf)
+    hi = np.full_like(qa, -np.inf)
+    static = _dot(e, e) == 0.0
+    inside0 = (qc > 0.0) & (wk > 0.0)
+    lo = np.where(static & inside0, -inf, lo)
+    hi = np.where(static & inside0, inf, hi)
+    opened = ~static & (qa > 0.0) & (disc > 0.0)
+    lo = np.where(opened & (ek > 0.0), t_hi, lo)
+    hi = np.where(opened & (ek > 0.0), inf, hi)
+    lo = np.where(opened & (ek < 0.0), -inf, lo)
+    hi = np.where(opened & (ek < 0.0), t_lo, hi)
+    bounded = ~static & (qa < 0.0) & (disc > 0.0) & (wk + 0.5 * (t_lo + t_hi) * ek > 0.0)
+    lo = np.where(bounded, t_lo, lo)
+    hi = np.where(bounded, t_hi, hi)
+    return lo, hi
+
+
+def _chain_member(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
+    """``exists t in (t_min, t_max)``: ``w_j(t) = c_j + s_j x + t (d_j + g_j x)`` in cone j.
+
+    ``chain`` rows hold, per cone j: c (3), s (1), d (3), g (1), axis (3); then
+    t_min, t_max. This one oracle expresses the parallel-force and concurrent
+    certificates.
+    """
+    lo = chain[:, -2].copy()
+    hi = chain[:, -1].copy()
+    for j in range(_CHAIN_CONES):
+        blk = chain[:, 11 * j : 11 * (j + 1)]
+        w0 = blk[:, 0:3] + blk[:, 3:4] * x
+        e = blk[:, 4:7] + blk[:, 7:8] * x
+        a, b = _cone_interval(w0, e, blk[:, 8:11], cos2)
+        lo = np.maximum(lo, a)
+        hi = np.minimum(hi, b)
+    return lo < hi
+
+
+def _chain_row(
+    cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]], t_min: float, t_max: float
+) -> np.ndarray:
+    """Pack up to three cones (c, s, d, g, axis) of a chain certificate; unused cones are void."""
+    parts = []
+    for c, sc, d, g, k in cones:
+        parts += [c, [sc], d, [g], k]
+    for _ in range(_CHAIN_CONES - len(cones)):
+        # A void cone: w = (0,0,1) static, axis +z: always inside.
+        parts += [[0.0, 0.0, 1.0], [0.0], [0.0, 0.0, 0.0], [0.0], [0.0, 0.0, 1.0]]
+    parts.append([t_min, t_max])
+    return np.concatenate([np.asarray(x, dtype=float) for x in parts])
+
+
+@dataclass
+class _SetSpecs:
+    """Convex sets on face planes, as parallel arrays (one row per set)."""
+
+    kind: list[int] = field(default_factory=list)
+    face: list[int] = field(default_factory=list)
+    p: list[np.ndarray] = field(default_factory=list)  # apex / ray origin / line point
+    q: list[np.ndarray] = field(default_factory=list)  # cone axis / cone apex / line direction
+    r: list[np.ndarray] = field(default_factory=list)  # -, cone axis, cone axis
+    hint: list[np.ndarray | None] = field(default_factory=list)  # a likely interior point
+    chain: list[np.ndarray | None] = field(default_factory=list)  # _CHAIN parameters
+
+    def add(
+        self, kind: int, face: int, p: np.ndarray, q: np.ndarray, r: np.ndarray | None = None,
+        hint: np.ndarray | None = None, chain: np.ndarray | None = None,
+    ) -> int:
+        self.chain.append(chain)
+        self.kind.append(kind)
+        self.face.append(face)
+        self.p.append(p)
+        self.q.append(q)
+        self.r.append(np.zeros(3) if r is None else r)
+        self.hint.append(hint)
+        return len(self.kind) - 1
+
+
+def _member(
+    x: np.ndarray, kind: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray,
+    face_normal: np.ndarray, alpha: float, chain: np.ndarray | None = None,
+) -> np.ndarray:
+    """Membership of points ``x`` (m, 3) in the sets whose rows are given (m each)."""
+    cos2 = math.cos(alpha) ** 2
+    out = np.zeros(len(x), dtype=bool)
+    m = kind == _CONE
+    if m.any():
+        out[m] = direction_in_cone(x[m] - p[m], q[m], alpha)
+    m = kind == _RAY_POS
+    if m.any():
+        out[m] = _ray_meets_cone(p[m], x[m] - p[m], q[m], r[m], cos2)
+    m = kind == _RAY_NEG
+    if m.any():
+        out[m] = _ray_meets_cone(p[m], p[m] - x[m], q[m], r[m], cos2)
+    m = kind == _LINE
+    if m.any():
+        # The cone at X has axis -n_l (face_normal rows).
+        out[m] = _line_meets_cone(p[m], q[m], x[m], -face_normal[m], cos2)
+    m = kind == _CHAIN
+    if m.any() and chain is not None:
+        out[m] = _chain_member(x[m], chain[m], cos2)
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Inner polygons of convex sets by ray casting.
+# --------------------------------------------------------------------------- #
+
+
+def _inner_polygons(
+    poly: Polyhedron, specs: _SetSpecs, alpha: float, tol: float
+) -> list[BaseGeometry]:
+    """Convex inner approximations (face frames) of the sets, clipped to their faces' boxes."""
+    n = len(specs.kind)
+    if n == 0:
+        return []
+    faces = [poly.faces[f] for f in specs.face]
+    kind = np.array(specs.kind)
+    p, q, r = np.array(specs.p), np.array(specs.q), np.array(specs.r)
+    width = 11 * _CHAIN_CONES + 2
+    chain = np.array([c if c is not None else np.zeros(width) for c in specs.chain])
+    origin = np.array([f.origin for f in faces])
+    axes = np.array([f.axes for f in faces])  # (n, 2, 3)
+    normal = np.array([f.normal for f in faces])
+    bounds = np.array([f.polygon.bounds for f in faces])  # minx, miny, maxx, maxy
+    pad = 2.0 * tol
+    lo_box, hi_box = bounds[:, :2] - pad, bounds[:, 2:] + pad
+
+    def lift(idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        return origin[idx] + np.einsum("mk,mkj->mj", uv, axes[idx])
+
+    def member(idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        return _member(
+            lift(idx, uv), kind[idx], p[idx], q[idx], r[idx], normal[idx], alpha, chain[idx]
+        )
+
+    # Interior points: a hint when it is inside, else the mean of inside samples.
+    samples = [_face_samples(f) for f in faces]
+    counts = np.array([len(s) for s in samples])
+    idx = np.repeat(np.arange(n), counts)
+    uv = np.vstack(samples)
+    hints = [
+        f.to_plane(h)[0] if h is not None else None for f, h in zip(faces, specs.hint, strict=True)
+    ]
+    hint_ok = np.zeros(n, dtype=bool)
+    hint_uv = np.zeros((n, 2))
+    with_hint = np.array([h is not None for h in hints])
+    if with_hint.any():
+        hi_idx = np.flatnonzero(with_hint)
+        hint_uv[hi_idx] = np.array([hints[i] for i in hi_idx])
+        inside_box = np.all((hint_uv[hi_idx] > lo_box[hi_idx]) & (hint_uv[hi_idx] < hi_box[hi_idx]), axis=1)
+        hint_ok[hi_idx] = member(hi_idx, hint_uv[hi_idx]) & inside_box
+    inside = member(idx, uv)
+    centre = np.zeros((n, 2))
+    found = hint_ok.copy()
+    centre[hint_ok] = hint_uv[hint_ok]
+    sums = np.zeros((n, 2))
+    np.add.at(sums, idx[inside], uv[inside])
+    hits = np.bincount(idx[inside], minlength=n)
+    use_samples = ~found & (hits > 0)
+    centre[use_samples] = sums[use_samples] / hits[use_samples, None]
+    found |= use_samples
+    # The mean of inside samples of a convex set is inside it; check anyway.
+    ok_idx = np.flatnonzero(found)
+    if len(ok_idx):
+        good = member(ok_idx, centre[ok_idx])
+        found[ok_idx[~good]] = False
+
+    live = np.flatnonzero(found)
+    result: list[BaseGeometry] = [shapely.Polygon() for _ in range(n)]
+    if not len(live):
+        return result
+    theta = np.linspace(0.0, 2.0 * math.pi, _RAYS, endpoint=False)
+    ray_set = np.repeat(live, _RAYS)
+    ray_ang = np.tile(theta, len(live))
+    radius = _boundary_radius(ray_set, ray_ang, centre, lo_box, hi_box, member)
+    # Refine: split every chord whose middle is farther than tol from the boundary.
+    for _ in range(_REFINE_ROUNDS):
+        order = np.lexsort((ray_ang, ray_set))
+        ray_set, ray_ang, radius = ray_set[order], ray_ang[order], radius[order]
+        nxt = np.arange(len(ray_set)) + 1
+        last = np.r_[ray_set[1:] != ray_set[:-1], True]
+        first_of = np.searchsorted(ray_set, ray_set, side="left")
+        nxt = np.where(last, first_of, nxt)
+        a0, a1 = ray_ang, ray_ang[nxt] + np.where(last, 2.0 * math.pi, 0.0)
+        v0 = centre[ray_set] + radius[:, None] * np.column_stack([np.cos(a0), np.sin(a0)])
+        v1 = centre[ray_set] + radius[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
+        mid = 0.5 * (v0 + v1)
+        d = mid - centre[ray_set]
+        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
+        mid_r = np.linalg.norm(d, axis=1)
+        b_r = _boundary_radius(ray_set, mid_ang, centre, lo_box, hi_box, member)
+        err = b_r - mid_r
+        bad = err > tol
+        # Always add the refined rays (they only improve the polygon).
+        ray_set = np.r_[ray_set, ray_set[bad]]
+        ray_ang = np.r_[ray_ang, mid_ang[bad]]
+        radius = np.r_[radius, b_r[bad]]
+        if not bad.any():
+            break
+    order = np.lexsort((ray_ang, ray_set))
+    ray_set, ray_ang, radius = ray_set[order], ray_ang[order], radius[order]
+    pts = centre[ray_set] + radius[:, None] * np.column_stack([np.cos(ray_ang), np.sin(ray_ang)])
+    splits = np.flatnonzero(np.diff(ray_set)) + 1
+    for set_id, chunk in zip(ray_set[np.r_[0, splits]], np.split(pts, splits), strict=True):
+        hull = shapely.MultiPoint(chunk).convex_hull
+        if hull.geom_type == "Polygon" and hull.area > 0.0:
+            result[int(set_id)] = hull
+    return result
+
+
+def _boundary_radius(
+    ray_set: np.ndarray,
+    ang: np.ndarray,
+    centre: np.ndarray,
+    lo_box: np.ndarray,
+    hi_box: np.ndarray,
+    member: Any,
+) -> np.ndarray:
+    """Largest radius along each ray that is still inside its set (and its box)."""
+    e = np.column_stack([np.cos(ang), np.sin(ang)])
+    c = centre[ray_set]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(e[:, 0] > 0, (hi_box[ray_set, 0] - c[:, 0]) / e[:, 0],
+                      np.where(e[:, 0] < 0, (lo_box[ray_set, 0] - c[:, 0]) / e[:, 0], np.inf))
+        ty = np.where(e[:, 1] > 0, (hi_box[ray_set, 1] - c[:, 1]) / e[:, 1],
+                      np.where(e[:, 1] < 0, (lo_box[ray_set, 1] - c[:, 1]) / e[:, 1], np.inf))
+    r_box = np.maximum(np.minimum(tx, ty), 0.0)
+    at_box = member(ray_set, c + r_box[:, None] * e)
+    lo = np.zeros(len(ray_set))
+    hi = r_box.copy()
+    todo = np.flatnonzero(~at_box)
+    lo[~at_box] = 0.0
+    for _ in range(_BISECTION_STEPS):
+        if not len(todo):
+            break
+        mid = 0.5 * (lo[todo] + hi[todo])
+        ins = member(ray_set[todo], c[todo] + mid[:, None] * e[todo])
+        lo[todo] = np.where(ins, mid, lo[todo])
+        hi[todo] = np.where(ins, hi[todo], mid)
+    return np.where(at_box, r_box, lo)
+
+
+def _face_samples(face: Any) -> np.ndarray:
+    """Points of a face (2-D frame) to look for interior points of sets."""
+    cached = _SAMPLE_CACHE.get(id(face))
+    if cached is not None and cached[0] is face:
+        return cached[1]
+    minx, miny, maxx, maxy = face.polygon.bounds
+    g = np.linspace(0.0, 1.0, 9)[1:-1]
+    grid = np.array([[minx + a * (maxx - minx), miny + b * (maxy - miny)] for a in g for b in g])
+    inside = shapely.contains_xy(face.polygon, grid[:, 0], grid[:, 1])
+    rep = face.polygon.representative_point()
+    pts = np.vstack([grid[inside], [[rep.x, rep.y]]])
+    _SAMPLE_CACHE[id(face)] = (face, pts)
+    return pts
+
+
+_SAMPLE_CACHE: dict[int, tuple[Any, np.ndarray]] = {}
+
+
+# --------------------------------------------------------------------------- #
+# The construction.
+# --------------------------------------------------------------------------- #
+
+
+def contact_regions(
+    polyhedron: Polyhedron,
+    contacts: npt.ArrayLike,
+    mu: float,
+    *,
+    tolerance: float | None = None,
+    completion: bool = True,
+) -> RegionSet:
+    """Regions of the object's faces for a fourth finger (paper §II-B plus completion).
+
+    Parameters
+    ----------
+    polyhedron : Polyhedron
+        The object.
+    contacts : array-like, shape (3, 3)
+        The initial three contacts [m]; snapped onto the surface.
+    mu : float
+        Friction coefficient.
+    tolerance : float, optional
+        Approximation bound of the conic boundaries [m]; default
+        ``DEFAULT_TOLERANCE`` times the object size. Regions always lie inside
+        the true sets, so soundness does not depend on it.
+    completion : bool
+        Also compute the completion regions (C1 pairs inside the initial grasp
+        and mixed certificates).
+
+    Raises:
+        ContactOffSurfaceError: a contact is not on the surface.
+        DegenerateContactsError: coincident or collinear contacts.
+        NotForceClosureError: the initial grasp is not force closure.
+        InvalidFrictionError, ShapeError, NonFiniteInputError: bad input.
+    """
+    t0 = time.perf_counter()
+    mu = as_mu(mu)
+    alpha = math.atan(mu)
+    snapped = polyhedron.snap(as_points("contacts", contacts, 3))
+    pts, nrm = snapped.points, snapped.normals
+    initial = force_closure(pts, nrm, mu)
+    if not initial.is_force_closure:
+        raise NotForceClosureError(initial.margin, mu, initial.min_mu)
+    tol = (
+        DEFAULT_TOLERANCE * polyhedron.size
+        if tolerance is None
+        else as_positive("tolerance", tolerance)
+    )
+    u = -nrm
+    face_normals = polyhedron.normals
+    cos_2a = math.cos(min(2.0 * alpha, math.pi))
+    antipodal = {
+        (a, b): bool(
+            direction_in_cone(pts[b] - pts[a], u[a], alpha)
+            and direction_in_cone(pts[a] - pts[b], u[b], alpha)
+        )
+        for a, b in itertools.combinations(range(3), 2)
+    }
+    # P_a inside the cone at P_b: then every line through P_a meets C_b (case 3.1).
+    inside = {
+        (a, b): bool(direction_in_cone(pts[a] - pts[b], u[b], alpha))
+        for a in range(3)
+        for b in range(3)
+        if a != b
+    }
+
+    specs = _SetSpecs()
+    # Certificate pieces per face: cert[(l, a, b)] for triple (a, b, X) with the
+    # pair (a, X); qcert[(l, a, b)] with the pair (a, b).
+    cert: dict[tuple[int, int, int], list[list[int]]] = {}
+    qcert: dict[tuple[int, int, int], list[list[int]]] = {}
+    chains: dict[tuple[int, int], list[list[int]]] = {}
+    whole = -1  # marker for "no constraint" (every line through P_a meets C_b)
+    for l_idx, face in enumerate(polyhedron.faces):
+        nl = face_normals[l_idx]
+        for a in range(3):
+            # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l.
+            if float(nl @ u[a]) <= cos_2a:
+                continue
+            if abs(float(nl @ pts[a]) - face.offset) < 1e-12 * polyhedron.size:
+                continue  # P_a on this face's plane: X - P_a parallel to it
+            k_id = specs.add(_CONE, l_idx, pts[a], u[a], hint=_axis_hit(pts[a], u[a], face))
+            o_id = specs.add(_CONE, l_idx, pts[a], nl, hint=_axis_hit(pts[a], nl, face))
+            for b in range(3):
+                if b == a:
+                    continue
+                if inside[(a, b)]:
+                    m_ids = [whole]
+                else:
+                    hint_p = _axis_hit(pts[a], pts[b] + u[b] * polyhedron.size - pts[a], face)
+                    hint_n = _axis_hit(pts[a], pts[a] - pts[b] - u[b] * polyhedron.size, face)
+                    m_ids = [
+                        specs.add(_RAY_POS, l_idx, pts[a], pts[b], u[b], hint=hint_p),
+                        specs.add(_RAY_NEG, l_idx, pts[a], pts[b], u[b], hint=hint_n),
+                    ]
+                cert[(l_idx, a, b)] = [[k_id, o_id, m] for m in m_ids]
+        if completion:
+            for c in range(3):
+                a, b = (x for x in range(3) if x != c)
+                ids = [
+                    specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face.centroid()[None])
+                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], nl)
+                ]
+                chains[(l_idx, c)] = [[i] for i in ids]
+            for (a, b), ok in antipodal.items():
+                if ok:
+                    hint = face.centroid()
+                    q_id = specs.add(_LINE, l_idx, pts[a], pts[b] - pts[a], hint=hint)
+                    qcert[(l_idx, a, b)] = [[q_id]]
+                    qcert[(l_idx, b, a)] = [[q_id]]
+    polys = _inner_polygons(polyhedron, specs, alpha, tol)
+
+    def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
+        g = face_poly
+        for i in ids:
+            if i == whole:
+                continue
+            g = g.intersection(polys[i])
+            if g.is_empty:
+                break
+        return g
+
+    regions: list[Region] = []
+    for l_idx, face in enumerate(polyhedron.faces):
+        fp = face.polygon
+        # F[c]: pieces certifying the triple without initial contact c, as
+        # (geometry, is_paper_for_i) where i is the pair contact of the piece.
+        pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
+        for c in range(3):
+            a, b = (x for x in range(3) if x != c)
+            for first, second in ((a, b), (b, a)):
+                for ids in cert.get((l_idx, first, second), []):
+                    g = geom(ids, fp)
+                    if not g.is_empty:
+                        pieces[c].append((g, first))
+            for ids in qcert.get((l_idx, a, b), []) + chains.get((l_idx, c), []):
+                g = geom(ids, fp)
+                if not g.is_empty:
+                    pieces[c].append((g, None))
+        if sum(len(v) for v in pieces.values()) < 2:
+            continue
+        regions.extend(_decompose(l_idx, pieces, inside, completion, tol))
+    # Deterministic order: face, then lift set, then source.
+    regions.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
+    return RegionSet(
+        polyhedron, snapped, mu, tol, tuple(regions), initial.margin, time.perf_counter() - t0
+    )
+
+
+#: Points z = A + t (B - A) from which concurrent-force certificates are built.
+_CONCURRENT_T = (1 / 6, 1 / 3, 1 / 2, 2 / 3, 5 / 6)
+
+
+def _chain_certificates(
+    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, n: np.ndarray
+) -> list[np.ndarray]:
+    """Chain certificates that the triple (A, B, X) is FC, X on a face with normal n.
+
+    Parallel forces (the paper's Fig. 2, case 2), for each middle contact and
+    sense sigma, with v the common direction:
+
+    * X middle: X - y in sigma V for some y in the open segment (A, B), with
+      V = C_A & C_B & (-C_X) as directions;
+    * A middle: X - B - k (A - B) in sigma (C_B & C_X & -C_A) for some k > 1;
+    * B middle: the same with A and B swapped.
+
+    Concurrent forces meeting at y inside the triangle (Fig. 2, case 1): for
+    z on the segment AB, X - z in the cone of X reversed (so y - X is in it)
+    and the segment z-X meets C_A & C_B at y. Each set is convex; z is sampled.
+    """
+    ux = -n
+    zero = np.zeros(3)
+    rows = []
+    for sig in (1.0, -1.0):
+        # w(t) = X - A + t (A - B), t in (0, 1): X middle.
+        rows.append(
+            _chain_row([(-pa, 1.0, pa - pb, 0.0, sig * k) for k in (ua, ub, -ux)], 0.0, 1.0)
+        )
+        # w(k) = X - B + k (B - A), k > 1: A middle.
+        rows.append(
+            _chain_row([(-pb, 1.0, pb - pa, 0.0, sig * k) for k in (ub, ux, -ua)], 1.0, np.inf)
+        )
+        # w(k) = X - A + k (A - B), k > 1: B middle.
+        rows.append(
+            _chain_row([(-pa, 1.0, pa - pb, 0.0, sig * k) for k in (ua, ux, -ub)], 1.0, np.inf)
+        )
+    for t in _CONCURRENT_T:
+        z = pa + t * (pb - pa)
+        rows.append(
+            _chain_row(
+                [
+                    (-z, 1.0, zero, 0.0, n),  # X - z inside the reversed cone at X
+                    (z - pa, 0.0, -z, 1.0, ua),  # z + tau (X - z) inside C_A
+                    (z - pb, 0.0, -z, 1.0, ub),  # ... and inside C_B
+                ],
+                0.0,
+                1.0,
+            )
+        )
+    return rows
+
+
+def _axis_hit(apex: np.ndarray, direction: np.ndarray, face: Any) -> np.ndarray | None:
+    """Where the ray ``apex + t d`` (t > 0) meets the face plane, if it does."""
+    denom = float(face.normal @ direction)
+    if abs(denom) < 1e-15:
+        return None
+    t = (face.offset - float(face.normal @ apex)) / denom
+    if t <= 0.0:
+        return None
+    return (apex + t * direction)[None, :]
+
+
+def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
+    j, k = (x for x in range(3) if x != i)
+    in_j, in_k = inside[(i, j)], inside[(i, k)]
+    return {(True, True): "3.1", (True, False): "3.2", (False, True): "3.3"}.get(
+        (in_j, in_k), "3.4"
+    )
+
+
+def _decompose(
+    face: int,
+    pieces: dict[int, list[tuple[BaseGeometry, int | None]]],
+    inside: dict[tuple[int, int], bool],
+    completion: bool,
+    tol: float,
+) -> list[Region]:
+    """Regions of one face: exact lift sets, split into paper and completion parts."""
+    min_area = tol * tol
+    # Paper R_i: pair (i, X) used for both triples without j and without k.
+    paper: dict[int, BaseGeometry] = {}
+    for i in range(3):
+        j, k = (x for x in range(3) if x != i)
+        gk = _union([g for g, first in pieces[k] if first == i])  # triple (i, j, X)
+        gj = _union([g for g, first in pieces[j] if first == i])  # triple (i, k, X)
+        paper[i] = gk.intersection(gj)
+    if completion:
+        full = {c: _union([g for g, _ in pieces[c]]) for c in range(3)}
+    else:
+        # Paper only: lift c is promised inside every R_i with i != c.
+        full = {c: _union([paper[i] for i in range(3) if i != c]) for c in range(3)}
+    out: list[Region] = []
+    for lift in ((0, 1), (0, 2), (1, 2), (0, 1, 2)):
+        g = full[lift[0]]
+        for c in lift[1:]:
+            g = g.intersection(full[c])
+        for c in range(3):
+            if c not in lift:
+                g = g.difference(full[c])
+        g = _clean(g, min_area)
+        if g.is_empty:
+            continue
+        covered = shapely.Polygon()
+        for i in range(3):
+            j, k = (x for x in range(3) if x != i)
+            if not {j, k} <= set(lift):
+                continue
+            part = _clean(g.intersection(paper[i]).difference(covered), min_area)
+            if part.is_empty:
+                continue
+            out.append(Region(face, lift, "paper", _paper_case(i, inside), part))
+            covered = covered.union(part)
+        rest = _clean(g.difference(covered), min_area)
+        if completion and not rest.is_empty:
+            out.append(Region(face, lift, "completion", None, rest))
+    return out
+
+
+def _union(geoms: list[BaseGeometry]) -> BaseGeometry:
+    if not geoms:
+        return shapely.Polygon()
+    if len(geoms) == 1:
+        return geoms[0]
+    return shapely.union_all(geoms)
+
+
+def _clean(g: BaseGeometry, min_area: float) -> BaseGeometry:
+    """Keep the polygonal parts of ``g`` with area above ``min_area``."""
+    if g.is_empty:
+        return shapely.Polygon()
+    parts = [p for p in getattr(g, "geoms", [g]) if p.geom_type == "Polygon" and p.area > min_area]
+    if not parts:
+        return shapely.Polygon()
+    if len(parts) == 1:
+        return parts[0]
+    return shapely.MultiPolygon(parts)
