@@ -367,7 +367,11 @@ def _region_triangles(
         ]
         shape = shapely.Polygon(face.to_plane(exterior), holes)
         if not shape.is_valid:
-            shape = shapely.make_valid(shape)
+            # keep only the areal parts of the repaired geometry
+            parts = shapely.get_parts(shapely.make_valid(shape))
+            shape = shapely.MultiPolygon(
+                [g for g in parts if isinstance(g, shapely.Polygon) and g.area > 0.0]
+            )
         if shape.is_empty or shape.area <= 0.0:
             continue
         triangles = shapely.constrained_delaunay_triangles(shape)
@@ -443,7 +447,19 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
 
     # regions, one trace per lift set
     by_lift: dict[tuple[int, ...], list[Mapping[str, Any]]] = {}
-    for region in doc.get("regions") or []:
+    for n, region in enumerate(doc.get("regions") or []):
+        face = region.get("face")
+        if (
+            not isinstance(face, int)
+            or isinstance(face, bool)
+            or not 0 <= face < len(polyhedron.faces)
+        ):
+            raise InvalidArgumentError(
+                f"regions[{n}].face",
+                face,
+                f"a face index 0..{len(polyhedron.faces) - 1} of the polyhedron "
+                "(is the document from another object?)",
+            )
         by_lift.setdefault(_lift_key(region.get("lift")), []).append(region)
     for key in sorted(by_lift, key=lambda k: (-len(k), k)):
         group = by_lift[key]
@@ -484,12 +500,10 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
         traces.append(
             go.Scatter3d(
                 **_xyz(pts),
-                mode="markers+text",
-                text=labels,
-                textposition="top center",
-                textfont={"size": 14, "color": "#111"},
+                mode="markers",
                 marker={"size": 6, "color": "#111", "symbol": "circle"},
                 name="initial contacts P1–P3",
+                legendgroup="initial",
                 hovertext=[
                     f"{lab}: face {c.get('face')}, "
                     f"({', '.join(f'{x * 1000:.1f}' for x in c['point'])}) mm"
@@ -505,6 +519,20 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
                 mode="lines",
                 line={"color": "#111", "width": 4},
                 name="contact normals",
+                legendgroup="initial",
+                hoverinfo="skip",
+                showlegend=False,
+            )
+        )
+        # labels at the tips of the normals, where the object does not hide them
+        traces.append(
+            go.Scatter3d(
+                **_xyz(pts + 0.1 * size * normals),
+                mode="text",
+                text=labels,
+                textfont={"size": 15, "color": "#111"},
+                name="contact labels",
+                legendgroup="initial",
                 hoverinfo="skip",
                 showlegend=False,
             )
@@ -519,7 +547,7 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
                 **_xyz(cp + hair * np.array([_normal_of(polyhedron, c) for c in candidates])),
                 mode="markers",
                 marker={
-                    "size": 3.5,
+                    "size": 5,
                     "color": scores,
                     "colorscale": "Viridis",
                     "colorbar": {"title": {"text": "P4 score"}, "len": 0.5, "x": 1.0},
@@ -813,6 +841,17 @@ def _per_finger(values: Mapping[str, Any] | None, digits: int) -> str:
     return "<br>".join(f"{_esc(role[0].upper())} {_num(v, digits)}" for role, v in values.items())
 
 
+def _reasons_cell(reasons: list[str], shown: int = 3) -> str:
+    """Reasons, the first few visible and the rest behind a disclosure."""
+    if not reasons:
+        return "–"
+    head = "<br>".join(_esc(r) for r in reasons[:shown])
+    if len(reasons) <= shown:
+        return head
+    rest = "<br>".join(_esc(r) for r in reasons[shown:])
+    return f"{head}<details><summary>{len(reasons) - shown} more</summary>{rest}</details>"
+
+
 def _ranking_table(doc: Mapping[str, Any], ranking: list[Mapping[str, Any]]) -> str:
     contacts = doc.get("contacts") or []
     candidates = doc.get("candidates") or []
@@ -849,7 +888,7 @@ def _ranking_table(doc: Mapping[str, Any], ranking: list[Mapping[str, Any]]) -> 
         key = _lift_key(e.get("lift"))
         feasible = bool(e.get("feasible"))
         quality = e.get("quality") or {}
-        reasons = "<br>".join(_esc(r) for r in e.get("reasons") or []) or "–"
+        reasons = _reasons_cell([str(r) for r in e.get("reasons") or []])
         cells = [
             f'<td class="num">{_esc(e.get("rank"))}</td>',
             f"<td>{_esc(', '.join(str(x) for x in faces))}</td>",

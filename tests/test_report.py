@@ -397,6 +397,19 @@ def test_bad_input_rejected():
         render_regions_html({"regions": []}, box2())
     with pytest.raises(InvalidArgumentError, match="top_hands"):
         render_plan_html(plan_doc(), box2(), top_hands=-1)
+    doc = _regions_doc()
+    doc["regions"][1]["face"] = 99
+    with pytest.raises(InvalidArgumentError, match=r"regions\[1\]\.face"):
+        render_regions_html(doc, box2())
+
+
+def test_self_intersecting_region_polygon_still_drawn():
+    doc = _regions_doc()
+    ring = doc["regions"][1]["polygons"][0]["exterior"]
+    ring[1], ring[2] = ring[2], ring[1]  # a bow tie
+    page = render_regions_html(doc, box2())
+    trace = next(t for t in figures(page)["hg-scene"]["data"] if "P2, P3" in t.get("name", ""))
+    assert len(decode(trace["i"])) >= 2
 
 
 def test_unknown_hand_gives_notice_not_crash():
