@@ -149,8 +149,8 @@ def render_plan_html(
     sections += [f'<div class="notice">{html.escape(n)}</div>' for n in notices]
     sections.append(_summary(plan, ranking))
     sections.append("<h2>3-D view</h2>")
-    sections.append(_scene_section(plan, polyhedron, hand_views))
-    sections.append(_lift_legend(plan))
+    scene, shown = _scene_section(plan, polyhedron, hand_views)
+    sections += [scene, _lift_legend(shown)]
     sections.append("<h2>Ranked grasps</h2>")
     if ranking:
         sections.append(_plots_section(plan, ranking))
@@ -190,8 +190,8 @@ def render_regions_html(
     _check_schema(regions, ("handgrasp.regions/1", "handgrasp.plan/1"), "regions")
     title = title or f"handgrasp regions: {regions.get('object', {}).get('source', 'object')}"
     sections = [_header(title, regions, None), _summary(regions, None), "<h2>3-D view</h2>"]
-    sections.append(_scene_section(regions, polyhedron, []))
-    sections.append(_lift_legend(regions))
+    scene, shown = _scene_section(regions, polyhedron, [])
+    sections += [scene, _lift_legend(shown)]
     sections.append(_regions_details(regions, open_=True))
     return _document(title, sections)
 
@@ -348,14 +348,9 @@ class _HandView:
         self.posed = posed
 
 
-def _region_triangles(
-    polyhedron: Polyhedron, face_index: int, polygons: Sequence[Mapping[str, Any]], lift: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulate region polygons in their face frame; lift them ``lift`` [m] off the face."""
-    face = polyhedron.faces[face_index]
-    verts: list[np.ndarray] = []
-    tris: list[np.ndarray] = []
-    offset = 0
+def _region_shape(face: Any, polygons: Sequence[Mapping[str, Any]]) -> Any:
+    """The region's polygons in the face's (u, v) frame as one shapely geometry."""
+    shapes = []
     for poly in polygons:
         exterior = np.asarray(poly.get("exterior") or [], dtype=float).reshape(-1, 3)
         if len(exterior) < 3:
@@ -372,17 +367,50 @@ def _region_triangles(
             shape = shapely.MultiPolygon(
                 [g for g in parts if isinstance(g, shapely.Polygon) and g.area > 0.0]
             )
-        if shape.is_empty or shape.area <= 0.0:
-            continue
-        triangles = shapely.constrained_delaunay_triangles(shape)
-        for tri in shapely.get_parts(triangles):
-            uv = np.asarray(tri.exterior.coords)[:3]
-            verts.append(face.from_plane(uv) + lift * face.normal)
-            tris.append(np.array([[offset, offset + 1, offset + 2]]))
-            offset += 3
-    if not verts:
+        if not shape.is_empty and shape.area > 0.0:
+            shapes.append(shape)
+    return shapely.union_all(shapes) if shapes else shapely.Polygon()
+
+
+def _overlay(pieces: list[tuple[Any, tuple[int, ...]]]) -> dict[tuple[int, ...], Any]:
+    """Partition overlapping regions of one face by the union of their lift sets.
+
+    A point in several regions lets P4 there lift every contact any of them
+    lists, so the view colours it by the union: the result maps each union of
+    lift sets to the part of the face where exactly that union holds.
+    """
+    cells: list[tuple[Any, frozenset[int]]] = []
+    for shape, lift in pieces:
+        rest = shape
+        split: list[tuple[Any, frozenset[int]]] = []
+        for cell, cell_lift in cells:
+            both = cell.intersection(shape)
+            if both.area > 0.0:
+                split.append((both, cell_lift | set(lift)))
+                cell = cell.difference(shape)
+                rest = rest.difference(both)
+            if cell.area > 0.0:
+                split.append((cell, cell_lift))
+        if rest.area > 0.0:
+            split.append((rest, frozenset(lift)))
+        cells = split
+    out: dict[tuple[int, ...], list[Any]] = {}
+    for cell, lift_set in cells:
+        out.setdefault(tuple(sorted(lift_set)), []).append(cell)
+    return {k: shapely.union_all(v) for k, v in out.items()}
+
+
+def _triangulate(face: Any, shape: Any, lift: float) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles of a face-frame geometry in 3-D, ``lift`` [m] off the face along its normal."""
+    polys = [g for g in shapely.get_parts(shape) if isinstance(g, shapely.Polygon) and g.area > 0]
+    if not polys:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    return np.vstack(verts), np.vstack(tris)
+    triangles = shapely.get_parts(
+        shapely.constrained_delaunay_triangles(shapely.MultiPolygon(polys))
+    )
+    uv = np.array([np.asarray(t.exterior.coords)[:3] for t in triangles]).reshape(-1, 2)
+    vertices = face.from_plane(uv) + lift * face.normal
+    return vertices, np.arange(len(vertices)).reshape(-1, 3)
 
 
 def _polyline(loops: list[np.ndarray]) -> np.ndarray:
@@ -410,7 +438,10 @@ def _xyz(points: np.ndarray) -> dict[str, np.ndarray]:
     return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}
 
 
-def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_HandView]) -> str:
+def _scene_section(
+    doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_HandView]
+) -> tuple[str, dict[tuple[int, ...], float]]:
+    """The 3-D view, and the area [m^2] drawn in the colour of each lift set."""
     import plotly.graph_objects as go
 
     mesh = polyhedron.mesh
@@ -445,8 +476,8 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
         )
     )
 
-    # regions, one trace per lift set
-    by_lift: dict[tuple[int, ...], list[Mapping[str, Any]]] = {}
+    # regions, overlaid per face, one trace per lift set
+    by_face: dict[int, list[tuple[Any, tuple[int, ...]]]] = {}
     for n, region in enumerate(doc.get("regions") or []):
         face = region.get("face")
         if (
@@ -460,22 +491,30 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
                 f"a face index 0..{len(polyhedron.faces) - 1} of the polyhedron "
                 "(is the document from another object?)",
             )
-        by_lift.setdefault(_lift_key(region.get("lift")), []).append(region)
+        by_face.setdefault(face, []).append(
+            (
+                _region_shape(polyhedron.faces[face], region.get("polygons") or []),
+                _lift_key(region.get("lift")),
+            )
+        )
+    by_lift: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray]]] = {}
+    for face, pieces in sorted(by_face.items()):
+        for key, shape in _overlay(pieces).items():
+            by_lift.setdefault(key, []).append(_triangulate(polyhedron.faces[face], shape, hair))
+    shown: dict[tuple[int, ...], float] = {}
     for key in sorted(by_lift, key=lambda k: (-len(k), k)):
-        group = by_lift[key]
         verts, tris = [], []
         offset = 0
-        for region in group:
-            rv, rt = _region_triangles(
-                polyhedron, int(region["face"]), region.get("polygons") or [], hair
-            )
+        for rv, rt in by_lift[key]:
             verts.append(rv)
             tris.append(rt + offset)
             offset += len(rv)
         if offset == 0:
             continue
         rv, rt = np.vstack(verts), np.vstack(tris)
-        label = f"regions: lift {_lift_text(key)} ({len(group)})"
+        e1, e2 = rv[rt[:, 1]] - rv[rt[:, 0]], rv[rt[:, 2]] - rv[rt[:, 0]]
+        shown[key] = float(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1).sum())
+        label = f"P4 here: lift {_lift_text(key)}"
         traces.append(
             go.Mesh3d(
                 **_xyz(rv),
@@ -489,6 +528,7 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
                 name=label,
                 showlegend=True,
                 hovertemplate=f"{_esc(label)}<extra></extra>",
+                meta={"handgrasp": "regions", "lift": list(key)},
             )
         )
 
@@ -616,7 +656,7 @@ def _scene_section(doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_
             }
         ]
     fig = go.Figure(data=traces, layout=layout)
-    return _figure(fig, "hg-scene", "scene")
+    return _figure(fig, "hg-scene", "scene"), shown
 
 
 def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -921,20 +961,20 @@ def _ranking_table(doc: Mapping[str, Any], ranking: list[Mapping[str, Any]]) -> 
     )
 
 
-def _lift_legend(doc: Mapping[str, Any]) -> str:
-    regions = doc.get("regions") or []
-    if not regions:
+def _lift_legend(shown: Mapping[tuple[int, ...], float]) -> str:
+    """Colour legend of the 3-D view: lift set -> area [m^2] shown in that colour."""
+    if not shown:
         return ""
-    keys = sorted({_lift_key(r.get("lift")) for r in regions}, key=lambda k: (-len(k), k))
     items = "".join(
         f'<span class="legend-item"><span class="swatch" '
         f'style="background:{_lift_colour(k)}"></span>lift {_esc(_lift_text(k))} '
-        f"({sum(_lift_key(r.get('lift')) == k for r in regions)})</span>"
-        for k in keys
+        f"({area * 1e4:.2f} cm²)</span>"
+        for k, area in shown.items()
     )
     return (
-        f'<p id="lift-legend"><strong>Regions by lift set</strong> (the initial contacts '
-        f"that may each be lifted while P4 is anywhere in the region): {items}</p>"
+        '<p id="lift-legend"><strong>Colours of the regions</strong>: the initial contacts '
+        "that may each be lifted, one at a time, while P4 is at that point (where regions "
+        f"overlap, the union of their lift sets): {items}</p>"
     )
 
 

@@ -253,12 +253,12 @@ def test_plan_report_table_legend_and_plots():
     # the legend names every lift set
     legend = re.search(r'<p id="lift-legend">(.*?)</p>', page, re.S)
     assert legend is not None
-    for text in ("lift P1, P2, P3", "lift P2, P3", "lift P1"):
+    for text in ("lift P1, P2, P3 (29.00 cm²)", "lift P2, P3 (24.00 cm²)", "lift P1 (24.00 cm²)"):
         assert text in legend.group(1)
     figs = figures(page)
     assert set(figs) == {"hg-scene", "hg-score-plot", "hg-pad-plot"}
     names = [t.get("name", "") for t in figs["hg-scene"]["data"]]
-    assert "regions: lift P1, P2, P3 (1)" in names
+    assert "P4 here: lift P1, P2, P3" in names
     assert any(n.startswith("P4 candidates") for n in names)
     # one hand per top grasp with an IK pose, the first one visible, a drop-down to choose
     hands = traces_with(figs["hg-scene"], "hand-mesh")
@@ -279,7 +279,7 @@ def test_region_polygons_triangulated_on_their_faces():
     """The region meshes cover the region area, with the hole left out, just off the face."""
     doc = plan_doc()
     fig = figures(plan_html())["hg-scene"]
-    trace = next(t for t in fig["data"] if t.get("name") == "regions: lift P1, P2, P3 (1)")
+    trace = next(t for t in fig["data"] if t.get("name") == "P4 here: lift P1, P2, P3")
     v = np.c_[decode(trace["x"]), decode(trace["y"]), decode(trace["z"])]
     tri = np.c_[decode(trace["i"]), decode(trace["j"]), decode(trace["k"])].astype(int)
     area = trimesh.triangles.area(v[tri]).sum()
@@ -298,6 +298,26 @@ def _urdf_with_meshes(h: Any) -> yourdfpy.URDF:
     return yourdfpy.URDF.load(
         str(h.urdf), filename_handler=handler, build_collision_scene_graph=False
     )
+
+
+def test_overlapping_regions_coloured_by_union_of_lift_sets():
+    doc = _regions_doc()
+    fz = box2().faces[doc["regions"][1]["face"]]
+    cz = fz.to_plane([[0.0, 0.0, 0.05]])[0]
+    # a second region over the right half of the [P2, P3] one, lifting P1 only
+    doc["regions"][2]["polygons"][0]["exterior"] = _rect(
+        fz, cz[0], cz[0] + 0.05, cz[1] - 0.02, cz[1] + 0.02
+    )
+    fig = figures(render_regions_html(doc, box2()))["hg-scene"]
+    areas = {}
+    for t in fig["data"]:
+        if (t.get("meta") or {}).get("handgrasp") == "regions":
+            v = np.c_[decode(t["x"]), decode(t["y"]), decode(t["z"])]
+            tri = np.c_[decode(t["i"]), decode(t["j"]), decode(t["k"])].astype(int)
+            areas[tuple(t["meta"]["lift"])] = trimesh.triangles.area(v[tri]).sum()
+    assert areas[(0, 1, 2)] == pytest.approx(0.05 * 0.06 - 1e-4 + 0.03 * 0.04, rel=1e-9)
+    assert areas[(1, 2)] == pytest.approx(0.03 * 0.04, rel=1e-9)
+    assert areas[(0,)] == pytest.approx(0.02 * 0.04, rel=1e-9)
 
 
 def test_posed_hand_matches_yourdfpy_forward_kinematics():
@@ -408,7 +428,9 @@ def test_self_intersecting_region_polygon_still_drawn():
     ring = doc["regions"][1]["polygons"][0]["exterior"]
     ring[1], ring[2] = ring[2], ring[1]  # a bow tie
     page = render_regions_html(doc, box2())
-    trace = next(t for t in figures(page)["hg-scene"]["data"] if "P2, P3" in t.get("name", ""))
+    trace = next(
+        t for t in figures(page)["hg-scene"]["data"] if t.get("name") == "P4 here: lift P2, P3"
+    )
     assert len(decode(trace["i"])) >= 2
 
 
