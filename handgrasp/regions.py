@@ -63,8 +63,8 @@ from handgrasp.polyhedron import Contacts, Polyhedron
 
 #: Default approximation bound, as a fraction of the object size (bounding-box diagonal).
 DEFAULT_TOLERANCE = 1e-3
-_RAYS = 48
-_BISECTION_STEPS = 22
+_RAYS = 32
+_BISECTION_STEPS = 18
 _REFINE_ROUNDS = 5
 
 # Kinds of convex set (the oracle each one uses).
@@ -306,8 +306,14 @@ class _SetSpecs:
     chain: list[np.ndarray | None] = field(default_factory=list)  # _CHAIN parameters
 
     def add(
-        self, kind: int, face: int, p: np.ndarray, q: np.ndarray, r: np.ndarray | None = None,
-        hint: np.ndarray | None = None, chain: np.ndarray | None = None,
+        self,
+        kind: int,
+        face: int,
+        p: np.ndarray,
+        q: np.ndarray,
+        r: np.ndarray | None = None,
+        hint: np.ndarray | None = None,
+        chain: np.ndarray | None = None,
     ) -> int:
         self.chain.append(chain)
         self.kind.append(kind)
@@ -320,8 +326,14 @@ class _SetSpecs:
 
 
 def _member(
-    x: np.ndarray, kind: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray,
-    face_normal: np.ndarray, alpha: float, chain: np.ndarray | None = None,
+    x: np.ndarray,
+    kind: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    face_normal: np.ndarray,
+    alpha: float,
+    chain: np.ndarray | None = None,
 ) -> np.ndarray:
     """Membership of points ``x`` (m, 3) in the sets whose rows are given (m each)."""
     cos2 = math.cos(alpha) ** 2
@@ -350,66 +362,89 @@ def _member(
 # --------------------------------------------------------------------------- #
 
 
-def _inner_polygons(
-    poly: Polyhedron, specs: _SetSpecs, alpha: float, tol: float
-) -> list[BaseGeometry]:
-    """Convex inner approximations (face frames) of the sets, clipped to their faces' boxes."""
-    n = len(specs.kind)
-    if n == 0:
-        return []
-    faces = [poly.faces[f] for f in specs.face]
-    kind = np.array(specs.kind)
-    p, q, r = np.array(specs.p), np.array(specs.q), np.array(specs.r)
-    width = 11 * _CHAIN_CONES + 2
-    chain = np.array([c if c is not None else np.zeros(width) for c in specs.chain])
-    origin = np.array([f.origin for f in faces])
-    axes = np.array([f.axes for f in faces])  # (n, 2, 3)
-    normal = np.array([f.normal for f in faces])
-    bounds = np.array([f.polygon.bounds for f in faces])  # minx, miny, maxx, maxy
-    pad = 2.0 * tol
-    lo_box, hi_box = bounds[:, :2] - pad, bounds[:, 2:] + pad
+class _SetBatch:
+    """The convex sets of one construction, with vectorised membership."""
 
-    def lift(idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        return origin[idx] + np.einsum("mk,mkj->mj", uv, axes[idx])
+    def __init__(self, poly: Polyhedron, specs: _SetSpecs, alpha: float, tol: float) -> None:
+        n = len(specs.kind)
+        self.n = n
+        self.alpha = alpha
+        self.tol = tol
+        faces = [poly.faces[f] for f in specs.face]
+        self.kind = np.array(specs.kind, dtype=int)
+        self.p, self.q, self.r = (np.array(v).reshape(n, 3) for v in (specs.p, specs.q, specs.r))
+        width = 11 * _CHAIN_CONES + 2
+        self.chain = np.array(
+            [c if c is not None else np.zeros(width) for c in specs.chain]
+        ).reshape(n, width)
+        self.origin = np.array([f.origin for f in faces]).reshape(n, 3)
+        self.axes = np.array([f.axes for f in faces]).reshape(n, 2, 3)
+        self.normal = np.array([f.normal for f in faces]).reshape(n, 3)
+        bounds = np.array([f.polygon.bounds for f in faces]).reshape(n, 4)
+        pad = 2.0 * tol
+        self.lo_box, self.hi_box = bounds[:, :2] - pad, bounds[:, 2:] + pad
+        self.faces = faces
+        self.hints = specs.hint
 
-    def member(idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    def member(self, idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """Membership of face-frame points ``uv`` (m, 2) in the sets ``idx`` (m,)."""
+        x = self.origin[idx] + np.einsum("mk,mkj->mj", uv, self.axes[idx])
         return _member(
-            lift(idx, uv), kind[idx], p[idx], q[idx], r[idx], normal[idx], alpha, chain[idx]
+            x,
+            self.kind[idx],
+            self.p[idx],
+            self.q[idx],
+            self.r[idx],
+            self.normal[idx],
+            self.alpha,
+            self.chain[idx],
         )
 
-    # Interior points: a hint when it is inside, else the mean of inside samples.
-    samples = [_face_samples(f) for f in faces]
-    counts = np.array([len(s) for s in samples])
-    idx = np.repeat(np.arange(n), counts)
-    uv = np.vstack(samples)
-    hints = [
-        f.to_plane(h)[0] if h is not None else None for f, h in zip(faces, specs.hint, strict=True)
-    ]
-    hint_ok = np.zeros(n, dtype=bool)
-    hint_uv = np.zeros((n, 2))
-    with_hint = np.array([h is not None for h in hints])
-    if with_hint.any():
-        hi_idx = np.flatnonzero(with_hint)
-        hint_uv[hi_idx] = np.array([hints[i] for i in hi_idx])
-        inside_box = np.all((hint_uv[hi_idx] > lo_box[hi_idx]) & (hint_uv[hi_idx] < hi_box[hi_idx]), axis=1)
-        hint_ok[hi_idx] = member(hi_idx, hint_uv[hi_idx]) & inside_box
-    inside = member(idx, uv)
-    centre = np.zeros((n, 2))
-    found = hint_ok.copy()
-    centre[hint_ok] = hint_uv[hint_ok]
-    sums = np.zeros((n, 2))
-    np.add.at(sums, idx[inside], uv[inside])
-    hits = np.bincount(idx[inside], minlength=n)
-    use_samples = ~found & (hits > 0)
-    centre[use_samples] = sums[use_samples] / hits[use_samples, None]
-    found |= use_samples
-    # The mean of inside samples of a convex set is inside it; check anyway.
-    ok_idx = np.flatnonzero(found)
-    if len(ok_idx):
-        good = member(ok_idx, centre[ok_idx])
-        found[ok_idx[~good]] = False
+    def sample_membership(self) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """Membership of each set's face samples, and an interior point per set.
 
-    live = np.flatnonzero(found)
+        Returns (inside per set over its face's samples, centre (n, 2), found (n,)).
+        """
+        n = self.n
+        samples = [_face_samples(f) for f in self.faces]
+        counts = np.array([len(s) for s in samples], dtype=int)
+        idx = np.repeat(np.arange(n), counts)
+        uv = np.vstack(samples) if n else np.zeros((0, 2))
+        inside = self.member(idx, uv) if n else np.zeros(0, dtype=bool)
+        per_set = np.split(inside, np.cumsum(counts)[:-1]) if n else []
+        centre = np.zeros((n, 2))
+        found = np.zeros(n, dtype=bool)
+        with_hint = np.array([h is not None for h in self.hints], dtype=bool)
+        if with_hint.any():
+            hi_idx = np.flatnonzero(with_hint)
+            huv = np.array([self.faces[i].to_plane(np.asarray(self.hints[i]))[0] for i in hi_idx])
+            in_box = np.all((huv > self.lo_box[hi_idx]) & (huv < self.hi_box[hi_idx]), axis=1)
+            ok = self.member(hi_idx, huv) & in_box
+            centre[hi_idx[ok]] = huv[ok]
+            found[hi_idx[ok]] = True
+        sums = np.zeros((n, 2))
+        np.add.at(sums, idx[inside], uv[inside])
+        hits = np.bincount(idx[inside], minlength=n)
+        use = ~found & (hits > 0)
+        centre[use] = sums[use] / hits[use, None]
+        found |= use
+        # The mean of inside samples of a convex set is inside it; check anyway.
+        ok_idx = np.flatnonzero(found)
+        if len(ok_idx):
+            good = self.member(ok_idx, centre[ok_idx])
+            found[ok_idx[~good]] = False
+        return per_set, centre, found
+
+    def polygons(self, live: np.ndarray, centre: np.ndarray) -> list[BaseGeometry]:
+        """Convex inner polygons of the sets ``live`` (others are left empty)."""
+        return _ray_cast_polygons(self, live, centre)
+
+
+def _ray_cast_polygons(
+    batch: _SetBatch, live: np.ndarray, centre: np.ndarray
+) -> list[BaseGeometry]:
+    n, tol = batch.n, batch.tol
+    lo_box, hi_box, member = batch.lo_box, batch.hi_box, batch.member
     result: list[BaseGeometry] = [shapely.Polygon() for _ in range(n)]
     if not len(live):
         return result
@@ -464,10 +499,16 @@ def _boundary_radius(
     e = np.column_stack([np.cos(ang), np.sin(ang)])
     c = centre[ray_set]
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(e[:, 0] > 0, (hi_box[ray_set, 0] - c[:, 0]) / e[:, 0],
-                      np.where(e[:, 0] < 0, (lo_box[ray_set, 0] - c[:, 0]) / e[:, 0], np.inf))
-        ty = np.where(e[:, 1] > 0, (hi_box[ray_set, 1] - c[:, 1]) / e[:, 1],
-                      np.where(e[:, 1] < 0, (lo_box[ray_set, 1] - c[:, 1]) / e[:, 1], np.inf))
+        tx = np.where(
+            e[:, 0] > 0,
+            (hi_box[ray_set, 0] - c[:, 0]) / e[:, 0],
+            np.where(e[:, 0] < 0, (lo_box[ray_set, 0] - c[:, 0]) / e[:, 0], np.inf),
+        )
+        ty = np.where(
+            e[:, 1] > 0,
+            (hi_box[ray_set, 1] - c[:, 1]) / e[:, 1],
+            np.where(e[:, 1] < 0, (lo_box[ray_set, 1] - c[:, 1]) / e[:, 1], np.inf),
+        )
     r_box = np.maximum(np.minimum(tx, ty), 0.0)
     at_box = member(ray_set, c + r_box[:, None] * e)
     lo = np.zeros(len(ray_set))
@@ -490,7 +531,7 @@ def _face_samples(face: Any) -> np.ndarray:
     if cached is not None and cached[0] is face:
         return cached[1]
     minx, miny, maxx, maxy = face.polygon.bounds
-    g = np.linspace(0.0, 1.0, 9)[1:-1]
+    g = np.linspace(0.0, 1.0, 14)[1:-1]
     grid = np.array([[minx + a * (maxx - minx), miny + b * (maxy - miny)] for a in g for b in g])
     inside = shapely.contains_xy(face.polygon, grid[:, 0], grid[:, 1])
     rep = face.polygon.representative_point()
@@ -605,7 +646,7 @@ def contact_regions(
                 a, b = (x for x in range(3) if x != c)
                 ids = [
                     specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face.centroid()[None])
-                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], nl)
+                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], nl, alpha)
                 ]
                 chains[(l_idx, c)] = [[i] for i in ids]
             for (a, b), ok in antipodal.items():
@@ -614,7 +655,10 @@ def contact_regions(
                     q_id = specs.add(_LINE, l_idx, pts[a], pts[b] - pts[a], hint=hint)
                     qcert[(l_idx, a, b)] = [[q_id]]
                     qcert[(l_idx, b, a)] = [[q_id]]
-    polys = _inner_polygons(polyhedron, specs, alpha, tol)
+    batch = _SetBatch(polyhedron, specs, alpha, tol)
+    sample_in, centre, found = batch.sample_membership()
+    needed = _needed_sets(polyhedron, cert, qcert, chains, sample_in, found, specs.face)
+    polys = batch.polygons(np.flatnonzero(needed), centre)
 
     def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
         g = face_poly
@@ -654,11 +698,11 @@ def contact_regions(
 
 
 #: Points z = A + t (B - A) from which concurrent-force certificates are built.
-_CONCURRENT_T = (1 / 6, 1 / 3, 1 / 2, 2 / 3, 5 / 6)
+_CONCURRENT_T = (1 / 4, 1 / 2, 3 / 4)
 
 
 def _chain_certificates(
-    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, n: np.ndarray
+    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, n: np.ndarray, alpha: float
 ) -> list[np.ndarray]:
     """Chain certificates that the triple (A, B, X) is FC, X on a face with normal n.
 
@@ -676,20 +720,25 @@ def _chain_certificates(
     """
     ux = -n
     zero = np.zeros(3)
+    cos_2a = math.cos(min(2.0 * alpha, math.pi))
+
+    def meet(axes: tuple[np.ndarray, ...]) -> bool:
+        # Three cones of half-angle alpha share a direction only if every
+        # two axes are closer than 2 alpha (a necessary test: it only prunes).
+        return all(float(a @ b) > cos_2a for a, b in itertools.combinations(axes, 2))
+
     rows = []
-    for sig in (1.0, -1.0):
-        # w(t) = X - A + t (A - B), t in (0, 1): X middle.
-        rows.append(
-            _chain_row([(-pa, 1.0, pa - pb, 0.0, sig * k) for k in (ua, ub, -ux)], 0.0, 1.0)
-        )
-        # w(k) = X - B + k (B - A), k > 1: A middle.
-        rows.append(
-            _chain_row([(-pb, 1.0, pb - pa, 0.0, sig * k) for k in (ub, ux, -ua)], 1.0, np.inf)
-        )
-        # w(k) = X - A + k (A - B), k > 1: B middle.
-        rows.append(
-            _chain_row([(-pa, 1.0, pa - pb, 0.0, sig * k) for k in (ua, ux, -ub)], 1.0, np.inf)
-        )
+    # w(t) = X - A + t (A - B), t in (0, 1): X middle; w(k) = X - B + k (B - A),
+    # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle.
+    for base, step, axes, t0, t1 in (
+        (pa, pa - pb, (ua, ub, -ux), 0.0, 1.0),
+        (pb, pb - pa, (ub, ux, -ua), 1.0, np.inf),
+        (pa, pa - pb, (ua, ux, -ub), 1.0, np.inf),
+    ):
+        if not meet(axes):
+            continue
+        for sig in (1.0, -1.0):
+            rows.append(_chain_row([(-base, 1.0, step, 0.0, sig * k) for k in axes], t0, t1))
     for t in _CONCURRENT_T:
         z = pa + t * (pb - pa)
         rows.append(
@@ -704,6 +753,54 @@ def _chain_certificates(
             )
         )
     return rows
+
+
+def _needed_sets(
+    poly: Polyhedron,
+    cert: dict[tuple[int, int, int], list[list[int]]],
+    qcert: dict[tuple[int, int, int], list[list[int]]],
+    chains: dict[tuple[int, int], list[list[int]]],
+    sample_in: list[np.ndarray],
+    found: np.ndarray,
+    set_face: list[int],
+) -> np.ndarray:
+    """Sets worth polygonising: those in a certificate that shares face samples
+    with a certificate of another triple (a region needs two certified triples).
+
+    This only skips work: a region smaller than the sample spacing can be
+    missed (a completeness loss), never a point made unsound.
+    """
+    needed = np.zeros(len(found), dtype=bool)
+    n_samples = {f: len(_face_samples(poly.faces[f])) for f in set(set_face)}
+    for l_idx in sorted(n_samples):
+        combos: dict[int, list[tuple[list[int], np.ndarray]]] = {0: [], 1: [], 2: []}
+        for c in range(3):
+            a, b = (x for x in range(3) if x != c)
+            lists = (
+                cert.get((l_idx, a, b), [])
+                + cert.get((l_idx, b, a), [])
+                + qcert.get((l_idx, a, b), [])
+                + chains.get((l_idx, c), [])
+            )
+            for ids in lists:
+                real = [i for i in ids if i >= 0]
+                if not all(found[i] for i in real):
+                    continue
+                m = np.ones(n_samples[l_idx], dtype=bool)
+                for i in real:
+                    m &= sample_in[i]
+                if m.any():
+                    combos[c].append((real, m))
+        union = {c: np.zeros(n_samples[l_idx], dtype=bool) for c in range(3)}
+        for c in range(3):
+            for _, m in combos[c]:
+                union[c] |= m
+        for c in range(3):
+            others = union[(c + 1) % 3] | union[(c + 2) % 3]
+            for ids, m in combos[c]:
+                if (m & others).any():
+                    needed[ids] = True
+    return needed
 
 
 def _axis_hit(apex: np.ndarray, direction: np.ndarray, face: Any) -> np.ndarray | None:

@@ -1,0 +1,175 @@
+"""Choosing the fourth contact inside the regions (the paper's section II-C).
+
+The paper prefers, without weights, (a) P4 close to the plane of the initial
+grasp, (b) equal distances from the line L_p to the two contacts not on it,
+(c) a small distance between the projections of those two contacts on L_p.
+handgrasp scores a candidate X by the size-normalised cost
+
+    cost = d_plane(X) + 0.5 |d_1 - d_2| + 0.5 |s_1 - s_2|,   score = 1 / (1 + cost / size),
+
+where ``d_plane`` is X's distance to the initial grasp plane, ``d_1, d_2`` are
+the distances of the two contacts off L_p to L_p, ``s_1, s_2`` their
+projections along L_p, and ``size`` the object's bounding-box diagonal. The
+score lies in (0, 1], 1 for a coplanar grasp whose off-line contacts sit
+symmetrically about L_p. L_p is the most antipodal pair of the four contacts
+(smallest worst angle between the pair's line and the two cone axes), which
+is the pair Proposition 1 builds on: (P_i, P4) in the paper's regions.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.regions import RegionSet
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A fourth-contact candidate inside a region."""
+
+    #: The point [m], shape (3,).
+    point: np.ndarray
+    #: Its face.
+    face: int
+    #: The lift set promised by the regions there (initial contacts 0..2).
+    lift: tuple[int, ...]
+    #: The §II-C score in (0, 1], higher is better.
+    score: float
+    #: Index of the region it was drawn from.
+    region: int
+    #: The pair (indices into the four contacts) taken as L_p.
+    lp: tuple[int, int]
+
+    def to_json(self) -> dict[str, Any]:
+        """The candidate as in the regions JSON."""
+        return {
+            "point": self.point.tolist(),
+            "face": self.face,
+            "lift": list(self.lift),
+            "score": self.score,
+            "lp": list(self.lp),
+        }
+
+
+def selection_score(
+    contacts: np.ndarray, normals: np.ndarray, points: np.ndarray, normal4: np.ndarray, size: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scores of fourth contacts ``points`` (m, 3) with outward normals ``normal4`` (m, 3).
+
+    Returns the scores, shape (m,), and the L_p pair of each, shape (m, 2).
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(pts)
+    four = np.concatenate([np.broadcast_to(contacts, (m, 3, 3)), pts[:, None, :]], axis=1)
+    axes = np.concatenate([np.broadcast_to(-normals, (m, 3, 3)), -normal4[:, None, :]], axis=1)
+    # L_p: the pair with the smallest worst pair-line-to-axis angle.
+    pairs = list(itertools.combinations(range(4), 2))
+    worst = np.empty((m, len(pairs)))
+    for k, (a, b) in enumerate(pairs):
+        d = four[:, b] - four[:, a]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        ca = np.einsum("ij,ij->i", d, axes[:, a])
+        cb = np.einsum("ij,ij->i", -d, axes[:, b])
+        worst[:, k] = np.arccos(np.clip(np.minimum(ca, cb), -1.0, 1.0))
+    best = np.argmin(worst, axis=1)
+    lp = np.array(pairs)[best]
+    # (a) distance to the initial grasp plane.
+    nu = np.cross(contacts[1] - contacts[0], contacts[2] - contacts[0])
+    nu /= np.linalg.norm(nu)
+    d_plane = np.abs((pts - contacts[0]) @ nu)
+    # (b), (c) about L_p.
+    rows = np.arange(m)
+    a_pt, b_pt = four[rows, lp[:, 0]], four[rows, lp[:, 1]]
+    direction = b_pt - a_pt
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    others = np.array([[k for k in range(4) if k not in p] for p in lp])
+    o1, o2 = four[rows, others[:, 0]], four[rows, others[:, 1]]
+    s1 = np.einsum("ij,ij->i", o1 - a_pt, direction)
+    s2 = np.einsum("ij,ij->i", o2 - a_pt, direction)
+    d1 = np.linalg.norm(o1 - a_pt - s1[:, None] * direction, axis=1)
+    d2 = np.linalg.norm(o2 - a_pt - s2[:, None] * direction, axis=1)
+    cost = d_plane + 0.5 * np.abs(d1 - d2) + 0.5 * np.abs(s1 - s2)
+    return 1.0 / (1.0 + cost / size), lp
+
+
+def select_candidates(
+    regions: RegionSet,
+    count: int = 16,
+    *,
+    rng: np.random.Generator | None = None,
+    samples_per_region: int = 64,
+    min_spacing: float | None = None,
+) -> list[Candidate]:
+    """The best-scoring fourth contacts, spread over the regions.
+
+    Points are drawn uniformly inside each region (seeded); each region's
+    best point is taken first, regions in order of their best score, then the
+    next best of each, and so on, skipping points closer than ``min_spacing``
+    (default 2 % of the object size) to one already chosen.
+
+    Raises:
+        InvalidArgumentError: ``count`` or ``samples_per_region`` not positive.
+    """
+    if int(count) < 1:
+        raise InvalidArgumentError("count", count, "count must be a positive integer")
+    if int(samples_per_region) < 1:
+        raise InvalidArgumentError(
+            "samples_per_region", samples_per_region, "must be a positive integer"
+        )
+    rng = np.random.default_rng(0) if rng is None else rng
+    poly = regions.polyhedron
+    spacing = 0.02 * poly.size if min_spacing is None else float(min_spacing)
+    contacts, normals = regions.contacts.points, regions.contacts.normals
+    per_region: list[list[Candidate]] = []
+    for r_idx, region in enumerate(regions.regions):
+        uv = _sample_polygon(region.polygon, int(samples_per_region), rng)
+        if not len(uv):
+            continue
+        face = poly.faces[region.face]
+        pts = face.from_plane(uv)
+        n4 = np.broadcast_to(face.normal, pts.shape)
+        scores, lp = selection_score(contacts, normals, pts, np.asarray(n4), poly.size)
+        order = np.argsort(-scores, kind="stable")
+        per_region.append(
+            [
+                Candidate(pts[k], region.face, region.lift, float(scores[k]), r_idx, tuple(lp[k]))
+                for k in order
+            ]
+        )
+    per_region.sort(key=lambda c: -c[0].score)
+    chosen: list[Candidate] = []
+    depth = 0
+    while len(chosen) < count and any(depth < len(c) for c in per_region):
+        for cands in per_region:
+            if depth >= len(cands) or len(chosen) >= count:
+                continue
+            cand = cands[depth]
+            if all(np.linalg.norm(cand.point - c.point) >= spacing for c in chosen):
+                chosen.append(cand)
+        depth += 1
+    chosen.sort(key=lambda c: -c.score)
+    return chosen
+
+
+def _sample_polygon(polygon: Any, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Up to ``n`` uniform points strictly inside a polygon (rejection sampling)."""
+    if polygon.is_empty or polygon.area <= 0.0:
+        return np.zeros((0, 2))
+    minx, miny, maxx, maxy = polygon.bounds
+    fill = polygon.area / max((maxx - minx) * (maxy - miny), 1e-300)
+    out = np.zeros((0, 2))
+    for _ in range(8):
+        k = math.ceil(2 * n / max(fill, 1e-3))
+        cand = np.column_stack([rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)])
+        inside = shapely.contains_xy(polygon, cand[:, 0], cand[:, 1])
+        out = np.vstack([out, cand[inside]])
+        if len(out) >= n:
+            break
+    return out[:n]
