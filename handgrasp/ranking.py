@@ -1,0 +1,601 @@
+"""Ranking four-finger gaiting grasps by what a hand can reach.
+
+The pipeline of :func:`plan` is
+
+1. the initial three-contact FCG: given, or found with the hand in mind
+   (:func:`find_hand_initial_grasps`: pairwise contact distances between the
+   hand's finger spacing and its span, then the largest friction-angle margin);
+2. the fourth-finger regions (:func:`~handgrasp.regions.contact_regions`);
+3. P4 candidates (:func:`~handgrasp.selection.select_candidates`), keeping only
+   those at least the finger spacing away from the initial contacts (two
+   fingertips cannot touch closer than their width);
+4. per candidate, the precision-grasp IK over the finger assignments that put
+   the thumb and the middle finger on L_p (:func:`~handgrasp.ik.solve_grasp_ik`),
+   with hand-object collision against the object mesh;
+5. per candidate, the exact lift set of the four contacts
+   (:func:`~handgrasp.closure.proposition1`): contact ``l`` (0..3) may be
+   lifted iff the other three are force closure.
+
+Order. Grasps the hand reaches come first; then gaiting grasps (at least three
+liftable contacts) before the others; then by decreasing ``quality`` (below),
+then by candidate index (a stable, worker-independent tie break). Infeasible
+grasps are ordered by :meth:`~handgrasp.ik.IKResult.badness` after that. The
+quality, in [0, 1], is a weighted mean of normalised margins::
+
+    quality = 0.35 fc + 0.25 score + 0.2 pad + 0.1 clearance + 0.1 joints
+    fc        = clip(worst FC margin over the lift subsets / alpha, 0, 1)
+    score     = the paper's §II-C selection score (in (0, 1])
+    pad       = clip((alpha - largest pad angle) / alpha, 0, 1)
+    clearance = clip(1 + hand-object distance / 1 mm, 0, 1)   (1 without a mesh)
+    joints    = clip(joint-limit margin / 0.2 rad, 0, 1)
+
+with ``alpha = atan(mu)``. The force-closure margin gets the largest weight
+because it is what finger gaiting relies on; the IK terms separate grasps
+that are equally good on the object.
+
+Parallelism. The IK of the candidates runs in a process pool of ``workers``
+processes (``workers=1`` runs in-process). Each candidate has its own seed,
+derived from the caller's generator once, before any work is dispatched, and
+the final sort is total, so the result does not depend on ``workers``.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Mapping
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, fields
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import trimesh
+
+from handgrasp._validate import as_mu
+from handgrasp.closure import force_closure_triples, proposition1
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.hands import Hand, load_hand
+from handgrasp.ik.result import IKResult
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.regions import RegionSet, contact_regions
+from handgrasp.selection import Candidate, select_candidates
+
+__all__ = [
+    "DEFAULT_TOP",
+    "Plan",
+    "RankedGrasp",
+    "find_hand_initial_grasps",
+    "grasp_quality",
+    "plan",
+]
+
+#: Default number of P4 candidates verified by IK.
+DEFAULT_TOP = 32
+#: Weights of the quality terms (fc, score, pad, clearance, joints); they sum to 1.
+QUALITY_WEIGHTS = {"fc": 0.35, "score": 0.25, "pad": 0.2, "clearance": 0.1, "joints": 0.1}
+#: Penetration depth [mm] at which the clearance term reaches 0 (the IK's default
+#: feasibility limit); the fingertips touch the object, so the hand-object
+#: distance is at most about 0 and the term measures how far from that limit it is.
+PENETRATION_MM = 1.0
+#: Joint-limit margin [rad] counted as fully comfortable.
+JOINT_MARGIN_FULL_RAD = 0.2
+#: Largest pairwise distance [m] of the initial contacts chosen for a hand
+#: (thumb to the farthest finger); Allegro-sized.
+DEFAULT_SPAN_M = 0.12
+
+
+def default_workers() -> int:
+    """``min(2, os.cpu_count())``: the default size of the process pool."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def finger_spacing(hand: Hand) -> float:
+    """Smallest distance [m] between two contacts of different fingers: 2.5 tip radii."""
+    return 2.5 * hand.tip_radius
+
+
+# --------------------------------------------------------------------------- #
+# Results.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass(frozen=True)
+class RankedGrasp:
+    """One four-contact grasp with its IK verdict and quality."""
+
+    #: 1-based rank.
+    rank: int
+    #: Index of the P4 candidate in :attr:`Plan.candidates`.
+    candidate: int
+    #: The four contacts [m], shape (4, 3); 0..2 initial, 3 is P4.
+    contacts: np.ndarray
+    #: Outward unit normals, shape (4, 3).
+    normals: np.ndarray
+    #: Contacts (0..3) that may each be lifted keeping force closure (exact test).
+    lift: tuple[int, ...]
+    #: Friction-angle margin [rad] of each three-contact subset without contact l
+    #: (negative: not force closure), indexed by l.
+    subset_margins: tuple[float, float, float, float]
+    #: The best IK result over the finger assignments tried.
+    ik: IKResult
+    #: Quality terms and the combined ``quality`` (see the module docstring).
+    quality: dict[str, float]
+
+    @property
+    def feasible(self) -> bool:
+        """True when the hand reaches the grasp."""
+        return bool(self.ik.feasible)
+
+    @property
+    def gaiting(self) -> bool:
+        """At least three contacts may each be lifted (the paper's target grasp)."""
+        return len(self.lift) >= 3
+
+    @property
+    def worst_lift_margin(self) -> float:
+        """Smallest FC margin [rad] over the subsets of the lift set (-inf if empty)."""
+        return min((self.subset_margins[k] for k in self.lift), default=-math.inf)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``ranking`` entry of the plan JSON (DESIGN.md)."""
+        ik = self.ik.to_json()
+        return {
+            "rank": self.rank,
+            "candidate": self.candidate,
+            "contacts": self.contacts.tolist(),
+            "normals": self.normals.tolist(),
+            "assignment": ik["assignment"],
+            "lift": list(self.lift),
+            "feasible": ik["feasible"],
+            "reasons": ik["reasons"],
+            "ik": ik["ik"],
+            "quality": {k: _finite(v) for k, v in self.quality.items()},
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The result of :func:`plan`: regions, candidates and ranked grasps."""
+
+    polyhedron: Polyhedron
+    hand: Hand
+    mu: float
+    #: The fourth-finger regions; None when no initial grasp was found.
+    regions: RegionSet | None
+    #: The P4 candidates verified (``RankedGrasp.candidate`` indexes this).
+    candidates: tuple[Candidate, ...]
+    #: Ranked grasps, best first.
+    grasps: tuple[RankedGrasp, ...]
+    #: IK backend used.
+    backend: str
+    #: Why the ranking is empty or has no feasible grasp ("" otherwise).
+    note: str = ""
+    #: Wall time per stage [s]: initial, regions, selection, ik, ranking.
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+
+    @property
+    def feasible(self) -> tuple[RankedGrasp, ...]:
+        """The grasps the hand reaches, best first."""
+        return tuple(g for g in self.grasps if g.feasible)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``handgrasp.plan/1`` document of DESIGN.md."""
+        if self.regions is not None:
+            doc = self.regions.to_json(self.candidates)
+        else:
+            doc = {
+                "object": self.polyhedron.describe(),
+                "mu": self.mu,
+                "contacts": [],
+                "regions": [],
+                "candidates": [],
+            }
+        doc["schema"] = "handgrasp.plan/1"
+        doc = {"schema": doc.pop("schema"), **doc}
+        doc["hand"] = {
+            "name": self.hand.name,
+            "urdf": str(self.hand.urdf),
+            "tip_radius": float(self.hand.tip_radius),
+        }
+        doc["ranking"] = [g.to_json() for g in self.grasps]
+        doc["note"] = self.note
+        doc["timings_s"] = {k: float(v) for k, v in self.timings.items()}
+        return doc
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+# --------------------------------------------------------------------------- #
+# Quality.
+# --------------------------------------------------------------------------- #
+
+
+def grasp_quality(
+    ik: IKResult, worst_lift_margin: float, score: float, mu: float
+) -> dict[str, float]:
+    """The normalised quality terms and their weighted sum ``quality`` in [0, 1].
+
+    Parameters
+    ----------
+    ik : IKResult
+        The IK verdict of the grasp.
+    worst_lift_margin : float
+        Smallest friction-angle margin [rad] over the promised three-contact subgrasps.
+    score : float
+        The §II-C selection score of P4, in (0, 1].
+    mu : float
+        Friction coefficient; alpha = atan(mu).
+    """
+    alpha = math.atan(mu)
+    pads = [v for v in ik.pad_angle_deg.values() if math.isfinite(v)]
+    worst_pad = math.radians(max(pads)) if pads else math.inf
+    clearance = ik.min_distance_mm
+    terms = {
+        "fc": _clip(worst_lift_margin / alpha),
+        "score": _clip(score),
+        "pad": _clip((alpha - worst_pad) / alpha),
+        "clearance": 1.0 if math.isnan(clearance) else _clip(1.0 + clearance / PENETRATION_MM),
+        "joints": _clip(ik.joint_margin_rad / JOINT_MARGIN_FULL_RAD),
+    }
+    quality = sum(QUALITY_WEIGHTS[k] * v for k, v in terms.items())
+    out = {"quality": float(quality), **terms}
+    out["fc_margin_rad"] = float(worst_lift_margin)
+    return out
+
+
+def _clip(x: float) -> float:
+    if not math.isfinite(x):
+        return 0.0 if x < 0 or math.isnan(x) else 1.0
+    return float(min(max(x, 0.0), 1.0))
+
+
+def _sort_key(g: RankedGrasp) -> tuple[Any, ...]:
+    return (not g.feasible, not g.gaiting, g.ik.badness(), -g.quality["quality"], g.candidate)
+
+
+# --------------------------------------------------------------------------- #
+# Initial grasps for a hand.
+# --------------------------------------------------------------------------- #
+
+
+def find_hand_initial_grasps(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    rng: np.random.Generator | None = None,
+    count: int = 3,
+    *,
+    samples: int = 4000,
+    span: float = DEFAULT_SPAN_M,
+) -> list[np.ndarray]:
+    """Three-contact FCGs whose contacts a hand can touch together, best first.
+
+    Uniform surface triples (seeded) are kept when every pairwise distance
+    lies in ``[finger_spacing(hand), span]`` and one contact (the thumb)
+    opposes the other two (its normal at least 120 deg from both), tested with the exact batched
+    force-closure test, and ordered by friction-angle margin, one per set of
+    faces.
+
+    Returns
+    -------
+    list of np.ndarray, shape (3, 3)
+        Up to ``count`` contact triples [m] (empty when none qualifies).
+
+    Raises:
+        InvalidArgumentError: ``count`` or ``samples`` not positive.
+    """
+    mu = as_mu(mu)
+    if int(count) < 1 or int(samples) < 1:
+        raise InvalidArgumentError("count/samples", (count, samples), "positive integers")
+    rng = np.random.default_rng(0) if rng is None else rng
+    pts, tri = trimesh.sample.sample_surface(
+        polyhedron.mesh, 3 * int(samples), seed=int(rng.integers(2**31))
+    )
+    faces = polyhedron.triangle_faces[np.asarray(tri)]
+    triples = np.asarray(pts).reshape(-1, 3, 3)
+    face_triples = faces.reshape(-1, 3)
+    d = np.linalg.norm(triples[:, [0, 0, 1]] - triples[:, [1, 2, 2]], axis=2)
+    keep = (d.min(axis=1) >= finger_spacing(hand)) & (d.max(axis=1) <= span)
+    # A thumb opposing two fingers: some contact whose normal is at least 120 deg
+    # from the other two normals.
+    nrm = polyhedron.normals[face_triples]
+    cos = np.einsum("kid,kjd->kij", nrm, nrm)
+    others = np.array([[1, 2], [0, 2], [0, 1]])
+    opposed = np.stack([cos[:, t, others[t]].max(axis=1) for t in range(3)], axis=1)
+    keep &= opposed.min(axis=1) <= -0.5
+    triples, face_triples = triples[keep], face_triples[keep]
+    if not len(triples):
+        return []
+    normals = polyhedron.normals[face_triples]
+    idx = np.flatnonzero(force_closure_triples(triples, normals, mu, margin=False).is_force_closure)
+    if not len(idx):
+        return []
+    margins = force_closure_triples(triples[idx], normals[idx], mu).margin
+    order = idx[np.argsort(-margins, kind="stable")]
+    out: list[np.ndarray] = []
+    seen: set[tuple[int, ...]] = set()
+    for k in order:
+        key = tuple(sorted(face_triples[k].tolist()))
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(triples[k])
+        if len(out) >= count:
+            break
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# IK jobs (in-process or in pool workers).
+# --------------------------------------------------------------------------- #
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(hand: Hand | str, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Pool initializer: the hand (inherited when forked) and the object mesh."""
+    _WORKER["hand"] = hand if isinstance(hand, Hand) else load_hand(hand)
+    _WORKER["mesh"] = trimesh.Trimesh(vertices, faces, process=False)
+
+
+def _pack(result: IKResult) -> dict[str, Any]:
+    """Picklable fields of an IK result (its mappings are read-only proxies)."""
+    out = {}
+    for f in fields(result):
+        value = getattr(result, f.name)
+        out[f.name] = dict(value) if isinstance(value, Mapping) else value
+    return out
+
+
+def _unpack(packed: dict[str, Any]) -> IKResult:
+    values: dict[str, Any] = {
+        k: MappingProxyType(v) if isinstance(v, dict) else v for k, v in packed.items()
+    }
+    return IKResult(**values)
+
+
+def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
+    from handgrasp.ik.solve import solve_grasp_ik
+
+    index, points, normals, lp, seed, mu, backend, ik_options = job
+    result = solve_grasp_ik(
+        _WORKER["hand"],
+        points,
+        normals,
+        mu,
+        backend,
+        obstacle=_WORKER["mesh"],
+        lp=lp,
+        rng=np.random.default_rng(seed),
+        **ik_options,
+    )
+    return index, _pack(result)
+
+
+def _run_jobs(
+    jobs: list[tuple[Any, ...]],
+    hand: Hand,
+    mesh: trimesh.Trimesh,
+    workers: int,
+    progress: Callable[[int, int], None] | None,
+) -> dict[int, IKResult]:
+    results: dict[int, IKResult] = {}
+    total = len(jobs)
+    if workers <= 1 or total <= 1:
+        _WORKER.update(hand=hand, mesh=mesh)
+        try:
+            for job in jobs:
+                k, res = _solve_job(job)
+                results[k] = _unpack(res)
+                if progress is not None:
+                    progress(len(results), total)
+        finally:
+            _WORKER.clear()
+        return results
+    methods = multiprocessing.get_all_start_methods()
+    # Forking shares the already built hand models; elsewhere workers reload the hand.
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    hand_arg: Hand | str = hand if ctx.get_start_method() == "fork" else str(hand.source)
+    with ProcessPoolExecutor(
+        max_workers=min(workers, total),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(hand_arg, np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+    ) as pool:
+        futures = [pool.submit(_solve_job, job) for job in jobs]
+        for fut in as_completed(futures):
+            k, res = fut.result()
+            results[k] = _unpack(res)
+            if progress is not None:
+                progress(len(results), total)
+    return results
+
+
+def _warm(hand: Hand, mesh: trimesh.Trimesh, backend: str) -> None:
+    """Build the per-hand models once before forking, so workers inherit them."""
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+
+    pm = PinocchioHandModel.for_hand(hand)
+    CollisionChecker.for_hand(hand, pm.model, mesh)
+
+
+# --------------------------------------------------------------------------- #
+# plan().
+# --------------------------------------------------------------------------- #
+
+
+def plan(
+    polyhedron: Polyhedron,
+    hand: Hand | str,
+    mu: float,
+    contacts: npt.ArrayLike | None = None,
+    *,
+    top: int = DEFAULT_TOP,
+    rng: np.random.Generator | None = None,
+    backend: str = "pinocchio",
+    workers: int | None = None,
+    initial_tries: int = 3,
+    max_assignments: int | None = 2,
+    max_starts: int = 4,
+    progress: Callable[[int, int], None] | None = None,
+) -> Plan:
+    """Ranked four-finger gaiting grasps of ``polyhedron`` that ``hand`` reaches.
+
+    Parameters
+    ----------
+    polyhedron : Polyhedron
+        The object [m].
+    hand : Hand or str
+        A hand model, or a name / ``hand.toml`` path for :func:`load_hand`.
+    mu : float
+        Coulomb friction coefficient (cone half-angle atan(mu)).
+    contacts : array-like, shape (3, 3), optional
+        The initial three-contact FCG [m]. Default: found by
+        :func:`find_hand_initial_grasps`, trying up to ``initial_tries`` grasps
+        until one has P4 candidates.
+    top : int
+        Number of P4 candidates verified by IK (the length of the ranking).
+    rng : numpy.random.Generator, optional
+        Randomness (initial grasp search, P4 sampling, per-candidate IK seeds);
+        default ``np.random.default_rng(0)``.
+    backend : {"pinocchio", "mink"}
+        IK backend.
+    workers : int, optional
+        Processes for the IK (default :func:`default_workers`; 1 runs in-process).
+        The result does not depend on it.
+    initial_tries : int
+        Initial grasps tried when ``contacts`` is None.
+    max_assignments, max_starts : int
+        Finger assignments tried per candidate and IK starts per assignment.
+    progress : callable, optional
+        ``progress(done, total)`` after each candidate's IK.
+
+    Returns
+    -------
+    Plan
+        Feasible grasps first (see the module docstring for the order). An
+        empty ranking, or one without feasible grasps, is a normal result;
+        :attr:`Plan.note` says why.
+
+    Raises
+    ------
+    NotForceClosureError
+        The given initial grasp is not force closure.
+    UnknownHandError, HandFileError
+        ``hand`` names no loadable hand.
+    InvalidArgumentError, InvalidFrictionError, ShapeError, ContactOffSurfaceError
+        Bad input.
+    """
+    mu = as_mu(mu)
+    if isinstance(top, bool) or not isinstance(top, int | np.integer) or top < 1:
+        raise InvalidArgumentError("top", top, "a positive integer")
+    n_workers = default_workers() if workers is None else int(workers)
+    if n_workers < 1:
+        raise InvalidArgumentError("workers", workers, "a positive integer")
+    from handgrasp.ik.solve import BACKENDS
+
+    if backend not in BACKENDS:
+        raise InvalidArgumentError("backend", backend, f"choose one of {list(BACKENDS)}")
+    hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
+    gen = np.random.default_rng(0) if rng is None else rng
+    spacing = finger_spacing(hand_model)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    if contacts is not None:
+        initials: list[Any] = [contacts]
+    else:
+        initials = find_hand_initial_grasps(
+            polyhedron, mu, hand_model, gen, count=max(1, int(initial_tries))
+        )
+    timings["initial"] = time.perf_counter() - t0
+
+    regions: RegionSet | None = None
+    chosen: list[Candidate] = []
+    t_regions = t_select = 0.0
+    for initial in initials:
+        t1 = time.perf_counter()
+        regions = contact_regions(polyhedron, initial, mu)
+        t2 = time.perf_counter()
+        t_regions += t2 - t1
+        if regions.regions:
+            sel_rng = np.random.default_rng(gen.integers(2**63))
+            pool = select_candidates(regions, 4 * int(top), rng=sel_rng)
+            init_pts = regions.contacts.points
+            chosen = [
+                c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing
+            ][: int(top)]
+        t_select += time.perf_counter() - t2
+        if chosen:
+            break
+    timings["regions"] = t_regions
+    timings["selection"] = t_select
+
+    if regions is None:
+        note = (
+            "no three-contact force-closure grasp with contacts between "
+            f"{spacing * 1e3:.0f} mm and {DEFAULT_SPAN_M * 1e3:.0f} mm apart was found on "
+            "the object; the hand cannot grasp it with fingertips (try --scale)"
+        )
+        return Plan(polyhedron, hand_model, mu, None, (), (), backend, note, timings)
+    if not chosen:
+        why = (
+            "the initial grasp has no fourth-finger region (no face admits a P4 with a "
+            "lift promise)"
+            if not regions.regions
+            else f"every fourth-finger candidate lies within {spacing * 1e3:.0f} mm of an "
+            "initial contact, closer than two fingertips can touch"
+        )
+        return Plan(polyhedron, hand_model, mu, regions, (), (), backend, why, timings)
+
+    t3 = time.perf_counter()
+    seeds = gen.integers(2**63, size=len(chosen))
+    ik_options = {"max_assignments": max_assignments, "max_starts": int(max_starts)}
+    jobs = []
+    fours = []
+    for k, cand in enumerate(chosen):
+        pts4 = np.vstack([regions.contacts.points, cand.point])
+        nrm4 = np.vstack([regions.contacts.normals, polyhedron.normals[cand.face]])
+        fours.append((pts4, nrm4))
+        lp = tuple(int(v) for v in cand.lp)
+        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, ik_options))
+    if n_workers > 1 and len(jobs) > 1:
+        _warm(hand_model, polyhedron.mesh, backend)
+    ik_results = _run_jobs(jobs, hand_model, polyhedron.mesh, n_workers, progress)
+    timings["ik"] = time.perf_counter() - t3
+
+    t4 = time.perf_counter()
+    grasps = []
+    for k, cand in enumerate(chosen):
+        pts4, nrm4 = fours[k]
+        prop = proposition1(pts4, nrm4, mu)
+        margins = tuple(float(r.margin) for r in prop.subset_results)
+        worst = min((margins[i] for i in prop.liftable), default=-math.inf)
+        quality = grasp_quality(ik_results[k], worst, cand.score, mu)
+        grasps.append(
+            RankedGrasp(0, k, pts4, nrm4, prop.liftable, margins, ik_results[k], quality)  # type: ignore[arg-type]
+        )
+    grasps.sort(key=_sort_key)
+    ranked = tuple(
+        RankedGrasp(
+            i + 1, g.candidate, g.contacts, g.normals, g.lift, g.subset_margins, g.ik, g.quality
+        )
+        for i, g in enumerate(grasps)
+    )
+    timings["ranking"] = time.perf_counter() - t4
+    note = ""
+    if not any(g.feasible for g in ranked):
+        reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
+        note = (
+            f"the hand reaches none of the {len(ranked)} candidates "
+            f"(IK failures: {', '.join(reasons) or 'unknown'}); the object may be too small "
+            "or too large for the hand (try --scale)"
+        )
+    return Plan(polyhedron, hand_model, mu, regions, tuple(chosen), ranked, backend, note, timings)
