@@ -50,3 +50,54 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def exact_lifts(
+    contacts: np.ndarray,
+    normals: np.ndarray,
+    points: np.ndarray,
+    point_normals: np.ndarray,
+    mu: float,
+) -> np.ndarray:
+    """Exact FC of the triples without initial contact c, for each candidate P4.
+
+    Returns a boolean array (m, 3): column c is True iff (the two initial
+    contacts other than c, P4) is force closure, i.e. c may be lifted.
+    """
+    from handgrasp import force_closure_triples
+
+    m = len(points)
+    cols = []
+    for c in range(3):
+        a, b = (x for x in range(3) if x != c)
+        pts = np.stack(
+            [np.broadcast_to(contacts[a], (m, 3)), np.broadcast_to(contacts[b], (m, 3)), points], 1
+        )
+        nrm = np.stack(
+            [
+                np.broadcast_to(normals[a], (m, 3)),
+                np.broadcast_to(normals[b], (m, 3)),
+                point_normals,
+            ],
+            1,
+        )
+        cols.append(force_closure_triples(pts, nrm, mu, margin=False).is_force_closure)
+    return np.column_stack(cols)
+
+
+def sample_in_regions(regions, rng: np.random.Generator, per_region: int):
+    """Points strictly inside each region: (points, faces, normals, promised lift sets)."""
+    from handgrasp.selection import _sample_polygon
+
+    pts, faces, lifts = [], [], []
+    for region in regions.regions:
+        uv = _sample_polygon(region.polygon, per_region, rng)
+        face = regions.polyhedron.faces[region.face]
+        pts.append(face.from_plane(uv))
+        faces += [region.face] * len(uv)
+        lifts += [region.lift] * len(uv)
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, 3)), []
+    p = np.vstack(pts)
+    f = np.array(faces, dtype=int)
+    return p, f, regions.polyhedron.normals[f], lifts

@@ -1,0 +1,199 @@
+"""Fourth-finger regions: every promise checked by the exact test; coverage; invariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from helpers import (
+    exact_lifts,
+    random_convex_polyhedron,
+    random_nonconvex_polyhedron,
+    random_rotation,
+    sample_in_regions,
+    sample_on_faces,
+)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from handgrasp import NotForceClosureError, objects
+from handgrasp.initial import find_initial_grasps
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.regions import contact_regions
+
+MU = 0.36
+
+
+def _cases():
+    """(label, polyhedron, initial contacts): built-ins and random polyhedra, seeded."""
+    out = []
+    for name in objects.names():
+        poly = objects.get(name)
+        for k, g in enumerate(
+            find_initial_grasps(poly, MU, np.random.default_rng(1), count=2, check_regions=False)
+        ):
+            out.append((f"{name}#{k}", poly, g.points))
+    rng = np.random.default_rng(7)
+    for j in range(4):
+        poly = random_convex_polyhedron(rng) if j < 2 else random_nonconvex_polyhedron(rng)
+        grasps = find_initial_grasps(poly, MU, rng, count=1, check_regions=False)
+        if grasps:
+            out.append((f"random{j}", poly, grasps[0].points))
+    return out
+
+
+CASES = _cases()
+
+
+@pytest.fixture(scope="module")
+def region_sets():
+    return {label: (poly, contact_regions(poly, c, MU)) for label, poly, c in CASES}
+
+
+def test_cases_cover_convex_and_non_convex_objects():
+    labels = [label for label, _, _ in CASES]
+    assert len(labels) >= 14
+    assert any(not poly.is_convex for _, poly, _ in CASES)
+
+
+def test_every_promise_holds_point_by_point(region_sets):
+    rng = np.random.default_rng(0)
+    checked = 0
+    for label, (_poly, rs) in region_sets.items():
+        pts, _faces, nrm, lifts = sample_in_regions(rs, rng, per_region=60)
+        if not len(pts):
+            continue
+        exact = exact_lifts(rs.contacts.points, rs.contacts.normals, pts, nrm, MU)
+        for k, lift in enumerate(lifts):
+            assert len(lift) >= 2
+            for c in lift:
+                assert exact[k, c], f"{label}: P4={pts[k].tolist()} promised lift {lift}, {c} fails"
+        checked += len(pts)
+    assert checked >= 3000
+
+
+def test_lift_at_agrees_with_region_membership(region_sets):
+    _poly, rs = region_sets["box#0"]
+    rng = np.random.default_rng(1)
+    pts, faces, _, lifts = sample_in_regions(rs, rng, per_region=20)
+    got = rs.lift_at(pts, faces)
+    for promised, union in zip(lifts, got, strict=True):
+        assert set(promised) <= set(union)
+
+
+def _coverage(poly, rs, seed, n=8000):
+    """Share of valid P4 (>= 2 liftable initial contacts) inside some region,
+    excluding the band of width 2 * tolerance along region boundaries."""
+    pts, faces, nrm = sample_on_faces(poly, np.random.default_rng(seed), n)
+    exact = exact_lifts(rs.contacts.points, rs.contacts.normals, pts, nrm, MU)
+    valid = exact.sum(axis=1) >= 2
+    lifts = rs.lift_at(pts, faces)
+    covered = np.array([len(lift) >= 2 for lift in lifts])
+    band = np.zeros(len(pts), dtype=bool)
+    for k in np.flatnonzero(valid & ~covered):
+        face = poly.faces[faces[k]]
+        uv = face.to_plane(pts[k])[0]
+        for region in rs.regions:
+            if (
+                region.face == faces[k]
+                and region.polygon.distance(shapely.Point(uv)) <= 2 * rs.tolerance
+            ):
+                band[k] = True
+                break
+    counted = valid & ~band
+    return (covered & counted).sum() / max(counted.sum(), 1), int(counted.sum())
+
+
+def test_coverage_of_valid_fourth_contacts(region_sets):
+    shares, weights = [], []
+    lines = []
+    for label, (poly, rs) in region_sets.items():
+        share, n_valid = _coverage(poly, rs, seed=2)
+        paper = contact_regions(poly, rs.contacts.points, MU, completion=False)
+        paper_share, _ = _coverage(poly, paper, seed=2)
+        lines.append(
+            f"{label:14s} valid {n_valid:5d}  paper {paper_share:6.1%}  +completion {share:6.1%}"
+        )
+        if n_valid:
+            shares.append(share)
+            weights.append(n_valid)
+            # The completion only adds regions.
+            assert share >= paper_share - 0.01, label
+    print("\n".join(lines))
+    overall = float(np.average(shares, weights=weights))
+    assert overall >= 0.97, "\n".join(lines)
+    assert np.median(shares) >= 0.99, "\n".join(lines)
+
+
+def test_paper_regions_carry_cases_and_completion_none(region_sets):
+    for _, (_, rs) in region_sets.items():
+        for r in rs.regions:
+            if r.source == "paper":
+                assert r.case in {"3.1", "3.2", "3.3", "3.4"}
+            else:
+                assert r.source == "completion" and r.case is None
+            assert r.area > 0 and r.lift in {(0, 1), (0, 2), (1, 2), (0, 1, 2)}
+
+
+def test_regions_lie_inside_their_faces(region_sets):
+    for _, (poly, rs) in region_sets.items():
+        for r in rs.regions:
+            face_poly = poly.faces[r.face].polygon
+            assert r.polygon.difference(face_poly).area <= 1e-12
+
+
+def test_json_document(region_sets):
+    poly, rs = region_sets["frame#0"]
+    doc = rs.to_json()
+    assert doc["schema"] == "handgrasp.regions/1"
+    assert doc["object"] == {"source": "builtin:frame", "scale": 1.0, "n_faces": 10}
+    assert len(doc["contacts"]) == 3 and doc["mu"] == MU
+    for reg in doc["regions"]:
+        face = poly.faces[reg["face"]]
+        for pg in reg["polygons"]:
+            ext = np.array(pg["exterior"])
+            np.testing.assert_allclose(ext @ face.normal, face.offset, atol=1e-9)
+        assert reg["area"] > 0
+
+
+def test_non_force_closure_initial_grasp_is_an_error():
+    box = objects.get("box")
+    with pytest.raises(NotForceClosureError, match="not force closure"):
+        contact_regions(box, [[0.0, 0, 0.025], [0.01, 0, 0.025], [0, 0.01, 0.025]], MU)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.floats(0.2, 5.0))
+def test_regions_invariant_under_rigid_motion_and_scaling(seed, scale):
+    rng = np.random.default_rng(seed)
+    base = objects.get("box")
+    grasp = find_initial_grasps(base, MU, rng, count=1, check_regions=False)[0]
+    rot, shift = random_rotation(rng), rng.normal(size=3) * 0.1
+    mesh = base.mesh.copy()
+    tf = np.eye(4)
+    tf[:3, :3] = scale * rot
+    tf[:3, 3] = shift
+    mesh.apply_transform(tf)
+    moved = Polyhedron.from_trimesh(mesh)
+    r0 = contact_regions(base, grasp.points, MU)
+    r1 = contact_regions(moved, scale * grasp.points @ rot.T + shift, MU)
+
+    def areas(rs):
+        out: dict[tuple[int, ...], float] = {}
+        for r in rs.regions:
+            out[r.lift] = out.get(r.lift, 0.0) + r.area
+        return out
+
+    a0, a1 = areas(r0), areas(r1)
+    total = sum(a0.values())
+    # Per lift set the areas agree up to the approximation band (perimeter x tolerance).
+    bound = 4 * r0.tolerance * sum(r.polygon.length for r in r0.regions) + 1e-12
+    for lift in set(a0) | set(a1):
+        assert math.isclose(a1.get(lift, 0.0) / scale**2, a0.get(lift, 0.0), abs_tol=bound), (
+            lift,
+            a0,
+            a1,
+            total,
+        )
