@@ -216,20 +216,16 @@ def _print_closure(points: np.ndarray, faces: np.ndarray, result: object, mu: fl
     )
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    from handgrasp.plan_command import run_plan
+
+    return run_plan(args, load_object, parse_vectors)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    import numpy as np
+    from handgrasp.plan_command import run_demo
 
-    from handgrasp import objects
-    from handgrasp.closure import force_closure
-
-    poly = objects.get("box")
-    print(f"object: box, {poly.n_faces} faces ({objects.describe('box')})")
-    pts = np.array([[0.04, 0.005, 0.0], [-0.04, -0.005, 0.0], [0.0, 0.03, 0.01]])
-    contacts = poly.snap(pts)
-    result = force_closure(contacts.points, contacts.normals, DEFAULT_MU)
-    print("three-finger grasp:")
-    _print_closure(contacts.points, contacts.faces, result, DEFAULT_MU)
-    return 0
+    return run_demo(args, load_object, parse_vectors)
 
 
 # --------------------------------------------------------------------------- #
@@ -268,8 +264,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output(p)
     p.set_defaults(func=cmd_closure)
 
-    p = sub.add_parser("demo", help="run the built-in demonstration")
+    from handgrasp.plan_command import add_plan_arguments
+
+    p = sub.add_parser("plan", help="ranked four-finger gaiting grasps a hand reaches")
+    _add_mesh_args(p)
+    _add_mu(p)
+    add_plan_arguments(p)
+    _add_output(p, html=True)
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("demo", help="plan on a bundled object with the Allegro hand")
     p.add_argument("--html", metavar="OUT", default="demo_report.html", help="report file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true", help="replace OUT even if not ours")
     p.set_defaults(func=cmd_demo)
     return parser
 

@@ -1,0 +1,273 @@
+"""The ``handgrasp plan`` and ``handgrasp demo`` subcommands.
+
+Kept out of :mod:`handgrasp.cli` so that the parser stays light: the planning
+stack (Pinocchio, coal, shapely) is imported only when a plan runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TextIO
+
+from handgrasp.exceptions import InvalidArgumentError
+
+if TYPE_CHECKING:
+    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.ranking import Plan
+
+__all__ = ["DEMO_OBJECT", "DEMO_SCALE", "ProgressBar", "add_plan_arguments", "run_demo", "run_plan"]
+
+#: The demo object and its scale: an 12 x 9 x 7.5 cm box, which the Allegro
+#: hand (fingertips 24 mm wide, about 30 mm apart) grasps with thumb opposition.
+DEMO_OBJECT = "box"
+DEMO_SCALE = 1.5
+DEMO_TOP = 8
+
+_ROLE_LETTER = {"thumb": "T", "index": "I", "middle": "M", "ring": "R"}
+
+
+#: The default of --top, as in :data:`handgrasp.ranking.DEFAULT_TOP` (a test keeps
+#: them equal; the parser must not import the planning stack).
+DEFAULT_TOP = 32
+
+
+def add_plan_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``handgrasp plan`` after MESH, --scale and --mu."""
+    group = p.add_mutually_exclusive_group(required=True)
+    group.add_argument("--contacts", help="initial grasp 'x,y,z;x,y,z;x,y,z' [m]")
+    group.add_argument(
+        "--auto", action="store_true", help="find an initial grasp suited to the hand"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of all randomness (default 0)")
+    p.add_argument("--hand", default="allegro_right", help="hand name or hand.toml path")
+    p.add_argument(
+        "--top",
+        type=_positive_int("--top"),
+        default=DEFAULT_TOP,
+        help=f"P4 candidates verified by IK (default {DEFAULT_TOP})",
+    )
+    p.add_argument("--backend", choices=["pinocchio", "mink"], default="pinocchio")
+    p.add_argument(
+        "--workers",
+        type=_positive_int("--workers"),
+        default=None,
+        help="IK processes (default min(2, CPU count); results do not depend on it)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _positive_int(name: str) -> Callable[[str], int]:
+    def parse(value: str) -> int:
+        try:
+            n = int(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"invalid {name} {value!r}: expected a positive integer"
+            ) from None
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"invalid {name} {value!r}: expected >= 1")
+        return n
+
+    return parse
+
+
+class ProgressBar:
+    """A one-line progress bar on a terminal, shown only after ``delay`` seconds."""
+
+    def __init__(self, stream: TextIO, label: str, *, delay: float = 1.0, width: int = 30):
+        self.stream = stream
+        self.label = label
+        self.delay = delay
+        self.width = width
+        self.start = time.perf_counter()
+        self.shown = False
+
+    @staticmethod
+    def wanted(stream: TextIO, quiet: bool) -> bool:
+        """True unless ``quiet`` or the stream is not a terminal."""
+        isatty = getattr(stream, "isatty", None)
+        return not quiet and bool(isatty and isatty())
+
+    def __call__(self, done: int, total: int) -> None:
+        elapsed = time.perf_counter() - self.start
+        if elapsed < self.delay and done < total:
+            return
+        if elapsed < self.delay and not self.shown:
+            return
+        filled = int(self.width * done / max(total, 1))
+        bar = "#" * filled + "-" * (self.width - filled)
+        self.stream.write(f"\r{self.label} [{bar}] {done}/{total} {elapsed:5.1f} s")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        """End the line if anything was drawn."""
+        if self.shown:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_plan(
+    args: argparse.Namespace,
+    load_object: Callable[[str, float], Polyhedron],
+    parse_vectors: Callable[[str, int | None, str], Any],
+) -> int:
+    """Run ``handgrasp plan``; return the exit code (0; bad input raises).
+
+    Output files are checked before any work, rendered completely in memory
+    and written atomically only when everything succeeded.
+
+    Raises
+    ------
+    HandGraspError
+        Bad input: unknown hand, bad hand TOML, unreadable mesh, contacts that
+        are not force closure, unwritable output paths.
+    """
+    import numpy as np
+
+    from handgrasp._io import atomic_write_text, check_output_path
+    from handgrasp.hands import load_hand
+    from handgrasp.ranking import plan
+
+    json_out = check_output_path(args.json, force=args.force) if args.json else None
+    html_out = check_output_path(args.html, force=args.force) if args.html else None
+    if json_out is not None and html_out is not None and json_out.resolve() == html_out.resolve():
+        raise InvalidArgumentError("--html", args.html, "must differ from the --json path")
+    poly = load_object(args.mesh, args.scale)
+    hand = load_hand(args.hand)
+    contacts = None if args.auto else parse_vectors(args.contacts, 3, "--contacts")
+    bar = ProgressBar(sys.stderr, "IK") if ProgressBar.wanted(sys.stderr, args.quiet) else None
+    try:
+        result = plan(
+            poly,
+            hand,
+            args.mu,
+            contacts,
+            top=args.top,
+            rng=np.random.default_rng(args.seed),
+            backend=args.backend,
+            workers=args.workers,
+            progress=bar,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    print_plan(result, sys.stdout)
+    doc = result.to_json()
+    texts: list[tuple[Any, str]] = []
+    if json_out is not None:
+        import json
+
+        texts.append((json_out, json.dumps(doc, indent=2, allow_nan=False) + "\n"))
+    if html_out is not None:
+        html = _render_html(doc, poly, hand)
+        if html is None:
+            print("HTML report skipped: handgrasp.report is not available", file=sys.stderr)
+        else:
+            texts.append((html_out, html))
+    for path, text in texts:
+        atomic_write_text(path, text)
+        print(f"wrote {path}")
+    return 0
+
+
+def _render_html(doc: dict[str, Any], poly: Polyhedron, hand: Any) -> str | None:
+    try:
+        from handgrasp.report import render_plan_html
+    except ImportError:
+        return None
+    return render_plan_html(doc, poly, hand=hand)
+
+
+def run_demo(
+    args: argparse.Namespace,
+    load_object: Callable[[str, float], Polyhedron],
+    parse_vectors: Callable[[str, int | None, str], Any],
+) -> int:
+    """Run ``handgrasp demo``: plan on the demo object with the Allegro hand, write HTML."""
+    from handgrasp import objects
+    from handgrasp.ranking import default_workers
+
+    print(
+        f"demo: {DEMO_OBJECT} x{DEMO_SCALE:g} ({objects.describe(DEMO_OBJECT)}, scaled), "
+        "Allegro right hand, mu 0.36, initial grasp found automatically"
+    )
+    ns = argparse.Namespace(
+        mesh=DEMO_OBJECT,
+        scale=DEMO_SCALE,
+        mu=0.36,
+        contacts=None,
+        auto=True,
+        seed=0,
+        hand="allegro_right",
+        top=DEMO_TOP,
+        backend="pinocchio",
+        workers=default_workers(),
+        quiet=getattr(args, "quiet", False),
+        json=None,
+        html=args.html,
+        force=getattr(args, "force", False),
+    )
+    return run_plan(ns, load_object, parse_vectors)
+
+
+def print_plan(result: Plan, out: TextIO) -> None:
+    """The ranking as a table (degrees and millimetres), with the plan's note."""
+    poly = result.polyhedron
+    regions = result.regions
+    alpha = math.degrees(math.atan(result.mu))
+    desc = poly.describe()
+    print(
+        f"object {desc['source']} (scale {desc['scale']:g}, {desc['n_faces']} faces), "
+        f"hand {result.hand.name}, mu {result.mu:g} (cone half-angle {alpha:.1f} deg)",
+        file=out,
+    )
+    if regions is not None:
+        for i, (p, f) in enumerate(
+            zip(regions.contacts.points, regions.contacts.faces, strict=True)
+        ):
+            print(
+                f"  P{i + 1} = ({p[0]: .4f}, {p[1]: .4f}, {p[2]: .4f}) m   face {int(f)}", file=out
+            )
+        print(f"  {len(regions.regions)} fourth-finger regions", file=out)
+    n_ok = len(result.feasible)
+    print(f"{n_ok}/{len(result.grasps)} candidates reachable by the hand", file=out)
+    if result.grasps:
+        head = (
+            f"{'rank':>4} {'P4 face':>7} {'T I M R':>9} {'lift':<12} {'reach':<5} "
+            f"{'quality':>7} {'FC marg':>7} {'pad max':>7} {'tip err':>7}  reason"
+        )
+        print(head, file=out)
+        print(
+            f"{'':>4} {'':>7} {'(contact)':>9} {'':<12} {'':<5} {'':>7} {'[deg]':>7} "
+            f"{'[deg]':>7} {'[mm]':>7}",
+            file=out,
+        )
+        for g in result.grasps:
+            cand = result.candidates[g.candidate]
+            a = g.ik.assignment
+            assign = " ".join(str(a[r] + 1) for r in ("thumb", "index", "middle", "ring"))
+            lift = ",".join(f"P{k + 1}" for k in g.lift) or "none"
+            pads = [v for v in g.ik.pad_angle_deg.values() if math.isfinite(v)]
+            margin = math.degrees(g.worst_lift_margin) if g.lift else float("nan")
+            reason = g.ik.reasons[0] if g.ik.reasons else ""
+            print(
+                f"{g.rank:>4} {cand.face:>7} {assign:>9} {lift:<12} "
+                f"{'yes' if g.feasible else 'no':<5} {g.quality['quality']:>7.3f} "
+                f"{margin:>7.1f} {max(pads) if pads else float('nan'):>7.1f} "
+                f"{g.ik.max_tip_error_mm:>7.2f}  {reason}",
+                file=out,
+            )
+    if result.note:
+        print(f"note: {result.note}", file=out)
+    t = result.timings
+    print(
+        "time: "
+        + ", ".join(f"{k} {v:.2f} s" for k, v in t.items())
+        + f"; total {sum(t.values()):.2f} s",
+        file=out,
+    )
