@@ -165,6 +165,97 @@ def cmd_ik(args: argparse.Namespace) -> int:
     return run_ik(args, load_object)
 
 
+def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> np.ndarray:
+    """The initial three contacts: ``--contacts``, or the best one ``--auto`` finds.
+
+    Raises:
+        InvalidArgumentError: neither or both given, or ``--contacts`` malformed.
+        HandGraspError: ``--auto`` found no force-closure grasp.
+    """
+    import numpy as np
+
+    from handgrasp.initial import find_initial_grasps
+
+    if args.contacts is not None:
+        return parse_vectors(args.contacts, 3, "--contacts")
+    grasps = find_initial_grasps(poly, args.mu, np.random.default_rng(args.seed), count=1)
+    if not grasps:
+        raise HandGraspError(
+            f"--auto found no three-contact force-closure grasp on {poly.source} with "
+            f"mu = {args.mu:g}; give --contacts or a larger --mu"
+        )
+    return grasps[0].points
+
+
+def cmd_regions(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from handgrasp._io import atomic_write_text, check_output_path, write_json
+    from handgrasp.regions import contact_regions
+    from handgrasp.selection import select_candidates
+
+    out_json = check_output_path(args.json, force=args.force) if args.json else None
+    out_html = check_output_path(args.html, force=args.force) if args.html else None
+    poly = load_object(args.mesh, args.scale)
+    contacts = initial_contacts(args, poly)
+    regions = contact_regions(
+        poly, contacts, args.mu, tolerance=args.tolerance, completion=not args.paper_only
+    )
+    cands = (
+        select_candidates(regions, args.candidates, rng=np.random.default_rng(args.seed))
+        if regions.regions
+        else []
+    )
+    _print_regions(poly, regions, cands, args.mu)
+    doc = regions.to_json(cands)
+    if out_json is not None:
+        write_json(out_json, doc)
+    if out_html is not None:
+        from handgrasp.report import render_regions_html
+
+        atomic_write_text(out_html, render_regions_html(doc, poly))
+    return 0
+
+
+def _print_regions(poly: Polyhedron, regions: object, cands: Sequence[object], mu: float) -> None:
+    from handgrasp.closure import force_closure
+    from handgrasp.regions import RegionSet
+    from handgrasp.selection import Candidate
+
+    assert isinstance(regions, RegionSet)
+    c = regions.contacts
+    print(
+        f"object: {poly.source}, {poly.n_faces} faces, size {poly.size * 100:.1f} cm; mu = {mu:g}"
+    )
+    print("initial grasp:")
+    _print_closure(c.points, c.faces, force_closure(c.points, c.normals, mu), mu)
+    if not regions.regions:
+        print(
+            "no region: no face admits a fourth contact that keeps at least three "
+            "three-finger force-closure grasps for this initial grasp"
+        )
+        return
+    print(
+        f"\n{len(regions.regions)} regions on {len({r.face for r in regions.regions})} faces "
+        f"({regions.seconds * 1e3:.0f} ms, boundaries within {regions.tolerance * 1e3:.3f} mm):"
+    )
+    print(f"  {'face':>4}  {'lift':<9} {'source':<10} {'case':<4} {'area [cm^2]':>11}")
+    for r in regions.regions:
+        lift = ",".join(f"P{i + 1}" for i in r.lift)
+        print(f"  {r.face:4d}  {lift:<9} {r.source:<10} {r.case or '-':<4} {r.area * 1e4:11.3f}")
+    if cands:
+        print("\nbest fourth contacts (score: paper §II-C, 1 = coplanar and symmetric):")
+        print(f"  {'#':>2}  {'P4 [m]':<28} {'face':>4}  {'lift':<9} {'score':>6}")
+        for k, cand in enumerate(cands):
+            assert isinstance(cand, Candidate)
+            p = cand.point
+            lift = ",".join(f"P{i + 1}" for i in cand.lift)
+            print(
+                f"  {k:2d}  ({p[0]: .4f}, {p[1]: .4f}, {p[2]: .4f})  {cand.face:4d}  "
+                f"{lift:<9} {cand.score:6.3f}"
+            )
+
+
 def cmd_closure(args: argparse.Namespace) -> int:
     from handgrasp._io import check_output_path, write_json
     from handgrasp.closure import force_closure
@@ -257,6 +348,24 @@ def build_parser() -> argparse.ArgumentParser:
     add_ik_arguments(p)
     p.set_defaults(func=cmd_ik)
 
+    p = sub.add_parser("regions", help="regions where a fourth finger keeps three FC grasps")
+    _add_mesh_args(p)
+    _add_mu(p)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--contacts", help="the initial three contacts 'x,y,z;x,y,z;x,y,z' [m]")
+    g.add_argument("--auto", action="store_true", help="find an initial force-closure grasp")
+    p.add_argument("--seed", type=int, default=0, help="seed for --auto and candidates")
+    p.add_argument("--candidates", type=int, default=8, help="fourth contacts to propose")
+    p.add_argument(
+        "--tolerance",
+        type=_positive("tolerance"),
+        default=None,
+        help="boundary approximation bound [m] (default 0.1%% of the object size)",
+    )
+    p.add_argument("--paper-only", action="store_true", help="leave out the completion regions")
+    _add_output(p, html=True)
+    p.set_defaults(func=cmd_regions)
+
     p = sub.add_parser("closure", help="force-closure test of contacts on an object")
     _add_mesh_args(p)
     _add_mu(p)
@@ -281,10 +390,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options whose values are point lists, which often start with a minus sign.
+_VECTOR_OPTIONS = ("--contacts", "--normals")
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """Turn ``--contacts -0.01,0,0;...`` into ``--contacts=-0.01,0,0;...``.
+
+    argparse would otherwise read a value starting with '-' as an option.
+    """
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        arg = argv[k]
+        nxt = argv[k + 1] if k + 1 < len(argv) else ""
+        if (
+            arg in _VECTOR_OPTIONS
+            and len(nxt) > 1
+            and nxt[0] == "-"
+            and (nxt[1].isdigit() or nxt[1] == ".")
+        ):
+            out.append(f"{arg}={nxt}")
+            k += 2
+            continue
+        out.append(arg)
+        k += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         return int(args.func(args))
     except HandGraspError as exc:

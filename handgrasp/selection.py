@@ -52,9 +52,9 @@ class Candidate:
         return {
             "point": self.point.tolist(),
             "face": self.face,
-            "lift": list(self.lift),
-            "score": self.score,
-            "lp": list(self.lp),
+            "lift": [int(i) for i in self.lift],
+            "score": float(self.score),
+            "lp": [int(i) for i in self.lp],
         }
 
 
@@ -139,7 +139,14 @@ def select_candidates(
         order = np.argsort(-scores, kind="stable")
         per_region.append(
             [
-                Candidate(pts[k], region.face, region.lift, float(scores[k]), r_idx, tuple(lp[k]))
+                Candidate(
+                    pts[k],
+                    region.face,
+                    region.lift,
+                    float(scores[k]),
+                    r_idx,
+                    (int(lp[k][0]), int(lp[k][1])),
+                )
                 for k in order
             ]
         )

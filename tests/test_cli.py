@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from handgrasp.cli import main
+from handgrasp.cli import main, parse_vectors
 
 GRASP = "0.04,0.005,0;-0.04,-0.005,0;0,0.03,0.01"
 
@@ -43,9 +43,11 @@ def test_closure_verdict_and_json(capsys, tmp_path):
     assert data["margin_rad"] > 0 and len(data["contacts"]) == 3
 
 
-def test_demo_prints_verdict(capsys):
-    code, out, _ = run(capsys, "demo")
-    assert code == 0 and "FORCE CLOSURE" in out and "margin" in out
+def test_demo_writes_report(capsys, tmp_path):
+    out_path = tmp_path / "demo.html"
+    code, out, _ = run(capsys, "demo", "--html", str(out_path), "--quiet")
+    assert code == 0 and "reachable by the hand" in out
+    assert out_path.read_text().startswith("<!DOCTYPE html>")
 
 
 def _bad_meshes(tmp_path):
@@ -149,3 +151,96 @@ def test_console_script_bad_input_has_no_traceback(tmp_path):
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().startswith("handgrasp closure: error: cannot load mesh")
     assert "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------- #
+# handgrasp regions
+# --------------------------------------------------------------------------- #
+
+BOX_GRASP = "0.04,0.005,0;-0.04,-0.005,0;0,0.03,0.01"
+
+
+def test_regions_on_builtin_with_auto(capsys, tmp_path):
+    out = tmp_path / "r.json"
+    code, stdout, _ = run(
+        capsys, "regions", "pentakis60", "--auto", "--seed", "3", "--json", str(out)
+    )
+    assert code == 0
+    assert "regions on" in stdout and "best fourth contacts" in stdout
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "handgrasp.regions/1" and doc["object"]["n_faces"] == 60
+    assert doc["regions"] and doc["candidates"]
+    assert {r["source"] for r in doc["regions"]} <= {"paper", "completion"}
+
+
+def test_regions_on_mesh_file_with_scale(capsys, tmp_path):
+    mesh = trimesh.creation.box(extents=(80, 60, 50))  # millimetres
+    path = tmp_path / "box_mm.stl"
+    mesh.export(path)
+    # Without --scale the file's millimetres are read as metres: the contacts
+    # (in metres) are then deep inside the object.
+    code, _, err = run(capsys, "regions", str(path), "--contacts", BOX_GRASP)
+    assert code == 2 and "from the object surface" in err
+    out = tmp_path / "r.json"
+    code, _, _ = run(
+        capsys,
+        "regions",
+        str(path),
+        "--scale",
+        "0.001",
+        "--contacts",
+        BOX_GRASP,
+        "--json",
+        str(out),
+    )
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["object"]["scale"] == 0.001 and doc["object"]["source"] == str(path)
+    assert doc["regions"]
+
+
+def test_regions_for_a_grasp_without_regions_is_a_normal_result(capsys):
+    # One contact in the middle of each side of the prism, little friction:
+    # force closure (the normals meet at the axis), but a fourth finger can
+    # stand in for at most one of them, never two.
+    from helpers import exact_lifts, sample_on_faces
+
+    from handgrasp import objects
+
+    grasp = "-0.0175,0.0101036,0;0,-0.0202073,0;0.0175,0.0101036,0"
+    code, stdout, _ = run(capsys, "regions", "prism", "--mu", "0.05", "--contacts", grasp)
+    assert code == 0 and "FORCE CLOSURE" in stdout and "no region" in stdout
+    prism = objects.get("prism")
+    c = prism.snap(parse_vectors(grasp, 3, "--contacts"))
+    pts, _, nrm = sample_on_faces(prism, np.random.default_rng(0), 5000)
+    assert exact_lifts(c.points, c.normals, pts, nrm, 0.05).sum(axis=1).max() <= 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["regions", "{d}/missing.stl", "--auto"], "no such file"),
+        (["regions", "{d}/garbage.stl", "--auto"], "the file holds no triangles"),
+        (["regions", "box", "--contacts", "0.1,0,0;-0.04,0,0;0,0.03,0"], "from the object surface"),
+        (
+            ["regions", "box", "--contacts", "0,0,0.025;0.01,0,0.025;0,0.01,0.025"],
+            "is not force closure",
+        ),
+        (["regions", "box", "--contacts", "0.04,0,0;-0.04,0,0"], "expected 3 points"),
+    ],
+)
+def test_regions_bad_input(capsys, tmp_path, argv, message):
+    d = _bad_meshes(tmp_path)
+    code, out, err = run(capsys, *[a.format(d=d) for a in argv])
+    assert code == 2 and out == "" and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("mu", ["0", "-1"])
+def test_regions_bad_mu(capsys, mu):
+    code, _, err = run_argparse(capsys, "regions", "box", "--mu", mu, "--auto")
+    assert code == 2 and "mu must be a positive finite number" in err
+
+
+def test_regions_needs_contacts_or_auto(capsys):
+    code, _, err = run_argparse(capsys, "regions", "box")
+    assert code == 2 and "one of the arguments --contacts --auto is required" in err
