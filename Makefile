@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 lint: $(STAMP)
-	$(BIN)/ruff check handgrasp tests benchmarks
-	$(BIN)/ruff format --check handgrasp tests benchmarks
+	$(BIN)/ruff check handgrasp tests benchmarks examples
+	$(BIN)/ruff format --check handgrasp tests benchmarks examples
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

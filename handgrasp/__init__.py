@@ -32,12 +32,42 @@ from handgrasp.exceptions import (
     ShapeError,
     UnknownObjectError,
 )
+from handgrasp.initial import InitialGrasp, find_initial_grasps
 from handgrasp.polyhedron import Contacts, Face, MeshTolerances, Polyhedron
+from handgrasp.regions import Region, RegionSet, contact_regions
+from handgrasp.selection import Candidate, select_candidates
 
 __version__ = "0.1.0"
 
+# Names whose modules pull in Pinocchio, MuJoCo or plotly: imported on first use.
+_LAZY = {
+    "Hand": "handgrasp.hands",
+    "load_hand": "handgrasp.hands",
+    "hand_names": "handgrasp.hands",
+    "IKResult": "handgrasp.ik",
+    "IKTolerances": "handgrasp.ik",
+    "solve_grasp_ik": "handgrasp.ik",
+    "solve_grasp_ik_all": "handgrasp.ik",
+    "Plan": "handgrasp.ranking",
+    "RankedGrasp": "handgrasp.ranking",
+    "plan": "handgrasp.ranking",
+    "render_plan_html": "handgrasp.report",
+    "render_regions_html": "handgrasp.report",
+}
+
+
+def __getattr__(name: str) -> object:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'handgrasp' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(module), name)
+
+
 __all__ = [
     "BatchForceClosure",
+    "Candidate",
     "ContactError",
     "ContactOffSurfaceError",
     "Contacts",
@@ -45,8 +75,12 @@ __all__ = [
     "DegenerateMeshError",
     "Face",
     "ForceClosureResult",
+    "Hand",
     "HandGraspError",
     "HandModelError",
+    "IKResult",
+    "IKTolerances",
+    "InitialGrasp",
     "InvalidArgumentError",
     "InvalidFrictionError",
     "MeshError",
@@ -55,13 +89,27 @@ __all__ = [
     "NonFiniteInputError",
     "NonWatertightMeshError",
     "NotForceClosureError",
+    "Plan",
     "Polyhedron",
     "Proposition1Result",
+    "RankedGrasp",
+    "Region",
+    "RegionSet",
     "ShapeError",
     "UnknownObjectError",
     "__version__",
+    "contact_regions",
+    "find_initial_grasps",
     "force_closure",
     "force_closure_triples",
     "half_angle",
+    "hand_names",
+    "load_hand",
+    "plan",
     "proposition1",
+    "render_plan_html",
+    "render_regions_html",
+    "select_candidates",
+    "solve_grasp_ik",
+    "solve_grasp_ik_all",
 ]

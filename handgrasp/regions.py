@@ -63,9 +63,9 @@ from handgrasp.polyhedron import Contacts, Polyhedron
 
 #: Default approximation bound, as a fraction of the object size (bounding-box diagonal).
 DEFAULT_TOLERANCE = 1e-3
-_RAYS = 32
-_BISECTION_STEPS = 18
-_REFINE_ROUNDS = 5
+_RAYS = 20
+_BISECTION_STEPS = 15
+_REFINE_ROUNDS = 6
 
 # Kinds of convex set (the oracle each one uses).
 _CONE, _RAY_POS, _RAY_NEG, _LINE, _CHAIN = 0, 1, 2, 3, 4
@@ -767,22 +767,20 @@ def _needed_sets(
     """Sets worth polygonising: those in a certificate that shares face samples
     with a certificate of another triple (a region needs two certified triples).
 
-    This only skips work: a region smaller than the sample spacing can be
-    missed (a completeness loss), never a point made unsound.
+    Among the completion certificates of one triple, one whose samples the
+    certificates kept before it already hold is skipped too. This only skips work: parts
+    of regions between samples can be missed (a completeness loss, measured
+    by the coverage tests), never a point made unsound.
     """
     needed = np.zeros(len(found), dtype=bool)
     n_samples = {f: len(_face_samples(poly.faces[f])) for f in set(set_face)}
     for l_idx in sorted(n_samples):
-        combos: dict[int, list[tuple[list[int], np.ndarray]]] = {0: [], 1: [], 2: []}
+        combos: dict[int, list[tuple[list[int], np.ndarray, bool]]] = {0: [], 1: [], 2: []}
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            lists = (
-                cert.get((l_idx, a, b), [])
-                + cert.get((l_idx, b, a), [])
-                + qcert.get((l_idx, a, b), [])
-                + chains.get((l_idx, c), [])
-            )
-            for ids in lists:
+            paper = cert.get((l_idx, a, b), []) + cert.get((l_idx, b, a), [])
+            rest = qcert.get((l_idx, a, b), []) + chains.get((l_idx, c), [])
+            for ids, is_paper in [(x, True) for x in paper] + [(x, False) for x in rest]:
                 real = [i for i in ids if i >= 0]
                 if not all(found[i] for i in real):
                     continue
@@ -790,16 +788,23 @@ def _needed_sets(
                 for i in real:
                     m &= sample_in[i]
                 if m.any():
-                    combos[c].append((real, m))
+                    combos[c].append((real, m, is_paper))
         union = {c: np.zeros(n_samples[l_idx], dtype=bool) for c in range(3)}
         for c in range(3):
-            for _, m in combos[c]:
+            for _, m, _ in combos[c]:
                 union[c] |= m
         for c in range(3):
             others = union[(c + 1) % 3] | union[(c + 2) % 3]
-            for ids, m in combos[c]:
-                if (m & others).any():
+            # Greedy cover of the samples that matter: a certificate is kept
+            # if it certifies a sample no kept one of this triple does (the
+            # exact ones first, then the parallel and concurrent chains).
+            # The paper's own certificates are always kept (each R_i needs its own).
+            kept = np.zeros(n_samples[l_idx], dtype=bool)
+            for ids, m, is_paper in combos[c]:
+                gain = m & others & (~kept if not is_paper else True)
+                if gain.any():
                     needed[ids] = True
+                    kept |= m
     return needed
 
 

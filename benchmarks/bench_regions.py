@@ -1,0 +1,155 @@
+"""Fourth-finger regions: construction time against brute force, and coverage.
+
+    python benchmarks/bench_regions.py [--runs N] [--grid MM]
+
+Timing: all regions for the 60-face built-in object and a fixed initial FCG
+(found with seed 1), median of N runs, with and without the completion. The
+brute-force baseline, run in the same process, lays a square grid of the given
+spacing on every face and runs the exact batched force-closure test on the
+three triples of every grid point; its time is reported as measured, and
+scaled by (spacing / tolerance)^2 to the resolution of the regions' boundary
+bound (0.1 % of the object size), where the two maps resolve region edges
+equally well.
+
+Coverage: for two initial grasps per built-in object, the share of valid P4
+(points where at least two of the three triples with P4 are FC), sampled
+uniformly over the faces and checked exactly, that lie inside a region,
+excluding the band of width 2 x tolerance along region boundaries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import shapely
+import trimesh
+
+from handgrasp import force_closure_triples, objects
+from handgrasp.initial import find_initial_grasps
+from handgrasp.regions import contact_regions
+
+MU = 0.36
+
+
+def exact_lifts(contacts, normals, points, point_normals):
+    m = len(points)
+    cols = []
+    for c in range(3):
+        a, b = (x for x in range(3) if x != c)
+        pts = np.stack(
+            [np.broadcast_to(contacts[a], (m, 3)), np.broadcast_to(contacts[b], (m, 3)), points], 1
+        )
+        nrm = np.stack(
+            [
+                np.broadcast_to(normals[a], (m, 3)),
+                np.broadcast_to(normals[b], (m, 3)),
+                point_normals,
+            ],
+            1,
+        )
+        cols.append(force_closure_triples(pts, nrm, MU, margin=False).is_force_closure)
+    return np.column_stack(cols)
+
+
+def face_grid(poly, spacing):
+    pts, nrm = [], []
+    for face in poly.faces:
+        minx, miny, maxx, maxy = face.polygon.bounds
+        u = np.arange(minx + spacing / 2, maxx, spacing)
+        v = np.arange(miny + spacing / 2, maxy, spacing)
+        uu, vv = np.meshgrid(u, v)
+        uv = np.column_stack([uu.ravel(), vv.ravel()])
+        uv = uv[shapely.contains_xy(face.polygon, uv[:, 0], uv[:, 1])]
+        pts.append(face.from_plane(uv))
+        nrm.append(np.broadcast_to(face.normal, (len(uv), 3)))
+    return np.vstack(pts), np.vstack(nrm)
+
+
+def timing(runs: int, grid_mm: float) -> None:
+    poly = objects.get("pentakis60")
+    grasp = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
+    contact_regions(poly, grasp.points, MU)  # warm caches
+    rows = []
+    for completion in (True, False):
+        times = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            rs = contact_regions(poly, grasp.points, MU, completion=completion)
+            times.append(time.perf_counter() - t0)
+        rows.append((completion, statistics.median(times), len(rs.regions)))
+    tol = rs.tolerance
+    spacing = grid_mm * 1e-3
+    pts, nrm = face_grid(poly, spacing)
+    t0 = time.perf_counter()
+    exact_lifts(rs.contacts.points, rs.contacts.normals, pts, nrm)
+    brute = time.perf_counter() - t0
+    brute_equal = brute * (spacing / tol) ** 2
+    print(
+        f"regions on pentakis60 (60 faces), mu={MU}, tolerance {tol * 1e3:.3f} mm, median of {runs}"
+    )
+    print(f"{'method':<52} {'time':>10} {'x faster than brute':>20}")
+    for completion, t, n in rows:
+        name = (
+            f"contact_regions, {'paper + completion' if completion else 'paper only'} ({n} regions)"
+        )
+        print(f"{name:<52} {t * 1e3:8.1f} ms {brute / t:10.0f} / {brute_equal / t:8.0f}")
+    print(f"{f'brute force, {grid_mm:g} mm grid ({len(pts)} points)':<52} {brute * 1e3:8.1f} ms")
+    print(f"{'brute force scaled to the tolerance grid':<52} {brute_equal:8.1f} s")
+    print("(x faster: against the measured grid / against the grid at the tolerance spacing)")
+
+
+def coverage(samples: int) -> None:
+    print(f"\ncoverage of valid P4 ({samples} uniform surface samples per grasp, band excluded)")
+    print(f"{'object':<12} {'grasp':>5} {'valid':>6} {'paper':>8} {'+completion':>12} {'time':>9}")
+    for name in objects.names():
+        poly = objects.get(name)
+        for k, g in enumerate(
+            find_initial_grasps(poly, MU, np.random.default_rng(1), count=2, check_regions=False)
+        ):
+            full = contact_regions(poly, g.points, MU)
+            paper = contact_regions(poly, g.points, MU, completion=False)
+            pts, tri = trimesh.sample.sample_surface(poly.mesh, samples, seed=2)
+            faces = poly.triangle_faces[tri]
+            nrm = poly.normals[faces]
+            valid = (
+                exact_lifts(full.contacts.points, full.contacts.normals, pts, nrm).sum(axis=1) >= 2
+            )
+            shares = []
+            for rs in (paper, full):
+                covered = np.array([len(lift) >= 2 for lift in rs.lift_at(pts, faces)])
+                band = np.zeros(len(pts), dtype=bool)
+                for i in np.flatnonzero(valid & ~covered):
+                    uv = poly.faces[faces[i]].to_plane(pts[i])[0]
+                    band[i] = any(
+                        r.face == faces[i]
+                        and r.polygon.distance(shapely.Point(uv)) <= 2 * rs.tolerance
+                        for r in full.regions
+                    )
+                counted = valid & ~band
+                shares.append((covered & counted).sum() / max(counted.sum(), 1))
+            print(
+                f"{name:<12} {k:>5} {int(valid.sum()):>6} {shares[0]:>8.1%} {shares[1]:>12.1%} "
+                f"{full.seconds * 1e3:>7.0f} ms"
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[1])
+    parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--grid", type=float, default=0.5, help="brute-force grid spacing [mm]")
+    parser.add_argument("--samples", type=int, default=10000)
+    parser.add_argument("--no-coverage", action="store_true")
+    args = parser.parse_args()
+    timing(args.runs, args.grid)
+    if not args.no_coverage:
+        coverage(args.samples)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    main()
