@@ -284,7 +284,8 @@ class CollisionChecker:
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
         """World centres of the hand primitives, shape (g, 3) [m]."""
-        return np.array([gdata.oMg[i].translation for i in range(self.n_hand)])
+        omg = gdata.oMg
+        return np.array([omg[i].translation for i in range(self.n_hand)])
 
     def hand_object(
         self, gdata: Any, margin: float, *, include_tips: bool = True

@@ -80,6 +80,8 @@ class PinocchioHandModel:
         for jid in range(2, model.njoints):
             names[model.joints[jid].idx_q - 7] = model.names[jid]
         self.joint_names = names
+        #: Scratch ``pinocchio.Data`` reused by the solvers (one process, one solve at a time).
+        self.data = model.createData()
         self.lower = np.array(model.lowerPositionLimit[7:])
         self.upper = np.array(model.upperPositionLimit[7:])
         # Columns of the Jacobian that move each finger (for per-finger work).
@@ -167,6 +169,7 @@ def evaluate(
     iterations: int,
     time_ms: float,
     starts: int = 1,
+    gdata: Any = None,
 ) -> IKResult:
     """Judge a configuration against the targets (shared by every backend).
 
@@ -180,13 +183,15 @@ def evaluate(
         With an object, hand-object distances are measured; finger-finger
         collisions are always checked when a checker is given.
     tolerances : IKTolerances
+    gdata : pinocchio.GeometryData, optional
+        Geometry data of ``checker`` to reuse (default: a fresh one).
 
     Returns
     -------
     IKResult
     """
     model = pm.model
-    data = model.createData()
+    data = pm.data
     pos, axes = pm.tip_poses(data, q)
     roles = pm.roles
     err = np.linalg.norm(pos - targets.centres, axis=1)
@@ -214,7 +219,8 @@ def evaluate(
         reasons.append("joint_limit: " + ", ".join(bad))
     min_distance = math.nan
     if checker is not None:
-        gdata = checker.create_data()
+        if gdata is None:
+            gdata = checker.create_data()
         checker.update(model, data, gdata)
         if checker.object is not None:
             near = checker.hand_object(gdata, 0.05)
@@ -285,8 +291,7 @@ def warm_starts(
     list of (residual [m], q)
         ``count`` starts sorted by rigid-fit RMS residual.
     """
-    model = pm.model
-    data = model.createData()
+    data = pm.data
     hand = pm.hand
     reach = 0.03
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
@@ -337,6 +342,25 @@ class _Settings:
     max_palm_step: float = 0.02  # [m]
 
 
+class _Workspace:
+    """Pinocchio and coal data plus scratch arrays, reused by every start of a solve.
+
+    Creating a ``GeometryData`` costs about 0.6 ms, several DLS iterations, so
+    it is made once per solve rather than per start. It is not shared between
+    solves: coal keeps GJK warm-start state in it, and sharing it would make a
+    solve depend on the solves that ran before it in the same process.
+    """
+
+    def __init__(self, pm: PinocchioHandModel, checker: CollisionChecker | None) -> None:
+        nv = pm.model.nv
+        self.data = pm.data
+        self.gdata = checker.create_data() if checker is not None else None
+        self.eye = np.eye(nv)
+        # 3 position rows and at most 1 pad row per finger.
+        self.rows = np.zeros((4 * len(pm.tip_frames), nv))
+        self.rhs = np.zeros(4 * len(pm.tip_frames))
+
+
 def _point_jacobian(model: Any, data: Any, joint: int, point: np.ndarray) -> np.ndarray:
     """Linear-velocity Jacobian (3, nv) of a world point rigidly attached to ``joint``."""
     jac = pin.getJointJacobian(model, data, joint, _LWA)
@@ -359,17 +383,21 @@ def _solve_from(
     checker: CollisionChecker | None,
     tolerances: IKTolerances,
     s: _Settings,
+    work: _Workspace,
 ) -> tuple[np.ndarray, int]:
     """One damped-least-squares descent from ``q``; returns the best q and iterations.
 
     Collisions are only queried once the tips and pads have converged (most
     grasps never need a collision row); from the first violation on, the
     near pairs are re-queried every iteration and each gets a row.
+
+    The step solves the normal equations of the stacked rows directly; the
+    posture term (a diagonal block) is added to them instead of being stacked.
+    ``work`` holds the Pinocchio and coal data reused by every start.
     """
     model = pm.model
-    data = model.createData()
-    gdata = checker.create_data() if checker is not None else None
-    nv = model.nv
+    data = work.data
+    gdata = work.gdata
     q0_fingers = q[7:].copy()
     theta_goal = 0.5 * targets.alpha
     theta_ok = targets.alpha - tolerances.pad_margin_rad - math.radians(0.5)
@@ -379,14 +407,17 @@ def _solve_from(
     it = 0
     w_post = s.posture_weight
     collision_mode = False
-    eye = np.eye(nv)
-    post = np.zeros((nv - 6, nv))
-    post[:, 6:] = np.eye(nv - 6)
+    eye = work.eye
+    centres = targets.centres
+    inward = targets.inward
+    pad_axes = pm.pad_axes
+    lower, upper = pm.lower, pm.upper
+    jac_rows = work.rows
+    rhs = work.rhs
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        rows: list[np.ndarray] = []
-        rhs: list[np.ndarray] = []
+        n_rows = 0
         sq_err = 0.0
         max_err = 0.0
         pad_ok = True
@@ -394,14 +425,16 @@ def _solve_from(
         for i, fid in enumerate(pm.tip_frames):
             oMf = data.oMf[fid]
             jac = pin.getFrameJacobian(model, data, fid, _LWA)
-            e = targets.centres[i] - oMf.translation
+            e = centres[i] - oMf.translation
             e2 = float(e @ e)
             sq_err += e2
-            max_err = max(max_err, e2)
-            rows.append(jac[:3])
-            rhs.append(e)
-            a = oMf.rotation @ pm.pad_axes[i]
-            d = targets.inward[i]
+            if e2 > max_err:
+                max_err = e2
+            jac_rows[n_rows : n_rows + 3] = jac[:3]
+            rhs[n_rows : n_rows + 3] = e
+            n_rows += 3
+            a = oMf.rotation @ pad_axes[i]
+            d = inward[i]
             theta = math.acos(max(-1.0, min(1.0, float(a @ d))))
             if theta > theta_ok:
                 pad_ok = False
@@ -412,11 +445,14 @@ def _solve_from(
                 if cn < 1e-9:  # pad exactly opposite: any axis orthogonal to a will do
                     c = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
                     cn = math.sqrt(float(c @ c))
-                rows.append(s.pad_weight * ((c / cn) @ jac[3:])[None, :])
-                rhs.append(np.array([s.pad_weight * (theta - theta_goal)]))
+                jac_rows[n_rows] = (s.pad_weight / cn) * (c @ jac[3:])
+                rhs[n_rows] = s.pad_weight * (theta - theta_goal)
+                n_rows += 1
         max_err = math.sqrt(max_err)
         violation = 0.0
         collision_ok = True
+        extra_rows: list[np.ndarray] = []
+        extra_rhs: list[float] = []
         if (
             gdata is not None
             and checker is not None
@@ -437,8 +473,8 @@ def _solve_from(
                         model, data, p.other_joint, p.other_point
                     )
                 violation += max(0.0, -p.distance)
-                rows.append((p.direction @ jac_p)[None, :])
-                rhs.append(np.array([s.collision_safe - p.distance]))
+                extra_rows.append(p.direction @ jac_p)
+                extra_rhs.append(s.collision_safe - p.distance)
             if not collision_ok:
                 collision_mode = True
         merit = sq_err + (s.pad_weight * pad_excess) ** 2 + violation**2
@@ -450,34 +486,47 @@ def _solve_from(
             return q, it
         if stall >= s.stall_iterations:
             break
-        if w_post > 1e-5:
-            rows.append(w_post * post)
-            rhs.append(w_post * (q0_fingers - q[7:]))
-            w_post *= s.posture_decay
-        jac_all = np.vstack(rows)
-        e_all = np.concatenate(rhs)
-        lam = s.damping + s.damping_error * float(e_all @ e_all)
+        jac_all = jac_rows[:n_rows]
+        e_all = rhs[:n_rows]
+        e_sq = float(e_all @ e_all)
         jtj = jac_all.T @ jac_all
         jte = jac_all.T @ e_all
-        dq = np.linalg.solve(jtj + lam * eye, jte)
+        if extra_rows:
+            jac_c = np.array(extra_rows)
+            e_c = np.array(extra_rhs)
+            jtj += jac_c.T @ jac_c
+            jte += jac_c.T @ e_c
+            e_sq += float(e_c @ e_c)
+        if w_post > 1e-5:
+            w2 = w_post * w_post
+            e_post = q0_fingers - q[7:]
+            jtj[6:, 6:] += w2 * eye[6:, 6:]
+            jte[6:] += w2 * e_post
+            e_sq += w2 * float(e_post @ e_post)
+            w_post *= s.posture_decay
+        lam = s.damping + s.damping_error * e_sq
+        jtj += lam * eye
+        dq = np.linalg.solve(jtj, jte)
         # Freeze joints that would be pushed through a limit, and re-solve.
         qj = q[7:]
-        blocked = ((qj <= pm.lower + 1e-9) & (dq[6:] < 0)) | (
-            (qj >= pm.upper - 1e-9) & (dq[6:] > 0)
-        )
+        blocked = ((qj <= lower + 1e-9) & (dq[6:] < 0)) | ((qj >= upper - 1e-9) & (dq[6:] > 0))
         if blocked.any():
-            free = np.r_[np.ones(6, bool), ~blocked]
-            sub = np.ix_(free, free)
-            dq = np.zeros(nv)
-            dq[free] = np.linalg.solve(jtj[sub] + lam * np.eye(int(free.sum())), jte[free])
+            idx = np.flatnonzero(blocked) + 6
+            jtj[idx, :] = 0.0
+            jtj[:, idx] = 0.0
+            jtj[idx, idx] = 1.0
+            jte[idx] = 0.0
+            dq = np.linalg.solve(jtj, jte)
         scale = max(
             1.0,
             float(np.abs(dq[6:]).max()) / s.max_joint_step,
             math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
             math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
         )
-        q = pin.integrate(model, q, dq / scale)
-        q[7:] = np.clip(q[7:], pm.lower, pm.upper)
+        if scale > 1.0:
+            dq /= scale
+        q = pin.integrate(model, q, dq)
+        np.clip(q[7:], lower, upper, out=q[7:])
     return best_q, it
 
 
@@ -521,13 +570,14 @@ def solve_pinocchio(
         else None
     )
     settings = _Settings(max_iterations=max_iterations)
+    work = _Workspace(pm, checker)
     best: IKResult | None = None
     total_it = 0
     starts = warm_starts(pm, targets, rng, max_starts)
     tried = 0
     for k, (_, q_start) in enumerate(starts, start=1):
         tried = k
-        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings)
+        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
         total_it += its
         res = evaluate(
             pm,
@@ -539,6 +589,7 @@ def solve_pinocchio(
             iterations=total_it,
             time_ms=(time.perf_counter() - t0) * 1e3,
             starts=k,
+            gdata=work.gdata,
         )
         if best is None or res.badness() < best.badness():
             best = res
