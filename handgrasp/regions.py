@@ -349,8 +349,10 @@ def _member(
         out[m] = _ray_meets_cone(p[m], p[m] - x[m], q[m], r[m], cos2)
     m = kind == _LINE
     if m.any():
-        # The cone at X has axis -n_l (face_normal rows).
-        out[m] = _line_meets_cone(p[m], q[m], x[m], -face_normal[m], cos2)
+        # The cone at X has axis -n_l (face_normal rows); r[:, 0] = -1 takes
+        # its mirror image instead.
+        axis = -face_normal[m] * r[m][:, :1]
+        out[m] = _line_meets_cone(p[m], q[m], x[m], axis, cos2)
     m = kind == _CHAIN
     if m.any() and chain is not None:
         out[m] = _chain_member(x[m], chain[m], cos2)
@@ -596,16 +598,27 @@ def contact_regions(
     u = -nrm
     face_normals = polyhedron.normals
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-    antipodal = {
-        (a, b): bool(
-            direction_in_cone(pts[b] - pts[a], u[a], alpha)
-            and direction_in_cone(pts[a] - pts[b], u[b], alpha)
-        )
-        for a, b in itertools.combinations(range(3), 2)
-    }
-    # P_a inside the cone at P_b: then every line through P_a meets C_b (case 3.1).
+
+    # A pair is antipodal when its segment lies inside both cones, pushing the
+    # contacts towards each other (+1) or apart (-1, e.g. two fingers spreading
+    # inside a hole); either way a small force at a third contact whose cone
+    # (or its mirror image through the apex: that force then has the other
+    # sign) meets the pair's line completes an FC internal force.
+    def orientation(a: int, b: int) -> int:
+        d = pts[b] - pts[a]
+        if direction_in_cone(d, u[a], alpha) and direction_in_cone(-d, u[b], alpha):
+            return 1
+        if direction_in_cone(-d, u[a], alpha) and direction_in_cone(d, u[b], alpha):
+            return -1
+        return 0
+
+    antipodal = {(a, b): orientation(a, b) for a, b in itertools.combinations(range(3), 2)}
+    # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
     inside = {
-        (a, b): bool(direction_in_cone(pts[a] - pts[b], u[b], alpha))
+        (a, b): bool(
+            direction_in_cone(pts[a] - pts[b], u[b], alpha)
+            or direction_in_cone(pts[b] - pts[a], u[b], alpha)
+        )
         for a in range(3)
         for b in range(3)
         if a != b
@@ -613,34 +626,62 @@ def contact_regions(
 
     specs = _SetSpecs()
     # Certificate pieces per face: cert[(l, a, b)] for triple (a, b, X) with the
-    # pair (a, X); qcert[(l, a, b)] with the pair (a, b).
+    # compressive pair (a, X) (the paper's); xcert with the pair (a, X) spread
+    # apart; qcert[(l, a, b)] with the pair (a, b).
     cert: dict[tuple[int, int, int], list[list[int]]] = {}
+    xcert: dict[tuple[int, int, int], list[list[int]]] = {}
     qcert: dict[tuple[int, int, int], list[list[int]]] = {}
     chains: dict[tuple[int, int], list[list[int]]] = {}
     whole = -1  # marker for "no constraint" (every line through P_a meets C_b)
     for l_idx, face in enumerate(polyhedron.faces):
         nl = face_normals[l_idx]
         for a in range(3):
-            # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l.
+            # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
+            # n_l (or of both -u_a and -n_l for a pair spread apart).
             if float(nl @ u[a]) <= cos_2a:
                 continue
             if abs(float(nl @ pts[a]) - face.offset) < 1e-12 * polyhedron.size:
                 continue  # P_a on this face's plane: X - P_a parallel to it
-            k_id = specs.add(_CONE, l_idx, pts[a], u[a], hint=_axis_hit(pts[a], u[a], face))
-            o_id = specs.add(_CONE, l_idx, pts[a], nl, hint=_axis_hit(pts[a], nl, face))
+            orients = (1.0, -1.0) if completion else (1.0,)
+            ko = {
+                o: (
+                    specs.add(
+                        _CONE, l_idx, pts[a], o * u[a], hint=_axis_hit(pts[a], o * u[a], face)
+                    ),
+                    specs.add(_CONE, l_idx, pts[a], o * nl, hint=_axis_hit(pts[a], o * nl, face)),
+                )
+                for o in orients
+            }
             for b in range(3):
                 if b == a:
                     continue
                 if inside[(a, b)]:
                     m_ids = [whole]
                 else:
-                    hint_p = _axis_hit(pts[a], pts[b] + u[b] * polyhedron.size - pts[a], face)
-                    hint_n = _axis_hit(pts[a], pts[a] - pts[b] - u[b] * polyhedron.size, face)
-                    m_ids = [
-                        specs.add(_RAY_POS, l_idx, pts[a], pts[b], u[b], hint=hint_p),
-                        specs.add(_RAY_NEG, l_idx, pts[a], pts[b], u[b], hint=hint_n),
-                    ]
-                cert[(l_idx, a, b)] = [[k_id, o_id, m] for m in m_ids]
+                    m_ids = []
+                    for sb in (1.0, -1.0):
+                        far = pts[b] + sb * u[b] * polyhedron.size - pts[a]
+                        m_ids += [
+                            specs.add(
+                                _RAY_POS,
+                                l_idx,
+                                pts[a],
+                                pts[b],
+                                sb * u[b],
+                                hint=_axis_hit(pts[a], far, face),
+                            ),
+                            specs.add(
+                                _RAY_NEG,
+                                l_idx,
+                                pts[a],
+                                pts[b],
+                                sb * u[b],
+                                hint=_axis_hit(pts[a], -far, face),
+                            ),
+                        ]
+                for o, (k_id, o_id) in ko.items():
+                    target = cert if o > 0 else xcert
+                    target[(l_idx, a, b)] = [[k_id, o_id, m] for m in m_ids]
         if completion:
             for c in range(3):
                 a, b = (x for x in range(3) if x != c)
@@ -649,15 +690,27 @@ def contact_regions(
                     for row in _chain_certificates(pts[a], pts[b], u[a], u[b], nl, alpha)
                 ]
                 chains[(l_idx, c)] = [[i] for i in ids]
-            for (a, b), ok in antipodal.items():
-                if ok:
+            for (a, b), orient in antipodal.items():
+                if orient:
                     hint = face.centroid()
-                    q_id = specs.add(_LINE, l_idx, pts[a], pts[b] - pts[a], hint=hint)
-                    qcert[(l_idx, a, b)] = [[q_id]]
-                    qcert[(l_idx, b, a)] = [[q_id]]
+                    q_ids = [
+                        [
+                            specs.add(
+                                _LINE,
+                                l_idx,
+                                pts[a],
+                                pts[b] - pts[a],
+                                np.array([sx, 0.0, 0.0]),
+                                hint=hint,
+                            )
+                        ]
+                        for sx in (1.0, -1.0)
+                    ]
+                    qcert[(l_idx, a, b)] = q_ids
+                    qcert[(l_idx, b, a)] = q_ids
     batch = _SetBatch(polyhedron, specs, alpha, tol)
     sample_in, centre, found = batch.sample_membership()
-    needed = _needed_sets(polyhedron, cert, qcert, chains, sample_in, found, specs.face)
+    needed = _needed_sets(polyhedron, cert, xcert, qcert, chains, sample_in, found, specs.face)
     polys = batch.polygons(np.flatnonzero(needed), centre)
 
     def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
@@ -683,7 +736,13 @@ def contact_regions(
                     g = geom(ids, fp)
                     if not g.is_empty:
                         pieces[c].append((g, first))
-            for ids in qcert.get((l_idx, a, b), []) + chains.get((l_idx, c), []):
+            others = (
+                xcert.get((l_idx, a, b), [])
+                + xcert.get((l_idx, b, a), [])
+                + qcert.get((l_idx, a, b), [])
+                + chains.get((l_idx, c), [])
+            )
+            for ids in others:
                 g = geom(ids, fp)
                 if not g.is_empty:
                     pieces[c].append((g, None))
@@ -697,7 +756,9 @@ def contact_regions(
     )
 
 
-#: Points z = A + t (B - A) from which concurrent-force certificates are built.
+#: Points z = A + t (B - A) from which concurrent-force certificates are built
+#: (values outside (0, 1) would make the forces meet outside the triangle; on
+#: the built-in objects they certified nothing the others did not).
 _CONCURRENT_T = (1 / 4, 1 / 2, 3 / 4)
 
 
@@ -714,9 +775,11 @@ def _chain_certificates(
     * A middle: X - B - k (A - B) in sigma (C_B & C_X & -C_A) for some k > 1;
     * B middle: the same with A and B swapped.
 
-    Concurrent forces meeting at y inside the triangle (Fig. 2, case 1): for
-    z on the segment AB, X - z in the cone of X reversed (so y - X is in it)
-    and the segment z-X meets C_A & C_B at y. Each set is convex; z is sampled.
+    Concurrent forces meeting at y (Fig. 2, case 1): for z on the line AB,
+    X - z in the cone of X reversed (so y - X is in it) and the segment z-X
+    meets C_A & C_B at y (for z outside the segment AB the force of the far
+    contact points back through it: y meets the mirror image of its cone).
+    Each set is convex; z is sampled.
     """
     ux = -n
     zero = np.zeros(3)
@@ -741,12 +804,16 @@ def _chain_certificates(
             rows.append(_chain_row([(-base, 1.0, step, 0.0, sig * k) for k in axes], t0, t1))
     for t in _CONCURRENT_T:
         z = pa + t * (pb - pa)
+        # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
+        # the sign of 1 - t, lambda_B that of t; a negative one means that
+        # force points from y back through its contact (A - y inside C_A).
+        sa, sb = math.copysign(1.0, 1.0 - t), math.copysign(1.0, t)
         rows.append(
             _chain_row(
                 [
                     (-z, 1.0, zero, 0.0, n),  # X - z inside the reversed cone at X
-                    (z - pa, 0.0, -z, 1.0, ua),  # z + tau (X - z) inside C_A
-                    (z - pb, 0.0, -z, 1.0, ub),  # ... and inside C_B
+                    (z - pa, 0.0, -z, 1.0, sa * ua),  # sa (y - A) inside C_A
+                    (z - pb, 0.0, -z, 1.0, sb * ub),  # sb (y - B) inside C_B
                 ],
                 0.0,
                 1.0,
@@ -758,6 +825,7 @@ def _chain_certificates(
 def _needed_sets(
     poly: Polyhedron,
     cert: dict[tuple[int, int, int], list[list[int]]],
+    xcert: dict[tuple[int, int, int], list[list[int]]],
     qcert: dict[tuple[int, int, int], list[list[int]]],
     chains: dict[tuple[int, int], list[list[int]]],
     sample_in: list[np.ndarray],
@@ -779,7 +847,12 @@ def _needed_sets(
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
             paper = cert.get((l_idx, a, b), []) + cert.get((l_idx, b, a), [])
-            rest = qcert.get((l_idx, a, b), []) + chains.get((l_idx, c), [])
+            rest = (
+                xcert.get((l_idx, a, b), [])
+                + xcert.get((l_idx, b, a), [])
+                + qcert.get((l_idx, a, b), [])
+                + chains.get((l_idx, c), [])
+            )
             for ids, is_paper in [(x, True) for x in paper] + [(x, False) for x in rest]:
                 real = [i for i in ids if i >= 0]
                 if not all(found[i] for i in real):
