@@ -22,6 +22,7 @@ from handgrasp.ik import (
     solve_grasp_ik,
     solve_grasp_ik_all,
 )
+from handgrasp.ik.reach import ReachBound, reach_violations
 from tests.ik_fixtures import (
     IDENTITY,
     box_mesh,
@@ -77,6 +78,29 @@ def test_far_apart_contacts_infeasible_tip_error():
     res = solve_grasp_ik(hand(), contacts, normals, MU, assignment=IDENTITY, max_starts=2)
     assert not res.feasible
     assert any(r.startswith("tip_error:") for r in res.reasons), res.reasons
+    assert res.reasons[0].startswith("out_of_reach:"), res.reasons
+    assert res.iterations == 0
+
+
+def test_reach_filter_is_necessary():
+    """Every known-feasible target (random in-limit configurations, including the
+    ones the reach tests solve) passes the pre-IK reach test, with 0 tip tolerance."""
+    bound = ReachBound.for_hand(hand())
+    grasps = (
+        reachable_grasps(hand(), N_REACHABLE, seed=7)
+        + reachable_grasps(hand(), 200, seed=123)
+        + reachable_grasps(hand(), 2000, seed=2025)
+    )
+    radii = np.array([f.tip_radius for f in hand().fingers])[:, None]
+    off_diagonal = ~np.eye(4, dtype=bool)
+    worst = -math.inf
+    for g in grasps:
+        centres = g.contacts + radii * g.normals
+        assert reach_violations(bound, centres, 0.0) == []
+        d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+        worst = max(worst, float(np.max((d - bound.span)[off_diagonal])))
+    print(f"largest pairwise distance minus span: {worst * 1e3:.0f} mm")
+    assert worst < 0.0
 
 
 @pytest.mark.parametrize("backend", ["pinocchio", "mink"])

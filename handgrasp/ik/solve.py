@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -18,12 +20,15 @@ from handgrasp.exceptions import (
 )
 from handgrasp.hands import Hand
 from handgrasp.ik.assignment import enumerate_assignments, validate_assignment
+from handgrasp.ik.collision import CollisionChecker
 from handgrasp.ik.pinocchio_backend import (
     GraspTargets,
     PinocchioHandModel,
+    evaluate,
     solve_pinocchio,
     warm_starts,
 )
+from handgrasp.ik.reach import ReachBound, reach_violations
 from handgrasp.ik.result import IKResult
 from handgrasp.ik.tolerances import IKTolerances
 
@@ -137,7 +142,12 @@ def _run(
     if max_assignments is not None:
         candidates = candidates[:max_assignments]
     results: list[IKResult] = []
+    bound = ReachBound.for_hand(hand)
     for targets in candidates:
+        out_of_reach = reach_violations(bound, targets.centres, tol.tip_m)
+        if out_of_reach:
+            results.append(_unreachable(hand, targets, obstacle, tol, gen, backend, out_of_reach))
+            continue
         res = solver(
             hand,
             targets,
@@ -152,6 +162,35 @@ def _run(
             break
     results.sort(key=lambda r: (not r.feasible, r.badness()))
     return results
+
+
+def _unreachable(
+    hand: Hand,
+    targets: GraspTargets,
+    obstacle: trimesh.Trimesh | None,
+    tolerances: IKTolerances,
+    rng: np.random.Generator,
+    backend: str,
+    why: list[str],
+) -> IKResult:
+    """The verdict for targets that fail the necessary reach test, without IK.
+
+    The best warm start (rigid palm fit of a named posture) is judged by the
+    shared :func:`~handgrasp.ik.pinocchio_backend.evaluate`, so the result has
+    the usual per-finger numbers; ``why`` is put first among its reasons.
+    """
+    t0 = time.perf_counter()
+    pm = PinocchioHandModel.for_hand(hand)
+    checker = CollisionChecker.for_hand(hand, pm.model, obstacle)
+    q = warm_starts(pm, targets, rng, 1)[0][1]
+    res = evaluate(pm, q, targets, checker, tolerances, backend=backend, iterations=0, time_ms=0.0)
+    return replace(
+        res,
+        feasible=False,
+        reasons=tuple(why) + res.reasons,
+        time_ms=(time.perf_counter() - t0) * 1e3,
+        starts=0,
+    )
 
 
 def solve_grasp_ik(
@@ -178,6 +217,11 @@ def solve_grasp_ik(
     ``angle(a_i, -n_i) < atan(mu)``, all joints are inside their limits, no hand
     primitive is deeper than ``tolerances.penetration_m`` inside ``obstacle``
     and no two fingers interpenetrate.
+
+    Before any IK, each assignment passes a necessary reach test
+    (:mod:`handgrasp.ik.reach`: two sphere-centre targets farther apart than
+    the two fingers can ever be); targets that fail it are reported
+    infeasible at once, with an ``out_of_reach`` reason first.
 
     Parameters
     ----------
