@@ -128,7 +128,7 @@ def coverage(samples: int) -> None:
                     band[i] = any(
                         r.face == faces[i]
                         and r.polygon.distance(shapely.Point(uv)) <= 2 * rs.tolerance
-                        for r in full.regions
+                        for r in rs.regions
                     )
                 counted = valid & ~band
                 shares.append((covered & counted).sum() / max(counted.sum(), 1))
