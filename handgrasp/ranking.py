@@ -86,6 +86,8 @@ JOINT_MARGIN_FULL_RAD = 0.2
 #: Largest pairwise distance [m] of the initial contacts chosen for a hand
 #: (thumb to the farthest finger); Allegro-sized.
 DEFAULT_SPAN_M = 0.12
+#: Distance [m] between the contacts of two adjacent Allegro-like fingers.
+ADJACENT_M = 0.03
 
 
 def default_workers() -> int:
@@ -277,8 +279,10 @@ def find_hand_initial_grasps(
     """Three-contact FCGs whose contacts a hand can touch together, best first.
 
     Uniform surface triples (seeded) are kept when every pairwise distance
-    lies in ``[finger_spacing(hand), span]`` and one contact (the thumb)
-    opposes the other two (its normal at least 120 deg from both), tested with the exact batched
+    lies in ``[finger_spacing(hand), span]``, one contact (the thumb)
+    opposes the other two (its normal at least 120 deg from both) and those two
+    lie side by side (normals within 60 deg, at most ``3 * ADJACENT_M`` apart),
+    tested with the exact batched
     force-closure test, and ordered by friction-angle margin, one per set of
     faces.
 
@@ -308,7 +312,15 @@ def find_hand_initial_grasps(
     cos = np.einsum("kid,kjd->kij", nrm, nrm)
     others = np.array([[1, 2], [0, 2], [0, 1]])
     opposed = np.stack([cos[:, t, others[t]].max(axis=1) for t in range(3)], axis=1)
+    thumb = np.argmin(opposed, axis=1)
     keep &= opposed.min(axis=1) <= -0.5
+    # The two fingers facing the thumb sit side by side, as on a human or
+    # Allegro hand: their normals within 60 deg and their contacts at most
+    # three fingertip spacings apart (fingers are nearly parallel).
+    rows = np.arange(len(triples))
+    fi, fj = others[thumb, 0], others[thumb, 1]
+    keep &= cos[rows, fi, fj] >= 0.5
+    keep &= np.linalg.norm(triples[rows, fi] - triples[rows, fj], axis=1) <= 3.0 * ADJACENT_M
     triples, face_triples = triples[keep], face_triples[keep]
     if not len(triples):
         return []

@@ -454,28 +454,38 @@ def _ray_cast_polygons(
     ray_set = np.repeat(live, _RAYS)
     ray_ang = np.tile(theta, len(live))
     radius = _boundary_radius(ray_set, ray_ang, centre, lo_box, hi_box, member)
-    # Refine: split every chord whose middle is farther than tol from the boundary.
+    # Refine: split every chord whose middle is farther than tol from the
+    # boundary. A chord once found good is not checked again; ``checked``
+    # holds, per ray, the angle of the successor it was checked against.
+    checked = np.full(len(ray_set), np.nan)
     for _ in range(_REFINE_ROUNDS):
         order = np.lexsort((ray_ang, ray_set))
         ray_set, ray_ang, radius = ray_set[order], ray_ang[order], radius[order]
+        checked = checked[order]
         nxt = np.arange(len(ray_set)) + 1
         last = np.r_[ray_set[1:] != ray_set[:-1], True]
         first_of = np.searchsorted(ray_set, ray_set, side="left")
         nxt = np.where(last, first_of, nxt)
         a0, a1 = ray_ang, ray_ang[nxt] + np.where(last, 2.0 * math.pi, 0.0)
-        v0 = centre[ray_set] + radius[:, None] * np.column_stack([np.cos(a0), np.sin(a0)])
-        v1 = centre[ray_set] + radius[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
-        mid = 0.5 * (v0 + v1)
-        d = mid - centre[ray_set]
+        todo = np.flatnonzero(~(checked == a1))
+        if not len(todo):
+            break
+        c_todo = centre[ray_set[todo]]
+        v0 = c_todo + radius[todo, None] * np.column_stack([np.cos(a0[todo]), np.sin(a0[todo])])
+        v1 = c_todo + radius[nxt[todo], None] * np.column_stack(
+            [np.cos(a1[todo]), np.sin(a1[todo])]
+        )
+        d = 0.5 * (v0 + v1) - c_todo
         mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
         mid_r = np.linalg.norm(d, axis=1)
-        b_r = _boundary_radius(ray_set, mid_ang, centre, lo_box, hi_box, member)
-        err = b_r - mid_r
-        bad = err > tol
-        # Always add the refined rays (they only improve the polygon).
-        ray_set = np.r_[ray_set, ray_set[bad]]
+        b_r = _boundary_radius(ray_set[todo], mid_ang, centre, lo_box, hi_box, member)
+        bad = b_r - mid_r > tol
+        checked[todo[~bad]] = a1[todo[~bad]]
+        new_set = ray_set[todo[bad]]
+        ray_set = np.r_[ray_set, new_set]
         ray_ang = np.r_[ray_ang, mid_ang[bad]]
         radius = np.r_[radius, b_r[bad]]
+        checked = np.r_[checked, np.full(len(new_set), np.nan)]
         if not bad.any():
             break
     order = np.lexsort((ray_ang, ray_set))
