@@ -6,7 +6,7 @@ so that any of three fingers can be lifted without losing force closure
 the grasp.
 """
 
-from handgrasp import objects
+from handgrasp import objects as objects
 from handgrasp.closure import (
     BatchForceClosure,
     ForceClosureResult,
