@@ -244,3 +244,79 @@ def test_regions_bad_mu(capsys, mu):
 def test_regions_needs_contacts_or_auto(capsys):
     code, _, err = run_argparse(capsys, "regions", "box")
     assert code == 2 and "one of the arguments --contacts --auto is required" in err
+
+
+def test_degenerate_mesh_file(capsys, tmp_path):
+    # A cube whose bottom face is fanned from a point on one of its edges,
+    # leaving a triangle of zero area (three collinear vertices).
+    v = [
+        [0, 0, 0],
+        [1, 0, 0],
+        [1, 1, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [1, 0, 1],
+        [1, 1, 1],
+        [0, 1, 1],
+        [0.5, 0, 0],
+        [0.25, 0, 0],
+    ]
+    f = [
+        [0, 2, 9],
+        [9, 2, 8],
+        [8, 2, 1],
+        [0, 3, 2],
+        [0, 8, 9],
+        [4, 5, 6],
+        [4, 6, 7],
+        [0, 9, 4],
+        [9, 8, 4],
+        [8, 1, 5],
+        [8, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+    ]
+    path = tmp_path / "sliver.obj"
+    path.write_text(
+        "".join(f"v {x} {y} {z}\n" for x, y, z in v)
+        + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f)
+    )
+    code, out, err = run(
+        capsys, "closure", str(path), "--contacts", "1,0.5,0.5;0,0.5,0.5;0.5,1,0.5"
+    )
+    assert code == 2 and out == "" and "is degenerate: 1 triangle(s) of zero area" in err
+
+
+def test_ik_does_not_overwrite_foreign_files(capsys, tmp_path):
+    precious = tmp_path / "mine.json"
+    precious.write_text('{"mine": true}\n')
+    argv = [
+        "ik",
+        "--contacts",
+        "0.03,0,0;-0.03,0,0;0,0.03,0;0,-0.03,0",
+        "--normals",
+        "1,0,0;-1,0,0;0,1,0;0,-1,0",
+        "--json",
+        str(precious),
+    ]
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and "was not written by handgrasp" in err
+    assert precious.read_text() == '{"mine": true}\n'
+
+
+def test_ik_bad_mu(capsys):
+    argv = [
+        "ik",
+        "--contacts",
+        "0.03,0,0;-0.03,0,0;0,0.03,0;0,-0.03,0",
+        "--normals",
+        "1,0,0;-1,0,0;0,1,0;0,-1,0",
+        "--mu",
+        "-1",
+    ]
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and "mu must be a positive finite number" in err

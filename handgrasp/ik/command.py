@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import tempfile
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,6 +26,9 @@ def add_ik_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mu", type=float, default=0.36, help="friction coefficient")
     parser.add_argument("--seed", type=int, default=0, help="seed of the IK starts")
     parser.add_argument("--json", metavar="OUT", help="write the handgrasp.ik/1 JSON here")
+    parser.add_argument(
+        "--force", action="store_true", help="replace OUT even if handgrasp did not write it"
+    )
 
 
 def parse_vectors(text: str, name: str, count: int = 4) -> np.ndarray:
@@ -50,19 +49,6 @@ def parse_vectors(text: str, name: str, count: int = 4) -> np.ndarray:
     return arr
 
 
-def _write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], Any]) -> int:
     """Run ``handgrasp ik``; return the exit code (0).
 
@@ -80,9 +66,14 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
     HandGraspError
         For bad input; the CLI turns it into one line and exit code 2.
     """
+    from handgrasp._io import check_output_path, write_json
+    from handgrasp._validate import as_mu
     from handgrasp.hands import load_hand
     from handgrasp.ik.solve import solve_grasp_ik_all
 
+    # Check the output path and the scalars before any work is done.
+    out = check_output_path(args.json, force=getattr(args, "force", False)) if args.json else None
+    as_mu(args.mu)
     contacts = parse_vectors(args.contacts, "--contacts")
     obstacle = None
     source = None
@@ -136,7 +127,7 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         f"{n_feasible}/{len(results)} assignments feasible; "
         f"{sum(r.time_ms for r in results):.0f} ms"
     )
-    if args.json:
+    if out is not None:
         doc = {
             "schema": "handgrasp.ik/1",
             "hand": {"name": hand.name, "urdf": str(hand.urdf), "tip_radius": hand.tip_radius},
@@ -146,6 +137,6 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         }
         if source is not None:
             doc["object"] = {"source": source, "scale": float(args.scale)}
-        _write_json_atomic(Path(args.json), doc)
-        print(f"wrote {args.json}")
+        write_json(out, doc)
+        print(f"wrote {out}")
     return 0
