@@ -29,7 +29,8 @@ import numpy as np
 import shapely
 import trimesh
 
-from handgrasp import force_closure_triples, objects
+from handgrasp import objects
+from handgrasp.closure import fourth_contact_lifts
 from handgrasp.initial import find_initial_grasps
 from handgrasp.regions import contact_regions
 
@@ -37,23 +38,7 @@ MU = 0.36
 
 
 def exact_lifts(contacts, normals, points, point_normals):
-    m = len(points)
-    cols = []
-    for c in range(3):
-        a, b = (x for x in range(3) if x != c)
-        pts = np.stack(
-            [np.broadcast_to(contacts[a], (m, 3)), np.broadcast_to(contacts[b], (m, 3)), points], 1
-        )
-        nrm = np.stack(
-            [
-                np.broadcast_to(normals[a], (m, 3)),
-                np.broadcast_to(normals[b], (m, 3)),
-                point_normals,
-            ],
-            1,
-        )
-        cols.append(force_closure_triples(pts, nrm, MU, margin=False).is_force_closure)
-    return np.column_stack(cols)
+    return fourth_contact_lifts(contacts, normals, points, point_normals, MU)
 
 
 def face_grid(poly, spacing):

@@ -13,6 +13,7 @@ from handgrasp.closure import (
     Proposition1Result,
     force_closure,
     force_closure_triples,
+    fourth_contact_lifts,
     proposition1,
 )
 from handgrasp.cones import half_angle
@@ -103,6 +104,7 @@ __all__ = [
     "find_initial_grasps",
     "force_closure",
     "force_closure_triples",
+    "fourth_contact_lifts",
     "half_angle",
     "hand_names",
     "load_hand",

@@ -74,35 +74,22 @@ def load_object(spec: str, scale: float = 1.0) -> Polyhedron:
     return Polyhedron.from_file(spec, scale=scale)
 
 
-def _mu(value: str) -> float:
-    try:
-        mu = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"invalid mu {value!r}: mu must be a positive finite number"
-        ) from None
-    if not math.isfinite(mu) or mu <= 0.0:
-        raise argparse.ArgumentTypeError(
-            f"invalid mu {value!r}: mu must be a positive finite number"
-        )
-    return mu
+def _positive(name: str, valid: str = "expected a positive number") -> Callable[[str], float]:
+    """An argparse type for a positive finite number, with the message for bad values."""
 
-
-def _positive(name: str) -> Callable[[str], float]:
     def parse(value: str) -> float:
         try:
             x = float(value)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"invalid {name} {value!r}: expected a positive number"
-            ) from None
+            x = math.nan
         if not math.isfinite(x) or x <= 0.0:
-            raise argparse.ArgumentTypeError(
-                f"invalid {name} {value!r}: expected a positive number"
-            )
+            raise argparse.ArgumentTypeError(f"invalid {name} {value!r}: {valid}")
         return x
 
     return parse
+
+
+_mu = _positive("mu", "mu must be a positive finite number")
 
 
 def _add_mesh_args(p: argparse.ArgumentParser) -> None:

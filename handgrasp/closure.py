@@ -507,6 +507,45 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def fourth_contact_lifts(
+    contacts: npt.ArrayLike,
+    normals: npt.ArrayLike,
+    points: npt.ArrayLike,
+    point_normals: npt.ArrayLike,
+    mu: float,
+) -> np.ndarray:
+    """Exactly which initial contacts may be lifted with a fourth contact at each point.
+
+    Parameters
+    ----------
+    contacts, normals : array-like, shape (3, 3)
+        The initial grasp and its outward normals.
+    points, point_normals : array-like, shape (m, 3)
+        Candidate fourth contacts and their outward normals.
+    mu : float
+        Friction coefficient.
+
+    Returns
+    -------
+    ndarray of bool, shape (m, 3)
+        Column c is True iff the two initial contacts other than c, with the
+        candidate, form an FCG (so c may be lifted). The ground truth that
+        every region promise is checked against.
+    """
+    c3 = as_points("contacts", contacts, 3)
+    n3 = as_unit_vectors("normals", normals, 3)
+    pts = as_points("points", points)
+    pn = as_unit_vectors("point_normals", point_normals, len(pts)) if len(pts) else np.zeros((0, 3))
+    m = len(pts)
+    cols = []
+    for c in range(3):
+        a, b = (x for x in range(3) if x != c)
+        tri = np.stack([np.broadcast_to(c3[a], (m, 3)), np.broadcast_to(c3[b], (m, 3)), pts], 1)
+        nrm = np.stack([np.broadcast_to(n3[a], (m, 3)), np.broadcast_to(n3[b], (m, 3)), pn], 1)
+        cols.append(force_closure_triples(tri, nrm, mu, margin=False).is_force_closure)
+    return np.column_stack(cols) if m else np.zeros((0, 3), dtype=bool)
+
+
 # --------------------------------------------------------------------------- #
 # Proposition 1.
 # --------------------------------------------------------------------------- #

@@ -59,30 +59,47 @@ def exact_lifts(
     point_normals: np.ndarray,
     mu: float,
 ) -> np.ndarray:
-    """Exact FC of the triples without initial contact c, for each candidate P4.
+    """Exact lift sets of candidate P4s, (m, 3) booleans (see fourth_contact_lifts)."""
+    from handgrasp.closure import fourth_contact_lifts
 
-    Returns a boolean array (m, 3): column c is True iff (the two initial
-    contacts other than c, P4) is force closure, i.e. c may be lifted.
-    """
-    from handgrasp import force_closure_triples
+    return fourth_contact_lifts(contacts, normals, points, point_normals, mu)
 
-    m = len(points)
-    cols = []
-    for c in range(3):
-        a, b = (x for x in range(3) if x != c)
-        pts = np.stack(
-            [np.broadcast_to(contacts[a], (m, 3)), np.broadcast_to(contacts[b], (m, 3)), points], 1
-        )
-        nrm = np.stack(
-            [
-                np.broadcast_to(normals[a], (m, 3)),
-                np.broadcast_to(normals[b], (m, 3)),
-                point_normals,
-            ],
-            1,
-        )
-        cols.append(force_closure_triples(pts, nrm, mu, margin=False).is_force_closure)
-    return np.column_stack(cols)
+
+def sliver_cube() -> tuple[list[list[float]], list[list[int]]]:
+    """A unit cube whose bottom face is fanned from a point on one of its edges,
+    leaving one triangle of zero area (three collinear vertices)."""
+    v = [
+        [0, 0, 0],
+        [1, 0, 0],
+        [1, 1, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [1, 0, 1],
+        [1, 1, 1],
+        [0, 1, 1],
+        [0.5, 0, 0],
+        [0.25, 0, 0],
+    ]
+    f = [
+        [0, 2, 9],
+        [9, 2, 8],
+        [8, 2, 1],
+        [0, 3, 2],
+        [0, 8, 9],
+        [4, 5, 6],
+        [4, 6, 7],
+        [0, 9, 4],
+        [9, 8, 4],
+        [8, 1, 5],
+        [8, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+    ]
+    return v, f
 
 
 def sample_in_regions(regions, rng: np.random.Generator, per_region: int):

@@ -247,39 +247,9 @@ def test_regions_needs_contacts_or_auto(capsys):
 
 
 def test_degenerate_mesh_file(capsys, tmp_path):
-    # A cube whose bottom face is fanned from a point on one of its edges,
-    # leaving a triangle of zero area (three collinear vertices).
-    v = [
-        [0, 0, 0],
-        [1, 0, 0],
-        [1, 1, 0],
-        [0, 1, 0],
-        [0, 0, 1],
-        [1, 0, 1],
-        [1, 1, 1],
-        [0, 1, 1],
-        [0.5, 0, 0],
-        [0.25, 0, 0],
-    ]
-    f = [
-        [0, 2, 9],
-        [9, 2, 8],
-        [8, 2, 1],
-        [0, 3, 2],
-        [0, 8, 9],
-        [4, 5, 6],
-        [4, 6, 7],
-        [0, 9, 4],
-        [9, 8, 4],
-        [8, 1, 5],
-        [8, 5, 4],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 0, 4],
-        [3, 4, 7],
-    ]
+    from helpers import sliver_cube
+
+    v, f = sliver_cube()
     path = tmp_path / "sliver.obj"
     path.write_text(
         "".join(f"v {x} {y} {z}\n" for x, y, z in v)

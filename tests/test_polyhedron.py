@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
-from helpers import random_rotation
+from helpers import random_rotation, sliver_cube
 
 from handgrasp import (
     ContactOffSurfaceError,
@@ -144,44 +144,8 @@ def test_bad_meshes(tmp_path):
 
 
 def test_zero_area_triangle_is_reported():
-    # The bottom face of a unit cube fanned from a point on one of its edges:
-    # the fan triangle between that point and the edge's end is a sliver of
-    # zero area (its three vertices are collinear).
-    v = np.array(
-        [
-            [0, 0, 0],
-            [1, 0, 0],
-            [1, 1, 0],
-            [0, 1, 0],
-            [0, 0, 1],
-            [1, 0, 1],
-            [1, 1, 1],
-            [0, 1, 1],
-            [0.5, 0, 0],
-            [0.25, 0, 0],
-        ],
-        float,
-    )
-    f = [
-        [0, 2, 9],
-        [9, 2, 8],
-        [8, 2, 1],
-        [0, 3, 2],
-        [0, 8, 9],
-        [4, 5, 6],
-        [4, 6, 7],
-        [0, 9, 4],
-        [9, 8, 4],
-        [8, 1, 5],
-        [8, 5, 4],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 0, 4],
-        [3, 4, 7],
-    ]
-    mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
+    v, f = sliver_cube()
+    mesh = trimesh.Trimesh(vertices=np.array(v, float), faces=f, process=False)
     assert mesh.area_faces.min() == 0.0
     with pytest.raises(DegenerateMeshError, match=r"1 triangle\(s\) of zero area"):
         Polyhedron.from_trimesh(mesh)
