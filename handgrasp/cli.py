@@ -19,7 +19,10 @@ from handgrasp.exceptions import HandGraspError, InvalidArgumentError
 if TYPE_CHECKING:
     import numpy as np
 
+    from handgrasp.closure import ForceClosureResult
     from handgrasp.polyhedron import Polyhedron
+    from handgrasp.regions import RegionSet
+    from handgrasp.selection import Candidate
 
 DEFAULT_MU = 0.36
 
@@ -204,12 +207,11 @@ def cmd_regions(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_regions(poly: Polyhedron, regions: object, cands: Sequence[object], mu: float) -> None:
+def _print_regions(
+    poly: Polyhedron, regions: RegionSet, cands: Sequence[Candidate], mu: float
+) -> None:
     from handgrasp.closure import force_closure
-    from handgrasp.regions import RegionSet
-    from handgrasp.selection import Candidate
 
-    assert isinstance(regions, RegionSet)
     c = regions.contacts
     print(
         f"object: {poly.source}, {poly.n_faces} faces, size {poly.size * 100:.1f} cm; mu = {mu:g}"
@@ -234,7 +236,6 @@ def _print_regions(poly: Polyhedron, regions: object, cands: Sequence[object], m
         print("\nbest fourth contacts (score: paper §II-C, 1 = coplanar and symmetric):")
         print(f"  {'#':>2}  {'P4 [m]':<28} {'face':>4}  {'lift':<9} {'score':>6}")
         for k, cand in enumerate(cands):
-            assert isinstance(cand, Candidate)
             p = cand.point
             lift = ",".join(f"P{i + 1}" for i in cand.lift)
             print(
@@ -280,10 +281,9 @@ def _contacts_json(
     ]
 
 
-def _print_closure(points: np.ndarray, faces: np.ndarray, result: object, mu: float) -> None:
-    from handgrasp.closure import ForceClosureResult
-
-    assert isinstance(result, ForceClosureResult)
+def _print_closure(
+    points: np.ndarray, faces: np.ndarray, result: ForceClosureResult, mu: float
+) -> None:
     for i, (p, f) in enumerate(zip(points, faces, strict=True)):
         print(f"  P{i + 1} = ({p[0]: .4f}, {p[1]: .4f}, {p[2]: .4f}) m   face {int(f)}")
     verdict = "FORCE CLOSURE" if result.is_force_closure else "not force closure"

@@ -387,6 +387,8 @@ class _SetBatch:
         self.lo_box, self.hi_box = bounds[:, :2] - pad, bounds[:, 2:] + pad
         self.faces = faces
         self.hints = specs.hint
+        #: Face samples, computed once per face of this construction.
+        self.samples = {f.index: _face_samples(f) for f in {f.index: f for f in faces}.values()}
 
     def member(self, idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Membership of face-frame points ``uv`` (m, 2) in the sets ``idx`` (m,)."""
@@ -408,7 +410,7 @@ class _SetBatch:
         Returns (inside per set over its face's samples, centre (n, 2), found (n,)).
         """
         n = self.n
-        samples = [_face_samples(f) for f in self.faces]
+        samples = [self.samples[f.index] for f in self.faces]
         counts = np.array([len(s) for s in samples], dtype=int)
         idx = np.repeat(np.arange(n), counts)
         uv = np.vstack(samples) if n else np.zeros((0, 2))
@@ -538,21 +540,14 @@ def _boundary_radius(
 
 
 def _face_samples(face: Any) -> np.ndarray:
-    """Points of a face (2-D frame) to look for interior points of sets."""
-    cached = _SAMPLE_CACHE.get(id(face))
-    if cached is not None and cached[0] is face:
-        return cached[1]
+    """Points of a face (2-D frame) to look for interior points of sets: a 12 x 12
+    grid over its bounding box, kept where inside, and one representative point."""
     minx, miny, maxx, maxy = face.polygon.bounds
     g = np.linspace(0.0, 1.0, 14)[1:-1]
     grid = np.array([[minx + a * (maxx - minx), miny + b * (maxy - miny)] for a in g for b in g])
     inside = shapely.contains_xy(face.polygon, grid[:, 0], grid[:, 1])
     rep = face.polygon.representative_point()
-    pts = np.vstack([grid[inside], [[rep.x, rep.y]]])
-    _SAMPLE_CACHE[id(face)] = (face, pts)
-    return pts
-
-
-_SAMPLE_CACHE: dict[int, tuple[Any, np.ndarray]] = {}
+    return np.vstack([grid[inside], [[rep.x, rep.y]]])
 
 
 # --------------------------------------------------------------------------- #
@@ -720,7 +715,7 @@ def contact_regions(
                     qcert[(l_idx, b, a)] = q_ids
     batch = _SetBatch(polyhedron, specs, alpha, tol)
     sample_in, centre, found = batch.sample_membership()
-    needed = _needed_sets(polyhedron, cert, xcert, qcert, chains, sample_in, found, specs.face)
+    needed = _needed_sets(batch, cert, xcert, qcert, chains, sample_in, found, specs.face)
     polys = batch.polygons(np.flatnonzero(needed), centre)
 
     def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
@@ -833,7 +828,7 @@ def _chain_certificates(
 
 
 def _needed_sets(
-    poly: Polyhedron,
+    batch: _SetBatch,
     cert: dict[tuple[int, int, int], list[list[int]]],
     xcert: dict[tuple[int, int, int], list[list[int]]],
     qcert: dict[tuple[int, int, int], list[list[int]]],
@@ -851,7 +846,7 @@ def _needed_sets(
     by the coverage tests), never a point made unsound.
     """
     needed = np.zeros(len(found), dtype=bool)
-    n_samples = {f: len(_face_samples(poly.faces[f])) for f in set(set_face)}
+    n_samples = {f: len(batch.samples[f]) for f in set(set_face)}
     for l_idx in sorted(n_samples):
         combos: dict[int, list[tuple[list[int], np.ndarray, bool]]] = {0: [], 1: [], 2: []}
         for c in range(3):
