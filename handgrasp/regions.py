@@ -647,7 +647,15 @@ def contact_regions(
                 continue
             if abs(float(nl @ pts[a]) - face.offset) < 1e-12 * polyhedron.size:
                 continue  # P_a on this face's plane: X - P_a parallel to it
-            orients = (1.0, -1.0) if completion else (1.0,)
+            # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
+            # about the foot of P_a: skip the orientation if it misses the face.
+            orients = tuple(
+                o
+                for o in ((1.0, -1.0) if completion else (1.0,))
+                if _disk_meets_face(face, pts[a], o, alpha)
+            )
+            if not orients:
+                continue
             ko = {
                 o: (
                     specs.add(
@@ -692,7 +700,7 @@ def contact_regions(
                 a, b = (x for x in range(3) if x != c)
                 ids = [
                     specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face.centroid()[None])
-                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], nl, alpha)
+                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], face, alpha)
                 ]
                 chains[(l_idx, c)] = [[i] for i in ids]
             for (a, b), orient in antipodal.items():
@@ -768,7 +776,7 @@ _CONCURRENT_T = (1 / 4, 1 / 2, 3 / 4)
 
 
 def _chain_certificates(
-    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, n: np.ndarray, alpha: float
+    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, face: Any, alpha: float
 ) -> list[np.ndarray]:
     """Chain certificates that the triple (A, B, X) is FC, X on a face with normal n.
 
@@ -786,6 +794,7 @@ def _chain_certificates(
     contact points back through it: y meets the mirror image of its cone).
     Each set is convex; z is sampled.
     """
+    n = face.normal
     ux = -n
     zero = np.zeros(3)
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
@@ -809,6 +818,8 @@ def _chain_certificates(
             rows.append(_chain_row([(-base, 1.0, step, 0.0, sig * k) for k in axes], t0, t1))
     for t in _CONCURRENT_T:
         z = pa + t * (pb - pa)
+        if not _disk_meets_face(face, z, 1.0, alpha):
+            continue  # X - z cannot be inside the cone about n on this face
         # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
         # the sign of 1 - t, lambda_B that of t; a negative one means that
         # force points from y back through its contact (A - y inside C_A).
@@ -884,6 +895,20 @@ def _needed_sets(
                     needed[ids] = True
                     kept |= m
     return needed
+
+
+def _disk_meets_face(face: Any, apex: np.ndarray, sign: float, alpha: float) -> bool:
+    """Whether ``{X on the face plane : X - apex within alpha of sign * n}`` meets the face.
+
+    With the cone axis along the plane normal the section is exactly the open
+    disk of radius ``h tan(alpha)`` about the foot of ``apex``, ``h`` the
+    signed height of the plane above ``apex`` along ``sign * n``.
+    """
+    h = sign * (face.offset - float(face.normal @ apex))
+    if h <= 0.0:
+        return False
+    foot = face.to_plane(apex)[0]
+    return bool(face.polygon.distance(shapely.Point(foot)) < h * math.tan(alpha))
 
 
 def _axis_hit(apex: np.ndarray, direction: np.ndarray, face: Any) -> np.ndarray | None:
