@@ -1,7 +1,8 @@
 """End-to-end time of ``plan`` per stage, median over runs.
 
-Objects: the 60-face pentakis (scaled, with the hand-aware initial grasp
-search) and the 12 x 9 x 7.5 cm box of the demo. Prints per object the median
+Objects: the 60-face pentakis (scaled x2.0 and x2.5, with the hand-aware
+initial grasp search and its hand-first fallback) and the 12 x 9 x 7.5 cm box
+of the demo. Prints per object the median
 wall time of each stage (initial grasp, regions, selection, IK, ranking), the
 total, and the number of IK-verified (feasible) grasps out of ``--top``.
 
@@ -29,7 +30,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--top", type=int, default=DEFAULT_TOP)
     parser.add_argument("--workers", type=int, default=default_workers())
-    parser.add_argument("--objects", default="pentakis60:2.0,box:1.5")
+    parser.add_argument("--objects", default="pentakis60:2.0,pentakis60:2.5,box:1.5")
     args = parser.parse_args()
     hand = load_hand("allegro_right")
     print(f"top {args.top}, workers {args.workers}, runs {args.runs} (median times [s])")

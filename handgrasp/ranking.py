@@ -4,7 +4,12 @@ The pipeline of :func:`plan` is
 
 1. the initial three-contact FCG: given, or found with the hand in mind
    (:func:`find_hand_initial_grasps`: pairwise contact distances between the
-   hand's finger spacing and its span, then the largest friction-angle margin);
+   hand's finger spacing and its span, then the largest friction-angle margin).
+   When none of the resulting grasps is reachable (curved objects such as the
+   60-face ovoid), :func:`plan` tries again hand-first
+   (:func:`sample_hand_grasps`: initial grasps taken from four-finger
+   configurations the IK verified on the object, the fourth finger's contact
+   guiding the P4 choice and the configuration seeding the IK);
 2. the fourth-finger regions (:func:`~handgrasp.regions.contact_regions`);
 3. P4 candidates (:func:`~handgrasp.selection.select_candidates`), keeping only
    those at least the finger spacing away from the initial contacts (two
@@ -47,12 +52,13 @@ import os
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import shapely
 import trimesh
 
 from handgrasp._validate import as_mu
@@ -66,11 +72,13 @@ from handgrasp.selection import Candidate, select_candidates
 
 __all__ = [
     "DEFAULT_TOP",
+    "HandInitial",
     "Plan",
     "RankedGrasp",
     "find_hand_initial_grasps",
     "grasp_quality",
     "plan",
+    "sample_hand_grasps",
 ]
 
 #: Default number of P4 candidates verified by IK.
@@ -88,6 +96,21 @@ JOINT_MARGIN_FULL_RAD = 0.2
 DEFAULT_SPAN_M = 0.12
 #: Distance [m] between the contacts of two adjacent Allegro-like fingers.
 ADJACENT_M = 0.03
+#: Hand-first search: weight [m/rad] of a pad's angle to the inward normal against
+#: the sphere-centre distance, when ranking placements and choosing sliding contacts.
+PAD_FIT_M_PER_RAD = 0.04
+#: Hand-first search: largest mesh for the pad-aware contact choice.
+PAD_FIT_MAX_TRIANGLES = 2000
+#: Hand-first search: DLS iterations per sliding round, and of the final round.
+SLIDE_ITERATIONS = 8
+SLIDE_FINAL_ITERATIONS = 120
+#: Hand-first search: back-off step [m] and largest number of steps.
+BACKOFF_STEP_M = 0.005
+BACKOFF_STEPS = 40
+#: Hand-first search: distance [m] a contact is moved into its face's interior.
+CONTACT_INSET_M = 2e-4
+#: Hand-first search: initial contacts the four-contact grasp must let lift.
+MIN_INITIAL_LIFTS = 0
 
 
 def default_workers() -> int:
@@ -344,6 +367,310 @@ def find_hand_initial_grasps(
 
 
 # --------------------------------------------------------------------------- #
+# Hand-first initial grasps.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass(frozen=True)
+class HandInitial:
+    """A four-finger configuration the hand reaches, as an initial FCG plus a P4 hint.
+
+    ``contacts`` are the contacts of the thumb and two other fingers (a
+    three-contact FCG, thumb first) and ``fourth`` the contact of the
+    remaining finger in the same configuration; ``roles`` are the fingers on
+    contacts 0..3 (0..2 the triple, 3 the fourth). ``q`` is the Pinocchio
+    configuration (palm free flyer + joints) that the IK's own
+    :func:`~handgrasp.ik.pinocchio_backend.evaluate` judged feasible for those
+    four contacts, ``margin`` the friction-angle margin of the triple.
+    """
+
+    contacts: np.ndarray
+    normals: np.ndarray
+    faces: tuple[int, int, int]
+    fourth: np.ndarray
+    fourth_face: int
+    roles: tuple[str, str, str, str]
+    q: np.ndarray
+    margin: float
+
+    @property
+    def assignment(self) -> dict[str, int]:
+        """Finger role -> contact index (0..2 the triple, 3 the fourth contact)."""
+        return {r: i for i, r in enumerate(self.roles)}
+
+
+def _facing_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Palm orientations (n, 3, 3): the palm's +x along a random direction, random roll.
+
+    (+x of the Allegro palm frame is the side the fingers close towards.)
+    """
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = rng.normal(size=(n, 3))
+    v -= np.einsum("nd,nd->n", v, u)[:, None] * u
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.stack([u, v, np.cross(u, v)], axis=2)
+
+
+def _posture_samples(hand: Hand, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The hand's named postures in turn, n times, in the palm frame.
+
+    Returns joints (n, nj) in Pinocchio order, sphere centres and pad axes
+    (n, 4, 3), and the joint origins (n, nj, 3).
+    """
+    import pinocchio as pin
+
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+
+    pm = PinocchioHandModel.for_hand(hand)
+    data = pm.model.createData()
+    per: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for name in hand.postures:
+        q = pm.q_from_joints(pin.SE3.Identity(), hand.posture(name))
+        c, a = pm.tip_poses(data, q)
+        o = np.array([data.oMi[j].translation for j in range(2, pm.model.njoints)])
+        per.append((q[7:].copy(), c, a, o))
+    pick = [per[k % len(per)] for k in range(n)]
+    return tuple(np.array([p[i] for p in pick]) for i in range(4))  # type: ignore[return-value]
+
+
+def sample_hand_grasps(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    rng: np.random.Generator | None = None,
+    count: int = 3,
+    *,
+    samples: int = 800,
+    refine: int = 150,
+    rounds: int = 12,
+) -> list[HandInitial]:
+    """Initial FCGs taken from four-finger configurations the hand reaches, best first.
+
+    Hand-first search, for objects where :func:`find_hand_initial_grasps`
+    gives triples the hand cannot form (curved objects):
+
+    1. ``samples`` palm placements (seeded): each named posture of the hand in
+       turn, the palm's closing side facing a random direction with a random
+       roll, the fingertips' centroid at the object's centroid, then backed
+       off along the approach until no joint origin or sphere centre is
+       inside the object;
+    2. the ``refine`` placements whose sphere centres are closest to
+       ``P + r n`` (P the closest surface point, pads best aligned) are slid
+       onto the surface (:func:`_slide_to_surface`: short IK descents whose
+       contacts move to the surface point that best fits each fingertip),
+       and kept when the IK's feasibility test (default tolerances,
+       hand-object and finger-finger collisions) passes for the final contacts;
+    3. of each kept configuration, the thumb with the two other fingers
+       whose contacts are exactly force closure with the largest margin is the
+       initial grasp, the last finger's contact the P4 hint.
+
+    Stops after ``count`` grasps on distinct face triples; ordered by margin.
+
+    Returns
+    -------
+    list of HandInitial
+        Empty when no placement converged.
+
+    Raises:
+        InvalidArgumentError: ``count``, ``samples`` or ``refine`` not positive.
+    """
+    mu = as_mu(mu)
+    if min(int(count), int(samples), int(refine)) < 1:
+        raise InvalidArgumentError(
+            "count/samples/refine", (count, samples, refine), "positive integers"
+        )
+    rng = np.random.default_rng(0) if rng is None else rng
+    n = int(samples)
+    radii = np.array([f.tip_radius for f in hand.fingers])
+    roles = hand.roles
+    thumb = roles.index("thumb")
+    others = [k for k in range(4) if k != thumb]
+    joints, centres, axes, origins = _posture_samples(hand, n)
+    rot = _facing_rotations(rng, n)
+    centre = np.asarray(polyhedron.mesh.centroid)
+    trans = centre - np.einsum("nij,nj->ni", rot, centres.mean(axis=1))
+    # Back off along the approach until no joint origin nor sphere centre is inside.
+    body = np.concatenate([centres, origins], axis=1)
+    approach = rot[:, :, 0]
+    offset = np.zeros(n)
+    todo = np.arange(n)
+    for _ in range(BACKOFF_STEPS):
+        world = (
+            np.einsum("nij,nkj->nki", rot[todo], body[todo])
+            + (trans[todo] - offset[todo, None] * approach[todo])[:, None]
+        )
+        inside = polyhedron.mesh.contains(world.reshape(-1, 3)).reshape(len(todo), -1).any(axis=1)
+        todo = todo[inside]
+        if not len(todo):
+            break
+        offset[todo] += BACKOFF_STEP_M
+    trans = trans - offset[:, None] * approach
+    world_c = np.einsum("nij,nkj->nki", rot, centres) + trans[:, None]
+    world_a = np.einsum("nij,nkj->nki", rot, axes)
+    closest, faces, _d = polyhedron.locate(world_c.reshape(-1, 3))
+    nrm = polyhedron.normals[faces.reshape(n, 4)]
+    err = np.linalg.norm(world_c - (closest.reshape(n, 4, 3) + radii[None, :, None] * nrm), axis=2)
+    angle = np.arccos(np.clip(np.einsum("nkd,nkd->nk", world_a, -nrm), -1.0, 1.0))
+    order = np.argsort(err.max(axis=1) + PAD_FIT_M_PER_RAD * angle.max(axis=1), kind="stable")
+    spacing = finger_spacing(hand)
+    trip_roles = [(thumb, others[a], others[b]) for a, b in ((0, 1), (1, 2), (0, 2))]
+    out: list[HandInitial] = []
+    seen: set[tuple[int, ...]] = set()
+    for k in order[: int(refine)]:
+        found = _slide_to_surface(polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds)
+        if found is None:
+            continue
+        pts4, nrm4, faces4, q = found
+        # Move each contact 0.2 mm into its face, so that the closest face (the
+        # one the regions snap to) is the face whose normal the IK used.
+        for i, f in enumerate(faces4):
+            towards = polyhedron.faces[int(f)].centroid() - pts4[i]
+            pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
+        if np.any(polyhedron.locate(pts4)[1] != faces4):
+            continue
+        tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
+        tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
+        d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
+        ok = d.min(axis=1) >= spacing
+        ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
+        if not ok.any():
+            continue
+        margins = np.full(len(trip_roles), -math.inf)
+        margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin
+        # Prefer the triple whose four-contact grasp promises the most lifts of
+        # initial contacts (a P4 there lies in the regions), then the margin.
+        lifts = [0] * len(trip_roles)
+        for t in np.flatnonzero(ok):
+            order4 = [*trip_roles[t], next(i for i in range(4) if i not in trip_roles[t])]
+            liftable = proposition1(pts4[order4], nrm4[order4], mu).liftable
+            lifts[t] = sum(1 for i in liftable if i < 3)
+        j = max(np.flatnonzero(ok), key=lambda t: (lifts[t], margins[t]))
+        if lifts[j] < MIN_INITIAL_LIFTS:
+            continue
+        tri = trip_roles[j]
+        key = tuple(sorted(int(faces4[i]) for i in tri))
+        if key in seen:
+            continue
+        seen.add(key)
+        fourth = next(i for i in range(4) if i not in tri)
+        out.append(
+            HandInitial(
+                contacts=tri_pts[j].copy(),
+                normals=tri_nrm[j].copy(),
+                faces=tuple(int(faces4[i]) for i in tri),  # type: ignore[arg-type]
+                fourth=pts4[fourth].copy(),
+                fourth_face=int(faces4[fourth]),
+                roles=tuple(roles[i] for i in (*tri, fourth)),  # type: ignore[arg-type]
+                q=q,
+                margin=float(margins[j]),
+            )
+        )
+        if len(out) >= int(count):
+            break
+    out.sort(key=lambda h: -h.margin)
+    return out
+
+
+def _pad_fit_points(
+    polyhedron: Polyhedron, centres: np.ndarray, axes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per fingertip, the surface point that best fits it, and its face.
+
+    Over the mesh triangles, minimise the distance from the sphere centre to
+    the triangle plus ``PAD_FIT_M_PER_RAD`` times the angle between the pad
+    axis and the inward normal, so a contact may slide to a face that the pad
+    faces. Meshes of more than ``PAD_FIT_MAX_TRIANGLES`` triangles use the
+    closest point only.
+    """
+    mesh = polyhedron.mesh
+    if len(mesh.faces) > PAD_FIT_MAX_TRIANGLES:
+        closest, faces, _d = polyhedron.locate(centres)
+        return closest, faces
+    tris = np.asarray(mesh.triangles)
+    m, k = len(tris), len(centres)
+    pts = trimesh.triangles.closest_point(
+        np.tile(tris, (k, 1, 1)), np.repeat(centres, m, axis=0)
+    ).reshape(k, m, 3)
+    dist = np.linalg.norm(pts - centres[:, None], axis=2)
+    tri_faces = polyhedron.triangle_faces
+    cos = np.clip(-(axes @ polyhedron.normals[tri_faces].T), -1.0, 1.0)
+    best = np.argmin(dist + PAD_FIT_M_PER_RAD * np.arccos(cos), axis=1)
+    return pts[np.arange(k), best], tri_faces[best]
+
+
+def _slide_to_surface(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    rot: np.ndarray,
+    trans: np.ndarray,
+    joints: np.ndarray,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """IK with contacts that slide: four fingertips onto the surface, or None.
+
+    Each round takes, for every finger, the surface point that best fits it
+    (:func:`_pad_fit_points`) and runs a short damped least-squares descent
+    of the Pinocchio backend towards the targets ``P + r n``; the last round
+    runs a full descent with collision rows. The final configuration is
+    judged by the IK's own :func:`~handgrasp.ik.pinocchio_backend.evaluate`
+    (default tolerances, hand-object and finger-finger collisions against the
+    object mesh), so returned contacts are ones the hand reaches with ``q``.
+
+    Returns
+    -------
+    (points, normals, faces, q)
+        The four contacts in the hand's finger order and the configuration, or None.
+    """
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import (
+        GraspTargets,
+        PinocchioHandModel,
+        _Settings,
+        _solve_from,
+        _Workspace,
+        evaluate,
+    )
+    from handgrasp.ik.tolerances import IKTolerances
+
+    pm = PinocchioHandModel.for_hand(hand)
+    tol = IKTolerances()
+    checker = CollisionChecker.for_hand(hand, pm.model, polyhedron.mesh)
+    free = _Workspace(pm, None)
+    final = _Workspace(pm, checker)
+    identity = {r: i for i, r in enumerate(hand.roles)}
+    q = pm.q_from_joints(pin.SE3(rot, trans), dict(zip(pm.joint_names, joints, strict=True)))
+    rounds = max(1, int(rounds))
+    for step in range(rounds):
+        pos, axes = pm.tip_poses(pm.data, q)
+        closest, faces = _pad_fit_points(polyhedron, pos, axes)
+        targets = GraspTargets.build(hand, closest, polyhedron.normals[faces], mu, identity)
+        if step < rounds - 1:
+            settings = _Settings(max_iterations=SLIDE_ITERATIONS)
+            q, _its = _solve_from(pm, q, targets, None, tol, settings, free)
+        else:
+            settings = _Settings(max_iterations=SLIDE_FINAL_ITERATIONS)
+            q, _its = _solve_from(pm, q, targets, checker, tol, settings, final)
+    res = evaluate(
+        pm,
+        q,
+        targets,
+        checker,
+        tol,
+        backend="pinocchio",
+        iterations=0,
+        time_ms=0.0,
+        gdata=final.gdata,
+    )
+    if not res.feasible:
+        return None
+    return targets.contacts.copy(), -targets.inward, faces, q
+
+
+# --------------------------------------------------------------------------- #
 # IK jobs (in-process or in pool workers).
 # --------------------------------------------------------------------------- #
 
@@ -457,6 +784,7 @@ def plan(
     max_assignments: int | None = 2,
     max_starts: int = 4,
     progress: Callable[[int, int], None] | None = None,
+    hand_first: bool = True,
 ) -> Plan:
     """Ranked four-finger gaiting grasps of ``polyhedron`` that ``hand`` reaches.
 
@@ -488,6 +816,13 @@ def plan(
         Finger assignments tried per candidate and IK starts per assignment.
     progress : callable, optional
         ``progress(done, total)`` after each candidate's IK.
+    hand_first : bool
+        When ``contacts`` is None and the hand reaches none of the grasps
+        built on the geometric initial grasps, plan again from
+        :func:`sample_hand_grasps` (initial grasps taken from four-finger
+        configurations the hand reaches), one hand-first initial grasp at a
+        time, and return the first such plan with a feasible grasp. The
+        timings then add all attempts.
 
     Returns
     -------
@@ -517,8 +852,6 @@ def plan(
         raise InvalidArgumentError("backend", backend, f"choose one of {list(BACKENDS)}")
     hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
     gen = np.random.default_rng(0) if rng is None else rng
-    spacing = finger_spacing(hand_model)
-    timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
     if contacts is not None:
@@ -527,20 +860,106 @@ def plan(
         initials = find_hand_initial_grasps(
             polyhedron, mu, hand_model, gen, count=max(1, int(initial_tries))
         )
-    timings["initial"] = time.perf_counter() - t0
+    timings: dict[str, float] = {"initial": time.perf_counter() - t0}
+    args = (polyhedron, hand_model, mu, top, gen, backend, n_workers)
+    ik_args = (max_assignments, max_starts, progress)
+    result = _plan_from(initials, timings, *args, *ik_args)
+    if contacts is not None or not hand_first or result.feasible:
+        return result
+    # Hand-first fallback: initial grasps taken from configurations the hand reaches.
+    t0 = time.perf_counter()
+    hand_initials = sample_hand_grasps(
+        polyhedron, mu, hand_model, gen, count=max(1, int(initial_tries))
+    )
+    total = dict(result.timings)
+    total["initial"] += time.perf_counter() - t0
+    for hand_initial in hand_initials:
+        alt = _plan_from([hand_initial], {}, *args, *ik_args)
+        for k, v in alt.timings.items():
+            total[k] = total.get(k, 0.0) + v
+        if alt.feasible:
+            return replace(alt, timings=total)
+    tried = (
+        f"; the hand-first search tried {len(hand_initials)} initial grasps from "
+        "configurations the hand reaches, and the hand reaches no candidate of those either"
+        if hand_initials
+        else "; the hand-first search found no four-finger configuration touching the object"
+    )
+    return replace(result, timings=total, note=result.note + tried if result.note else "")
 
+
+def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
+    """The hand's fourth contact as a P4 candidate, when a region holds it."""
+    from handgrasp.selection import selection_score
+
+    lift = regions.lift_at(hint.fourth[None], [hint.fourth_face])[0]
+    if not lift:
+        return None
+    poly = regions.polyhedron
+    face = poly.faces[hint.fourth_face]
+    uv = face.to_plane(hint.fourth[None])
+    index = next(
+        k
+        for k, r in enumerate(regions.regions)
+        if r.face == hint.fourth_face and shapely.contains_xy(r.polygon, uv[:, 0], uv[:, 1])[0]
+    )
+    normal = np.asarray(face.normal, dtype=float)[None]
+    scores, lp = selection_score(
+        regions.contacts.points, regions.contacts.normals, hint.fourth[None], normal, poly.size
+    )
+    point = face.from_plane(uv)[0]
+    return Candidate(
+        point, hint.fourth_face, lift, float(scores[0]), index, (int(lp[0][0]), int(lp[0][1]))
+    )
+
+
+def _plan_from(
+    initials: list[Any],
+    timings: dict[str, float],
+    polyhedron: Polyhedron,
+    hand_model: Hand,
+    mu: float,
+    top: int,
+    gen: np.random.Generator,
+    backend: str,
+    n_workers: int,
+    max_assignments: int | None,
+    max_starts: int,
+    progress: Callable[[int, int], None] | None,
+) -> Plan:
+    """Stages 2-5 of :func:`plan` for the first initial grasp that has candidates.
+
+    An initial grasp may be a :class:`HandInitial`: its fourth contact then
+    becomes the first P4 candidate when a region holds it, the other
+    candidates are taken nearest to it, and every candidate's IK uses the
+    hand's finger assignment with its configuration as the first start (the
+    IK's feasibility test decides, as for any start).
+    """
+    spacing = finger_spacing(hand_model)
+    hint: HandInitial | None = None
+    first: Candidate | None = None
     regions: RegionSet | None = None
     chosen: list[Candidate] = []
     t_regions = t_select = 0.0
     for initial in initials:
         t1 = time.perf_counter()
-        regions = contact_regions(polyhedron, initial, mu)
+        hint = initial if isinstance(initial, HandInitial) else None
+        points = initial.contacts if hint is not None else initial
+        regions = contact_regions(polyhedron, points, mu)
         t2 = time.perf_counter()
         t_regions += t2 - t1
+        first = None
         if regions.regions:
             sel_rng = np.random.default_rng(gen.integers(2**63))
             pool = select_candidates(regions, 4 * int(top), rng=sel_rng)
             init_pts = regions.contacts.points
+            first = _hint_candidate(regions, hint) if hint is not None else None
+            if hint is not None:
+                # Nearest to the hand's fourth finger first (stable: ties keep score order).
+                gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
+                pool = [pool[i] for i in np.argsort(gap, kind="stable")]
+            if first is not None:
+                pool = [first, *pool]
             chosen = [
                 c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing
             ][: int(top)]
@@ -577,7 +996,12 @@ def plan(
         nrm4 = np.vstack([regions.contacts.normals, polyhedron.normals[cand.face]])
         fours.append((pts4, nrm4))
         lp = tuple(int(v) for v in cand.lp)
-        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, ik_options))
+        options: dict[str, Any] = dict(ik_options)
+        if hint is not None:
+            options["assignment"] = hint.assignment
+            if backend == "pinocchio":
+                options["start"] = hint.q
+        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, options))
     if n_workers > 1 and len(jobs) > 1:
         _warm(hand_model, polyhedron.mesh, backend)
     ik_results = _run_jobs(jobs, hand_model, polyhedron.mesh, n_workers, progress)

@@ -114,3 +114,24 @@ def test_cli_default_top_matches():
     from handgrasp import plan_command
 
     assert plan_command.DEFAULT_TOP == DEFAULT_TOP
+
+
+def test_hand_first_fallback_reaches_the_ovoid():
+    # On the 60-face ovoid the geometric initial grasps give no grasp the
+    # Allegro hand forms; the hand-first fallback (initial grasps taken from
+    # four-finger configurations the IK verified) does. At x2.5 the ovoid is
+    # 21 x 17.5 x 15 cm, sized for the Allegro hand's 5 cm finger spacing.
+    base = objects.get("pentakis60")
+    ovoid = Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
+    p = plan(ovoid, hand(), MU, top=8, rng=np.random.default_rng(0), workers=1)
+    assert p.feasible, p.note
+    for g in p.feasible:
+        chk = check_independently(hand(), g.ik, g.contacts, g.normals, ovoid.mesh)
+        assert max(chk.tip_error_m.values()) < 1.5e-3, chk
+        assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
+        assert chk.joint_violation_rad < 1e-5
+        assert chk.max_depth_m < 2e-3, chk
+        for k in range(4):
+            rest = [j for j in range(4) if j != k]
+            fc = force_closure(g.contacts[rest], g.normals[rest], MU).is_force_closure
+            assert fc == (k in g.lift), (k, g.lift)

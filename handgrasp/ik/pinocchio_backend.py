@@ -557,6 +557,7 @@ def solve_pinocchio(
     max_starts: int = 6,
     max_iterations: int = 60,
     check_finger_collisions: bool = True,
+    start: np.ndarray | None = None,
 ) -> IKResult:
     """Solve one finger assignment with the Pinocchio backend.
 
@@ -573,6 +574,9 @@ def solve_pinocchio(
         Starts tried before giving up (stops at the first feasible one).
     max_iterations : int
         Iterations per start.
+    start : np.ndarray, shape (nq,), optional
+        A configuration tried first (counted in ``max_starts``), e.g. a known
+        solution of nearby targets; judged like any other start.
 
     Returns
     -------
@@ -590,7 +594,15 @@ def solve_pinocchio(
     work = _Workspace(pm, checker)
     best: IKResult | None = None
     total_it = 0
-    starts = warm_starts(pm, targets, rng, max_starts)
+    if start is None:
+        starts = warm_starts(pm, targets, rng, max_starts)
+    else:
+        given = np.asarray(start, dtype=float).copy()
+        if given.shape != (pm.model.nq,):
+            raise ValueError(f"start must have shape ({pm.model.nq},), got {given.shape}")
+        starts = [(0.0, given)]
+        if max_starts > 1:
+            starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
     for k, (_, q_start) in enumerate(starts, start=1):
         tried = k
