@@ -11,9 +11,10 @@ import argparse
 import math
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from handgrasp.cli_types import positive_float, positive_int
 from handgrasp.exceptions import HandGraspError, InvalidArgumentError
 
 if TYPE_CHECKING:
@@ -77,22 +78,7 @@ def load_object(spec: str, scale: float = 1.0) -> Polyhedron:
     return Polyhedron.from_file(spec, scale=scale)
 
 
-def _positive(name: str, valid: str = "expected a positive number") -> Callable[[str], float]:
-    """An argparse type for a positive finite number, with the message for bad values."""
-
-    def parse(value: str) -> float:
-        try:
-            x = float(value)
-        except ValueError:
-            x = math.nan
-        if not math.isfinite(x) or x <= 0.0:
-            raise argparse.ArgumentTypeError(f"invalid {name} {value!r}: {valid}")
-        return x
-
-    return parse
-
-
-_mu = _positive("mu", "mu must be a positive finite number")
+_mu = positive_float("mu", "mu must be a positive finite number")
 
 
 def _add_mesh_args(p: argparse.ArgumentParser) -> None:
@@ -100,7 +86,10 @@ def _add_mesh_args(p: argparse.ArgumentParser) -> None:
         "mesh", metavar="MESH", help="mesh file (STL, OBJ, PLY, OFF, GLB) or built-in object name"
     )
     p.add_argument(
-        "--scale", type=_positive("scale"), default=1.0, help="mesh units to metres (default 1)"
+        "--scale",
+        type=positive_float("scale"),
+        default=1.0,
+        help="mesh units to metres (default 1)",
     )
 
 
@@ -342,10 +331,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--contacts", help="the initial three contacts 'x,y,z;x,y,z;x,y,z' [m]")
     g.add_argument("--auto", action="store_true", help="find an initial force-closure grasp")
     p.add_argument("--seed", type=int, default=0, help="seed for --auto and candidates")
-    p.add_argument("--candidates", type=int, default=8, help="fourth contacts to propose")
+    p.add_argument(
+        "--candidates",
+        type=positive_int("--candidates"),
+        default=8,
+        help="fourth contacts to propose",
+    )
     p.add_argument(
         "--tolerance",
-        type=_positive("tolerance"),
+        type=positive_float("tolerance"),
         default=None,
         help="boundary approximation bound [m] (default 0.1%% of the object size)",
     )

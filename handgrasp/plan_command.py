@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TextIO
 
+from handgrasp.cli_types import positive_int as _positive_int
 from handgrasp.exceptions import InvalidArgumentError
 
 if TYPE_CHECKING:
@@ -58,21 +59,6 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
         help="IK processes (default min(2, CPU count); results do not depend on it)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def _positive_int(name: str) -> Callable[[str], int]:
-    def parse(value: str) -> int:
-        try:
-            n = int(value)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"invalid {name} {value!r}: expected a positive integer"
-            ) from None
-        if n < 1:
-            raise argparse.ArgumentTypeError(f"invalid {name} {value!r}: expected >= 1")
-        return n
-
-    return parse
 
 
 class ProgressBar:
