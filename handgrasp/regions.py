@@ -35,7 +35,10 @@ initial grasp that the paper's construction misses.
 Polygons. Every set above is convex (a section of a convex cone, or of a line
 plus a cone, by the face plane). Each is approximated from *inside* by the
 convex hull of boundary points found along rays from an interior point, with
-chords refined until they are within ``tolerance`` of the true boundary; so a
+chords refined until they are within ``tolerance`` of the true boundary (the
+boundary radius along a ray is solved in closed form for the cone and line
+sets and kept only when the oracle confirms it, else searched with the
+oracle); so a
 point strictly inside a returned region satisfies the certificates exactly,
 whatever the approximation. Regions are then intersected with the face,
 which may be non-convex and have holes.
@@ -65,6 +68,11 @@ from handgrasp.polyhedron import Contacts, Polyhedron
 DEFAULT_TOLERANCE = 1e-3
 _RAYS = 20
 _BISECTION_STEPS = 15
+#: Probes per ray and search round in ``_boundary_radius``: 2**_SPLIT_BITS intervals.
+_SPLIT_BITS = 3
+_SPLIT = 2**_SPLIT_BITS
+#: Relative margin of an analytic boundary radius (confirmed by the oracle).
+_ANALYTIC_EPS = 1e-9
 _REFINE_ROUNDS = 6
 
 # Kinds of convex set (the oracle each one uses).
@@ -219,9 +227,27 @@ def _ray_meets_cone(
 def _line_meets_cone(
     point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
 ) -> np.ndarray:
-    return _ray_meets_cone(point, direction, apex, axis, cos2) | _ray_meets_cone(
-        point, -direction, apex, axis, cos2
-    )
+    """Lines meeting open cones: ``_ray_meets_cone`` for d or for -d, in one pass.
+
+    Reversing d negates du, wd, qb and the roots (exactly, in floating point),
+    so the two ray tests share every intermediate.
+    """
+    d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
+    w = point - apex
+    du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
+    qa = du * du - cos2
+    qb = wu * du - cos2 * wd
+    qc = wu * wu - cos2 * ww
+    disc = qb * qb - qa * qc
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(qa != 0.0, qa, 1.0)
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    start_inside = (qc > 0.0) & (wu > 0.0)
+    open_dir = (qa > 0.0) & ((du != 0.0) | (t_lo > 0.0) | (t_hi < 0.0))
+    mid = 0.5 * (t_lo + t_hi)
+    bounded = (qa < 0.0) & (disc > 0.0) & ((t_hi > 0.0) | (t_lo < 0.0)) & (wu + mid * du > 0.0)
+    return start_inside | open_dir | bounded
 
 
 def _cone_interval(
@@ -269,28 +295,40 @@ def _chain_member(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
     """
     lo = chain[:, -2].copy()
     hi = chain[:, -1].copy()
+    # The interval only shrinks: rows already empty are dropped before the next cone.
+    live = np.flatnonzero(lo < hi)
     for j in range(_CHAIN_CONES):
-        blk = chain[:, 11 * j : 11 * (j + 1)]
-        w0 = blk[:, 0:3] + blk[:, 3:4] * x
-        e = blk[:, 4:7] + blk[:, 7:8] * x
+        if not len(live):
+            break
+        blk = chain[live, 11 * j : 11 * (j + 1)]
+        xl = x[live]
+        w0 = blk[:, 0:3] + blk[:, 3:4] * xl
+        e = blk[:, 4:7] + blk[:, 7:8] * xl
         a, b = _cone_interval(w0, e, blk[:, 8:11], cos2)
-        lo = np.maximum(lo, a)
-        hi = np.minimum(hi, b)
-    return lo < hi
+        lo_l = np.maximum(lo[live], a)
+        hi_l = np.minimum(hi[live], b)
+        lo[live], hi[live] = lo_l, hi_l
+        live = live[lo_l < hi_l]
+    out = np.zeros(len(x), dtype=bool)
+    out[live] = True
+    return out
 
 
 def _chain_row(
     cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]], t_min: float, t_max: float
 ) -> np.ndarray:
     """Pack up to three cones (c, s, d, g, axis) of a chain certificate; unused cones are void."""
-    parts = []
-    for c, sc, d, g, k in cones:
-        parts += [c, [sc], d, [g], k]
-    for _ in range(_CHAIN_CONES - len(cones)):
-        # A void cone: w = (0,0,1) static, axis +z: always inside.
-        parts += [[0.0, 0.0, 1.0], [0.0], [0.0, 0.0, 0.0], [0.0], [0.0, 0.0, 1.0]]
-    parts.append([t_min, t_max])
-    return np.concatenate([np.asarray(x, dtype=float) for x in parts])
+    row = np.zeros(11 * _CHAIN_CONES + 2)
+    for j in range(_CHAIN_CONES):
+        blk = row[11 * j : 11 * (j + 1)]
+        if j < len(cones):
+            c, sc, d, g, k = cones[j]
+            blk[0:3], blk[3], blk[4:7], blk[7], blk[8:11] = c, sc, d, g, k
+        else:
+            # A void cone: w = (0,0,1) static, axis +z: always inside.
+            blk[2], blk[10] = 1.0, 1.0
+    row[-2], row[-1] = t_min, t_max
+    return row
 
 
 @dataclass
@@ -325,40 +363,6 @@ class _SetSpecs:
         return len(self.kind) - 1
 
 
-def _member(
-    x: np.ndarray,
-    kind: np.ndarray,
-    p: np.ndarray,
-    q: np.ndarray,
-    r: np.ndarray,
-    face_normal: np.ndarray,
-    alpha: float,
-    chain: np.ndarray | None = None,
-) -> np.ndarray:
-    """Membership of points ``x`` (m, 3) in the sets whose rows are given (m each)."""
-    cos2 = math.cos(alpha) ** 2
-    out = np.zeros(len(x), dtype=bool)
-    m = kind == _CONE
-    if m.any():
-        out[m] = direction_in_cone(x[m] - p[m], q[m], alpha)
-    m = kind == _RAY_POS
-    if m.any():
-        out[m] = _ray_meets_cone(p[m], x[m] - p[m], q[m], r[m], cos2)
-    m = kind == _RAY_NEG
-    if m.any():
-        out[m] = _ray_meets_cone(p[m], p[m] - x[m], q[m], r[m], cos2)
-    m = kind == _LINE
-    if m.any():
-        # The cone at X has axis -n_l (face_normal rows); r[:, 0] = -1 takes
-        # its mirror image instead.
-        axis = -face_normal[m] * r[m][:, :1]
-        out[m] = _line_meets_cone(p[m], q[m], x[m], axis, cos2)
-    m = kind == _CHAIN
-    if m.any() and chain is not None:
-        out[m] = _chain_member(x[m], chain[m], cos2)
-    return out
-
-
 # --------------------------------------------------------------------------- #
 # Inner polygons of convex sets by ray casting.
 # --------------------------------------------------------------------------- #
@@ -391,18 +395,80 @@ class _SetBatch:
         self.samples = {f.index: _face_samples(f) for f in {f.index: f for f in faces}.values()}
 
     def member(self, idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        """Membership of face-frame points ``uv`` (m, 2) in the sets ``idx`` (m,)."""
+        """Membership of face-frame points ``uv`` (m, 2) in the sets ``idx`` (m,).
+
+        Dispatched by kind, so that each kind's parameters are gathered only
+        for its own rows.
+        """
         x = self.origin[idx] + np.einsum("mk,mkj->mj", uv, self.axes[idx])
-        return _member(
-            x,
-            self.kind[idx],
-            self.p[idx],
-            self.q[idx],
-            self.r[idx],
-            self.normal[idx],
-            self.alpha,
-            self.chain[idx],
-        )
+        kind = self.kind[idx]
+        if len(idx) and bool((kind == kind[0]).all()):
+            return self._member_kind(int(kind[0]), x, idx)
+        out = np.zeros(len(idx), dtype=bool)
+        for k in np.unique(kind):
+            rows = np.flatnonzero(kind == k)
+            out[rows] = self._member_kind(int(k), x[rows], idx[rows])
+        return out
+
+    def analytic_radius(self, sets: np.ndarray, c: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Proposed boundary radius along face-frame rays ``c + r e`` (NaN: none).
+
+        For ``_CONE`` the points inside are ``Q(r) > 0`` with Q the cone's
+        quadratic form along the ray; for ``_LINE`` (the line P + t q meets the
+        cone at X) Q maximised over t is again a quadratic in r. Starting
+        inside, the first positive root is the boundary. Only a proposal:
+        ``_boundary_radius`` confirms it with the oracle.
+        """
+        out = np.full(len(sets), np.nan)
+        kind = self.kind[sets]
+        cos2 = math.cos(self.alpha) ** 2
+        x0 = self.origin[sets] + np.einsum("mk,mkj->mj", c, self.axes[sets])
+        e3 = np.einsum("mk,mkj->mj", e, self.axes[sets])
+        m = kind == _CONE
+        if m.any():
+            k = self.q[sets[m]]
+            w, d = x0[m] - self.p[sets[m]], e3[m]
+            kw, kd = _dot(k, w), _dot(k, d)
+            qa = kd * kd - cos2 * _dot(d, d)
+            qb = 2.0 * (kw * kd - cos2 * _dot(w, d))
+            qc = kw * kw - cos2 * _dot(w, w)
+            out[m] = _first_positive_root(qa, qb, qc)
+        m = kind == _LINE
+        if m.any():
+            sel = sets[m]
+            k = -self.normal[sel] * self.r[sel][:, :1]
+            q, w, d = self.q[sel], self.p[sel] - x0[m], e3[m]
+
+            def form(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+                return _dot(k, x) * _dot(k, y) - cos2 * _dot(x, y)
+
+            a = form(q, q)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                b, cq = form(q, d) / a, form(q, w) / a
+                # v = w + t q - r d; Q maximised over t (a < 0) at
+                # t = (r b - cq) a / a: Q = a t^2 - 2 t (r (qMd) - qMw) + ...
+                qa = form(d, d) - b * b * a
+                qb = -2.0 * (form(d, w) - b * cq * a)
+                qc = form(w, w) - cq * cq * a
+                root = _first_positive_root(qa, qb, qc)
+            out[m] = np.where(a < 0.0, root, np.nan)
+        return out
+
+    def _member_kind(self, k: int, x: np.ndarray, sel: np.ndarray) -> np.ndarray:
+        cos2 = math.cos(self.alpha) ** 2
+        p = self.p[sel]
+        if k == _CONE:
+            return direction_in_cone(x - p, self.q[sel], self.alpha)
+        if k == _RAY_POS:
+            return _ray_meets_cone(p, x - p, self.q[sel], self.r[sel], cos2)
+        if k == _RAY_NEG:
+            return _ray_meets_cone(p, p - x, self.q[sel], self.r[sel], cos2)
+        if k == _LINE:
+            axis = -self.normal[sel] * self.r[sel][:, :1]
+            return _line_meets_cone(p, self.q[sel], x, axis, cos2)
+        if k == _CHAIN:
+            return _chain_member(x, self.chain[sel], cos2)
+        return np.zeros(len(x), dtype=bool)
 
     def sample_membership(self) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """Membership of each set's face samples, and an interior point per set.
@@ -449,13 +515,15 @@ def _ray_cast_polygons(
 ) -> list[BaseGeometry]:
     n, tol = batch.n, batch.tol
     lo_box, hi_box, member = batch.lo_box, batch.hi_box, batch.member
-    result: list[BaseGeometry] = [shapely.Polygon() for _ in range(n)]
+    analytic = batch.analytic_radius
+    empty = shapely.Polygon()  # immutable: one shared empty geometry
+    result: list[BaseGeometry] = [empty] * n
     if not len(live):
         return result
     theta = np.linspace(0.0, 2.0 * math.pi, _RAYS, endpoint=False)
     ray_set = np.repeat(live, _RAYS)
     ray_ang = np.tile(theta, len(live))
-    radius = _boundary_radius(ray_set, ray_ang, centre, lo_box, hi_box, member)
+    radius = _boundary_radius(ray_set, ray_ang, centre, lo_box, hi_box, member, analytic)
     # Refine: split every chord whose middle is farther than tol from the
     # boundary. A chord once found good is not checked again; ``checked``
     # holds, per ray, the angle of the successor it was checked against.
@@ -480,7 +548,7 @@ def _ray_cast_polygons(
         d = 0.5 * (v0 + v1) - c_todo
         mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
         mid_r = np.linalg.norm(d, axis=1)
-        b_r = _boundary_radius(ray_set[todo], mid_ang, centre, lo_box, hi_box, member)
+        b_r = _boundary_radius(ray_set[todo], mid_ang, centre, lo_box, hi_box, member, analytic)
         bad = b_r - mid_r > tol
         checked[todo[~bad]] = a1[todo[~bad]]
         new_set = ray_set[todo[bad]]
@@ -508,8 +576,16 @@ def _boundary_radius(
     lo_box: np.ndarray,
     hi_box: np.ndarray,
     member: Any,
+    analytic: Any = None,
 ) -> np.ndarray:
-    """Largest radius along each ray that is still inside its set (and its box)."""
+    """Largest radius along each ray that is still inside its set (and its box).
+
+    ``analytic(ray_set, c, e)`` may propose the exact boundary radius (NaN
+    where it has none); a proposal r is used as ``r (1 - _ANALYTIC_EPS)`` only
+    when the oracle accepts that point and rejects ``r (1 + _ANALYTIC_EPS)``
+    (or the box), which by convexity pins the boundary between the two. Rays
+    whose proposal the oracle does not confirm are searched as before.
+    """
     e = np.column_stack([np.cos(ang), np.sin(ang)])
     c = centre[ray_set]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -528,15 +604,62 @@ def _boundary_radius(
     lo = np.zeros(len(ray_set))
     hi = r_box.copy()
     todo = np.flatnonzero(~at_box)
-    lo[~at_box] = 0.0
-    for _ in range(_BISECTION_STEPS):
-        if not len(todo):
-            break
-        mid = 0.5 * (lo[todo] + hi[todo])
-        ins = member(ray_set[todo], c[todo] + mid[:, None] * e[todo])
-        lo[todo] = np.where(ins, mid, lo[todo])
-        hi[todo] = np.where(ins, hi[todo], mid)
+    if analytic is not None and len(todo):
+        cand = analytic(ray_set[todo], c[todo], e[todo])
+        ok = np.isfinite(cand) & (cand > 0.0) & (cand < r_box[todo])
+        if ok.any():
+            t_ok = todo[ok]
+            r_in = cand[ok] * (1.0 - _ANALYTIC_EPS)
+            r_out = np.minimum(cand[ok] * (1.0 + _ANALYTIC_EPS), r_box[t_ok])
+            both = member(
+                np.r_[ray_set[t_ok], ray_set[t_ok]],
+                np.vstack([c[t_ok] + r_in[:, None] * e[t_ok], c[t_ok] + r_out[:, None] * e[t_ok]]),
+            )
+            good = both[: len(t_ok)] & ~both[len(t_ok) :]
+            lo[t_ok[good]] = r_in[good]
+            done = np.zeros(len(ray_set), dtype=bool)
+            done[t_ok[good]] = True
+            todo = todo[~done[todo]]
+    # Along a ray from an interior point, membership of a convex set is an
+    # interval [0, R): search (lo, hi) with _SPLIT - 1 points per ray and per
+    # round (the same resolution as _BISECTION_STEPS halvings, in fewer calls
+    # to the oracle); lo is always a point the oracle accepted (or the centre).
+    frac = np.arange(1, _SPLIT) / _SPLIT
+    if len(todo):
+        sets_t, c_t, e_t = ray_set[todo], c[todo], e[todo]
+        rep_sets = np.repeat(sets_t, _SPLIT - 1)
+        rep_c, rep_e = np.repeat(c_t, _SPLIT - 1, axis=0), np.repeat(e_t, _SPLIT - 1, axis=0)
+        lo_t, hi_t = lo[todo], hi[todo]
+        for _ in range(-(-_BISECTION_STEPS // _SPLIT_BITS)):
+            step = hi_t - lo_t
+            probe = lo_t[:, None] + step[:, None] * frac[None, :]
+            ins = member(rep_sets, rep_c + probe.reshape(-1, 1) * rep_e).reshape(-1, _SPLIT - 1)
+            # Number of accepted probes from the bottom (membership is monotone
+            # along the ray; count only the leading run to stay safe).
+            n_in = np.cumprod(ins, axis=1).sum(axis=1)
+            new_lo = np.where(n_in > 0, probe[np.arange(len(todo)), np.maximum(n_in - 1, 0)], lo_t)
+            hi_t = np.where(
+                n_in < _SPLIT - 1, probe[np.arange(len(todo)), np.minimum(n_in, _SPLIT - 2)], hi_t
+            )
+            lo_t = new_lo
+        lo[todo] = lo_t
     return np.where(at_box, r_box, lo)
+
+
+def _first_positive_root(qa: np.ndarray, qb: np.ndarray, qc: np.ndarray) -> np.ndarray:
+    """Smallest root r > 0 of ``qa r^2 + qb r + qc`` (inf if none; NaN if degenerate)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = qb * qb - 4.0 * qa * qc
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        r1 = (-qb - sq) / (2.0 * qa)
+        r2 = (-qb + sq) / (2.0 * qa)
+        lin = -qc / qb
+        big = np.inf
+        pos1 = np.where(r1 > 0.0, r1, big)
+        pos2 = np.where(r2 > 0.0, r2, big)
+        quad = np.where(disc >= 0.0, np.minimum(pos1, pos2), big)
+        out = np.where(qa != 0.0, quad, np.where(lin > 0.0, lin, big))
+    return np.where(np.isfinite(qa) & np.isfinite(qb) & np.isfinite(qc), out, np.nan)
 
 
 def _face_samples(face: Any) -> np.ndarray:
@@ -544,7 +667,8 @@ def _face_samples(face: Any) -> np.ndarray:
     grid over its bounding box, kept where inside, and one representative point."""
     minx, miny, maxx, maxy = face.polygon.bounds
     g = np.linspace(0.0, 1.0, 14)[1:-1]
-    grid = np.array([[minx + a * (maxx - minx), miny + b * (maxy - miny)] for a in g for b in g])
+    ga, gb = np.meshgrid(minx + g * (maxx - minx), miny + g * (maxy - miny), indexing="ij")
+    grid = np.column_stack([ga.ravel(), gb.ravel()])
     inside = shapely.contains_xy(face.polygon, grid[:, 0], grid[:, 1])
     rep = face.polygon.representative_point()
     return np.vstack([grid[inside], [[rep.x, rep.y]]])
@@ -696,16 +820,17 @@ def contact_regions(
                     target = cert if o > 0 else xcert
                     target[(l_idx, a, b)] = [[k_id, o_id, m] for m in m_ids]
         if completion:
+            face_centre = face.centroid()
             for c in range(3):
                 a, b = (x for x in range(3) if x != c)
                 ids = [
-                    specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face.centroid()[None])
+                    specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face_centre[None])
                     for row in _chain_certificates(pts[a], pts[b], u[a], u[b], face, alpha)
                 ]
                 chains[(l_idx, c)] = [[i] for i in ids]
             for (a, b), orient in antipodal.items():
                 if orient:
-                    hint = face.centroid()
+                    hint = face_centre
                     q_ids = [
                         [
                             specs.add(
@@ -726,12 +851,22 @@ def contact_regions(
     needed = _needed_sets(batch, cert, xcert, qcert, chains, sample_in, found, specs.face)
     polys = batch.polygons(np.flatnonzero(needed), centre)
 
+    # Certificates share their leading sets (K_a, O_a): intersections are
+    # memoised by the prefix of set ids (the sets of a face are its own).
+    prefix: dict[tuple[int, ...], BaseGeometry] = {}
+
     def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
         g = face_poly
+        key: tuple[int, ...] = ()
         for i in ids:
             if i == whole:
                 continue
-            g = g.intersection(polys[i])
+            key = (*key, i)
+            hit = prefix.get(key)
+            if hit is None:
+                hit = polys[i] if polys[i].is_empty else g.intersection(polys[i])
+                prefix[key] = hit
+            g = hit
             if g.is_empty:
                 break
         return g
@@ -908,7 +1043,14 @@ def _disk_meets_face(face: Any, apex: np.ndarray, sign: float, alpha: float) -> 
     if h <= 0.0:
         return False
     foot = face.to_plane(apex)[0]
-    return bool(face.polygon.distance(shapely.Point(foot)) < h * math.tan(alpha))
+    radius = h * math.tan(alpha)
+    # The face lies in its bounding box: a disk missing the box misses the face.
+    minx, miny, maxx, maxy = face.polygon.bounds
+    dx = max(minx - foot[0], 0.0, foot[0] - maxx)
+    dy = max(miny - foot[1], 0.0, foot[1] - maxy)
+    if dx * dx + dy * dy >= radius * radius:
+        return False
+    return bool(face.polygon.distance(shapely.Point(foot)) < radius)
 
 
 def _axis_hit(apex: np.ndarray, direction: np.ndarray, face: Any) -> np.ndarray | None:

@@ -197,3 +197,58 @@ def test_regions_invariant_under_rigid_motion_and_scaling(seed, scale):
             a1,
             total,
         )
+
+
+def test_analytic_boundary_radii_match_the_oracle_search():
+    """The analytic radii (cone and line sets) agree with the oracle's ray search,
+    and every accepted vertex is inside its set by the oracle."""
+    from handgrasp import regions as reg
+
+    captured = []
+    real = reg._ray_cast_polygons
+
+    def spy(batch, live, centre):
+        captured.append((batch, live, centre))
+        return real(batch, live, centre)
+
+    for name in ("pentakis60", "l_block", "frame"):
+        poly = objects.get(name)
+        grasp = find_initial_grasps(
+            poly, MU, np.random.default_rng(1), count=1, check_regions=False
+        )
+        reg._ray_cast_polygons = spy
+        try:
+            contact_regions(poly, grasp[0].points, MU)
+        finally:
+            reg._ray_cast_polygons = real
+    assert captured
+    checked = 0
+    for batch, live, centre in captured:
+        ray_set = np.repeat(live, 16)
+        ang = np.tile(np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False), len(live))
+        args = (ray_set, ang, centre, batch.lo_box, batch.hi_box, batch.member)
+        fast = reg._boundary_radius(*args, batch.analytic_radius)
+        slow = reg._boundary_radius(*args)
+        e = np.column_stack([np.cos(ang), np.sin(ang)])
+        inside = batch.member(ray_set, centre[ray_set] + fast[:, None] * e)
+        assert np.all(inside | (fast == 0.0))
+        # The search stops within r_box / 2**15 (r_box below the object size,
+        # 1000 tolerances) under the boundary; the analytic radius is closer.
+        assert np.all(fast >= slow - 1e-12)
+        assert np.all(fast - slow <= 0.05 * batch.tol)
+        checked += int(np.isin(batch.kind[ray_set], [reg._CONE, reg._LINE]).sum())
+    assert checked > 100
+
+
+def test_first_positive_root():
+    from handgrasp.regions import _first_positive_root
+
+    r = _first_positive_root(
+        np.array([1.0, -1.0, 0.0, 0.0, 1.0]),
+        np.array([-3.0, 0.0, -2.0, 2.0, 0.0]),
+        np.array([2.0, 4.0, 1.0, 1.0, 1.0]),
+    )
+    assert r[0] == pytest.approx(1.0)  # roots 1, 2
+    assert r[1] == pytest.approx(2.0)  # roots -2, 2
+    assert r[2] == pytest.approx(0.5)  # linear
+    assert r[3] == np.inf and r[4] == np.inf
