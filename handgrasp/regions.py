@@ -487,7 +487,9 @@ class _SetBatch:
         with_hint = np.array([h is not None for h in self.hints], dtype=bool)
         if with_hint.any():
             hi_idx = np.flatnonzero(with_hint)
-            huv = np.array([self.faces[i].to_plane(np.asarray(self.hints[i]))[0] for i in hi_idx])
+            hint_xyz = np.array([np.asarray(self.hints[i], dtype=float).reshape(3) for i in hi_idx])
+            # Face.to_plane, batched: (x - origin) in the face's (u, v) axes.
+            huv = np.einsum("mj,mkj->mk", hint_xyz - self.origin[hi_idx], self.axes[hi_idx])
             in_box = np.all((huv > self.lo_box[hi_idx]) & (huv < self.hi_box[hi_idx]), axis=1)
             ok = self.member(hi_idx, huv) & in_box
             centre[hi_idx[ok]] = huv[ok]
