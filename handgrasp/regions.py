@@ -199,12 +199,16 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
-def _ray_meets_cone(
-    origin: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
-) -> np.ndarray:
-    """Rays ``origin + t d, t > 0`` meeting open cones (rows; ``cos2 = cos^2 alpha``)."""
+def _cone_line_roots(
+    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> tuple[np.ndarray, ...]:
+    """The quadratic of ``point + t d`` (d normalised) against the double cone.
+
+    ``Q(t) = ((w + t d).u)^2 - cos2 |w + t d|^2`` with ``w = point - apex``;
+    returns (du, wu, qa, qc, disc, t_lo, t_hi), the roots sorted.
+    """
     d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-    w = origin - apex
+    w = point - apex
     du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
     qa = du * du - cos2
     qb = wu * du - cos2 * wd
@@ -213,7 +217,14 @@ def _ray_meets_cone(
     sq = np.sqrt(np.maximum(disc, 0.0))
     safe = np.where(qa != 0.0, qa, 1.0)
     r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
-    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    return du, wu, qa, qc, disc, np.minimum(r1, r2), np.maximum(r1, r2)
+
+
+def _ray_meets_cone(
+    origin: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> np.ndarray:
+    """Rays ``origin + t d, t > 0`` meeting open cones (rows; ``cos2 = cos^2 alpha``)."""
+    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(origin, direction, apex, axis, cos2)
     start_inside = (qc > 0.0) & (wu > 0.0)
     # Direction inside the double cone: positive nappe at t -> +inf if du > 0,
     # else at t -> -inf (then the ray reaches it only if the smaller root > 0).
@@ -232,17 +243,7 @@ def _line_meets_cone(
     Reversing d negates du, wd, qb and the roots (exactly, in floating point),
     so the two ray tests share every intermediate.
     """
-    d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-    w = point - apex
-    du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
-    qa = du * du - cos2
-    qb = wu * du - cos2 * wd
-    qc = wu * wu - cos2 * ww
-    disc = qb * qb - qa * qc
-    sq = np.sqrt(np.maximum(disc, 0.0))
-    safe = np.where(qa != 0.0, qa, 1.0)
-    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
-    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(point, direction, apex, axis, cos2)
     start_inside = (qc > 0.0) & (wu > 0.0)
     open_dir = (qa > 0.0) & ((du != 0.0) | (t_lo > 0.0) | (t_hi < 0.0))
     mid = 0.5 * (t_lo + t_hi)

@@ -261,32 +261,23 @@ def test_degenerate_mesh_file(capsys, tmp_path):
     assert code == 2 and out == "" and "is degenerate: 1 triangle(s) of zero area" in err
 
 
+IK_ARGS = [
+    "ik",
+    "--contacts",
+    "0.03,0,0;-0.03,0,0;0,0.03,0;0,-0.03,0",
+    "--normals",
+    "1,0,0;-1,0,0;0,1,0;0,-1,0",
+]
+
+
 def test_ik_does_not_overwrite_foreign_files(capsys, tmp_path):
     precious = tmp_path / "mine.json"
     precious.write_text('{"mine": true}\n')
-    argv = [
-        "ik",
-        "--contacts",
-        "0.03,0,0;-0.03,0,0;0,0.03,0;0,-0.03,0",
-        "--normals",
-        "1,0,0;-1,0,0;0,1,0;0,-1,0",
-        "--json",
-        str(precious),
-    ]
-    code, _, err = run(capsys, *argv)
+    code, _, err = run(capsys, *IK_ARGS, "--json", str(precious))
     assert code == 2 and "was not written by handgrasp" in err
     assert precious.read_text() == '{"mine": true}\n'
 
 
 def test_ik_bad_mu(capsys):
-    argv = [
-        "ik",
-        "--contacts",
-        "0.03,0,0;-0.03,0,0;0,0.03,0;0,-0.03,0",
-        "--normals",
-        "1,0,0;-1,0,0;0,1,0;0,-1,0",
-        "--mu",
-        "-1",
-    ]
-    code, _, err = run(capsys, *argv)
+    code, _, err = run(capsys, *IK_ARGS, "--mu", "-1")
     assert code == 2 and "mu must be a positive finite number" in err
