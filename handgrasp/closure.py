@@ -576,3 +576,49 @@ def proposition1(points4: npt.ArrayLike, normals4: npt.ArrayLike, mu: float) -> 
     )
     liftable = tuple(lift for lift in range(4) if results[lift])
     return Proposition1Result(subsets, results, liftable)  # type: ignore[arg-type]
+
+
+def proposition1_batch(
+    points4: npt.ArrayLike, normals4: npt.ArrayLike, mu: float
+) -> list[Proposition1Result]:
+    """:func:`proposition1` for many four-contact grasps (n, 4, 3) in one batched test.
+
+    All 4n subsets (and their margins) go through one
+    :func:`force_closure_triples` call, so the cost is about that of one
+    grasp, not n. Every grasp is checked for degeneracy like in
+    :func:`proposition1`.
+
+    Raises:
+        ShapeError, NonFiniteInputError, InvalidFrictionError, DegenerateContactsError.
+    """
+    alpha = math.atan(as_mu(mu))
+    pts = np.asarray(points4, dtype=float)
+    nrm = np.asarray(normals4, dtype=float)
+    if pts.ndim != 3 or pts.shape[1:] != (4, 3):
+        raise ShapeError("points4", pts.shape, "(n, 4, 3): n grasps of four 3-D points")
+    if nrm.shape != pts.shape:
+        raise ShapeError("normals4", nrm.shape, f"the shape of points4, {pts.shape}")
+    checked = [
+        (as_points("points4", p, 4), as_unit_vectors("normals4", q, 4))
+        for p, q in zip(pts, nrm, strict=True)
+    ]
+    for p, _q in checked:
+        _check_degenerate(p)
+    subsets = tuple(tuple(j for j in range(4) if j != lift) for lift in range(4))
+    idx = np.array(subsets)
+    if not checked:
+        return []
+    all_pts = np.concatenate([p[idx] for p, _q in checked])
+    all_nrm = np.concatenate([q[idx] for _p, q in checked])
+    batch = force_closure_triples(all_pts, all_nrm, math.tan(alpha))
+    out = []
+    for g in range(len(checked)):
+        results = tuple(
+            _result_from_margin(
+                bool(batch.is_force_closure[4 * g + s]), float(batch.margin[4 * g + s]), alpha
+            )
+            for s in range(4)
+        )
+        liftable = tuple(lift for lift in range(4) if results[lift])
+        out.append(Proposition1Result(subsets, results, liftable))  # type: ignore[arg-type]
+    return out

@@ -62,7 +62,7 @@ import shapely
 import trimesh
 
 from handgrasp._validate import as_mu
-from handgrasp.closure import force_closure_triples, proposition1
+from handgrasp.closure import force_closure_triples, proposition1, proposition1_batch
 from handgrasp.exceptions import InvalidArgumentError
 from handgrasp.hands import Hand, load_hand
 from handgrasp.ik.result import IKResult
@@ -119,7 +119,13 @@ def default_workers() -> int:
 
 
 def finger_spacing(hand: Hand) -> float:
-    """Smallest distance [m] between two contacts of different fingers: 2.5 tip radii."""
+    """Smallest distance [m] between two contacts of different fingers: 2.5 tip radii.
+
+    Two fingertip spheres touching a flat face cannot be closer than 2 radii;
+    the links behind them are wider (on the Allegro, distal links of adjacent
+    fingers collide at 28 mm between their axes), hence the extra half radius.
+    The IK's finger-finger collision test has the last word either way.
+    """
     return 2.5 * hand.tip_radius
 
 
@@ -572,6 +578,111 @@ def sample_hand_grasps(
     return out
 
 
+#: Three-finger stage: finger pairs (facing the thumb) tried for an initial triple.
+TRIPLE_FINGER_PAIRS = (
+    ("index", "middle"),
+    ("middle", "index"),
+    ("middle", "ring"),
+    ("ring", "middle"),
+    ("index", "ring"),
+    ("ring", "index"),
+)
+#: Three-finger stage: geometric triples examined when no initial grasp is given.
+TRIPLE_POOL = 16
+#: Three-finger stage: assignments solved per triple (best rigid fit first), starts each.
+TRIPLE_ASSIGNMENTS = 4
+TRIPLE_STARTS = 2
+
+
+def _between(hand: Hand, a: str, b: str) -> bool:
+    """Whether a third non-thumb finger sits between fingers ``a`` and ``b`` on the hand."""
+    order = [r for r in hand.roles if r != "thumb"]
+    i, j = sorted((order.index(a), order.index(b)))
+    return j - i > 1
+
+
+def _thumb_first(points: np.ndarray, normals: np.ndarray) -> list[int]:
+    """Contact order with the thumb first: the contact whose normal opposes the others most."""
+    cos = normals @ normals.T
+    others = [[1, 2], [0, 2], [0, 1]]
+    thumb = int(np.argmin([cos[t, others[t]].max() for t in range(3)]))
+    return [thumb, *others[thumb]]
+
+
+def reach_initial_grasp(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    contacts: npt.ArrayLike,
+    rng: np.random.Generator | None = None,
+) -> HandInitial | None:
+    """The hand holding a three-contact grasp with thumb and two fingers, or None.
+
+    The thumb goes on the contact whose normal opposes the other two most.
+    The two others are tried with the finger pairs of
+    :data:`TRIPLE_FINGER_PAIRS`; a pair with a finger between them only when
+    their contacts leave that finger room (two finger spacings). The
+    ``TRIPLE_ASSIGNMENTS`` pairs whose named postures fit best (rigid palm
+    fit) are solved with the Pinocchio IK, the fourth finger free (no target;
+    kept out of the object and of the other fingers). The first
+    configuration that the IK's feasibility test accepts is returned as a
+    :class:`HandInitial` whose ``fourth`` is the surface point closest to the
+    free fingertip; the configuration then starts the P4 candidates' IK.
+    """
+    from handgrasp.ik.pinocchio_backend import (
+        GraspTargets,
+        PinocchioHandModel,
+        solve_pinocchio,
+        warm_starts,
+    )
+    from handgrasp.ik.tolerances import IKTolerances
+
+    mu = as_mu(mu)
+    rng = np.random.default_rng(0) if rng is None else rng
+    snapped = polyhedron.snap(np.asarray(contacts, dtype=float))
+    order = _thumb_first(snapped.points, snapped.normals)
+    pts, nrm = snapped.points[order], snapped.normals[order]
+    faces = tuple(int(f) for f in np.asarray(snapped.faces)[order])
+    pm = PinocchioHandModel.for_hand(hand)
+    fits = []
+    gap = float(np.linalg.norm(pts[1] - pts[2]))
+    for a, b in TRIPLE_FINGER_PAIRS:
+        if _between(hand, a, b) and gap < 2.0 * finger_spacing(hand):
+            continue  # the free finger, between the two, would have no room for P4
+        assignment = {"thumb": 0, a: 1, b: 2}
+        targets = GraspTargets.build(hand, pts, nrm, mu, assignment)
+        fit = warm_starts(pm, targets, rng, len(hand.postures))[0][0]
+        fits.append((fit, a, b, targets))
+    fits.sort(key=lambda f: f[0])
+    for _fit, a, b, targets in fits[:TRIPLE_ASSIGNMENTS]:
+        res = solve_pinocchio(
+            hand,
+            targets,
+            obstacle=polyhedron.mesh,
+            tolerances=IKTolerances(),
+            rng=rng,
+            max_starts=TRIPLE_STARTS,
+        )
+        if not res.feasible:
+            continue
+        q = _q_of(pm, res)
+        free = next(r for r in hand.roles if r not in ("thumb", a, b))
+        tip = pm.tip_poses(pm.data, q)[0][hand.roles.index(free)]
+        closest, face, _d = polyhedron.locate(tip[None])
+        margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
+        return HandInitial(
+            contacts=pts.copy(),
+            normals=nrm.copy(),
+            faces=faces,  # type: ignore[arg-type]
+            fourth=np.asarray(closest)[0].copy(),
+            fourth_face=int(np.asarray(face)[0]),
+            roles=("thumb", a, b, free),
+            q=q,
+            margin=margin,
+        )
+    return None
+
+
 def _pad_fit_points(
     polyhedron: Polyhedron, centres: np.ndarray, axes: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -853,39 +964,79 @@ def plan(
     hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
     gen = np.random.default_rng(0) if rng is None else rng
 
-    t0 = time.perf_counter()
-    if contacts is not None:
-        initials: list[Any] = [contacts]
-    else:
-        initials = find_hand_initial_grasps(
-            polyhedron, mu, hand_model, gen, count=max(1, int(initial_tries))
-        )
-    timings: dict[str, float] = {"initial": time.perf_counter() - t0}
     args = (polyhedron, hand_model, mu, top, gen, backend, n_workers)
     ik_args = (max_assignments, max_starts, progress)
-    result = _plan_from(initials, timings, *args, *ik_args)
-    if contacts is not None or not hand_first or result.feasible:
-        return result
-    # Hand-first fallback: initial grasps taken from configurations the hand reaches.
+    total: dict[str, float] = {}
+
+    def attempt(initials: list[Any], t_initial: float) -> Plan:
+        alt = _plan_from(initials, {}, *args, *ik_args)
+        total["initial"] = total.get("initial", 0.0) + t_initial
+        for k, v in alt.timings.items():
+            total[k] = total.get(k, 0.0) + v
+        return replace(alt, timings=dict(total))
+
+    t0 = time.perf_counter()
+    if contacts is not None:
+        # The user's grasp: held by the hand when it can (its configuration then
+        # starts every candidate's IK), else planned without a hint.
+        from handgrasp.closure import force_closure
+
+        snapped = polyhedron.snap(contacts)
+        if len(snapped.points) == 3 and force_closure(snapped.points, snapped.normals, mu):
+            held = reach_initial_grasp(polyhedron, mu, hand_model, snapped.points, gen)
+            if held is not None:
+                held_plan = attempt([held], time.perf_counter() - t0)
+                if held_plan.feasible:
+                    return held_plan
+                t0 = time.perf_counter()
+        return attempt([contacts], time.perf_counter() - t0)
+
+    triples = find_hand_initial_grasps(
+        polyhedron, mu, hand_model, gen, count=max(TRIPLE_POOL, int(initial_tries))
+    )
+    # Stage 1: geometric triples the hand holds with thumb and two fingers.
+    held_tried = 0
+    for triple in triples:
+        held = reach_initial_grasp(polyhedron, mu, hand_model, triple, gen)
+        if held is None:
+            continue
+        held_plan = attempt([held], time.perf_counter() - t0)
+        if held_plan.feasible:
+            return held_plan
+        t0 = time.perf_counter()
+        held_tried += 1
+        if held_tried >= int(initial_tries):
+            break
+    # Stage 2: the geometric triples without a hand configuration.
+    plain = attempt(triples[: max(1, int(initial_tries))], time.perf_counter() - t0)
+    if plain.feasible or not hand_first:
+        return plain
+    # Stage 3: initial grasps taken from four-finger configurations the hand reaches.
     t0 = time.perf_counter()
     hand_initials = sample_hand_grasps(
         polyhedron, mu, hand_model, gen, count=max(1, int(initial_tries))
     )
-    total = dict(result.timings)
-    total["initial"] += time.perf_counter() - t0
+    t_initial = time.perf_counter() - t0
     for hand_initial in hand_initials:
-        alt = _plan_from([hand_initial], {}, *args, *ik_args)
-        for k, v in alt.timings.items():
-            total[k] = total.get(k, 0.0) + v
+        alt = attempt([hand_initial], t_initial)
+        t_initial = 0.0
         if alt.feasible:
-            return replace(alt, timings=total)
+            return alt
+    total["initial"] += t_initial
+    held_note = (
+        f"the hand holds {held_tried} of the initial grasps with thumb and two fingers, "
+        "but reaches no fourth-finger candidate of them; "
+        if held_tried
+        else ""
+    )
     tried = (
         f"; the hand-first search tried {len(hand_initials)} initial grasps from "
         "configurations the hand reaches, and the hand reaches no candidate of those either"
         if hand_initials
         else "; the hand-first search found no four-finger configuration touching the object"
     )
-    return replace(result, timings=total, note=result.note + tried if result.note else "")
+    note = held_note + plain.note + (tried if plain.note else "")
+    return replace(plain, timings=dict(total), note=note)
 
 
 def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
@@ -913,6 +1064,233 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     )
 
 
+class _FreeFinger:
+    """The hint's free finger, palm held where the hint's configuration puts it.
+
+    ``accept`` screens P4 points (:meth:`~handgrasp.ik.finger_table.FingerTable.screen`,
+    with the three holding fingers' skeletons to keep clear of, and the
+    finger spacing to the initial contacts); ``start`` is the hint's
+    configuration with the free finger on the best grid point for a P4.
+    """
+
+    def __init__(self, hand: Hand, hint: HandInitial, mu: float, spacing: float) -> None:
+        import pinocchio as pin
+
+        from handgrasp.ik.finger_table import FingerTable
+
+        self.table = FingerTable.for_hand(hand)
+        self.hint = hint
+        self.role = hint.roles[3]
+        palm = pin.XYZQUATToSE3(hint.q[:7])
+        self.rot, self.pos = np.asarray(palm.rotation), np.asarray(palm.translation)
+        self.alpha = math.atan(mu)
+        self.spacing = spacing
+        self.avoid = np.vstack(
+            [self.table.skeleton(r, hint.q[7 + self.table.q_index(r)]) for r in hint.roles[:3]]
+        )
+
+    def _screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ok, _miss, joints = self.table.screen(
+            self.role, self.rot, self.pos, points, normals, self.alpha, avoid=self.avoid
+        )
+        return ok, joints
+
+    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        initial = self.hint.contacts
+        far = np.linalg.norm(points[:, None] - initial[None], axis=2).min(axis=1) >= self.spacing
+        ok = np.zeros(len(points), dtype=bool)
+        if far.any():
+            ok[far] = self._screen(points[far], normals[far])[0]
+        return ok
+
+    def start(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        ok, joints = self._screen(point[None], normal[None])
+        q = self.hint.q.copy()
+        if ok[0]:
+            q[7 + self.table.q_index(self.role)] = joints[0]
+        return q
+
+
+#: P4 points drawn per region for the free-finger screen.
+SCREEN_SAMPLES_PER_REGION = 192
+#: Settling the free finger: IK rounds, and iterations per round.
+SETTLE_ROUNDS = 3
+SETTLE_ITERATIONS = 40
+#: Settling the free finger: largest number of settled configurations per
+#: initial grasp, and the smallest distance [m] between the points settled on.
+SETTLE_SPOTS = 3
+SETTLE_SPREAD_M = 0.02
+
+
+def _q_of(pm: Any, res: IKResult) -> np.ndarray:
+    """The Pinocchio configuration of an IK result."""
+    import pinocchio as pin
+
+    w, x, y, z = res.palm_quaternion_wxyz
+    palm = pin.XYZQUATToSE3(np.r_[res.palm_position, x, y, z, w])
+    return np.asarray(pm.q_from_joints(palm, dict(res.joints)))
+
+
+def _settle(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    hint: HandInitial,
+    points: np.ndarray,
+    normals: np.ndarray,
+    rng: np.random.Generator,
+) -> HandInitial | None:
+    """Put the hint's free finger on a region point, palm and fingers free to move.
+
+    Each round picks, among ``points`` (P4 points inside the regions), the one
+    that best fits the free fingertip where it is (sphere-centre distance plus
+    ``PAD_FIT_M_PER_RAD`` times the pad's angle to the inward normal) and runs
+    the four-finger IK from the current configuration; the first feasible
+    configuration (the IK's own test) is returned as a hint whose ``fourth``
+    is that point. None when no round converges.
+    """
+    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, solve_pinocchio
+    from handgrasp.ik.tolerances import IKTolerances
+
+    if not len(points):
+        return None
+    pm = PinocchioHandModel.for_hand(hand)
+    fi = hand.roles.index(hint.roles[3])
+    radius = hand.fingers[fi].tip_radius
+    q = hint.q
+    tried: set[int] = set()
+    for _ in range(SETTLE_ROUNDS):
+        centres, axes = pm.tip_poses(pm.data, q)
+        miss = np.linalg.norm(points + radius * normals - centres[fi], axis=1)
+        angle = np.arccos(np.clip(-(normals @ axes[fi]), -1.0, 1.0))
+        cost = miss + PAD_FIT_M_PER_RAD * angle
+        cost[list(tried)] = np.inf
+        k = int(np.argmin(cost))
+        if not np.isfinite(cost[k]):
+            return None
+        tried.add(k)
+        targets = GraspTargets.build(
+            hand,
+            np.vstack([hint.contacts, points[k]]),
+            np.vstack([hint.normals, normals[k]]),
+            mu,
+            hint.assignment,
+        )
+        res = solve_pinocchio(
+            hand,
+            targets,
+            obstacle=polyhedron.mesh,
+            tolerances=IKTolerances(),
+            rng=rng,
+            max_starts=1,
+            max_iterations=SETTLE_ITERATIONS,
+            start=q,
+        )
+        q = _q_of(pm, res)
+        if res.feasible:
+            face = int(polyhedron.locate(points[k][None])[1][0])
+            return replace(hint, fourth=points[k].copy(), fourth_face=face, q=q)
+    return None
+
+
+class _PalmScreens:
+    """Free-finger screens from several palm poses, as one ``accept`` filter.
+
+    The first screen holds the palm where the hint puts it. While the points
+    accepted so far cover fewer than ``4 top`` cells of the selection
+    spacing, the free finger is settled (:func:`_settle`) on a drawn point
+    at least ``SETTLE_SPREAD_M`` from the points settled on before, and that
+    configuration adds a screen; at most ``SETTLE_SPOTS`` times. A point is accepted when one screen accepts it;
+    :meth:`free_for` tells which.
+    """
+
+    def __init__(
+        self,
+        polyhedron: Polyhedron,
+        hand: Hand,
+        mu: float,
+        hint: HandInitial,
+        spacing: float,
+        top: int,
+        rng: np.random.Generator,
+    ) -> None:
+        self.polyhedron, self.hand, self.mu, self.hint = polyhedron, hand, mu, hint
+        self.spacing, self.top, self.rng = spacing, top, rng
+        self.frees = [_FreeFinger(hand, hint, mu, spacing)]
+        self.settled: list[HandInitial] = []
+
+    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        ok = self.frees[0].accept(points, normals)
+        gap = 0.02 * self.polyhedron.size
+        far = (
+            np.linalg.norm(points[:, None] - self.hint.contacts[None], axis=2).min(axis=1)
+            >= self.spacing
+        )
+        spots: list[np.ndarray] = []
+        for _ in range(SETTLE_SPOTS):
+            cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
+            if cells >= 4 * self.top:
+                break
+            free = far.copy()
+            for spot in spots:
+                free &= np.linalg.norm(points - spot, axis=1) >= SETTLE_SPREAD_M
+            if not free.any():
+                break
+            idx = np.flatnonzero(free)
+            settled = _settle(
+                self.polyhedron, self.hand, self.mu, self.hint, points[idx], normals[idx], self.rng
+            )
+            if settled is None:
+                break
+            spots.append(settled.fourth)
+            self.settled.append(settled)
+            screen = _FreeFinger(self.hand, settled, self.mu, self.spacing)
+            self.frees.append(screen)
+            ok |= screen.accept(points, normals)
+        return ok
+
+    def free_for(self, point: np.ndarray, normal: np.ndarray) -> _FreeFinger:
+        """The first screen that accepts a contact (the first screen if none does)."""
+        for free in self.frees:
+            if free.accept(point[None], normal[None])[0]:
+                return free
+        return self.frees[0]
+
+
+def _hinted_candidates(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    regions: RegionSet,
+    hint: HandInitial,
+    top: int,
+    spacing: float,
+    gen: np.random.Generator,
+) -> tuple[HandInitial, list[tuple[Candidate, _FreeFinger]]]:
+    """P4 candidates the hint's free finger touches, each with the screen that passed it.
+
+    The region points that one of the :class:`_PalmScreens` accepts are
+    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`).
+    Returns the hint to order the other candidates by: the first settled
+    configuration when there is one (its fourth contact is a feasible P4),
+    else ``hint``.
+    """
+    seed = int(gen.integers(2**63))
+    screens = _PalmScreens(polyhedron, hand, mu, hint, spacing, top, np.random.default_rng(seed))
+    near = select_candidates(
+        regions,
+        top,
+        rng=np.random.default_rng(seed),
+        samples_per_region=SCREEN_SAMPLES_PER_REGION,
+        accept=screens.accept,
+    )
+    pairs = [
+        (c, screens.free_for(c.point, np.asarray(polyhedron.normals[c.face], dtype=float)))
+        for c in near
+    ]
+    return (screens.settled[0] if screens.settled else hint), pairs
+
+
 def _plan_from(
     initials: list[Any],
     timings: dict[str, float],
@@ -937,6 +1315,8 @@ def _plan_from(
     """
     spacing = finger_spacing(hand_model)
     hint: HandInitial | None = None
+    free_finger: _FreeFinger | None = None
+    free_of: dict[int, _FreeFinger] = {}
     first: Candidate | None = None
     regions: RegionSet | None = None
     chosen: list[Candidate] = []
@@ -944,20 +1324,30 @@ def _plan_from(
     for initial in initials:
         t1 = time.perf_counter()
         hint = initial if isinstance(initial, HandInitial) else None
-        points = initial.contacts if hint is not None else initial
+        points = initial.contacts if isinstance(initial, HandInitial) else initial
         regions = contact_regions(polyhedron, points, mu)
         t2 = time.perf_counter()
         t_regions += t2 - t1
         first = None
         if regions.regions:
             sel_rng = np.random.default_rng(gen.integers(2**63))
-            pool = select_candidates(regions, 4 * int(top), rng=sel_rng)
             init_pts = regions.contacts.points
-            first = _hint_candidate(regions, hint) if hint is not None else None
+            near: list[Candidate] = []
             if hint is not None:
-                # Nearest to the hand's fourth finger first (stable: ties keep score order).
+                hint, screened = _hinted_candidates(
+                    polyhedron, hand_model, mu, regions, hint, int(top), spacing, gen
+                )
+                near = [c for c, _f in screened]
+                free_of = {id(c): f for c, f in screened}
+                free_finger = _FreeFinger(hand_model, hint, mu, spacing)
+            first = _hint_candidate(regions, hint) if hint is not None else None
+            pool = select_candidates(regions, 4 * int(top), rng=sel_rng)
+            if hint is not None:
+                # Then the others, nearest to the hand's fourth finger first (stable:
+                # ties keep score order).
                 gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
                 pool = [pool[i] for i in np.argsort(gap, kind="stable")]
+            pool = [*near, *pool]
             if first is not None:
                 pool = [first, *pool]
             chosen = [
@@ -997,10 +1387,10 @@ def _plan_from(
         fours.append((pts4, nrm4))
         lp = tuple(int(v) for v in cand.lp)
         options: dict[str, Any] = dict(ik_options)
-        if hint is not None:
+        if hint is not None and free_finger is not None:
             options["assignment"] = hint.assignment
             if backend == "pinocchio":
-                options["start"] = hint.q
+                options["start"] = free_of.get(id(cand), free_finger).start(pts4[3], nrm4[3])
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, options))
     if n_workers > 1 and len(jobs) > 1:
         _warm(hand_model, polyhedron.mesh, backend)
@@ -1009,9 +1399,10 @@ def _plan_from(
 
     t4 = time.perf_counter()
     grasps = []
+    props = proposition1_batch(np.array([f[0] for f in fours]), np.array([f[1] for f in fours]), mu)
     for k, cand in enumerate(chosen):
         pts4, nrm4 = fours[k]
-        prop = proposition1(pts4, nrm4, mu)
+        prop = props[k]
         margins = tuple(float(r.margin) for r in prop.subset_results)
         worst = min((margins[i] for i in prop.liftable), default=-math.inf)
         quality = grasp_quality(ik_results[k], worst, cand.score, mu)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,7 +90,7 @@ def selection_score(
     a_pt, b_pt = four[rows, lp[:, 0]], four[rows, lp[:, 1]]
     direction = b_pt - a_pt
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    others = np.array([[k for k in range(4) if k not in p] for p in lp])
+    others = np.array([[k for k in range(4) if k not in p] for p in pairs])[best]
     o1, o2 = four[rows, others[:, 0]], four[rows, others[:, 1]]
     s1 = np.einsum("ij,ij->i", o1 - a_pt, direction)
     s2 = np.einsum("ij,ij->i", o2 - a_pt, direction)
@@ -106,6 +107,7 @@ def select_candidates(
     rng: np.random.Generator | None = None,
     samples_per_region: int = 64,
     min_spacing: float | None = None,
+    accept: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> list[Candidate]:
     """The best-scoring fourth contacts, spread over the regions.
 
@@ -113,6 +115,11 @@ def select_candidates(
     best point is taken first, regions in order of their best score, then the
     next best of each, and so on, skipping points closer than ``min_spacing``
     (default 2 % of the object size) to one already chosen.
+
+    ``accept(points, normals)``, when given, is a filter applied to all drawn
+    points (shape (m, 3) each, object frame, outward normals) before the
+    choice; it returns a boolean mask (m,). :func:`handgrasp.plan` uses it to
+    keep the points a free finger can touch.
 
     Raises:
         InvalidArgumentError: ``count`` or ``samples_per_region`` not positive.
@@ -127,42 +134,54 @@ def select_candidates(
     poly = regions.polyhedron
     spacing = 0.02 * poly.size if min_spacing is None else float(min_spacing)
     contacts, normals = regions.contacts.points, regions.contacts.normals
-    per_region: list[list[Candidate]] = []
+    pts_l, nrm_l, reg_l = [], [], []
     for r_idx, region in enumerate(regions.regions):
         uv = _sample_polygon(region.polygon, int(samples_per_region), rng)
         if not len(uv):
             continue
         face = poly.faces[region.face]
-        pts = face.from_plane(uv)
-        n4 = np.broadcast_to(face.normal, pts.shape)
-        scores, lp = selection_score(contacts, normals, pts, np.asarray(n4), poly.size)
-        order = np.argsort(-scores, kind="stable")
-        per_region.append(
-            [
-                Candidate(
-                    pts[k],
-                    region.face,
-                    region.lift,
-                    float(scores[k]),
-                    r_idx,
-                    (int(lp[k][0]), int(lp[k][1])),
-                )
-                for k in order
-            ]
+        pts_l.append(face.from_plane(uv))
+        nrm_l.append(np.broadcast_to(np.asarray(face.normal, dtype=float), (len(uv), 3)))
+        reg_l.append(np.full(len(uv), r_idx))
+    if not pts_l:
+        return []
+    pts, n4, reg = np.vstack(pts_l), np.vstack(nrm_l), np.concatenate(reg_l)
+    if accept is not None:
+        keep = np.asarray(accept(pts, n4), dtype=bool).reshape(-1)
+        pts, n4, reg = pts[keep], n4[keep], reg[keep]
+        if not len(pts):
+            return []
+    scores, lp = selection_score(contacts, normals, pts, n4, poly.size)
+    # Round robin over the regions: rank of each point inside its region (depth),
+    # regions ordered by their best score; ties keep the drawing order.
+    by_region = np.lexsort((np.arange(len(pts)), -scores, reg))
+    depth = np.empty(len(pts), dtype=int)
+    starts = np.r_[0, np.flatnonzero(np.diff(reg[by_region])) + 1]
+    sizes = np.diff(np.r_[starts, len(pts)])
+    depth[by_region] = np.arange(len(pts)) - np.repeat(starts, sizes)
+    best = np.full(len(regions.regions), -np.inf)
+    np.maximum.at(best, reg, scores)
+    region_rank = np.empty(len(regions.regions), dtype=int)
+    region_rank[np.argsort(-best, kind="stable")] = np.arange(len(regions.regions))
+    visit = np.lexsort((region_rank[reg], depth))
+    chosen: list[int] = []
+    for k in visit:
+        if len(chosen) >= count:
+            break
+        if not chosen or np.min(np.linalg.norm(pts[chosen] - pts[k], axis=1)) >= spacing:
+            chosen.append(int(k))
+    chosen.sort(key=lambda k: -scores[k])
+    return [
+        Candidate(
+            pts[k].copy(),
+            regions.regions[reg[k]].face,
+            regions.regions[reg[k]].lift,
+            float(scores[k]),
+            int(reg[k]),
+            (int(lp[k][0]), int(lp[k][1])),
         )
-    per_region.sort(key=lambda c: -c[0].score)
-    chosen: list[Candidate] = []
-    depth = 0
-    while len(chosen) < count and any(depth < len(c) for c in per_region):
-        for cands in per_region:
-            if depth >= len(cands) or len(chosen) >= count:
-                continue
-            cand = cands[depth]
-            if all(np.linalg.norm(cand.point - c.point) >= spacing for c in chosen):
-                chosen.append(cand)
-        depth += 1
-    chosen.sort(key=lambda c: -c.score)
-    return chosen
+        for k in chosen
+    ]
 
 
 def _sample_polygon(polygon: Any, n: int, rng: np.random.Generator) -> np.ndarray:

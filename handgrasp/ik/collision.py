@@ -211,14 +211,17 @@ class CollisionChecker:
         self.hand_finger: list[str] = []
         self.hand_joint = np.zeros(n_hand, dtype=int)
         tips: set[int] = set()
+        tips_by_role: dict[str, set[int]] = {f.role: set() for f in hand.fingers}
         radii = np.zeros(n_hand)
         for gid, go in enumerate(gm.geometryObjects):
             self.hand_joint[gid] = go.parentJoint
             self.hand_finger.append(finger_of_joint.get(go.parentJoint, "palm"))
             if model.frames[go.parentFrame].name in tip_frames:
                 tips.add(gid)
+                tips_by_role[self.hand_finger[gid]].add(gid)
             radii[gid] = _bounding_radius(go.geometry)
         self.tip_geoms = frozenset(tips)
+        self._tips_by_role = {r: frozenset(g) for r, g in tips_by_role.items()}
         self.hand_radii = radii
         self.hand_names = [go.name.rsplit("_", 1)[0] for go in gm.geometryObjects]
         self.n_hand = n_hand
@@ -287,13 +290,26 @@ class CollisionChecker:
         omg = gdata.oMg
         return np.array([omg[i].translation for i in range(self.n_hand)])
 
+    def tips_of(self, roles: list[str]) -> frozenset[int]:
+        """Geometry ids of the fingertip spheres of the fingers ``roles``."""
+        return frozenset().union(*(self._tips_by_role[r] for r in roles))
+
     def hand_object(
-        self, gdata: Any, margin: float, *, include_tips: bool = True
+        self,
+        gdata: Any,
+        margin: float,
+        *,
+        include_tips: bool = True,
+        skip: frozenset[int] | None = None,
     ) -> list[Proximity]:
         """Hand-object pairs closer than ``margin`` [m] (after a bounding-sphere cull).
 
         For each hand primitive only its nearest object piece is reported.
+        ``include_tips=False`` leaves out every fingertip sphere; ``skip``, when
+        given, leaves out exactly those geometry ids instead.
         """
+        if skip is None:
+            skip = frozenset() if include_tips else self.tip_geoms
         obj = self.object
         if obj is None:
             return []
@@ -305,7 +321,7 @@ class CollisionChecker:
         )
         out: list[Proximity] = []
         for g in np.flatnonzero(gap.min(axis=1) < margin):
-            if not include_tips and g in self.tip_geoms:
+            if g in skip:
                 continue
             best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
             for k in np.flatnonzero(gap[g] < margin):

@@ -132,6 +132,11 @@ class GraspTargets:
         Friction-cone half-angle atan(mu) [rad].
     assignment : Mapping[str, int]
         Finger role -> contact index.
+    active : tuple of bool
+        Per finger, whether it has a target. An inactive finger (a role the
+        assignment leaves out) has no tip or pad rows and no tip or pad test;
+        it is still kept out of the object and of the other fingers. Its rows
+        of ``contacts``, ``centres`` and ``inward`` are zero.
     """
 
     contacts: np.ndarray
@@ -139,6 +144,7 @@ class GraspTargets:
     inward: np.ndarray
     alpha: float
     assignment: Any
+    active: tuple[bool, ...] = (True, True, True, True)
 
     @staticmethod
     def build(
@@ -148,13 +154,26 @@ class GraspTargets:
         mu: float,
         assignment: dict[str, int],
     ) -> GraspTargets:
-        """Targets for a finger assignment ``role -> contact index``."""
-        order = [assignment[f.role] for f in hand.fingers]
+        """Targets for a finger assignment ``role -> contact index``.
+
+        Roles missing from ``assignment`` are inactive fingers (see ``active``).
+        """
+        active = tuple(f.role in assignment for f in hand.fingers)
         radii = np.array([f.tip_radius for f in hand.fingers])
-        p = np.asarray(contacts, dtype=float)[order]
-        n = np.asarray(normals, dtype=float)[order]
+        pts = np.asarray(contacts, dtype=float)
+        nrm = np.asarray(normals, dtype=float)
+        p = np.zeros((len(hand.fingers), 3))
+        n = np.zeros((len(hand.fingers), 3))
+        for i, f in enumerate(hand.fingers):
+            if active[i]:
+                p[i], n[i] = pts[assignment[f.role]], nrm[assignment[f.role]]
         return GraspTargets(
-            p, p + radii[:, None] * n, -n, math.atan(mu), MappingProxyType(dict(assignment))
+            p,
+            p + radii[:, None] * n,
+            -n,
+            math.atan(mu),
+            MappingProxyType(dict(assignment)),
+            active,
         )
 
 
@@ -194,9 +213,10 @@ def evaluate(
     data = pm.data
     pos, axes = pm.tip_poses(data, q)
     roles = pm.roles
-    err = np.linalg.norm(pos - targets.centres, axis=1)
+    active = np.asarray(targets.active, dtype=bool)
+    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
     cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
-    angle = np.arccos(cosang)
+    angle = np.where(active, np.arccos(cosang), 0.0)
     reasons: list[str] = []
     for role, e in zip(roles, err, strict=True):
         if e > tolerances.tip_m:
@@ -295,7 +315,8 @@ def warm_starts(
     hand = pm.hand
     reach = 0.03
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
-    weights = np.r_[np.ones(4), 0.5 * np.ones(4)]
+    on = np.asarray(targets.active, dtype=float)
+    weights = np.r_[on, 0.5 * on]
     starts: list[tuple[float, np.ndarray]] = []
     identity = pin.SE3.Identity()
     for name in hand.postures:
@@ -308,7 +329,8 @@ def warm_starts(
         starts.append((res, pm.q_from_joints(pin.SE3(rot, trans), hand.posture(name))))
     starts.sort(key=lambda s: s[0])
     base = list(starts)
-    axis = targets.centres[1:].mean(axis=0) - targets.centres[0]
+    active = np.asarray(targets.active, dtype=bool)
+    axis = targets.centres[1:][active[1:]].mean(axis=0) - targets.centres[0]
     if np.linalg.norm(axis) < 1e-9:
         axis = np.array([0.0, 0.0, 1.0])
     centre = targets.centres.mean(axis=0)
@@ -424,6 +446,13 @@ def _solve_from(
     lower, upper = pm.lower, pm.upper
     jac_rows = work.rows
     rhs = work.rhs
+    active = targets.active
+    # Tips of active fingers touch the object by design: no collision rows for them.
+    skip_tips = (
+        checker.tips_of([r for r, on in zip(pm.roles, active, strict=True) if on])
+        if checker is not None
+        else frozenset()
+    )
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
@@ -433,6 +462,8 @@ def _solve_from(
         pad_ok = True
         pad_excess = 0.0
         for i, fid in enumerate(pm.tip_frames):
+            if not active[i]:
+                continue
             oMf = data.oMf[fid]
             jac = pin.getFrameJacobian(model, data, fid, _LWA)
             e = centres[i] - oMf.translation
@@ -469,7 +500,7 @@ def _solve_from(
             and (collision_mode or (max_err < tip_ok and pad_ok))
         ):
             checker.update(model, data, gdata)
-            near = checker.hand_object(gdata, s.collision_active, include_tips=False)
+            near = checker.hand_object(gdata, s.collision_active, skip=skip_tips)
             near += checker.finger_finger(gdata, s.collision_active)
             for p in near:
                 if p.other_joint == 0:

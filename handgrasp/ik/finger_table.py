@@ -1,0 +1,232 @@
+"""Sampled fingertip workspaces: where one finger's pad can touch, palm held still.
+
+For each finger of a hand, :class:`FingerTable` holds a grid over the
+finger's joint limits (``steps`` values per joint, limits included) with, per
+grid point, the fingertip sphere centre and the pad axis in the frame of the
+palm (the URDF root link). The table is computed by a batched forward
+kinematics of the finger's serial chain, read from the Pinocchio model (joint
+placements, revolute axes, tip frame placement); the test suite checks it
+against yourdfpy's forward kinematics of the same URDF.
+
+:meth:`FingerTable.screen` answers, for many contacts at once, whether the
+finger can touch a contact ``P`` with outward normal ``n`` with the palm
+where it is: some grid point puts the sphere centre within ``radius`` of
+``P + r n`` with the pad axis inside the friction cone about ``-n``. It is a
+screen, not a verdict: the grid is coarse (about 1 cm between neighbouring
+tip positions at 12 steps per joint) and collisions are not looked at; the
+IK decides. The grid point it returns is a good start for that IK.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from handgrasp.hands import Hand
+
+__all__ = ["FingerTable"]
+
+#: Grid values per joint.
+DEFAULT_STEPS = 12
+
+
+def _axis_of(joint: Any) -> np.ndarray:
+    """Unit rotation axis of a revolute Pinocchio joint model."""
+    name = joint.shortname()
+    fixed = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0)}
+    fixed["JointModelRZ"] = (0.0, 0.0, 1.0)
+    if name in fixed:
+        return np.array(fixed[name])
+    if name == "JointModelRevoluteUnaligned":
+        axis = np.array(joint.extract().axis, dtype=float)
+        return axis / np.linalg.norm(axis)
+    raise ValueError(f"finger joint of type {name} is not revolute")
+
+
+def _times(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
+    """``rot[i] @ mat`` for a stack (n, 3, 3) and one (3, 3) matrix (one BLAS call)."""
+    return (rot.reshape(-1, 3) @ mat).reshape(rot.shape)
+
+
+def _turn(rot: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """``rot[i] @ R(axis, theta[i])`` by Rodrigues: R = I + sin K + (1 - cos) K^2."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    return rot + s * _times(rot, k) + (1.0 - c) * _times(rot, k @ k)
+
+
+@dataclass(frozen=True)
+class _Finger:
+    joints: np.ndarray  # (n, 4) joint values, in the finger's chain order (palm first)
+    q_index: np.ndarray  # (4,) index of each chain joint in q[7:]
+    centres: np.ndarray  # (n, 3) sphere centres, palm frame
+    axes: np.ndarray  # (n, 3) pad axes, palm frame
+    skeleton: np.ndarray  # (n, s, 3) joint origins, tip centre and midpoints, palm frame
+    tree: Any  # cKDTree on centres
+
+
+class FingerTable:
+    """Per-finger grids of sphere centres and pad axes in the palm frame."""
+
+    def __init__(self, pm: Any, steps: int = DEFAULT_STEPS) -> None:
+        self.roles = tuple(pm.roles)
+        self.radii = np.asarray(pm.radii, dtype=float)
+        self.steps = int(steps)
+        self._pm = pm
+        # Built on first use, per finger (a finger's grid takes about 40 ms).
+        self._fingers: dict[str, _Finger] = {}
+
+    def _finger(self, role: str) -> _Finger:
+        if role not in self._fingers:
+            self._fingers[role] = self._build(self.roles.index(role))
+        return self._fingers[role]
+
+    def _chain(self, i: int) -> list[int]:
+        model = self._pm.model
+        chain = []
+        joint = int(model.frames[self._pm.tip_frames[i]].parentJoint)
+        while joint > 1:
+            chain.append(joint)
+            joint = int(model.parents[joint])
+        return chain[::-1]
+
+    def _fk(self, i: int, values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sphere centres (n, 3), pad axes (n, 3) and skeleton points (n, s, 3), palm frame.
+
+        The skeleton is the finger's joint origins after the first, the tip
+        centre, and three points evenly inside each segment between them.
+        """
+        model = self._pm.model
+        frame = model.frames[self._pm.tip_frames[i]]
+        n = len(values)
+        rot = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        pos = np.zeros((n, 3))
+        origins = []
+        for k, j in enumerate(self._chain(i)):
+            place = model.jointPlacements[j]
+            pos = pos + rot @ np.asarray(place.translation)
+            if k > 0:
+                origins.append(pos)
+            rot = _times(rot, np.asarray(place.rotation))
+            rot = _turn(rot, _axis_of(model.joints[j]), values[:, k])
+        tip = frame.placement
+        centres = pos + rot @ np.asarray(tip.translation)
+        axes = rot @ (np.asarray(tip.rotation) @ np.asarray(self._pm.pad_axes[i], dtype=float))
+        nodes = [*origins, centres]
+        between = [u + t * (v - u) for u, v in itertools.pairwise(nodes) for t in (0.25, 0.5, 0.75)]
+        return centres, axes, np.stack(nodes + between, axis=1)
+
+    def _build(self, i: int) -> _Finger:
+        model = self._pm.model
+        q_index = np.array([model.joints[j].idx_q - 7 for j in self._chain(i)])
+        lo = np.asarray(model.lowerPositionLimit)[q_index + 7]
+        hi = np.asarray(model.upperPositionLimit)[q_index + 7]
+        grids = [np.linspace(a, b, self.steps) for a, b in zip(lo, hi, strict=True)]
+        values = np.stack(np.meshgrid(*grids, indexing="ij"), axis=-1).reshape(-1, len(q_index))
+        centres, axes, skeleton = self._fk(i, values)
+        return _Finger(values, q_index, centres, axes, skeleton, cKDTree(centres))
+
+    def skeleton(self, role: str, joints: np.ndarray) -> np.ndarray:
+        """Skeleton points (s, 3) of finger ``role`` at chain joints ``joints``, palm frame."""
+        return self._fk(self.roles.index(role), np.asarray(joints, dtype=float)[None])[2][0]
+
+    @staticmethod
+    def for_hand(hand: Hand) -> FingerTable:
+        """The cached table of ``hand``."""
+
+        def build() -> FingerTable:
+            from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+
+            return FingerTable(PinocchioHandModel.for_hand(hand))
+
+        return hand.cached("finger-table", build)
+
+    def samples(self, role: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Grid joint values (n, 4) in chain order, sphere centres and pad axes (n, 3)."""
+        f = self._finger(role)
+        return f.joints, f.centres, f.axes
+
+    def screen(
+        self,
+        role: str,
+        palm_rotation: np.ndarray,
+        palm_position: np.ndarray,
+        points: np.ndarray,
+        normals: np.ndarray,
+        alpha: float,
+        *,
+        radius: float = 0.016,
+        neighbours: int = 48,
+        avoid: np.ndarray | None = None,
+        clearance: float = 0.032,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Which contacts finger ``role`` can touch with the palm fixed.
+
+        Parameters
+        ----------
+        role : str
+            The finger.
+        palm_rotation, palm_position : np.ndarray, shapes (3, 3) and (3,)
+            The palm pose in the object frame.
+        points, normals : np.ndarray, shape (m, 3)
+            Contacts [m] and outward unit normals, object frame.
+        alpha : float
+            Friction-cone half-angle [rad]; the pad axis must be within it of ``-n``.
+        radius : float
+            Largest sphere-centre miss [m] of a grid point that counts.
+        neighbours : int
+            Grid points looked at per contact (nearest first).
+        avoid : np.ndarray, shape (k, 3), optional
+            Points of the other fingers [m], palm frame (see :meth:`skeleton`);
+            grid points whose skeleton comes closer than ``clearance`` to one
+            of them do not count (a proxy for finger-finger collisions).
+
+        Returns
+        -------
+        ok : np.ndarray of bool, shape (m,)
+        miss : np.ndarray, shape (m,)
+            Sphere-centre distance [m] of the best qualifying grid point (inf if none).
+        joints : np.ndarray, shape (m, 4)
+            Its joint values in chain order (NaN where none qualifies).
+        """
+        f = self._finger(role)
+        r = self.radii[self.roles.index(role)]
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+        rot_t = np.asarray(palm_rotation, dtype=float).T
+        local_c = (pts + r * nrm - palm_position) @ rot_t.T
+        local_d = -nrm @ rot_t.T
+        k = min(int(neighbours), len(f.centres))
+        dist, idx = f.tree.query(local_c, k=k, distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(pts), k), idx.reshape(len(pts), k)
+        valid = idx < len(f.centres)
+        safe = np.where(valid, idx, 0)
+        cos = np.einsum("mkd,md->mk", f.axes[safe], local_d)
+        good = valid & (cos > math.cos(alpha))
+        if avoid is not None and len(avoid):
+            used = np.unique(safe[good])
+            near, _ = cKDTree(np.asarray(avoid, dtype=float)).query(
+                f.skeleton[used].reshape(-1, 3), distance_upper_bound=clearance
+            )
+            clear = np.zeros(len(f.centres), dtype=bool)
+            if len(used):
+                hit = np.isfinite(near).reshape(len(used), -1).any(axis=1)
+                clear[used] = ~hit
+            good &= clear[safe]
+        score = np.where(good, dist, np.inf)
+        best = np.argmin(score, axis=1)
+        rows = np.arange(len(pts))
+        miss = score[rows, best]
+        ok = np.isfinite(miss)
+        joints = np.full((len(pts), f.joints.shape[1]), np.nan)
+        joints[ok] = f.joints[safe[rows, best]][ok]
+        return ok, miss, joints
+
+    def q_index(self, role: str) -> np.ndarray:
+        """Indices into ``q[7:]`` of the finger's chain joints (palm first)."""
+        return self._finger(role).q_index
