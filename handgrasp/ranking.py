@@ -77,7 +77,9 @@ __all__ = [
     "RankedGrasp",
     "find_hand_initial_grasps",
     "grasp_quality",
+    "hold_initial_grasp",
     "plan",
+    "reach_initial_grasp",
     "sample_hand_grasps",
 ]
 
@@ -616,7 +618,21 @@ def reach_initial_grasp(
     contacts: npt.ArrayLike,
     rng: np.random.Generator | None = None,
 ) -> HandInitial | None:
-    """The hand holding a three-contact grasp with thumb and two fingers, or None.
+    """The first configuration of :func:`hold_initial_grasp`, or None."""
+    held = hold_initial_grasp(polyhedron, mu, hand, contacts, rng, count=1)
+    return held[0] if held else None
+
+
+def hold_initial_grasp(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    contacts: npt.ArrayLike,
+    rng: np.random.Generator | None = None,
+    *,
+    count: int | None = None,
+) -> list[HandInitial]:
+    """The hand holding a three-contact grasp with thumb and two fingers, one per pair.
 
     The thumb goes on the contact whose normal opposes the other two most.
     The two others are tried with the finger pairs of
@@ -624,10 +640,12 @@ def reach_initial_grasp(
     their contacts leave that finger room (two finger spacings). The
     ``TRIPLE_ASSIGNMENTS`` pairs whose named postures fit best (rigid palm
     fit) are solved with the Pinocchio IK, the fourth finger free (no target;
-    kept out of the object and of the other fingers). The first
-    configuration that the IK's feasibility test accepts is returned as a
+    kept out of the object and of the other fingers). Each configuration
+    that the IK's feasibility test accepts is returned as a
     :class:`HandInitial` whose ``fourth`` is the surface point closest to the
-    free fingertip; the configuration then starts the P4 candidates' IK.
+    free fingertip, best fit first, at most ``count`` of them (None: all);
+    the configurations then screen and start the P4 candidates' IK. All have
+    the same contact order (thumb first), hence the same regions.
     """
     from handgrasp.ik.pinocchio_backend import (
         GraspTargets,
@@ -654,7 +672,10 @@ def reach_initial_grasp(
         fit = warm_starts(pm, targets, rng, len(hand.postures))[0][0]
         fits.append((fit, a, b, targets))
     fits.sort(key=lambda f: f[0])
+    out: list[HandInitial] = []
     for _fit, a, b, targets in fits[:TRIPLE_ASSIGNMENTS]:
+        if count is not None and len(out) >= int(count):
+            break
         res = solve_pinocchio(
             hand,
             targets,
@@ -670,7 +691,7 @@ def reach_initial_grasp(
         tip = pm.tip_poses(pm.data, q)[0][hand.roles.index(free)]
         closest, face, _d = polyhedron.locate(tip[None])
         margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
-        return HandInitial(
+        held = HandInitial(
             contacts=pts.copy(),
             normals=nrm.copy(),
             faces=faces,  # type: ignore[arg-type]
@@ -680,7 +701,8 @@ def reach_initial_grasp(
             q=q,
             margin=margin,
         )
-    return None
+        out.append(held)
+    return out
 
 
 def _pad_fit_points(
@@ -896,6 +918,7 @@ def plan(
     max_starts: int = 4,
     progress: Callable[[int, int], None] | None = None,
     hand_first: bool = True,
+    hold_initial: bool = True,
 ) -> Plan:
     """Ranked four-finger gaiting grasps of ``polyhedron`` that ``hand`` reaches.
 
@@ -982,10 +1005,14 @@ def plan(
         from handgrasp.closure import force_closure
 
         snapped = polyhedron.snap(contacts)
-        if len(snapped.points) == 3 and force_closure(snapped.points, snapped.normals, mu):
-            held = reach_initial_grasp(polyhedron, mu, hand_model, snapped.points, gen)
-            if held is not None:
-                held_plan = attempt([held], time.perf_counter() - t0)
+        if (
+            hold_initial
+            and len(snapped.points) == 3
+            and force_closure(snapped.points, snapped.normals, mu)
+        ):
+            held = hold_initial_grasp(polyhedron, mu, hand_model, snapped.points, gen)
+            if held:
+                held_plan = attempt([_Held(tuple(held))], time.perf_counter() - t0)
                 if held_plan.feasible:
                     return held_plan
                 t0 = time.perf_counter()
@@ -996,11 +1023,11 @@ def plan(
     )
     # Stage 1: geometric triples the hand holds with thumb and two fingers.
     held_tried = 0
-    for triple in triples:
-        held = reach_initial_grasp(polyhedron, mu, hand_model, triple, gen)
-        if held is None:
+    for triple in triples if hold_initial else []:
+        held = hold_initial_grasp(polyhedron, mu, hand_model, triple, gen)
+        if not held:
             continue
-        held_plan = attempt([held], time.perf_counter() - t0)
+        held_plan = attempt([_Held(tuple(held))], time.perf_counter() - t0)
         if held_plan.feasible:
             return held_plan
         t0 = time.perf_counter()
@@ -1064,6 +1091,13 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     )
 
 
+@dataclass(frozen=True)
+class _Held:
+    """Configurations holding one initial grasp with different finger pairs."""
+
+    hints: tuple[HandInitial, ...]
+
+
 class _FreeFinger:
     """The hint's free finger, palm held where the hint's configuration puts it.
 
@@ -1113,6 +1147,10 @@ class _FreeFinger:
 
 #: P4 points drawn per region for the free-finger screen.
 SCREEN_SAMPLES_PER_REGION = 192
+#: Smallest distance between two screened P4 candidates, as a fraction of the
+#: object size (half the selection's default: the part of the regions a
+#: finger reaches from one initial grasp is often only a few square centimetres).
+SCREEN_SPACING = 0.01
 #: Settling the free finger: IK rounds, and iterations per round.
 SETTLE_ROUNDS = 3
 SETTLE_ITERATIONS = 40
@@ -1139,7 +1177,7 @@ def _settle(
     points: np.ndarray,
     normals: np.ndarray,
     rng: np.random.Generator,
-) -> HandInitial | None:
+) -> tuple[HandInitial | None, list[np.ndarray]]:
     """Put the hint's free finger on a region point, palm and fingers free to move.
 
     Each round picks, among ``points`` (P4 points inside the regions), the one
@@ -1147,13 +1185,13 @@ def _settle(
     ``PAD_FIT_M_PER_RAD`` times the pad's angle to the inward normal) and runs
     the four-finger IK from the current configuration; the first feasible
     configuration (the IK's own test) is returned as a hint whose ``fourth``
-    is that point. None when no round converges.
+    is that point (None when no round converges), and the points tried.
     """
     from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, solve_pinocchio
     from handgrasp.ik.tolerances import IKTolerances
 
     if not len(points):
-        return None
+        return None, []
     pm = PinocchioHandModel.for_hand(hand)
     fi = hand.roles.index(hint.roles[3])
     radius = hand.fingers[fi].tip_radius
@@ -1167,7 +1205,7 @@ def _settle(
         cost[list(tried)] = np.inf
         k = int(np.argmin(cost))
         if not np.isfinite(cost[k]):
-            return None
+            break
         tried.add(k)
         targets = GraspTargets.build(
             hand,
@@ -1189,19 +1227,22 @@ def _settle(
         q = _q_of(pm, res)
         if res.feasible:
             face = int(polyhedron.locate(points[k][None])[1][0])
-            return replace(hint, fourth=points[k].copy(), fourth_face=face, q=q)
-    return None
+            settled = replace(hint, fourth=points[k].copy(), fourth_face=face, q=q)
+            return settled, [points[i] for i in tried]
+    return None, [points[i] for i in tried]
 
 
 class _PalmScreens:
     """Free-finger screens from several palm poses, as one ``accept`` filter.
 
-    The first screen holds the palm where the hint puts it. While the points
+    The first screens hold the palm where the hint and its alternates (the
+    same initial grasp held with other finger pairs) put it. While the points
     accepted so far cover fewer than ``4 top`` cells of the selection
-    spacing, the free finger is settled (:func:`_settle`) on a drawn point
-    at least ``SETTLE_SPREAD_M`` from the points settled on before, and that
-    configuration adds a screen; at most ``SETTLE_SPOTS`` times. A point is accepted when one screen accepts it;
-    :meth:`free_for` tells which.
+    spacing, the free finger is settled (:func:`_settle`, from the last
+    settled configuration) on a drawn point at least ``SETTLE_SPREAD_M`` from
+    the points tried before, and that configuration adds a screen; at most
+    ``SETTLE_SPOTS`` times. A point is
+    accepted when one screen accepts it; :meth:`free_for` tells which.
     """
 
     def __init__(
@@ -1210,18 +1251,21 @@ class _PalmScreens:
         hand: Hand,
         mu: float,
         hint: HandInitial,
+        alternates: tuple[HandInitial, ...],
         spacing: float,
         top: int,
         rng: np.random.Generator,
     ) -> None:
         self.polyhedron, self.hand, self.mu, self.hint = polyhedron, hand, mu, hint
         self.spacing, self.top, self.rng = spacing, top, rng
-        self.frees = [_FreeFinger(hand, hint, mu, spacing)]
+        self.frees = [_FreeFinger(hand, h, mu, spacing) for h in (hint, *alternates)]
         self.settled: list[HandInitial] = []
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        ok = self.frees[0].accept(points, normals)
-        gap = 0.02 * self.polyhedron.size
+        ok = np.zeros(len(points), dtype=bool)
+        for free in self.frees:
+            ok |= free.accept(points, normals)
+        gap = SCREEN_SPACING * self.polyhedron.size
         far = (
             np.linalg.norm(points[:, None] - self.hint.contacts[None], axis=2).min(axis=1)
             >= self.spacing
@@ -1237,12 +1281,14 @@ class _PalmScreens:
             if not free.any():
                 break
             idx = np.flatnonzero(free)
-            settled = _settle(
-                self.polyhedron, self.hand, self.mu, self.hint, points[idx], normals[idx], self.rng
+            # Walk on from the last settled configuration.
+            start = self.settled[-1] if self.settled else self.hint
+            settled, tried = _settle(
+                self.polyhedron, self.hand, self.mu, start, points[idx], normals[idx], self.rng
             )
+            spots.extend(tried)
             if settled is None:
-                break
-            spots.append(settled.fourth)
+                continue
             self.settled.append(settled)
             screen = _FreeFinger(self.hand, settled, self.mu, self.spacing)
             self.frees.append(screen)
@@ -1263,6 +1309,7 @@ def _hinted_candidates(
     mu: float,
     regions: RegionSet,
     hint: HandInitial,
+    alternates: tuple[HandInitial, ...],
     top: int,
     spacing: float,
     gen: np.random.Generator,
@@ -1276,12 +1323,15 @@ def _hinted_candidates(
     else ``hint``.
     """
     seed = int(gen.integers(2**63))
-    screens = _PalmScreens(polyhedron, hand, mu, hint, spacing, top, np.random.default_rng(seed))
+    screens = _PalmScreens(
+        polyhedron, hand, mu, hint, alternates, spacing, top, np.random.default_rng(seed)
+    )
     near = select_candidates(
         regions,
         top,
         rng=np.random.default_rng(seed),
         samples_per_region=SCREEN_SAMPLES_PER_REGION,
+        min_spacing=SCREEN_SPACING * polyhedron.size,
         accept=screens.accept,
     )
     pairs = [
@@ -1323,8 +1373,12 @@ def _plan_from(
     t_regions = t_select = 0.0
     for initial in initials:
         t1 = time.perf_counter()
-        hint = initial if isinstance(initial, HandInitial) else None
-        points = initial.contacts if isinstance(initial, HandInitial) else initial
+        alternates: tuple[HandInitial, ...] = ()
+        this: Any = initial
+        if isinstance(initial, _Held):
+            this, alternates = initial.hints[0], initial.hints[1:]
+        hint = this if isinstance(this, HandInitial) else None
+        points = this.contacts if isinstance(this, HandInitial) else this
         regions = contact_regions(polyhedron, points, mu)
         t2 = time.perf_counter()
         t_regions += t2 - t1
@@ -1335,13 +1389,15 @@ def _plan_from(
             near: list[Candidate] = []
             if hint is not None:
                 hint, screened = _hinted_candidates(
-                    polyhedron, hand_model, mu, regions, hint, int(top), spacing, gen
+                    polyhedron, hand_model, mu, regions, hint, alternates, int(top), spacing, gen
                 )
                 near = [c for c, _f in screened]
                 free_of = {id(c): f for c, f in screened}
                 free_finger = _FreeFinger(hand_model, hint, mu, spacing)
             first = _hint_candidate(regions, hint) if hint is not None else None
-            pool = select_candidates(regions, 4 * int(top), rng=sel_rng)
+            # The unscreened candidates are only needed to fill the list.
+            filled = len(near) + (first is not None) >= int(top)
+            pool = [] if filled else select_candidates(regions, 4 * int(top), rng=sel_rng)
             if hint is not None:
                 # Then the others, nearest to the hand's fourth finger first (stable:
                 # ties keep score order).
@@ -1352,7 +1408,18 @@ def _plan_from(
                 pool = [first, *pool]
             chosen = [
                 c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing
-            ][: int(top)]
+            ]
+            # Unscreened candidates miss more often: verify one extra per unscreened
+            # candidate in the first ``top`` (the ranking keeps ``top``).
+            screened_ids = {id(c) for c in near}
+            if first is not None:
+                screened_ids.add(id(first))
+            extra = (
+                sum(1 for c in chosen[: int(top)] if id(c) not in screened_ids)
+                if hint is not None
+                else 0
+            )
+            chosen = chosen[: int(top) + extra]
         t_select += time.perf_counter() - t2
         if chosen:
             break
@@ -1388,9 +1455,10 @@ def _plan_from(
         lp = tuple(int(v) for v in cand.lp)
         options: dict[str, Any] = dict(ik_options)
         if hint is not None and free_finger is not None:
-            options["assignment"] = hint.assignment
+            screen = free_of.get(id(cand), free_finger)
+            options["assignment"] = screen.hint.assignment
             if backend == "pinocchio":
-                options["start"] = free_of.get(id(cand), free_finger).start(pts4[3], nrm4[3])
+                options["start"] = screen.start(pts4[3], nrm4[3])
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, options))
     if n_workers > 1 and len(jobs) > 1:
         _warm(hand_model, polyhedron.mesh, backend)
@@ -1414,7 +1482,7 @@ def _plan_from(
         RankedGrasp(
             i + 1, g.candidate, g.contacts, g.normals, g.lift, g.subset_margins, g.ik, g.quality
         )
-        for i, g in enumerate(grasps)
+        for i, g in enumerate(grasps[: int(top)])
     )
     timings["ranking"] = time.perf_counter() - t4
     note = ""

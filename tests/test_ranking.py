@@ -116,17 +116,9 @@ def test_cli_default_top_matches():
     assert plan_command.DEFAULT_TOP == DEFAULT_TOP
 
 
-def test_hand_first_fallback_reaches_the_ovoid():
-    # On the 60-face ovoid the geometric initial grasps give no grasp the
-    # Allegro hand forms; the hand-first fallback (initial grasps taken from
-    # four-finger configurations the IK verified) does. At x2.5 the ovoid is
-    # 21 x 17.5 x 15 cm, sized for the Allegro hand's 5 cm finger spacing.
-    base = objects.get("pentakis60")
-    ovoid = Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
-    p = plan(ovoid, hand(), MU, top=8, rng=np.random.default_rng(0), workers=1)
-    assert p.feasible, p.note
+def _check_grasps(p, mesh):
     for g in p.feasible:
-        chk = check_independently(hand(), g.ik, g.contacts, g.normals, ovoid.mesh)
+        chk = check_independently(hand(), g.ik, g.contacts, g.normals, mesh)
         assert max(chk.tip_error_m.values()) < 1.5e-3, chk
         assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
         assert chk.joint_violation_rad < 1e-5
@@ -135,3 +127,113 @@ def test_hand_first_fallback_reaches_the_ovoid():
             rest = [j for j in range(4) if j != k]
             fc = force_closure(g.contacts[rest], g.normals[rest], MU).is_force_closure
             assert fc == (k in g.lift), (k, g.lift)
+
+
+@pytest.fixture(scope="module")
+def ovoid() -> Polyhedron:
+    # The 60-face ovoid at x2.5: 14 x 11.7 x 9.8 cm, a size the Allegro hand
+    # grasps with its fingertips.
+    base = objects.get("pentakis60")
+    return Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
+
+
+def test_plan_reaches_the_ovoid(ovoid):
+    # The geometric initial grasp is held with thumb and two fingers first and
+    # the P4 candidates are screened by the free finger's reach: every one of
+    # them is a grasp the hand reaches.
+    p = plan(ovoid, hand(), MU, top=8, rng=np.random.default_rng(0), workers=1)
+    assert len(p.feasible) == len(p.grasps) == 8, [g.ik.reasons for g in p.grasps]
+    assert all(g.gaiting for g in p.feasible)
+    _check_grasps(p, ovoid.mesh)
+
+
+def test_baseline_pipeline_misses_the_ovoid(ovoid):
+    # Without the three-finger stage (P4 in score order around the geometric
+    # grasp) the same object gives fewer grasps the hand reaches.
+    held = plan(ovoid, hand(), MU, top=8, rng=np.random.default_rng(0), workers=1)
+    plain = plan(
+        ovoid,
+        hand(),
+        MU,
+        top=8,
+        rng=np.random.default_rng(0),
+        workers=1,
+        hold_initial=False,
+        hand_first=False,
+    )
+    assert len(plain.feasible) < len(held.feasible)
+    _check_grasps(plain, ovoid.mesh)
+
+
+def test_hold_initial_grasp_is_reached(box15):
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
+    from handgrasp.ik.tolerances import IKTolerances
+    from handgrasp.ranking import find_hand_initial_grasps, hold_initial_grasp
+
+    h = hand()
+    triples = find_hand_initial_grasps(box15, MU, h, np.random.default_rng(0), count=6)
+    held = [x for t in triples for x in hold_initial_grasp(box15, MU, h, t)]
+    assert held
+    pm = PinocchioHandModel.for_hand(h)
+    checker = CollisionChecker.for_hand(h, pm.model, box15.mesh)
+    for x in held:
+        assert x.roles[0] == "thumb" and sorted(x.roles) == sorted(h.roles)
+        assert force_closure(x.contacts, x.normals, MU).is_force_closure
+        assert abs(x.margin - force_closure(x.contacts, x.normals, MU).margin) < 1e-9
+        # The free finger's nearest surface point, as a fourth "contact", only to
+        # run the shared independent check; its tip is not judged.
+        pts4 = np.vstack([x.contacts, x.fourth])
+        nrm4 = np.vstack([x.normals, box15.normals[x.fourth_face]])
+        targets = GraspTargets.build(h, pts4, nrm4, MU, x.assignment)
+        res = evaluate(
+            pm, x.q, targets, checker, IKTolerances(), backend="pinocchio", iterations=0, time_ms=0
+        )
+        chk = check_independently(h, res, pts4, nrm4, box15.mesh)
+        held_roles = x.roles[:3]
+        assert max(chk.tip_error_m[r] for r in held_roles) < 1.5e-3, chk
+        assert max(chk.pad_angle_rad[r] for r in held_roles) < math.atan(MU) + 1e-3, chk
+        assert chk.joint_violation_rad < 1e-5
+        assert chk.max_depth_m < 2e-3, chk
+
+
+def test_user_contacts_are_held_when_the_hand_can(box15):
+    from handgrasp.ranking import find_hand_initial_grasps, reach_initial_grasp
+
+    triple = find_hand_initial_grasps(box15, MU, hand(), np.random.default_rng(1), count=8)
+    held = next(t for t in triple if reach_initial_grasp(box15, MU, hand(), t) is not None)
+    p = plan(box15, hand(), MU, held, top=6, rng=np.random.default_rng(0), workers=1)
+    assert p.feasible, p.note
+    # The regions are those of the user's contacts (reordered thumb first).
+    got = {tuple(np.round(c, 9)) for c in p.regions.contacts.points}
+    want = {tuple(np.round(c, 9)) for c in box15.snap(held).points}
+    assert got == want
+    _check_grasps(p, box15.mesh)
+
+
+def test_hand_first_grasps_are_reached(ovoid):
+    # The hand-first fallback (initial grasps taken from four-finger
+    # configurations the IK verified): each configuration it returns touches
+    # all four contacts, checked independently with yourdfpy.
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
+    from handgrasp.ik.tolerances import IKTolerances
+    from handgrasp.ranking import sample_hand_grasps
+
+    h = hand()
+    found = sample_hand_grasps(ovoid, MU, h, np.random.default_rng(0), count=1)
+    assert found
+    pm = PinocchioHandModel.for_hand(h)
+    checker = CollisionChecker.for_hand(h, pm.model, ovoid.mesh)
+    for x in found:
+        assert force_closure(x.contacts, x.normals, MU).is_force_closure
+        pts4 = np.vstack([x.contacts, x.fourth])
+        nrm4 = np.vstack([x.normals, ovoid.normals[x.fourth_face]])
+        targets = GraspTargets.build(h, pts4, nrm4, MU, x.assignment)
+        res = evaluate(
+            pm, x.q, targets, checker, IKTolerances(), backend="pinocchio", iterations=0, time_ms=0
+        )
+        chk = check_independently(h, res, pts4, nrm4, ovoid.mesh)
+        assert max(chk.tip_error_m.values()) < 1.5e-3, chk
+        assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
+        assert chk.max_depth_m < 2e-3, chk

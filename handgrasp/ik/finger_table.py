@@ -68,6 +68,8 @@ class _Finger:
     axes: np.ndarray  # (n, 3) pad axes, palm frame
     skeleton: np.ndarray  # (n, s, 3) joint origins, tip centre and midpoints, palm frame
     tree: Any  # cKDTree on centres
+    ball_centre: np.ndarray  # (3,) centre of a ball holding every grid centre
+    ball_radius: float  # cKDTree on centres
 
 
 class FingerTable:
@@ -129,7 +131,9 @@ class FingerTable:
         grids = [np.linspace(a, b, self.steps) for a, b in zip(lo, hi, strict=True)]
         values = np.stack(np.meshgrid(*grids, indexing="ij"), axis=-1).reshape(-1, len(q_index))
         centres, axes, skeleton = self._fk(i, values)
-        return _Finger(values, q_index, centres, axes, skeleton, cKDTree(centres))
+        mid = 0.5 * (centres.min(axis=0) + centres.max(axis=0))
+        reach = float(np.linalg.norm(centres - mid, axis=1).max())
+        return _Finger(values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach)
 
     def skeleton(self, role: str, joints: np.ndarray) -> np.ndarray:
         """Skeleton points (s, 3) of finger ``role`` at chain joints ``joints``, palm frame."""
@@ -161,7 +165,7 @@ class FingerTable:
         alpha: float,
         *,
         radius: float = 0.016,
-        neighbours: int = 48,
+        neighbours: int = 24,
         avoid: np.ndarray | None = None,
         clearance: float = 0.032,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,6 +206,33 @@ class FingerTable:
         local_c = (pts + r * nrm - palm_position) @ rot_t.T
         local_d = -nrm @ rot_t.T
         k = min(int(neighbours), len(f.centres))
+        ok = np.zeros(len(pts), dtype=bool)
+        miss = np.full(len(pts), np.inf)
+        joints = np.full((len(pts), f.joints.shape[1]), np.nan)
+        # Contacts outside the grid's bounding ball (plus radius) cannot qualify.
+        live = np.flatnonzero(
+            np.linalg.norm(local_c - f.ball_centre, axis=1) <= f.ball_radius + radius
+        )
+        if not len(live):
+            return ok, miss, joints
+        sub_ok, sub_miss, sub_joints = self._query(
+            f, local_c[live], local_d[live], alpha, radius, k, avoid, clearance
+        )
+        ok[live], miss[live], joints[live] = sub_ok, sub_miss, sub_joints
+        return ok, miss, joints
+
+    @staticmethod
+    def _query(
+        f: _Finger,
+        local_c: np.ndarray,
+        local_d: np.ndarray,
+        alpha: float,
+        radius: float,
+        k: int,
+        avoid: np.ndarray | None,
+        clearance: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pts = local_c
         dist, idx = f.tree.query(local_c, k=k, distance_upper_bound=radius)
         dist, idx = dist.reshape(len(pts), k), idx.reshape(len(pts), k)
         valid = idx < len(f.centres)
