@@ -1,0 +1,232 @@
+"""Fourth-contact selection: candidates inside their regions, order, spacing, filters."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import shapely
+from helpers import random_rotation
+
+from handgrasp import objects
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.initial import find_initial_grasps
+from handgrasp.regions import contact_regions
+from handgrasp.selection import select_candidates, selection_score
+
+MU = 0.36
+ALL = 10**6  # a count no region set reaches: every drawn point is visited
+
+
+@pytest.fixture(scope="module")
+def regions():
+    poly = objects.get("box")
+    grasp = find_initial_grasps(poly, MU, np.random.default_rng(3), count=1)[0]
+    rs = contact_regions(poly, grasp.points, MU)
+    assert len(rs) >= 3
+    return rs
+
+
+def _points(cands) -> np.ndarray:
+    return np.array([c.point for c in cands]).reshape(-1, 3)
+
+
+def _check_inside(rs, cands) -> None:
+    poly = rs.polyhedron
+    for c in cands:
+        region = rs.regions[c.region]
+        face = poly.faces[region.face]
+        assert c.face == region.face
+        assert c.lift == region.lift
+        assert abs(float(face.normal @ c.point) - face.offset) <= 1e-12
+        uv = face.to_plane(c.point)
+        assert shapely.contains_xy(region.polygon, uv[:, 0], uv[:, 1])[0], (c.region, uv)
+        # Strictly inside: off the boundary.
+        assert region.polygon.boundary.distance(shapely.Point(uv[0])) > 0.0
+        assert 0.0 < c.score <= 1.0
+        assert len(set(c.lp)) == 2 and all(0 <= i < 4 for i in c.lp)
+
+
+def test_candidates_inside_their_regions_sorted_and_scored(regions):
+    cands = select_candidates(regions, 16, rng=np.random.default_rng(0))
+    assert len(cands) == 16
+    _check_inside(regions, cands)
+    scores = [c.score for c in cands]
+    assert scores == sorted(scores, reverse=True)
+    # The score is the published one at that point.
+    pts = _points(cands)
+    n4 = regions.polyhedron.normals[[c.face for c in cands]]
+    expected, lp = selection_score(
+        regions.contacts.points, regions.contacts.normals, pts, n4, regions.polyhedron.size
+    )
+    np.testing.assert_allclose(scores, expected, rtol=0, atol=1e-15)
+    assert [c.lp for c in cands] == [tuple(int(i) for i in p) for p in lp]
+    # The promised lift set is the regions' own at that point.
+    lifts = regions.lift_at(pts, [c.face for c in cands])
+    for c, lift in zip(cands, lifts, strict=True):
+        assert set(c.lift) <= set(lift)
+
+
+def test_every_drawn_point_is_inside(regions):
+    cands = select_candidates(regions, ALL, rng=np.random.default_rng(1), min_spacing=0.0)
+    assert len(cands) > 100
+    _check_inside(regions, cands)
+    # Each region draws at most samples_per_region points.
+    per_region = np.bincount([c.region for c in cands], minlength=len(regions))
+    assert per_region.max() <= 64
+
+
+def test_min_spacing_pairwise_and_maximal(regions):
+    spacing = 0.012
+    drawn = select_candidates(regions, ALL, rng=np.random.default_rng(2), min_spacing=0.0)
+    chosen = select_candidates(regions, ALL, rng=np.random.default_rng(2), min_spacing=spacing)
+    assert 3 <= len(chosen) < len(drawn)
+    p = _points(chosen)
+    d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+    assert d.min() >= spacing
+    # Greedy: every drawn point left out is closer than the spacing to a chosen one.
+    q = _points(drawn)
+    near = np.linalg.norm(q[:, None] - p[None], axis=2).min(axis=1)
+    assert np.all(near < spacing + 1e-15)
+    # The chosen points are drawn points.
+    assert np.all(np.linalg.norm(p[:, None] - q[None], axis=2).min(axis=1) == 0.0)
+    # Default spacing: 2 % of the object size.
+    default = select_candidates(regions, 32, rng=np.random.default_rng(2))
+    p = _points(default)
+    d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+    assert d.min() >= 0.02 * regions.polyhedron.size
+
+
+def test_each_region_contributes_its_best_point_first(regions):
+    drawn = select_candidates(regions, ALL, rng=np.random.default_rng(4), min_spacing=0.0)
+    sampled = sorted({c.region for c in drawn})
+    first = select_candidates(regions, len(sampled), rng=np.random.default_rng(4), min_spacing=0.0)
+    assert sorted(c.region for c in first) == sampled
+    for c in first:
+        best = max(d.score for d in drawn if d.region == c.region)
+        assert c.score == best
+
+
+def test_deterministic_for_a_seed(regions):
+    a = select_candidates(regions, 12, rng=np.random.default_rng(11))
+    b = select_candidates(regions, 12, rng=np.random.default_rng(11))
+    assert [c.to_json() for c in a] == [c.to_json() for c in b]
+    c = select_candidates(regions, 12, rng=np.random.default_rng(12))
+    assert [x.to_json() for x in a] != [x.to_json() for x in c]
+    # No generator given: seeded with 0.
+    assert [x.to_json() for x in select_candidates(regions, 12)] == [
+        x.to_json() for x in select_candidates(regions, 12, rng=np.random.default_rng(0))
+    ]
+
+
+def test_accept_filter_is_honoured(regions):
+    seen = []
+
+    def positive_x(points, normals):
+        seen.append((points.copy(), normals.copy()))
+        return points[:, 0] > 0.0
+
+    drawn = select_candidates(regions, ALL, rng=np.random.default_rng(5), min_spacing=0.0)
+    assert any(c.point[0] > 0 for c in drawn) and any(c.point[0] <= 0 for c in drawn)
+    got = select_candidates(
+        regions, ALL, rng=np.random.default_rng(5), min_spacing=0.0, accept=positive_x
+    )
+    assert len(seen) == 1
+    points, normals = seen[0]
+    assert points.shape == normals.shape == (len(drawn), 3)
+    # The filter sees the drawn points with their faces' outward normals.
+    poly = regions.polyhedron
+    offsets = np.array([f.offset for f in poly.faces])
+    on_face = np.abs(points @ poly.normals.T - offsets) <= 1e-12
+    same_normal = np.all(np.abs(normals[:, None] - poly.normals[None]) <= 1e-15, axis=2)
+    assert np.all(np.any(on_face & same_normal, axis=1))
+    assert all(c.point[0] > 0 for c in got)
+    kept = sorted(tuple(c.point) for c in drawn if c.point[0] > 0)
+    assert sorted(tuple(c.point) for c in got) == kept
+    # With the default count and spacing too.
+    few = select_candidates(regions, 8, rng=np.random.default_rng(5), accept=positive_x)
+    assert few and all(c.point[0] > 0 for c in few)
+    _check_inside(regions, few)
+    assert (
+        select_candidates(
+            regions, 8, rng=np.random.default_rng(5), accept=lambda p, n: np.zeros(len(p), bool)
+        )
+        == []
+    )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"count": 0}, "count"),
+        ({"count": -3}, "count"),
+        ({"count": 4, "samples_per_region": 0}, "samples_per_region"),
+        ({"count": 4, "samples_per_region": -1}, "samples_per_region"),
+    ],
+)
+def test_bad_arguments(regions, kwargs, name):
+    with pytest.raises(InvalidArgumentError, match=name):
+        select_candidates(regions, **kwargs)
+
+
+# --------------------------------------------------------------------------- #
+# selection_score.
+# --------------------------------------------------------------------------- #
+
+
+def _symmetric(a: float = 0.03, b: float = 0.02):
+    """Two antipodal pairs crossing at the origin in the z = 0 plane (a rhombus)."""
+    contacts = np.array([[-a, 0, 0], [a, 0, 0], [0, b, 0]], dtype=float)
+    normals = np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    return contacts, normals, np.array([[0, -b, 0.0]]), np.array([[0, -1.0, 0]])
+
+
+def test_score_is_one_for_a_coplanar_symmetric_grasp():
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        c, n, p4, n4 = _symmetric(*rng.uniform(0.01, 0.05, 2))
+        rot, shift = random_rotation(rng), rng.normal(size=3)
+        score, lp = selection_score(
+            c @ rot.T + shift, n @ rot.T, p4 @ rot.T + shift, n4 @ rot.T, 0.1
+        )
+        assert score[0] == pytest.approx(1.0, abs=1e-12)
+        assert tuple(lp[0]) in {(0, 1), (2, 3)}
+
+
+def test_score_drops_off_plane_and_off_symmetry():
+    c, n, _p4, n4 = _symmetric()
+    # Tilted out of the plane keeping its distance to L_p, slid along L_p, pushed out.
+    moved = np.array([[0, -np.sqrt(0.02**2 - 0.01**2), 0.01], [0.01, -0.02, 0.0], [0, -0.035, 0]])
+    score, _ = selection_score(c, n, moved, np.repeat(n4, 3, axis=0), 0.1)
+    assert np.all(score < 1.0 - 1e-6)
+    # Off the plane by 1 cm, pair (0, 1) still L_p, s and d balanced: cost = 1 cm;
+    # slid by 1 cm along L_p: cost = 0.5 cm; 1.5 cm further off L_p: cost = 0.75 cm.
+    assert score[0] == pytest.approx(1.0 / (1.0 + 0.01 / 0.1), rel=1e-12)
+    assert score[1] == pytest.approx(1.0 / (1.0 + 0.005 / 0.1), rel=1e-12)
+    assert score[2] == pytest.approx(1.0 / (1.0 + 0.0075 / 0.1), rel=1e-12)
+
+
+def test_score_in_unit_interval_and_invariant_on_random_inputs():
+    rng = np.random.default_rng(9)
+    m = 500
+    for _ in range(20):
+        c = rng.normal(size=(3, 3)) * 0.03
+        n = rng.normal(size=(3, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        p4 = rng.normal(size=(m, 3)) * 0.03
+        n4 = rng.normal(size=(m, 3))
+        n4 /= np.linalg.norm(n4, axis=1, keepdims=True)
+        size = float(rng.uniform(0.05, 0.3))
+        score, lp = selection_score(c, n, p4, n4, size)
+        assert score.shape == (m,) and lp.shape == (m, 2)
+        assert np.all(np.isfinite(score))
+        assert np.all((score > 0.0) & (score <= 1.0))
+        assert {tuple(p) for p in lp.tolist()} <= set(itertools.combinations(range(4), 2))
+        # Rigid motion and a common scale leave the scores unchanged.
+        rot, shift, k = random_rotation(rng), rng.normal(size=3), float(rng.uniform(0.2, 5.0))
+        moved, lp2 = selection_score(
+            k * c @ rot.T + shift, n @ rot.T, k * p4 @ rot.T + shift, n4 @ rot.T, k * size
+        )
+        np.testing.assert_allclose(moved, score, rtol=0, atol=1e-9)
+        assert np.mean(np.all(lp2 == lp, axis=1)) > 0.99
