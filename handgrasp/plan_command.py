@@ -49,7 +49,7 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
         "--top",
         type=_positive_int("--top"),
         default=DEFAULT_TOP,
-        help=f"P4 candidates verified by IK (default {DEFAULT_TOP})",
+        help=f"grasps in the ranking, each verified by IK (default {DEFAULT_TOP})",
     )
     p.add_argument("--backend", choices=["pinocchio", "mink"], default="pinocchio")
     p.add_argument(

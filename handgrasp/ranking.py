@@ -4,22 +4,36 @@ The pipeline of :func:`plan` is
 
 1. the initial three-contact FCG: given, or found with the hand in mind
    (:func:`find_hand_initial_grasps`: pairwise contact distances between the
-   hand's finger spacing and its span, then the largest friction-angle margin).
-   When none of the resulting grasps is reachable (curved objects such as the
-   60-face ovoid), :func:`plan` tries again hand-first
-   (:func:`sample_hand_grasps`: initial grasps taken from four-finger
-   configurations the IK verified on the object, the fourth finger's contact
-   guiding the P4 choice and the configuration seeding the IK);
-2. the fourth-finger regions (:func:`~handgrasp.regions.contact_regions`);
-3. P4 candidates (:func:`~handgrasp.selection.select_candidates`), keeping only
-   those at least the finger spacing away from the initial contacts (two
-   fingertips cannot touch closer than their width);
-4. per candidate, the precision-grasp IK over the finger assignments that put
-   the thumb and the middle finger on L_p (:func:`~handgrasp.ik.solve_grasp_ik`),
-   with hand-object collision against the object mesh;
-5. per candidate, the exact lift set of the four contacts
-   (:func:`~handgrasp.closure.proposition1`): contact ``l`` (0..3) may be
-   lifted iff the other three are force closure.
+   hand's finger spacing and its span, a thumb opposing two side-by-side
+   fingers, then the largest friction-angle margin);
+2. the hand holds it with the thumb and two fingers
+   (:func:`hold_initial_grasp`: a three-finger IK, the fourth finger free),
+   one configuration per finger pair that does; geometric grasps no pair
+   holds are skipped (when none is held, the grasp is planned without a
+   hand configuration, and when the hand then reaches nothing, initial
+   grasps are taken hand-first from four-finger configurations,
+   :func:`sample_hand_grasps`);
+3. the fourth-finger regions (:func:`~handgrasp.regions.contact_regions`);
+4. P4 candidates (:func:`~handgrasp.selection.select_candidates`): region
+   points that the free finger touches with the palm where a holding
+   configuration put it (the sampled finger workspace of
+   :class:`~handgrasp.ik.finger_table.FingerTable`, pad inside the friction
+   cone, links clear of the other fingers and of a convex object), more
+   palm poses coming from settling the free finger on region points
+   (four-finger IK); then, to fill the list, the other candidates nearest to
+   the free finger. All are at least the finger spacing from the initial
+   contacts;
+5. per candidate, the precision-grasp IK with the holding configuration's
+   finger assignment, started from it with the free finger on its best
+   workspace sample (:func:`~handgrasp.ik.solve_grasp_ik`), with hand-object
+   collision against the object mesh;
+6. per candidate, the exact lift set of the four contacts
+   (:func:`~handgrasp.closure.proposition1_batch`): contact ``l`` (0..3) may
+   be lifted iff the other three are force closure.
+
+Candidates that did not pass the screen miss more often, so for each of them
+among the first ``top`` one more candidate is verified; the ranking keeps
+the best ``top``.
 
 Order. Grasps the hand reaches come first; then gaiting grasps (at least three
 liftable contacts) before the others; then by decreasing ``quality`` (below),
@@ -594,6 +608,8 @@ TRIPLE_POOL = 16
 #: Three-finger stage: assignments solved per triple (best rigid fit first), starts each.
 TRIPLE_ASSIGNMENTS = 4
 TRIPLE_STARTS = 2
+#: Three-finger stage: a triple none of whose first TRIPLE_PROBE pairs holds is dropped.
+TRIPLE_PROBE = 2
 
 
 def _between(hand: Hand, a: str, b: str) -> bool:
@@ -643,7 +659,9 @@ def hold_initial_grasp(
     kept out of the object and of the other fingers). Each configuration
     that the IK's feasibility test accepts is returned as a
     :class:`HandInitial` whose ``fourth`` is the surface point closest to the
-    free fingertip, best fit first, at most ``count`` of them (None: all);
+    free fingertip, best fit first, at most ``count`` of them (None: all; the
+    search stops early when none of the ``TRIPLE_PROBE`` best-fitting pairs
+    holds);
     the configurations then screen and start the P4 candidates' IK. All have
     the same contact order (thumb first), hence the same regions.
     """
@@ -673,9 +691,11 @@ def hold_initial_grasp(
         fits.append((fit, a, b, targets))
     fits.sort(key=lambda f: f[0])
     out: list[HandInitial] = []
-    for _fit, a, b, targets in fits[:TRIPLE_ASSIGNMENTS]:
+    for tried, (_fit, a, b, targets) in enumerate(fits[:TRIPLE_ASSIGNMENTS]):
         if count is not None and len(out) >= int(count):
             break
+        if tried >= TRIPLE_PROBE and not out:
+            break  # the best-fitting pairs failed: the triple is not worth more solves
         res = solve_pinocchio(
             hand,
             targets,
@@ -931,11 +951,14 @@ def plan(
     mu : float
         Coulomb friction coefficient (cone half-angle atan(mu)).
     contacts : array-like, shape (3, 3), optional
-        The initial three-contact FCG [m]. Default: found by
-        :func:`find_hand_initial_grasps`, trying up to ``initial_tries`` grasps
-        until one has P4 candidates.
+        The initial three-contact FCG [m]; held by the hand first when it can
+        (its configuration then screens and starts the candidates). Default:
+        found by :func:`find_hand_initial_grasps`; of its first
+        ``TRIPLE_POOL`` grasps, up to ``initial_tries`` that the hand holds are
+        planned until one gives a grasp the hand reaches.
     top : int
-        Number of P4 candidates verified by IK (the length of the ranking).
+        Length of the ranking (the number of P4 candidates verified by IK, plus one
+        per unscreened candidate among them; see the module docstring).
     rng : numpy.random.Generator, optional
         Randomness (initial grasp search, P4 sampling, per-candidate IK seeds);
         default ``np.random.default_rng(0)``.
@@ -945,7 +968,8 @@ def plan(
         Processes for the IK (default :func:`default_workers`; 1 runs in-process).
         The result does not depend on it.
     initial_tries : int
-        Initial grasps tried when ``contacts`` is None.
+        Held initial grasps planned (and geometric ones without a hold) when
+        ``contacts`` is None.
     max_assignments, max_starts : int
         Finger assignments tried per candidate and IK starts per assignment.
     progress : callable, optional
@@ -1091,6 +1115,14 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     )
 
 
+def _convex_planes(polyhedron: Polyhedron) -> tuple[np.ndarray, np.ndarray] | None:
+    """Face planes (normals, offsets) of a convex polyhedron; None when it is not convex."""
+    if not polyhedron.mesh.is_convex:
+        return None
+    offsets = np.array([f.offset for f in polyhedron.faces])
+    return np.asarray(polyhedron.normals, dtype=float), offsets
+
+
 @dataclass(frozen=True)
 class _Held:
     """Configurations holding one initial grasp with different finger pairs."""
@@ -1107,7 +1139,14 @@ class _FreeFinger:
     configuration with the free finger on the best grid point for a P4.
     """
 
-    def __init__(self, hand: Hand, hint: HandInitial, mu: float, spacing: float) -> None:
+    def __init__(
+        self,
+        hand: Hand,
+        hint: HandInitial,
+        mu: float,
+        spacing: float,
+        planes: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         import pinocchio as pin
 
         from handgrasp.ik.finger_table import FingerTable
@@ -1119,13 +1158,21 @@ class _FreeFinger:
         self.rot, self.pos = np.asarray(palm.rotation), np.asarray(palm.translation)
         self.alpha = math.atan(mu)
         self.spacing = spacing
+        self.planes = planes
         self.avoid = np.vstack(
             [self.table.skeleton(r, hint.q[7 + self.table.q_index(r)]) for r in hint.roles[:3]]
         )
 
     def _screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ok, _miss, joints = self.table.screen(
-            self.role, self.rot, self.pos, points, normals, self.alpha, avoid=self.avoid
+            self.role,
+            self.rot,
+            self.pos,
+            points,
+            normals,
+            self.alpha,
+            avoid=self.avoid,
+            planes=self.planes,
         )
         return ok, joints
 
@@ -1146,7 +1193,7 @@ class _FreeFinger:
 
 
 #: P4 points drawn per region for the free-finger screen.
-SCREEN_SAMPLES_PER_REGION = 192
+SCREEN_SAMPLES_PER_REGION = 128
 #: Smallest distance between two screened P4 candidates, as a fraction of the
 #: object size (half the selection's default: the part of the regions a
 #: finger reaches from one initial grasp is often only a few square centimetres).
@@ -1237,7 +1284,7 @@ class _PalmScreens:
 
     The first screens hold the palm where the hint and its alternates (the
     same initial grasp held with other finger pairs) put it. While the points
-    accepted so far cover fewer than ``4 top`` cells of the selection
+    accepted so far cover fewer than ``2 top`` cells of the selection
     spacing, the free finger is settled (:func:`_settle`, from the last
     settled configuration) on a drawn point at least ``SETTLE_SPREAD_M`` from
     the points tried before, and that configuration adds a screen; at most
@@ -1258,7 +1305,8 @@ class _PalmScreens:
     ) -> None:
         self.polyhedron, self.hand, self.mu, self.hint = polyhedron, hand, mu, hint
         self.spacing, self.top, self.rng = spacing, top, rng
-        self.frees = [_FreeFinger(hand, h, mu, spacing) for h in (hint, *alternates)]
+        self.planes = _convex_planes(polyhedron)
+        self.frees = [_FreeFinger(hand, h, mu, spacing, self.planes) for h in (hint, *alternates)]
         self.settled: list[HandInitial] = []
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -1273,7 +1321,7 @@ class _PalmScreens:
         spots: list[np.ndarray] = []
         for _ in range(SETTLE_SPOTS):
             cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
-            if cells >= 4 * self.top:
+            if cells >= 2 * self.top:
                 break
             free = far.copy()
             for spot in spots:
@@ -1290,7 +1338,7 @@ class _PalmScreens:
             if settled is None:
                 continue
             self.settled.append(settled)
-            screen = _FreeFinger(self.hand, settled, self.mu, self.spacing)
+            screen = _FreeFinger(self.hand, settled, self.mu, self.spacing, self.planes)
             self.frees.append(screen)
             ok |= screen.accept(points, normals)
         return ok
@@ -1393,7 +1441,7 @@ def _plan_from(
                 )
                 near = [c for c, _f in screened]
                 free_of = {id(c): f for c, f in screened}
-                free_finger = _FreeFinger(hand_model, hint, mu, spacing)
+                free_finger = _FreeFinger(hand_model, hint, mu, spacing, _convex_planes(polyhedron))
             first = _hint_candidate(regions, hint) if hint is not None else None
             # The unscreened candidates are only needed to fill the list.
             filled = len(near) + (first is not None) >= int(top)

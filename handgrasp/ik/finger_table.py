@@ -69,7 +69,8 @@ class _Finger:
     skeleton: np.ndarray  # (n, s, 3) joint origins, tip centre and midpoints, palm frame
     tree: Any  # cKDTree on centres
     ball_centre: np.ndarray  # (3,) centre of a ball holding every grid centre
-    ball_radius: float  # cKDTree on centres
+    ball_radius: float
+    tip_node: int  # index of the tip centre among the skeleton points  # cKDTree on centres
 
 
 class FingerTable:
@@ -133,7 +134,10 @@ class FingerTable:
         centres, axes, skeleton = self._fk(i, values)
         mid = 0.5 * (centres.min(axis=0) + centres.max(axis=0))
         reach = float(np.linalg.norm(centres - mid, axis=1).max())
-        return _Finger(values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach)
+        tip_node = len(q_index) - 1  # joint origins after the first, then the tip centre
+        return _Finger(
+            values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach, tip_node
+        )
 
     def skeleton(self, role: str, joints: np.ndarray) -> np.ndarray:
         """Skeleton points (s, 3) of finger ``role`` at chain joints ``joints``, palm frame."""
@@ -168,6 +172,8 @@ class FingerTable:
         neighbours: int = 24,
         avoid: np.ndarray | None = None,
         clearance: float = 0.032,
+        planes: tuple[np.ndarray, np.ndarray] | None = None,
+        body_clearance: float = 0.01,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Which contacts finger ``role`` can touch with the palm fixed.
 
@@ -189,6 +195,14 @@ class FingerTable:
             Points of the other fingers [m], palm frame (see :meth:`skeleton`);
             grid points whose skeleton comes closer than ``clearance`` to one
             of them do not count (a proxy for finger-finger collisions).
+        planes : (normals (f, 3), offsets (f,)), optional
+            Face planes of a *convex* object, object frame (``n . x = d`` on the
+            face, ``n`` outward). Grid points with a skeleton point other than
+            the tip centre less than ``body_clearance`` outside every plane
+            (``max_f n_f . x - d_f``, the signed distance inside a convex
+            body and a lower bound of it outside) do not count: the finger's
+            links would enter the object (the Allegro's links are 19.6 mm
+            thick).
 
         Returns
         -------
@@ -205,6 +219,10 @@ class FingerTable:
         rot_t = np.asarray(palm_rotation, dtype=float).T
         local_c = (pts + r * nrm - palm_position) @ rot_t.T
         local_d = -nrm @ rot_t.T
+        local_planes = None
+        if planes is not None:
+            pn = np.asarray(planes[0], dtype=float)
+            local_planes = (pn @ rot_t.T, np.asarray(planes[1], dtype=float) - pn @ palm_position)
         k = min(int(neighbours), len(f.centres))
         ok = np.zeros(len(pts), dtype=bool)
         miss = np.full(len(pts), np.inf)
@@ -216,7 +234,16 @@ class FingerTable:
         if not len(live):
             return ok, miss, joints
         sub_ok, sub_miss, sub_joints = self._query(
-            f, local_c[live], local_d[live], alpha, radius, k, avoid, clearance
+            f,
+            local_c[live],
+            local_d[live],
+            alpha,
+            radius,
+            k,
+            avoid,
+            clearance,
+            local_planes,
+            body_clearance,
         )
         ok[live], miss[live], joints[live] = sub_ok, sub_miss, sub_joints
         return ok, miss, joints
@@ -231,6 +258,8 @@ class FingerTable:
         k: int,
         avoid: np.ndarray | None,
         clearance: float,
+        planes: tuple[np.ndarray, np.ndarray] | None,
+        body_clearance: float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pts = local_c
         dist, idx = f.tree.query(local_c, k=k, distance_upper_bound=radius)
@@ -249,6 +278,13 @@ class FingerTable:
                 hit = np.isfinite(near).reshape(len(used), -1).any(axis=1)
                 clear[used] = ~hit
             good &= clear[safe]
+        if planes is not None and good.any():
+            used = np.unique(safe[good])
+            body = np.delete(f.skeleton[used], f.tip_node, axis=1)
+            height = (body @ planes[0].T - planes[1]).max(axis=2)  # (used, s)
+            outside = np.zeros(len(f.centres), dtype=bool)
+            outside[used] = height.min(axis=1) >= body_clearance
+            good &= outside[safe]
         score = np.where(good, dist, np.inf)
         best = np.argmin(score, axis=1)
         rows = np.arange(len(pts))
