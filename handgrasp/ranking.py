@@ -64,7 +64,7 @@ import math
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
@@ -1015,7 +1015,7 @@ def plan(
     ik_args = (max_assignments, max_starts, progress)
     total: dict[str, float] = {}
 
-    def attempt(initials: list[Any], t_initial: float) -> Plan:
+    def attempt(initials: Iterable[Any], t_initial: float) -> Plan:
         alt = _plan_from(initials, {}, *args, *ik_args)
         total["initial"] = total.get("initial", 0.0) + t_initial
         for k, v in alt.timings.items():
@@ -1047,17 +1047,29 @@ def plan(
     )
     # Stage 1: geometric triples the hand holds with thumb and two fingers.
     held_tried = 0
-    for triple in triples if hold_initial else []:
-        held = hold_initial_grasp(polyhedron, mu, hand_model, triple, gen)
-        if not held:
-            continue
-        held_plan = attempt([_Held(tuple(held))], time.perf_counter() - t0)
+    hold_time = 0.0
+
+    def held_grasps() -> Iterator[_Held]:
+        # Lazily, so that a first held grasp whose candidates fill the list
+        # costs no further holds.
+        nonlocal held_tried, hold_time
+        for triple in triples:
+            t = time.perf_counter()
+            held = hold_initial_grasp(polyhedron, mu, hand_model, triple, gen)
+            hold_time += time.perf_counter() - t
+            if held:
+                held_tried += 1
+                yield _Held(tuple(held))
+                if held_tried >= int(initial_tries):
+                    return
+
+    if hold_initial:
+        held_plan = attempt(held_grasps(), time.perf_counter() - t0)
+        total["initial"] += hold_time
+        held_plan = replace(held_plan, timings=dict(total))
         if held_plan.feasible:
             return held_plan
         t0 = time.perf_counter()
-        held_tried += 1
-        if held_tried >= int(initial_tries):
-            break
     # Stage 2: the geometric triples without a hand configuration.
     plain = attempt(triples[: max(1, int(initial_tries))], time.perf_counter() - t0)
     if plain.feasible or not hand_first:
@@ -1176,19 +1188,29 @@ class _FreeFinger:
         )
         return ok, joints
 
-    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accepted mask (m,) and the free finger's best grid joints (m, 4), NaN if none."""
         initial = self.hint.contacts
         far = np.linalg.norm(points[:, None] - initial[None], axis=2).min(axis=1) >= self.spacing
         ok = np.zeros(len(points), dtype=bool)
+        joints = np.full((len(points), len(self.table.q_index(self.role))), np.nan)
         if far.any():
-            ok[far] = self._screen(points[far], normals[far])[0]
-        return ok
+            ok[far], joints[far] = self._screen(points[far], normals[far])
+        return ok, joints
 
-    def start(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
-        ok, joints = self._screen(point[None], normal[None])
+    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        return self.screen(points, normals)[0]
+
+    def start(
+        self, point: np.ndarray, normal: np.ndarray, joints: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The hint's configuration with the free finger on ``joints`` (default: screened)."""
+        if joints is None:
+            ok, found = self._screen(point[None], normal[None])
+            joints = found[0] if ok[0] else None
         q = self.hint.q.copy()
-        if ok[0]:
-            q[7 + self.table.q_index(self.role)] = joints[0]
+        if joints is not None and np.all(np.isfinite(joints)):
+            q[7 + self.table.q_index(self.role)] = joints
         return q
 
 
@@ -1308,11 +1330,22 @@ class _PalmScreens:
         self.planes = _convex_planes(polyhedron)
         self.frees = [_FreeFinger(hand, h, mu, spacing, self.planes) for h in (hint, *alternates)]
         self.settled: list[HandInitial] = []
+        #: Accepted point (its bytes) -> the screen that accepted it first, and its joints.
+        self.memo: dict[bytes, tuple[_FreeFinger, np.ndarray]] = {}
+
+    def _add(
+        self, free: _FreeFinger, points: np.ndarray, normals: np.ndarray, ok: np.ndarray
+    ) -> None:
+        """Screen with ``free``; remember it (and the joints) for points it accepts first."""
+        got, joints = free.screen(points, normals)
+        for k in np.flatnonzero(got & ~ok):
+            self.memo[points[k].tobytes()] = (free, joints[k])
+        ok |= got
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         ok = np.zeros(len(points), dtype=bool)
         for free in self.frees:
-            ok |= free.accept(points, normals)
+            self._add(free, points, normals, ok)
         gap = SCREEN_SPACING * self.polyhedron.size
         far = (
             np.linalg.norm(points[:, None] - self.hint.contacts[None], axis=2).min(axis=1)
@@ -1340,15 +1373,21 @@ class _PalmScreens:
             self.settled.append(settled)
             screen = _FreeFinger(self.hand, settled, self.mu, self.spacing, self.planes)
             self.frees.append(screen)
-            ok |= screen.accept(points, normals)
+            self._add(screen, points, normals, ok)
         return ok
 
-    def free_for(self, point: np.ndarray, normal: np.ndarray) -> _FreeFinger:
-        """The first screen that accepts a contact (the first screen if none does)."""
+    def free_for(
+        self, point: np.ndarray, normal: np.ndarray
+    ) -> tuple[_FreeFinger, np.ndarray | None]:
+        """The first screen that accepted a contact and its grid joints (first screen, None)."""
+        hit = self.memo.get(np.asarray(point, dtype=float).tobytes())
+        if hit is not None:
+            return hit
         for free in self.frees:
-            if free.accept(point[None], normal[None])[0]:
-                return free
-        return self.frees[0]
+            ok, joints = free.screen(point[None], normal[None])
+            if ok[0]:
+                return free, joints[0]
+        return self.frees[0], None
 
 
 def _hinted_candidates(
@@ -1361,7 +1400,7 @@ def _hinted_candidates(
     top: int,
     spacing: float,
     gen: np.random.Generator,
-) -> tuple[HandInitial, list[tuple[Candidate, _FreeFinger]]]:
+) -> tuple[HandInitial, list[tuple[Candidate, tuple[_FreeFinger, np.ndarray | None]]]]:
     """P4 candidates the hint's free finger touches, each with the screen that passed it.
 
     The region points that one of the :class:`_PalmScreens` accepts are
@@ -1389,8 +1428,70 @@ def _hinted_candidates(
     return (screens.settled[0] if screens.settled else hint), pairs
 
 
+@dataclass
+class _Candidates:
+    """The P4 candidates chosen for one initial grasp, with what their IK needs."""
+
+    regions: RegionSet
+    chosen: list[Candidate]
+    hint: HandInitial | None
+    free_finger: _FreeFinger | None
+    free_of: dict[int, tuple[_FreeFinger, np.ndarray | None]]
+    #: Candidates that passed the free-finger screen (the hint's own fourth included).
+    screened: int
+
+
+def _candidates_for(
+    polyhedron: Polyhedron,
+    hand_model: Hand,
+    mu: float,
+    regions: RegionSet,
+    hint: HandInitial | None,
+    alternates: tuple[HandInitial, ...],
+    top: int,
+    spacing: float,
+    gen: np.random.Generator,
+) -> _Candidates:
+    """Screened candidates first, then fill-ins (see the module docstring)."""
+    if not regions.regions:
+        return _Candidates(regions, [], hint, None, {}, 0)
+    sel_rng = np.random.default_rng(gen.integers(2**63))
+    init_pts = regions.contacts.points
+    near: list[Candidate] = []
+    free_finger: _FreeFinger | None = None
+    free_of: dict[int, tuple[_FreeFinger, np.ndarray | None]] = {}
+    if hint is not None:
+        hint, screened = _hinted_candidates(
+            polyhedron, hand_model, mu, regions, hint, alternates, top, spacing, gen
+        )
+        near = [c for c, _f in screened]
+        free_of = {id(c): f for c, f in screened}
+        free_finger = _FreeFinger(hand_model, hint, mu, spacing, _convex_planes(polyhedron))
+    first = _hint_candidate(regions, hint) if hint is not None else None
+    # The unscreened candidates are only needed to fill the list.
+    filled = len(near) + (first is not None) >= top
+    pool = [] if filled else select_candidates(regions, 4 * top, rng=sel_rng)
+    if hint is not None:
+        # Then the others, nearest to the hand's fourth finger first (stable: ties
+        # keep score order).
+        gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
+        pool = [pool[i] for i in np.argsort(gap, kind="stable")]
+    pool = [*near, *pool]
+    if first is not None:
+        pool = [first, *pool]
+    chosen = [c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing]
+    # Unscreened candidates miss more often: verify one extra per unscreened
+    # candidate in the first ``top`` (the ranking keeps ``top``).
+    screened_ids = {id(c) for c in near}
+    if first is not None:
+        screened_ids.add(id(first))
+    extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
+    n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
+    return _Candidates(regions, chosen[: top + extra], hint, free_finger, free_of, n_screened)
+
+
 def _plan_from(
-    initials: list[Any],
+    initials: Iterable[Any],
     timings: dict[str, float],
     polyhedron: Polyhedron,
     hand_model: Hand,
@@ -1403,21 +1504,21 @@ def _plan_from(
     max_starts: int,
     progress: Callable[[int, int], None] | None,
 ) -> Plan:
-    """Stages 2-5 of :func:`plan` for the first initial grasp that has candidates.
+    """Stages 3-6 of :func:`plan` for the first initial grasp that has candidates.
 
-    An initial grasp may be a :class:`HandInitial`: its fourth contact then
+    Held initial grasps (``_Held``) are instead compared by their number of
+    screened candidates: the best is kept, and the search stops at one with
+    at least a quarter of ``top`` screened (the hand reaches little of the
+    regions of a grasp with none). An initial grasp may be a
+    :class:`HandInitial`: its fourth contact then
     becomes the first P4 candidate when a region holds it, the other
     candidates are taken nearest to it, and every candidate's IK uses the
     hand's finger assignment with its configuration as the first start (the
     IK's feasibility test decides, as for any start).
     """
     spacing = finger_spacing(hand_model)
-    hint: HandInitial | None = None
-    free_finger: _FreeFinger | None = None
-    free_of: dict[int, _FreeFinger] = {}
-    first: Candidate | None = None
-    regions: RegionSet | None = None
-    chosen: list[Candidate] = []
+    picked: _Candidates | None = None
+    last: _Candidates | None = None
     t_regions = t_select = 0.0
     for initial in initials:
         t1 = time.perf_counter()
@@ -1427,50 +1528,30 @@ def _plan_from(
             this, alternates = initial.hints[0], initial.hints[1:]
         hint = this if isinstance(this, HandInitial) else None
         points = this.contacts if isinstance(this, HandInitial) else this
-        regions = contact_regions(polyhedron, points, mu)
+        found = contact_regions(polyhedron, points, mu)
         t2 = time.perf_counter()
         t_regions += t2 - t1
-        first = None
-        if regions.regions:
-            sel_rng = np.random.default_rng(gen.integers(2**63))
-            init_pts = regions.contacts.points
-            near: list[Candidate] = []
-            if hint is not None:
-                hint, screened = _hinted_candidates(
-                    polyhedron, hand_model, mu, regions, hint, alternates, int(top), spacing, gen
-                )
-                near = [c for c, _f in screened]
-                free_of = {id(c): f for c, f in screened}
-                free_finger = _FreeFinger(hand_model, hint, mu, spacing, _convex_planes(polyhedron))
-            first = _hint_candidate(regions, hint) if hint is not None else None
-            # The unscreened candidates are only needed to fill the list.
-            filled = len(near) + (first is not None) >= int(top)
-            pool = [] if filled else select_candidates(regions, 4 * int(top), rng=sel_rng)
-            if hint is not None:
-                # Then the others, nearest to the hand's fourth finger first (stable:
-                # ties keep score order).
-                gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
-                pool = [pool[i] for i in np.argsort(gap, kind="stable")]
-            pool = [*near, *pool]
-            if first is not None:
-                pool = [first, *pool]
-            chosen = [
-                c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing
-            ]
-            # Unscreened candidates miss more often: verify one extra per unscreened
-            # candidate in the first ``top`` (the ranking keeps ``top``).
-            screened_ids = {id(c) for c in near}
-            if first is not None:
-                screened_ids.add(id(first))
-            extra = (
-                sum(1 for c in chosen[: int(top)] if id(c) not in screened_ids)
-                if hint is not None
-                else 0
-            )
-            chosen = chosen[: int(top) + extra]
+        last = _candidates_for(
+            polyhedron, hand_model, mu, found, hint, alternates, int(top), spacing, gen
+        )
         t_select += time.perf_counter() - t2
-        if chosen:
+        if not last.chosen:
+            continue
+        if not isinstance(initial, _Held):
+            picked = last
             break
+        # Held grasps: the one with the most screened candidates; the search stops
+        # at one that has a quarter of the list screened.
+        if picked is None or last.screened > picked.screened:
+            picked = last
+        if last.screened >= max(1, int(top) // 4):
+            break
+    state = picked if picked is not None else last
+    regions: RegionSet | None = state.regions if state is not None else None
+    chosen = state.chosen if state is not None else []
+    hint = state.hint if state is not None else None
+    free_finger = state.free_finger if state is not None else None
+    free_of = state.free_of if state is not None else {}
     timings["regions"] = t_regions
     timings["selection"] = t_select
 
@@ -1503,10 +1584,10 @@ def _plan_from(
         lp = tuple(int(v) for v in cand.lp)
         options: dict[str, Any] = dict(ik_options)
         if hint is not None and free_finger is not None:
-            screen = free_of.get(id(cand), free_finger)
+            screen, joints = free_of.get(id(cand), (free_finger, None))
             options["assignment"] = screen.hint.assignment
             if backend == "pinocchio":
-                options["start"] = screen.start(pts4[3], nrm4[3])
+                options["start"] = screen.start(pts4[3], nrm4[3], joints)
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), mu, backend, options))
     if n_workers > 1 and len(jobs) > 1:
         _warm(hand_model, polyhedron.mesh, backend)
