@@ -111,6 +111,27 @@ class _MeshKey:
         return isinstance(other, _MeshKey) and other.digest == self.digest
 
 
+def _solid_hull_points(points: np.ndarray) -> np.ndarray | None:
+    """The hull vertices of a decomposition piece, or None when the piece is flat.
+
+    V-HACD can return pieces of zero thickness (all points on one plane); they
+    hold no volume, so nothing can be inside them, and coal's hull builder
+    crashes on them (a segmentation fault, seen on the ``frame`` object).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points) < 4:
+        return None
+    size = float(np.ptp(points, axis=0).max())
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    if hull.volume <= 1e-9 * size**3:
+        return None
+    return np.asarray(points[hull.vertices], dtype=float)
+
+
 def _convex_from_points(points: np.ndarray) -> Any:
     verts = coal.StdVec_Vec3s()
     for p in np.asarray(points, dtype=float):
@@ -157,7 +178,11 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
             ) from exc
         if isinstance(decomposed, trimesh.Trimesh):
             decomposed = [decomposed]
-        parts = [np.asarray(m.vertices, dtype=float) for m in decomposed if len(m.vertices) >= 4]
+        parts = [
+            hull
+            for m in decomposed
+            if (hull := _solid_hull_points(np.asarray(m.vertices, dtype=float))) is not None
+        ]
         if not parts:
             raise MeshError("convex decomposition of the obstacle returned no pieces")
     pieces = tuple(_convex_from_points(p) for p in parts)
