@@ -110,6 +110,8 @@ JOINT_MARGIN_FULL_RAD = 0.2
 #: Largest pairwise distance [m] of the initial contacts chosen for a hand
 #: (thumb to the farthest finger); Allegro-sized.
 DEFAULT_SPAN_M = 0.12
+#: The span of a second search when no grasp from the first is reached (large objects).
+WIDE_SPAN_M = 0.16
 #: Distance [m] between the contacts of two adjacent Allegro-like fingers.
 ADJACENT_M = 0.03
 #: Hand-first search: weight [m/rad] of a pad's angle to the inward normal against
@@ -1045,31 +1047,53 @@ def plan(
     triples = find_hand_initial_grasps(
         polyhedron, mu, hand_model, gen, count=max(TRIPLE_POOL, int(initial_tries))
     )
-    # Stage 1: geometric triples the hand holds with thumb and two fingers.
+    # Stage 1: geometric triples the hand holds with thumb and two fingers; when
+    # they give fewer than ``top / 2`` grasps the hand reaches, triples up to
+    # the wider span too, and the plan with more reached grasps wins.
     held_tried = 0
     hold_time = 0.0
 
-    def held_grasps() -> Iterator[_Held]:
+    def held_grasps(pool: list[np.ndarray]) -> Iterator[_Held]:
         # Lazily, so that a first held grasp whose candidates fill the list
         # costs no further holds.
         nonlocal held_tried, hold_time
-        for triple in triples:
+        count = 0
+        for triple in pool:
             t = time.perf_counter()
             held = hold_initial_grasp(polyhedron, mu, hand_model, triple, gen)
             hold_time += time.perf_counter() - t
             if held:
                 held_tried += 1
+                count += 1
                 yield _Held(tuple(held))
-                if held_tried >= int(initial_tries):
+                if count >= int(initial_tries):
                     return
 
+    best_held: Plan | None = None
     if hold_initial:
-        held_plan = attempt(held_grasps(), time.perf_counter() - t0)
-        total["initial"] += hold_time
-        held_plan = replace(held_plan, timings=dict(total))
-        if held_plan.feasible:
-            return held_plan
-        t0 = time.perf_counter()
+        for pool_span in (DEFAULT_SPAN_M, WIDE_SPAN_M):
+            pool = (
+                triples
+                if pool_span == DEFAULT_SPAN_M
+                else find_hand_initial_grasps(
+                    polyhedron,
+                    mu,
+                    hand_model,
+                    gen,
+                    count=max(TRIPLE_POOL, int(initial_tries)),
+                    span=pool_span,
+                )
+            )
+            hold_time = 0.0
+            held_plan = attempt(held_grasps(pool), time.perf_counter() - t0)
+            total["initial"] += hold_time
+            if best_held is None or len(held_plan.feasible) > len(best_held.feasible):
+                best_held = held_plan
+            t0 = time.perf_counter()
+            if 2 * len(best_held.feasible) >= int(top):
+                break
+        if best_held is not None and best_held.feasible:
+            return replace(best_held, timings=dict(total))
     # Stage 2: the geometric triples without a hand configuration.
     plain = attempt(triples[: max(1, int(initial_tries))], time.perf_counter() - t0)
     if plain.feasible or not hand_first:
