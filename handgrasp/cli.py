@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -185,14 +186,15 @@ def cmd_regions(args: argparse.Namespace) -> int:
         if regions.regions
         else []
     )
-    _print_regions(poly, regions, cands, args.mu)
     doc = regions.to_json(cands)
+    # Files first: a closed stdout (``| head``) must not cost the user their outputs.
     if out_json is not None:
         write_json(out_json, doc)
     if out_html is not None:
         from handgrasp.report import render_regions_html
 
         atomic_write_text(out_html, render_regions_html(doc, poly))
+    _print_regions(poly, regions, cands, args.mu)
     return 0
 
 
@@ -242,7 +244,6 @@ def cmd_closure(args: argparse.Namespace) -> int:
     pts = parse_vectors(args.contacts, None, "--contacts")
     contacts = poly.snap(pts)
     result = force_closure(contacts.points, contacts.normals, args.mu)
-    _print_closure(contacts.points, contacts.faces, result, args.mu)
     if out is not None:
         write_json(
             out,
@@ -258,6 +259,7 @@ def cmd_closure(args: argparse.Namespace) -> int:
                 "method": result.method,
             },
         )
+    _print_closure(contacts.points, contacts.faces, result, args.mu)
     return 0
 
 
@@ -404,13 +406,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # a closed stdout shows up here, not at interpreter exit
+        return code
     except HandGraspError as exc:
         print(f"handgrasp {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("handgrasp: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (``handgrasp plan ... | head``): stop quietly,
+        # and keep Python from complaining again when it flushes stdout at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except Exception:
         traceback.print_exc()
         print(

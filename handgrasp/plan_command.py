@@ -142,7 +142,6 @@ def run_plan(
     finally:
         if bar is not None:
             bar.close()
-    print_plan(result, sys.stdout)
     doc = result.to_json()
     texts: list[tuple[Any, str]] = []
     if json_out is not None:
@@ -155,8 +154,11 @@ def run_plan(
             print("HTML report skipped: handgrasp.report is not available", file=sys.stderr)
         else:
             texts.append((html_out, html))
+    # Files first: a closed stdout (``| head``) must not cost the user their outputs.
     for path, text in texts:
         atomic_write_text(path, text)
+    print_plan(result, sys.stdout)
+    for path, _text in texts:
         print(f"wrote {path}")
     return 0
 
@@ -219,6 +221,14 @@ def print_plan(result: Plan, out: TextIO) -> None:
             print(
                 f"  P{i + 1} = ({p[0]: .4f}, {p[1]: .4f}, {p[2]: .4f}) m   face {int(f)}", file=out
             )
+        source = {
+            "held": "held by the hand with thumb and two fingers",
+            "geometric": "from the object's geometry (no three-finger hold found)",
+            "given": "as given (no three-finger hold found)",
+            "hand-first": "from a four-finger configuration the hand reaches",
+        }.get(result.initial_source, "")
+        if source:
+            print(f"  initial grasp {source}", file=out)
         print(f"  {len(regions.regions)} fourth-finger regions", file=out)
     n_ok = len(result.feasible)
     print(f"{n_ok}/{len(result.grasps)} candidates reachable by the hand", file=out)

@@ -225,6 +225,10 @@ class Plan:
     note: str = ""
     #: Wall time per stage [s]: initial, regions, selection, ik, ranking.
     timings: dict[str, float] = field(default_factory=dict, compare=False)
+    #: Where the initial grasp came from: "held" (a geometric or given grasp the
+    #: hand holds with thumb and two fingers), "geometric" (found, not held),
+    #: "given" (the caller's, not held) or "hand-first" (:func:`sample_hand_grasps`).
+    initial_source: str = ""
 
     @property
     def feasible(self) -> tuple[RankedGrasp, ...]:
@@ -252,6 +256,7 @@ class Plan:
         }
         doc["ranking"] = [g.to_json() for g in self.grasps]
         doc["note"] = self.note
+        doc["initial_source"] = self.initial_source
         doc["timings_s"] = {k: float(v) for k, v in self.timings.items()}
         return doc
 
@@ -1040,9 +1045,9 @@ def plan(
             if held:
                 held_plan = attempt([_Held(tuple(held))], time.perf_counter() - t0)
                 if held_plan.feasible:
-                    return held_plan
+                    return replace(held_plan, initial_source="held")
                 t0 = time.perf_counter()
-        return attempt([contacts], time.perf_counter() - t0)
+        return replace(attempt([contacts], time.perf_counter() - t0), initial_source="given")
 
     triples = find_hand_initial_grasps(
         polyhedron, mu, hand_model, gen, count=max(TRIPLE_POOL, int(initial_tries))
@@ -1093,9 +1098,12 @@ def plan(
             if 2 * len(best_held.feasible) >= int(top):
                 break
         if best_held is not None and best_held.feasible:
-            return replace(best_held, timings=dict(total))
+            return replace(best_held, timings=dict(total), initial_source="held")
     # Stage 2: the geometric triples without a hand configuration.
-    plain = attempt(triples[: max(1, int(initial_tries))], time.perf_counter() - t0)
+    plain = replace(
+        attempt(triples[: max(1, int(initial_tries))], time.perf_counter() - t0),
+        initial_source="geometric",
+    )
     if plain.feasible or not hand_first:
         return plain
     # Stage 3: initial grasps taken from four-finger configurations the hand reaches.
@@ -1108,7 +1116,7 @@ def plan(
         alt = attempt([hand_initial], t_initial)
         t_initial = 0.0
         if alt.feasible:
-            return alt
+            return replace(alt, initial_source="hand-first")
     total["initial"] += t_initial
     held_note = (
         f"the hand holds {held_tried} of the initial grasps with thumb and two fingers, "

@@ -71,3 +71,30 @@ def test_unreachable_is_exit_0_with_reason(capsys):
         capsys, "plan", "box", "--scale", "0.3", "--auto", "--top", "2", "--workers", "1", "--quiet"
     )
     assert code == 0 and "note:" in out
+
+
+def test_initial_source_reported(capsys, tmp_path):
+    js = tmp_path / "p.json"
+    code, out, err = run(capsys, *BASE, "--json", str(js))
+    assert code == 0, err
+    doc = json.loads(js.read_text())
+    assert doc["initial_source"] in {"held", "geometric", "given", "hand-first"}
+    if doc["initial_source"] == "held":
+        assert "initial grasp held by the hand" in out
+
+
+def test_closed_stdout_keeps_outputs_and_exits_0(tmp_path):
+    # `handgrasp plan ... | head -0`: the reader goes away before any line; the
+    # JSON is still written and the command ends quietly with exit code 0.
+    import subprocess
+    import sys
+
+    js = tmp_path / "p.json"
+    cmd = [sys.executable, "-m", "handgrasp.cli", *BASE, "--json", str(js)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.close()  # the reader is gone before the first line is written
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err.decode()
+    assert b"Traceback" not in err and b"internal error" not in err, err.decode()
+    assert json.loads(js.read_text())["schema"] == "handgrasp.plan/1"

@@ -105,6 +105,18 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         obstacle=obstacle,
         rng=np.random.default_rng(args.seed),
     )
+    if out is not None:
+        doc = {
+            "schema": "handgrasp.ik/1",
+            "hand": {"name": hand.name, "urdf": str(hand.urdf), "tip_radius": hand.tip_radius},
+            "contacts": contacts.tolist(),
+            "normals": (normals / np.linalg.norm(normals, axis=1, keepdims=True)).tolist(),
+            "results": [r.to_json() for r in results],
+        }
+        if source is not None:
+            doc["object"] = {"source": source, "scale": float(args.scale)}
+        # Files first: a closed stdout (``| head``) must not cost the user their outputs.
+        write_json(out, doc)
     best = results[0]
     print(f"hand {hand.name}, backend {args.backend}, mu {args.mu:g}")
     print(f"object: {source or 'none (no hand-object collision check)'}")
@@ -128,15 +140,5 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         f"{sum(r.time_ms for r in results):.0f} ms"
     )
     if out is not None:
-        doc = {
-            "schema": "handgrasp.ik/1",
-            "hand": {"name": hand.name, "urdf": str(hand.urdf), "tip_radius": hand.tip_radius},
-            "contacts": contacts.tolist(),
-            "normals": (normals / np.linalg.norm(normals, axis=1, keepdims=True)).tolist(),
-            "results": [r.to_json() for r in results],
-        }
-        if source is not None:
-            doc["object"] = {"source": source, "scale": float(args.scale)}
-        write_json(out, doc)
         print(f"wrote {out}")
     return 0
