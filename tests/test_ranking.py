@@ -166,10 +166,10 @@ def test_baseline_pipeline_misses_the_ovoid(ovoid):
 
 
 def test_hold_initial_grasp_is_reached(box15):
+    from handgrasp.hand_grasps import find_hand_initial_grasps, hold_initial_grasp
     from handgrasp.ik.collision import CollisionChecker
     from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
     from handgrasp.ik.tolerances import IKTolerances
-    from handgrasp.ranking import find_hand_initial_grasps, hold_initial_grasp
 
     h = hand()
     triples = find_hand_initial_grasps(box15, MU, h, np.random.default_rng(0), count=6)
@@ -198,7 +198,7 @@ def test_hold_initial_grasp_is_reached(box15):
 
 
 def test_user_contacts_are_held_when_the_hand_can(box15):
-    from handgrasp.ranking import find_hand_initial_grasps, reach_initial_grasp
+    from handgrasp.hand_grasps import find_hand_initial_grasps, reach_initial_grasp
 
     triple = find_hand_initial_grasps(box15, MU, hand(), np.random.default_rng(1), count=8)
     held = next(t for t in triple if reach_initial_grasp(box15, MU, hand(), t) is not None)
@@ -215,10 +215,10 @@ def test_hand_first_grasps_are_reached(ovoid):
     # The hand-first fallback (initial grasps taken from four-finger
     # configurations the IK verified): each configuration it returns touches
     # all four contacts, checked independently with yourdfpy.
+    from handgrasp.hand_grasps import sample_hand_grasps
     from handgrasp.ik.collision import CollisionChecker
     from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
     from handgrasp.ik.tolerances import IKTolerances
-    from handgrasp.ranking import sample_hand_grasps
 
     h = hand()
     found = sample_hand_grasps(ovoid, MU, h, np.random.default_rng(0), count=1)

@@ -1,0 +1,602 @@
+"""Initial three-contact grasps chosen for a hand.
+
+- :func:`find_hand_initial_grasps`: force-closure triples from the object's
+  geometry whose contacts a hand can touch together (spacing, span, a thumb
+  opposing two side-by-side fingers), by friction-angle margin;
+- :func:`hold_initial_grasp`: the hand holding such a triple with the thumb
+  and two fingers (a three-finger IK, the fourth finger free), one
+  :class:`HandInitial` per finger pair that does;
+- :func:`sample_hand_grasps`: hand-first, initial grasps taken from
+  four-finger configurations the IK verified on the object (for objects whose
+  geometric triples the hand cannot form).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import trimesh
+
+from handgrasp._validate import as_mu
+from handgrasp.closure import force_closure_triples, proposition1
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.hands import Hand
+from handgrasp.ik.result import IKResult
+from handgrasp.polyhedron import Polyhedron
+
+__all__ = [
+    "DEFAULT_SPAN_M",
+    "TRIPLE_POOL",
+    "WIDE_SPAN_M",
+    "HandInitial",
+    "configuration_of",
+    "find_hand_initial_grasps",
+    "finger_spacing",
+    "hold_initial_grasp",
+    "reach_initial_grasp",
+    "sample_hand_grasps",
+]
+
+#: Largest pairwise distance [m] of the initial contacts chosen for a hand
+#: (thumb to the farthest finger); Allegro-sized.
+DEFAULT_SPAN_M = 0.12
+#: The span of a second search when no grasp from the first is reached (large objects).
+WIDE_SPAN_M = 0.16
+#: Distance [m] between the contacts of two adjacent Allegro-like fingers.
+ADJACENT_M = 0.03
+#: Hand-first search: weight [m/rad] of a pad's angle to the inward normal against
+#: the sphere-centre distance, when ranking placements and choosing sliding contacts.
+PAD_FIT_M_PER_RAD = 0.04
+#: Hand-first search: largest mesh for the pad-aware contact choice.
+PAD_FIT_MAX_TRIANGLES = 2000
+#: Hand-first search: DLS iterations per sliding round, and of the final round.
+SLIDE_ITERATIONS = 8
+SLIDE_FINAL_ITERATIONS = 120
+#: Hand-first search: back-off step [m] and largest number of steps.
+BACKOFF_STEP_M = 0.005
+BACKOFF_STEPS = 40
+#: Hand-first search: distance [m] a contact is moved into its face's interior.
+CONTACT_INSET_M = 2e-4
+#: Hand-first search: initial contacts the four-contact grasp must let lift.
+MIN_INITIAL_LIFTS = 0
+
+
+def finger_spacing(hand: Hand) -> float:
+    """Smallest distance [m] between two contacts of different fingers: 2.5 tip radii.
+
+    Two fingertip spheres touching a flat face cannot be closer than 2 radii;
+    the links behind them are wider (on the Allegro, distal links of adjacent
+    fingers collide at 28 mm between their axes), hence the extra half radius.
+    The IK's finger-finger collision test has the last word either way.
+    """
+    return 2.5 * hand.tip_radius
+
+
+def configuration_of(pm: Any, res: IKResult) -> np.ndarray:
+    """The Pinocchio configuration of an IK result."""
+    import pinocchio as pin
+
+    w, x, y, z = res.palm_quaternion_wxyz
+    palm = pin.XYZQUATToSE3(np.r_[res.palm_position, x, y, z, w])
+    return np.asarray(pm.q_from_joints(palm, dict(res.joints)))
+
+
+# --------------------------------------------------------------------------- #
+# Initial grasps for a hand.
+# --------------------------------------------------------------------------- #
+
+
+def find_hand_initial_grasps(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    rng: np.random.Generator | None = None,
+    count: int = 3,
+    *,
+    samples: int = 4000,
+    span: float = DEFAULT_SPAN_M,
+) -> list[np.ndarray]:
+    """Three-contact FCGs whose contacts a hand can touch together, best first.
+
+    Uniform surface triples (seeded) are kept when every pairwise distance
+    lies in ``[finger_spacing(hand), span]``, one contact (the thumb)
+    opposes the other two (its normal at least 120 deg from both) and those two
+    lie side by side (normals within 60 deg, at most ``3 * ADJACENT_M`` apart),
+    tested with the exact batched
+    force-closure test, and ordered by friction-angle margin, one per set of
+    faces.
+
+    Returns
+    -------
+    list of np.ndarray, shape (3, 3)
+        Up to ``count`` contact triples [m] (empty when none qualifies).
+
+    Raises:
+        InvalidArgumentError: ``count`` or ``samples`` not positive.
+    """
+    mu = as_mu(mu)
+    if int(count) < 1 or int(samples) < 1:
+        raise InvalidArgumentError("count/samples", (count, samples), "positive integers")
+    rng = np.random.default_rng(0) if rng is None else rng
+    pts, tri = trimesh.sample.sample_surface(
+        polyhedron.mesh, 3 * int(samples), seed=int(rng.integers(2**31))
+    )
+    faces = polyhedron.triangle_faces[np.asarray(tri)]
+    triples = np.asarray(pts).reshape(-1, 3, 3)
+    face_triples = faces.reshape(-1, 3)
+    d = np.linalg.norm(triples[:, [0, 0, 1]] - triples[:, [1, 2, 2]], axis=2)
+    keep = (d.min(axis=1) >= finger_spacing(hand)) & (d.max(axis=1) <= span)
+    # A thumb opposing two fingers: some contact whose normal is at least 120 deg
+    # from the other two normals.
+    nrm = polyhedron.normals[face_triples]
+    cos = np.einsum("kid,kjd->kij", nrm, nrm)
+    others = np.array([[1, 2], [0, 2], [0, 1]])
+    opposed = np.stack([cos[:, t, others[t]].max(axis=1) for t in range(3)], axis=1)
+    thumb = np.argmin(opposed, axis=1)
+    keep &= opposed.min(axis=1) <= -0.5
+    # The two fingers facing the thumb sit side by side, as on a human or
+    # Allegro hand: their normals within 60 deg and their contacts at most
+    # three fingertip spacings apart (fingers are nearly parallel).
+    rows = np.arange(len(triples))
+    fi, fj = others[thumb, 0], others[thumb, 1]
+    keep &= cos[rows, fi, fj] >= 0.5
+    keep &= np.linalg.norm(triples[rows, fi] - triples[rows, fj], axis=1) <= 3.0 * ADJACENT_M
+    triples, face_triples = triples[keep], face_triples[keep]
+    if not len(triples):
+        return []
+    normals = polyhedron.normals[face_triples]
+    idx = np.flatnonzero(force_closure_triples(triples, normals, mu, margin=False).is_force_closure)
+    if not len(idx):
+        return []
+    margins = force_closure_triples(triples[idx], normals[idx], mu).margin
+    order = idx[np.argsort(-margins, kind="stable")]
+    out: list[np.ndarray] = []
+    seen: set[tuple[int, ...]] = set()
+    for k in order:
+        key = tuple(sorted(face_triples[k].tolist()))
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(triples[k])
+        if len(out) >= count:
+            break
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Hand-first initial grasps.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass(frozen=True)
+class HandInitial:
+    """A four-finger configuration the hand reaches, as an initial FCG plus a P4 hint.
+
+    ``contacts`` are the contacts of the thumb and two other fingers (a
+    three-contact FCG, thumb first) and ``fourth`` the contact of the
+    remaining finger in the same configuration; ``roles`` are the fingers on
+    contacts 0..3 (0..2 the triple, 3 the fourth). ``q`` is the Pinocchio
+    configuration (palm free flyer + joints) that the IK's own
+    :func:`~handgrasp.ik.pinocchio_backend.evaluate` judged feasible for those
+    four contacts, ``margin`` the friction-angle margin of the triple.
+    """
+
+    contacts: np.ndarray
+    normals: np.ndarray
+    faces: tuple[int, int, int]
+    fourth: np.ndarray
+    fourth_face: int
+    roles: tuple[str, str, str, str]
+    q: np.ndarray
+    margin: float
+
+    @property
+    def assignment(self) -> dict[str, int]:
+        """Finger role -> contact index (0..2 the triple, 3 the fourth contact)."""
+        return {r: i for i, r in enumerate(self.roles)}
+
+
+def _facing_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Palm orientations (n, 3, 3): the palm's +x along a random direction, random roll.
+
+    (+x of the Allegro palm frame is the side the fingers close towards.)
+    """
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = rng.normal(size=(n, 3))
+    v -= np.einsum("nd,nd->n", v, u)[:, None] * u
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.stack([u, v, np.cross(u, v)], axis=2)
+
+
+def _posture_samples(hand: Hand, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The hand's named postures in turn, n times, in the palm frame.
+
+    Returns joints (n, nj) in Pinocchio order, sphere centres and pad axes
+    (n, 4, 3), and the joint origins (n, nj, 3).
+    """
+    import pinocchio as pin
+
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+
+    pm = PinocchioHandModel.for_hand(hand)
+    data = pm.model.createData()
+    per: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for name in hand.postures:
+        q = pm.q_from_joints(pin.SE3.Identity(), hand.posture(name))
+        c, a = pm.tip_poses(data, q)
+        o = np.array([data.oMi[j].translation for j in range(2, pm.model.njoints)])
+        per.append((q[7:].copy(), c, a, o))
+    pick = [per[k % len(per)] for k in range(n)]
+    return tuple(np.array([p[i] for p in pick]) for i in range(4))  # type: ignore[return-value]
+
+
+def sample_hand_grasps(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    rng: np.random.Generator | None = None,
+    count: int = 3,
+    *,
+    samples: int = 800,
+    refine: int = 150,
+    rounds: int = 12,
+) -> list[HandInitial]:
+    """Initial FCGs taken from four-finger configurations the hand reaches, best first.
+
+    Hand-first search, for objects where :func:`find_hand_initial_grasps`
+    gives triples the hand cannot form (curved objects):
+
+    1. ``samples`` palm placements (seeded): each named posture of the hand in
+       turn, the palm's closing side facing a random direction with a random
+       roll, the fingertips' centroid at the object's centroid, then backed
+       off along the approach until no joint origin or sphere centre is
+       inside the object;
+    2. the ``refine`` placements whose sphere centres are closest to
+       ``P + r n`` (P the closest surface point, pads best aligned) are slid
+       onto the surface (:func:`_slide_to_surface`: short IK descents whose
+       contacts move to the surface point that best fits each fingertip),
+       and kept when the IK's feasibility test (default tolerances,
+       hand-object and finger-finger collisions) passes for the final contacts;
+    3. of each kept configuration, the thumb with the two other fingers
+       whose contacts are exactly force closure with the largest margin is the
+       initial grasp, the last finger's contact the P4 hint.
+
+    Stops after ``count`` grasps on distinct face triples; ordered by margin.
+
+    Returns
+    -------
+    list of HandInitial
+        Empty when no placement converged.
+
+    Raises:
+        InvalidArgumentError: ``count``, ``samples`` or ``refine`` not positive.
+    """
+    mu = as_mu(mu)
+    if min(int(count), int(samples), int(refine)) < 1:
+        raise InvalidArgumentError(
+            "count/samples/refine", (count, samples, refine), "positive integers"
+        )
+    rng = np.random.default_rng(0) if rng is None else rng
+    n = int(samples)
+    radii = np.array([f.tip_radius for f in hand.fingers])
+    roles = hand.roles
+    thumb = roles.index("thumb")
+    others = [k for k in range(4) if k != thumb]
+    joints, centres, axes, origins = _posture_samples(hand, n)
+    rot = _facing_rotations(rng, n)
+    centre = np.asarray(polyhedron.mesh.centroid)
+    trans = centre - np.einsum("nij,nj->ni", rot, centres.mean(axis=1))
+    # Back off along the approach until no joint origin nor sphere centre is inside.
+    body = np.concatenate([centres, origins], axis=1)
+    approach = rot[:, :, 0]
+    offset = np.zeros(n)
+    todo = np.arange(n)
+    for _ in range(BACKOFF_STEPS):
+        world = (
+            np.einsum("nij,nkj->nki", rot[todo], body[todo])
+            + (trans[todo] - offset[todo, None] * approach[todo])[:, None]
+        )
+        inside = polyhedron.mesh.contains(world.reshape(-1, 3)).reshape(len(todo), -1).any(axis=1)
+        todo = todo[inside]
+        if not len(todo):
+            break
+        offset[todo] += BACKOFF_STEP_M
+    trans = trans - offset[:, None] * approach
+    world_c = np.einsum("nij,nkj->nki", rot, centres) + trans[:, None]
+    world_a = np.einsum("nij,nkj->nki", rot, axes)
+    closest, faces, _d = polyhedron.locate(world_c.reshape(-1, 3))
+    nrm = polyhedron.normals[faces.reshape(n, 4)]
+    err = np.linalg.norm(world_c - (closest.reshape(n, 4, 3) + radii[None, :, None] * nrm), axis=2)
+    angle = np.arccos(np.clip(np.einsum("nkd,nkd->nk", world_a, -nrm), -1.0, 1.0))
+    order = np.argsort(err.max(axis=1) + PAD_FIT_M_PER_RAD * angle.max(axis=1), kind="stable")
+    spacing = finger_spacing(hand)
+    trip_roles = [(thumb, others[a], others[b]) for a, b in ((0, 1), (1, 2), (0, 2))]
+    out: list[HandInitial] = []
+    seen: set[tuple[int, ...]] = set()
+    for k in order[: int(refine)]:
+        found = _slide_to_surface(polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds)
+        if found is None:
+            continue
+        pts4, nrm4, faces4, q = found
+        # Move each contact 0.2 mm into its face, so that the closest face (the
+        # one the regions snap to) is the face whose normal the IK used.
+        for i, f in enumerate(faces4):
+            towards = polyhedron.faces[int(f)].centroid() - pts4[i]
+            pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
+        if np.any(polyhedron.locate(pts4)[1] != faces4):
+            continue
+        tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
+        tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
+        d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
+        ok = d.min(axis=1) >= spacing
+        ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
+        if not ok.any():
+            continue
+        margins = np.full(len(trip_roles), -math.inf)
+        margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin
+        # Prefer the triple whose four-contact grasp promises the most lifts of
+        # initial contacts (a P4 there lies in the regions), then the margin.
+        lifts = [0] * len(trip_roles)
+        for t in np.flatnonzero(ok):
+            order4 = [*trip_roles[t], next(i for i in range(4) if i not in trip_roles[t])]
+            liftable = proposition1(pts4[order4], nrm4[order4], mu).liftable
+            lifts[t] = sum(1 for i in liftable if i < 3)
+        j = max(np.flatnonzero(ok), key=lambda t: (lifts[t], margins[t]))
+        if lifts[j] < MIN_INITIAL_LIFTS:
+            continue
+        tri = trip_roles[j]
+        key = tuple(sorted(int(faces4[i]) for i in tri))
+        if key in seen:
+            continue
+        seen.add(key)
+        fourth = next(i for i in range(4) if i not in tri)
+        out.append(
+            HandInitial(
+                contacts=tri_pts[j].copy(),
+                normals=tri_nrm[j].copy(),
+                faces=tuple(int(faces4[i]) for i in tri),  # type: ignore[arg-type]
+                fourth=pts4[fourth].copy(),
+                fourth_face=int(faces4[fourth]),
+                roles=tuple(roles[i] for i in (*tri, fourth)),  # type: ignore[arg-type]
+                q=q,
+                margin=float(margins[j]),
+            )
+        )
+        if len(out) >= int(count):
+            break
+    out.sort(key=lambda h: -h.margin)
+    return out
+
+
+#: Three-finger stage: finger pairs (facing the thumb) tried for an initial triple.
+TRIPLE_FINGER_PAIRS = (
+    ("index", "middle"),
+    ("middle", "index"),
+    ("middle", "ring"),
+    ("ring", "middle"),
+    ("index", "ring"),
+    ("ring", "index"),
+)
+#: Three-finger stage: geometric triples examined when no initial grasp is given.
+TRIPLE_POOL = 16
+#: Three-finger stage: assignments solved per triple (best rigid fit first), starts each.
+TRIPLE_ASSIGNMENTS = 4
+TRIPLE_STARTS = 2
+#: Three-finger stage: a triple none of whose first TRIPLE_PROBE pairs holds is dropped.
+TRIPLE_PROBE = 2
+
+
+def _between(hand: Hand, a: str, b: str) -> bool:
+    """Whether a third non-thumb finger sits between fingers ``a`` and ``b`` on the hand."""
+    order = [r for r in hand.roles if r != "thumb"]
+    i, j = sorted((order.index(a), order.index(b)))
+    return j - i > 1
+
+
+def _thumb_first(points: np.ndarray, normals: np.ndarray) -> list[int]:
+    """Contact order with the thumb first: the contact whose normal opposes the others most."""
+    cos = normals @ normals.T
+    others = [[1, 2], [0, 2], [0, 1]]
+    thumb = int(np.argmin([cos[t, others[t]].max() for t in range(3)]))
+    return [thumb, *others[thumb]]
+
+
+def reach_initial_grasp(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    contacts: npt.ArrayLike,
+    rng: np.random.Generator | None = None,
+) -> HandInitial | None:
+    """The first configuration of :func:`hold_initial_grasp`, or None."""
+    held = hold_initial_grasp(polyhedron, mu, hand, contacts, rng, count=1)
+    return held[0] if held else None
+
+
+def hold_initial_grasp(
+    polyhedron: Polyhedron,
+    mu: float,
+    hand: Hand,
+    contacts: npt.ArrayLike,
+    rng: np.random.Generator | None = None,
+    *,
+    count: int | None = None,
+) -> list[HandInitial]:
+    """The hand holding a three-contact grasp with thumb and two fingers, one per pair.
+
+    The thumb goes on the contact whose normal opposes the other two most.
+    The two others are tried with the finger pairs of
+    :data:`TRIPLE_FINGER_PAIRS`; a pair with a finger between them only when
+    their contacts leave that finger room (two finger spacings). The
+    ``TRIPLE_ASSIGNMENTS`` pairs whose named postures fit best (rigid palm
+    fit) are solved with the Pinocchio IK, the fourth finger free (no target;
+    kept out of the object and of the other fingers). Each configuration
+    that the IK's feasibility test accepts is returned as a
+    :class:`HandInitial` whose ``fourth`` is the surface point closest to the
+    free fingertip, best fit first, at most ``count`` of them (None: all; the
+    search stops early when none of the ``TRIPLE_PROBE`` best-fitting pairs
+    holds);
+    the configurations then screen and start the P4 candidates' IK. All have
+    the same contact order (thumb first), hence the same regions.
+    """
+    from handgrasp.ik.pinocchio_backend import (
+        GraspTargets,
+        PinocchioHandModel,
+        solve_pinocchio,
+        warm_starts,
+    )
+    from handgrasp.ik.tolerances import IKTolerances
+
+    mu = as_mu(mu)
+    rng = np.random.default_rng(0) if rng is None else rng
+    snapped = polyhedron.snap(np.asarray(contacts, dtype=float))
+    order = _thumb_first(snapped.points, snapped.normals)
+    pts, nrm = snapped.points[order], snapped.normals[order]
+    faces = tuple(int(f) for f in np.asarray(snapped.faces)[order])
+    pm = PinocchioHandModel.for_hand(hand)
+    fits = []
+    gap = float(np.linalg.norm(pts[1] - pts[2]))
+    for a, b in TRIPLE_FINGER_PAIRS:
+        if _between(hand, a, b) and gap < 2.0 * finger_spacing(hand):
+            continue  # the free finger, between the two, would have no room for P4
+        assignment = {"thumb": 0, a: 1, b: 2}
+        targets = GraspTargets.build(hand, pts, nrm, mu, assignment)
+        fit = warm_starts(pm, targets, rng, len(hand.postures))[0][0]
+        fits.append((fit, a, b, targets))
+    fits.sort(key=lambda f: f[0])
+    out: list[HandInitial] = []
+    for tried, (_fit, a, b, targets) in enumerate(fits[:TRIPLE_ASSIGNMENTS]):
+        if count is not None and len(out) >= int(count):
+            break
+        if tried >= TRIPLE_PROBE and not out:
+            break  # the best-fitting pairs failed: the triple is not worth more solves
+        res = solve_pinocchio(
+            hand,
+            targets,
+            obstacle=polyhedron.mesh,
+            tolerances=IKTolerances(),
+            rng=rng,
+            max_starts=TRIPLE_STARTS,
+        )
+        if not res.feasible:
+            continue
+        q = configuration_of(pm, res)
+        free = next(r for r in hand.roles if r not in ("thumb", a, b))
+        tip = pm.tip_poses(pm.data, q)[0][hand.roles.index(free)]
+        closest, face, _d = polyhedron.locate(tip[None])
+        margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
+        held = HandInitial(
+            contacts=pts.copy(),
+            normals=nrm.copy(),
+            faces=faces,  # type: ignore[arg-type]
+            fourth=np.asarray(closest)[0].copy(),
+            fourth_face=int(np.asarray(face)[0]),
+            roles=("thumb", a, b, free),
+            q=q,
+            margin=margin,
+        )
+        out.append(held)
+    return out
+
+
+def _pad_fit_points(
+    polyhedron: Polyhedron, centres: np.ndarray, axes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per fingertip, the surface point that best fits it, and its face.
+
+    Over the mesh triangles, minimise the distance from the sphere centre to
+    the triangle plus ``PAD_FIT_M_PER_RAD`` times the angle between the pad
+    axis and the inward normal, so a contact may slide to a face that the pad
+    faces. Meshes of more than ``PAD_FIT_MAX_TRIANGLES`` triangles use the
+    closest point only.
+    """
+    mesh = polyhedron.mesh
+    if len(mesh.faces) > PAD_FIT_MAX_TRIANGLES:
+        closest, faces, _d = polyhedron.locate(centres)
+        return closest, faces
+    tris = np.asarray(mesh.triangles)
+    m, k = len(tris), len(centres)
+    pts = trimesh.triangles.closest_point(
+        np.tile(tris, (k, 1, 1)), np.repeat(centres, m, axis=0)
+    ).reshape(k, m, 3)
+    dist = np.linalg.norm(pts - centres[:, None], axis=2)
+    tri_faces = polyhedron.triangle_faces
+    cos = np.clip(-(axes @ polyhedron.normals[tri_faces].T), -1.0, 1.0)
+    best = np.argmin(dist + PAD_FIT_M_PER_RAD * np.arccos(cos), axis=1)
+    return pts[np.arange(k), best], tri_faces[best]
+
+
+def _slide_to_surface(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    rot: np.ndarray,
+    trans: np.ndarray,
+    joints: np.ndarray,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """IK with contacts that slide: four fingertips onto the surface, or None.
+
+    Each round takes, for every finger, the surface point that best fits it
+    (:func:`_pad_fit_points`) and runs a short damped least-squares descent
+    of the Pinocchio backend towards the targets ``P + r n``; the last round
+    runs a full descent with collision rows. The final configuration is
+    judged by the IK's own :func:`~handgrasp.ik.pinocchio_backend.evaluate`
+    (default tolerances, hand-object and finger-finger collisions against the
+    object mesh), so returned contacts are ones the hand reaches with ``q``.
+
+    Returns
+    -------
+    (points, normals, faces, q)
+        The four contacts in the hand's finger order and the configuration, or None.
+    """
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import (
+        GraspTargets,
+        PinocchioHandModel,
+        _Settings,
+        _solve_from,
+        _Workspace,
+        evaluate,
+    )
+    from handgrasp.ik.tolerances import IKTolerances
+
+    pm = PinocchioHandModel.for_hand(hand)
+    tol = IKTolerances()
+    checker = CollisionChecker.for_hand(hand, pm.model, polyhedron.mesh)
+    free = _Workspace(pm, None)
+    final = _Workspace(pm, checker)
+    identity = {r: i for i, r in enumerate(hand.roles)}
+    q = pm.q_from_joints(pin.SE3(rot, trans), dict(zip(pm.joint_names, joints, strict=True)))
+    rounds = max(1, int(rounds))
+    for step in range(rounds):
+        pos, axes = pm.tip_poses(pm.data, q)
+        closest, faces = _pad_fit_points(polyhedron, pos, axes)
+        targets = GraspTargets.build(hand, closest, polyhedron.normals[faces], mu, identity)
+        if step < rounds - 1:
+            settings = _Settings(max_iterations=SLIDE_ITERATIONS)
+            q, _its = _solve_from(pm, q, targets, None, tol, settings, free)
+        else:
+            settings = _Settings(max_iterations=SLIDE_FINAL_ITERATIONS)
+            q, _its = _solve_from(pm, q, targets, checker, tol, settings, final)
+    res = evaluate(
+        pm,
+        q,
+        targets,
+        checker,
+        tol,
+        backend="pinocchio",
+        iterations=0,
+        time_ms=0.0,
+        gdata=final.gdata,
+    )
+    if not res.feasible:
+        return None
+    return targets.contacts.copy(), -targets.inward, faces, q

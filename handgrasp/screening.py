@@ -1,0 +1,331 @@
+"""Screening P4 candidates by what a hand's free finger can touch.
+
+A :class:`~handgrasp.hand_grasps.HandInitial` holds the initial grasp with
+three fingers; its fourth finger is free. With the palm where that
+configuration puts it, :class:`FreeFingerScreen` keeps the region points the
+free finger touches (the sampled workspace of
+:class:`~handgrasp.ik.finger_table.FingerTable`: pad inside the friction
+cone, links clear of the holding fingers and of a convex object), and gives
+each an IK start with the free finger on its best workspace sample.
+:class:`PalmScreens` combines the screens of every finger pair that holds the
+grasp and of configurations where the free finger was settled on a region
+point (:func:`settle_free_finger`); :func:`screened_candidates` chooses the
+§II-C best of the points they pass. A screen is a filter for the IK, never a
+verdict.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from handgrasp.hand_grasps import PAD_FIT_M_PER_RAD, HandInitial, configuration_of
+from handgrasp.hands import Hand
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.regions import RegionSet
+from handgrasp.selection import Candidate, select_candidates
+
+__all__ = [
+    "FreeFingerScreen",
+    "HeldGrasp",
+    "PalmScreens",
+    "convex_planes",
+    "screened_candidates",
+    "settle_free_finger",
+]
+
+
+def convex_planes(polyhedron: Polyhedron) -> tuple[np.ndarray, np.ndarray] | None:
+    """Face planes (normals, offsets) of a convex polyhedron; None when it is not convex."""
+    if not polyhedron.mesh.is_convex:
+        return None
+    offsets = np.array([f.offset for f in polyhedron.faces])
+    return np.asarray(polyhedron.normals, dtype=float), offsets
+
+
+@dataclass(frozen=True)
+class HeldGrasp:
+    """Configurations holding one initial grasp with different finger pairs."""
+
+    hints: tuple[HandInitial, ...]
+
+
+class FreeFingerScreen:
+    """The hint's free finger, palm held where the hint's configuration puts it.
+
+    ``accept`` screens P4 points (:meth:`~handgrasp.ik.finger_table.FingerTable.screen`,
+    with the three holding fingers' skeletons to keep clear of, and the
+    finger spacing to the initial contacts); ``start`` is the hint's
+    configuration with the free finger on the best grid point for a P4.
+    """
+
+    def __init__(
+        self,
+        hand: Hand,
+        hint: HandInitial,
+        mu: float,
+        spacing: float,
+        planes: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        import pinocchio as pin
+
+        from handgrasp.ik.finger_table import FingerTable
+
+        self.table = FingerTable.for_hand(hand)
+        self.hint = hint
+        self.role = hint.roles[3]
+        palm = pin.XYZQUATToSE3(hint.q[:7])
+        self.rot, self.pos = np.asarray(palm.rotation), np.asarray(palm.translation)
+        self.alpha = math.atan(mu)
+        self.spacing = spacing
+        self.planes = planes
+        self.avoid = np.vstack(
+            [self.table.skeleton(r, hint.q[7 + self.table.q_index(r)]) for r in hint.roles[:3]]
+        )
+
+    def _screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ok, _miss, joints = self.table.screen(
+            self.role,
+            self.rot,
+            self.pos,
+            points,
+            normals,
+            self.alpha,
+            avoid=self.avoid,
+            planes=self.planes,
+        )
+        return ok, joints
+
+    def screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accepted mask (m,) and the free finger's best grid joints (m, 4), NaN if none."""
+        initial = self.hint.contacts
+        far = np.linalg.norm(points[:, None] - initial[None], axis=2).min(axis=1) >= self.spacing
+        ok = np.zeros(len(points), dtype=bool)
+        joints = np.full((len(points), len(self.table.q_index(self.role))), np.nan)
+        if far.any():
+            ok[far], joints[far] = self._screen(points[far], normals[far])
+        return ok, joints
+
+    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        return self.screen(points, normals)[0]
+
+    def start(
+        self, point: np.ndarray, normal: np.ndarray, joints: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The hint's configuration with the free finger on ``joints`` (default: screened)."""
+        if joints is None:
+            ok, found = self._screen(point[None], normal[None])
+            joints = found[0] if ok[0] else None
+        q = self.hint.q.copy()
+        if joints is not None and np.all(np.isfinite(joints)):
+            q[7 + self.table.q_index(self.role)] = joints
+        return q
+
+
+#: P4 points drawn per region for the free-finger screen.
+SCREEN_SAMPLES_PER_REGION = 128
+#: Smallest distance between two screened P4 candidates, as a fraction of the
+#: object size (half the selection's default: the part of the regions a
+#: finger reaches from one initial grasp is often only a few square centimetres).
+SCREEN_SPACING = 0.01
+#: Settling the free finger: IK rounds, and iterations per round.
+SETTLE_ROUNDS = 3
+SETTLE_ITERATIONS = 40
+#: Settling the free finger: largest number of settled configurations per
+#: initial grasp, and the smallest distance [m] between the points settled on.
+SETTLE_SPOTS = 3
+SETTLE_SPREAD_M = 0.02
+
+
+def settle_free_finger(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    hint: HandInitial,
+    points: np.ndarray,
+    normals: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[HandInitial | None, list[np.ndarray]]:
+    """Put the hint's free finger on a region point, palm and fingers free to move.
+
+    Each round picks, among ``points`` (P4 points inside the regions), the one
+    that best fits the free fingertip where it is (sphere-centre distance plus
+    ``PAD_FIT_M_PER_RAD`` times the pad's angle to the inward normal) and runs
+    the four-finger IK from the current configuration; the first feasible
+    configuration (the IK's own test) is returned as a hint whose ``fourth``
+    is that point (None when no round converges), and the points tried.
+    """
+    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, solve_pinocchio
+    from handgrasp.ik.tolerances import IKTolerances
+
+    if not len(points):
+        return None, []
+    pm = PinocchioHandModel.for_hand(hand)
+    fi = hand.roles.index(hint.roles[3])
+    radius = hand.fingers[fi].tip_radius
+    q = hint.q
+    tried: set[int] = set()
+    for _ in range(SETTLE_ROUNDS):
+        centres, axes = pm.tip_poses(pm.data, q)
+        miss = np.linalg.norm(points + radius * normals - centres[fi], axis=1)
+        angle = np.arccos(np.clip(-(normals @ axes[fi]), -1.0, 1.0))
+        cost = miss + PAD_FIT_M_PER_RAD * angle
+        cost[list(tried)] = np.inf
+        k = int(np.argmin(cost))
+        if not np.isfinite(cost[k]):
+            break
+        tried.add(k)
+        targets = GraspTargets.build(
+            hand,
+            np.vstack([hint.contacts, points[k]]),
+            np.vstack([hint.normals, normals[k]]),
+            mu,
+            hint.assignment,
+        )
+        res = solve_pinocchio(
+            hand,
+            targets,
+            obstacle=polyhedron.mesh,
+            tolerances=IKTolerances(),
+            rng=rng,
+            max_starts=1,
+            max_iterations=SETTLE_ITERATIONS,
+            start=q,
+        )
+        q = configuration_of(pm, res)
+        if res.feasible:
+            face = int(polyhedron.locate(points[k][None])[1][0])
+            settled = replace(hint, fourth=points[k].copy(), fourth_face=face, q=q)
+            return settled, [points[i] for i in tried]
+    return None, [points[i] for i in tried]
+
+
+class PalmScreens:
+    """Free-finger screens from several palm poses, as one ``accept`` filter.
+
+    The first screens hold the palm where the hint and its alternates (the
+    same initial grasp held with other finger pairs) put it. While the points
+    accepted so far cover fewer than ``2 top`` cells of the selection
+    spacing, the free finger is settled (:func:`settle_free_finger`, from the last
+    settled configuration) on a drawn point at least ``SETTLE_SPREAD_M`` from
+    the points tried before, and that configuration adds a screen; at most
+    ``SETTLE_SPOTS`` times. A point is
+    accepted when one screen accepts it; :meth:`free_for` tells which.
+    """
+
+    def __init__(
+        self,
+        polyhedron: Polyhedron,
+        hand: Hand,
+        mu: float,
+        hint: HandInitial,
+        alternates: tuple[HandInitial, ...],
+        spacing: float,
+        top: int,
+        rng: np.random.Generator,
+    ) -> None:
+        self.polyhedron, self.hand, self.mu, self.hint = polyhedron, hand, mu, hint
+        self.spacing, self.top, self.rng = spacing, top, rng
+        self.planes = convex_planes(polyhedron)
+        self.frees = [
+            FreeFingerScreen(hand, h, mu, spacing, self.planes) for h in (hint, *alternates)
+        ]
+        self.settled: list[HandInitial] = []
+        #: Accepted point (its bytes) -> the screen that accepted it first, and its joints.
+        self.memo: dict[bytes, tuple[FreeFingerScreen, np.ndarray]] = {}
+
+    def _add(
+        self, free: FreeFingerScreen, points: np.ndarray, normals: np.ndarray, ok: np.ndarray
+    ) -> None:
+        """Screen with ``free``; remember it (and the joints) for points it accepts first."""
+        got, joints = free.screen(points, normals)
+        for k in np.flatnonzero(got & ~ok):
+            self.memo[points[k].tobytes()] = (free, joints[k])
+        ok |= got
+
+    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        ok = np.zeros(len(points), dtype=bool)
+        for free in self.frees:
+            self._add(free, points, normals, ok)
+        gap = SCREEN_SPACING * self.polyhedron.size
+        far = (
+            np.linalg.norm(points[:, None] - self.hint.contacts[None], axis=2).min(axis=1)
+            >= self.spacing
+        )
+        spots: list[np.ndarray] = []
+        for _ in range(SETTLE_SPOTS):
+            cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
+            if cells >= 2 * self.top:
+                break
+            free = far.copy()
+            for spot in spots:
+                free &= np.linalg.norm(points - spot, axis=1) >= SETTLE_SPREAD_M
+            if not free.any():
+                break
+            idx = np.flatnonzero(free)
+            # Walk on from the last settled configuration.
+            start = self.settled[-1] if self.settled else self.hint
+            settled, tried = settle_free_finger(
+                self.polyhedron, self.hand, self.mu, start, points[idx], normals[idx], self.rng
+            )
+            spots.extend(tried)
+            if settled is None:
+                continue
+            self.settled.append(settled)
+            screen = FreeFingerScreen(self.hand, settled, self.mu, self.spacing, self.planes)
+            self.frees.append(screen)
+            self._add(screen, points, normals, ok)
+        return ok
+
+    def free_for(
+        self, point: np.ndarray, normal: np.ndarray
+    ) -> tuple[FreeFingerScreen, np.ndarray | None]:
+        """The first screen that accepted a contact and its grid joints (first screen, None)."""
+        hit = self.memo.get(np.asarray(point, dtype=float).tobytes())
+        if hit is not None:
+            return hit
+        for free in self.frees:
+            ok, joints = free.screen(point[None], normal[None])
+            if ok[0]:
+                return free, joints[0]
+        return self.frees[0], None
+
+
+def screened_candidates(
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mu: float,
+    regions: RegionSet,
+    hint: HandInitial,
+    alternates: tuple[HandInitial, ...],
+    top: int,
+    spacing: float,
+    gen: np.random.Generator,
+) -> tuple[HandInitial, list[tuple[Candidate, tuple[FreeFingerScreen, np.ndarray | None]]]]:
+    """P4 candidates the hint's free finger touches, each with the screen that passed it.
+
+    The region points that one of the :class:`PalmScreens` accepts are
+    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`).
+    Returns the hint to order the other candidates by: the first settled
+    configuration when there is one (its fourth contact is a feasible P4),
+    else ``hint``.
+    """
+    seed = int(gen.integers(2**63))
+    screens = PalmScreens(
+        polyhedron, hand, mu, hint, alternates, spacing, top, np.random.default_rng(seed)
+    )
+    near = select_candidates(
+        regions,
+        top,
+        rng=np.random.default_rng(seed),
+        samples_per_region=SCREEN_SAMPLES_PER_REGION,
+        min_spacing=SCREEN_SPACING * polyhedron.size,
+        accept=screens.accept,
+    )
+    pairs = [
+        (c, screens.free_for(c.point, np.asarray(polyhedron.normals[c.face], dtype=float)))
+        for c in near
+    ]
+    return (screens.settled[0] if screens.settled else hint), pairs
