@@ -18,7 +18,7 @@ The pipeline of :func:`plan` is
    points that the free finger touches with the palm where a holding
    configuration put it (the sampled finger workspace of
    :class:`~handgrasp.ik.finger_table.FingerTable`, pad inside the friction
-   cone, links clear of the other fingers and of a convex object), more
+   cone, links clear of the other fingers and of the object), more
    palm poses coming from settling the free finger on region points
    (four-finger IK); then, to fill the list, the other candidates nearest to
    the free finger. All are at least the finger spacing from the initial
@@ -96,7 +96,7 @@ from handgrasp.regions import RegionSet, contact_regions
 from handgrasp.screening import (
     FreeFingerScreen,
     HeldGrasp,
-    convex_planes,
+    body_planes,
     screened_candidates,
 )
 from handgrasp.selection import Candidate, select_candidates
@@ -664,7 +664,7 @@ def _candidates_for(
         )
         near = [c for c, _f in screened]
         free_of = {id(c): f for c, f in screened}
-        free_finger = FreeFingerScreen(hand_model, hint, mu, spacing, convex_planes(polyhedron))
+        free_finger = FreeFingerScreen(hand_model, hint, mu, spacing, body_planes(polyhedron))
     first = _hint_candidate(regions, hint) if hint is not None else None
     # The unscreened candidates are only needed to fill the list.
     filled = len(near) + (first is not None) >= top

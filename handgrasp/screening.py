@@ -5,7 +5,7 @@ three fingers; its fourth finger is free. With the palm where that
 configuration puts it, :class:`FreeFingerScreen` keeps the region points the
 free finger touches (the sampled workspace of
 :class:`~handgrasp.ik.finger_table.FingerTable`: pad inside the friction
-cone, links clear of the holding fingers and of a convex object), and gives
+cone, links clear of the holding fingers and of the object), and gives
 each an IK start with the free finger on its best workspace sample.
 :class:`PalmScreens` combines the screens of every finger pair that holds the
 grasp and of configurations where the free finger was settled on a region
@@ -31,18 +31,31 @@ __all__ = [
     "FreeFingerScreen",
     "HeldGrasp",
     "PalmScreens",
-    "convex_planes",
+    "body_planes",
     "screened_candidates",
     "settle_free_finger",
 ]
 
 
-def convex_planes(polyhedron: Polyhedron) -> tuple[np.ndarray, np.ndarray] | None:
-    """Face planes (normals, offsets) of a convex polyhedron; None when it is not convex."""
-    if not polyhedron.mesh.is_convex:
-        return None
-    offsets = np.array([f.offset for f in polyhedron.faces])
-    return np.asarray(polyhedron.normals, dtype=float), offsets
+def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The object as convex pieces, each as its face planes (normals, offsets).
+
+    A convex object is one piece, its own faces; a non-convex one is the
+    convex decomposition the collision checks use (computed once per mesh),
+    each piece's hull planes from qhull.
+    """
+    from scipy.spatial import ConvexHull
+
+    from handgrasp.ik.collision import object_geometry
+
+    if polyhedron.mesh.is_convex:
+        offsets = np.array([f.offset for f in polyhedron.faces])
+        return [(np.asarray(polyhedron.normals, dtype=float), offsets)]
+    pieces = []
+    for points in object_geometry(polyhedron.mesh).vertices:
+        eq = ConvexHull(points).equations  # n . x + c <= 0 inside, n outward unit
+        pieces.append((eq[:, :3].copy(), -eq[:, 3].copy()))
+    return pieces
 
 
 @dataclass(frozen=True)
@@ -67,7 +80,7 @@ class FreeFingerScreen:
         hint: HandInitial,
         mu: float,
         spacing: float,
-        planes: tuple[np.ndarray, np.ndarray] | None = None,
+        planes: list[tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
         import pinocchio as pin
 
@@ -228,7 +241,7 @@ class PalmScreens:
     ) -> None:
         self.polyhedron, self.hand, self.mu, self.hint = polyhedron, hand, mu, hint
         self.spacing, self.top, self.rng = spacing, top, rng
-        self.planes = convex_planes(polyhedron)
+        self.planes = body_planes(polyhedron)
         self.frees = [
             FreeFingerScreen(hand, h, mu, spacing, self.planes) for h in (hint, *alternates)
         ]

@@ -311,3 +311,42 @@ def test_screen_avoid_points_on_own_skeleton_reject_the_sample(role):
                 assert np.min(np.linalg.norm(other - point, axis=1)) >= clearance
             else:
                 assert np.isinf(miss_s[0])
+
+
+@pytest.mark.parametrize("role", ["index", "thumb"])
+def test_screen_planes_keep_links_out_of_the_object(role):
+    """With the object as convex pieces, a grid point counts only when every skeleton
+    point but the tip centre is at least ``body_clearance`` outside all pieces."""
+    table = _table()
+    joints, centres, axes = table.samples(role)
+    r = table.radii[table.roles.index(role)]
+    rng = np.random.default_rng(7)
+    rot, pos = _palm_pose(rng)
+    rows = rng.choice(len(joints), 60, replace=False)
+    pts, nrm = _contact_from_sample(rot, pos, centres[rows], axes[rows], r)
+    tip = len(table.q_index(role)) - 1
+    far_piece = (np.eye(3), np.full(3, -5.0))  # the octant x, y, z < -5 m: far away
+    accepted, expected = [], []
+    for k, row in enumerate(rows):
+        # the object: the half-space below the contact's tangent plane, plus a far piece
+        half = (nrm[k][None], np.array([nrm[k] @ pts[k]]))
+        ok, _miss, _j = table.screen(
+            role,
+            rot,
+            pos,
+            pts[k][None],
+            nrm[k][None],
+            ALPHA,
+            radius=1e-9,
+            planes=[half, far_piece],
+            body_clearance=0.01,
+        )
+        skel = np.delete(table.skeleton(role, joints[row]), tip, axis=0) @ rot.T + pos
+        expected.append(bool(((skel @ nrm[k]) - nrm[k] @ pts[k]).min() >= 0.01))
+        accepted.append(bool(ok[0]))
+    assert accepted == expected
+    assert any(expected) and not all(expected)  # both outcomes occur in the sample
+    # A piece holding the whole workspace rejects everything.
+    box = (np.vstack([np.eye(3), -np.eye(3)]), np.full(6, 10.0))
+    ok, _miss, _j = table.screen(role, rot, pos, pts, nrm, ALPHA, planes=[box])
+    assert not ok.any()

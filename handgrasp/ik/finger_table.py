@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -172,7 +173,7 @@ class FingerTable:
         neighbours: int = 24,
         avoid: np.ndarray | None = None,
         clearance: float = 0.032,
-        planes: tuple[np.ndarray, np.ndarray] | None = None,
+        planes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
         body_clearance: float = 0.01,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Which contacts finger ``role`` can touch with the palm fixed.
@@ -195,12 +196,14 @@ class FingerTable:
             Points of the other fingers [m], palm frame (see :meth:`skeleton`);
             grid points whose skeleton comes closer than ``clearance`` to one
             of them do not count (a proxy for finger-finger collisions).
-        planes : (normals (f, 3), offsets (f,)), optional
-            Face planes of a *convex* object, object frame (``n . x = d`` on the
-            face, ``n`` outward). Grid points with a skeleton point other than
-            the tip centre less than ``body_clearance`` outside every plane
-            (``max_f n_f . x - d_f``, the signed distance inside a convex
-            body and a lower bound of it outside) do not count: the finger's
+        planes : sequence of (normals (f, 3), offsets (f,)), optional
+            The object as convex pieces, each given by its face planes in the
+            object frame (``n . x = d`` on a face, ``n`` outward): the faces of
+            a convex object, or the pieces of a convex decomposition. The
+            height of a point is ``min over pieces of max_f n_f . x - d_f``
+            (minus the depth inside the object, a lower bound of the distance
+            outside it). Grid points with a skeleton point other than the tip
+            centre lower than ``body_clearance`` do not count: the finger's
             links would enter the object (the Allegro's links are 19.6 mm
             thick).
 
@@ -221,8 +224,11 @@ class FingerTable:
         local_d = -nrm @ rot_t.T
         local_planes = None
         if planes is not None:
-            pn = np.asarray(planes[0], dtype=float)
-            local_planes = (pn @ rot_t.T, np.asarray(planes[1], dtype=float) - pn @ palm_position)
+            local_planes = []
+            for normals_k, offsets_k in planes:
+                pn = np.asarray(normals_k, dtype=float)
+                shift = np.asarray(offsets_k, dtype=float) - pn @ palm_position
+                local_planes.append((pn @ rot_t.T, shift))
         k = min(int(neighbours), len(f.centres))
         ok = np.zeros(len(pts), dtype=bool)
         miss = np.full(len(pts), np.inf)
@@ -258,7 +264,7 @@ class FingerTable:
         k: int,
         avoid: np.ndarray | None,
         clearance: float,
-        planes: tuple[np.ndarray, np.ndarray] | None,
+        planes: list[tuple[np.ndarray, np.ndarray]] | None,
         body_clearance: float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pts = local_c
@@ -281,7 +287,9 @@ class FingerTable:
         if planes is not None and good.any():
             used = np.unique(safe[good])
             body = np.delete(f.skeleton[used], f.tip_node, axis=1)
-            height = (body @ planes[0].T - planes[1]).max(axis=2)  # (used, s)
+            height = np.min(
+                [(body @ pn.T - off).max(axis=2) for pn, off in planes], axis=0
+            )  # (used, s): lowest over the pieces
             outside = np.zeros(len(f.centres), dtype=bool)
             outside[used] = height.min(axis=1) >= body_clearance
             good &= outside[safe]
