@@ -658,16 +658,19 @@ def _candidates_for(
     near: list[Candidate] = []
     free_finger: FreeFingerScreen | None = None
     free_of: dict[int, tuple[FreeFingerScreen, np.ndarray | None]] = {}
+    settled = False
     if hint is not None:
+        given = hint
         hint, screened = screened_candidates(
             polyhedron, hand_model, mu, regions, hint, alternates, top, spacing, gen
         )
+        settled = hint is not given  # its fourth contact is then a verified P4
         near = [c for c, _f in screened]
         free_of = {id(c): f for c, f in screened}
         free_finger = FreeFingerScreen(hand_model, hint, mu, spacing, body_planes(polyhedron))
     first = _hint_candidate(regions, hint) if hint is not None else None
     # The unscreened candidates are only needed to fill the list.
-    filled = len(near) + (first is not None) >= top
+    filled = len(near) + (first is not None and settled) >= top
     pool = [] if filled else select_candidates(regions, 4 * top, rng=sel_rng)
     if hint is not None:
         # Then the others, nearest to the hand's fourth finger first (stable: ties
@@ -681,7 +684,7 @@ def _candidates_for(
     # Unscreened candidates miss more often: verify one extra per unscreened
     # candidate in the first ``top`` (the ranking keeps ``top``).
     screened_ids = {id(c) for c in near}
-    if first is not None:
+    if first is not None and settled:
         screened_ids.add(id(first))
     extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
     n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
