@@ -324,17 +324,13 @@ class CollisionChecker:
         gdata: Any,
         margin: float,
         *,
-        include_tips: bool = True,
-        skip: frozenset[int] | None = None,
+        skip: frozenset[int] = frozenset(),
     ) -> list[Proximity]:
         """Hand-object pairs closer than ``margin`` [m] (after a bounding-sphere cull).
 
-        For each hand primitive only its nearest object piece is reported.
-        ``include_tips=False`` leaves out every fingertip sphere; ``skip``, when
-        given, leaves out exactly those geometry ids instead.
+        For each hand primitive only its nearest object piece is reported;
+        the geometry ids in ``skip`` (e.g. :meth:`tips_of` some fingers) are left out.
         """
-        if skip is None:
-            skip = frozenset() if include_tips else self.tip_geoms
         obj = self.object
         if obj is None:
             return []

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,7 +71,22 @@ class _Finger:
     tree: Any  # cKDTree on centres
     ball_centre: np.ndarray  # (3,) centre of a ball holding every grid centre
     ball_radius: float
-    tip_node: int  # index of the tip centre among the skeleton points  # cKDTree on centres
+    tip_node: int  # index of the tip centre among the skeleton points
+
+
+def _grid_test(
+    f: _Finger, safe: np.ndarray, good: np.ndarray, test: Callable[[np.ndarray], np.ndarray]
+) -> np.ndarray:
+    """``test`` of the skeletons of the grid points still ``good``, as a mask like ``safe``.
+
+    ``test`` takes skeletons (u, s, 3) and returns a bool per grid point (u,);
+    each grid point is tested once however many contacts it serves.
+    """
+    used = np.unique(safe[good])
+    passed = np.zeros(len(f.centres), dtype=bool)
+    if len(used):
+        passed[used] = test(f.skeleton[used])
+    return passed[safe]
 
 
 class FingerTable:
@@ -267,38 +282,35 @@ class FingerTable:
         planes: list[tuple[np.ndarray, np.ndarray]] | None,
         body_clearance: float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        pts = local_c
         dist, idx = f.tree.query(local_c, k=k, distance_upper_bound=radius)
-        dist, idx = dist.reshape(len(pts), k), idx.reshape(len(pts), k)
+        dist, idx = dist.reshape(len(local_c), k), idx.reshape(len(local_c), k)
         valid = idx < len(f.centres)
         safe = np.where(valid, idx, 0)
         cos = np.einsum("mkd,md->mk", f.axes[safe], local_d)
         good = valid & (cos > math.cos(alpha))
         if avoid is not None and len(avoid):
-            used = np.unique(safe[good])
-            near, _ = cKDTree(np.asarray(avoid, dtype=float)).query(
-                f.skeleton[used].reshape(-1, 3), distance_upper_bound=clearance
-            )
-            clear = np.zeros(len(f.centres), dtype=bool)
-            if len(used):
-                hit = np.isfinite(near).reshape(len(used), -1).any(axis=1)
-                clear[used] = ~hit
-            good &= clear[safe]
-        if planes is not None and good.any():
-            used = np.unique(safe[good])
-            body = np.delete(f.skeleton[used], f.tip_node, axis=1)
-            height = np.min(
-                [(body @ pn.T - off).max(axis=2) for pn, off in planes], axis=0
-            )  # (used, s): lowest over the pieces
-            outside = np.zeros(len(f.centres), dtype=bool)
-            outside[used] = height.min(axis=1) >= body_clearance
-            good &= outside[safe]
+            tree = cKDTree(np.asarray(avoid, dtype=float))
+
+            def clear_of_fingers(skel: np.ndarray) -> np.ndarray:
+                near, _ = tree.query(skel.reshape(-1, 3), distance_upper_bound=clearance)
+                return ~np.isfinite(near).reshape(len(skel), -1).any(axis=1)
+
+            good &= _grid_test(f, safe, good, clear_of_fingers)
+        if planes is not None:
+
+            def outside_object(skel: np.ndarray) -> np.ndarray:
+                body = np.delete(skel, f.tip_node, axis=1)
+                # (grid points, skeleton points): the lowest height over the pieces
+                height = np.min([(body @ pn.T - off).max(axis=2) for pn, off in planes], axis=0)
+                return height.min(axis=1) >= body_clearance
+
+            good &= _grid_test(f, safe, good, outside_object)
         score = np.where(good, dist, np.inf)
         best = np.argmin(score, axis=1)
-        rows = np.arange(len(pts))
+        rows = np.arange(len(local_c))
         miss = score[rows, best]
         ok = np.isfinite(miss)
-        joints = np.full((len(pts), f.joints.shape[1]), np.nan)
+        joints = np.full((len(local_c), f.joints.shape[1]), np.nan)
         joints[ok] = f.joints[safe[rows, best]][ok]
         return ok, miss, joints
 
