@@ -132,17 +132,13 @@ def find_hand_initial_grasps(
     keep = (d.min(axis=1) >= finger_spacing(hand)) & (d.max(axis=1) <= span)
     # A thumb opposing two fingers: some contact whose normal is at least 120 deg
     # from the other two normals.
-    nrm = polyhedron.normals[face_triples]
-    cos = np.einsum("kid,kjd->kij", nrm, nrm)
-    others = np.array([[1, 2], [0, 2], [0, 1]])
-    opposed = np.stack([cos[:, t, others[t]].max(axis=1) for t in range(3)], axis=1)
-    thumb = np.argmin(opposed, axis=1)
+    cos, opposed, thumb = _thumb_opposition(polyhedron.normals[face_triples])
     keep &= opposed.min(axis=1) <= -0.5
     # The two fingers facing the thumb sit side by side, as on a human or
     # Allegro hand: their normals within 60 deg and their contacts at most
     # three fingertip spacings apart (fingers are nearly parallel).
     rows = np.arange(len(triples))
-    fi, fj = others[thumb, 0], others[thumb, 1]
+    fi, fj = _OTHERS[thumb, 0], _OTHERS[thumb, 1]
     keep &= cos[rows, fi, fj] >= 0.5
     keep &= np.linalg.norm(triples[rows, fi] - triples[rows, fj], axis=1) <= 3.0 * ADJACENT_M
     triples, face_triples = triples[keep], face_triples[keep]
@@ -398,12 +394,22 @@ def _between(hand: Hand, a: str, b: str) -> bool:
     return j - i > 1
 
 
-def _thumb_first(points: np.ndarray, normals: np.ndarray) -> list[int]:
-    """Contact order with the thumb first: the contact whose normal opposes the others most."""
-    cos = normals @ normals.T
-    others = [[1, 2], [0, 2], [0, 1]]
-    thumb = int(np.argmin([cos[t, others[t]].max() for t in range(3)]))
-    return [thumb, *others[thumb]]
+#: For each contact of a triple, the other two.
+_OTHERS = np.array([[1, 2], [0, 2], [0, 1]])
+
+
+def _thumb_opposition(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normal cosines (k, 3, 3), per contact its largest cosine to the other two
+    (k, 3), and the thumb (k,): the contact whose normal opposes the others most."""
+    cos = np.einsum("kid,kjd->kij", normals, normals)
+    opposed = np.stack([cos[:, t, _OTHERS[t]].max(axis=1) for t in range(3)], axis=1)
+    return cos, opposed, np.argmin(opposed, axis=1)
+
+
+def _thumb_first(normals: np.ndarray) -> list[int]:
+    """Contact order of one triple with the thumb first (see :func:`_thumb_opposition`)."""
+    thumb = int(_thumb_opposition(np.asarray(normals)[None])[2][0])
+    return [thumb, *(int(i) for i in _OTHERS[thumb])]
 
 
 def reach_initial_grasp(
@@ -440,9 +446,8 @@ def hold_initial_grasp(
     :class:`HandInitial` whose ``fourth`` is the surface point closest to the
     free fingertip, best fit first, at most ``count`` of them (None: all; the
     search stops early when none of the ``TRIPLE_PROBE`` best-fitting pairs
-    holds);
-    the configurations then screen and start the P4 candidates' IK. All have
-    the same contact order (thumb first), hence the same regions.
+    holds). The configurations then screen and start the P4 candidates' IK.
+    All have the same contact order (thumb first), hence the same regions.
     """
     from handgrasp.ik.pinocchio_backend import (
         GraspTargets,
@@ -455,7 +460,7 @@ def hold_initial_grasp(
     mu = as_mu(mu)
     rng = np.random.default_rng(0) if rng is None else rng
     snapped = polyhedron.snap(np.asarray(contacts, dtype=float))
-    order = _thumb_first(snapped.points, snapped.normals)
+    order = _thumb_first(snapped.normals)
     pts, nrm = snapped.points[order], snapped.normals[order]
     faces = tuple(int(f) for f in np.asarray(snapped.faces)[order])
     pm = PinocchioHandModel.for_hand(hand)
@@ -470,6 +475,7 @@ def hold_initial_grasp(
         fits.append((fit, a, b, targets))
     fits.sort(key=lambda f: f[0])
     out: list[HandInitial] = []
+    margin: float | None = None  # of the triple, the same for every pair
     for tried, (_fit, a, b, targets) in enumerate(fits[:TRIPLE_ASSIGNMENTS]):
         if count is not None and len(out) >= int(count):
             break
@@ -489,7 +495,8 @@ def hold_initial_grasp(
         free = next(r for r in hand.roles if r not in ("thumb", a, b))
         tip = pm.tip_poses(pm.data, q)[0][hand.roles.index(free)]
         closest, face, _d = polyhedron.locate(tip[None])
-        margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
+        if margin is None:
+            margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
         held = HandInitial(
             contacts=pts.copy(),
             normals=nrm.copy(),
