@@ -54,7 +54,7 @@ def _held_problems(hand):
         if held:
             break
     regions = contact_regions(poly, held[0].contacts, 0.36)
-    _hint, pairs = screened_candidates(
+    _screen, pairs = screened_candidates(
         poly, hand, 0.36, regions, held[0], tuple(held[1:]), 64, finger_spacing(hand), gen
     )
     warm, cold = [], []

@@ -93,12 +93,7 @@ from handgrasp.hands import Hand, load_hand
 from handgrasp.ik.result import IKResult
 from handgrasp.polyhedron import Polyhedron
 from handgrasp.regions import RegionSet, contact_regions
-from handgrasp.screening import (
-    FreeFingerScreen,
-    HeldGrasp,
-    body_planes,
-    screened_candidates,
-)
+from handgrasp.screening import FreeFingerScreen, far_from, screened_candidates
 from handgrasp.selection import Candidate, select_candidates
 
 __all__ = [
@@ -601,6 +596,13 @@ def plan(
     return replace(plain, timings=dict(total), note=note)
 
 
+@dataclass(frozen=True)
+class HeldGrasp:
+    """Configurations holding one initial grasp with different finger pairs."""
+
+    hints: tuple[HandInitial, ...]
+
+
 def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     """The hand's fourth contact as a P4 candidate, when a region holds it."""
     from handgrasp.selection import selection_score
@@ -635,7 +637,8 @@ class _Candidates:
     hint: HandInitial | None
     free_finger: FreeFingerScreen | None
     free_of: dict[int, tuple[FreeFingerScreen, np.ndarray | None]]
-    #: Candidates that passed the free-finger screen (the hint's own fourth included).
+    #: Candidates that passed the free-finger screen (with the hint's own fourth
+    #: contact when settling verified it).
     screened: int
 
 
@@ -661,13 +664,13 @@ def _candidates_for(
     settled = False
     if hint is not None:
         given = hint
-        hint, screened = screened_candidates(
+        free_finger, screened = screened_candidates(
             polyhedron, hand_model, mu, regions, hint, alternates, top, spacing, gen
         )
+        hint = free_finger.hint
         settled = hint is not given  # its fourth contact is then a verified P4
         near = [c for c, _f in screened]
         free_of = {id(c): f for c, f in screened}
-        free_finger = FreeFingerScreen(hand_model, hint, mu, spacing, body_planes(polyhedron))
     first = _hint_candidate(regions, hint) if hint is not None else None
     # The unscreened candidates are only needed to fill the list.
     filled = len(near) + (first is not None and settled) >= top
@@ -680,7 +683,8 @@ def _candidates_for(
     pool = [*near, *pool]
     if first is not None:
         pool = [first, *pool]
-    chosen = [c for c in pool if np.linalg.norm(init_pts - c.point, axis=1).min() >= spacing]
+    keep = far_from(np.array([c.point for c in pool]).reshape(-1, 3), init_pts, spacing)
+    chosen = [c for c, ok in zip(pool, keep, strict=True) if ok]
     # Unscreened candidates miss more often: verify one extra per unscreened
     # candidate in the first ``top`` (the ranking keeps ``top``).
     screened_ids = {id(c) for c in near}

@@ -17,7 +17,7 @@ verdict.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -29,12 +29,18 @@ from handgrasp.selection import Candidate, select_candidates
 
 __all__ = [
     "FreeFingerScreen",
-    "HeldGrasp",
     "PalmScreens",
     "body_planes",
+    "far_from",
     "screened_candidates",
     "settle_free_finger",
 ]
+
+
+def far_from(points: np.ndarray, contacts: np.ndarray, spacing: float) -> np.ndarray:
+    """Mask of the points (m, 3) at least ``spacing`` from every contact (k, 3)."""
+    gaps = np.linalg.norm(np.asarray(points)[:, None] - np.asarray(contacts)[None], axis=2)
+    return gaps.min(axis=1) >= spacing
 
 
 def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -58,17 +64,10 @@ def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     return pieces
 
 
-@dataclass(frozen=True)
-class HeldGrasp:
-    """Configurations holding one initial grasp with different finger pairs."""
-
-    hints: tuple[HandInitial, ...]
-
-
 class FreeFingerScreen:
     """The hint's free finger, palm held where the hint's configuration puts it.
 
-    ``accept`` screens P4 points (:meth:`~handgrasp.ik.finger_table.FingerTable.screen`,
+    ``screen`` screens P4 points (:meth:`~handgrasp.ik.finger_table.FingerTable.screen`,
     with the three holding fingers' skeletons to keep clear of, and the
     finger spacing to the initial contacts); ``start`` is the hint's
     configuration with the free finger on the best grid point for a P4.
@@ -113,16 +112,12 @@ class FreeFingerScreen:
 
     def screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Accepted mask (m,) and the free finger's best grid joints (m, 4), NaN if none."""
-        initial = self.hint.contacts
-        far = np.linalg.norm(points[:, None] - initial[None], axis=2).min(axis=1) >= self.spacing
+        far = far_from(points, self.hint.contacts, self.spacing)
         ok = np.zeros(len(points), dtype=bool)
         joints = np.full((len(points), len(self.table.q_index(self.role))), np.nan)
         if far.any():
             ok[far], joints[far] = self._screen(points[far], normals[far])
         return ok, joints
-
-    def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        return self.screen(points, normals)[0]
 
     def start(
         self, point: np.ndarray, normal: np.ndarray, joints: np.ndarray | None = None
@@ -221,11 +216,11 @@ class PalmScreens:
     The first screens hold the palm where the hint and its alternates (the
     same initial grasp held with other finger pairs) put it. While the points
     accepted so far cover fewer than ``2 top`` cells of the selection
-    spacing, the free finger is settled (:func:`settle_free_finger`, from the last
-    settled configuration) on a drawn point at least ``SETTLE_SPREAD_M`` from
-    the points tried before, and that configuration adds a screen; at most
-    ``SETTLE_SPOTS`` times. A point is
-    accepted when one screen accepts it; :meth:`free_for` tells which.
+    spacing, the free finger is settled (:func:`settle_free_finger`, from the
+    last settled configuration) on a drawn point at least ``SETTLE_SPREAD_M``
+    from the points tried before, and that configuration adds a screen; at
+    most ``SETTLE_SPOTS`` times. A point is accepted when one screen accepts
+    it; :meth:`free_for` tells which.
     """
 
     def __init__(
@@ -245,7 +240,8 @@ class PalmScreens:
         self.frees = [
             FreeFingerScreen(hand, h, mu, spacing, self.planes) for h in (hint, *alternates)
         ]
-        self.settled: list[HandInitial] = []
+        #: Screens of the configurations the free finger was settled in, in order.
+        self.settled: list[FreeFingerScreen] = []
         #: Accepted point (its bytes) -> the screen that accepted it first, and its joints.
         self.memo: dict[bytes, tuple[FreeFingerScreen, np.ndarray]] = {}
 
@@ -263,31 +259,26 @@ class PalmScreens:
         for free in self.frees:
             self._add(free, points, normals, ok)
         gap = SCREEN_SPACING * self.polyhedron.size
-        far = (
-            np.linalg.norm(points[:, None] - self.hint.contacts[None], axis=2).min(axis=1)
-            >= self.spacing
-        )
+        far = far_from(points, self.hint.contacts, self.spacing)
         spots: list[np.ndarray] = []
         for _ in range(SETTLE_SPOTS):
             cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
             if cells >= 2 * self.top:
                 break
-            free = far.copy()
-            for spot in spots:
-                free &= np.linalg.norm(points - spot, axis=1) >= SETTLE_SPREAD_M
-            if not free.any():
+            pick = far & far_from(points, np.array(spots), SETTLE_SPREAD_M) if spots else far
+            if not pick.any():
                 break
-            idx = np.flatnonzero(free)
+            idx = np.flatnonzero(pick)
             # Walk on from the last settled configuration.
-            start = self.settled[-1] if self.settled else self.hint
+            start = self.settled[-1].hint if self.settled else self.hint
             settled, tried = settle_free_finger(
                 self.polyhedron, self.hand, self.mu, start, points[idx], normals[idx], self.rng
             )
             spots.extend(tried)
             if settled is None:
                 continue
-            self.settled.append(settled)
             screen = FreeFingerScreen(self.hand, settled, self.mu, self.spacing, self.planes)
+            self.settled.append(screen)
             self.frees.append(screen)
             self._add(screen, points, normals, ok)
         return ok
@@ -316,14 +307,14 @@ def screened_candidates(
     top: int,
     spacing: float,
     gen: np.random.Generator,
-) -> tuple[HandInitial, list[tuple[Candidate, tuple[FreeFingerScreen, np.ndarray | None]]]]:
+) -> tuple[FreeFingerScreen, list[tuple[Candidate, tuple[FreeFingerScreen, np.ndarray | None]]]]:
     """P4 candidates the hint's free finger touches, each with the screen that passed it.
 
     The region points that one of the :class:`PalmScreens` accepts are
     chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`).
-    Returns the hint to order the other candidates by: the first settled
-    configuration when there is one (its fourth contact is a feasible P4),
-    else ``hint``.
+    Also returns the screen of the configuration to order the other
+    candidates by: the first settled one when there is one (its hint's fourth
+    contact is a feasible P4), else that of ``hint``.
     """
     seed = int(gen.integers(2**63))
     screens = PalmScreens(
@@ -341,4 +332,4 @@ def screened_candidates(
         (c, screens.free_for(c.point, np.asarray(polyhedron.normals[c.face], dtype=float)))
         for c in near
     ]
-    return (screens.settled[0] if screens.settled else hint), pairs
+    return (screens.settled[0] if screens.settled else screens.frees[0]), pairs
