@@ -129,6 +129,25 @@ def _check_grasps(p, mesh):
             assert fc == (k in g.lift), (k, g.lift)
 
 
+def _recheck_configuration(x, poly):
+    """yourdfpy re-check of a HandInitial's configuration on its four contacts
+    (the triple and ``fourth``), through the IK's result type."""
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
+    from handgrasp.ik.tolerances import IKTolerances
+
+    h = hand()
+    pm = PinocchioHandModel.for_hand(h)
+    checker = CollisionChecker.for_hand(h, pm.model, poly.mesh)
+    pts4 = np.vstack([x.contacts, x.fourth])
+    nrm4 = np.vstack([x.normals, poly.normals[x.fourth_face]])
+    targets = GraspTargets.build(h, pts4, nrm4, MU, x.assignment)
+    res = evaluate(
+        pm, x.q, targets, checker, IKTolerances(), backend="pinocchio", iterations=0, time_ms=0
+    )
+    return check_independently(h, res, pts4, nrm4, poly.mesh)
+
+
 @pytest.fixture(scope="module")
 def ovoid() -> Polyhedron:
     # The 60-face ovoid at x2.5: 14 x 11.7 x 9.8 cm, a size the Allegro hand
@@ -167,29 +186,18 @@ def test_baseline_pipeline_misses_the_ovoid(ovoid):
 
 def test_hold_initial_grasp_is_reached(box15):
     from handgrasp.hand_grasps import find_hand_initial_grasps, hold_initial_grasp
-    from handgrasp.ik.collision import CollisionChecker
-    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
-    from handgrasp.ik.tolerances import IKTolerances
 
     h = hand()
     triples = find_hand_initial_grasps(box15, MU, h, np.random.default_rng(0), count=6)
     held = [x for t in triples for x in hold_initial_grasp(box15, MU, h, t)]
     assert held
-    pm = PinocchioHandModel.for_hand(h)
-    checker = CollisionChecker.for_hand(h, pm.model, box15.mesh)
     for x in held:
         assert x.roles[0] == "thumb" and sorted(x.roles) == sorted(h.roles)
         assert force_closure(x.contacts, x.normals, MU).is_force_closure
         assert abs(x.margin - force_closure(x.contacts, x.normals, MU).margin) < 1e-9
-        # The free finger's nearest surface point, as a fourth "contact", only to
-        # run the shared independent check; its tip is not judged.
-        pts4 = np.vstack([x.contacts, x.fourth])
-        nrm4 = np.vstack([x.normals, box15.normals[x.fourth_face]])
-        targets = GraspTargets.build(h, pts4, nrm4, MU, x.assignment)
-        res = evaluate(
-            pm, x.q, targets, checker, IKTolerances(), backend="pinocchio", iterations=0, time_ms=0
-        )
-        chk = check_independently(h, res, pts4, nrm4, box15.mesh)
+        # The free finger's nearest surface point counts as a fourth "contact" here
+        # only to run the shared independent check; its tip is not judged.
+        chk = _recheck_configuration(x, box15)
         held_roles = x.roles[:3]
         assert max(chk.tip_error_m[r] for r in held_roles) < 1.5e-3, chk
         assert max(chk.pad_angle_rad[r] for r in held_roles) < math.atan(MU) + 1e-3, chk
@@ -216,24 +224,12 @@ def test_hand_first_grasps_are_reached(ovoid):
     # configurations the IK verified): each configuration it returns touches
     # all four contacts, checked independently with yourdfpy.
     from handgrasp.hand_grasps import sample_hand_grasps
-    from handgrasp.ik.collision import CollisionChecker
-    from handgrasp.ik.pinocchio_backend import GraspTargets, PinocchioHandModel, evaluate
-    from handgrasp.ik.tolerances import IKTolerances
 
-    h = hand()
-    found = sample_hand_grasps(ovoid, MU, h, np.random.default_rng(0), count=1)
+    found = sample_hand_grasps(ovoid, MU, hand(), np.random.default_rng(0), count=1)
     assert found
-    pm = PinocchioHandModel.for_hand(h)
-    checker = CollisionChecker.for_hand(h, pm.model, ovoid.mesh)
     for x in found:
         assert force_closure(x.contacts, x.normals, MU).is_force_closure
-        pts4 = np.vstack([x.contacts, x.fourth])
-        nrm4 = np.vstack([x.normals, ovoid.normals[x.fourth_face]])
-        targets = GraspTargets.build(h, pts4, nrm4, MU, x.assignment)
-        res = evaluate(
-            pm, x.q, targets, checker, IKTolerances(), backend="pinocchio", iterations=0, time_ms=0
-        )
-        chk = check_independently(h, res, pts4, nrm4, ovoid.mesh)
+        chk = _recheck_configuration(x, ovoid)
         assert max(chk.tip_error_m.values()) < 1.5e-3, chk
         assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
         assert chk.max_depth_m < 2e-3, chk
