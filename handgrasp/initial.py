@@ -109,7 +109,7 @@ def find_initial_grasps(
 
         scored = []
         for g in grasps:
-            regions = contact_regions(polyhedron, g.points, mu)
+            regions = contact_regions(polyhedron, g, mu)
             area = float(sum(r.area for r in regions.regions))
             scored.append(InitialGrasp(g.points, g.faces, g.normals, g.margin, area))
         scored.sort(key=lambda g: (g.region_area <= 0.0, -g.margin))

@@ -10,6 +10,7 @@ boundary as a (possibly non-convex, possibly holed) polygon in that frame.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -102,6 +103,62 @@ class Contacts:
     normals: np.ndarray
     #: Distance [m] each input point was moved to reach the surface, shape (n,).
     distances: np.ndarray
+
+
+@dataclass(frozen=True)
+class FaceArrays:
+    """Per-face data of a polyhedron as flat arrays, for whole-mesh vectorised tests.
+
+    Built once per polyhedron (:attr:`Polyhedron.face_arrays`) and read-only.
+    """
+
+    #: Outward unit normals, shape (F, 3).
+    normals: np.ndarray
+    #: Plane offsets [m], shape (F,): ``normal . x = offset`` on the face.
+    offsets: np.ndarray
+    #: Origins of the 2-D frames, shape (F, 3).
+    origins: np.ndarray
+    #: In-plane unit axes (u, v) per face, shape (F, 2, 3).
+    axes: np.ndarray
+    #: 2-D bounding boxes (min u, min v, max u, max v) [m], shape (F, 4).
+    bounds: np.ndarray
+    #: Areas [m^2], shape (F,).
+    areas: np.ndarray
+    #: The face polygons (2-D frame) as a shapely geometry array, shape (F,).
+    polygons: np.ndarray
+    #: Vertices of the faces' outer rings in 3-D [m], concatenated, shape (V, 3).
+    #: A convex set holding them holds the whole face.
+    ring_points: np.ndarray
+    #: ``ring_points[ring_start[f]:ring_start[f + 1]]`` are face f's, shape (F + 1,).
+    ring_start: np.ndarray
+    #: Centre [m] (3-D) and radius [m] of a circle on each face plane enclosing it.
+    centres: np.ndarray
+    radii: np.ndarray
+    #: Pairs of faces sharing a mesh edge, shape (E, 2), each pair once (i < j).
+    adjacency: np.ndarray
+
+    @property
+    def ring_counts(self) -> np.ndarray:
+        """Outer-ring vertex count per face, shape (F,)."""
+        return np.diff(self.ring_start)
+
+    def ring_rows(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For a batch of rows on ``faces``: (row of each vertex, vertex index).
+
+        The vertices of ``faces[r]`` appear as rows ``r``, in ring order.
+        """
+        counts = self.ring_counts[faces]
+        rows = np.repeat(np.arange(len(faces)), counts)
+        first = np.repeat(self.ring_start[faces] - np.cumsum(counts) + counts, counts)
+        return rows, first + np.arange(int(counts.sum()))
+
+    def to_plane(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """2-D coordinates of ``points[i]`` in the frame of ``faces[i]``, shape (n, 2)."""
+        return np.einsum("nj,nkj->nk", points - self.origins[faces], self.axes[faces])
+
+    def from_plane(self, faces: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """3-D points of ``uv[i]`` on ``faces[i]``, shape (n, 3)."""
+        return self.origins[faces] + np.einsum("nk,nkj->nj", uv, self.axes[faces])
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,7 +310,12 @@ class Polyhedron:
     @property
     def normals(self) -> np.ndarray:
         """Outward unit normals of the faces, shape (n_faces, 3)."""
-        return np.array([f.normal for f in self.faces])
+        return self.face_arrays.normals
+
+    @functools.cached_property
+    def face_arrays(self) -> FaceArrays:
+        """The faces as flat read-only arrays (built on first use, then kept)."""
+        return _face_arrays(self)
 
     @property
     def contact_tolerance(self) -> float:
@@ -299,6 +361,47 @@ class Polyhedron:
     def describe(self) -> dict[str, Any]:
         """A JSON-ready summary (source, scale, face count)."""
         return {"source": self.source, "scale": self.scale, "n_faces": self.n_faces}
+
+
+def _face_arrays(poly: Polyhedron) -> FaceArrays:
+    faces = poly.faces
+    n = len(faces)
+    polygons = np.empty(n, dtype=object)
+    polygons[:] = [f.polygon for f in faces]
+    origins = np.array([f.origin for f in faces]).reshape(n, 3)
+    axes = np.array([f.axes for f in faces]).reshape(n, 2, 3)
+    parts, part_face = shapely.get_parts(polygons, return_index=True)
+    rings = shapely.get_exterior_ring(parts)
+    coords, ring_idx = shapely.get_coordinates(rings, return_index=True)
+    # Drop each ring's closing point (a repeat of its first).
+    last = np.r_[ring_idx[1:] != ring_idx[:-1], True]
+    coords, vface = coords[~last], part_face[ring_idx[~last]]
+    order = np.argsort(vface, kind="stable")
+    coords, vface = coords[order], vface[order]
+    ring_start = np.searchsorted(vface, np.arange(n + 1))
+    ring_points = origins[vface] + np.einsum("nk,nkj->nj", coords, axes[vface])
+    bounds = shapely.bounds(polygons).reshape(n, 4)
+    c2 = 0.5 * (bounds[:, :2] + bounds[:, 2:])
+    radii = np.zeros(n)
+    np.maximum.at(radii, vface, np.linalg.norm(coords - c2[vface], axis=1))
+    centres = origins + np.einsum("nk,nkj->nj", c2, axes)
+    adj = poly.triangle_faces[np.asarray(poly.mesh.face_adjacency, dtype=int).reshape(-1, 2)]
+    adj = np.sort(adj[adj[:, 0] != adj[:, 1]], axis=1)
+    adj = np.unique(adj, axis=0) if len(adj) else np.zeros((0, 2), dtype=int)
+    return FaceArrays(
+        normals=readonly(np.array([f.normal for f in faces]).reshape(n, 3)),
+        offsets=readonly(np.array([f.offset for f in faces], dtype=float)),
+        origins=readonly(origins),
+        axes=readonly(axes),
+        bounds=readonly(bounds),
+        areas=readonly(np.array([f.area for f in faces], dtype=float)),
+        polygons=readonly(polygons),
+        ring_points=readonly(ring_points),
+        ring_start=readonly(ring_start),
+        centres=readonly(centres),
+        radii=readonly(radii),
+        adjacency=readonly(adj),
+    )
 
 
 def _count_open_edges(m: trimesh.Trimesh) -> int:

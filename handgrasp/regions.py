@@ -32,16 +32,23 @@ below 2 alpha) prunes faces. Every other combination of certificates is the
 *completion* (``source: "completion"``), which covers the C1 pairs inside the
 initial grasp that the paper's construction misses.
 
-Polygons. Every set above is convex (a section of a convex cone, or of a line
-plus a cone, by the face plane). Each is approximated from *inside* by the
-convex hull of boundary points found along rays from an interior point, with
-chords refined until they are within ``tolerance`` of the true boundary (the
-boundary radius along a ray is solved in closed form for the cone and line
-sets and kept only when the oracle confirms it, else searched with the
-oracle); so a
-point strictly inside a returned region satisfies the certificates exactly,
-whatever the approximation. Regions are then intersected with the face,
-which may be non-convex and have holes.
+Construction (:mod:`handgrasp.region_sets` holds the sets). Faces are pruned
+for all faces at once (step 1, and the disk ``O_a`` against each face). Each
+surviving set is classified on its face by the face's vertices and by bounds:
+FULL (it holds the whole face), OUT (it surely misses it) or PART. A face whose
+certificates are all FULL or OUT gets its regions without any polygon work
+(on fine meshes, nearly every face); only faces crossed by a set boundary are
+clipped. Every set is convex; its polygon is built from boundary points in
+closed form (conic sections along the cone generators, the tangent planes of
+the line sets) and refined until every chord is within ``tolerance`` of the
+true boundary, and each vertex is kept only when the exact oracle accepts it,
+so a point strictly inside a returned region satisfies its certificates
+exactly, whatever the approximation. Regions are then intersected with the
+face, which may be non-convex and have holes.
+
+Patches. On curved objects one region spreads over many small faces: regions
+with the same lift set on the same or adjacent faces (sharing a mesh edge)
+form one *patch* (``Region.patch``, ``RegionSet.patches()``).
 """
 
 from __future__ import annotations
@@ -50,34 +57,29 @@ import itertools
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import shapely
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from shapely.geometry.base import BaseGeometry
 
-from handgrasp._validate import as_mu, as_points, as_positive
+from handgrasp import region_sets as rs_
+from handgrasp._validate import as_mu, as_points, as_positive, readonly
 from handgrasp.closure import force_closure
 from handgrasp.cones import direction_in_cone
-from handgrasp.exceptions import NotForceClosureError
-from handgrasp.polyhedron import Contacts, Polyhedron
+from handgrasp.exceptions import ContactOffSurfaceError, InvalidArgumentError, NotForceClosureError
+from handgrasp.polyhedron import Contacts, FaceArrays, Polyhedron
+from handgrasp.region_sets import CHAIN, CONE, FULL, LINE, OUT, PART, RAY
 
 #: Default approximation bound, as a fraction of the object size (bounding-box diagonal).
 DEFAULT_TOLERANCE = 1e-3
-_RAYS = 20
-_BISECTION_STEPS = 15
-#: Probes per ray and search round in ``_boundary_radius``: 2**_SPLIT_BITS intervals.
-_SPLIT_BITS = 3
-_SPLIT = 2**_SPLIT_BITS
-#: Relative margin of an analytic boundary radius (confirmed by the oracle).
-_ANALYTIC_EPS = 1e-9
-_REFINE_ROUNDS = 6
 
-# Kinds of convex set (the oracle each one uses).
-_CONE, _RAY_POS, _RAY_NEG, _LINE, _CHAIN = 0, 1, 2, 3, 4
-_CHAIN_CONES = 3
+#: The four lift sets a region can have, and their index in per-face tables.
+LIFT_SETS = ((0, 1), (0, 2), (1, 2), (0, 1, 2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,11 +97,30 @@ class Region:
     case: str | None
     #: The region in the face's 2-D frame (shapely Polygon or MultiPolygon) [m].
     polygon: BaseGeometry
+    #: Patch id: regions with the same lift set on the same or adjacent faces share it.
+    patch: int = -1
 
     @property
     def area(self) -> float:
         """Area [m^2]."""
         return float(self.polygon.area)
+
+
+@dataclass(frozen=True)
+class Patch:
+    """Regions with one lift set over a connected set of faces."""
+
+    #: Patch id (``Region.patch``), numbered by descending area.
+    id: int
+    lift: tuple[int, ...]
+    #: Faces the patch spans, ascending.
+    faces: tuple[int, ...]
+    #: Indices into ``RegionSet.regions``.
+    regions: tuple[int, ...]
+    #: Total area [m^2].
+    area: float
+    #: Sources of its regions (``"paper"``, ``"completion"``).
+    sources: tuple[str, ...]
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +147,27 @@ class RegionSet:
         """True when no face admits a fourth contact with a lift promise."""
         return not self.regions
 
+    def patches(self) -> list[Patch]:
+        """The patches, largest first."""
+        groups: dict[int, list[int]] = {}
+        for k, r in enumerate(self.regions):
+            groups.setdefault(r.patch, []).append(k)
+        out = []
+        for pid, idx in groups.items():
+            regs = [self.regions[k] for k in idx]
+            out.append(
+                Patch(
+                    pid,
+                    regs[0].lift,
+                    tuple(sorted({r.face for r in regs})),
+                    tuple(idx),
+                    float(sum(r.area for r in regs)),
+                    tuple(sorted({r.source for r in regs}, key=lambda s: s != "paper")),
+                )
+            )
+        out.sort(key=lambda p: p.id)
+        return out
+
     def lift_at(self, points: npt.ArrayLike, faces: npt.ArrayLike) -> list[tuple[int, ...]]:
         """The promised lift set at each point (union over the regions holding it).
 
@@ -134,14 +176,19 @@ class RegionSet:
         pts = as_points("points", points)
         face_idx = np.asarray(faces, dtype=int).reshape(-1)
         out: list[set[int]] = [set() for _ in range(len(pts))]
+        by_face: dict[int, list[Region]] = {}
         for region in self.regions:
-            sel = np.flatnonzero(face_idx == region.face)
-            if not len(sel):
+            by_face.setdefault(region.face, []).append(region)
+        for f in np.unique(face_idx):
+            regs = by_face.get(int(f))
+            if not regs:
                 continue
-            uv = self.polyhedron.faces[region.face].to_plane(pts[sel])
-            inside = shapely.contains_xy(region.polygon, uv[:, 0], uv[:, 1])
-            for k in sel[inside]:
-                out[k].update(region.lift)
+            sel = np.flatnonzero(face_idx == f)
+            uv = self.polyhedron.faces[int(f)].to_plane(pts[sel])
+            for region in regs:
+                inside = shapely.contains_xy(region.polygon, uv[:, 0], uv[:, 1])
+                for k in sel[inside]:
+                    out[k].update(region.lift)
         return [tuple(sorted(s)) for s in out]
 
     def polygons_3d(self, region: Region) -> list[dict[str, Any]]:
@@ -163,7 +210,7 @@ class RegionSet:
         return out
 
     def to_json(self, candidates: Iterable[Any] = ()) -> dict[str, Any]:
-        """The ``handgrasp.regions/1`` document (DESIGN.md)."""
+        """The ``handgrasp.regions/1`` document (DESIGN.md), with each region's ``patch``."""
         c = self.contacts
         return {
             "schema": "handgrasp.regions/1",
@@ -181,6 +228,7 @@ class RegionSet:
                     "case": r.case,
                     "polygons": self.polygons_3d(r),
                     "area": r.area,
+                    "patch": r.patch,
                 }
                 for r in self.regions
             ],
@@ -191,490 +239,86 @@ class RegionSet:
 
 
 # --------------------------------------------------------------------------- #
-# Oracles: membership of points X (n, 3) in the convex sets, row-wise params.
+# Inputs.
 # --------------------------------------------------------------------------- #
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
+def initial_contacts(
+    polyhedron: Polyhedron, contacts: Any, faces: npt.ArrayLike | None = None
+) -> Contacts:
+    """The initial contacts on their faces.
 
+    ``contacts`` is an array of points, or anything with ``points`` and
+    ``faces`` (:class:`~handgrasp.polyhedron.Contacts`, an initial grasp). When
+    faces are known (given or carried), each point is projected onto its own
+    face, which must be within the contact tolerance: a contact keeps the face
+    it was chosen on. Bare points are snapped to the nearest face.
 
-def _cone_line_roots(
-    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
-) -> tuple[np.ndarray, ...]:
-    """The quadratic of ``point + t d`` (d normalised) against the double cone.
-
-    ``Q(t) = ((w + t d).u)^2 - cos2 |w + t d|^2`` with ``w = point - apex``;
-    returns (du, wu, qa, qc, disc, t_lo, t_hi), the roots sorted.
+    Raises:
+        ContactOffSurfaceError: a point is not on (its) face.
+        InvalidArgumentError: a face index out of range.
     """
-    d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-    w = point - apex
-    du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
-    qa = du * du - cos2
-    qb = wu * du - cos2 * wd
-    qc = wu * wu - cos2 * ww
-    disc = qb * qb - qa * qc
-    sq = np.sqrt(np.maximum(disc, 0.0))
-    safe = np.where(qa != 0.0, qa, 1.0)
-    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
-    return du, wu, qa, qc, disc, np.minimum(r1, r2), np.maximum(r1, r2)
+    if faces is None and hasattr(contacts, "points") and hasattr(contacts, "faces"):
+        faces = contacts.faces
+    raw = contacts.points if hasattr(contacts, "points") else contacts
+    pts = as_points("contacts", raw, 3)
+    if faces is None:
+        return polyhedron.snap(pts)
+    face_idx = np.asarray(faces).reshape(-1)
+    n_faces = polyhedron.n_faces
+    if (
+        face_idx.shape != (3,)
+        or not np.all(np.isfinite(face_idx.astype(float)))
+        or np.any(face_idx != np.round(face_idx.astype(float)))
+        or np.any((face_idx < 0) | (face_idx >= n_faces))
+    ):
+        raise InvalidArgumentError(
+            "faces", face_idx.tolist(), f"three face indices in 0..{n_faces - 1}"
+        )
+    face_idx = face_idx.astype(int)
+    fa = polyhedron.face_arrays
+    nrm = fa.normals[face_idx]
+    height = np.einsum("ij,ij->i", pts, nrm) - fa.offsets[face_idx]
+    on_plane = pts - height[:, None] * nrm
+    uv = fa.to_plane(face_idx, on_plane)
+    off_face = shapely.distance(fa.polygons[face_idx], shapely.points(uv))
+    dist = np.hypot(height, off_face)
+    tol = polyhedron.contact_tolerance
+    for i in range(3):
+        if dist[i] > tol:
+            raise ContactOffSurfaceError(i, pts[i], float(dist[i]), tol)
+    return Contacts(readonly(on_plane), readonly(face_idx), readonly(nrm.copy()), readonly(dist))
 
 
-def _ray_meets_cone(
-    origin: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+# --------------------------------------------------------------------------- #
+# Face pruning over whole meshes.
+# --------------------------------------------------------------------------- #
+
+
+def disk_meets_faces(
+    fa: FaceArrays, faces: np.ndarray, apex: np.ndarray, sign: float, alpha: float
 ) -> np.ndarray:
-    """Rays ``origin + t d, t > 0`` meeting open cones (rows; ``cos2 = cos^2 alpha``)."""
-    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(origin, direction, apex, axis, cos2)
-    start_inside = (qc > 0.0) & (wu > 0.0)
-    # Direction inside the double cone: positive nappe at t -> +inf if du > 0,
-    # else at t -> -inf (then the ray reaches it only if the smaller root > 0).
-    open_dir = (qa > 0.0) & ((du > 0.0) | (t_lo > 0.0))
-    # Bounded interval (t_lo, t_hi) in one nappe, read off at its middle.
-    mid = 0.5 * (t_lo + t_hi)
-    bounded = (qa < 0.0) & (disc > 0.0) & (t_hi > 0.0) & (wu + mid * du > 0.0)
-    return start_inside | open_dir | bounded
+    """Whether ``{X on face f : X - apex within alpha of sign * n_f}`` meets face f.
 
-
-def _line_meets_cone(
-    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
-) -> np.ndarray:
-    """Lines meeting open cones: ``_ray_meets_cone`` for d or for -d, in one pass.
-
-    Reversing d negates du, wd, qb and the roots (exactly, in floating point),
-    so the two ray tests share every intermediate.
+    With the cone axis along the plane normal the section is exactly the open
+    disk of radius ``h tan(alpha)`` about the foot of ``apex``, ``h`` the
+    signed height of the plane above ``apex`` along ``sign * n``. ``apex`` is
+    one point (3,) or one per face (m, 3).
     """
-    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(point, direction, apex, axis, cos2)
-    start_inside = (qc > 0.0) & (wu > 0.0)
-    open_dir = (qa > 0.0) & ((du != 0.0) | (t_lo > 0.0) | (t_hi < 0.0))
-    mid = 0.5 * (t_lo + t_hi)
-    bounded = (qa < 0.0) & (disc > 0.0) & ((t_hi > 0.0) | (t_lo < 0.0)) & (wu + mid * du > 0.0)
-    return start_inside | open_dir | bounded
-
-
-def _cone_interval(
-    w0: np.ndarray, e: np.ndarray, axis: np.ndarray, cos2: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The open interval of t with ``w0 + t e`` strictly inside the cone (apex 0).
-
-    Rows; empty intervals have ``lo >= hi``. A zero ``e`` gives all t or none.
-    Directions exactly on the cone surface (a measure-zero case) give an empty
-    interval, which can only shrink a region, never make it unsound.
-    """
-    ek, wk = _dot(e, axis), _dot(w0, axis)
-    qa = ek * ek - cos2 * _dot(e, e)
-    qb = wk * ek - cos2 * _dot(w0, e)
-    qc = wk * wk - cos2 * _dot(w0, w0)
-    disc = qb * qb - qa * qc
-    sq = np.sqrt(np.maximum(disc, 0.0))
-    safe = np.where(qa != 0.0, qa, 1.0)
-    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
-    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
-    inf = np.full_like(qa, np.inf)
-    lo = np.full_like(qa, np.inf)
-    hi = np.full_like(qa, -np.inf)
-    static = _dot(e, e) == 0.0
-    inside0 = (qc > 0.0) & (wk > 0.0)
-    lo = np.where(static & inside0, -inf, lo)
-    hi = np.where(static & inside0, inf, hi)
-    opened = ~static & (qa > 0.0) & (disc > 0.0)
-    lo = np.where(opened & (ek > 0.0), t_hi, lo)
-    hi = np.where(opened & (ek > 0.0), inf, hi)
-    lo = np.where(opened & (ek < 0.0), -inf, lo)
-    hi = np.where(opened & (ek < 0.0), t_lo, hi)
-    bounded = ~static & (qa < 0.0) & (disc > 0.0) & (wk + 0.5 * (t_lo + t_hi) * ek > 0.0)
-    lo = np.where(bounded, t_lo, lo)
-    hi = np.where(bounded, t_hi, hi)
-    return lo, hi
-
-
-def _chain_member(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
-    """``exists t in (t_min, t_max)``: ``w_j(t) = c_j + s_j x + t (d_j + g_j x)`` in cone j.
-
-    ``chain`` rows hold, per cone j: c (3), s (1), d (3), g (1), axis (3); then
-    t_min, t_max. This one oracle expresses the parallel-force and concurrent
-    certificates.
-    """
-    lo = chain[:, -2].copy()
-    hi = chain[:, -1].copy()
-    # The interval only shrinks: rows already empty are dropped before the next cone.
-    live = np.flatnonzero(lo < hi)
-    for j in range(_CHAIN_CONES):
-        if not len(live):
-            break
-        blk = chain[live, 11 * j : 11 * (j + 1)]
-        xl = x[live]
-        w0 = blk[:, 0:3] + blk[:, 3:4] * xl
-        e = blk[:, 4:7] + blk[:, 7:8] * xl
-        a, b = _cone_interval(w0, e, blk[:, 8:11], cos2)
-        lo_l = np.maximum(lo[live], a)
-        hi_l = np.minimum(hi[live], b)
-        lo[live], hi[live] = lo_l, hi_l
-        live = live[lo_l < hi_l]
-    out = np.zeros(len(x), dtype=bool)
-    out[live] = True
+    apex = np.broadcast_to(np.asarray(apex, dtype=float), (len(faces), 3))
+    nrm = fa.normals[faces]
+    h = sign * (fa.offsets[faces] - np.einsum("ij,ij->i", nrm, apex))
+    radius = h * math.tan(alpha)
+    foot = fa.to_plane(faces, apex)
+    b = fa.bounds[faces]
+    dx = np.maximum.reduce([b[:, 0] - foot[:, 0], np.zeros(len(faces)), foot[:, 0] - b[:, 2]])
+    dy = np.maximum.reduce([b[:, 1] - foot[:, 1], np.zeros(len(faces)), foot[:, 1] - b[:, 3]])
+    out = (h > 0.0) & (dx * dx + dy * dy < radius * radius)
+    sel = np.flatnonzero(out)
+    if len(sel):
+        d = shapely.distance(fa.polygons[faces[sel]], shapely.points(foot[sel]))
+        out[sel] = d < radius[sel]
     return out
-
-
-def _chain_row(
-    cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]], t_min: float, t_max: float
-) -> np.ndarray:
-    """Pack up to three cones (c, s, d, g, axis) of a chain certificate; unused cones are void."""
-    row = np.zeros(11 * _CHAIN_CONES + 2)
-    for j in range(_CHAIN_CONES):
-        blk = row[11 * j : 11 * (j + 1)]
-        if j < len(cones):
-            c, sc, d, g, k = cones[j]
-            blk[0:3], blk[3], blk[4:7], blk[7], blk[8:11] = c, sc, d, g, k
-        else:
-            # A void cone: w = (0,0,1) static, axis +z: always inside.
-            blk[2], blk[10] = 1.0, 1.0
-    row[-2], row[-1] = t_min, t_max
-    return row
-
-
-@dataclass
-class _SetSpecs:
-    """Convex sets on face planes, as parallel arrays (one row per set)."""
-
-    kind: list[int] = field(default_factory=list)
-    face: list[int] = field(default_factory=list)
-    p: list[np.ndarray] = field(default_factory=list)  # apex / ray origin / line point
-    q: list[np.ndarray] = field(default_factory=list)  # cone axis / cone apex / line direction
-    r: list[np.ndarray] = field(default_factory=list)  # -, cone axis, cone axis
-    hint: list[np.ndarray | None] = field(default_factory=list)  # a likely interior point
-    chain: list[np.ndarray | None] = field(default_factory=list)  # _CHAIN parameters
-
-    def add(
-        self,
-        kind: int,
-        face: int,
-        p: np.ndarray,
-        q: np.ndarray,
-        r: np.ndarray | None = None,
-        hint: np.ndarray | None = None,
-        chain: np.ndarray | None = None,
-    ) -> int:
-        self.chain.append(chain)
-        self.kind.append(kind)
-        self.face.append(face)
-        self.p.append(p)
-        self.q.append(q)
-        self.r.append(np.zeros(3) if r is None else r)
-        self.hint.append(hint)
-        return len(self.kind) - 1
-
-
-# --------------------------------------------------------------------------- #
-# Inner polygons of convex sets by ray casting.
-# --------------------------------------------------------------------------- #
-
-
-class _SetBatch:
-    """The convex sets of one construction, with vectorised membership."""
-
-    def __init__(self, poly: Polyhedron, specs: _SetSpecs, alpha: float, tol: float) -> None:
-        n = len(specs.kind)
-        self.n = n
-        self.alpha = alpha
-        self.tol = tol
-        faces = [poly.faces[f] for f in specs.face]
-        self.kind = np.array(specs.kind, dtype=int)
-        self.p, self.q, self.r = (np.array(v).reshape(n, 3) for v in (specs.p, specs.q, specs.r))
-        width = 11 * _CHAIN_CONES + 2
-        self.chain = np.array(
-            [c if c is not None else np.zeros(width) for c in specs.chain]
-        ).reshape(n, width)
-        self.origin = np.array([f.origin for f in faces]).reshape(n, 3)
-        self.axes = np.array([f.axes for f in faces]).reshape(n, 2, 3)
-        self.normal = np.array([f.normal for f in faces]).reshape(n, 3)
-        bounds = np.array([f.polygon.bounds for f in faces]).reshape(n, 4)
-        pad = 2.0 * tol
-        self.lo_box, self.hi_box = bounds[:, :2] - pad, bounds[:, 2:] + pad
-        self.faces = faces
-        self.hints = specs.hint
-        #: Face samples, computed once per face of this construction.
-        self.samples = {f.index: _face_samples(f) for f in {f.index: f for f in faces}.values()}
-
-    def member(self, idx: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        """Membership of face-frame points ``uv`` (m, 2) in the sets ``idx`` (m,).
-
-        Dispatched by kind, so that each kind's parameters are gathered only
-        for its own rows.
-        """
-        x = self.origin[idx] + np.einsum("mk,mkj->mj", uv, self.axes[idx])
-        kind = self.kind[idx]
-        if len(idx) and bool((kind == kind[0]).all()):
-            return self._member_kind(int(kind[0]), x, idx)
-        out = np.zeros(len(idx), dtype=bool)
-        for k in np.unique(kind):
-            rows = np.flatnonzero(kind == k)
-            out[rows] = self._member_kind(int(k), x[rows], idx[rows])
-        return out
-
-    def analytic_radius(self, sets: np.ndarray, c: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """Proposed boundary radius along face-frame rays ``c + r e`` (NaN: none).
-
-        For ``_CONE`` the points inside are ``Q(r) > 0`` with Q the cone's
-        quadratic form along the ray; for ``_LINE`` (the line P + t q meets the
-        cone at X) Q maximised over t is again a quadratic in r. Starting
-        inside, the first positive root is the boundary. Only a proposal:
-        ``_boundary_radius`` confirms it with the oracle.
-        """
-        out = np.full(len(sets), np.nan)
-        kind = self.kind[sets]
-        cos2 = math.cos(self.alpha) ** 2
-        x0 = self.origin[sets] + np.einsum("mk,mkj->mj", c, self.axes[sets])
-        e3 = np.einsum("mk,mkj->mj", e, self.axes[sets])
-        m = kind == _CONE
-        if m.any():
-            k = self.q[sets[m]]
-            w, d = x0[m] - self.p[sets[m]], e3[m]
-            kw, kd = _dot(k, w), _dot(k, d)
-            qa = kd * kd - cos2 * _dot(d, d)
-            qb = 2.0 * (kw * kd - cos2 * _dot(w, d))
-            qc = kw * kw - cos2 * _dot(w, w)
-            out[m] = _first_positive_root(qa, qb, qc)
-        m = kind == _LINE
-        if m.any():
-            sel = sets[m]
-            k = -self.normal[sel] * self.r[sel][:, :1]
-            q, w, d = self.q[sel], self.p[sel] - x0[m], e3[m]
-
-            def form(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-                return _dot(k, x) * _dot(k, y) - cos2 * _dot(x, y)
-
-            a = form(q, q)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                b, cq = form(q, d) / a, form(q, w) / a
-                # v = w + t q - r d; Q maximised over t (a < 0) at
-                # t = (r b - cq) a / a: Q = a t^2 - 2 t (r (qMd) - qMw) + ...
-                qa = form(d, d) - b * b * a
-                qb = -2.0 * (form(d, w) - b * cq * a)
-                qc = form(w, w) - cq * cq * a
-                root = _first_positive_root(qa, qb, qc)
-            out[m] = np.where(a < 0.0, root, np.nan)
-        return out
-
-    def _member_kind(self, k: int, x: np.ndarray, sel: np.ndarray) -> np.ndarray:
-        cos2 = math.cos(self.alpha) ** 2
-        p = self.p[sel]
-        if k == _CONE:
-            return direction_in_cone(x - p, self.q[sel], self.alpha)
-        if k == _RAY_POS:
-            return _ray_meets_cone(p, x - p, self.q[sel], self.r[sel], cos2)
-        if k == _RAY_NEG:
-            return _ray_meets_cone(p, p - x, self.q[sel], self.r[sel], cos2)
-        if k == _LINE:
-            axis = -self.normal[sel] * self.r[sel][:, :1]
-            return _line_meets_cone(p, self.q[sel], x, axis, cos2)
-        if k == _CHAIN:
-            return _chain_member(x, self.chain[sel], cos2)
-        return np.zeros(len(x), dtype=bool)
-
-    def sample_membership(self) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-        """Membership of each set's face samples, and an interior point per set.
-
-        Returns (inside per set over its face's samples, centre (n, 2), found (n,)).
-        """
-        n = self.n
-        samples = [self.samples[f.index] for f in self.faces]
-        counts = np.array([len(s) for s in samples], dtype=int)
-        idx = np.repeat(np.arange(n), counts)
-        uv = np.vstack(samples) if n else np.zeros((0, 2))
-        inside = self.member(idx, uv) if n else np.zeros(0, dtype=bool)
-        per_set = np.split(inside, np.cumsum(counts)[:-1]) if n else []
-        centre = np.zeros((n, 2))
-        found = np.zeros(n, dtype=bool)
-        with_hint = np.array([h is not None for h in self.hints], dtype=bool)
-        if with_hint.any():
-            hi_idx = np.flatnonzero(with_hint)
-            hint_xyz = np.array([np.asarray(self.hints[i], dtype=float).reshape(3) for i in hi_idx])
-            # Face.to_plane, batched: (x - origin) in the face's (u, v) axes.
-            huv = np.einsum("mj,mkj->mk", hint_xyz - self.origin[hi_idx], self.axes[hi_idx])
-            in_box = np.all((huv > self.lo_box[hi_idx]) & (huv < self.hi_box[hi_idx]), axis=1)
-            ok = self.member(hi_idx, huv) & in_box
-            centre[hi_idx[ok]] = huv[ok]
-            found[hi_idx[ok]] = True
-        sums = np.zeros((n, 2))
-        np.add.at(sums, idx[inside], uv[inside])
-        hits = np.bincount(idx[inside], minlength=n)
-        use = ~found & (hits > 0)
-        centre[use] = sums[use] / hits[use, None]
-        found |= use
-        # The mean of inside samples of a convex set is inside it; check anyway.
-        ok_idx = np.flatnonzero(found)
-        if len(ok_idx):
-            good = self.member(ok_idx, centre[ok_idx])
-            found[ok_idx[~good]] = False
-        return per_set, centre, found
-
-    def polygons(self, live: np.ndarray, centre: np.ndarray) -> list[BaseGeometry]:
-        """Convex inner polygons of the sets ``live`` (others are left empty)."""
-        return _ray_cast_polygons(self, live, centre)
-
-
-def _ray_cast_polygons(
-    batch: _SetBatch, live: np.ndarray, centre: np.ndarray
-) -> list[BaseGeometry]:
-    n, tol = batch.n, batch.tol
-    lo_box, hi_box, member = batch.lo_box, batch.hi_box, batch.member
-    analytic = batch.analytic_radius
-    empty = shapely.Polygon()  # immutable: one shared empty geometry
-    result: list[BaseGeometry] = [empty] * n
-    if not len(live):
-        return result
-    theta = np.linspace(0.0, 2.0 * math.pi, _RAYS, endpoint=False)
-    ray_set = np.repeat(live, _RAYS)
-    ray_ang = np.tile(theta, len(live))
-    radius = _boundary_radius(ray_set, ray_ang, centre, lo_box, hi_box, member, analytic)
-    # Refine: split every chord whose middle is farther than tol from the
-    # boundary. A chord once found good is not checked again; ``checked``
-    # holds, per ray, the angle of the successor it was checked against.
-    checked = np.full(len(ray_set), np.nan)
-    for _ in range(_REFINE_ROUNDS):
-        order = np.lexsort((ray_ang, ray_set))
-        ray_set, ray_ang, radius = ray_set[order], ray_ang[order], radius[order]
-        checked = checked[order]
-        nxt = np.arange(len(ray_set)) + 1
-        last = np.r_[ray_set[1:] != ray_set[:-1], True]
-        first_of = np.searchsorted(ray_set, ray_set, side="left")
-        nxt = np.where(last, first_of, nxt)
-        a0, a1 = ray_ang, ray_ang[nxt] + np.where(last, 2.0 * math.pi, 0.0)
-        todo = np.flatnonzero(~(checked == a1))
-        if not len(todo):
-            break
-        c_todo = centre[ray_set[todo]]
-        v0 = c_todo + radius[todo, None] * np.column_stack([np.cos(a0[todo]), np.sin(a0[todo])])
-        v1 = c_todo + radius[nxt[todo], None] * np.column_stack(
-            [np.cos(a1[todo]), np.sin(a1[todo])]
-        )
-        d = 0.5 * (v0 + v1) - c_todo
-        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
-        mid_r = np.linalg.norm(d, axis=1)
-        b_r = _boundary_radius(ray_set[todo], mid_ang, centre, lo_box, hi_box, member, analytic)
-        bad = b_r - mid_r > tol
-        checked[todo[~bad]] = a1[todo[~bad]]
-        new_set = ray_set[todo[bad]]
-        ray_set = np.r_[ray_set, new_set]
-        ray_ang = np.r_[ray_ang, mid_ang[bad]]
-        radius = np.r_[radius, b_r[bad]]
-        checked = np.r_[checked, np.full(len(new_set), np.nan)]
-        if not bad.any():
-            break
-    order = np.lexsort((ray_ang, ray_set))
-    ray_set, ray_ang, radius = ray_set[order], ray_ang[order], radius[order]
-    pts = centre[ray_set] + radius[:, None] * np.column_stack([np.cos(ray_ang), np.sin(ray_ang)])
-    splits = np.flatnonzero(np.diff(ray_set)) + 1
-    for set_id, chunk in zip(ray_set[np.r_[0, splits]], np.split(pts, splits), strict=True):
-        hull = shapely.MultiPoint(chunk).convex_hull
-        if hull.geom_type == "Polygon" and hull.area > 0.0:
-            result[int(set_id)] = hull
-    return result
-
-
-def _boundary_radius(
-    ray_set: np.ndarray,
-    ang: np.ndarray,
-    centre: np.ndarray,
-    lo_box: np.ndarray,
-    hi_box: np.ndarray,
-    member: Any,
-    analytic: Any = None,
-) -> np.ndarray:
-    """Largest radius along each ray that is still inside its set (and its box).
-
-    ``analytic(ray_set, c, e)`` may propose the exact boundary radius (NaN
-    where it has none); a proposal r is used as ``r (1 - _ANALYTIC_EPS)`` only
-    when the oracle accepts that point and rejects ``r (1 + _ANALYTIC_EPS)``
-    (or the box), which by convexity pins the boundary between the two. Rays
-    whose proposal the oracle does not confirm are searched as before.
-    """
-    e = np.column_stack([np.cos(ang), np.sin(ang)])
-    c = centre[ray_set]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(
-            e[:, 0] > 0,
-            (hi_box[ray_set, 0] - c[:, 0]) / e[:, 0],
-            np.where(e[:, 0] < 0, (lo_box[ray_set, 0] - c[:, 0]) / e[:, 0], np.inf),
-        )
-        ty = np.where(
-            e[:, 1] > 0,
-            (hi_box[ray_set, 1] - c[:, 1]) / e[:, 1],
-            np.where(e[:, 1] < 0, (lo_box[ray_set, 1] - c[:, 1]) / e[:, 1], np.inf),
-        )
-    r_box = np.maximum(np.minimum(tx, ty), 0.0)
-    at_box = member(ray_set, c + r_box[:, None] * e)
-    lo = np.zeros(len(ray_set))
-    hi = r_box.copy()
-    todo = np.flatnonzero(~at_box)
-    if analytic is not None and len(todo):
-        cand = analytic(ray_set[todo], c[todo], e[todo])
-        ok = np.isfinite(cand) & (cand > 0.0) & (cand < r_box[todo])
-        if ok.any():
-            t_ok = todo[ok]
-            r_in = cand[ok] * (1.0 - _ANALYTIC_EPS)
-            r_out = np.minimum(cand[ok] * (1.0 + _ANALYTIC_EPS), r_box[t_ok])
-            both = member(
-                np.r_[ray_set[t_ok], ray_set[t_ok]],
-                np.vstack([c[t_ok] + r_in[:, None] * e[t_ok], c[t_ok] + r_out[:, None] * e[t_ok]]),
-            )
-            good = both[: len(t_ok)] & ~both[len(t_ok) :]
-            lo[t_ok[good]] = r_in[good]
-            done = np.zeros(len(ray_set), dtype=bool)
-            done[t_ok[good]] = True
-            todo = todo[~done[todo]]
-    # Along a ray from an interior point, membership of a convex set is an
-    # interval [0, R): search (lo, hi) with _SPLIT - 1 points per ray and per
-    # round (the same resolution as _BISECTION_STEPS halvings, in fewer calls
-    # to the oracle); lo is always a point the oracle accepted (or the centre).
-    frac = np.arange(1, _SPLIT) / _SPLIT
-    if len(todo):
-        sets_t, c_t, e_t = ray_set[todo], c[todo], e[todo]
-        rep_sets = np.repeat(sets_t, _SPLIT - 1)
-        rep_c, rep_e = np.repeat(c_t, _SPLIT - 1, axis=0), np.repeat(e_t, _SPLIT - 1, axis=0)
-        lo_t, hi_t = lo[todo], hi[todo]
-        for _ in range(-(-_BISECTION_STEPS // _SPLIT_BITS)):
-            step = hi_t - lo_t
-            probe = lo_t[:, None] + step[:, None] * frac[None, :]
-            ins = member(rep_sets, rep_c + probe.reshape(-1, 1) * rep_e).reshape(-1, _SPLIT - 1)
-            # Number of accepted probes from the bottom (membership is monotone
-            # along the ray; count only the leading run to stay safe).
-            n_in = np.cumprod(ins, axis=1).sum(axis=1)
-            new_lo = np.where(n_in > 0, probe[np.arange(len(todo)), np.maximum(n_in - 1, 0)], lo_t)
-            hi_t = np.where(
-                n_in < _SPLIT - 1, probe[np.arange(len(todo)), np.minimum(n_in, _SPLIT - 2)], hi_t
-            )
-            lo_t = new_lo
-        lo[todo] = lo_t
-    return np.where(at_box, r_box, lo)
-
-
-def _first_positive_root(qa: np.ndarray, qb: np.ndarray, qc: np.ndarray) -> np.ndarray:
-    """Smallest root r > 0 of ``qa r^2 + qb r + qc`` (inf if none; NaN if degenerate)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disc = qb * qb - 4.0 * qa * qc
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        r1 = (-qb - sq) / (2.0 * qa)
-        r2 = (-qb + sq) / (2.0 * qa)
-        lin = -qc / qb
-        big = np.inf
-        pos1 = np.where(r1 > 0.0, r1, big)
-        pos2 = np.where(r2 > 0.0, r2, big)
-        quad = np.where(disc >= 0.0, np.minimum(pos1, pos2), big)
-        out = np.where(qa != 0.0, quad, np.where(lin > 0.0, lin, big))
-    return np.where(np.isfinite(qa) & np.isfinite(qb) & np.isfinite(qc), out, np.nan)
-
-
-def _face_samples(face: Any) -> np.ndarray:
-    """Points of a face (2-D frame) to look for interior points of sets: a 12 x 12
-    grid over its bounding box, kept where inside, and one representative point."""
-    minx, miny, maxx, maxy = face.polygon.bounds
-    g = np.linspace(0.0, 1.0, 14)[1:-1]
-    ga, gb = np.meshgrid(minx + g * (maxx - minx), miny + g * (maxy - miny), indexing="ij")
-    grid = np.column_stack([ga.ravel(), gb.ravel()])
-    inside = shapely.contains_xy(face.polygon, grid[:, 0], grid[:, 1])
-    rep = face.polygon.representative_point()
-    return np.vstack([grid[inside], [[rep.x, rep.y]]])
 
 
 # --------------------------------------------------------------------------- #
@@ -682,11 +326,52 @@ def _face_samples(face: Any) -> np.ndarray:
 # --------------------------------------------------------------------------- #
 
 
+class _Rows:
+    """Blocks of set rows, numbered as they are added."""
+
+    def __init__(self) -> None:
+        self.blocks: list[dict[str, Any]] = []
+        self.n = 0
+
+    def add(self, kind: int, face: np.ndarray, **params: Any) -> np.ndarray:
+        ids = np.arange(self.n, self.n + len(face))
+        self.n += len(face)
+        self.blocks.append({"kind": kind, "face": face, **params})
+        return ids
+
+
+class _Certs:
+    """Certificates: (face, triple c, pair contact or -1, up to three set rows)."""
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[np.ndarray, ...]] = []
+
+    def add(self, face: np.ndarray, c: int, first: int, *sets: np.ndarray | int) -> None:
+        m = len(face)
+        cols = [np.broadcast_to(np.asarray(s), (m,)) for s in sets]
+        cols += [np.full(m, -1)] * (3 - len(cols))
+        self.parts.append((face, np.full(m, c), np.full(m, first), np.column_stack(cols)))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if not self.parts:
+            z = np.zeros(0, dtype=int)
+            return z, z, z, np.zeros((0, 3), dtype=int)
+        face, c, first, sets = (np.concatenate(x) for x in zip(*self.parts, strict=True))
+        return face, c, first, sets.reshape(-1, 3)
+
+
+#: Points z = A + t (B - A) from which concurrent-force certificates are built
+#: (values outside (0, 1) would make the forces meet outside the triangle; on
+#: the built-in objects they certified nothing the others did not).
+_CONCURRENT_T = (1 / 4, 1 / 2, 3 / 4)
+
+
 def contact_regions(
     polyhedron: Polyhedron,
-    contacts: npt.ArrayLike,
+    contacts: Any,
     mu: float,
     *,
+    faces: npt.ArrayLike | None = None,
     tolerance: float | None = None,
     completion: bool = True,
 ) -> RegionSet:
@@ -696,10 +381,13 @@ def contact_regions(
     ----------
     polyhedron : Polyhedron
         The object.
-    contacts : array-like, shape (3, 3)
-        The initial three contacts [m]; snapped onto the surface.
+    contacts : array-like, shape (3, 3), or Contacts / InitialGrasp
+        The initial three contacts [m]. Objects carrying ``faces`` keep them.
     mu : float
         Friction coefficient.
+    faces : array-like of int, shape (3,), optional
+        The face of each contact (from where it was chosen). Without it bare
+        points are snapped to the nearest face.
     tolerance : float, optional
         Approximation bound of the conic boundaries [m]; default
         ``DEFAULT_TOLERANCE`` times the object size. Regions always lie inside
@@ -709,7 +397,7 @@ def contact_regions(
         and mixed certificates).
 
     Raises:
-        ContactOffSurfaceError: a contact is not on the surface.
+        ContactOffSurfaceError: a contact is not on the surface (or its face).
         DegenerateContactsError: coincident or collinear contacts.
         NotForceClosureError: the initial grasp is not force closure.
         InvalidFrictionError, ShapeError, NonFiniteInputError: bad input.
@@ -717,7 +405,7 @@ def contact_regions(
     t0 = time.perf_counter()
     mu = as_mu(mu)
     alpha = math.atan(mu)
-    snapped = polyhedron.snap(as_points("contacts", contacts, 3))
+    snapped = initial_contacts(polyhedron, contacts, faces)
     pts, nrm = snapped.points, snapped.normals
     initial = force_closure(pts, nrm, mu)
     if not initial.is_force_closure:
@@ -727,24 +415,34 @@ def contact_regions(
         if tolerance is None
         else as_positive("tolerance", tolerance)
     )
-    u = -nrm
-    face_normals = polyhedron.normals
+    regions = _construct(polyhedron, pts, -nrm, alpha, tol, completion)
+    return RegionSet(
+        polyhedron, snapped, mu, tol, regions, initial.margin, time.perf_counter() - t0
+    )
+
+
+def _orientation(pts: np.ndarray, u: np.ndarray, alpha: float, a: int, b: int) -> int:
+    """+1 when the pair (a, b) is antipodal pushing together, -1 pushing apart, else 0.
+
+    Either way a small force at a third contact whose cone (or its mirror
+    image through the apex: that force then has the other sign) meets the
+    pair's line completes an FC internal force.
+    """
+    d = pts[b] - pts[a]
+    if direction_in_cone(d, u[a], alpha) and direction_in_cone(-d, u[b], alpha):
+        return 1
+    if direction_in_cone(-d, u[a], alpha) and direction_in_cone(d, u[b], alpha):
+        return -1
+    return 0
+
+
+def _construct(
+    poly: Polyhedron, pts: np.ndarray, u: np.ndarray, alpha: float, tol: float, completion: bool
+) -> tuple[Region, ...]:
+    fa = poly.face_arrays
+    n_faces = poly.n_faces
+    all_faces = np.arange(n_faces)
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-
-    # A pair is antipodal when its segment lies inside both cones, pushing the
-    # contacts towards each other (+1) or apart (-1, e.g. two fingers spreading
-    # inside a hole); either way a small force at a third contact whose cone
-    # (or its mirror image through the apex: that force then has the other
-    # sign) meets the pair's line completes an FC internal force.
-    def orientation(a: int, b: int) -> int:
-        d = pts[b] - pts[a]
-        if direction_in_cone(d, u[a], alpha) and direction_in_cone(-d, u[b], alpha):
-            return 1
-        if direction_in_cone(-d, u[a], alpha) and direction_in_cone(d, u[b], alpha):
-            return -1
-        return 0
-
-    antipodal = {(a, b): orientation(a, b) for a, b in itertools.combinations(range(3), 2)}
     # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
     inside = {
         (a, b): bool(
@@ -755,168 +453,67 @@ def contact_regions(
         for b in range(3)
         if a != b
     }
-
-    specs = _SetSpecs()
-    # Certificate pieces per face: cert[(l, a, b)] for triple (a, b, X) with the
-    # compressive pair (a, X) (the paper's); xcert with the pair (a, X) spread
-    # apart; qcert[(l, a, b)] with the pair (a, b).
-    cert: dict[tuple[int, int, int], list[list[int]]] = {}
-    xcert: dict[tuple[int, int, int], list[list[int]]] = {}
-    qcert: dict[tuple[int, int, int], list[list[int]]] = {}
-    chains: dict[tuple[int, int], list[list[int]]] = {}
-    whole = -1  # marker for "no constraint" (every line through P_a meets C_b)
-    for l_idx, face in enumerate(polyhedron.faces):
-        nl = face_normals[l_idx]
-        for a in range(3):
-            # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
-            # n_l (or of both -u_a and -n_l for a pair spread apart).
-            if float(nl @ u[a]) <= cos_2a:
+    rows, certs = _Rows(), _Certs()
+    orients = (1.0, -1.0) if completion else (1.0,)
+    for a in range(3):
+        # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
+        # n_l (or of both -u_a and -n_l for a pair spread apart).
+        height = fa.offsets - fa.normals @ pts[a]
+        base = np.flatnonzero((fa.normals @ u[a] > cos_2a) & (np.abs(height) >= 1e-12 * poly.size))
+        # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
+        # about the foot of P_a: skip the orientation on faces it misses.
+        per_o = {o: base[disk_meets_faces(fa, base, pts[a], o, alpha)] for o in orients}
+        per_o = {o: f for o, f in per_o.items() if len(f)}
+        if not per_o:
+            continue
+        f_any = np.unique(np.concatenate(list(per_o.values())))
+        m_rows: dict[int, np.ndarray | None] = {}
+        for b in range(3):
+            if b == a:
                 continue
-            if abs(float(nl @ pts[a]) - face.offset) < 1e-12 * polyhedron.size:
-                continue  # P_a on this face's plane: X - P_a parallel to it
-            # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
-            # about the foot of P_a: skip the orientation if it misses the face.
-            orients = tuple(
-                o
-                for o in ((1.0, -1.0) if completion else (1.0,))
-                if _disk_meets_face(face, pts[a], o, alpha)
-            )
-            if not orients:
+            if inside[(a, b)]:
+                m_rows[b] = None
                 continue
-            ko = {
-                o: (
-                    specs.add(
-                        _CONE, l_idx, pts[a], o * u[a], hint=_axis_hit(pts[a], o * u[a], face)
-                    ),
-                    specs.add(_CONE, l_idx, pts[a], o * nl, hint=_axis_hit(pts[a], o * nl, face)),
-                )
-                for o in orients
-            }
-            for b in range(3):
-                if b == a:
-                    continue
-                if inside[(a, b)]:
-                    m_ids = [whole]
-                else:
-                    m_ids = []
-                    for sb in (1.0, -1.0):
-                        far = pts[b] + sb * u[b] * polyhedron.size - pts[a]
-                        m_ids += [
-                            specs.add(
-                                _RAY_POS,
-                                l_idx,
-                                pts[a],
-                                pts[b],
-                                sb * u[b],
-                                hint=_axis_hit(pts[a], far, face),
-                            ),
-                            specs.add(
-                                _RAY_NEG,
-                                l_idx,
-                                pts[a],
-                                pts[b],
-                                sb * u[b],
-                                hint=_axis_hit(pts[a], -far, face),
-                            ),
-                        ]
-                for o, (k_id, o_id) in ko.items():
-                    target = cert if o > 0 else xcert
-                    target[(l_idx, a, b)] = [[k_id, o_id, m] for m in m_ids]
-        if completion:
-            face_centre = face.centroid()
-            for c in range(3):
-                a, b = (x for x in range(3) if x != c)
-                ids = [
-                    specs.add(_CHAIN, l_idx, pts[a], pts[b], chain=row, hint=face_centre[None])
-                    for row in _chain_certificates(pts[a], pts[b], u[a], u[b], face, alpha)
+            m_rows[b] = np.column_stack(
+                [
+                    rows.add(RAY, f_any, apex=pts[a], other=pts[b], axis=sb * u[b], sense=sense)
+                    for sb in (1.0, -1.0)
+                    for sense in (1.0, -1.0)
                 ]
-                chains[(l_idx, c)] = [[i] for i in ids]
-            for (a, b), orient in antipodal.items():
-                if orient:
-                    hint = face_centre
-                    q_ids = [
-                        [
-                            specs.add(
-                                _LINE,
-                                l_idx,
-                                pts[a],
-                                pts[b] - pts[a],
-                                np.array([sx, 0.0, 0.0]),
-                                hint=hint,
-                            )
-                        ]
-                        for sx in (1.0, -1.0)
-                    ]
-                    qcert[(l_idx, a, b)] = q_ids
-                    qcert[(l_idx, b, a)] = q_ids
-    batch = _SetBatch(polyhedron, specs, alpha, tol)
-    sample_in, centre, found = batch.sample_membership()
-    needed = _needed_sets(batch, cert, xcert, qcert, chains, sample_in, found, specs.face)
-    polys = batch.polygons(np.flatnonzero(needed), centre)
-
-    # Certificates share their leading sets (K_a, O_a): intersections are
-    # memoised by the prefix of set ids (the sets of a face are its own).
-    prefix: dict[tuple[int, ...], BaseGeometry] = {}
-
-    def geom(ids: list[int], face_poly: BaseGeometry) -> BaseGeometry:
-        g = face_poly
-        key: tuple[int, ...] = ()
-        for i in ids:
-            if i == whole:
+            )
+        for o, f in per_o.items():
+            k_id = rows.add(CONE, f, apex=pts[a], axis=o * u[a])
+            o_id = rows.add(CONE, f, apex=pts[a], axis=o * fa.normals[f])
+            pos = np.searchsorted(f_any, f)
+            first = a if o > 0 else -1
+            for b, m_id in m_rows.items():
+                c = 3 - a - b
+                if m_id is None:
+                    certs.add(f, c, first, k_id, o_id)
+                else:
+                    for j in range(4):
+                        certs.add(f, c, first, k_id, o_id, m_id[pos, j])
+    if completion:
+        for a, b in itertools.combinations(range(3), 2):
+            if not _orientation(pts, u, alpha, a, b):
                 continue
-            key = (*key, i)
-            hit = prefix.get(key)
-            if hit is None:
-                hit = polys[i] if polys[i].is_empty else g.intersection(polys[i])
-                prefix[key] = hit
-            g = hit
-            if g.is_empty:
-                break
-        return g
-
-    regions: list[Region] = []
-    for l_idx, face in enumerate(polyhedron.faces):
-        fp = face.polygon
-        # F[c]: pieces certifying the triple without initial contact c, as
-        # (geometry, is_paper_for_i) where i is the pair contact of the piece.
-        pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
+            for sx in (1.0, -1.0):
+                q = rows.add(
+                    LINE, all_faces, apex=pts[a], other=pts[b] - pts[a], axis=-sx * fa.normals
+                )
+                certs.add(all_faces, 3 - a - b, -1, q)
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            for first, second in ((a, b), (b, a)):
-                for ids in cert.get((l_idx, first, second), []):
-                    g = geom(ids, fp)
-                    if not g.is_empty:
-                        pieces[c].append((g, first))
-            others = (
-                xcert.get((l_idx, a, b), [])
-                + xcert.get((l_idx, b, a), [])
-                + qcert.get((l_idx, a, b), [])
-                + chains.get((l_idx, c), [])
-            )
-            for ids in others:
-                g = geom(ids, fp)
-                if not g.is_empty:
-                    pieces[c].append((g, None))
-        if sum(len(v) for v in pieces.values()) < 2:
-            continue
-        regions.extend(_decompose(l_idx, pieces, inside, completion, tol))
-    # Deterministic order: face, then lift set, then source.
-    regions.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
-    return RegionSet(
-        polyhedron, snapped, mu, tol, tuple(regions), initial.margin, time.perf_counter() - t0
-    )
+            for f, chain in _chain_rows(fa, pts[a], pts[b], u[a], u[b], alpha):
+                certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
+    table = rs_.build_table(rows.blocks, alpha)
+    return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
 
 
-#: Points z = A + t (B - A) from which concurrent-force certificates are built
-#: (values outside (0, 1) would make the forces meet outside the triangle; on
-#: the built-in objects they certified nothing the others did not).
-_CONCURRENT_T = (1 / 4, 1 / 2, 3 / 4)
-
-
-def _chain_certificates(
-    pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, face: Any, alpha: float
-) -> list[np.ndarray]:
-    """Chain certificates that the triple (A, B, X) is FC, X on a face with normal n.
+def _chain_rows(
+    fa: FaceArrays, pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, alpha: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Chain certificates that the triple (A, B, X) is FC, X on face f, for all faces.
 
     Parallel forces (the paper's Fig. 2, case 2), for each middle contact and
     sense sigma, with v the common direction:
@@ -930,19 +527,13 @@ def _chain_certificates(
     X - z in the cone of X reversed (so y - X is in it) and the segment z-X
     meets C_A & C_B at y (for z outside the segment AB the force of the far
     contact points back through it: y meets the mirror image of its cone).
-    Each set is convex; z is sampled.
+    Each set is convex; z is sampled. Returns (faces, rows) blocks.
     """
-    n = face.normal
+    n = fa.normals
+    n_faces = len(n)
     ux = -n
-    zero = np.zeros(3)
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-
-    def meet(axes: tuple[np.ndarray, ...]) -> bool:
-        # Three cones of half-angle alpha share a direction only if every
-        # two axes are closer than 2 alpha (a necessary test: it only prunes).
-        return all(float(a @ b) > cos_2a for a, b in itertools.combinations(axes, 2))
-
-    rows = []
+    out = []
     # w(t) = X - A + t (A - B), t in (0, 1): X middle; w(k) = X - B + k (B - A),
     # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle.
     for base, step, axes, t0, t1 in (
@@ -950,121 +541,300 @@ def _chain_certificates(
         (pb, pb - pa, (ub, ux, -ua), 1.0, np.inf),
         (pa, pa - pb, (ua, ux, -ub), 1.0, np.inf),
     ):
-        if not meet(axes):
+        full = [np.broadcast_to(k, (n_faces, 3)) for k in axes]
+        # Three cones of half-angle alpha share a direction only if every
+        # two axes are closer than 2 alpha (a necessary test: it only prunes).
+        meet = np.ones(n_faces, dtype=bool)
+        for x, y in itertools.combinations(full, 2):
+            meet &= np.einsum("ij,ij->i", x, y) > cos_2a
+        f = np.flatnonzero(meet)
+        if not len(f):
             continue
         for sig in (1.0, -1.0):
-            rows.append(_chain_row([(-base, 1.0, step, 0.0, sig * k) for k in axes], t0, t1))
+            cones = [(-base, 1.0, step, 0.0, sig * k[f]) for k in full]
+            out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
+    zero = np.zeros(3)
     for t in _CONCURRENT_T:
         z = pa + t * (pb - pa)
-        if not _disk_meets_face(face, z, 1.0, alpha):
-            continue  # X - z cannot be inside the cone about n on this face
+        # X - z must be inside the cone about n on this face.
+        f = np.flatnonzero(disk_meets_faces(fa, np.arange(n_faces), z, 1.0, alpha))
+        if not len(f):
+            continue
         # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
         # the sign of 1 - t, lambda_B that of t; a negative one means that
         # force points from y back through its contact (A - y inside C_A).
         sa, sb = math.copysign(1.0, 1.0 - t), math.copysign(1.0, t)
-        rows.append(
-            _chain_row(
-                [
-                    (-z, 1.0, zero, 0.0, n),  # X - z inside the reversed cone at X
-                    (z - pa, 0.0, -z, 1.0, sa * ua),  # sa (y - A) inside C_A
-                    (z - pb, 0.0, -z, 1.0, sb * ub),  # sb (y - B) inside C_B
-                ],
-                0.0,
-                1.0,
-            )
+        cones = [
+            (-z, 1.0, zero, 0.0, n[f]),  # X - z inside the reversed cone at X
+            (z - pa, 0.0, -z, 1.0, sa * ua),  # sa (y - A) inside C_A
+            (z - pb, 0.0, -z, 1.0, sb * ub),  # sb (y - B) inside C_B
+        ]
+        out.append((f, rs_.chain_row(cones, 0.0, 1.0, len(f))))
+    return out
+
+
+def _face_samples(fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points inside each face (2-D frame) to look for interior points of chain sets.
+
+    A grid over the face's box (up to 12 x 12, coarser on faces only a few
+    tolerances wide) kept where inside, and a point on the surface of every
+    face. Returns (row of each sample, uv).
+    """
+    b = fa.bounds[faces]
+    width = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
+    g = np.clip(np.ceil(width / (8.0 * tol)), 1, 12).astype(int)
+    rows_l, uv_l = [], []
+    for k in np.unique(g):
+        sel = np.flatnonzero(g == k)
+        s = (np.arange(k) + 0.5) / k
+        ga, gb = np.meshgrid(s, s, indexing="ij")
+        frac = np.column_stack([ga.ravel(), gb.ravel()])
+        uv = b[sel, None, :2] + frac[None] * (b[sel, None, 2:] - b[sel, None, :2])
+        r = np.repeat(sel, len(frac))
+        uv = uv.reshape(-1, 2)
+        ok = shapely.contains_xy(fa.polygons[faces[r]], uv[:, 0], uv[:, 1])
+        rows_l.append(r[ok])
+        uv_l.append(uv[ok])
+    rep = shapely.get_coordinates(shapely.point_on_surface(fa.polygons[faces]))
+    rows_l.append(np.arange(len(faces)))
+    uv_l.append(rep)
+    return np.concatenate(rows_l), np.vstack(uv_l)
+
+
+class _Assembly:
+    """Statuses, polygons and certificate geometries of one construction.
+
+    A certificate's status is the least of its sets' (OUT < PART < FULL); a
+    triple's on a face the greatest of its certificates'. Polygons are built
+    only for PART sets, and certificate geometries only on faces where some
+    status is PART.
+    """
+
+    def __init__(
+        self,
+        poly: Polyhedron,
+        table: rs_.SetTable,
+        certs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        tol: float,
+    ) -> None:
+        self.poly, self.fa, self.table, self.tol = poly, poly.face_arrays, table, tol
+        self.face, self.tri, self.first, self.sets = certs
+        n = table.n
+        self.status = np.full(n, OUT)
+        self.polys = np.full(n, None, dtype=object)
+        self.centre = np.zeros((n, 2))
+        exact = np.flatnonzero(table.kind != CHAIN)
+        self.status[exact] = rs_.classify(table, self.fa, exact)
+        self._polygonise(exact[self.status[exact] == PART])
+        valid = self.sets >= 0
+        kinds = np.where(valid, table.kind[np.maximum(self.sets, 0)], -1)
+        self.is_chain = (kinds == CHAIN).any(axis=1)
+        self.geoms = np.full(len(self.face), None, dtype=object)
+        self.has_geom = np.zeros(len(self.face), dtype=bool)
+        self._chains()
+
+    def _polygonise(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        self.polys[rows] = rs_.inner_polygons(
+            self.table, self.fa, rows, self.tol, self.centre[rows]
         )
-    return rows
+        self.status[rows[shapely.is_empty(self.polys[rows])]] = OUT
 
+    def cert_status(self) -> np.ndarray:
+        valid = self.sets >= 0
+        return np.where(valid, self.status[np.maximum(self.sets, 0)], FULL).min(axis=1)
 
-def _needed_sets(
-    batch: _SetBatch,
-    cert: dict[tuple[int, int, int], list[list[int]]],
-    xcert: dict[tuple[int, int, int], list[list[int]]],
-    qcert: dict[tuple[int, int, int], list[list[int]]],
-    chains: dict[tuple[int, int], list[list[int]]],
-    sample_in: list[np.ndarray],
-    found: np.ndarray,
-    set_face: list[int],
-) -> np.ndarray:
-    """Sets worth polygonising: those in a certificate that shares face samples
-    with a certificate of another triple (a region needs two certified triples).
-
-    Among the completion certificates of one triple, one whose samples the
-    certificates kept before it already hold is skipped too. This only skips work: parts
-    of regions between samples can be missed (a completeness loss, measured
-    by the coverage tests), never a point made unsound.
-    """
-    needed = np.zeros(len(found), dtype=bool)
-    n_samples = {f: len(batch.samples[f]) for f in set(set_face)}
-    for l_idx in sorted(n_samples):
-        combos: dict[int, list[tuple[list[int], np.ndarray, bool]]] = {0: [], 1: [], 2: []}
-        for c in range(3):
-            a, b = (x for x in range(3) if x != c)
-            paper = cert.get((l_idx, a, b), []) + cert.get((l_idx, b, a), [])
-            rest = (
-                xcert.get((l_idx, a, b), [])
-                + xcert.get((l_idx, b, a), [])
-                + qcert.get((l_idx, a, b), [])
-                + chains.get((l_idx, c), [])
-            )
-            for ids, is_paper in [(x, True) for x in paper] + [(x, False) for x in rest]:
-                real = [i for i in ids if i >= 0]
-                if not all(found[i] for i in real):
-                    continue
-                m = np.ones(n_samples[l_idx], dtype=bool)
-                for i in real:
-                    m &= sample_in[i]
+    def _geometries(self, certs: np.ndarray) -> np.ndarray:
+        """Face polygon clipped by the PART sets of each certificate (memoised)."""
+        todo = certs[~self.has_geom[certs]]
+        if len(todo):
+            self.has_geom[todo] = True
+            g = self.fa.polygons[self.face[todo]].copy()
+            for level in range(3):
+                s = self.sets[todo, level]
+                m = s >= 0
+                m[m] = self.status[s[m]] == PART
                 if m.any():
-                    combos[c].append((real, m, is_paper))
-        union = {c: np.zeros(n_samples[l_idx], dtype=bool) for c in range(3)}
-        for c in range(3):
-            for _, m, _ in combos[c]:
-                union[c] |= m
-        for c in range(3):
-            others = union[(c + 1) % 3] | union[(c + 2) % 3]
-            # Greedy cover of the samples that matter: a certificate is kept
-            # if it certifies a sample no kept one of this triple does (the
-            # exact ones first, then the parallel and concurrent chains).
-            # The paper's own certificates are always kept (each R_i needs its own).
-            kept = np.zeros(n_samples[l_idx], dtype=bool)
-            for ids, m, is_paper in combos[c]:
-                gain = m & others & (~kept if not is_paper else True)
-                if gain.any():
-                    needed[ids] = True
-                    kept |= m
-    return needed
+                    g[m] = shapely.intersection(g[m], self.polys[s[m]])
+            self.geoms[todo] = g
+        return self.geoms[certs]
+
+    def _chains(self) -> None:
+        """Keep the chain sets that certify face samples the exact certificates do not.
+
+        A sample counts for a chain of triple c when no exact certificate of c
+        holds it and some certificate of another triple does (a region needs
+        two certified triples); chains are kept greedily, per face and triple,
+        while they add such samples. Parts of chain sets between samples can
+        be missed (a completeness loss, measured by the coverage tests), never
+        a point made unsound.
+        """
+        table, fa = self.table, self.fa
+        n_faces = len(fa.normals)
+        cstat = self.cert_status()
+        exact_full = np.zeros((n_faces, 3), dtype=bool)
+        sel = ~self.is_chain & (cstat == FULL)
+        exact_full[self.face[sel], self.tri[sel]] = True
+        ch = np.flatnonzero(self.is_chain & ~exact_full[self.face, self.tri])
+        if not len(ch):
+            return
+        rows, faces, tris = self.sets[ch, 0], self.face[ch], self.tri[ch]
+        vrow, vidx = fa.ring_rows(faces)
+        ins = table.member(rows[vrow], fa.ring_points[vidx])
+        all_in = np.bincount(vrow[~ins], minlength=len(ch)) == 0
+        self.status[rows[all_in]] = FULL
+        rows, faces, tris = rows[~all_in], faces[~all_in], tris[~all_in]
+        if not len(rows):
+            return
+        # Samples once per face; pairs (chain, sample of its face).
+        uface, f_of = np.unique(faces, return_inverse=True)
+        srow, suv = _face_samples(fa, uface, self.tol)
+        order = np.argsort(srow, kind="stable")
+        srow, suv = srow[order], suv[order]
+        s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
+
+        def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            counts = s_start[owner_face + 1] - s_start[owner_face]
+            own = np.repeat(np.arange(len(owner_face)), counts)
+            first = np.repeat(s_start[owner_face] - np.cumsum(counts) + counts, counts)
+            return own, first + np.arange(int(counts.sum()))
+
+        c_own, c_smp = pairs(f_of)
+        c_in = table.member(rows[c_own], fa.from_plane(uface[srow[c_smp]], suv[c_smp]))
+        if not c_in.any():
+            return
+        # Coverage of each sample per triple: exact certificates, then chains.
+        cov = np.zeros((len(suv), 3), dtype=bool)
+        live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
+        if len(live):
+            geoms = self._geometries(live)
+            e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
+            inside_e = shapely.contains_xy(geoms[e_own], suv[e_smp, 0], suv[e_smp, 1])
+            np.logical_or.at(cov, (e_smp[inside_e], self.tri[live][e_own[inside_e]]), True)
+        chain_cov = np.zeros_like(cov)
+        np.logical_or.at(chain_cov, (c_smp[c_in], tris[c_own[c_in]]), True)
+        other = cov | chain_cov
+        tri_p = tris[c_own]
+        others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
+        useful = c_in & ~cov[c_smp, tri_p] & others
+        kept: list[int] = []
+        claimed = np.zeros((len(suv), 3), dtype=bool)
+        for r in np.flatnonzero(np.bincount(c_own[useful], minlength=len(rows)) > 0):
+            m = c_smp[(c_own == r) & useful]
+            if (~claimed[m, tris[r]]).any():
+                claimed[m, tris[r]] = True
+                kept.append(int(r))
+        if not kept:
+            return
+        kr = np.array(kept)
+        sums = np.zeros((len(rows), 2))
+        np.add.at(sums, c_own[c_in], suv[c_smp[c_in]])
+        cnt = np.bincount(c_own[c_in], minlength=len(rows))
+        self.centre[rows[kr]] = sums[kr] / np.maximum(cnt[kr], 1)[:, None]
+        self.status[rows[kr]] = PART
+        self._polygonise(rows[kr])
+
+    def regions(self, inside: dict[tuple[int, int], bool], completion: bool) -> tuple[Region, ...]:
+        """Whole faces where every status is decided, clipping where some set crosses."""
+        fa, tol = self.fa, self.tol
+        n_faces = len(fa.normals)
+        cstat = self.cert_status()
+        live = np.flatnonzero(cstat > OUT)
+        face, tri, first, st = self.face[live], self.tri[live], self.first[live], cstat[live]
+        f_stat = np.zeros((n_faces, 3), dtype=int)
+        np.maximum.at(f_stat, (face, tri), st)
+        p_stat = np.zeros((n_faces, 3, 3), dtype=int)  # (face, pair contact i, triple c)
+        paper = first >= 0
+        np.maximum.at(p_stat, (face[paper], first[paper], tri[paper]), st[paper])
+        paper_stat = np.zeros((n_faces, 3), dtype=int)
+        for i in range(3):
+            j, k = (x for x in range(3) if x != i)
+            paper_stat[:, i] = np.minimum(p_stat[:, i, k], p_stat[:, i, j])
+        if completion:
+            full_stat = f_stat
+        else:
+            full_stat = np.stack(
+                [paper_stat[:, [i for i in range(3) if i != c]].max(axis=1) for c in range(3)],
+                axis=1,
+            )
+        n_pieces = np.bincount(face, minlength=n_faces)
+        candidate = (n_pieces >= 2) & ((full_stat > OUT).sum(axis=1) >= 2)
+        decided = ~(full_stat == PART).any(axis=1) & ~(paper_stat == PART).any(axis=1)
+        out: list[Region] = []
+        min_area = tol * tol
+        # Faces whose statuses are all decided: the whole face, one lift set.
+        for f in np.flatnonzero(candidate & decided & (fa.areas > min_area)):
+            lift = tuple(int(c) for c in np.flatnonzero(full_stat[f] == FULL))
+            if len(lift) < 2:
+                continue
+            i_paper = next(
+                (
+                    i
+                    for i in range(3)
+                    if paper_stat[f, i] == FULL and {x for x in range(3) if x != i} <= set(lift)
+                ),
+                None,
+            )
+            if i_paper is not None:
+                out.append(
+                    Region(int(f), lift, "paper", _paper_case(i_paper, inside), fa.polygons[f])
+                )
+            elif completion:
+                out.append(Region(int(f), lift, "completion", None, fa.polygons[f]))
+        # The rest: clip the certificates' sets to the face.
+        geo_faces = np.flatnonzero(candidate & ~decided)
+        if len(geo_faces):
+            idx = live[np.isin(face, geo_faces)]
+            geoms = self._geometries(idx)
+            nonempty = ~shapely.is_empty(geoms)
+            idx, geoms = idx[nonempty], geoms[nonempty]
+            order = np.argsort(self.face[idx], kind="stable")
+            idx, geoms = idx[order], geoms[order]
+            starts = np.searchsorted(self.face[idx], geo_faces)
+            ends = np.r_[starts[1:], len(idx)]
+            for f, lo, hi in zip(geo_faces, starts, ends, strict=True):
+                pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
+                for k in range(lo, hi):
+                    c_first = int(self.first[idx[k]])
+                    pieces[int(self.tri[idx[k]])].append(
+                        (geoms[k], c_first if c_first >= 0 else None)
+                    )
+                if sum(len(v) for v in pieces.values()) < 2:
+                    continue
+                out.extend(_decompose(int(f), pieces, inside, completion, tol))
+        # Deterministic order: face, then lift set, then source.
+        out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
+        return _with_patches(fa, out)
 
 
-def _disk_meets_face(face: Any, apex: np.ndarray, sign: float, alpha: float) -> bool:
-    """Whether ``{X on the face plane : X - apex within alpha of sign * n}`` meets the face.
-
-    With the cone axis along the plane normal the section is exactly the open
-    disk of radius ``h tan(alpha)`` about the foot of ``apex``, ``h`` the
-    signed height of the plane above ``apex`` along ``sign * n``.
-    """
-    h = sign * (face.offset - float(face.normal @ apex))
-    if h <= 0.0:
-        return False
-    foot = face.to_plane(apex)[0]
-    radius = h * math.tan(alpha)
-    # The face lies in its bounding box: a disk missing the box misses the face.
-    minx, miny, maxx, maxy = face.polygon.bounds
-    dx = max(minx - foot[0], 0.0, foot[0] - maxx)
-    dy = max(miny - foot[1], 0.0, foot[1] - maxy)
-    if dx * dx + dy * dy >= radius * radius:
-        return False
-    return bool(face.polygon.distance(shapely.Point(foot)) < radius)
-
-
-def _axis_hit(apex: np.ndarray, direction: np.ndarray, face: Any) -> np.ndarray | None:
-    """Where the ray ``apex + t d`` (t > 0) meets the face plane, if it does."""
-    denom = float(face.normal @ direction)
-    if abs(denom) < 1e-15:
-        return None
-    t = (face.offset - float(face.normal @ apex)) / denom
-    if t <= 0.0:
-        return None
-    return (apex + t * direction)[None, :]
+def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
+    """Number the patches: same lift set on the same or adjacent faces, largest first."""
+    n = len(regions)
+    if not n:
+        return ()
+    n_faces = len(fa.normals)
+    lift_id = np.array([LIFT_SETS.index(r.lift) for r in regions])
+    face = np.array([r.face for r in regions])
+    first = np.full((n_faces, len(LIFT_SETS)), -1)
+    # The first region of each (face, lift) stands for the others there.
+    ks = np.arange(n)[::-1]
+    first[face[ks], lift_id[ks]] = ks
+    src, dst = [np.arange(n)], [first[face, lift_id]]
+    adj = fa.adjacency
+    for lid in range(len(LIFT_SETS)):
+        a, b = first[adj[:, 0], lid], first[adj[:, 1], lid]
+        both = (a >= 0) & (b >= 0)
+        src.append(a[both])
+        dst.append(b[both])
+    s, d = np.concatenate(src), np.concatenate(dst)
+    graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    area = np.array([r.area for r in regions])
+    total = np.bincount(label, weights=area)
+    rank = np.empty(len(total), dtype=int)
+    rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
+    return tuple(replace(r, patch=int(rank[label[k]])) for k, r in enumerate(regions))
 
 
 def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:

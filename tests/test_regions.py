@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import trimesh
 from helpers import (
     exact_lifts,
     random_convex_polyhedron,
@@ -19,9 +20,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from handgrasp import NotForceClosureError, objects
+from handgrasp.exceptions import ContactOffSurfaceError, InvalidArgumentError
 from handgrasp.initial import find_initial_grasps
 from handgrasp.polyhedron import Polyhedron
-from handgrasp.regions import contact_regions
+from handgrasp.regions import contact_regions, initial_contacts
 
 MU = 0.36
 
@@ -199,56 +201,67 @@ def test_regions_invariant_under_rigid_motion_and_scaling(seed, scale):
         )
 
 
-def test_analytic_boundary_radii_match_the_oracle_search():
-    """The analytic radii (cone and line sets) agree with the oracle's ray search,
-    and every accepted vertex is inside its set by the oracle."""
-    from handgrasp import regions as reg
-
-    captured = []
-    real = reg._ray_cast_polygons
-
-    def spy(batch, live, centre):
-        captured.append((batch, live, centre))
-        return real(batch, live, centre)
-
-    for name in ("pentakis60", "l_block", "frame"):
-        poly = objects.get(name)
-        grasp = find_initial_grasps(
-            poly, MU, np.random.default_rng(1), count=1, check_regions=False
-        )
-        reg._ray_cast_polygons = spy
-        try:
-            contact_regions(poly, grasp[0].points, MU)
-        finally:
-            reg._ray_cast_polygons = real
-    assert captured
-    checked = 0
-    for batch, live, centre in captured:
-        ray_set = np.repeat(live, 16)
-        ang = np.tile(np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False), len(live))
-        args = (ray_set, ang, centre, batch.lo_box, batch.hi_box, batch.member)
-        fast = reg._boundary_radius(*args, batch.analytic_radius)
-        slow = reg._boundary_radius(*args)
-        e = np.column_stack([np.cos(ang), np.sin(ang)])
-        inside = batch.member(ray_set, centre[ray_set] + fast[:, None] * e)
-        assert np.all(inside | (fast == 0.0))
-        # The search stops within r_box / 2**15 (r_box below the object size,
-        # 1000 tolerances) under the boundary; the analytic radius is closer.
-        assert np.all(fast >= slow - 1e-12)
-        assert np.all(fast - slow <= 0.05 * batch.tol)
-        checked += int(np.isin(batch.kind[ray_set], [reg._CONE, reg._LINE]).sum())
-    assert checked > 100
+def test_small_paper_region_is_found():
+    """A paper region smaller than a coarse face sample grid used to be dropped
+    (frustum14, face 7): the oracle says (P1, P0, X) and (P1, P2, X) are FC."""
+    poly = objects.get("frustum14")
+    grasp = [[0.01303, 0.01362, -0.03], [-0.02118, -0.02188, -0.00681], [0.0123, 0.01008, 0.03]]
+    x = np.array([[0.02752781, 0.01060752, 0.0008661]])
+    rs = contact_regions(poly, grasp, MU, completion=False)
+    exact = exact_lifts(rs.contacts.points, rs.contacts.normals, x, poly.normals[[7]], MU)[0]
+    assert exact.tolist() == [True, False, True]
+    assert rs.lift_at(x, [7]) == [(0, 2)]
 
 
-def test_first_positive_root():
-    from handgrasp.regions import _first_positive_root
+def test_contacts_keep_the_face_they_were_chosen_on():
+    box = objects.get("box")
+    top = int(np.argmax(box.normals[:, 2]))
+    side = int(np.argmax(box.normals[:, 0]))
+    bottom = int(np.argmin(box.normals[:, 2]))
+    # A point on the edge between the top and the +x side: a bare snap picks one.
+    pts = [[0.04, 0.0, 0.025], [-0.01, 0.01, -0.025], [0.0, -0.01, 0.025]]
+    given = initial_contacts(box, pts, [side, bottom, top])
+    assert given.faces.tolist() == [side, bottom, top]
+    np.testing.assert_allclose(given.normals, box.normals[[side, bottom, top]])
+    other = initial_contacts(box, pts, [top, bottom, top])
+    assert other.faces[0] == top
+    with pytest.raises(ContactOffSurfaceError):
+        initial_contacts(box, pts, [bottom, bottom, top])  # not on the bottom face
+    with pytest.raises(InvalidArgumentError, match="face indices"):
+        initial_contacts(box, pts, [0, 1, 99])
 
-    r = _first_positive_root(
-        np.array([1.0, -1.0, 0.0, 0.0, 1.0]),
-        np.array([-3.0, 0.0, -2.0, 2.0, 0.0]),
-        np.array([2.0, 4.0, 1.0, 1.0, 1.0]),
-    )
-    assert r[0] == pytest.approx(1.0)  # roots 1, 2
-    assert r[1] == pytest.approx(2.0)  # roots -2, 2
-    assert r[2] == pytest.approx(0.5)  # linear
-    assert r[3] == np.inf and r[4] == np.inf
+
+def test_initial_grasps_pass_their_faces_to_the_regions():
+    poly = objects.get("l_block")
+    grasp = find_initial_grasps(poly, MU, np.random.default_rng(4), count=1, check_regions=False)[0]
+    rs = contact_regions(poly, grasp, MU)
+    assert rs.contacts.faces.tolist() == grasp.faces.tolist()
+    same = contact_regions(poly, grasp.points, MU, faces=grasp.faces)
+    assert [(r.face, r.lift, r.area) for r in rs.regions] == [
+        (r.face, r.lift, r.area) for r in same.regions
+    ]
+
+
+def test_patches_join_regions_of_adjacent_faces_with_one_lift_set():
+    sphere = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=0.06))
+    grasp = find_initial_grasps(sphere, MU, np.random.default_rng(0), count=1, check_regions=False)
+    rs = contact_regions(sphere, grasp[0], MU)
+    patches = rs.patches()
+    assert len(rs.regions) > 100 and len(patches) < len(rs.regions) / 10
+    adjacent = {tuple(e) for e in sphere.face_arrays.adjacency.tolist()}
+    areas = [p.area for p in patches]
+    assert areas == sorted(areas, reverse=True)
+    for p in patches:
+        assert {rs.regions[k].lift for k in p.regions} == {p.lift}
+        # The patch's faces are connected through shared edges.
+        faces = set(p.faces)
+        seen, todo = {p.faces[0]}, [p.faces[0]]
+        while todo:
+            f = todo.pop()
+            for g in faces - seen:
+                if (min(f, g), max(f, g)) in adjacent:
+                    seen.add(g)
+                    todo.append(g)
+        assert seen == faces
+    doc = rs.to_json()
+    assert {r["patch"] for r in doc["regions"]} == {p.id for p in patches}

@@ -1,0 +1,746 @@
+"""Convex certificate sets on face planes: membership, bounds and inner polygons.
+
+Every set a region certificate uses is convex on its face plane (a plane
+section of a convex set of space). Each kind has an exact membership oracle;
+the closed forms below only *propose* boundary points, and a proposed vertex
+enters a polygon only when the oracle accepts it (pulled inwards by a relative
+``_SHRINK``), so every polygon lies inside its set whatever the rounding.
+
+Kinds (``Y = X - apex``, ``K(k)`` the open cone of half-angle alpha about the
+unit axis ``k``):
+
+``CONE``
+    ``Y in K(axis)``. On a plane: an ellipse, a parabola or one branch of a
+    hyperbola (a disk when the axis is the plane normal). Boundary points in
+    closed form along the cone's generators ``g(theta)``.
+``RAY``
+    The ray ``apex + t Y`` (t > 0) meets the far cone ``other + K(axis)``
+    (``sense = -1``: the ray ``apex - t Y``). With ``d = other - apex`` outside
+    the double cone, ``cone(d) + K`` is the union of ``K`` and the simplicial
+    cone spanned by d and the two generators ``g1, g2`` of K that touch the
+    planes through d tangent to K: on a plane, a conic section and a polygon of
+    three half-planes, whose union is convex.
+``LINE``
+    The line ``apex + t d`` (``d = other``) meets the cone ``X + K(axis)``:
+    ``Y in span(d) - K``, exactly the wedge of the two planes through d tangent
+    to ``-K`` (two half-planes on the face plane; the whole plane when d lies
+    in the double cone).
+``CHAIN``
+    Parallel and concurrent force certificates: an interval of a parameter t
+    for which three moving points lie in three cones (no closed form; the
+    polygon comes from the oracle along rays).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+
+from handgrasp.cones import direction_in_cone, tangent_basis
+from handgrasp.polyhedron import FaceArrays
+
+CONE, RAY, LINE, CHAIN = 0, 1, 2, 3
+_CHAIN_CONES = 3
+CHAIN_WIDTH = 11 * _CHAIN_CONES + 2
+
+#: Status of a set on its face: no point of the face, some, or all of it.
+OUT, PART, FULL = 0, 1, 2
+
+#: Relative pull of proposed boundary vertices towards their polygon's centre.
+_SHRINK = 1e-4
+#: Generator angles sampled first on every conic before refinement.
+_THETA0 = 24
+_REFINE_ROUNDS = 10
+#: Rays and search steps of the oracle-only polygons (``CHAIN``).
+_RAYS = 20
+_SEARCH_ROUNDS = 4
+_SPLIT = 32
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
+
+
+# --------------------------------------------------------------------------- #
+# Membership oracles (rows of parameters against points X, shape (n, 3)).
+# --------------------------------------------------------------------------- #
+
+
+def _cone_line_roots(
+    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> tuple[np.ndarray, ...]:
+    """The quadratic of ``point + t d`` (d normalised) against the double cone.
+
+    ``Q(t) = ((w + t d).u)^2 - cos2 |w + t d|^2`` with ``w = point - apex``;
+    returns (du, wu, qa, qc, disc, t_lo, t_hi), the roots sorted.
+    """
+    d = _unit(direction)
+    w = point - apex
+    du, wu, wd, ww = _dot(d, axis), _dot(w, axis), _dot(w, d), _dot(w, w)
+    qa = du * du - cos2
+    qb = wu * du - cos2 * wd
+    qc = wu * wu - cos2 * ww
+    disc = qb * qb - qa * qc
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(qa != 0.0, qa, 1.0)
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    return du, wu, qa, qc, disc, np.minimum(r1, r2), np.maximum(r1, r2)
+
+
+def ray_meets_cone(
+    origin: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> np.ndarray:
+    """Rays ``origin + t d, t > 0`` meeting open cones (rows; ``cos2 = cos^2 alpha``)."""
+    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(origin, direction, apex, axis, cos2)
+    start_inside = (qc > 0.0) & (wu > 0.0)
+    # Direction inside the double cone: positive nappe at t -> +inf if du > 0,
+    # else at t -> -inf (then the ray reaches it only if the smaller root > 0).
+    open_dir = (qa > 0.0) & ((du > 0.0) | (t_lo > 0.0))
+    # Bounded interval (t_lo, t_hi) in one nappe, read off at its middle.
+    mid = 0.5 * (t_lo + t_hi)
+    bounded = (qa < 0.0) & (disc > 0.0) & (t_hi > 0.0) & (wu + mid * du > 0.0)
+    return start_inside | open_dir | bounded
+
+
+def line_meets_cone(
+    point: np.ndarray, direction: np.ndarray, apex: np.ndarray, axis: np.ndarray, cos2: float
+) -> np.ndarray:
+    """Lines meeting open cones: ``ray_meets_cone`` for d or for -d, in one pass.
+
+    Reversing d negates du, wd, qb and the roots (exactly, in floating point),
+    so the two ray tests share every intermediate.
+    """
+    du, wu, qa, qc, disc, t_lo, t_hi = _cone_line_roots(point, direction, apex, axis, cos2)
+    start_inside = (qc > 0.0) & (wu > 0.0)
+    open_dir = (qa > 0.0) & ((du != 0.0) | (t_lo > 0.0) | (t_hi < 0.0))
+    mid = 0.5 * (t_lo + t_hi)
+    bounded = (qa < 0.0) & (disc > 0.0) & ((t_hi > 0.0) | (t_lo < 0.0)) & (wu + mid * du > 0.0)
+    return start_inside | open_dir | bounded
+
+
+def _cone_interval(
+    w0: np.ndarray, e: np.ndarray, axis: np.ndarray, cos2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The open interval of t with ``w0 + t e`` strictly inside the cone (apex 0).
+
+    Rows; empty intervals have ``lo >= hi``. A zero ``e`` gives all t or none.
+    Directions exactly on the cone surface (a measure-zero case) give an empty
+    interval, which can only shrink a region, never make it unsound.
+    """
+    ek, wk = _dot(e, axis), _dot(w0, axis)
+    qa = ek * ek - cos2 * _dot(e, e)
+    qb = wk * ek - cos2 * _dot(w0, e)
+    qc = wk * wk - cos2 * _dot(w0, w0)
+    disc = qb * qb - qa * qc
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    safe = np.where(qa != 0.0, qa, 1.0)
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    t_lo, t_hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    inf = np.full_like(qa, np.inf)
+    lo = np.full_like(qa, np.inf)
+    hi = np.full_like(qa, -np.inf)
+    static = _dot(e, e) == 0.0
+    inside0 = (qc > 0.0) & (wk > 0.0)
+    lo = np.where(static & inside0, -inf, lo)
+    hi = np.where(static & inside0, inf, hi)
+    opened = ~static & (qa > 0.0) & (disc > 0.0)
+    lo = np.where(opened & (ek > 0.0), t_hi, lo)
+    hi = np.where(opened & (ek > 0.0), inf, hi)
+    lo = np.where(opened & (ek < 0.0), -inf, lo)
+    hi = np.where(opened & (ek < 0.0), t_lo, hi)
+    bounded = ~static & (qa < 0.0) & (disc > 0.0) & (wk + 0.5 * (t_lo + t_hi) * ek > 0.0)
+    lo = np.where(bounded, t_lo, lo)
+    hi = np.where(bounded, t_hi, hi)
+    return lo, hi
+
+
+def chain_member(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
+    """``exists t in (t_min, t_max)``: ``w_j(t) = c_j + s_j x + t (d_j + g_j x)`` in cone j.
+
+    ``chain`` rows hold, per cone j: c (3), s (1), d (3), g (1), axis (3); then
+    t_min, t_max. This one oracle expresses the parallel-force and concurrent
+    certificates.
+    """
+    lo = chain[:, -2].copy()
+    hi = chain[:, -1].copy()
+    # The interval only shrinks: rows already empty are dropped before the next cone.
+    live = np.flatnonzero(lo < hi)
+    for j in range(_CHAIN_CONES):
+        if not len(live):
+            break
+        blk = chain[live, 11 * j : 11 * (j + 1)]
+        xl = x[live]
+        w0 = blk[:, 0:3] + blk[:, 3:4] * xl
+        e = blk[:, 4:7] + blk[:, 7:8] * xl
+        a, b = _cone_interval(w0, e, blk[:, 8:11], cos2)
+        lo_l = np.maximum(lo[live], a)
+        hi_l = np.minimum(hi[live], b)
+        lo[live], hi[live] = lo_l, hi_l
+        live = live[lo_l < hi_l]
+    out = np.zeros(len(x), dtype=bool)
+    out[live] = True
+    return out
+
+
+def chain_row(
+    cones: list[tuple[np.ndarray, Any, np.ndarray, Any, np.ndarray]],
+    t_min: float,
+    t_max: float,
+    n: int,
+) -> np.ndarray:
+    """Pack up to three cones (c, s, d, g, axis), each (n, 3) or scalar, into (n, CHAIN_WIDTH).
+
+    Unused cones are void (``w = (0, 0, 1)`` static, axis +z: always inside).
+    """
+    row = np.zeros((n, CHAIN_WIDTH))
+    for j in range(_CHAIN_CONES):
+        blk = row[:, 11 * j : 11 * (j + 1)]
+        if j < len(cones):
+            c, sc, d, g, k = cones[j]
+            blk[:, 0:3], blk[:, 3], blk[:, 4:7], blk[:, 7], blk[:, 8:11] = c, sc, d, g, k
+        else:
+            blk[:, 2], blk[:, 10] = 1.0, 1.0
+    row[:, -2], row[:, -1] = t_min, t_max
+    return row
+
+
+# --------------------------------------------------------------------------- #
+# The table of sets of one construction.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass
+class SetTable:
+    """Convex sets on face planes, one row each (see the module docstring)."""
+
+    kind: np.ndarray  # (n,) int
+    face: np.ndarray  # (n,) int
+    apex: np.ndarray  # (n, 3)
+    axis: np.ndarray  # (n, 3) unit
+    other: np.ndarray  # (n, 3): RAY far apex, LINE direction
+    sense: np.ndarray  # (n,) RAY: +1 / -1
+    chain: np.ndarray  # (n_chain, CHAIN_WIDTH), rows of CHAIN sets in order
+    chain_of: np.ndarray  # (n,) index into ``chain`` (-1 for other kinds)
+    alpha: float
+
+    @property
+    def n(self) -> int:
+        return len(self.kind)
+
+    def member(self, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Exact membership of 3-D points ``x[i]`` in sets ``rows[i]``."""
+        out = np.zeros(len(rows), dtype=bool)
+        if not len(rows):
+            return out
+        cos2 = math.cos(self.alpha) ** 2
+        kind = self.kind[rows]
+        for k in np.unique(kind):
+            sel = np.flatnonzero(kind == k)
+            r, xs = rows[sel], x[sel]
+            p = self.apex[r]
+            if k == CONE:
+                out[sel] = direction_in_cone(xs - p, self.axis[r], self.alpha)
+            elif k == RAY:
+                d = (xs - p) * self.sense[r][:, None]
+                out[sel] = ray_meets_cone(p, d, self.other[r], self.axis[r], cos2)
+            elif k == LINE:
+                out[sel] = line_meets_cone(p, self.other[r], xs, self.axis[r], cos2)
+            else:
+                out[sel] = chain_member(xs, self.chain[self.chain_of[r]], cos2)
+        return out
+
+
+def build_table(blocks: list[dict[str, Any]], alpha: float) -> SetTable:
+    """Concatenate blocks of rows (dicts of arrays with a ``kind`` scalar) into one table."""
+    kinds, faces, apex, axis, other, sense, chains, chain_mask = [], [], [], [], [], [], [], []
+    for b in blocks:
+        m = len(b["face"])
+        if not m:
+            continue
+        kinds.append(np.full(m, b["kind"], dtype=int))
+        faces.append(np.asarray(b["face"], dtype=int))
+        z = np.zeros((m, 3))
+        apex.append(np.broadcast_to(b.get("apex", z), (m, 3)))
+        axis.append(np.broadcast_to(b.get("axis", z), (m, 3)))
+        other.append(np.broadcast_to(b.get("other", z), (m, 3)))
+        sense.append(np.broadcast_to(np.asarray(b.get("sense", 1.0), dtype=float), (m,)))
+        is_chain = b["kind"] == CHAIN
+        chain_mask.append(np.full(m, is_chain))
+        if is_chain:
+            chains.append(b["chain"])
+    if not kinds:
+        e3 = np.zeros((0, 3))
+        return SetTable(
+            np.zeros(0, int), np.zeros(0, int), e3, e3, e3, np.zeros(0),
+            np.zeros((0, CHAIN_WIDTH)), np.zeros(0, int), alpha,
+        )  # fmt: skip
+    mask = np.concatenate(chain_mask)
+    chain_of = np.full(len(mask), -1)
+    chain_of[mask] = np.arange(int(mask.sum()))
+    return SetTable(
+        kind=np.concatenate(kinds),
+        face=np.concatenate(faces),
+        apex=np.vstack(apex),
+        axis=np.vstack(axis),
+        other=np.vstack(other),
+        sense=np.concatenate(sense),
+        chain=np.vstack(chains) if chains else np.zeros((0, CHAIN_WIDTH)),
+        chain_of=chain_of,
+        alpha=alpha,
+    )
+
+
+# --------------------------------------------------------------------------- #
+# Status of each set on its face: by the face's vertices and by bounds.
+# --------------------------------------------------------------------------- #
+
+
+def _cone_misses_disk(
+    apex: np.ndarray, axis: np.ndarray, centre: np.ndarray, radius: np.ndarray, alpha: float
+) -> np.ndarray:
+    """True where the cone (apex, axis) surely misses the ball (centre, radius).
+
+    The ball subtends at most ``asin(radius / |centre - apex|)`` from the apex;
+    if its centre is farther than alpha plus that from the axis, no point of
+    it is inside.
+    """
+    w = centre - apex
+    dist = np.linalg.norm(w, axis=1)
+    cosang = _dot(w, axis) / np.maximum(dist, 1e-300)
+    ang = np.arccos(np.clip(cosang, -1.0, 1.0))
+    ratio = radius / np.maximum(dist, 1e-300)
+    spread = np.where(ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), np.pi)
+    return ang - spread >= alpha
+
+
+def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.ndarray, ...]:
+    """Unit normals m1, m2 of the two planes through direction d tangent to the cone K(axis).
+
+    ``m . axis = sin(alpha) > 0`` (K lies on their positive sides). Rows where d
+    lies inside the double cone have no such planes: ``ok`` is False there.
+    Returns (m1, m2, g1, g2, ok) with g the generators where the planes touch K.
+    """
+    d = _unit(d)
+    kp = axis - _dot(axis, d)[:, None] * d
+    kpn = np.linalg.norm(kp, axis=1)
+    sa = math.sin(alpha)
+    ok = kpn > sa * (1.0 + 1e-12)
+    e1 = kp / np.maximum(kpn, 1e-300)[:, None]
+    e2 = np.cross(d, e1)
+    c = np.where(ok, sa / np.maximum(kpn, 1e-300), 1.0)
+    s = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+    m1 = c[:, None] * e1 + s[:, None] * e2
+    m2 = c[:, None] * e1 - s[:, None] * e2
+    g1 = _unit(axis - sa * m1)
+    g2 = _unit(axis - sa * m2)
+    return m1, m2, g1, g2, ok
+
+
+def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half-spaces ``m . (X - apex) > 0`` of the polyhedral parts of RAY and LINE rows.
+
+    Returns (normals (m, 3, 3), active (m, 3)): RAY rows have three (the two
+    tangent planes and the plane of the touching generators), LINE rows two;
+    LINE rows whose direction is in the double cone have none (the whole
+    plane). RAY rows (never built with d in the double cone) with no tangent
+    planes get none active and an empty polyhedral part.
+    """
+    m = len(rows)
+    normals = np.zeros((m, 3, 3))
+    active = np.zeros((m, 3), dtype=bool)
+    kind = table.kind[rows]
+    ray = kind == RAY
+    if ray.any():
+        r = rows[ray]
+        d = table.other[r] - table.apex[r]
+        m1, m2, g1, g2, ok = _tangent_planes(d, table.axis[r], table.alpha)
+        n3 = np.cross(g1, g2)
+        n3 *= np.sign(_dot(n3, d))[:, None]
+        s = table.sense[r][:, None, None]
+        normals[ray] = s * np.stack([m1, m2, n3], axis=1)
+        active[ray] = ok[:, None]
+    line = kind == LINE
+    if line.any():
+        r = rows[line]
+        # span(d) - K(k) = span(d) + K(-k): tangent planes of K(-k) through d.
+        m1, m2, _, _, ok = _tangent_planes(table.other[r], -table.axis[r], table.alpha)
+        normals[line, 0], normals[line, 1] = m1, m2
+        active[line, :2] = ok[:, None]
+    return normals, active
+
+
+def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
+    """OUT / PART / FULL of sets ``rows`` (not CHAIN) on their faces.
+
+    FULL: the oracle accepts every outer-ring vertex of the face, so by
+    convexity the set holds the face. OUT: a bound proves the set misses the
+    face (cone: the face's enclosing disk is outside; half-planes: one of them
+    rejects every vertex). PART otherwise (which may still turn out empty).
+    """
+    faces = table.face[rows]
+    vrow, vidx = fa.ring_rows(faces)
+    inside = table.member(rows[vrow], fa.ring_points[vidx])
+    n_out = np.bincount(vrow[~inside], minlength=len(rows))
+    status = np.where(n_out == 0, FULL, PART)
+    kind = table.kind[rows]
+    centre, radius = fa.centres[faces], fa.radii[faces]
+    cone_out = np.zeros(len(rows), dtype=bool)
+    conic = (kind == CONE) | (kind == RAY)
+    if conic.any():
+        r = rows[conic]
+        axis = table.axis[r] * np.where(kind[conic] == RAY, table.sense[r], 1.0)[:, None]
+        cone_out[conic] = _cone_misses_disk(
+            table.apex[r], axis, centre[conic], radius[conic], table.alpha
+        )
+    poly_out = np.zeros(len(rows), dtype=bool)
+    flat = (kind == RAY) | (kind == LINE)
+    if flat.any():
+        normals, active = half_planes(table, rows[flat])
+        sub = np.flatnonzero(flat)
+        # Vertices of the flat rows' faces, against each active half-space.
+        pos = np.full(len(rows), -1)
+        pos[sub] = np.arange(len(sub))
+        vsel = pos[vrow] >= 0
+        vr, vx = pos[vrow[vsel]], fa.ring_points[vidx[vsel]]
+        vals = np.einsum("vij,vj->vi", normals[vr], vx - table.apex[rows[sub]][vr])
+        rejects = (vals <= 0.0) & active[vr]
+        all_reject = np.ones((len(sub), 3), dtype=bool)
+        np.logical_and.at(all_reject, vr, rejects)
+        one_plane_out = (all_reject & active).any(axis=1)
+        ray_empty = (kind[flat] == RAY) & ~active.any(axis=1)
+        poly_out[sub] = one_plane_out | ray_empty
+    out = np.where(kind == CONE, cone_out, False)
+    out |= (kind == RAY) & cone_out & poly_out
+    out |= (kind == LINE) & poly_out
+    status[out & (status != FULL)] = OUT
+    return status
+
+
+# --------------------------------------------------------------------------- #
+# Inner polygons.
+# --------------------------------------------------------------------------- #
+
+
+def _conic_points(
+    apex: np.ndarray,
+    axis: np.ndarray,
+    origin: np.ndarray,
+    frame: np.ndarray,
+    normal: np.ndarray,
+    offset: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    alpha: float,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the boundary of ``plane & (apex + K(axis))`` inside the boxes [lo, hi].
+
+    Rows are (apex, axis) on a plane (origin, frame (2, 3), normal, offset).
+    Boundary points ``apex + t g(theta)`` with the generators
+    ``g = cos(a) k + sin(a) (cos(theta) b1 + sin(theta) b2)`` and
+    ``t = h / (n . g)``, ``h = offset - n . apex``; valid where t > 0. Box
+    crossings of the conic are added exactly (roots along the box edges), and
+    samples are refined until the middle of every arc between neighbours is
+    within ``tol`` of their chord. Returns (row of each point, uv (p, 2)).
+    """
+    m = len(apex)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    b1, b2 = tangent_basis(axis)
+    h = offset - _dot(normal, apex)
+    nk, nb1, nb2 = _dot(normal, axis), _dot(normal, b1), _dot(normal, b2)
+    a2 = np.einsum("mj,mkj->mk", apex - origin, frame)
+    k2 = np.einsum("mj,mkj->mk", axis, frame)
+    b12 = np.einsum("mj,mkj->mk", b1, frame)
+    b22 = np.einsum("mj,mkj->mk", b2, frame)
+
+    def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, s = np.cos(th), np.sin(th)
+        ng = ca * nk[r] + sa * (c * nb1[r] + s * nb2[r])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = h[r] / ng
+        g2 = ca * k2[r] + sa * (c[:, None] * b12[r] + s[:, None] * b22[r])
+        uv = a2[r] + t[:, None] * g2
+        ok = (t > 0.0) & np.isfinite(t)
+        ok &= np.all((uv >= lo[r]) & (uv <= hi[r]), axis=1)
+        return uv, ok
+
+    rows = np.repeat(np.arange(m), _THETA0)
+    theta = np.tile(np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False), m)
+    # Box edges: uv = p0 + s (p1 - p0); on the cone surface where
+    # (k . w)^2 = cos^2(a) |w|^2, w = X - apex, with k . w > 0.
+    corners = np.stack(
+        [lo, np.column_stack([hi[:, 0], lo[:, 1]]), hi, np.column_stack([lo[:, 0], hi[:, 1]])],
+        axis=1,
+    )  # (m, 4, 2)
+    p0 = corners
+    p1 = np.roll(corners, -1, axis=1)
+    w0 = origin[:, None, :] + np.einsum("mek,mkj->mej", p0, frame) - apex[:, None, :]
+    e = np.einsum("mek,mkj->mej", p1 - p0, frame)
+    kk = axis[:, None, :]
+    cos2 = ca * ca
+    qa = _dot(kk, e) ** 2 - cos2 * _dot(e, e)
+    qb = 2.0 * (_dot(kk, w0) * _dot(kk, e) - cos2 * _dot(w0, e))
+    qc = _dot(kk, w0) ** 2 - cos2 * _dot(w0, w0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = qb * qb - 4.0 * qa * qc
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        roots = np.stack([(-qb - sq) / (2.0 * qa), (-qb + sq) / (2.0 * qa)], axis=-1)
+        lin = np.where(qa == 0.0, -qc / qb, np.nan)
+    roots = np.where((qa != 0.0)[..., None] & (disc >= 0.0)[..., None], roots, np.nan)
+    roots[..., 0] = np.where(np.isnan(roots[..., 0]), lin, roots[..., 0])
+    wr = w0[..., None, :] + roots[..., None] * e[..., None, :]  # (m, 4, 2, 3)
+    good = (roots >= 0.0) & (roots <= 1.0) & (_dot(wr, kk[:, :, None, :]) > 0.0)
+    gm, ge, gr = np.nonzero(good)
+    if len(gm):
+        w = _unit(wr[gm, ge, gr])
+        th = np.arctan2(_dot(w, b2[gm]), _dot(w, b1[gm])) % (2.0 * math.pi)
+        rows = np.r_[rows, gm]
+        theta = np.r_[theta, th]
+    uv, ok = at(rows, theta)
+    # Box crossings are on the box up to rounding: accept them as they are.
+    ok[m * _THETA0 :] = True
+    rows, theta, uv = rows[ok], theta[ok], uv[ok]
+    for _ in range(_REFINE_ROUNDS):
+        if not len(rows):
+            break
+        order = np.lexsort((theta, rows))
+        rows, theta, uv = rows[order], theta[order], uv[order]
+        nxt = np.arange(1, len(rows) + 1)
+        last = np.r_[rows[1:] != rows[:-1], True]
+        first = np.searchsorted(rows, rows, side="left")
+        nxt = np.where(last, first, nxt)
+        th1 = theta[nxt] + np.where(last, 2.0 * math.pi, 0.0)
+        mid = 0.5 * (theta + th1)
+        muv, mok = at(rows, mid)
+        chord = uv[nxt] - uv
+        length = np.linalg.norm(chord, axis=1)
+        dev = np.abs(chord[:, 0] * (muv - uv)[:, 1] - chord[:, 1] * (muv - uv)[:, 0]) / np.maximum(length, 1e-300)
+        bad = mok & (dev > 0.5 * tol) & (nxt != np.arange(len(rows)))
+        if not bad.any():
+            break
+        rows = np.r_[rows, rows[bad]]
+        theta = np.r_[theta, mid[bad] % (2.0 * math.pi)]
+        uv = np.r_[uv, muv[bad]]
+    return rows, uv
+
+
+def _half_plane_points(
+    lines: np.ndarray, active: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of ``box & {a . uv + b >= 0 for each active line}`` per row.
+
+    ``lines`` (m, k, 3) hold (a_u, a_v, b). Vertices are the box corners and
+    the pairwise crossings of all the lines that satisfy every constraint.
+    Returns (row of each point, uv).
+    """
+    m = len(lines)
+    box = np.zeros((m, 4, 3))
+    box[:, 0] = (1.0, 0.0, 0.0)
+    box[:, 0, 2] = -lo[:, 0]
+    box[:, 1] = (-1.0, 0.0, 0.0)
+    box[:, 1, 2] = hi[:, 0]
+    box[:, 2] = (0.0, 1.0, 0.0)
+    box[:, 2, 2] = -lo[:, 1]
+    box[:, 3] = (0.0, -1.0, 0.0)
+    box[:, 3, 2] = hi[:, 1]
+    all_lines = np.concatenate([box, lines], axis=1)
+    use = np.concatenate([np.ones((m, 4), dtype=bool), active], axis=1)
+    k = all_lines.shape[1]
+    ii, jj = np.triu_indices(k, 1)
+    la, lb = all_lines[:, ii], all_lines[:, jj]
+    det = la[..., 0] * lb[..., 1] - la[..., 1] * lb[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (-la[..., 2] * lb[..., 1] + lb[..., 2] * la[..., 1]) / det
+        v = (-la[..., 0] * lb[..., 2] + lb[..., 0] * la[..., 2]) / det
+    pts = np.stack([u, v], axis=-1)  # (m, pairs, 2)
+    valid = (np.abs(det) > 1e-300) & use[:, ii] & use[:, jj] & np.isfinite(pts).all(axis=-1)
+    scale = np.maximum(np.abs(hi - lo).max(axis=1), 1e-300)
+    vals = np.einsum("mpk,mlk->mpl", pts, all_lines[..., :2]) + all_lines[:, None, :, 2]
+    norms = np.linalg.norm(all_lines[..., :2], axis=-1)[:, None, :]
+    ok = (vals >= -1e-9 * scale[:, None, None] * np.maximum(norms, 1e-300)) | ~use[:, None, :]
+    valid &= ok.all(axis=-1)
+    r, p = np.nonzero(valid)
+    return r, pts[r, p]
+
+
+def _oracle_polygon_points(
+    table: SetTable,
+    rows: np.ndarray,
+    centre: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    fa: FaceArrays,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary points along rays from interior points (uv) ``centre``, by the oracle alone.
+
+    Along a ray from an interior point a convex set is an interval [0, R):
+    each ray's R is bracketed by a multi-point search; chords whose middle is
+    farther than ``tol`` from the boundary are split (a few rounds). The
+    returned points are ones the oracle accepted (or the box edge when the
+    whole ray is inside).
+    """
+    faces = table.face[rows]
+
+    def radius(sel: np.ndarray, ang: np.ndarray) -> np.ndarray:
+        e = np.column_stack([np.cos(ang), np.sin(ang)])
+        c = centre[sel]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(e > 0, (hi[sel] - c) / e, np.where(e < 0, (lo[sel] - c) / e, np.inf))
+        r_box = np.maximum(t.min(axis=1), 0.0)
+
+        def inside(r: np.ndarray, s: np.ndarray, ee: np.ndarray, cc: np.ndarray) -> np.ndarray:
+            uv = cc + r[:, None] * ee
+            return table.member(rows[s], fa.from_plane(faces[s], uv))
+
+        at_box = inside(r_box, sel, e, c)
+        lo_r = np.zeros(len(sel))
+        hi_r = r_box.copy()
+        todo = np.flatnonzero(~at_box)
+        frac = np.arange(1, _SPLIT) / _SPLIT
+        for _ in range(_SEARCH_ROUNDS):
+            # Stop once every bracket is a fraction of the tolerance wide.
+            todo = todo[hi_r[todo] - lo_r[todo] > 0.25 * tol]
+            if not len(todo):
+                break
+            probe = lo_r[todo, None] + (hi_r[todo] - lo_r[todo])[:, None] * frac
+            rep = np.repeat(todo, _SPLIT - 1)
+            ins = inside(probe.ravel(), sel[rep], e[rep], c[rep]).reshape(-1, _SPLIT - 1)
+            n_in = np.cumprod(ins, axis=1).sum(axis=1)
+            k = np.arange(len(todo))
+            new_lo = np.where(n_in > 0, probe[k, np.maximum(n_in - 1, 0)], lo_r[todo])
+            hi_r[todo] = np.where(
+                n_in < _SPLIT - 1, probe[k, np.minimum(n_in, _SPLIT - 2)], hi_r[todo]
+            )
+            lo_r[todo] = new_lo
+        return np.where(at_box, r_box, lo_r)
+
+    theta = np.linspace(0.0, 2.0 * math.pi, _RAYS, endpoint=False)
+    rs = np.repeat(np.arange(len(rows)), _RAYS)
+    ang = np.tile(theta, len(rows))
+    rad = radius(rs, ang)
+    for _ in range(4):
+        order = np.lexsort((ang, rs))
+        rs, ang, rad = rs[order], ang[order], rad[order]
+        last = np.r_[rs[1:] != rs[:-1], True]
+        first = np.searchsorted(rs, rs, side="left")
+        nxt = np.where(last, first, np.arange(1, len(rs) + 1))
+        a1 = ang[nxt] + np.where(last, 2.0 * math.pi, 0.0)
+        c = centre[rs]
+        v0 = c + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+        v1 = c + rad[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
+        d = 0.5 * (v0 + v1) - c
+        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
+        mid_r = np.linalg.norm(d, axis=1)
+        todo = np.flatnonzero(np.abs(a1 - ang) > 1e-6)
+        b_r = radius(rs[todo], mid_ang[todo])
+        bad = b_r - mid_r[todo] > tol
+        if not bad.any():
+            break
+        t = todo[bad]
+        rs, ang, rad = np.r_[rs, rs[t]], np.r_[ang, mid_ang[t]], np.r_[rad, b_r[bad]]
+    uv = centre[rs] + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    return rs, uv
+
+
+def inner_polygons(
+    table: SetTable,
+    fa: FaceArrays,
+    rows: np.ndarray,
+    tol: float,
+    centre: np.ndarray | None = None,
+) -> np.ndarray:
+    """Convex polygons (face frame) inside sets ``rows`` and their faces' padded boxes.
+
+    Closed forms for CONE, RAY and LINE; CHAIN rows need interior points
+    ``centre`` (uv, one per row) and use the oracle along rays. Every vertex
+    is accepted by the oracle after a pull of relative size ``_SHRINK``
+    towards the row's point mean; rejected vertices are dropped (which can
+    only shrink a polygon). Returns a shapely array (empty polygons where
+    nothing is left).
+    """
+    m = len(rows)
+    out = np.full(m, shapely.Polygon(), dtype=object)
+    if not m:
+        return out
+    faces = table.face[rows]
+    pad = 2.0 * tol
+    lo = fa.bounds[faces, :2] - pad
+    hi = fa.bounds[faces, 2:] + pad
+    kind = table.kind[rows]
+    pr: list[np.ndarray] = []
+    puv: list[np.ndarray] = []
+    conic = np.flatnonzero((kind == CONE) | (kind == RAY))
+    if len(conic):
+        r = rows[conic]
+        f = faces[conic]
+        axis = table.axis[r] * np.where(kind[conic] == RAY, table.sense[r], 1.0)[:, None]
+        cr, cuv = _conic_points(
+            table.apex[r], axis, fa.origins[f], fa.axes[f], fa.normals[f], fa.offsets[f],
+            lo[conic], hi[conic], table.alpha, tol,
+        )  # fmt: skip
+        pr.append(conic[cr])
+        puv.append(cuv)
+        # Box corners inside the set (the conic may leave the box).
+        corner_uv = np.stack(
+            [lo[conic], np.column_stack([hi[conic, 0], lo[conic, 1]]), hi[conic],
+             np.column_stack([lo[conic, 0], hi[conic, 1]])], axis=1,
+        ).reshape(-1, 2)  # fmt: skip
+        corner_row = np.repeat(conic, 4)
+    flat = np.flatnonzero((kind == RAY) | (kind == LINE))
+    if len(flat):
+        normals, active = half_planes(table, rows[flat])
+        f = faces[flat]
+        # m . (origin + uv A - apex) > 0  ->  (A m) . uv + m . (origin - apex) > 0
+        a_uv = np.einsum("mkj,mij->mik", fa.axes[f], normals)
+        b = np.einsum("mij,mj->mi", normals, fa.origins[f] - table.apex[rows[flat]])
+        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        # RAY rows without tangent planes have an empty polyhedral part.
+        has = ~((kind[flat] == RAY) & ~active.any(axis=1))
+        hr, huv = _half_plane_points(lines[has], active[has], lo[flat][has], hi[flat][has])
+        pr.append(flat[np.flatnonzero(has)[hr]])
+        puv.append(huv)
+    chain = np.flatnonzero(kind == CHAIN)
+    if len(chain):
+        if centre is None:
+            raise ValueError("CHAIN rows need interior points")
+        cr, cuv = _oracle_polygon_points(
+            table, rows[chain], centre[chain], lo[chain], hi[chain], fa, tol
+        )
+        pr.append(chain[cr])
+        puv.append(cuv)
+    prow = np.concatenate(pr) if pr else np.zeros(0, int)
+    uv = np.vstack(puv) if puv else np.zeros((0, 2))
+    # Pull the boundary points towards the mean of their row's (a point of the
+    # closed convex set), then keep what the oracle accepts: a vertex it
+    # rejects is a rounding casualty, dropped.
+    counts = np.bincount(prow, minlength=m)
+    sums = np.zeros((m, 2))
+    np.add.at(sums, prow, uv)
+    mean = sums / np.maximum(counts, 1)[:, None]
+    uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
+    if len(conic):
+        # Box corners are candidates the oracle decides as they are.
+        prow, uv = np.r_[prow, corner_row], np.vstack([uv, corner_uv])
+    if not len(prow):
+        return out
+    keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))
+    prow, uv = prow[keep], uv[keep]
+    if not len(prow):
+        return out
+    order = np.argsort(prow, kind="stable")
+    prow, uv = prow[order], uv[order]
+    present = np.unique(prow)
+    hulls = shapely.convex_hull(shapely.multipoints(uv, indices=np.searchsorted(present, prow)))
+    area = shapely.area(hulls)
+    good = (shapely.get_type_id(hulls) == 3) & (area > 0.0)
+    out[present[good]] = hulls[good]
+    return out

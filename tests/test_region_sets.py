@@ -1,0 +1,106 @@
+"""Closed-form set polygons against the exact membership oracles (Monte Carlo)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from handgrasp import objects
+from handgrasp import region_sets as rs
+from handgrasp import regions as reg
+from handgrasp.initial import find_initial_grasps
+
+MU = 0.36
+
+
+def _construction_tables():
+    """Set tables of real constructions (built-ins, two initial grasps each)."""
+    out = []
+    real_build = rs.build_table
+    for name in ("box", "pentakis60", "l_block", "frame", "frustum14"):
+        poly = objects.get(name)
+        for g in find_initial_grasps(
+            poly, MU, np.random.default_rng(3), count=2, check_regions=False
+        ):
+            captured = []
+
+            def spy(blocks, alpha, captured=captured):
+                table = real_build(blocks, alpha)
+                captured.append(table)
+                return table
+
+            rs.build_table = spy
+            try:
+                reg.contact_regions(poly, g, MU)
+            finally:
+                rs.build_table = real_build
+            out.append((name, poly, captured[0]))
+    return out
+
+
+TABLES = _construction_tables()
+
+
+def test_polygons_lie_inside_their_sets_and_cover_them():
+    """Points inside each closed-form polygon are inside the set (oracle); the
+    polygon's area matches the set's area in the padded face box, estimated with
+    the oracle on uniform samples, up to sampling error and the boundary band."""
+    rng = np.random.default_rng(0)
+    checked = 0
+    for name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero(table.kind != rs.CHAIN)
+        rows = rows[rng.permutation(len(rows))[:120]]
+        polys = rs.inner_polygons(table, fa, rows, tol)
+        for r, pg in zip(rows, polys, strict=True):
+            f = table.face[r]
+            lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+            uv = lo + rng.random((4000, 2)) * (hi - lo)
+            member = table.member(np.full(len(uv), r), fa.from_plane(np.full(len(uv), f), uv))
+            inside_poly = shapely.contains_xy(pg, uv[:, 0], uv[:, 1])
+            # Sound: nothing inside the polygon is outside the set.
+            assert not np.any(inside_poly & ~member), (name, r, int(table.kind[r]))
+            box_area = float(np.prod(hi - lo))
+            set_area = member.mean() * box_area
+            sigma = np.sqrt(max(member.mean() * (1 - member.mean()), 1e-4) / len(uv)) * box_area
+            band = 2.0 * tol * (pg.length if not pg.is_empty else 0.0)
+            assert pg.area <= set_area + 4 * sigma + 1e-12, (name, r)
+            assert pg.area >= set_area - 4 * sigma - band - 1e-12, (name, r, int(table.kind[r]))
+            checked += 1
+    assert checked >= 500
+
+
+def test_closed_form_vertices_are_accepted_by_the_oracle():
+    """A derivation error would make the oracle reject many proposed vertices."""
+    for name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind != rs.CHAIN)
+        polys = rs.inner_polygons(table, fa, rows, reg.DEFAULT_TOLERANCE * poly.size)
+        n_vertices = sum(len(p.exterior.coords) - 1 for p in polys if not p.is_empty)
+        assert n_vertices > 100, name
+
+
+@pytest.mark.parametrize("kind", [rs.CONE, rs.RAY, rs.LINE])
+def test_classification_agrees_with_the_oracle_at_face_vertices(kind):
+    """FULL means every face vertex is inside; OUT means no sampled face point is."""
+    rng = np.random.default_rng(1)
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind == kind)
+        if not len(rows):
+            continue
+        status = rs.classify(table, fa, rows)
+        for r, st in zip(rows[:200], status[:200], strict=True):
+            f = table.face[r]
+            ring = fa.ring_points[fa.ring_start[f] : fa.ring_start[f + 1]]
+            in_ring = table.member(np.full(len(ring), r), ring)
+            if st == rs.FULL:
+                assert in_ring.all()
+            elif st == rs.OUT:
+                b = fa.bounds[f]
+                uv = b[:2] + rng.random((800, 2)) * (b[2:] - b[:2])
+                uv = uv[shapely.contains_xy(fa.polygons[f], uv[:, 0], uv[:, 1])]
+                pts = fa.from_plane(np.full(len(uv), f), uv)
+                assert not table.member(np.full(len(uv), r), pts).any()
