@@ -126,18 +126,14 @@ def _sample_points(
     pts, tri = trimesh.sample.sample_surface(poly.mesh, 2 * n, seed=int(rng.integers(2**31)))
     pts = np.asarray(pts)
     faces = poly.triangle_faces[np.asarray(tri)]
-    keep = np.zeros(len(pts), dtype=bool)
-    for f in np.unique(faces):
-        sel = np.flatnonzero(faces == f)
-        face = poly.faces[int(f)]
-        inner = face.polygon.buffer(-clearance * math.sqrt(face.area))
-        if inner.is_empty:
-            continue
-        uv = face.to_plane(pts[sel])
-        keep[sel] = shapely.contains_xy(inner, uv[:, 0], uv[:, 1])
-    pts, faces = pts[keep][:n], faces[keep][:n]
+    fa = poly.face_arrays
     # Exactly on the face planes.
-    normals = poly.normals[faces]
-    offsets = np.array([poly.faces[f].offset for f in faces])
-    pts = pts - (np.einsum("ij,ij->i", pts, normals) - offsets)[:, None] * normals
+    normals = fa.normals[faces]
+    pts = pts - (np.einsum("ij,ij->i", pts, normals) - fa.offsets[faces])[:, None] * normals
+    # Samples lie on their faces; keep those at least the clearance from the face boundary.
+    uv = fa.to_plane(faces, pts)
+    uniq, inv = np.unique(faces, return_inverse=True)
+    edge = shapely.distance(shapely.boundary(fa.polygons[uniq])[inv], shapely.points(uv))
+    keep = edge >= clearance * np.sqrt(fa.areas[faces])
+    pts, faces = pts[keep][:n], faces[keep][:n]
     return pts, faces

@@ -433,22 +433,81 @@ def _merge_planar_faces(
         _, labels = connected_components(graph, directed=False)
     else:
         labels = np.arange(n_tri)
-    groups: list[np.ndarray] = []
     order = np.argsort(labels, kind="stable")
     splits = np.flatnonzero(np.diff(labels[order])) + 1
-    for comp in np.split(order, splits):
-        groups.extend(
-            _split_until_flat(comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol)
-        )
+    comps = np.split(order, splits)
+    sizes = np.diff(np.r_[0, splits, n_tri])
+    # Lone triangles are flat by definition and get their faces in one batch.
+    single = np.concatenate([c for c, sz in zip(comps, sizes, strict=True) if sz == 1] or [[]])
+    single = single.astype(int)
+    groups = [g[None] for g in single]
+    for comp, sz in zip(comps, sizes, strict=True):
+        if sz > 1:
+            groups.extend(
+                _split_until_flat(
+                    comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol
+                )
+            )
     # Deterministic order: by descending area, ties by lowest triangle index.
     areas = np.asarray(m.area_faces)
-    groups.sort(key=lambda g: (-float(areas[g].sum()), int(g.min())))
+    g_area = np.array([float(areas[g].sum()) if len(g) > 1 else areas[g[0]] for g in groups])
+    g_min = np.array([int(g.min()) if len(g) > 1 else int(g[0]) for g in groups])
+    rank = np.lexsort((g_min, -g_area))
+    groups = [groups[k] for k in rank]
     tri_faces = np.empty(n_tri, dtype=int)
-    faces = []
     for idx, g in enumerate(groups):
         tri_faces[g] = idx
-        faces.append(_make_face(idx, g, m, normals, areas))
-    return tuple(faces), tri_faces
+    is_single = np.array([len(g) == 1 for g in groups], dtype=bool)
+    faces: list[Face | None] = [None] * len(groups)
+    lone = np.flatnonzero(is_single)
+    if len(lone):
+        tri_idx = np.array([groups[k][0] for k in lone], dtype=int)
+        for k, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
+            faces[k] = face
+    for k in np.flatnonzero(~is_single):
+        faces[k] = _make_face(int(k), groups[k], m, normals, areas)
+    return tuple(f for f in faces if f is not None), tri_faces
+
+
+def _lone_faces(
+    index: np.ndarray,
+    tri_idx: np.ndarray,
+    m: trimesh.Trimesh,
+    normals: np.ndarray,
+    areas: np.ndarray,
+) -> list[Face]:
+    """Faces of single triangles, built together (the frames as in :func:`_make_face`)."""
+    k = len(tri_idx)
+    tris = np.asarray(m.triangles)[tri_idx]  # (k, 3, 3)
+    n = normals[tri_idx]
+    offset = np.einsum("kvj,kj->kv", tris, n).mean(axis=1)
+    edges = np.roll(tris, -1, axis=1) - tris
+    longest = np.argmax(np.linalg.norm(edges, axis=2), axis=1)
+    e = edges[np.arange(k), longest]
+    u = e - np.einsum("kj,kj->k", e, n)[:, None] * n
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(n, u)
+    centre = tris.mean(axis=1)
+    origin = centre - (np.einsum("kj,kj->k", centre, n) - offset)[:, None] * n
+    axes = np.stack([u, v], axis=1)  # (k, 2, 3)
+    uv = np.einsum("kvj,kaj->kva", tris - origin[:, None, :], axes)
+    polys = shapely.polygons(uv)
+    # Shared read-only blocks; each face holds views of its rows.
+    n, origin, axes = readonly(n.copy()), readonly(origin), readonly(axes)
+    tri_col = readonly(tri_idx.reshape(-1, 1).copy())
+    return [
+        Face(
+            index=int(index[i]),
+            normal=n[i],
+            offset=float(offset[i]),
+            area=float(areas[tri_idx[i]]),
+            origin=origin[i],
+            axes=axes[i],
+            polygon=polys[i],
+            triangles=tri_col[i],
+        )
+        for i in range(k)
+    ]
 
 
 def _split_until_flat(

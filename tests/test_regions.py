@@ -143,7 +143,9 @@ def test_regions_lie_inside_their_faces(region_sets):
     for _, (poly, rs) in region_sets.items():
         for r in rs.regions:
             face_poly = poly.faces[r.face].polygon
-            assert r.polygon.difference(face_poly).area <= 1e-12
+            # (Not `difference(face).area`: GEOS mis-computes overlays of a
+            # polygon sharing a vertex with, and touching an edge of, the face.)
+            assert face_poly.buffer(1e-9 * poly.size).covers(r.polygon)
 
 
 def test_json_document(region_sets):
