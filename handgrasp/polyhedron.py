@@ -438,9 +438,8 @@ def _merge_planar_faces(
     comps = np.split(order, splits)
     sizes = np.diff(np.r_[0, splits, n_tri])
     # Lone triangles are flat by definition and get their faces in one batch.
-    single = np.concatenate([c for c, sz in zip(comps, sizes, strict=True) if sz == 1] or [[]])
-    single = single.astype(int)
-    groups = [g[None] for g in single]
+    single = np.flatnonzero(np.bincount(labels)[labels] == 1)
+    groups: list[np.ndarray] = [single[k : k + 1] for k in range(len(single))]
     for comp, sz in zip(comps, sizes, strict=True):
         if sz > 1:
             groups.extend(

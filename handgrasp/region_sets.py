@@ -522,7 +522,8 @@ def _conic_points(
         muv, mok = at(rows, mid)
         chord = uv[nxt] - uv
         length = np.linalg.norm(chord, axis=1)
-        dev = np.abs(chord[:, 0] * (muv - uv)[:, 1] - chord[:, 1] * (muv - uv)[:, 0]) / np.maximum(length, 1e-300)
+        off = muv - uv
+        dev = np.abs(chord[:, 0] * off[:, 1] - chord[:, 1] * off[:, 0]) / np.maximum(length, 1e-300)
         bad = mok & (dev > 0.5 * tol) & (nxt != np.arange(len(rows)))
         if not bad.any():
             break
