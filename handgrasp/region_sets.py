@@ -377,19 +377,43 @@ def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return normals, active
 
 
+#: Face vertices tested per batch in :func:`classify` (bounds the memory of the oracles).
+_CHUNK = 200_000
+
+
 def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
     """OUT / PART / FULL of sets ``rows`` (not CHAIN) on their faces.
 
-    FULL: the oracle accepts every outer-ring vertex of the face, so by
-    convexity the set holds the face. OUT: a bound proves the set misses the
-    face (cone: the face's enclosing disk is outside; half-planes: one of them
-    rejects every vertex). PART otherwise (which may still turn out empty).
+    OUT: a bound proves the set misses the face (cone: the face's enclosing
+    disk is outside; half-planes: one of them rejects every vertex). FULL: the
+    oracle accepts every outer-ring vertex of the face, so by convexity the set
+    holds the face. PART otherwise (which may still turn out empty). Bounds
+    first, the oracle only on the rows they leave, in batches.
     """
+    out = np.zeros(len(rows), dtype=bool)
+    for lo in range(0, len(rows), _CHUNK // 4):
+        sl = slice(lo, lo + _CHUNK // 4)
+        out[sl] = _bounded_out(table, fa, rows[sl])
+    status = np.full(len(rows), OUT)
+    rest = np.flatnonzero(~out)
+    counts = fa.ring_counts[table.face[rows[rest]]]
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(rest):
+        stop = int(np.searchsorted(ends, ends[start] - counts[start] + _CHUNK, side="right"))
+        stop = max(stop, start + 1)
+        part = rest[start:stop]
+        vrow, vidx = fa.ring_rows(table.face[rows[part]])
+        inside = table.member(rows[part][vrow], fa.ring_points[vidx])
+        n_out = np.bincount(vrow[~inside], minlength=len(part))
+        status[part] = np.where(n_out == 0, FULL, PART)
+        start = stop
+    return status
+
+
+def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
+    """Rows whose set a bound proves to miss the face."""
     faces = table.face[rows]
-    vrow, vidx = fa.ring_rows(faces)
-    inside = table.member(rows[vrow], fa.ring_points[vidx])
-    n_out = np.bincount(vrow[~inside], minlength=len(rows))
-    status = np.where(n_out == 0, FULL, PART)
     kind = table.kind[rows]
     centre, radius = fa.centres[faces], fa.radii[faces]
     cone_out = np.zeros(len(rows), dtype=bool)
@@ -401,27 +425,24 @@ def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
             table.apex[r], axis, centre[conic], radius[conic], table.alpha
         )
     poly_out = np.zeros(len(rows), dtype=bool)
-    flat = (kind == RAY) | (kind == LINE)
-    if flat.any():
+    flat = np.flatnonzero((kind == LINE) | ((kind == RAY) & cone_out))
+    if len(flat):
         normals, active = half_planes(table, rows[flat])
-        sub = np.flatnonzero(flat)
-        # Vertices of the flat rows' faces, against each active half-space.
-        pos = np.full(len(rows), -1)
-        pos[sub] = np.arange(len(sub))
-        vsel = pos[vrow] >= 0
-        vr, vx = pos[vrow[vsel]], fa.ring_points[vidx[vsel]]
-        vals = np.einsum("vij,vj->vi", normals[vr], vx - table.apex[rows[sub]][vr])
-        rejects = (vals <= 0.0) & active[vr]
-        all_reject = np.ones((len(sub), 3), dtype=bool)
-        np.logical_and.at(all_reject, vr, rejects)
+        vrow, vidx = fa.ring_rows(faces[flat])
+        vals = np.einsum(
+            "vij,vj->vi", normals[vrow], fa.ring_points[vidx] - table.apex[rows[flat]][vrow]
+        )
+        rejects = (vals <= 0.0) & active[vrow]
+        all_reject = np.ones((len(flat), 3), dtype=bool)
+        np.logical_and.at(all_reject, vrow, rejects)
         one_plane_out = (all_reject & active).any(axis=1)
         ray_empty = (kind[flat] == RAY) & ~active.any(axis=1)
-        poly_out[sub] = one_plane_out | ray_empty
-    out = np.where(kind == CONE, cone_out, False)
-    out |= (kind == RAY) & cone_out & poly_out
-    out |= (kind == LINE) & poly_out
-    status[out & (status != FULL)] = OUT
-    return status
+        poly_out[flat] = one_plane_out | ray_empty
+    return (
+        np.where(kind == CONE, cone_out, False)
+        | ((kind == RAY) & cone_out & poly_out)
+        | ((kind == LINE) & poly_out)
+    )
 
 
 # --------------------------------------------------------------------------- #

@@ -314,7 +314,12 @@ def disk_meets_faces(
     dx = np.maximum.reduce([b[:, 0] - foot[:, 0], np.zeros(len(faces)), foot[:, 0] - b[:, 2]])
     dy = np.maximum.reduce([b[:, 1] - foot[:, 1], np.zeros(len(faces)), foot[:, 1] - b[:, 3]])
     out = (h > 0.0) & (dx * dx + dy * dy < radius * radius)
-    sel = np.flatnonzero(out)
+    # The face's enclosing circle decides most faces: inside the disk, or clear of it.
+    centre = fa.to_plane(faces, fa.centres[faces])
+    gap = np.linalg.norm(foot - centre, axis=1)
+    sure_in = out & (gap + fa.radii[faces] < radius)
+    out &= gap - fa.radii[faces] < radius
+    sel = np.flatnonzero(out & ~sure_in)
     if len(sel):
         d = shapely.distance(fa.polygons[faces[sel]], shapely.points(foot[sel]))
         out[sel] = d < radius[sel]
@@ -764,24 +769,26 @@ class _Assembly:
         out: list[Region] = []
         min_area = tol * tol
         # Faces whose statuses are all decided: the whole face, one lift set.
-        for f in np.flatnonzero(candidate & decided & (fa.areas > min_area)):
-            lift = tuple(int(c) for c in np.flatnonzero(full_stat[f] == FULL))
-            if len(lift) < 2:
-                continue
-            i_paper = next(
-                (
-                    i
-                    for i in range(3)
-                    if paper_stat[f, i] == FULL and {x for x in range(3) if x != i} <= set(lift)
-                ),
-                None,
-            )
-            if i_paper is not None:
-                out.append(
-                    Region(int(f), lift, "paper", _paper_case(i_paper, inside), fa.polygons[f])
-                )
+        fast = np.flatnonzero(candidate & decided & (fa.areas > min_area))
+        lifted = full_stat[fast] == FULL
+        fast, lifted = fast[lifted.sum(axis=1) >= 2], lifted[lifted.sum(axis=1) >= 2]
+        # The first i whose R_i is the whole face and promises the lift of both others.
+        paper_ok = np.stack(
+            [
+                (paper_stat[fast, i] == FULL) & lifted[:, [x for x in range(3) if x != i]].all(1)
+                for i in range(3)
+            ],
+            axis=1,
+        )
+        i_paper = np.where(paper_ok.any(axis=1), np.argmax(paper_ok, axis=1), -1)
+        code = lifted @ np.array([1, 2, 4])
+        lift_of = {int(sum(1 << c for c in lift)): lift for lift in LIFT_SETS}
+        cases = [_paper_case(i, inside) for i in range(3)]
+        for f, k, i in zip(fast.tolist(), code.tolist(), i_paper.tolist(), strict=True):
+            if i >= 0:
+                out.append(Region(f, lift_of[k], "paper", cases[i], fa.polygons[f]))
             elif completion:
-                out.append(Region(int(f), lift, "completion", None, fa.polygons[f]))
+                out.append(Region(f, lift_of[k], "completion", None, fa.polygons[f]))
         # The rest: clip the certificates' sets to the face.
         geo_faces = np.flatnonzero(candidate & ~decided)
         if len(geo_faces):
@@ -802,7 +809,7 @@ class _Assembly:
                     )
                 if sum(len(v) for v in pieces.values()) < 2:
                     continue
-                out.extend(_decompose(int(f), pieces, inside, completion, tol))
+                out.extend(_decompose(int(f), pieces, inside, completion, tol, fa.polygons[f]))
         # Deterministic order: face, then lift set, then source.
         out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
         return _with_patches(fa, out)
@@ -814,7 +821,8 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     if not n:
         return ()
     n_faces = len(fa.normals)
-    lift_id = np.array([LIFT_SETS.index(r.lift) for r in regions])
+    index_of = {lift: k for k, lift in enumerate(LIFT_SETS)}
+    lift_id = np.array([index_of[r.lift] for r in regions])
     face = np.array([r.face for r in regions])
     first = np.full((n_faces, len(LIFT_SETS)), -1)
     # The first region of each (face, lift) stands for the others there.
@@ -845,60 +853,98 @@ def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
     )
 
 
+class _FaceAlgebra:
+    """Boolean operations on the geometries of one face with two shortcuts:
+    ``None`` is the empty set and the face polygon itself (by identity) the
+    whole face, so that faces crossed by one set boundary cost few overlays."""
+
+    def __init__(self, whole: BaseGeometry, min_area: float) -> None:
+        self.whole, self.min_area = whole, min_area
+
+    def union(self, geoms: list[BaseGeometry | None]) -> BaseGeometry | None:
+        real = [g for g in geoms if g is not None]
+        if any(g is self.whole for g in real):
+            return self.whole
+        if not real:
+            return None
+        return real[0] if len(real) == 1 else self._nonempty(shapely.union_all(real))
+
+    def inter(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
+        if a is None or b is None:
+            return None
+        if a is self.whole:
+            return b
+        if b is self.whole:
+            return a
+        return self._nonempty(a.intersection(b))
+
+    def minus(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
+        if a is None or b is None:
+            return a
+        if b is self.whole:
+            return None
+        return self._nonempty(a.difference(b))
+
+    def clean(self, g: BaseGeometry | None) -> BaseGeometry | None:
+        if g is None or g is self.whole:
+            return g if g is None or g.area > self.min_area else None
+        return self._nonempty(_clean(g, self.min_area))
+
+    @staticmethod
+    def _nonempty(g: BaseGeometry) -> BaseGeometry | None:
+        return None if g.is_empty else g
+
+
 def _decompose(
     face: int,
     pieces: dict[int, list[tuple[BaseGeometry, int | None]]],
     inside: dict[tuple[int, int], bool],
     completion: bool,
     tol: float,
+    whole: BaseGeometry,
 ) -> list[Region]:
-    """Regions of one face: exact lift sets, split into paper and completion parts."""
-    min_area = tol * tol
+    """Regions of one face: exact lift sets, split into paper and completion parts.
+
+    ``whole`` is the face polygon; pieces that are that very object cover the face.
+    """
+    alg = _FaceAlgebra(whole, tol * tol)
     # Paper R_i: pair (i, X) used for both triples without j and without k.
-    paper: dict[int, BaseGeometry] = {}
+    paper: dict[int, BaseGeometry | None] = {}
     for i in range(3):
         j, k = (x for x in range(3) if x != i)
-        gk = _union([g for g, first in pieces[k] if first == i])  # triple (i, j, X)
-        gj = _union([g for g, first in pieces[j] if first == i])  # triple (i, k, X)
-        paper[i] = gk.intersection(gj)
+        gk = alg.union([g for g, first in pieces[k] if first == i])  # triple (i, j, X)
+        gj = alg.union([g for g, first in pieces[j] if first == i])  # triple (i, k, X)
+        paper[i] = alg.inter(gk, gj)
     if completion:
-        full = {c: _union([g for g, _ in pieces[c]]) for c in range(3)}
+        full = {c: alg.union([g for g, _ in pieces[c]]) for c in range(3)}
     else:
         # Paper only: lift c is promised inside every R_i with i != c.
-        full = {c: _union([paper[i] for i in range(3) if i != c]) for c in range(3)}
+        full = {c: alg.union([paper[i] for i in range(3) if i != c]) for c in range(3)}
     out: list[Region] = []
-    for lift in ((0, 1), (0, 2), (1, 2), (0, 1, 2)):
+    for lift in LIFT_SETS:
         g = full[lift[0]]
         for c in lift[1:]:
-            g = g.intersection(full[c])
+            g = alg.inter(g, full[c])
         for c in range(3):
             if c not in lift:
-                g = g.difference(full[c])
-        g = _clean(g, min_area)
-        if g.is_empty:
+                g = alg.minus(g, full[c])
+        g = alg.clean(g)
+        if g is None:
             continue
-        covered = shapely.Polygon()
+        covered: BaseGeometry | None = None
         for i in range(3):
             j, k = (x for x in range(3) if x != i)
             if not {j, k} <= set(lift):
                 continue
-            part = _clean(g.intersection(paper[i]).difference(covered), min_area)
-            if part.is_empty:
+            part = alg.clean(alg.minus(alg.inter(g, paper[i]), covered))
+            if part is None:
                 continue
             out.append(Region(face, lift, "paper", _paper_case(i, inside), part))
-            covered = covered.union(part)
-        rest = _clean(g.difference(covered), min_area)
-        if completion and not rest.is_empty:
+            covered = part if covered is None else alg.union([covered, part])
+        rest = alg.clean(alg.minus(g, covered))
+        if completion and rest is not None:
             out.append(Region(face, lift, "completion", None, rest))
     return out
-
-
-def _union(geoms: list[BaseGeometry]) -> BaseGeometry:
-    if not geoms:
-        return shapely.Polygon()
-    if len(geoms) == 1:
-        return geoms[0]
-    return shapely.union_all(geoms)
 
 
 def _clean(g: BaseGeometry, min_area: float) -> BaseGeometry:
