@@ -2,14 +2,15 @@
 
     python benchmarks/bench_regions.py [--runs N] [--grid MM]
 
-Timing: all regions for the 60-face built-in object and a fixed initial FCG
-(found with seed 1), median of N runs, with and without the completion. The
-brute-force baseline, run in the same process, lays a square grid of the given
-spacing on every face and runs the exact batched force-closure test on the
-three triples of every grid point; its time is reported as measured, and
-scaled by (spacing / tolerance)^2 to the resolution of the regions' boundary
-bound (0.1 % of the object size), where the two maps resolve region edges
-equally well.
+Timing: all regions for the 60-face built-in object (and the box and the
+frame) and a fixed initial FCG (found with seed 1), median of N runs, with and
+without the completion, as a ratio to one per-grasp LP force-closure test
+(8-edge inscribed pyramids, scipy HiGHS) timed in the same run. A brute-force
+map, run in the same process, lays a square grid of the given spacing on every
+face and runs the exact batched force-closure test on the three triples of
+every grid point; its time is reported as measured, and scaled by
+(spacing / tolerance)^2 to the resolution of the regions' boundary bound (0.1 %
+of the object size), where the two maps resolve region edges equally well.
 
 Coverage: for two initial grasps per built-in object, the share of valid P4
 (points where at least two of the three triples with P4 are FC), sampled
@@ -55,18 +56,46 @@ def face_grid(poly, spacing):
     return np.vstack(pts), np.vstack(nrm)
 
 
+def lp_time(poly, grasp, repeats: int = 200) -> float:
+    """Median time [s] of one per-grasp LP force-closure test (8-edge pyramids)."""
+    from bench_closure import lp_force_closure
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        lp_force_closure(grasp.points, grasp.normals, MU)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 def timing(runs: int, grid_mm: float) -> None:
+    print(f"regions, mu={MU}, median of {runs} calls; baseline: one LP force-closure test")
+    print(
+        f"{'object':<12} {'faces':>5} {'construction':<20} {'regions':>7} {'time':>9} "
+        f"{'LP test':>9} {'x LP':>6}"
+    )
+    for name in ("pentakis60", "box", "frame"):
+        poly = objects.get(name)
+        grasp = find_initial_grasps(
+            poly, MU, np.random.default_rng(1), count=1, check_regions=False
+        )[0]
+        contact_regions(poly, grasp, MU)  # warm caches (face arrays)
+        lp = lp_time(poly, grasp)
+        for completion in (True, False):
+            times = []
+            for _ in range(runs):
+                t0 = time.perf_counter()
+                rs = contact_regions(poly, grasp, MU, completion=completion)
+                times.append(time.perf_counter() - t0)
+            t = statistics.median(times)
+            kind = "paper + completion" if completion else "paper only"
+            print(
+                f"{name:<12} {poly.n_faces:>5} {kind:<20} {len(rs.regions):>7} "
+                f"{t * 1e3:7.2f} ms {lp * 1e3:6.2f} ms {t / lp:6.1f}"
+            )
     poly = objects.get("pentakis60")
     grasp = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
-    contact_regions(poly, grasp.points, MU)  # warm caches
-    rows = []
-    for completion in (True, False):
-        times = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            rs = contact_regions(poly, grasp.points, MU, completion=completion)
-            times.append(time.perf_counter() - t0)
-        rows.append((completion, statistics.median(times), len(rs.regions)))
+    rs = contact_regions(poly, grasp, MU)
     tol = rs.tolerance
     spacing = grid_mm * 1e-3
     pts, nrm = face_grid(poly, spacing)
@@ -75,17 +104,10 @@ def timing(runs: int, grid_mm: float) -> None:
     brute = time.perf_counter() - t0
     brute_equal = brute * (spacing / tol) ** 2
     print(
-        f"regions on pentakis60 (60 faces), mu={MU}, tolerance {tol * 1e3:.3f} mm, median of {runs}"
+        f"\nbrute force on pentakis60: exact lift test on a {grid_mm:g} mm grid "
+        f"({len(pts)} points) {brute * 1e3:.1f} ms; scaled to the tolerance grid "
+        f"({tol * 1e3:.3f} mm) {brute_equal:.1f} s"
     )
-    print(f"{'method':<52} {'time':>10} {'x faster than brute':>20}")
-    for completion, t, n in rows:
-        name = (
-            f"contact_regions, {'paper + completion' if completion else 'paper only'} ({n} regions)"
-        )
-        print(f"{name:<52} {t * 1e3:8.1f} ms {brute / t:10.0f} / {brute_equal / t:8.0f}")
-    print(f"{f'brute force, {grid_mm:g} mm grid ({len(pts)} points)':<52} {brute * 1e3:8.1f} ms")
-    print(f"{'brute force scaled to the tolerance grid':<52} {brute_equal:8.1f} s")
-    print("(x faster: against the measured grid / against the grid at the tolerance spacing)")
 
 
 def coverage(samples: int) -> None:
@@ -125,7 +147,7 @@ def coverage(samples: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[1])
-    parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--runs", type=int, default=15)
     parser.add_argument("--grid", type=float, default=0.5, help="brute-force grid spacing [mm]")
     parser.add_argument("--samples", type=int, default=10000)
     parser.add_argument("--no-coverage", action="store_true")

@@ -80,6 +80,8 @@ DEFAULT_TOLERANCE = 1e-3
 
 #: The four lift sets a region can have, and their index in per-face tables.
 LIFT_SETS = ((0, 1), (0, 2), (1, 2), (0, 1, 2))
+#: Largest side of the grid of face samples that look for interior points of chain sets.
+_GRID = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -581,13 +583,13 @@ def _chain_rows(
 def _face_samples(fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Points inside each face (2-D frame) to look for interior points of chain sets.
 
-    A grid over the face's box (up to 12 x 12, coarser on faces only a few
+    A grid over the face's box (up to _GRID x _GRID, coarser on faces only a few
     tolerances wide) kept where inside, and a point on the surface of every
     face. Returns (row of each sample, uv).
     """
     b = fa.bounds[faces]
     width = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
-    g = np.clip(np.ceil(width / (8.0 * tol)), 1, 12).astype(int)
+    g = np.clip(np.ceil(width / (8.0 * tol)), 1, _GRID).astype(int)
     rows_l, uv_l = [], []
     for k in np.unique(g):
         sel = np.flatnonzero(g == k)
