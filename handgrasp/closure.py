@@ -251,6 +251,7 @@ def force_closure_triples(
     mu: float,
     *,
     margin: bool = True,
+    resolution: float = MARGIN_RESOLUTION,
 ) -> BatchForceClosure:
     """Exact force closure of many three-contact grasps.
 
@@ -266,6 +267,9 @@ def force_closure_triples(
         Also compute the friction-angle margins (to ``MARGIN_RESOLUTION``, by
         bisection with the same vectorised test); the verdicts alone are
         about 30 times faster.
+    resolution : float
+        Resolution [rad] of the margins (default ``MARGIN_RESOLUTION``); a
+        coarser one is cheaper (one bisection step per halving).
 
     Collinear or coincident triples are simply not force closure here (no
     error), so that a batch of random triples can be tested at once.
@@ -285,31 +289,43 @@ def force_closure_triples(
     verdict = _depth(geom, np.full(n, alpha)) > 0.0
     if not margin:
         return BatchForceClosure(readonly(verdict), readonly(np.full(n, np.nan)))
-    margins = alpha - _bisect_alpha_star(geom)
+    margins = alpha - _bisect_alpha_star(geom, alpha, verdict, resolution)
     # Within the bisection resolution the direct verdict decides the sign.
     margins = np.where(verdict, np.maximum(margins, 0.0), np.minimum(margins, 0.0))
     return BatchForceClosure(readonly(verdict), readonly(margins))
 
 
-def _bisect_alpha_star(geom: _TripleGeometry) -> np.ndarray:
+def _bisect_alpha_star(
+    geom: _TripleGeometry,
+    alpha: float | None = None,
+    verdict: np.ndarray | None = None,
+    resolution: float = MARGIN_RESOLUTION,
+) -> np.ndarray:
     """alpha* per triple, by bisection on the (monotone) verdict.
 
     The depth itself is useless for secant steps: it sits at exactly 0 over
     whole ranges of alpha (whenever two contacts alone are antipodal, c can
-    leave the third force at zero), so plain bisection it is.
+    leave the third force at zero), so plain bisection it is. A known verdict
+    at ``alpha`` halves the bracket: alpha* <= alpha where FC, >= alpha where not.
     """
     n = geom.valid.shape[0]
     # alpha must exceed every phi_i (the plane must cut every cone): start there.
     lo = np.arcsin(np.sqrt(np.clip(geom.sin_phi2.max(axis=1), 0.0, 1.0)))
     hi = np.full(n, _ALPHA_MAX)
     never = _depth(geom, hi) <= 0.0
+    if alpha is not None and verdict is not None:
+        hi = np.where(verdict, np.minimum(alpha, hi), hi)
+        lo = np.where(verdict, lo, np.maximum(lo, alpha))
     lo = np.minimum(lo, hi)
-    steps = math.ceil(math.log2(_HALF_PI / MARGIN_RESOLUTION))
-    for _ in range(steps):
+    # Each triple's own step count (so that a triple gets the same alpha* alone
+    # or in any batch).
+    steps = np.ceil(np.log2(np.maximum(hi - lo, resolution) / resolution)).astype(int)
+    for step in range(int(steps.max()) if n else 0):
         mid = 0.5 * (lo + hi)
         fc = _depth(geom, mid) > 0.0
-        hi = np.where(fc, mid, hi)
-        lo = np.where(fc, lo, mid)
+        live = step < steps
+        hi = np.where(live & fc, mid, hi)
+        lo = np.where(live & ~fc, mid, lo)
     return np.where(never, _HALF_PI, hi)
 
 

@@ -89,9 +89,9 @@ def find_initial_grasps(
     if not fc.any():
         return []
     idx = np.flatnonzero(fc)
-    margins = force_closure_triples(pts[idx], nrm[idx], mu).margin
+    # Ranking needs no more than a micro-radian; the chosen grasps get exact margins below.
+    margins = force_closure_triples(pts[idx], nrm[idx], mu, resolution=1e-6).margin
     order = idx[np.argsort(-margins, kind="stable")]
-    margin_of = dict(zip(idx.tolist(), margins.tolist(), strict=True))
     # Best grasp per set of faces, so that the candidates differ.
     chosen: list[int] = []
     seen: set[tuple[int, ...]] = set()
@@ -103,17 +103,27 @@ def find_initial_grasps(
         chosen.append(int(k))
         if len(chosen) >= (3 * count if check_regions else count):
             break
-    grasps = [InitialGrasp(pts[k], faces[k], nrm[k], float(margin_of[k])) for k in chosen]
+    exact = force_closure_triples(pts[chosen], nrm[chosen], mu).margin
+    grasps = [
+        InitialGrasp(pts[k], faces[k], nrm[k], float(m)) for k, m in zip(chosen, exact, strict=True)
+    ]
+    grasps.sort(key=lambda g: -g.margin)
     if check_regions:
         from handgrasp.regions import contact_regions
 
-        scored = []
+        # Best margin first among the grasps with regions, then the rest: the
+        # regions are computed in margin order only until ``count`` have some.
+        with_regions: list[InitialGrasp] = []
+        without: list[InitialGrasp] = []
         for g in grasps:
+            if len(with_regions) >= count:
+                without.append(g)
+                continue
             regions = contact_regions(polyhedron, g, mu)
             area = float(sum(r.area for r in regions.regions))
-            scored.append(InitialGrasp(g.points, g.faces, g.normals, g.margin, area))
-        scored.sort(key=lambda g: (g.region_area <= 0.0, -g.margin))
-        grasps = scored
+            scored = InitialGrasp(g.points, g.faces, g.normals, g.margin, area)
+            (with_regions if area > 0.0 else without).append(scored)
+        grasps = with_regions + without
     return grasps[:count]
 
 

@@ -57,8 +57,8 @@ _THETA0 = 24
 _REFINE_ROUNDS = 10
 #: Rays and search steps of the oracle-only polygons (``CHAIN``).
 _RAYS = 20
-_SEARCH_ROUNDS = 4
-_SPLIT = 32
+_SEARCH_ROUNDS = 6
+_SPLIT = 8
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -645,9 +645,12 @@ def _oracle_polygon_points(
             lo_r[todo] = new_lo
         return np.where(at_box, r_box, lo_r)
 
-    theta = np.linspace(0.0, 2.0 * math.pi, _RAYS, endpoint=False)
-    rs = np.repeat(np.arange(len(rows)), _RAYS)
-    ang = np.tile(theta, len(rows))
+    # As many first rays as the box is tolerances wide, between 6 and _RAYS.
+    width = (hi - lo).max(axis=1)
+    n_rays = np.clip(np.ceil(width / (2.0 * tol)), 6, _RAYS).astype(int)
+    rs = np.repeat(np.arange(len(rows)), n_rays)
+    k = np.arange(len(rs)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
+    ang = 2.0 * math.pi * k / n_rays[rs]
     rad = radius(rs, ang)
     for _ in range(4):
         order = np.lexsort((ang, rs))

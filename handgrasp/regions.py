@@ -81,7 +81,7 @@ DEFAULT_TOLERANCE = 1e-3
 #: The four lift sets a region can have, and their index in per-face tables.
 LIFT_SETS = ((0, 1), (0, 2), (1, 2), (0, 1, 2))
 #: Largest side of the grid of face samples that look for interior points of chain sets.
-_GRID = 8
+_GRID = 12
 
 
 @dataclass(frozen=True, eq=False)
