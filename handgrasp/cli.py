@@ -365,6 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output(p, html=True)
     p.set_defaults(func=cmd_plan)
 
+    from handgrasp.batch_command import add_batch_arguments, cmd_batch
+
+    p = sub.add_parser("batch", help="plan many objects as Dask tasks, with a summary table")
+    add_batch_arguments(p)
+    p.set_defaults(func=cmd_batch)
+
     p = sub.add_parser("demo", help="plan on a bundled object with the Allegro hand")
     p.add_argument("--html", metavar="OUT", default="demo_report.html", help="report file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
