@@ -984,10 +984,22 @@ def _run_tasks(
             client = stack.enter_context(_local_client(*cluster_options))
         if on_client is not None:
             on_client(client)
-        futures = {client.submit(plan_object, task, key=_task_key(task)): task for task in pending}
+        window = _Window(client)
+        queue = list(reversed(pending))
+        running: dict[Any, ObjectTask] = {}
+        done = as_completed()
+
+        def refill() -> None:
+            while queue and len(running) < window.size():
+                task = queue.pop()
+                fut = client.submit(plan_object, task, key=_task_key(task))
+                running[fut] = task
+                done.add(fut)
+
         try:
-            for fut in as_completed(futures):
-                task = futures[fut]
+            refill()
+            for fut in done:
+                task = running.pop(fut)
                 result = _future_result(fut, task)
                 if result["text"] is not None:
                     atomic_write_text(out_dir / f"{task.item.name}{PLAN_SUFFIX}", result["text"])
@@ -995,9 +1007,35 @@ def _run_tasks(
                 if progress is not None:
                     progress(rows[task.item.name], len(rows), total)
                 fut.release()
+                refill()
         finally:
             # Interrupted (Ctrl-C, a failed write): objects in flight are lost, nothing else.
-            client.cancel([f for f in futures if not f.done()])
+            client.cancel(list(running))
+
+
+class _Window:
+    """How many objects to have submitted at once: the cluster's worker threads.
+
+    One object per thread keeps the scheduler from assigning a second object
+    to a busy worker (where a worker death would fail it too, and where it
+    would wait while another worker idles), and bounds what an interrupted
+    batch loses. The count follows the cluster as workers come and go; it is
+    asked of the scheduler at most once per :attr:`REFRESH_S`.
+    """
+
+    REFRESH_S = 1.0
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self.value = 1
+        self.when = -math.inf
+
+    def size(self) -> int:
+        now = time.monotonic()
+        if now - self.when >= self.REFRESH_S:
+            self.value = max(1, sum(self.client.nthreads().values()))
+            self.when = now
+        return self.value
 
 
 def _future_result(fut: Any, task: ObjectTask) -> dict[str, Any]:
@@ -1030,17 +1068,12 @@ def _future_result(fut: Any, task: ObjectTask) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def _local_client(workers: int | None, allowed_failures: int | None) -> Iterator[Any]:
-    """A ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, and its client.
-
-    ``worker-saturation`` 1.0 keeps one object per worker at a time (Dask's
-    default queues a second one on each), so a dying worker takes down only
-    the object it plans and long objects do not wait behind each other.
-    """
+    """A ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, and its client."""
     import dask
     from distributed import Client, LocalCluster
 
     n = int(workers) if workers is not None else max(1, os.cpu_count() or 1)
-    config: dict[str, Any] = {"distributed.scheduler.worker-saturation": 1.0}
+    config: dict[str, Any] = {}
     if allowed_failures is not None:
         config["distributed.scheduler.allowed-failures"] = int(allowed_failures)
     with dask.config.set(config):
