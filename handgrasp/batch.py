@@ -52,7 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from handgrasp._io import atomic_write_text, check_output_path
+from handgrasp._io import OutputFileError, atomic_write_text, check_output_path
 from handgrasp.exceptions import HandGraspError, InvalidArgumentError
 from handgrasp.polyhedron import MESH_SUFFIXES
 
@@ -498,21 +498,24 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
     except Exception as exc:  # an internal error on one object must not end the batch
         error = f"internal error: {type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
-    out: dict[str, Any] = {
+    text = stats = None
+    if doc is not None:
+        doc["batch"] = _batch_block(task, seconds, worker)
+        try:
+            text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+            stats = plan_stats(doc)
+        except ValueError as exc:  # a NaN or infinity the plan document should not hold
+            error = f"internal error: the plan document is not valid JSON ({exc})"
+    return {
         "name": task.item.name,
-        "status": "error" if doc is None else "ok",
+        "status": "error" if text is None else "ok",
         "error": error,
         "n_faces": info["n_faces"],
         "time_s": seconds,
         "worker": worker,
-        "text": None,
-        "stats": None,
+        "text": text,
+        "stats": stats,
     }
-    if doc is not None:
-        doc["batch"] = _batch_block(task, seconds, worker)
-        out["text"] = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-        out["stats"] = plan_stats(doc)
-    return out
 
 
 def _plan_doc(task: ObjectTask, info: dict[str, Any]) -> dict[str, Any]:
@@ -934,9 +937,19 @@ def run(
     import pyarrow as pa
 
     table = pa.Table.from_pylist([rows[t.item.name] for t in tasks], schema=_summary_schema())
-    _write_summary(summary_path, table)
-    atomic_write_text(overview_path, render_overview_html(table))
+    try:
+        _write_summary(summary_path, table)
+    except OSError as exc:
+        raise OutputFileError(str(summary_path), str(exc)) from None
+    _write_text(overview_path, render_overview_html(table))
     return table
+
+
+def _write_text(path: Path, text: str) -> None:
+    try:
+        atomic_write_text(path, text)
+    except OSError as exc:  # a full disk, a folder made read-only meanwhile, ...
+        raise OutputFileError(str(path), str(exc)) from None
 
 
 def _is_int(value: Any, least: int) -> bool:
@@ -1002,7 +1015,7 @@ def _run_tasks(
                 task = running.pop(fut)
                 result = _future_result(fut, task)
                 if result["text"] is not None:
-                    atomic_write_text(out_dir / f"{task.item.name}{PLAN_SUFFIX}", result["text"])
+                    _write_text(out_dir / f"{task.item.name}{PLAN_SUFFIX}", result["text"])
                 rows[task.item.name] = _row(task, result, resumed=False)
                 if progress is not None:
                     progress(rows[task.item.name], len(rows), total)
@@ -1010,7 +1023,8 @@ def _run_tasks(
                 refill()
         finally:
             # Interrupted (Ctrl-C, a failed write): objects in flight are lost, nothing else.
-            client.cancel(list(running))
+            if running:
+                client.cancel(list(running))
 
 
 class _Window:
