@@ -535,3 +535,20 @@ def test_worker_killed_mid_task_fails_that_object_and_the_batch_goes_on(
             doc["batch"].pop("path"), doc["object"].pop("source")
         assert comparable(got) == comparable(ref)
     client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed worker
+
+
+def test_time_limit_on_a_cluster_worker_fails_that_object_only(dask_cluster, tmp_path):
+    _, client = dask_cluster
+    listing = tmp_path / "objects.txt"
+    listing.write_text("pentakis60 1.5 slow\nbox 1.5 box\n")
+    table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
+    rows = {r["object"]: r for r in table.to_pylist()}
+    assert rows["slow"]["status"] == "error"
+    assert rows["slow"]["error"] == "stopped at the time limit of 2 s"
+    assert rows["slow"]["n_faces"] == 60
+    assert rows["box"]["status"] == "ok", rows["box"]["error"]
+    # A failed object is tried again by the next run; the object that was ok is kept.
+    again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
+    rows = {r["object"]: r for r in again.to_pylist()}
+    assert (rows["slow"]["resumed"], rows["slow"]["status"]) == (False, "error")
+    assert (rows["box"]["resumed"], rows["box"]["status"]) == (True, "ok")
