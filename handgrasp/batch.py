@@ -44,6 +44,7 @@ import logging
 import math
 import os
 import shlex
+import sys
 import tempfile
 import threading
 import time
@@ -98,9 +99,6 @@ DEFAULT_MU = 0.36
 DEFAULT_TOP = 32
 #: Version of the fingerprint recipe; bumping it replans every object.
 FINGERPRINT_VERSION = 1
-
-_log = logging.getLogger(__name__)
-
 
 # --------------------------------------------------------------------------- #
 # Inputs.
@@ -435,6 +433,20 @@ def _worker_name() -> str:
         return f"pid {os.getpid()}"
 
 
+#: While the thread is importing, the time limit waits this long [s] and looks again.
+_IMPORT_RETRY_S = 0.02
+
+
+def _importing(thread_id: int) -> bool:
+    """True while the thread runs the import machinery (or a module's top level)."""
+    frame = sys._current_frames().get(thread_id)
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 @contextlib.contextmanager
 def _time_limit(seconds: float | None) -> Iterator[None]:
     """Raise :class:`TimeLimitExceeded` in this thread after ``seconds``.
@@ -443,8 +455,10 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     (``PyThreadState_SetAsyncExc``) and raised at its next Python bytecode, so
     it stops the planning wherever it is, in any thread of a Dask worker
     (signals only reach the main thread); a long call into C (a convex
-    decomposition) finishes first. A lock makes sure it cannot fire after the
-    block is left.
+    decomposition) finishes first. It is held back while the thread imports a
+    module: an import cut in the middle leaves a broken module behind for every
+    later object of the worker process. A lock makes sure it cannot fire after
+    the block is left.
     """
     if seconds is None:
         yield
@@ -452,23 +466,44 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     target = threading.get_ident()
     lock = threading.Lock()
     armed = [True]
+    timers: list[threading.Timer] = []
+
+    def start(delay: float) -> None:
+        timer = threading.Timer(delay, fire)
+        timer.daemon = True
+        timers.append(timer)
+        timer.start()
 
     def fire() -> None:
         with lock:
-            if armed[0]:
-                ctypes.pythonapi.PyThreadState_SetAsyncExc(
-                    ctypes.c_ulong(target), ctypes.py_object(TimeLimitExceeded)
-                )
+            if not armed[0]:
+                return
+            if not _importing(target):
+                set_exc(ctypes.py_object(TimeLimitExceeded))
+                if not _importing(target):
+                    return
+                set_exc(None)  # it entered an import meanwhile: take the exception back
+            start(_IMPORT_RETRY_S)
 
-    timer = threading.Timer(seconds, fire)
-    timer.daemon = True
-    timer.start()
+    def set_exc(exc: Any) -> None:
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(target), exc)
+
+    start(seconds)
     try:
         yield
     finally:
         with lock:
             armed[0] = False
-        timer.cancel()
+        for timer in timers:
+            timer.cancel()
+
+
+def _warm_up(task: ObjectTask) -> None:
+    """Import the planning stack and load the hand, outside the time limit."""
+    import handgrasp.ik.solve
+    import handgrasp.ranking  # noqa: F401
+
+    _hand(task.options.hand)
 
 
 def plan_object(task: ObjectTask) -> dict[str, Any]:
@@ -489,6 +524,7 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
     error: str | None = None
     doc: dict[str, Any] | None = None
     try:
+        _warm_up(task)
         with _time_limit(task.options.time_limit):
             doc = _plan_doc(task, info)
     except TimeLimitExceeded:
@@ -876,30 +912,15 @@ def run(
             workers if workers is not None else allowed_failures,
             "only for the LocalCluster run() starts; a given client's cluster keeps its own",
         )
-    if workers is not None and (
-        isinstance(workers, bool) or int(workers) != workers or workers < 1
-    ):
+    if workers is not None and not _is_int(workers, 1):
         raise InvalidArgumentError("workers", workers, "a positive integer")
-    if allowed_failures is not None and (
-        isinstance(allowed_failures, bool)
-        or int(allowed_failures) != allowed_failures
-        or allowed_failures < 0
-    ):
+    if allowed_failures is not None and not _is_int(allowed_failures, 0):
         raise InvalidArgumentError("allowed_failures", allowed_failures, "an integer >= 0")
-    out_dir = _output_folder(out)
+    out_dir = Path(out)
     summary_path = out_dir / SUMMARY_FILE
-    if summary_path.exists() and not force and not _is_our_summary(summary_path):
-        raise InvalidArgumentError(
-            "out",
-            str(summary_path),
-            "the file exists and is not a handgrasp batch summary; choose another folder "
-            "or pass --force to replace it",
-        )
-    overview_path = check_output_path(out_dir / OVERVIEW_FILE, force=force)
-
+    overview_path = out_dir / OVERVIEW_FILE
     tasks: list[ObjectTask] = []
     for item in items:
-        check_output_path(out_dir / f"{item.name}{PLAN_SUFFIX}", force=force)
         digest = input_digest(item)
         tasks.append(
             ObjectTask(
@@ -910,6 +931,23 @@ def run(
                 digest,
             )
         )
+    if _check_output_folder(out_dir):
+        # Files already there are replaced only if handgrasp wrote them (or with force).
+        if summary_path.exists() and not force and not _is_our_summary(summary_path):
+            raise InvalidArgumentError(
+                "out",
+                str(summary_path),
+                "the file exists and is not a handgrasp batch summary; choose another folder "
+                "or pass --force to replace it",
+            )
+        check_output_path(overview_path, force=force)
+        for task in tasks:
+            check_output_path(out_dir / f"{task.item.name}{PLAN_SUFFIX}", force=force)
+    else:
+        try:
+            out_dir.mkdir(parents=True)
+        except OSError as exc:
+            raise InvalidArgumentError("out", str(out_dir), f"cannot create it ({exc})") from None
 
     rows: dict[str, dict[str, Any]] = {}
     pending: list[ObjectTask] = []
@@ -956,17 +994,19 @@ def _is_int(value: Any, least: int) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= least
 
 
-def _output_folder(out: str | os.PathLike[str]) -> Path:
-    p = Path(out)
-    if p.exists() and not p.is_dir():
-        raise InvalidArgumentError("out", str(p), "exists and is not a folder")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidArgumentError("out", str(p), f"cannot create the folder ({exc})") from None
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise InvalidArgumentError("out", str(p), "the folder is not writable")
-    return p
+def _check_output_folder(out_dir: Path) -> bool:
+    """True if the output folder exists (and is a writable folder), False if not yet.
+
+    Raises:
+        InvalidArgumentError: the path is a file, or a folder handgrasp cannot write to.
+    """
+    if not out_dir.exists():
+        return False
+    if not out_dir.is_dir():
+        raise InvalidArgumentError("out", str(out_dir), "exists and is not a folder")
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise InvalidArgumentError("out", str(out_dir), "the folder is not writable")
+    return True
 
 
 def _remove_stale_temporaries(out_dir: Path, name: str) -> None:

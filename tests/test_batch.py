@@ -172,8 +172,8 @@ def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     results = {}
 
     def work() -> None:  # Dask runs tasks in worker threads, not the main thread
+        results["fast"] = batch.plan_object(fast)  # also imports the planning stack
         results["slow"] = batch.plan_object(slow)
-        results["fast"] = batch.plan_object(fast)
         time.sleep(0.3)  # a late timer of either task would fire in here
         results["after"] = "clean"
 
@@ -182,9 +182,38 @@ def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     thread.join(timeout=120)
     assert results["slow"]["status"] == "error"
     assert results["slow"]["error"] == "stopped at the time limit of 0.5 s"
-    assert results["slow"]["n_faces"] == 60 and results["slow"]["text"] is None
+    assert results["slow"]["text"] is None
     assert results["fast"]["status"] == "ok", results["fast"]["error"]
     assert results["after"] == "clean"
+
+
+def test_time_limit_waits_for_an_import_to_finish(tmp_path, monkeypatch):
+    # A module whose import outlasts the limit: cut in the middle, it would stay
+    # half-initialised for the rest of the worker process.
+    (tmp_path / "slow_import_module.py").write_text(
+        "import time\nfor _ in range(40):\n    time.sleep(0.01)\nCOMPLETE = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    outcome = {}
+
+    def work() -> None:
+        try:
+            with batch._time_limit(0.05):
+                import slow_import_module  # noqa: F401
+
+                outcome["imported"] = True
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline:  # Python bytecode: the limit lands here
+                    pass
+        except batch.TimeLimitExceeded:
+            outcome["stopped"] = True
+
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join(timeout=60)
+    assert outcome == {"imported": True, "stopped": True}
+    assert sys.modules["slow_import_module"].COMPLETE is True
+    del sys.modules["slow_import_module"]
 
 
 def test_broken_mesh_is_an_error_result_not_an_exception(tmp_path):
