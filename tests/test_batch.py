@@ -338,6 +338,54 @@ def test_second_run_keeps_every_matching_output_and_only_those(local_run, tmp_pa
     )
 
 
+def _kill_worker_running(client, key_prefix: str, timeout: float = 60) -> str:
+    """SIGKILL the worker process that runs the task whose key starts with ``key_prefix``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for worker, keys in client.processing().items():
+            if any(str(k).startswith(key_prefix) for k in keys):
+                pid = client.run(os.getpid, workers=[worker])[worker]
+                assert any(str(k).startswith(key_prefix) for k in client.processing()[worker])
+                os.kill(pid, signal.SIGKILL)
+                return worker
+        time.sleep(0.02)
+    raise AssertionError(f"no task {key_prefix}* started within {timeout} s")
+
+
+def test_a_killed_local_worker_s_object_is_planned_again_elsewhere(local_run, tmp_path):
+    root, _, _ = local_run
+    listing = tmp_path / "objects.txt"
+    listing.write_text(f"{root / 'in' / 'box_a.stl'} 1 first\n{root / 'in' / 'box_b.stl'}\n")
+    found: dict[str, object] = {}
+    result = {}
+
+    def batch_run() -> None:
+        result["table"] = batch.run(
+            listing,
+            tmp_path / "out",
+            workers=2,
+            allowed_failures=1,  # one worker death per object is retried
+            top=32,  # about a second per object: long enough to be killed mid-task
+            seed=SEED,
+            on_client=lambda client: found.update(client=client),
+        )
+
+    thread = threading.Thread(target=batch_run)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 60
+        while "client" not in found and time.monotonic() < deadline:
+            time.sleep(0.02)
+        victim = _kill_worker_running(found["client"], "handgrasp-plan-first-")
+    finally:
+        thread.join(timeout=180)
+    rows = {r["object"]: r for r in result["table"].to_pylist()}
+    assert rows["first"]["status"] == "ok", rows["first"]["error"]
+    assert rows["first"]["worker"] != victim  # planned again, by another worker process
+    assert rows["box_b"]["status"] == "ok"
+    assert read_plan(tmp_path / "out", "first")["batch"]["worker"] == rows["first"]["worker"]
+
+
 def test_outputs_not_written_by_handgrasp_are_left_alone(tmp_path):
     write_boxes(tmp_path / "in", {"a.stl": (0.12, 0.09, 0.075)})
     (tmp_path / "out").mkdir()
@@ -537,18 +585,7 @@ def test_worker_killed_mid_task_fails_that_object_and_the_batch_goes_on(
     thread = threading.Thread(target=batch_run)
     thread.start()
     try:
-        victim = None
-        deadline = time.monotonic() + 60
-        while victim is None and time.monotonic() < deadline:
-            for worker, keys in client.processing().items():
-                if any(str(k).startswith("handgrasp-plan-slow-") for k in keys):
-                    victim = worker
-            time.sleep(0.05)
-        assert victim is not None, "the slow object never started"
-        time.sleep(0.5)
-        pid = client.run(os.getpid, workers=[victim])[victim]
-        assert any(str(k).startswith("handgrasp-plan-slow-") for k in client.processing()[victim])
-        os.kill(pid, signal.SIGKILL)
+        victim = _kill_worker_running(client, "handgrasp-plan-slow-")
     finally:
         thread.join(timeout=180)
     rows = {r["object"]: r for r in result["table"].to_pylist()}
