@@ -20,9 +20,10 @@ Resume. The fingerprint hashes the planning options (mu, hand, top, seed,
 backend), the object's name and scale, and the content of its mesh file. An
 object whose ``<object>.plan.json`` holds the same fingerprint is not planned
 again; its summary row is read back from that file. Every file is written to a
-temporary file and renamed, by the client as each object completes, so an
-interrupted batch loses at most the objects in flight. Objects that failed
-leave no plan file and are planned again by the next run.
+temporary file and renamed, by the client as each object completes, and no
+more objects are submitted at a time than the cluster has worker threads, so
+an interrupted batch loses at most those in flight. Objects that failed leave
+no plan file and are planned again by the next run.
 
 Faults. A mesh that does not load, an exception while planning, the per-object
 time limit and a worker process that dies (``KilledWorker``, after Dask's
