@@ -1,8 +1,10 @@
-"""handgrasp.batch: inputs, seeds, fingerprints, the time limit, and real LocalCluster runs.
+"""handgrasp.batch: inputs, seeds, fingerprints, the time limit, and real Dask clusters.
 
-The plans a batch writes are compared with ``handgrasp.plan`` called directly
-in this process with the object's seed (the reference); a run killed halfway
-is resumed and checked object by object.
+The plans a batch writes on a ``LocalCluster`` are compared with
+``handgrasp.plan`` called directly in this process with the object's seed (the
+reference), and those written on a cluster of ``dask scheduler`` and ``dask
+worker`` processes with the LocalCluster's. A command killed halfway is resumed
+and checked object by object; workers are killed mid-task.
 """
 
 from __future__ import annotations
