@@ -60,6 +60,9 @@ _LAZY = {
     "plan": "handgrasp.ranking",
     "render_plan_html": "handgrasp.report",
     "render_regions_html": "handgrasp.report",
+    "annotate_capacity": "handgrasp.capacity",
+    "grasp_capacity": "handgrasp.capacity",
+    "load_capacity": "handgrasp.capacity",
 }
 
 
@@ -107,15 +110,18 @@ __all__ = [
     "ShapeError",
     "UnknownObjectError",
     "__version__",
+    "annotate_capacity",
     "contact_regions",
     "find_hand_initial_grasps",
     "find_initial_grasps",
     "force_closure",
     "force_closure_triples",
     "fourth_contact_lifts",
+    "grasp_capacity",
     "half_angle",
     "hand_names",
     "hold_initial_grasp",
+    "load_capacity",
     "load_hand",
     "plan",
     "proposition1",
