@@ -324,7 +324,7 @@ def load_capacity(
             weights.append(0.0)
             forces.append(np.zeros((prob.n, 3)))
             continue
-        weights.append(max(float(res.x[-1]), 0.0))
+        weights.append(float(res.x[-1]) if res.x[-1] > 0 else 0.0)
         forces.append(prob.forces(res.x[:-1]))
     w = np.array(weights)
     f = np.array(forces)

@@ -291,6 +291,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return run_plan(args, load_object, parse_vectors)
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from handgrasp.sim_command import run_simulate
+
+    return run_simulate(args, load_object)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from handgrasp.plan_command import run_demo
 
@@ -364,6 +370,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_plan_arguments(p)
     _add_output(p, html=True)
     p.set_defaults(func=cmd_plan)
+
+    from handgrasp.sim_command import add_sim_arguments
+
+    p = sub.add_parser("simulate", help="MuJoCo hold and lift tests of a plan's grasps")
+    add_sim_arguments(p)
+    _add_output(p, html=True)
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("demo", help="plan on a bundled object with the Allegro hand")
     p.add_argument("--html", metavar="OUT", default="demo_report.html", help="report file")

@@ -51,7 +51,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -334,6 +334,9 @@ class _Scene:
             g.friction = [mu, 0.005, 0.0001]
             g.condim = 3
             g.density = 0.0
+            g.rgba = [0.85, 0.55, 0.25, 1.0]
+        spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+        spec.visual.headlight.diffuse = [0.7, 0.7, 0.7]
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -460,14 +463,19 @@ def _load_tests(
     ref: tuple[np.ndarray, np.ndarray],
     mass: float,
     settings: SimSettings,
+    watch: Callable[[], None] | None = None,
+    directions: np.ndarray = GRAVITY_DIRECTIONS,
 ) -> TestResult:
-    """The six gravity directions, each from ``start``; drift from pose ``ref``."""
+    """The gravity directions, each from ``start``; drift from pose ``ref``.
+
+    ``watch`` is called every 10 steps (video frames).
+    """
     dt = settings.timestep
     n_ramp = max(1, round(settings.ramp_s / dt))
     n_load = max(1, round(settings.load_s / dt))
     chunk = 10
     mm, deg = [], []
-    for d in GRAVITY_DIRECTIONS:
+    for d in directions:
         scene.set_state(start)
         weight = mass * GRAVITY * d
         loaded = forces.torques(weight)
@@ -477,6 +485,8 @@ def _load_tests(
             scene.model.opt.gravity[:] = s * GRAVITY * d
             scene.set_control(_blend(base_torques, loaded, s))
             scene.step(chunk)
+            if watch is not None:
+                watch()
         scene.model.opt.gravity[:] = GRAVITY * d
         scene.set_control(loaded)
         for _ in range(0, n_load, chunk):
@@ -484,7 +494,9 @@ def _load_tests(
             p, r = scene.object_pose()
             worst_mm = max(worst_mm, 1000.0 * float(np.linalg.norm(p - ref[0])))
             worst_deg = max(worst_deg, _rotation_deg(ref[1], r))
-            if worst_mm > 10 * settings.drift_mm:  # dropped: no need to watch it fall
+            if watch is not None:
+                watch()
+            elif worst_mm > 10 * settings.drift_mm:  # dropped: no need to watch it fall
                 break
         mm.append(worst_mm)
         deg.append(worst_deg)
@@ -532,12 +544,14 @@ class GraspRunner:
         scene.step(max(1, round(self.cfg.settle_s / self.cfg.timestep)))
         return scene.get_state(), scene.object_pose()
 
-    def hold(self, mass: float) -> TestResult:
-        """The hold test at ``mass`` [kg]."""
+    def hold(self, mass: float, **watch: Any) -> TestResult:
+        """The hold test at ``mass`` [kg] (``watch``, ``directions``: see _load_tests)."""
         settled, ref = self._settle(mass)
-        return _load_tests(self.scene, self.full, settled, self.squeeze, ref, mass, self.cfg)
+        return _load_tests(
+            self.scene, self.full, settled, self.squeeze, ref, mass, self.cfg, **watch
+        )
 
-    def lift(self, contact: int, mass: float) -> TestResult:
+    def lift(self, contact: int, mass: float, **watch: Any) -> TestResult:
         """The lift test of ``contact`` (0..3) at ``mass`` [kg]."""
         cfg = self.cfg
         scene = self.scene
@@ -554,8 +568,10 @@ class GraspRunner:
                 s = min(1.0, (k + chunk) / max(1, n_settle // 2))
                 scene.set_control(_blend(self.squeeze, squeeze3, s))
                 scene.step(chunk)
+                if watch.get("watch") is not None:
+                    watch["watch"]()
             after = scene.get_state()
-            return _load_tests(scene, three, after, squeeze3, ref, mass, cfg)
+            return _load_tests(scene, three, after, squeeze3, ref, mass, cfg, **watch)
         finally:
             scene.set_finger_collision(role, True)
 
@@ -620,7 +636,7 @@ def _capacity(
 
 
 def simulate(
-    plan_or_gait: Plan,
+    plan_or_gait: Plan | Mapping[str, Any],
     *,
     mass: float | None = None,
     top: int | None = None,
@@ -630,8 +646,9 @@ def simulate(
 
     Parameters
     ----------
-    plan_or_gait : Plan
-        A plan (:func:`~handgrasp.ranking.plan`).
+    plan_or_gait : Plan or Mapping
+        A plan (:func:`~handgrasp.ranking.plan`) or a ``handgrasp.plan/1`` document
+        (the object and hand it names are loaded).
     mass : float, optional
         Object mass [kg]; default :func:`~handgrasp.capacity.default_mass`.
     top : int, optional
@@ -641,40 +658,124 @@ def simulate(
     Raises
     ------
     InvalidArgumentError
-        A non-positive mass or ``top``, or an argument that is not a plan.
+        A non-positive mass or ``top``, or an argument that is neither a plan nor a
+        plan document.
     """
     from handgrasp.ranking import Plan
 
-    if not isinstance(plan_or_gait, Plan):
-        raise InvalidArgumentError(
-            "plan_or_gait", type(plan_or_gait).__name__, "a handgrasp Plan (from plan())"
+    if isinstance(plan_or_gait, Plan):
+        plan = plan_or_gait
+        doc = plan.to_json()
+        return simulate_document(
+            doc, plan.polyhedron, plan.hand, mass=mass, top=top, settings=settings
         )
-    plan = plan_or_gait
-    m = default_mass(plan.polyhedron) if mass is None else mass
-    if isinstance(m, bool) or not isinstance(m, int | float) or not (math.isfinite(m) and m > 0):
+    if isinstance(plan_or_gait, Mapping):
+        from handgrasp.cli import load_object
+        from handgrasp.hands import load_hand
+
+        try:
+            obj = plan_or_gait["object"]
+            poly = load_object(str(obj["source"]).removeprefix("builtin:"), float(obj["scale"]))
+            hand = load_hand(str(plan_or_gait["hand"]["name"]))
+        except (KeyError, TypeError) as exc:
+            raise InvalidArgumentError(
+                "plan_or_gait", f"missing {exc}", "a handgrasp.plan/1 document"
+            ) from None
+        return simulate_document(plan_or_gait, poly, hand, mass=mass, top=top, settings=settings)
+    raise InvalidArgumentError(
+        "plan_or_gait", type(plan_or_gait).__name__, "a Plan or a handgrasp.plan/1 document"
+    )
+
+
+def _check_mass_top(mass: Any, top: Any) -> None:
+    if mass is not None and (
+        isinstance(mass, bool)
+        or not isinstance(mass, int | float)
+        or not (math.isfinite(mass) and mass > 0)
+    ):
         raise InvalidArgumentError("mass", mass, "a positive number of kilograms")
     if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 1):
         raise InvalidArgumentError("top", top, "a positive integer")
-    reached = [g for g in plan.grasps if g.feasible]
+
+
+def simulate_document(
+    doc: Mapping[str, Any],
+    polyhedron: Polyhedron,
+    hand: Hand,
+    *,
+    mass: float | None = None,
+    top: int | None = None,
+    settings: SimSettings | None = None,
+) -> SimReport:
+    """:func:`simulate` on a plan document whose object and hand are given."""
+    _check_mass_top(mass, top)
+    if doc.get("schema") != "handgrasp.plan/1":
+        raise InvalidArgumentError("plan_or_gait", doc.get("schema"), "a handgrasp.plan/1 document")
+    m = default_mass(polyhedron) if mass is None else float(mass)
+    mu = float(doc["mu"])
+    entries = [e for e in doc["ranking"] if e.get("feasible")]
     if top is not None:
-        reached = reached[:top]
+        entries = entries[:top]
     t0 = time.perf_counter()
     sims = tuple(
-        simulate_grasp(
-            plan.hand,
-            plan.polyhedron,
-            SimGrasp.from_ranked(g),
-            plan.mu,
-            float(m),
-            settings=settings,
-        )
-        for g in reached
+        simulate_grasp(hand, polyhedron, SimGrasp.from_json(e), mu, m, settings=settings)
+        for e in entries
     )
-    return SimReport(
-        plan.polyhedron.source,
-        plan.mu,
-        float(m),
-        settings or SimSettings(),
-        sims,
-        {"simulate": time.perf_counter() - t0},
-    )
+    elapsed = time.perf_counter() - t0
+    timings = {"simulate": elapsed}
+    if sims:
+        timings["per_grasp"] = elapsed / len(sims)
+    return SimReport(str(doc["object"]["source"]), mu, m, settings or SimSettings(), sims, timings)
+
+
+def record_video(
+    doc: Mapping[str, Any],
+    polyhedron: Polyhedron,
+    hand: Hand,
+    report: SimReport,
+    path: Any,
+    *,
+    width: int = 480,
+    height: int = 360,
+    fps: int = 30,
+) -> None:
+    """Render the first simulated grasp's hold and promised lifts (gravity -z) to MP4.
+
+    Needs an OpenGL backend for MuJoCo's offscreen renderer (``MUJOCO_GL=egl`` or
+    ``osmesa``) and imageio with imageio-ffmpeg. The file is written to a temporary
+    name and renamed.
+    """
+    import os
+
+    import imageio.v2 as imageio
+    import mujoco
+
+    first = report.grasps[0]
+    entry = next(e for e in doc["ranking"] if int(e["rank"]) == first.rank)
+    grasp = SimGrasp.from_json(entry)
+    cfg = report.settings
+    run = GraspRunner(hand, polyhedron, grasp, report.mu, settings=cfg)
+    renderer = mujoco.Renderer(run.scene.model, height, width)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = np.asarray(polyhedron.mesh.center_mass, float)
+    cam.distance = 4.0 * polyhedron.size
+    cam.azimuth, cam.elevation = 135.0, -25.0
+    frames: list[np.ndarray] = []
+    every = max(1, round(1.0 / (fps * cfg.timestep * 10)))
+    tick = [0]
+
+    def watch() -> None:
+        tick[0] += 1
+        if tick[0] % every == 0:
+            renderer.update_scene(run.scene.data, cam)
+            frames.append(renderer.render().copy())
+
+    down = np.array([[0.0, 0.0, -1.0]])
+    run.hold(report.mass_kg, watch=watch, directions=down)
+    for contact in grasp.lift:
+        run.lift(contact, report.mass_kg, watch=watch, directions=down)
+    renderer.close()
+    target = os.fspath(path)
+    tmp = target + ".part.mp4"
+    imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+    os.replace(tmp, target)
