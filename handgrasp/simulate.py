@@ -777,5 +777,5 @@ def record_video(
     renderer.close()
     target = os.fspath(path)
     tmp = target + ".part.mp4"
-    imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+    imageio.mimwrite(tmp, np.stack(frames), fps=fps, macro_block_size=1)
     os.replace(tmp, target)
