@@ -760,7 +760,7 @@ def record_video(
     cam.lookat[:] = np.asarray(polyhedron.mesh.center_mass, float)
     cam.distance = 4.0 * polyhedron.size
     cam.azimuth, cam.elevation = 135.0, -25.0
-    frames: list[np.ndarray] = []
+    frames: list[Any] = []
     every = max(1, round(1.0 / (fps * cfg.timestep * 10)))
     tick = [0]
 
@@ -777,5 +777,5 @@ def record_video(
     renderer.close()
     target = os.fspath(path)
     tmp = target + ".part.mp4"
-    imageio.mimwrite(tmp, np.stack(frames), fps=fps, macro_block_size=1)
+    imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
     os.replace(tmp, target)
