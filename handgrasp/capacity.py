@@ -74,6 +74,7 @@ __all__ = [
     "Capacity",
     "GraspCapacity",
     "annotate_capacity",
+    "capacity_note",
     "contact_jacobians",
     "default_mass",
     "grasp_capacity",
@@ -114,12 +115,16 @@ class Capacity:
         Contact forces on the object [N] achieving ``weight_n`` (a certificate).
     edges : int
         Edges of the inscribed friction pyramid used.
+    joint_load : np.ndarray, shape (k, sum of j_i)
+        ``|tau| / tau_max`` of every joint (contact by contact) at those forces: the
+        joints at 1 are the ones that limit the capacity.
     """
 
     directions: np.ndarray
     weight_n: np.ndarray
     forces: np.ndarray
     edges: int
+    joint_load: np.ndarray
 
     @property
     def kg(self) -> np.ndarray:
@@ -154,6 +159,31 @@ class GraspCapacity:
     full: Capacity
     lifts: tuple[Capacity, ...]
     torque_limits: np.ndarray
+    #: Finger role at each contact (0..3).
+    roles: tuple[str, ...] = ()
+    #: Joint names of each contact's finger.
+    joint_names: tuple[tuple[str, ...], ...] = ()
+
+    def explain(self, lifted: int | None) -> str:
+        """Why the capacity is what it is: worst direction and the joints at their limit.
+
+        ``lifted``: the lifted contact (None: all four fingers).
+        """
+        cap = self.full if lifted is None else self.lifts[lifted]
+        keep = [k for k in range(4) if k != lifted]
+        names = [f"{self.roles[k]} {j}" for k in keep for j in self.joint_names[k]]
+        w = cap.worst_direction
+        if cap.weight_n[w] <= 0.0:
+            return (
+                f"gravity along {DIRECTION_NAMES[w]} is resisted by no forces inside the "
+                "friction cones (those contacts are not force closure)"
+            )
+        at_limit = [n for n, r in zip(names, cap.joint_load[w], strict=True) if r > 0.999]
+        limit = ", ".join(at_limit) if at_limit else "none (the friction cones limit it)"
+        return (
+            f"worst with gravity along {DIRECTION_NAMES[w]} of the object frame "
+            f"({cap.capacity_kg:.3f} kg); joints at their torque limit: {limit}"
+        )
 
     def quality_terms(self) -> dict[str, float]:
         """The keys added to a ranking entry's ``quality``."""
@@ -302,7 +332,7 @@ def load_capacity(
         edges,
     )
     nvar = prob.n * prob.m
-    weights, forces = [], []
+    weights, forces, loads = [], [], []
     a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
     b_ub = np.concatenate([prob.tau_max, prob.tau_max, np.full(prob.n, FORCE_CAP_N)])
     a_ub = np.hstack([a_ub, np.zeros((len(a_ub), 1))])
@@ -323,16 +353,21 @@ def load_capacity(
         if res.status != 0:  # pragma: no cover - W = 0, lam = 0 is always feasible
             weights.append(0.0)
             forces.append(np.zeros((prob.n, 3)))
+            loads.append(np.zeros(len(prob.tau_max)))
             continue
         weights.append(float(res.x[-1]) if res.x[-1] > 0 else 0.0)
         forces.append(prob.forces(res.x[:-1]))
+        tau = prob.torque @ res.x[:-1]
+        loads.append(np.abs(tau) / np.maximum(prob.tau_max, 1e-12))
     w = np.array(weights)
     f = np.array(forces)
     w.flags.writeable = False
     f.flags.writeable = False
     d = np.array(dirs)
     d.flags.writeable = False
-    return Capacity(d, w, f, edges)
+    jl = np.array(loads)
+    jl.flags.writeable = False
+    return Capacity(d, w, f, edges, jl)
 
 
 def plan_contact_forces(
@@ -551,7 +586,40 @@ def grasp_capacity(
                 edges=edges,
             )
         )
-    return GraspCapacity(full, tuple(lifts), np.array(lims))
+    return GraspCapacity(
+        full,
+        tuple(lifts),
+        np.array(lims),
+        tuple(roles),
+        tuple(hand.finger(r).joints for r in roles),
+    )
+
+
+def capacity_note(plan: Plan, mass: float) -> str:
+    """One line saying which reached grasps carry ``mass``, or why none does.
+
+    Needs a plan annotated by :func:`annotate_capacity`.
+    """
+    reached = [g for g in plan.grasps if g.feasible]
+    if not reached:
+        return "no reached grasp, so no load capacity"
+    carry = [g for g in reached if g.quality["capacity_kg"] >= mass]
+    gait = [g for g in carry if g.quality["gait_capacity_kg"] >= mass]
+    head = (
+        f"{len(carry)}/{len(reached)} reached grasps carry {mass:.3f} kg with four fingers, "
+        f"{len(gait)} also with every promised finger lifted"
+    )
+    if gait:
+        return head + f" (best: rank {gait[0].rank})"
+    best = max(reached, key=lambda g: (g.quality["gait_capacity_kg"], -g.rank))
+    com = np.asarray(plan.polyhedron.mesh.center_mass, dtype=float)
+    gc = grasp_capacity(plan.hand, best, plan.mu, com)
+    lifted = min(best.lift, key=lambda k: gc.lifts[k].capacity_kg) if best.lift else None
+    what = "four fingers" if lifted is None else f"P{lifted + 1} ({gc.roles[lifted]}) lifted"
+    return (
+        f"{head}; the best, rank {best.rank}, carries "
+        f"{best.quality['gait_capacity_kg']:.3f} kg with {what}: {gc.explain(lifted)}"
+    )
 
 
 def default_mass(polyhedron: Polyhedron, density: float = DEFAULT_DENSITY) -> float:

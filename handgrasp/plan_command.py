@@ -11,8 +11,10 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any, TextIO
 
+from handgrasp.cli_types import positive_float as _positive_float
 from handgrasp.cli_types import positive_int as _positive_int
 from handgrasp.exceptions import InvalidArgumentError
 
@@ -59,6 +61,28 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
         help="IK processes (default min(2, CPU count); results do not depend on it)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_capacity_arguments(p)
+
+
+def add_capacity_arguments(p: argparse.ArgumentParser) -> None:
+    """--mass, --rank-by and --simulate of ``handgrasp plan`` (load capacity, MuJoCo)."""
+    p.add_argument(
+        "--mass",
+        type=_positive_float("--mass"),
+        default=None,
+        help="object mass [kg] the grasps must carry (default: mesh volume x 500 kg/m^3)",
+    )
+    p.add_argument(
+        "--rank-by",
+        choices=["quality", "capacity"],
+        default="quality",
+        help="order reached grasps by quality (default) or by torque-limited load capacity",
+    )
+    p.add_argument(
+        "--simulate",
+        action="store_true",
+        help="MuJoCo hold and lift tests of the reached grasps (about 0.5 s per grasp)",
+    )
 
 
 class ProgressBar:
@@ -142,7 +166,9 @@ def run_plan(
     finally:
         if bar is not None:
             bar.close()
+    result, extra, sim = _capacity_and_simulation(result, args)
     doc = result.to_json()
+    doc.update(extra)
     texts: list[tuple[Any, str]] = []
     if json_out is not None:
         import json
@@ -150,6 +176,10 @@ def run_plan(
         texts.append((json_out, json.dumps(doc, indent=2, allow_nan=False) + "\n"))
     if html_out is not None:
         html = _render_html(doc, poly, hand)
+        if html is not None and sim is not None:
+            from handgrasp.sim_command import render_sim_table
+
+            html = html.replace("</body>", render_sim_table(sim) + "</body>", 1)
         if html is None:
             print("HTML report skipped: handgrasp.report is not available", file=sys.stderr)
         else:
@@ -157,10 +187,44 @@ def run_plan(
     # Files first: a closed stdout (``| head``) must not cost the user their outputs.
     for path, text in texts:
         atomic_write_text(path, text)
-    print_plan(result, sys.stdout)
+    print_plan(result, sys.stdout, sim=sim, capacity_note=extra["capacity"]["note"])
     for path, _text in texts:
         print(f"wrote {path}")
     return 0
+
+
+def _capacity_and_simulation(result: Plan, args: argparse.Namespace) -> tuple[Plan, dict, Any]:
+    """Annotate the plan with load capacities (and simulate with --simulate).
+
+    Returns the annotated plan, the extra plan-JSON keys (``capacity``, and
+    ``simulation`` holding a ``handgrasp.sim/1`` document) and the sim report or None.
+    """
+    from handgrasp.capacity import DEFAULT_DENSITY, annotate_capacity, capacity_note, default_mass
+
+    mass = getattr(args, "mass", None)
+    rank_by = getattr(args, "rank_by", "quality")
+    m = default_mass(result.polyhedron) if mass is None else float(mass)
+    t0 = time.perf_counter()
+    result = annotate_capacity(result, m, rank_by_capacity=rank_by == "capacity")
+    note = capacity_note(result, m)
+    timings = {**result.timings, "capacity": time.perf_counter() - t0}
+    extra: dict[str, Any] = {
+        "capacity": {
+            "mass_kg": m,
+            "mass_source": "given" if mass is not None else f"{DEFAULT_DENSITY:g} kg/m^3 x volume",
+            "rank_by": rank_by,
+            "note": note,
+        }
+    }
+    sim = None
+    if getattr(args, "simulate", False):
+        from handgrasp.simulate import simulate
+
+        t0 = time.perf_counter()
+        sim = simulate(result, mass=m)
+        extra["simulation"] = sim.to_json()
+        timings["simulate"] = time.perf_counter() - t0
+    return replace(result, timings=timings), extra, sim
 
 
 def _render_html(doc: dict[str, Any], poly: Polyhedron, hand: Any) -> str | None:
@@ -203,8 +267,15 @@ def run_demo(
     return run_plan(ns, load_object, parse_vectors)
 
 
-def print_plan(result: Plan, out: TextIO) -> None:
-    """The ranking as a table (degrees and millimetres), with the plan's note."""
+def print_plan(result: Plan, out: TextIO, *, sim: Any = None, capacity_note: str = "") -> None:
+    """The ranking as a table (degrees and millimetres), with the plan's note.
+
+    Grasps annotated with load capacities (``capacity_kg`` in their quality) get the
+    columns ``cap kg`` (four fingers) and ``gait kg`` (worst promised lift), marked
+    ``!`` when below the mass; with ``sim`` (a :class:`~handgrasp.simulate.SimReport`)
+    the column ``sim`` gives the hold test and the promised lifts kept.
+    """
+    sims = {g.rank: g for g in sim.grasps} if sim is not None else {}
     poly = result.polyhedron
     regions = result.regions
     alpha = math.degrees(math.atan(result.mu))
@@ -235,8 +306,14 @@ def print_plan(result: Plan, out: TextIO) -> None:
     if result.grasps:
         head = (
             f"{'rank':>4} {'P4 face':>7} {'T I M R':>9} {'lift':<12} {'reach':<5} "
-            f"{'quality':>7} {'FC marg':>7} {'pad max':>7} {'tip err':>7}  reason"
+            f"{'quality':>7} {'FC marg':>7} {'pad max':>7} {'tip err':>7}"
         )
+        has_cap = any("capacity_kg" in g.quality for g in result.grasps)
+        if has_cap:
+            head += f" {'cap kg':>7} {'gait kg':>7}"
+        if sims:
+            head += f" {'sim':>9}"
+        head += "  reason"
         print(head, file=out)
         print(
             f"{'':>4} {'':>7} {'(contact)':>9} {'':<12} {'':<5} {'':>7} {'[deg]':>7} "
@@ -255,11 +332,21 @@ def print_plan(result: Plan, out: TextIO) -> None:
                 f"{g.rank:>4} {cand.face:>7} {assign:>9} {lift:<12} "
                 f"{'yes' if g.feasible else 'no':<5} {g.quality['quality']:>7.3f} "
                 f"{margin:>7.1f} {max(pads) if pads else float('nan'):>7.1f} "
-                f"{g.ik.max_tip_error_mm:>7.2f}  {reason}",
+                f"{g.ik.max_tip_error_mm:>7.2f}{_capacity_cells(g, has_cap)}"
+                f"{_sim_cell(sims.get(g.rank), g.feasible, bool(sims))}  {reason}",
                 file=out,
             )
     if result.note:
         print(f"note: {result.note}", file=out)
+    if capacity_note:
+        print(f"load: {capacity_note}", file=out)
+    if sim is not None:
+        kept = [r.ok for g in sim.grasps for _c, _f, p, _cap, r in g.lifts if p]
+        print(
+            f"simulated (MuJoCo, {sim.mass_kg:.3f} kg): {sum(g.hold.ok for g in sim.grasps)}/"
+            f"{len(sim.grasps)} hold, {sum(kept)}/{len(kept)} promised lifts kept",
+            file=out,
+        )
     t = result.timings
     print(
         "time: "
@@ -267,3 +354,27 @@ def print_plan(result: Plan, out: TextIO) -> None:
         + f"; total {sum(t.values()):.2f} s",
         file=out,
     )
+
+
+def _capacity_cells(g: Any, has_cap: bool) -> str:
+    if not has_cap:
+        return ""
+    q = g.quality
+    if "capacity_kg" not in q:
+        return f" {'':>7} {'':>7}"
+    mass = q.get("mass_kg", 0.0)
+
+    def cell(v: float) -> str:
+        return f"{v:.3f}" + ("!" if v < mass else " ")
+
+    return f" {cell(q['capacity_kg']):>7} {cell(q['gait_capacity_kg']):>7}"
+
+
+def _sim_cell(s: Any, feasible: bool, shown: bool) -> str:
+    if not shown:
+        return ""
+    if s is None:
+        return f" {'-' if not feasible else '':>9}"
+    promised = [r for _c, _f, p, _cap, r in s.lifts if p]
+    text = f"{'H' if s.hold.ok else 'h!'} {sum(r.ok for r in promised)}/{len(promised)}"
+    return f" {text:>9}"

@@ -29,6 +29,7 @@ __all__ = [
     "load_plan_document",
     "print_sim",
     "render_sim_html",
+    "render_sim_table",
     "run_simulate",
 ]
 
@@ -204,6 +205,17 @@ def print_sim(report: SimReport, out: TextIO) -> None:
 
 def render_sim_html(report: SimReport) -> str:
     """A self-contained HTML page with the simulation table."""
+    return (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>handgrasp simulate</title>"
+        "<style>body{font-family:sans-serif}td,th{border:1px solid #ccc;padding:4px}"
+        ".ok{color:#060}.fail{color:#b00}</style></head><body>"
+        + render_sim_table(report)
+        + "</body></html>\n"
+    )
+
+
+def render_sim_table(report: SimReport) -> str:
+    """The simulation results as an HTML section (heading, summary, table)."""
     doc = report.to_json()
     rows = []
     for g in doc["grasps"]:
@@ -222,14 +234,12 @@ def render_sim_html(report: SimReport) -> str:
         rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     th = doc["thresholds"]
     return (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>handgrasp simulate</title>"
-        "<style>body{font-family:sans-serif}td,th{border:1px solid #ccc;padding:4px}"
-        ".ok{color:#060}.fail{color:#b00}</style></head><body>"
-        f"<h1>MuJoCo hold and lift tests</h1><p>{html.escape(doc['source'])}, mass "
+        "<section id='simulation'><h2>MuJoCo hold and lift tests</h2>"
+        f"<p>{html.escape(doc['source'])}, mass "
         f"{doc['mass_kg']:.3f} kg, mu {doc['mu']:g}; drift thresholds {th['drift_mm']:g} mm, "
         f"{th['drift_deg']:g} deg. Capacities are the analytic torque-limited ones.</p>"
         "<table><tr><th>rank</th><th>capacity [kg]</th><th>hold</th>"
-        "<th colspan='4'>lifts</th></tr>" + "".join(rows) + "</table></body></html>\n"
+        "<th colspan='4'>lifts</th></tr>" + "".join(rows) + "</table></section>"
     )
 
 
