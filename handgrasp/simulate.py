@@ -9,7 +9,7 @@ The model
   would lock actuators limited to 0.7 N m, so both are replaced: no dry friction, and
   the damping :attr:`SimSettings.kd` of the joint controller. Each joint gets a rotor
   armature :attr:`SimSettings.armature` (a geared motor's reflected inertia; it also
-  keeps the 10-50 g links stable at a 1 ms step). Hand bodies are gravity-compensated
+  keeps the 10-50 g links stable at a 2 ms step). Hand bodies are gravity-compensated
   (``gravcomp``), as the Allegro's own controller does: the capacity analysis leaves
   the fingers' weight out too. Hand geoms collide with the object only.
 - **Joint control**: a PD controller around the planned joint angles with a
@@ -89,7 +89,7 @@ class SimSettings:
     """Simulation and controller settings (SI units)."""
 
     #: Integrator step [s].
-    timestep: float = 0.001
+    timestep: float = 0.002
     #: Settling time without gravity [s].
     settle_s: float = 0.2
     #: Time over which the weight ramps in [s].

@@ -1,0 +1,157 @@
+"""Calibration of the MuJoCo tests against the analytic load capacity, and their time.
+
+For each object, ``plan`` (mu 0.36, seed 0, ``--top`` grasps), then for every reached
+grasp, in one process (MuJoCo uses one core):
+
+- **calibration**: the hold test at 0.5x and 2x the grasp's analytic capacity
+  (:mod:`handgrasp.capacity`), and the lift test of every contact whose three
+  remaining fingers have a capacity above 5 g, at 0.5x and 2x that capacity. Counted:
+  the share that hold at 0.5x (aim >= 95 %) and that fail at 2x (aim >= 80 %);
+- **default mass** (500 kg/m^3 x volume, or ``--mass``): every lift test. Promised
+  lifts that hold, side by side with non-promised lifts whose three remaining contacts
+  are not force closure that fail; those are split into *one face* (the three on one
+  face) and *hard negatives* (on two or more faces, some opposing);
+- **time** per simulated grasp: hold + 4 lifts at the default mass (scene build
+  included, and apart), median, and the real-time factor (simulated seconds per wall
+  second) as a ratio measured in the same process.
+
+Then the ranking by capacity on the box x1.5 for a 0.2 kg object: which grasps carry
+it, or why none does.
+
+Usage: python benchmarks/bench_sim.py [--top 8] [--objects box:1.5,pentakis60:2.5,...]
+       [--mass M]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from handgrasp import objects
+from handgrasp.capacity import annotate_capacity, capacity_note, default_mass
+from handgrasp.closure import force_closure
+from handgrasp.hands import load_hand
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.ranking import plan
+from handgrasp.simulate import GraspRunner, SimGrasp, SimSettings
+
+MU = 0.36
+MIN_CAPACITY_KG = 0.005
+
+
+def _share(flags: list[bool]) -> str:
+    if not flags:
+        return "n/a (0)"
+    return f"{100.0 * sum(flags) / len(flags):.0f} % ({sum(flags)}/{len(flags)})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--top", type=int, default=8)
+    parser.add_argument("--objects", default="box:1.5,pentakis60:2.5,frustum14:2.0,l_block:2.0")
+    parser.add_argument("--mass", type=float, default=None)
+    args = parser.parse_args()
+    hand = load_hand("allegro_right")
+    cfg = SimSettings()
+    per_test_sim_s = cfg.settle_s + 6 * (cfg.ramp_s + cfg.load_s)
+    half_ok: list[bool] = []
+    twice_fail: list[bool] = []
+    promised_ok: list[bool] = []
+    one_face_fail: list[bool] = []
+    hard_fail: list[bool] = []
+    grasp_times: list[float] = []
+    build_times: list[float] = []
+    rt_factors: list[float] = []
+    rows = []
+    for spec in args.objects.split(","):
+        name, scale = spec.split(":")
+        base = objects.get(name)
+        poly = Polyhedron.from_trimesh(base.mesh, scale=float(scale), source=base.source)
+        p = plan(poly, hand, MU, top=args.top, rng=np.random.default_rng(0), workers=1)
+        mass = default_mass(poly) if args.mass is None else args.mass
+        counts = {k: [] for k in ("half", "twice", "promised", "one", "hard")}
+        for g in p.feasible:
+            sg = SimGrasp.from_ranked(g)
+            t0 = time.perf_counter()
+            run = GraspRunner(hand, poly, sg, MU)
+            t1 = time.perf_counter()
+            # Time: hold + 4 lifts at the default mass (also gives the default-mass verdicts).
+            hold = run.hold(mass)
+            lifts = [run.lift(k, mass) for k in range(4)]
+            t2 = time.perf_counter()
+            build_times.append(t1 - t0)
+            grasp_times.append(t2 - t0)
+            rt_factors.append(5 * per_test_sim_s / (t2 - t1))
+            _ = hold
+            for k, res in enumerate(lifts):
+                keep = [i for i in range(4) if i != k]
+                if k in sg.lift:
+                    counts["promised"].append(res.ok)
+                    continue
+                fc = force_closure(sg.contacts[keep], sg.normals[keep], MU)
+                if fc.is_force_closure:
+                    continue
+                faces = {tuple(np.round(n, 6)) for n in sg.normals[keep]}
+                counts["one" if len(faces) == 1 else "hard"].append(not res.ok)
+            # Calibration against the analytic capacity.
+            tests = [(None, run.capacity_kg)] + [
+                (k, c) for k, c in enumerate(run.lift_capacity_kg) if c > MIN_CAPACITY_KG
+            ]
+            for k, cap in tests:
+                if cap <= MIN_CAPACITY_KG:
+                    continue
+                for factor, key in ((0.5, "half"), (2.0, "twice")):
+                    res = run.hold(factor * cap) if k is None else run.lift(k, factor * cap)
+                    counts[key].append(res.ok if key == "half" else not res.ok)
+        half_ok += counts["half"]
+        twice_fail += counts["twice"]
+        promised_ok += counts["promised"]
+        one_face_fail += counts["one"]
+        hard_fail += counts["hard"]
+        rows.append(
+            f"| {name} x{scale} | {len(p.feasible)} | {mass:.3f} | {_share(counts['half'])} | "
+            f"{_share(counts['twice'])} | {_share(counts['promised'])} | "
+            f"{_share(counts['one'])} | {_share(counts['hard'])} |"
+        )
+        print(f"done {spec}", flush=True)
+    print()
+    print(
+        "| object | grasps | default mass [kg] | hold at 0.5x capacity | fail at 2x | "
+        "promised lifts hold (default mass) | non-FC lifts fail: one face | "
+        "non-FC lifts fail: hard negatives |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(r)
+    print(
+        f"| all | {len(grasp_times)} | | {_share(half_ok)} | {_share(twice_fail)} | "
+        f"{_share(promised_ok)} | {_share(one_face_fail)} | {_share(hard_fail)} |"
+    )
+    print()
+    print(
+        f"time per simulated grasp (hold + 4 lifts, 6 directions each, one core): median "
+        f"{statistics.median(grasp_times):.2f} s (scene build {statistics.median(build_times):.2f}"
+        f" s of it); real-time factor {statistics.median(rt_factors):.1f}x "
+        f"({5 * per_test_sim_s:.2f} s simulated per grasp)"
+    )
+    # Ranking by capacity for a 0.2 kg object on the box x1.5.
+    box = objects.get("box")
+    poly = Polyhedron.from_trimesh(box.mesh, scale=1.5, source=box.source)
+    p = plan(poly, hand, MU, top=32, rng=np.random.default_rng(0), workers=1)
+    ranked = annotate_capacity(p, 0.2, rank_by_capacity=True)
+    print()
+    print("box x1.5, mu 0.36, 0.2 kg, top 32, --rank-by capacity:")
+    print("  " + capacity_note(ranked, 0.2))
+    for g in ranked.grasps[:3]:
+        q = g.quality
+        print(
+            f"  rank {g.rank}: capacity {q['capacity_kg']:.3f} kg, worst promised lift "
+            f"{q['gait_capacity_kg']:.3f} kg, lifts {list(g.lift)}"
+        )
+
+
+if __name__ == "__main__":
+    main()
