@@ -76,22 +76,22 @@ def load_plan_document(
             "PLAN", path, f"a JSON document (line {exc.lineno}: {exc.msg})"
         ) from None
     schema = doc.get("schema") if isinstance(doc, dict) else None
-    if schema != "handgrasp.plan/1":
+    if schema not in ("handgrasp.plan/1", "handgrasp.gait/1"):
         raise InvalidArgumentError(
-            "PLAN", path, f"a handgrasp.plan/1 document (its schema is {schema!r})"
+            "PLAN", path, f"a handgrasp.plan/1 or gait/1 document (its schema is {schema!r})"
         )
     try:
         obj = doc["object"]
         source, scale = str(obj["source"]), float(obj["scale"])
         hand_name = str(doc["hand"]["name"])
         mu = float(doc["mu"])
-        ranking = doc["ranking"]
+        ranking = doc["ranking"] if schema == "handgrasp.plan/1" else doc["states"]
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidArgumentError(
             "PLAN", path, f"a complete plan document (missing {exc})"
         ) from None
     if not isinstance(ranking, list) or not math.isfinite(mu) or mu <= 0:
-        raise InvalidArgumentError("PLAN", path, "a plan document with a ranking list and mu > 0")
+        raise InvalidArgumentError("PLAN", path, "a document with a ranking/states list, mu > 0")
     name = source.removeprefix("builtin:")
     poly = load_object(name, scale)
     return doc, poly, load_hand(hand_name)
@@ -124,7 +124,7 @@ def run_simulate(args: argparse.Namespace, load_object: Callable[[str, float], P
     if "video" in outs:
         if video_note:
             print(f"video skipped: {video_note}", file=sys.stderr)
-        elif not report.grasps:
+        elif not report.grasps:  # a gait, or a plan without reached grasps
             print("video skipped: no reached grasp to show", file=sys.stderr)
         else:
             from handgrasp.simulate import record_video
@@ -170,10 +170,24 @@ def print_sim(report: SimReport, out: TextIO) -> None:
     """The simulation results as a table."""
     s = report.settings
     print(
-        f"simulated {len(report.grasps)} grasps of {report.source}, mass {report.mass_kg:.3f} kg, "
+        f"simulated {len(report.states) or len(report.grasps)} "
+        f"{'gait states' if report.states else 'grasps'} of {report.source}, "
+        f"mass {report.mass_kg:.3f} kg, "
         f"mu {report.mu:g}; drift thresholds {s.drift_mm:g} mm, {s.drift_deg:g} deg",
         file=out,
     )
+    if report.states:
+        print(f"{'state':>5} {'cap kg':>6}  {'hold':<4} {'mm':>6} {'deg':>5}", file=out)
+        for st in report.states:
+            h = st.hold
+            print(
+                f"{st.index:>5} {st.capacity_kg:>6.3f}  {_fmt_test(h.ok, h.drift_mm, h.drift_deg)}",
+                file=out,
+            )
+        print(
+            f"states held: {sum(st.hold.ok for st in report.states)}/{len(report.states)}", file=out
+        )
+        return
     if not report.grasps:
         print("no reached grasp to simulate", file=out)
         return

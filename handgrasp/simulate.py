@@ -78,6 +78,7 @@ __all__ = [
     "SimGrasp",
     "SimReport",
     "SimSettings",
+    "StateSim",
     "TestResult",
     "simulate",
     "simulate_grasp",
@@ -115,7 +116,8 @@ class SimGrasp:
     """What the simulation needs of a planned grasp (a ranking entry)."""
 
     rank: int
-    #: Contacts [m] and outward normals, shape (4, 3); 0..2 initial, 3 is P4.
+    #: Contacts [m] and outward normals, shape (n, 3), n = 4 for a plan's grasp (0..2
+    #: initial, 3 is P4), 3 or 4 for a gait state.
     contacts: np.ndarray
     normals: np.ndarray
     #: Finger role -> contact index.
@@ -154,6 +156,25 @@ class SimGrasp:
             np.asarray(ik["palm_pose"]["quaternion_wxyz"], float),
             {k: float(v) for k, v in ik["joints"].items()},
             tuple(int(k) for k in entry["lift"]),
+        )
+
+    @staticmethod
+    def from_gait_state(state: Mapping[str, Any], palm_pose: Mapping[str, Any]) -> SimGrasp:
+        """From a ``states`` entry of the gait JSON and the gait's palm pose.
+
+        The contacts are the state's, in its order; ``lift`` is empty (a state's lift
+        is the next move, simulated as the next state).
+        """
+        contacts = state["contacts"]
+        return SimGrasp(
+            int(state["index"]),
+            np.asarray([c["point"] for c in contacts], float),
+            np.asarray([c["normal"] for c in contacts], float),
+            {str(c["finger"]): k for k, c in enumerate(contacts)},
+            np.asarray(palm_pose["position"], float),
+            np.asarray(palm_pose["quaternion_wxyz"], float),
+            {k: float(v) for k, v in state["joints"].items()},
+            (),
         )
 
     def role_of(self, contact: int) -> str:
@@ -211,6 +232,18 @@ class GraspSim:
 
 
 @dataclass(frozen=True)
+class StateSim:
+    """Hold result of one gait state (its own planned configuration)."""
+
+    index: int
+    capacity_kg: float
+    hold: TestResult
+
+    def to_json(self) -> dict[str, Any]:
+        return {"index": self.index, "capacity_kg": self.capacity_kg, **self.hold.to_json()}
+
+
+@dataclass(frozen=True)
 class SimReport:
     """The result of :func:`simulate` (the ``handgrasp.sim/1`` document)."""
 
@@ -220,9 +253,11 @@ class SimReport:
     settings: SimSettings
     grasps: tuple[GraspSim, ...]
     timings: dict[str, float] = field(default_factory=dict, compare=False)
+    #: Gait states (empty for a plan).
+    states: tuple[StateSim, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        doc: dict[str, Any] = {
             "schema": "handgrasp.sim/1",
             "source": self.source,
             "mu": self.mu,
@@ -232,8 +267,11 @@ class SimReport:
                 "drift_deg": self.settings.drift_deg,
             },
             "grasps": [g.to_json() for g in self.grasps],
-            "timings_s": {k: float(v) for k, v in self.timings.items()},
         }
+        if self.states:
+            doc["states"] = [s.to_json() for s in self.states]
+        doc["timings_s"] = {k: float(v) for k, v in self.timings.items()}
+        return doc
 
 
 # --------------------------------------------------------------------------- #
@@ -529,7 +567,8 @@ class GraspRunner:
         self.initial = self.scene.get_state()
         self.mass0 = float(self.scene.model.body_mass[self.scene.object_body])
         self.inertia0 = np.array(self.scene.model.body_inertia[self.scene.object_body])
-        self.full = _Forces(hand, grasp, mu, range(4), self.com, self.cfg.torque_share)
+        self.n = len(grasp.contacts)
+        self.full = _Forces(hand, grasp, mu, range(self.n), self.com, self.cfg.torque_share)
         self.squeeze = self.full.torques(np.zeros(3))
         self.capacity_kg, self.lift_capacity_kg = _capacity(hand, grasp, mu, self.com)
 
@@ -556,7 +595,7 @@ class GraspRunner:
         cfg = self.cfg
         scene = self.scene
         role = self.grasp.role_of(contact)
-        keep = [k for k in range(4) if k != contact]
+        keep = [k for k in range(self.n) if k != contact]
         three = _Forces(self.hand, self.grasp, self.mu, keep, self.com, cfg.torque_share)
         _settled, ref = self._settle(mass)
         squeeze3 = three.torques(np.zeros(3))
@@ -612,7 +651,8 @@ def _capacity(
 ) -> tuple[float, tuple[float, ...]]:
     from handgrasp.capacity import load_capacity
 
-    roles = [grasp.role_of(k) for k in range(4)]
+    n = len(grasp.contacts)
+    roles = [grasp.role_of(k) for k in range(n)]
     jac = contact_jacobians(
         hand, grasp.palm_position, grasp.palm_quaternion_wxyz, grasp.joints, grasp.contacts, roles
     )
@@ -620,8 +660,8 @@ def _capacity(
     lims = [np.array([lim[j] for j in hand.finger(r).joints]) for r in roles]
     full = load_capacity(grasp.contacts, grasp.normals, mu, jac, lims, com).capacity_kg
     per = []
-    for lifted in range(4):
-        keep = [k for k in range(4) if k != lifted]
+    for lifted in range(n if n == 4 else 0):
+        keep = [k for k in range(n) if k != lifted]
         per.append(
             load_capacity(
                 grasp.contacts[keep],
@@ -709,9 +749,14 @@ def simulate_document(
 ) -> SimReport:
     """:func:`simulate` on a plan document whose object and hand are given."""
     _check_mass_top(mass, top)
-    if doc.get("schema") != "handgrasp.plan/1":
-        raise InvalidArgumentError("plan_or_gait", doc.get("schema"), "a handgrasp.plan/1 document")
+    schema = doc.get("schema")
+    if schema not in ("handgrasp.plan/1", "handgrasp.gait/1"):
+        raise InvalidArgumentError(
+            "plan_or_gait", schema, "a handgrasp.plan/1 or handgrasp.gait/1 document"
+        )
     m = default_mass(polyhedron) if mass is None else float(mass)
+    if schema == "handgrasp.gait/1":
+        return _simulate_gait(doc, polyhedron, hand, m, top, settings)
     mu = float(doc["mu"])
     entries = [e for e in doc["ranking"] if e.get("feasible")]
     if top is not None:
@@ -726,6 +771,41 @@ def simulate_document(
     if sims:
         timings["per_grasp"] = elapsed / len(sims)
     return SimReport(str(doc["object"]["source"]), mu, m, settings or SimSettings(), sims, timings)
+
+
+def _simulate_gait(
+    doc: Mapping[str, Any],
+    polyhedron: Polyhedron,
+    hand: Hand,
+    mass: float,
+    top: int | None,
+    settings: SimSettings | None,
+) -> SimReport:
+    """Hold test of each gait state in order, each from its own planned configuration.
+
+    The moves between states are not integrated: each state starts from the joints the
+    gait planned for it, with the fingers not in contact where the gait put them.
+    """
+    mu = float(doc["mu"])
+    states = list(doc["states"])
+    if top is not None:
+        states = states[:top]
+    t0 = time.perf_counter()
+    out = []
+    for state in states:
+        sg = SimGrasp.from_gait_state(state, doc["palm_pose"])
+        run = GraspRunner(hand, polyhedron, sg, mu, settings=settings)
+        out.append(StateSim(sg.rank, run.capacity_kg, run.hold(mass)))
+    elapsed = time.perf_counter() - t0
+    return SimReport(
+        str(doc["object"]["source"]),
+        mu,
+        mass,
+        settings or SimSettings(),
+        (),
+        {"simulate": elapsed},
+        tuple(out),
+    )
 
 
 def record_video(

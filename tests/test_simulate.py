@@ -123,6 +123,55 @@ def test_simulate_document_and_cli(box_plan: hg.Plan, tmp_path: Path) -> None:
     assert [r.ok for *_rest, r in rep.grasps[0].lifts] == [lift["ok"] for lift in g["lifts"]]
 
 
+def test_gait_states(box_plan: hg.Plan, tmp_path: Path) -> None:
+    """A gait document: each state is hold-tested with its own fingers."""
+    g = box_plan.feasible[0]
+    roles = {v: k for k, v in g.ik.assignment.items()}
+
+    def state(index: int, contacts: list[int]) -> dict:
+        return {
+            "index": index,
+            "contacts": [
+                {
+                    "finger": roles[k],
+                    "point": g.contacts[k].tolist(),
+                    "normal": g.normals[k].tolist(),
+                    "face": 0,
+                }
+                for k in contacts
+            ],
+            "joints": dict(g.ik.joints),
+            "margin_rad": 0.0,
+            "lift": [],
+        }
+
+    promised = g.lift[0]
+    unpromised = next(k for k in range(4) if k not in g.lift)
+    doc = {
+        "schema": "handgrasp.gait/1",
+        "object": box_plan.polyhedron.describe(),
+        "mu": MU,
+        "hand": {"name": "allegro_right"},
+        "palm_pose": {
+            "position": g.ik.palm_position.tolist(),
+            "quaternion_wxyz": g.ik.palm_quaternion_wxyz.tolist(),
+        },
+        "states": [
+            state(0, [0, 1, 2, 3]),
+            state(1, [k for k in range(4) if k != promised]),
+            state(2, [k for k in range(4) if k != unpromised]),
+        ],
+    }
+    path = tmp_path / "gait.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "sim.json"
+    assert main(["simulate", str(path), "--mass", "0.03", "--json", str(out)]) == 0
+    sim = json.loads(out.read_text())
+    assert [s["index"] for s in sim["states"]] == [0, 1, 2]
+    assert [s["ok"] for s in sim["states"]] == [True, True, False]
+    assert sim["states"][2]["capacity_kg"] == 0.0
+
+
 def test_cli_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
