@@ -7,10 +7,11 @@ grasp, in one process (MuJoCo uses one core):
   (:mod:`handgrasp.capacity`), and the lift test of every contact whose three
   remaining fingers have a capacity above 5 g, at 0.5x and 2x that capacity. Counted:
   the share that hold at 0.5x (aim >= 95 %) and that fail at 2x (aim >= 80 %);
-- **default mass** (500 kg/m^3 x volume, or ``--mass``): every lift test. Promised
+- **default mass** (500 kg/m^3 x volume, or ``--mass``): the hold and every lift
+  test, and whether each verdict is the analysis's (holds iff capacity >= mass). Promised
   lifts that hold, side by side with non-promised lifts whose three remaining contacts
   are not force closure that fail; those are split into *one face* (the three on one
-  face) and *hard negatives* (on two or more faces, some opposing);
+  face) and *hard negatives* (on two or more faces);
 - **time** per simulated grasp: hold + 4 lifts at the default mass (scene build
   included, and apart), median, and the real-time factor (simulated seconds per wall
   second) as a ratio measured in the same process.
@@ -62,6 +63,7 @@ def main() -> None:
     promised_ok: list[bool] = []
     one_face_fail: list[bool] = []
     hard_fail: list[bool] = []
+    agree: list[bool] = []
     grasp_times: list[float] = []
     build_times: list[float] = []
     rt_factors: list[float] = []
@@ -72,7 +74,9 @@ def main() -> None:
         poly = Polyhedron.from_trimesh(base.mesh, scale=float(scale), source=base.source)
         p = plan(poly, hand, MU, top=args.top, rng=np.random.default_rng(0), workers=1)
         mass = default_mass(poly) if args.mass is None else args.mass
-        counts = {k: [] for k in ("half", "twice", "promised", "one", "hard")}
+        counts: dict[str, list[bool]] = {
+            k: [] for k in ("half", "twice", "promised", "one", "hard", "agree")
+        }
         for g in p.feasible:
             sg = SimGrasp.from_ranked(g)
             t0 = time.perf_counter()
@@ -85,8 +89,9 @@ def main() -> None:
             build_times.append(t1 - t0)
             grasp_times.append(t2 - t0)
             rt_factors.append(5 * per_test_sim_s / (t2 - t1))
-            _ = hold
+            counts["agree"].append(hold.ok == (run.capacity_kg >= mass))
             for k, res in enumerate(lifts):
+                counts["agree"].append(res.ok == (run.lift_capacity_kg[k] >= mass))
                 keep = [i for i in range(4) if i != k]
                 if k in sg.lift:
                     counts["promised"].append(res.ok)
@@ -111,24 +116,26 @@ def main() -> None:
         promised_ok += counts["promised"]
         one_face_fail += counts["one"]
         hard_fail += counts["hard"]
+        agree += counts["agree"]
         rows.append(
             f"| {name} x{scale} | {len(p.feasible)} | {mass:.3f} | {_share(counts['half'])} | "
             f"{_share(counts['twice'])} | {_share(counts['promised'])} | "
-            f"{_share(counts['one'])} | {_share(counts['hard'])} |"
+            f"{_share(counts['one'])} | {_share(counts['hard'])} | {_share(counts['agree'])} |"
         )
         print(f"done {spec}", flush=True)
     print()
     print(
         "| object | grasps | default mass [kg] | hold at 0.5x capacity | fail at 2x | "
         "promised lifts hold (default mass) | non-FC lifts fail: one face | "
-        "non-FC lifts fail: hard negatives |"
+        "non-FC lifts fail: hard negatives | sim verdict = (capacity >= mass) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(r)
     print(
         f"| all | {len(grasp_times)} | | {_share(half_ok)} | {_share(twice_fail)} | "
-        f"{_share(promised_ok)} | {_share(one_face_fail)} | {_share(hard_fail)} |"
+        f"{_share(promised_ok)} | {_share(one_face_fail)} | {_share(hard_fail)} | "
+        f"{_share(agree)} |"
     )
     print()
     print(
