@@ -63,6 +63,7 @@ _LAZY = {
     "annotate_capacity": "handgrasp.capacity",
     "grasp_capacity": "handgrasp.capacity",
     "load_capacity": "handgrasp.capacity",
+    "simulate": "handgrasp.simulate",
 }
 
 
@@ -129,6 +130,7 @@ __all__ = [
     "render_plan_html",
     "render_regions_html",
     "select_candidates",
+    "simulate",
     "solve_grasp_ik",
     "solve_grasp_ik_all",
 ]
