@@ -54,6 +54,7 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=8)
     parser.add_argument("--objects", default="box:1.5,pentakis60:2.5,frustum14:2.0,l_block:2.0")
     parser.add_argument("--mass", type=float, default=None)
+    parser.add_argument("--rounds", type=int, default=3, help="timing rounds")
     args = parser.parse_args()
     hand = load_hand("allegro_right")
     cfg = SimSettings()
@@ -79,13 +80,13 @@ def main() -> None:
         }
         for g in p.feasible:
             sg = SimGrasp.from_ranked(g)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             run = GraspRunner(hand, poly, sg, MU)
-            t1 = time.perf_counter()
+            t1 = time.process_time()
             # Time: hold + 4 lifts at the default mass (also gives the default-mass verdicts).
             hold = run.hold(mass)
             lifts = [run.lift(k, mass) for k in range(4)]
-            t2 = time.perf_counter()
+            t2 = time.process_time()
             build_times.append(t1 - t0)
             grasp_times.append(t2 - t0)
             rt_factors.append(5 * per_test_sim_s / (t2 - t1))
@@ -139,7 +140,8 @@ def main() -> None:
     )
     print()
     print(
-        f"time per simulated grasp (hold + 4 lifts, 6 directions each, one core): median "
+        f"CPU time per simulated grasp at that mass (hold + 4 lifts, 6 directions each, "
+        "one core): median "
         f"{statistics.median(grasp_times):.2f} s (scene build {statistics.median(build_times):.2f}"
         f" s of it); real-time factor {statistics.median(rt_factors):.1f}x "
         f"({5 * per_test_sim_s:.2f} s simulated per grasp)"
@@ -148,6 +150,7 @@ def main() -> None:
     box = objects.get("box")
     poly = Polyhedron.from_trimesh(box.mesh, scale=1.5, source=box.source)
     p = plan(poly, hand, MU, top=32, rng=np.random.default_rng(0), workers=1)
+    _timing(hand, poly, p, args.rounds)
     ranked = annotate_capacity(p, 0.2, rank_by_capacity=True)
     print()
     print("box x1.5, mu 0.36, 0.2 kg, top 32, --rank-by capacity:")
@@ -158,6 +161,29 @@ def main() -> None:
             f"  rank {g.rank}: capacity {q['capacity_kg']:.3f} kg, worst promised lift "
             f"{q['gait_capacity_kg']:.3f} kg, lifts {list(g.lift)}"
         )
+
+
+def _timing(hand: object, poly: Polyhedron, p: object, rounds: int) -> None:
+    """Hold + 4 lifts at 45 g (every promised lift holds: full-length tests) on 4 box
+    grasps, the default 2 ms step against a 1 ms step (the baseline), alternately."""
+    grasps = [SimGrasp.from_ranked(g) for g in p.feasible[:4]]  # type: ignore[attr-defined]
+    times: dict[str, list[float]] = {"default (2 ms)": [], "baseline (1 ms)": []}
+    configs = {"default (2 ms)": SimSettings(), "baseline (1 ms)": SimSettings(timestep=0.001)}
+    for _ in range(rounds):
+        for label, cfg in configs.items():
+            for sg in grasps:
+                t0 = time.process_time()
+                run = GraspRunner(hand, poly, sg, MU, settings=cfg)  # type: ignore[arg-type]
+                run.hold(0.045)
+                for k in range(4):
+                    run.lift(k, 0.045)
+                times[label].append(time.process_time() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print()
+    print(f"CPU time per grasp, box x1.5, 45 g, 4 grasps x {rounds} rounds (median):")
+    for k, v in med.items():
+        print(f"  {k}: {v:.2f} s")
+    print(f"  baseline / default: {med['baseline (1 ms)'] / med['default (2 ms)']:.2f}")
 
 
 if __name__ == "__main__":
