@@ -176,10 +176,13 @@ def run_plan(
         texts.append((json_out, json.dumps(doc, indent=2, allow_nan=False) + "\n"))
     if html_out is not None:
         html = _render_html(doc, poly, hand)
-        if html is not None and sim is not None:
-            from handgrasp.sim_command import render_sim_table
+        if html is not None:
+            from handgrasp.sim_command import render_capacity_section, render_sim_table
 
-            html = html.replace("</body>", render_sim_table(sim) + "</body>", 1)
+            more = render_capacity_section(extra["capacity"])
+            if sim is not None:
+                more += render_sim_table(sim)
+            html = html.replace("</body>", more + "</body>", 1)
         if html is None:
             print("HTML report skipped: handgrasp.report is not available", file=sys.stderr)
         else:

@@ -28,6 +28,7 @@ __all__ = [
     "add_sim_arguments",
     "load_plan_document",
     "print_sim",
+    "render_capacity_section",
     "render_sim_html",
     "render_sim_table",
     "run_simulate",
@@ -225,6 +226,20 @@ def render_sim_html(report: SimReport) -> str:
         ".ok{color:#060}.fail{color:#b00}</style></head><body>"
         + render_sim_table(report)
         + "</body></html>\n"
+    )
+
+
+def render_capacity_section(capacity: Mapping[str, Any]) -> str:
+    """The plan report's load-capacity paragraph (the ranking table has the numbers)."""
+    return (
+        "<section id='capacity'><h2>Load capacity</h2>"
+        f"<p>Object mass {float(capacity['mass_kg']):.3f} kg "
+        f"({html.escape(str(capacity['mass_source']))}); ranked by "
+        f"{html.escape(str(capacity['rank_by']))}. {html.escape(str(capacity['note']))}</p>"
+        "<p>capacity_kg: the torque-limited load capacity of the four fingers (worst of the "
+        "six gravity directions, a lower bound); capacity_lift<i>l</i>_kg: of the three "
+        "fingers left when contact <i>l</i> lifts; gait_capacity_kg: the worst promised "
+        "lift.</p></section>"
     )
 
 

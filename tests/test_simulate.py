@@ -186,3 +186,30 @@ def test_cli_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     with pytest.raises(SystemExit) as exc:
         main(["simulate", str(other), "--mass", "-1"])
     assert exc.value.code == 2
+
+
+def test_plan_cli_mass_rank_by_capacity_simulate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, page = tmp_path / "plan.json", tmp_path / "plan.html"
+    argv = ["plan", "box", "--scale", "1.5", "--auto", "--top", "2", "--workers", "1"]
+    argv += ["--mass", "0.2", "--rank-by", "capacity", "--simulate", "--quiet"]
+    assert main([*argv, "--json", str(out), "--html", str(page)]) == 0
+    text = capsys.readouterr().out
+    assert "cap kg" in text and "gait kg" in text and "load: " in text
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "handgrasp.plan/1"
+    assert doc["capacity"]["mass_kg"] == 0.2 and doc["capacity"]["rank_by"] == "capacity"
+    reached = [e for e in doc["ranking"] if e["feasible"]]
+    gait = [e["quality"]["gait_capacity_kg"] for e in reached]
+    assert gait == sorted(gait, reverse=True)
+    sim = doc["simulation"]
+    assert sim["schema"] == "handgrasp.sim/1" and sim["mass_kg"] == 0.2
+    assert [g["rank"] for g in sim["grasps"]] == [e["rank"] for e in reached]
+    # The simulation and the analysis agree on which promised lifts carry 0.2 kg here.
+    for g in sim["grasps"]:
+        for lift in g["lifts"]:
+            if lift["promised"]:
+                assert lift["ok"] == (lift["capacity_kg"] >= 0.2)
+    html = page.read_text()
+    assert "id='capacity'" in html and "id='simulation'" in html
