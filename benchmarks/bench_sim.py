@@ -150,6 +150,7 @@ def main() -> None:
     box = objects.get("box")
     poly = Polyhedron.from_trimesh(box.mesh, scale=1.5, source=box.source)
     p = plan(poly, hand, MU, top=32, rng=np.random.default_rng(0), workers=1)
+    _hard_negatives(hand, poly, p, mass=args.mass)
     _timing(hand, poly, p, args.rounds)
     ranked = annotate_capacity(p, 0.2, rank_by_capacity=True)
     print()
@@ -161,6 +162,80 @@ def main() -> None:
             f"  rank {g.rank}: capacity {q['capacity_kg']:.3f} kg, worst promised lift "
             f"{q['gait_capacity_kg']:.3f} kg, lifts {list(g.lift)}"
         )
+
+
+def _hard_negatives(hand: object, poly: Polyhedron, p: object, mass: float | None) -> None:
+    """Reachable non-FC triples on opposing faces, made by moving the thumb on its face.
+
+    For the first 2 reached grasps on the box x1.5, the thumb's contact is moved by 2-4 cm
+    on its face (grid), the grasp re-solved by IK with the same fingers; every lift of a
+    finger that leaves the thumb and two fingers on the opposite face not force closure
+    is simulated at the default mass and at 45 g.
+    """
+    from handgrasp.ik import solve_grasp_ik
+
+    rng = np.random.default_rng(0)
+    masses = [default_mass(poly) if mass is None else mass, 0.045]
+    fails = {m: [] for m in masses}
+    margins: list[float] = []
+    capacities: list[float] = []
+    for g in p.feasible[:2]:  # type: ignore[attr-defined]
+        thumb = g.ik.assignment["thumb"]
+        for dx in (-0.04, -0.03, -0.02, 0.0, 0.02):
+            for dy in (-0.03, -0.02, 0.0, 0.02, 0.03):
+                if max(abs(dx), abs(dy)) < 0.02:
+                    continue
+                moved = g.contacts.copy()
+                moved[thumb] += [dx, dy, 0.0]
+                half = poly.mesh.bounds[1] - 0.003
+                if np.any(np.abs(moved[thumb][:2]) > half[:2]):
+                    continue
+                snap = poly.snap(moved)
+                lifts = []
+                for k in range(4):
+                    keep = [i for i in range(4) if i != k]
+                    fc = force_closure(snap.points[keep], snap.normals[keep], MU)
+                    opposing = np.min(snap.normals[keep] @ snap.normals[thumb]) < -0.99
+                    if k != thumb and not fc.is_force_closure and opposing:
+                        lifts.append((k, fc.margin))
+                if not lifts:
+                    continue
+                ik = solve_grasp_ik(
+                    hand,  # type: ignore[arg-type]
+                    snap.points,
+                    snap.normals,
+                    MU,
+                    obstacle=poly.mesh,
+                    assignment=g.ik.assignment,
+                    rng=rng,
+                )
+                if not ik.feasible:
+                    continue
+                sg = SimGrasp(
+                    0,
+                    snap.points,
+                    snap.normals,
+                    dict(ik.assignment),
+                    ik.palm_position,
+                    ik.palm_quaternion_wxyz,
+                    dict(ik.joints),
+                    (),
+                )
+                run = GraspRunner(hand, poly, sg, MU)  # type: ignore[arg-type]
+                for k, margin in lifts:
+                    margins.append(float(np.degrees(margin)))
+                    capacities.append(run.lift_capacity_kg[k])
+                    for m in masses:
+                        fails[m].append(not run.lift(k, m).ok)
+    print()
+    print(
+        f"hard negatives on box x1.5 (thumb moved on its face, the lift leaves it and two "
+        f"fingers on the opposite face, not FC): {len(margins)} lifts, FC margins "
+        f"{min(margins, default=0):.1f} to {max(margins, default=0):.1f} deg, analytic "
+        f"capacity max {max(capacities, default=0):.3f} kg"
+    )
+    for m, f in fails.items():
+        print(f"  fail at {m:.3f} kg: {_share(f)}")
 
 
 def _timing(hand: object, poly: Polyhedron, p: object, rounds: int) -> None:

@@ -213,3 +213,52 @@ def test_plan_cli_mass_rank_by_capacity_simulate(
                 assert lift["ok"] == (lift["capacity_kg"] >= 0.2)
     html = page.read_text()
     assert "id='capacity'" in html and "id='simulation'" in html
+
+
+def test_hard_negative_opposing_faces_fails(box_plan: hg.Plan) -> None:
+    """Thumb moved 3 cm on its face: thumb + two fingers on the opposite face, just not FC.
+
+    A hard negative: the three contacts oppose each other but miss force closure by
+    fractions of a degree; the lift must still drop the object.
+    """
+    from handgrasp.closure import force_closure
+    from handgrasp.ik import solve_grasp_ik
+
+    g = box_plan.feasible[0]
+    box = box_plan.polyhedron
+    thumb = g.ik.assignment["thumb"]
+    moved = g.contacts.copy()
+    moved[thumb] += [-0.03, 0.0, 0.0]
+    snap = box.snap(moved)
+    ik = solve_grasp_ik(
+        box_plan.hand,
+        snap.points,
+        snap.normals,
+        MU,
+        obstacle=box.mesh,
+        assignment=g.ik.assignment,
+        rng=np.random.default_rng(0),
+    )
+    assert ik.feasible
+    sg = SimGrasp(
+        0,
+        snap.points,
+        snap.normals,
+        dict(ik.assignment),
+        ik.palm_position,
+        ik.palm_quaternion_wxyz,
+        dict(ik.joints),
+        (),
+    )
+    run = GraspRunner(box_plan.hand, box, sg, MU)
+    checked = 0
+    for k in range(4):
+        keep = [i for i in range(4) if i != k]
+        fc = force_closure(snap.points[keep], snap.normals[keep], MU)
+        opposing = np.min(snap.normals[keep] @ snap.normals[thumb]) < -0.99
+        if k == thumb or fc.is_force_closure or not opposing:
+            continue
+        checked += 1
+        assert run.lift_capacity_kg[k] == 0.0
+        assert not run.lift(k, 0.045).ok
+    assert checked >= 2
