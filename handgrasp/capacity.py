@@ -78,6 +78,7 @@ __all__ = [
     "contact_jacobians",
     "default_mass",
     "grasp_capacity",
+    "held_capacity",
     "load_capacity",
     "plan_contact_forces",
     "torque_limits",
@@ -151,8 +152,9 @@ class GraspCapacity:
     full : Capacity
         All four contacts.
     lifts : tuple of Capacity
-        ``lifts[l]``: the three contacts other than ``l`` (l = 0..3).
-    torque_limits : np.ndarray, shape (4, 4)
+        ``lifts[l]``: the three contacts other than ``l`` (l = 0..3); empty unless
+        there are four contacts.
+    torque_limits : np.ndarray, shape (n, 4)
         Limit [N m] of each joint of the finger at each contact.
     """
 
@@ -560,25 +562,55 @@ def grasp_capacity(
     edges: int = DEFAULT_EDGES,
 ) -> GraspCapacity:
     """Capacity of a ranked grasp in its IK configuration, and of each lift's three fingers."""
-    roles = _roles_by_contact(grasp.ik.assignment)
-    jac = contact_jacobians(
+    return held_capacity(
         hand,
+        grasp.contacts,
+        grasp.normals,
+        _roles_by_contact(grasp.ik.assignment),
         grasp.ik.palm_position,
         grasp.ik.palm_quaternion_wxyz,
         grasp.ik.joints,
-        grasp.contacts,
-        roles,
+        mu,
+        center_of_mass,
+        edges=edges,
     )
+
+
+def held_capacity(
+    hand: Hand,
+    contacts: npt.ArrayLike,
+    normals: npt.ArrayLike,
+    roles: Sequence[str],
+    palm_position: npt.ArrayLike,
+    palm_quaternion_wxyz: npt.ArrayLike,
+    joints: Mapping[str, float],
+    mu: float,
+    center_of_mass: npt.ArrayLike,
+    *,
+    edges: int = DEFAULT_EDGES,
+) -> GraspCapacity:
+    """Capacity of contacts held by the fingers ``roles`` in a hand configuration.
+
+    ``contacts`` (n, 3) [m] and outward ``normals`` (n, 3) in the object frame,
+    ``roles[i]`` the finger at contact ``i``; the palm pose of the root link and the
+    joint angles [rad] by URDF name. With four contacts, ``lifts`` holds the capacity
+    of the three left by each lift; otherwise it is empty.
+    """
+    pts = np.asarray(contacts, dtype=float)
+    nrm = np.asarray(normals, dtype=float)
+    roles = list(roles)
+    jac = contact_jacobians(hand, palm_position, palm_quaternion_wxyz, joints, pts, roles)
     limits_by_joint = torque_limits(hand)
     lims = [np.array([limits_by_joint[j] for j in hand.finger(r).joints]) for r in roles]
-    full = load_capacity(grasp.contacts, grasp.normals, mu, jac, lims, center_of_mass, edges=edges)
+    full = load_capacity(pts, nrm, mu, jac, lims, center_of_mass, edges=edges)
+    n = len(pts)
     lifts = []
-    for lifted in range(4):
-        keep = [k for k in range(4) if k != lifted]
+    for lifted in range(n if n == 4 else 0):
+        keep = [k for k in range(n) if k != lifted]
         lifts.append(
             load_capacity(
-                grasp.contacts[keep],
-                grasp.normals[keep],
+                pts[keep],
+                nrm[keep],
                 mu,
                 [jac[k] for k in keep],
                 [lims[k] for k in keep],

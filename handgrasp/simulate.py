@@ -62,6 +62,7 @@ from handgrasp.capacity import (
     GRAVITY_DIRECTIONS,
     contact_jacobians,
     default_mass,
+    held_capacity,
     plan_contact_forces,
     torque_limits,
 )
@@ -649,30 +650,20 @@ def simulate_grasp(
 def _capacity(
     hand: Hand, grasp: SimGrasp, mu: float, com: np.ndarray
 ) -> tuple[float, tuple[float, ...]]:
-    from handgrasp.capacity import load_capacity
-
+    """Analytic capacity of the grasp and of each lift (the same LPs as ``plan``)."""
     n = len(grasp.contacts)
-    roles = [grasp.role_of(k) for k in range(n)]
-    jac = contact_jacobians(
-        hand, grasp.palm_position, grasp.palm_quaternion_wxyz, grasp.joints, grasp.contacts, roles
+    cap = held_capacity(
+        hand,
+        grasp.contacts,
+        grasp.normals,
+        [grasp.role_of(k) for k in range(n)],
+        grasp.palm_position,
+        grasp.palm_quaternion_wxyz,
+        grasp.joints,
+        mu,
+        com,
     )
-    lim = torque_limits(hand)
-    lims = [np.array([lim[j] for j in hand.finger(r).joints]) for r in roles]
-    full = load_capacity(grasp.contacts, grasp.normals, mu, jac, lims, com).capacity_kg
-    per = []
-    for lifted in range(n if n == 4 else 0):
-        keep = [k for k in range(n) if k != lifted]
-        per.append(
-            load_capacity(
-                grasp.contacts[keep],
-                grasp.normals[keep],
-                mu,
-                [jac[k] for k in keep],
-                [lims[k] for k in keep],
-                com,
-            ).capacity_kg
-        )
-    return full, tuple(per)
+    return cap.full.capacity_kg, tuple(c.capacity_kg for c in cap.lifts)
 
 
 def simulate(
