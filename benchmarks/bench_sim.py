@@ -10,8 +10,10 @@ grasp, in one process (MuJoCo uses one core):
 - **default mass** (500 kg/m^3 x volume, or ``--mass``): the hold and every lift
   test, and whether each verdict is the analysis's (holds iff capacity >= mass). Promised
   lifts that hold, side by side with non-promised lifts whose three remaining contacts
-  are not force closure that fail; those are split into *one face* (the three on one
-  face) and *hard negatives* (on two or more faces);
+  are not force closure that fail; those are split into *one side* (the three normals
+  within 90 deg of each other: one face, or nearly coplanar neighbours) and *opposing*
+  (hard negatives); the plans give few of the latter, so more are made on the box by
+  moving the thumb on its face (``_hard_negatives``);
 - **time** per simulated grasp: hold + 4 lifts at the default mass (scene build
   included, and apart), median, and the real-time factor (simulated seconds per wall
   second) as a ratio measured in the same process.
@@ -100,8 +102,9 @@ def main() -> None:
                 fc = force_closure(sg.contacts[keep], sg.normals[keep], MU)
                 if fc.is_force_closure:
                     continue
-                faces = {tuple(np.round(n, 6)) for n in sg.normals[keep]}
-                counts["one" if len(faces) == 1 else "hard"].append(not res.ok)
+                # Opposing: two of the three normals more than 90 deg apart.
+                opposing = np.min(sg.normals[keep] @ sg.normals[keep].T) < 0.0
+                counts["hard" if opposing else "one"].append(not res.ok)
             # Calibration against the analytic capacity.
             tests = [(None, run.capacity_kg)] + [
                 (k, c) for k, c in enumerate(run.lift_capacity_kg) if c > MIN_CAPACITY_KG
@@ -127,8 +130,8 @@ def main() -> None:
     print()
     print(
         "| object | grasps | default mass [kg] | hold at 0.5x capacity | fail at 2x | "
-        "promised lifts hold (default mass) | non-FC lifts fail: one face | "
-        "non-FC lifts fail: hard negatives | sim verdict = (capacity >= mass) |"
+        "promised lifts hold (default mass) | non-FC lifts fail: one side | "
+        "non-FC lifts fail: opposing faces | sim verdict = (capacity >= mass) |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
