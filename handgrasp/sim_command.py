@@ -37,7 +37,11 @@ __all__ = [
 
 def add_sim_arguments(p: argparse.ArgumentParser) -> None:
     """PLAN, --mass, --top and --video of ``handgrasp simulate``."""
-    p.add_argument("plan", metavar="PLAN_OR_GAIT", help="a plan JSON written by handgrasp plan")
+    p.add_argument(
+        "plan",
+        metavar="PLAN_OR_GAIT",
+        help="a plan (or gait) JSON written by handgrasp plan --json",
+    )
     p.add_argument(
         "--mass",
         type=positive_float("--mass"),
