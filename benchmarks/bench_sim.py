@@ -178,7 +178,7 @@ def _hard_negatives(hand: object, poly: Polyhedron, p: object, mass: float | Non
     from handgrasp.ik import solve_grasp_ik
 
     rng = np.random.default_rng(0)
-    masses = [default_mass(poly) if mass is None else mass, 0.045]
+    masses = sorted({default_mass(poly) if mass is None else mass, 0.045}, reverse=True)
     fails = {m: [] for m in masses}
     margins: list[float] = []
     capacities: list[float] = []
