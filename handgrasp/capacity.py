@@ -242,11 +242,9 @@ class _Problem:
         e = pyramid_edges(normals, mu, edges)  # (n, m, 3)
         self.e = e
         # Wrench of each edge on the object: (6, n m).
-        cols = []
-        for i in range(n):
-            for k in range(edges):
-                cols.append(np.concatenate([e[i, k], np.cross(points[i], e[i, k])]))
-        self.wrench = np.array(cols).T
+        flat = e.reshape(n * edges, 3)
+        moments = np.cross(np.repeat(points, edges, axis=0), flat)
+        self.wrench = np.vstack([flat.T, moments.T])
         # Joint torques: tau = J_i^T f_i, rows per joint, columns per edge.
         rows, bounds = [], []
         for i in range(n):
