@@ -134,18 +134,23 @@ def select_candidates(
     poly = regions.polyhedron
     spacing = 0.02 * poly.size if min_spacing is None else float(min_spacing)
     contacts, normals = regions.contacts.points, regions.contacts.normals
-    pts_l, nrm_l, reg_l = [], [], []
-    for r_idx, region in enumerate(regions.regions):
-        uv = _sample_polygon(region.polygon, int(samples_per_region), rng)
-        if not len(uv):
-            continue
-        face = poly.faces[region.face]
-        pts_l.append(face.from_plane(uv))
-        nrm_l.append(np.broadcast_to(np.asarray(face.normal, dtype=float), (len(uv), 3)))
-        reg_l.append(np.full(len(uv), r_idx))
-    if not pts_l:
-        return []
-    pts, n4, reg = np.vstack(pts_l), np.vstack(nrm_l), np.concatenate(reg_l)
+    if len(regions.regions) <= _MANY_REGIONS:
+        pts_l, nrm_l, reg_l = [], [], []
+        for r_idx, region in enumerate(regions.regions):
+            uv = _sample_polygon(region.polygon, int(samples_per_region), rng)
+            if not len(uv):
+                continue
+            face = poly.faces[region.face]
+            pts_l.append(face.from_plane(uv))
+            nrm_l.append(np.broadcast_to(np.asarray(face.normal, dtype=float), (len(uv), 3)))
+            reg_l.append(np.full(len(uv), r_idx))
+        if not pts_l:
+            return []
+        pts, n4, reg = np.vstack(pts_l), np.vstack(nrm_l), np.concatenate(reg_l)
+    else:
+        pts, n4, reg = _sample_many(regions, int(samples_per_region) * _MANY_REGIONS, rng)
+        if not len(pts):
+            return []
     if accept is not None:
         keep = np.asarray(accept(pts, n4), dtype=bool).reshape(-1)
         pts, n4, reg = pts[keep], n4[keep], reg[keep]
@@ -182,6 +187,43 @@ def select_candidates(
         )
         for k in chosen
     ]
+
+
+#: Above this many regions (fine meshes: one region per small face), the points
+#: are drawn over all regions at once, as many in all as for this many regions,
+#: each region getting a share by its area.
+_MANY_REGIONS = 128
+
+
+def _sample_many(
+    regions: RegionSet, total: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``total`` uniform points over the union of the regions: (points, normals, region)."""
+    geoms = np.array([r.polygon for r in regions.regions], dtype=object)
+    area = shapely.area(geoms)
+    faces = np.array([r.face for r in regions.regions])
+    fa = regions.polyhedron.face_arrays
+    bounds = shapely.bounds(geoms)
+    box = np.maximum((bounds[:, 2] - bounds[:, 0]) * (bounds[:, 3] - bounds[:, 1]), 1e-300)
+    reg_l, uv_l = [], []
+    need = total
+    # Share of box draws that land inside their region, for regions drawn by area.
+    accept = float(np.sum(area * area / box) / np.sum(area))
+    for _ in range(8):
+        # Draw regions by area, then a point in each drawn region's box; keep those inside.
+        k = math.ceil(2 * need / max(accept, 1e-3))
+        r = rng.choice(len(geoms), size=k, p=area / area.sum())
+        uv = bounds[r, :2] + rng.random((k, 2)) * (bounds[r, 2:] - bounds[r, :2])
+        inside = shapely.contains_xy(geoms[r], uv[:, 0], uv[:, 1])
+        reg_l.append(r[inside])
+        uv_l.append(uv[inside])
+        need -= int(inside.sum())
+        if need <= 0:
+            break
+    reg = np.concatenate(reg_l)[:total]
+    uv = np.vstack(uv_l)[:total]
+    pts = fa.from_plane(faces[reg], uv)
+    return pts, fa.normals[faces[reg]], reg
 
 
 def _sample_polygon(polygon: Any, n: int, rng: np.random.Generator) -> np.ndarray:

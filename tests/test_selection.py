@@ -230,3 +230,24 @@ def test_score_in_unit_interval_and_invariant_on_random_inputs():
         )
         np.testing.assert_allclose(moved, score, rtol=0, atol=1e-9)
         assert np.mean(np.all(lp2 == lp, axis=1)) > 0.99
+
+
+def test_candidates_on_a_fine_mesh_lie_in_their_regions():
+    """Over the many-region threshold points are drawn over all regions at once."""
+    import trimesh
+
+    from handgrasp.polyhedron import Polyhedron
+
+    sphere = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=0.06))
+    grasp = find_initial_grasps(sphere, MU, np.random.default_rng(0), count=1, check_regions=False)
+    rs = contact_regions(sphere, grasp[0], MU)
+    assert len(rs.regions) > 128
+    cands = select_candidates(rs, 12, rng=np.random.default_rng(5))
+    assert len(cands) == 12
+    lifts = rs.lift_at(np.array([c.point for c in cands]), [c.face for c in cands])
+    for cand, lift in zip(cands, lifts, strict=True):
+        assert set(cand.lift) <= set(lift)
+        assert rs.regions[cand.region].face == cand.face
+    # Reproducible with the same generator.
+    again = select_candidates(rs, 12, rng=np.random.default_rng(5))
+    assert [c.point.tolist() for c in again] == [c.point.tolist() for c in cands]
