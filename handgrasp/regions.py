@@ -211,6 +211,42 @@ class RegionSet:
             )
         return out
 
+    def _all_polygons_3d(self) -> list[list[dict[str, Any]]]:
+        """:meth:`polygons_3d` of every region, in one pass over all their rings."""
+        n = len(self.regions)
+        if not n:
+            return []
+        geoms = np.array([r.polygon for r in self.regions], dtype=object)
+        parts, region_of = shapely.get_parts(geoms, return_index=True)
+        keep = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
+        parts, region_of = parts[keep], region_of[keep]
+        n_holes = shapely.get_num_interior_rings(parts)
+        # Rings in order: each part's exterior, then its holes.
+        ring_part = np.repeat(np.arange(len(parts)), n_holes + 1)
+        ring_k = np.arange(len(ring_part)) - np.repeat(
+            np.cumsum(n_holes + 1) - n_holes - 1, n_holes + 1
+        )
+        rings = np.where(
+            ring_k == 0,
+            shapely.get_exterior_ring(parts[ring_part]),
+            shapely.get_interior_ring(parts[ring_part], np.maximum(ring_k - 1, 0)),
+        )
+        coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+        last = np.r_[ring_of[1:] != ring_of[:-1], True]
+        coords, ring_of = coords[~last], ring_of[~last]  # drop the closing points
+        faces = np.array([r.face for r in self.regions])[region_of[ring_part[ring_of]]]
+        xyz = self.polyhedron.face_arrays.from_plane(faces, coords).tolist()
+        bounds = np.searchsorted(ring_of, np.arange(len(rings) + 1))
+        out: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+        for k in range(len(rings)):
+            ring = xyz[bounds[k] : bounds[k + 1]]
+            region = out[int(region_of[ring_part[k]])]
+            if ring_k[k] == 0:
+                region.append({"exterior": ring, "holes": []})
+            else:
+                region[-1]["holes"].append(ring)
+        return out
+
     def to_json(self, candidates: Iterable[Any] = ()) -> dict[str, Any]:
         """The ``handgrasp.regions/1`` document (DESIGN.md), with each region's ``patch``."""
         c = self.contacts
@@ -228,11 +264,11 @@ class RegionSet:
                     "lift": list(r.lift),
                     "source": r.source,
                     "case": r.case,
-                    "polygons": self.polygons_3d(r),
+                    "polygons": polys,
                     "area": r.area,
                     "patch": r.patch,
                 }
-                for r in self.regions
+                for r, polys in zip(self.regions, self._all_polygons_3d(), strict=True)
             ],
             "candidates": [cand.to_json() for cand in candidates],
             "tolerance": self.tolerance,

@@ -267,3 +267,25 @@ def test_patches_join_regions_of_adjacent_faces_with_one_lift_set():
         assert seen == faces
     doc = rs.to_json()
     assert {r["patch"] for r in doc["regions"]} == {p.id for p in patches}
+
+
+def test_json_polygons_batch_matches_per_region_including_holes(region_sets):
+    from dataclasses import replace
+
+    _poly, rs = region_sets["frame#0"]
+    ring = shapely.Polygon([(-0.02, -0.02), (0.02, -0.02), (0.02, 0.02), (-0.02, 0.02)])
+    holed = ring.difference(shapely.Point(0.0, 0.0).buffer(0.005))
+    two = shapely.MultiPolygon([holed, shapely.box(0.03, 0.03, 0.04, 0.04)])
+    extra = replace(rs.regions[0], polygon=two)
+    rs2 = replace(rs, regions=(*rs.regions, extra))
+    batch = rs2.to_json()["regions"]
+    assert len(batch) == len(rs2.regions)
+    for doc, region in zip(batch, rs2.regions, strict=True):
+        single = rs2.polygons_3d(region)
+        assert len(doc["polygons"]) == len(single)
+        for a, b in zip(doc["polygons"], single, strict=True):
+            np.testing.assert_allclose(a["exterior"], b["exterior"], atol=1e-15)
+            assert len(a["holes"]) == len(b["holes"])
+            for ha, hb in zip(a["holes"], b["holes"], strict=True):
+                np.testing.assert_allclose(ha, hb, atol=1e-15)
+    assert len(batch[-1]["polygons"]) == 2 and len(batch[-1]["polygons"][0]["holes"]) == 1
