@@ -6,73 +6,117 @@ so that any of three fingers can be lifted without losing force closure
 the grasp.
 """
 
-from handgrasp import objects as objects
-from handgrasp.closure import (
-    BatchForceClosure,
-    ForceClosureResult,
-    Proposition1Result,
-    force_closure,
-    force_closure_triples,
-    fourth_contact_lifts,
-    proposition1,
-    proposition1_batch,
-)
-from handgrasp.cones import half_angle
-from handgrasp.exceptions import (
-    ContactError,
-    ContactOffSurfaceError,
-    DegenerateContactsError,
-    DegenerateMeshError,
-    HandGraspError,
-    HandModelError,
-    InvalidArgumentError,
-    InvalidFrictionError,
-    MeshError,
-    MeshLoadError,
-    NonFiniteInputError,
-    NonWatertightMeshError,
-    NotForceClosureError,
-    ShapeError,
-    UnknownObjectError,
-)
-from handgrasp.initial import InitialGrasp, find_initial_grasps
-from handgrasp.polyhedron import Contacts, Face, MeshTolerances, Polyhedron
-from handgrasp.regions import Region, RegionSet, contact_regions
-from handgrasp.selection import Candidate, select_candidates
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the names for type checkers; at run time they load on first use
+    from handgrasp import objects as objects
+    from handgrasp.closure import (
+        BatchForceClosure,
+        ForceClosureResult,
+        Proposition1Result,
+        force_closure,
+        force_closure_triples,
+        fourth_contact_lifts,
+        proposition1,
+        proposition1_batch,
+    )
+    from handgrasp.cones import half_angle
+    from handgrasp.exceptions import (
+        AmbiguousContactError,
+        ContactError,
+        ContactOffSurfaceError,
+        DegenerateContactsError,
+        DegenerateMeshError,
+        HandGraspError,
+        HandModelError,
+        InvalidArgumentError,
+        InvalidFrictionError,
+        MeshError,
+        MeshLoadError,
+        NonFiniteInputError,
+        NonWatertightMeshError,
+        NotForceClosureError,
+        ShapeError,
+        UnknownObjectError,
+    )
+    from handgrasp.initial import InitialGrasp, find_initial_grasps
+    from handgrasp.polyhedron import Contacts, Face, MeshTolerances, Polyhedron
+    from handgrasp.regions import Region, RegionSet, contact_regions
+    from handgrasp.selection import Candidate, select_candidates
 
 __version__ = "0.1.0"
 
-# Names whose modules pull in Pinocchio, MuJoCo or plotly: imported on first use.
+# Every public name is imported on first use, so that ``import handgrasp`` (and the
+# command line's start-up) does not pay for NumPy, trimesh, Pinocchio or plotly.
 _LAZY = {
+    "AmbiguousContactError": "handgrasp.exceptions",
+    "BatchForceClosure": "handgrasp.closure",
+    "Candidate": "handgrasp.selection",
+    "ContactError": "handgrasp.exceptions",
+    "ContactOffSurfaceError": "handgrasp.exceptions",
+    "Contacts": "handgrasp.polyhedron",
+    "DegenerateContactsError": "handgrasp.exceptions",
+    "DegenerateMeshError": "handgrasp.exceptions",
+    "Face": "handgrasp.polyhedron",
+    "FingerTable": "handgrasp.ik.finger_table",
+    "ForceClosureResult": "handgrasp.closure",
     "Hand": "handgrasp.hands",
-    "load_hand": "handgrasp.hands",
-    "hand_names": "handgrasp.hands",
+    "HandGraspError": "handgrasp.exceptions",
+    "HandInitial": "handgrasp.hand_grasps",
+    "HandModelError": "handgrasp.exceptions",
     "IKResult": "handgrasp.ik",
     "IKTolerances": "handgrasp.ik",
-    "solve_grasp_ik": "handgrasp.ik",
-    "solve_grasp_ik_all": "handgrasp.ik",
-    "FingerTable": "handgrasp.ik.finger_table",
-    "HandInitial": "handgrasp.hand_grasps",
+    "InitialGrasp": "handgrasp.initial",
+    "InvalidArgumentError": "handgrasp.exceptions",
+    "InvalidFrictionError": "handgrasp.exceptions",
+    "MeshError": "handgrasp.exceptions",
+    "MeshLoadError": "handgrasp.exceptions",
+    "MeshTolerances": "handgrasp.polyhedron",
+    "NonFiniteInputError": "handgrasp.exceptions",
+    "NonWatertightMeshError": "handgrasp.exceptions",
+    "NotForceClosureError": "handgrasp.exceptions",
     "Plan": "handgrasp.ranking",
+    "Polyhedron": "handgrasp.polyhedron",
+    "Proposition1Result": "handgrasp.closure",
     "RankedGrasp": "handgrasp.ranking",
+    "Region": "handgrasp.regions",
+    "RegionSet": "handgrasp.regions",
+    "ShapeError": "handgrasp.exceptions",
+    "UnknownObjectError": "handgrasp.exceptions",
+    "contact_regions": "handgrasp.regions",
     "find_hand_initial_grasps": "handgrasp.hand_grasps",
+    "find_initial_grasps": "handgrasp.initial",
+    "force_closure": "handgrasp.closure",
+    "force_closure_triples": "handgrasp.closure",
+    "fourth_contact_lifts": "handgrasp.closure",
+    "half_angle": "handgrasp.cones",
+    "hand_names": "handgrasp.hands",
     "hold_initial_grasp": "handgrasp.hand_grasps",
+    "load_hand": "handgrasp.hands",
     "plan": "handgrasp.ranking",
+    "proposition1": "handgrasp.closure",
+    "proposition1_batch": "handgrasp.closure",
     "render_plan_html": "handgrasp.report",
     "render_regions_html": "handgrasp.report",
+    "select_candidates": "handgrasp.selection",
+    "solve_grasp_ik": "handgrasp.ik",
+    "solve_grasp_ik_all": "handgrasp.ik",
 }
 
 
 def __getattr__(name: str) -> object:
+    import importlib
+
+    if name == "objects":
+        return importlib.import_module("handgrasp.objects")
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'handgrasp' has no attribute {name!r}")
-    import importlib
-
     return getattr(importlib.import_module(module), name)
 
 
 __all__ = [
+    "AmbiguousContactError",
     "BatchForceClosure",
     "Candidate",
     "ContactError",

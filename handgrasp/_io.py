@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,16 +29,21 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
     """Validate an output path before any work is done.
 
     An existing file is replaced only if handgrasp wrote it (it holds the
-    output marker in its first kilobytes) or ``force`` is set.
+    output marker in its first kilobytes) or ``force`` is set. The folder is
+    probed by creating and removing a temporary file in it, which is the only
+    reliable test of writability (read-only mounts, immutable folders, /proc).
 
     Raises:
-        OutputFileError: the folder does not exist, the path is a folder, or an
-            existing file was not written by handgrasp (and ``force`` is off).
+        OutputFileError: the folder does not exist or cannot be written, the
+            path is a folder, or an existing file was not written by handgrasp
+            (and ``force`` is off).
     """
     p = Path(path)
+    if not str(path):
+        raise OutputFileError(str(p), "the path is empty")
     if p.is_dir():
         raise OutputFileError(str(p), "it is a directory")
-    parent = p.parent if str(p.parent) else Path(".")
+    parent = _parent(p)
     if not parent.is_dir():
         raise OutputFileError(str(p), f"the folder {str(parent)!r} does not exist")
     if p.exists() and not force and not _written_by_us(p):
@@ -46,7 +52,100 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
             "the file exists and was not written by handgrasp; choose another path "
             "or pass --force to replace it",
         )
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputFileError(
+            str(p), f"the folder {str(parent)!r} is not writable ({_reason(exc)})"
+        ) from None
     return p
+
+
+def check_output_paths(
+    paths: Mapping[str, str | os.PathLike[str] | None], *, force: bool = False
+) -> dict[str, Path]:
+    """Check every output of one command (option name -> path or None) before any work.
+
+    Raises:
+        OutputFileError: a path cannot be written (see :func:`check_output_path`),
+            or two options name the same file.
+    """
+    out: dict[str, Path] = {}
+    seen: dict[str, str] = {}
+    for option, path in paths.items():
+        if path is None:
+            continue
+        p = check_output_path(path, force=force)
+        key = os.path.realpath(p)
+        if key in seen:
+            raise OutputFileError(
+                str(p), f"{seen[key]} and {option} name the same file; give two different paths"
+            )
+        seen[key] = option
+        out[option] = p
+    return out
+
+
+def write_all(texts: Sequence[tuple[Path, str]]) -> None:
+    """Write several output files so that either all of them land or none does.
+
+    Each text goes to a temporary file beside its target first; only when all
+    are written are they renamed into place. On any OS error the temporary
+    files, and targets already renamed in this call, are removed.
+
+    Raises:
+        OutputFileError: an OS error while writing or renaming (one line).
+    """
+    temps: list[tuple[str, Path]] = []
+    placed: list[Path] = []
+    current: Path | None = None
+    try:
+        for path, text in texts:
+            current = path
+            temps.append((_write_temp(path, text), path))
+        for tmp, path in temps:
+            current = path
+            os.replace(tmp, path)
+            placed.append(path)
+    except OSError as exc:
+        for tmp, path in temps:
+            if path not in placed:
+                _unlink(tmp)
+        for path in placed:
+            _unlink(path)
+        raise OutputFileError(str(current), _reason(exc)) from None
+
+
+def _parent(p: Path) -> Path:
+    return p.parent if str(p.parent) else Path(".")
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
+def _unlink(path: str | os.PathLike[str]) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _write_temp(path: Path, text: str) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=_parent(path))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        # mkstemp creates the file private (0600); give it the usual mode.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+    except BaseException:
+        _unlink(tmp)
+        raise
+    return tmp
 
 
 def _written_by_us(p: Path) -> bool:
@@ -59,26 +158,19 @@ def _written_by_us(p: Path) -> bool:
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        # mkstemp creates the file private (0600); give it the usual mode.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """Write ``text`` to a temporary file beside ``path``, then rename it into place.
+
+    Raises:
+        OutputFileError: an OS error while writing (nothing is left behind).
+    """
+    write_all([(Path(path), text)])
+
+
+def json_text(data: dict[str, Any]) -> str:
+    """A JSON document as handgrasp writes it (``schema`` key first, 2-space indent)."""
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
 
 
 def write_json(path: str | os.PathLike[str], data: dict[str, Any]) -> None:
     """Write a JSON document atomically (``schema`` key first, 2-space indent)."""
-    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    atomic_write_text(path, json_text(data))

@@ -12,10 +12,10 @@ import math
 import os
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING
 
-from handgrasp.cli_types import positive_float, positive_int
+from handgrasp.cli_types import OneLineParser, non_negative_int, positive_float, positive_int
 from handgrasp.exceptions import HandGraspError, InvalidArgumentError
 
 if TYPE_CHECKING:
@@ -61,22 +61,48 @@ def parse_vectors(text: str, count: int | None, option: str) -> np.ndarray:
     return arr
 
 
-def load_object(spec: str, scale: float = 1.0) -> Polyhedron:
-    """A built-in object by name, or a mesh file by path, scaled to metres."""
+def load_object(spec: str, scale: float = 1.0, *, repair: bool = False) -> Polyhedron:
+    """A built-in object by name, or a mesh file by path, scaled to metres.
+
+    What loading did to the mesh (bodies merged, triangles dropped, repairs)
+    and a warning for an implausible size are printed on stderr, one line each.
+    """
+    import warnings
     from pathlib import Path
 
     from handgrasp import objects
     from handgrasp.exceptions import UnknownObjectError
-    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.polyhedron import MeshScaleWarning, Polyhedron
 
     if spec not in objects.names() and not Path(spec).suffix and not Path(spec).exists():
         raise UnknownObjectError(spec, objects.names())
-    if spec in objects.names():
-        base = objects.get(spec)
-        if scale == 1.0:
-            return base
-        return Polyhedron.from_trimesh(base.mesh, scale=scale, source=base.source)
-    return Polyhedron.from_file(spec, scale=scale)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MeshScaleWarning)
+        if spec in objects.names():
+            base = objects.get(spec)
+            if scale == 1.0:
+                return base
+            poly = Polyhedron.from_trimesh(base.mesh, scale=scale, source=base.source)
+        else:
+            poly = Polyhedron.from_file(spec, scale=scale, repair=repair)
+    for note in poly.notes:
+        print(f"object: {note}", file=sys.stderr)
+    for w in caught:
+        if issubclass(w.category, MeshScaleWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return poly
+
+
+def _loader(args: argparse.Namespace) -> Callable[[str, float], Polyhedron]:
+    """``load_object`` with the command's ``--repair``, for the command modules."""
+    repair = bool(getattr(args, "repair", False))
+
+    def load(spec: str, scale: float = 1.0) -> Polyhedron:
+        return load_object(spec, scale, repair=repair)
+
+    return load
 
 
 _mu = positive_float("mu", "mu must be a positive finite number")
@@ -91,6 +117,11 @@ def _add_mesh_args(p: argparse.ArgumentParser) -> None:
         type=positive_float("scale"),
         default=1.0,
         help="mesh units to metres (default 1)",
+    )
+    p.add_argument(
+        "--repair",
+        action="store_true",
+        help="merge near-duplicate vertices, fill small holes, re-orient triangles",
     )
 
 
@@ -121,8 +152,7 @@ def cmd_objects(args: argparse.Namespace) -> int:
 
     width = max(len(n) for n in objects.names())
     for name in objects.names():
-        obj = objects.get(name)
-        print(f"{name:<{width}}  {obj.n_faces:3d} faces  {objects.describe(name)}")
+        print(f"{name:<{width}}  {objects.face_count(name):3d} faces  {objects.describe(name)}")
     return 0
 
 
@@ -142,7 +172,7 @@ def cmd_hands(args: argparse.Namespace) -> int:
 def cmd_ik(args: argparse.Namespace) -> int:
     from handgrasp.ik.command import run_ik
 
-    return run_ik(args, load_object)
+    return run_ik(args, _loader(args))
 
 
 def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> np.ndarray:
@@ -170,13 +200,12 @@ def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> np.ndarray:
 def cmd_regions(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from handgrasp._io import atomic_write_text, check_output_path, write_json
+    from handgrasp._io import check_output_paths, json_text, write_all
     from handgrasp.regions import contact_regions
     from handgrasp.selection import select_candidates
 
-    out_json = check_output_path(args.json, force=args.force) if args.json else None
-    out_html = check_output_path(args.html, force=args.force) if args.html else None
-    poly = load_object(args.mesh, args.scale)
+    outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
+    poly = load_object(args.mesh, args.scale, repair=args.repair)
     contacts = initial_contacts(args, poly)
     regions = contact_regions(
         poly, contacts, args.mu, tolerance=args.tolerance, completion=not args.paper_only
@@ -187,15 +216,23 @@ def cmd_regions(args: argparse.Namespace) -> int:
         else []
     )
     doc = regions.to_json(cands)
-    # Files first: a closed stdout (``| head``) must not cost the user their outputs.
-    if out_json is not None:
-        write_json(out_json, doc)
-    if out_html is not None:
+    texts = []
+    if "--json" in outs:
+        texts.append((outs["--json"], json_text(doc)))
+    if "--html" in outs:
         from handgrasp.report import render_regions_html
 
-        atomic_write_text(out_html, render_regions_html(doc, poly))
+        texts.append((outs["--html"], render_regions_html(doc, poly)))
+    # Files first: a closed stdout (``| head``) must not cost the user their outputs.
+    write_all(texts)
     _print_regions(poly, regions, cands, args.mu)
+    _print_wrote(path for path, _ in texts)
     return 0
+
+
+def _print_wrote(paths: Iterable[object]) -> None:
+    for path in paths:
+        print(f"wrote {path}")
 
 
 def _print_regions(
@@ -240,7 +277,7 @@ def cmd_closure(args: argparse.Namespace) -> int:
     from handgrasp.closure import force_closure
 
     out = check_output_path(args.json, force=args.force) if args.json else None
-    poly = load_object(args.mesh, args.scale)
+    poly = load_object(args.mesh, args.scale, repair=args.repair)
     pts = parse_vectors(args.contacts, None, "--contacts")
     contacts = poly.snap(pts)
     result = force_closure(contacts.points, contacts.normals, args.mu)
@@ -260,6 +297,7 @@ def cmd_closure(args: argparse.Namespace) -> int:
             },
         )
     _print_closure(contacts.points, contacts.faces, result, args.mu)
+    _print_wrote([out] if out is not None else [])
     return 0
 
 
@@ -288,7 +326,7 @@ def _print_closure(
 def cmd_plan(args: argparse.Namespace) -> int:
     from handgrasp.plan_command import run_plan
 
-    return run_plan(args, load_object, parse_vectors)
+    return run_plan(args, _loader(args), parse_vectors)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -306,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``handgrasp`` command."""
     from handgrasp import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="handgrasp",
         description="Four-finger gaiting grasps on polyhedra: force closure, fourth-finger "
         "regions, hand inverse kinematics.",
@@ -332,7 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--contacts", help="the initial three contacts 'x,y,z;x,y,z;x,y,z' [m]")
     g.add_argument("--auto", action="store_true", help="find an initial force-closure grasp")
-    p.add_argument("--seed", type=int, default=0, help="seed for --auto and candidates")
+    p.add_argument(
+        "--seed",
+        type=non_negative_int("--seed"),
+        default=0,
+        help="seed for --auto and candidates (an integer >= 0)",
+    )
     p.add_argument(
         "--candidates",
         type=positive_int("--candidates"),

@@ -31,12 +31,13 @@ class MeshLoadError(MeshError):
 class NonWatertightMeshError(MeshError):
     """The mesh does not enclose a volume (open boundary or bad winding)."""
 
-    def __init__(self, source: str, detail: str) -> None:
+    def __init__(self, source: str, detail: str, hint: str | None = None) -> None:
         self.source = source
         self.detail = detail
+        self.hint = hint
         super().__init__(
             f"mesh {source!r} is not watertight: {detail}; a polyhedral object must be a "
-            "closed, consistently oriented surface"
+            "closed, consistently oriented surface" + (f" ({hint})" if hint else "")
         )
 
 
@@ -112,6 +113,29 @@ class ContactOffSurfaceError(ContactError):
         super().__init__(
             f"contact {index} at {_fmt_point(point)} is {distance:.6g} m from the object "
             f"surface; contacts must lie within {tolerance:.3g} m of a face"
+        )
+
+
+class AmbiguousContactError(ContactError):
+    """A contact point as close to two faces of different orientation (its normal is unclear).
+
+    This happens on an edge, or where two faces coincide with opposite normals
+    (touching bodies that were not merged into one solid).
+    """
+
+    def __init__(
+        self, index: int, point: Any, faces: tuple[int, int], normals: Any, distance: float
+    ) -> None:
+        self.index = index
+        self.point = point
+        self.faces = faces
+        self.normals = normals
+        self.distance = distance
+        a, b = faces
+        super().__init__(
+            f"contact {index} at {_fmt_point(point)} is ambiguous: it is as close to face {a} "
+            f"(normal {_fmt_point(normals[0])}) as to face {b} (normal "
+            f"{_fmt_point(normals[1])}), {distance:.3g} m from both; move it onto one face"
         )
 
 

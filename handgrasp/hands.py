@@ -43,6 +43,7 @@ __all__ = [
     "Finger",
     "Hand",
     "HandFileError",
+    "HandFileNotFoundError",
     "UnknownHandError",
     "hand_names",
     "load_hand",
@@ -64,6 +65,23 @@ class UnknownHandError(HandModelError):
             f"unknown hand {name!r}; bundled hands: {', '.join(available)} "
             "(or give a path to a hand.toml file)"
         )
+
+
+class HandFileNotFoundError(UnknownHandError):
+    """A ``--hand`` path (it has a folder or a ``.toml`` suffix) that does not exist."""
+
+    def __init__(self, path: str, available: list[str]) -> None:
+        self.name = path
+        self.available = available
+        HandModelError.__init__(
+            self,
+            f"hand file not found: {path!r} (no such file or folder); give the path of a "
+            f"hand.toml, or a bundled hand: {', '.join(available)}",
+        )
+
+
+def _looks_like_path(text: str) -> bool:
+    return "/" in text or "\\" in text or text.lower().endswith(".toml")
 
 
 class HandFileError(HandModelError):
@@ -257,6 +275,8 @@ def load_hand(name_or_path: str | Path) -> Hand:
     elif path.is_dir() and (path / "hand.toml").is_file():
         path = path / "hand.toml"
     elif not path.is_file():
+        if _looks_like_path(text):
+            raise HandFileNotFoundError(text, hand_names())
         raise UnknownHandError(text, hand_names())
     return _parse_hand_toml(path.resolve())
 

@@ -11,20 +11,30 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-
-import numpy as np
-import shapely
-import trimesh
+from typing import TYPE_CHECKING, NamedTuple
 
 from handgrasp.exceptions import UnknownObjectError
-from handgrasp.polyhedron import Polyhedron
+
+if TYPE_CHECKING:
+    import shapely
+    import trimesh
+
+    from handgrasp.polyhedron import Polyhedron
+
+# NumPy, shapely and trimesh are imported inside the builders, so that listing
+# the objects (``handgrasp objects``) starts fast.
 
 
 def _box() -> trimesh.Trimesh:
+    import trimesh
+
     return trimesh.creation.box(extents=(0.08, 0.06, 0.05))
 
 
 def _prism() -> trimesh.Trimesh:
+    import numpy as np
+    import shapely
+
     # Equilateral triangle of side 7 cm, extruded 5 cm along z.
     side = 0.07
     r = side / math.sqrt(3.0)
@@ -33,6 +43,9 @@ def _prism() -> trimesh.Trimesh:
 
 
 def _frustum14() -> trimesh.Trimesh:
+    import numpy as np
+    import trimesh
+
     # A tapered 12-sided column: 12 slanted sides and two caps. Opposite
     # sides are not parallel (the taper), the caps are.
     k, r_bottom, r_top, height = 12, 0.035, 0.026, 0.06
@@ -45,6 +58,9 @@ def _frustum14() -> trimesh.Trimesh:
 
 
 def _pentakis60() -> trimesh.Trimesh:
+    import numpy as np
+    import trimesh
+
     # A pentakis dodecahedron (60 triangles) stretched into an ovoid, so that
     # face sizes and angles vary over the object.
     phi = (1.0 + math.sqrt(5.0)) / 2.0
@@ -69,6 +85,8 @@ def _pentakis60() -> trimesh.Trimesh:
 
 
 def _l_block() -> trimesh.Trimesh:
+    import shapely
+
     outline = shapely.Polygon(
         [(0, 0), (0.08, 0), (0.08, 0.03), (0.03, 0.03), (0.03, 0.07), (0, 0.07)]
     )
@@ -78,6 +96,8 @@ def _l_block() -> trimesh.Trimesh:
 
 
 def _frame() -> trimesh.Trimesh:
+    import shapely
+
     outer = [(-0.04, -0.035), (0.04, -0.035), (0.04, 0.035), (-0.04, 0.035)]
     inner = [(-0.02, -0.015), (-0.02, 0.015), (0.02, 0.015), (0.02, -0.015)]
     mesh = _extrude(shapely.Polygon(outer, [inner]), 0.03)
@@ -86,18 +106,29 @@ def _frame() -> trimesh.Trimesh:
 
 
 def _extrude(polygon: shapely.Polygon, height: float) -> trimesh.Trimesh:
+    import trimesh
+
     mesh = trimesh.creation.extrude_polygon(polygon, height)
     mesh.apply_translation([0.0, 0.0, -height / 2])
     return mesh
 
 
-_BUILDERS: dict[str, tuple[Callable[[], trimesh.Trimesh], str]] = {
-    "box": (_box, "8 x 6 x 5 cm box, 6 faces"),
-    "prism": (_prism, "triangular prism, 7 cm sides, 5 cm long, 5 faces"),
-    "frustum14": (_frustum14, "tapered 12-sided column, 14 faces (paper-like, Fig. 11)"),
-    "pentakis60": (_pentakis60, "stretched pentakis dodecahedron, 60 faces (paper-like, Fig. 12)"),
-    "l_block": (_l_block, "non-convex L-shaped block, 8 faces (two L-shaped)"),
-    "frame": (_frame, "square frame with a through hole, 10 faces (two with holes)"),
+class _Entry(NamedTuple):
+    build: Callable[[], trimesh.Trimesh]
+    #: Number of maximal planar faces (a test checks it against the built object).
+    n_faces: int
+    description: str
+
+
+_BUILDERS: dict[str, _Entry] = {
+    "box": _Entry(_box, 6, "8 x 6 x 5 cm box, 6 faces"),
+    "prism": _Entry(_prism, 5, "triangular prism, 7 cm sides, 5 cm long, 5 faces"),
+    "frustum14": _Entry(_frustum14, 14, "tapered 12-sided column, 14 faces (paper-like, Fig. 11)"),
+    "pentakis60": _Entry(
+        _pentakis60, 60, "stretched pentakis dodecahedron, 60 faces (paper-like, Fig. 12)"
+    ),
+    "l_block": _Entry(_l_block, 8, "non-convex L-shaped block, 8 faces (two L-shaped)"),
+    "frame": _Entry(_frame, 10, "square frame with a through hole, 10 faces (two with holes)"),
 }
 
 
@@ -109,7 +140,13 @@ def names() -> list[str]:
 def describe(name: str) -> str:
     """One-line description of a built-in object."""
     _check(name)
-    return _BUILDERS[name][1]
+    return _BUILDERS[name].description
+
+
+def face_count(name: str) -> int:
+    """Number of maximal planar faces of a built-in object (without building it)."""
+    _check(name)
+    return _BUILDERS[name].n_faces
 
 
 def get(name: str) -> Polyhedron:
@@ -124,7 +161,9 @@ def get(name: str) -> Polyhedron:
 
 @functools.cache
 def _get_cached(name: str) -> Polyhedron:
-    return Polyhedron.from_trimesh(_BUILDERS[name][0](), source=f"builtin:{name}")
+    from handgrasp.polyhedron import Polyhedron
+
+    return Polyhedron.from_trimesh(_BUILDERS[name].build(), source=f"builtin:{name}")
 
 
 def _check(name: str) -> None:

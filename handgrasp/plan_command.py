@@ -13,8 +13,8 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TextIO
 
+from handgrasp.cli_types import non_negative_int
 from handgrasp.cli_types import positive_int as _positive_int
-from handgrasp.exceptions import InvalidArgumentError
 
 if TYPE_CHECKING:
     from handgrasp.polyhedron import Polyhedron
@@ -43,7 +43,12 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--auto", action="store_true", help="find an initial grasp suited to the hand"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of all randomness (default 0)")
+    p.add_argument(
+        "--seed",
+        type=non_negative_int("--seed"),
+        default=0,
+        help="seed of all randomness, an integer >= 0 (default 0)",
+    )
     p.add_argument("--hand", default="allegro_right", help="hand name or hand.toml path")
     p.add_argument(
         "--top",
@@ -115,14 +120,12 @@ def run_plan(
     """
     import numpy as np
 
-    from handgrasp._io import atomic_write_text, check_output_path
+    from handgrasp._io import check_output_paths, write_all
     from handgrasp.hands import load_hand
     from handgrasp.ranking import plan
 
-    json_out = check_output_path(args.json, force=args.force) if args.json else None
-    html_out = check_output_path(args.html, force=args.force) if args.html else None
-    if json_out is not None and html_out is not None and json_out.resolve() == html_out.resolve():
-        raise InvalidArgumentError("--html", args.html, "must differ from the --json path")
+    outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
+    json_out, html_out = outs.get("--json"), outs.get("--html")
     poly = load_object(args.mesh, args.scale)
     hand = load_hand(args.hand)
     contacts = None if args.auto else parse_vectors(args.contacts, 3, "--contacts")
@@ -155,8 +158,7 @@ def run_plan(
         else:
             texts.append((html_out, html))
     # Files first: a closed stdout (``| head``) must not cost the user their outputs.
-    for path, text in texts:
-        atomic_write_text(path, text)
+    write_all(texts)
     print_plan(result, sys.stdout)
     for path, _text in texts:
         print(f"wrote {path}")

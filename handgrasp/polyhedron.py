@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from shapely.geometry.base import BaseGeometry
 
 from handgrasp._validate import as_points, as_positive, readonly
 from handgrasp.exceptions import (
+    AmbiguousContactError,
     ContactOffSurfaceError,
     DegenerateMeshError,
     MeshLoadError,
@@ -51,6 +53,18 @@ class MeshTolerances:
     contact_distance: float = 1e-3
     #: Triangles with area below ``(area * size)**2`` count as degenerate.
     degenerate_area: float = 1e-10
+    #: Repair merges vertices closer than this fraction of size.
+    repair_merge_distance: float = 1e-5
+    #: Repair fills a hole when its area is at most this fraction of the mesh's area.
+    repair_hole_area: float = 0.01
+
+
+#: Sizes [m] (bounding-box diagonal) outside which a mesh is probably not in metres.
+PLAUSIBLE_SIZE_M = (0.005, 2.0)
+
+
+class MeshScaleWarning(UserWarning):
+    """The object is far larger or smaller than a hand-held object in metres."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,6 +136,9 @@ class Polyhedron:
     #: Factor applied to the source's units to get metres.
     scale: float
     tolerances: MeshTolerances = field(default_factory=MeshTolerances)
+    #: What loading did to the mesh, one line each (bodies merged, triangles dropped,
+    #: repairs); empty for a clean single-body mesh.
+    notes: tuple[str, ...] = ()
 
     # -- construction ------------------------------------------------------ #
 
@@ -132,6 +149,7 @@ class Polyhedron:
         scale: float = 1.0,
         *,
         tolerances: MeshTolerances | None = None,
+        repair: bool = False,
     ) -> Polyhedron:
         """Load any mesh file trimesh reads (STL, OBJ, PLY, OFF, GLB, ...).
 
@@ -141,6 +159,9 @@ class Polyhedron:
             The mesh file.
         scale : float
             Factor converting the file's units to metres (e.g. 0.001 for mm).
+        repair : bool
+            Merge near-duplicate vertices, fill small holes and re-orient
+            triangles before the checks (see :meth:`from_trimesh`).
 
         Raises:
             MeshLoadError: missing, unreadable, not a mesh, or empty.
@@ -161,14 +182,18 @@ class Polyhedron:
                 f"mesh files are {', '.join(MESH_SUFFIXES)}",
             )
         try:
-            loaded = trimesh.load(str(p), force="mesh", process=True)
+            # Unprocessed, so that the bodies the file defines stay apart even where
+            # they share vertex positions (from_trimesh merges vertices itself).
+            loaded = trimesh.load(str(p), force="mesh", process=False)
         except Exception as exc:  # trimesh raises many types for bad files
             raise MeshLoadError(
                 source, f"not a readable mesh ({type(exc).__name__}: {exc})"
             ) from None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
             raise MeshLoadError(source, "the file holds no triangles (not a mesh, or an empty one)")
-        return cls.from_trimesh(loaded, scale=scale, source=source, tolerances=tolerances)
+        return cls.from_trimesh(
+            loaded, scale=scale, source=source, tolerances=tolerances, repair=repair
+        )
 
     @classmethod
     def from_trimesh(
@@ -178,60 +203,78 @@ class Polyhedron:
         scale: float = 1.0,
         source: str = "trimesh",
         tolerances: MeshTolerances | None = None,
+        repair: bool = False,
     ) -> Polyhedron:
         """Build a polyhedron from a closed triangle mesh (copied, not modified).
 
+        The mesh becomes the solid it describes: triangles of zero area are
+        dropped (they add no surface), and a mesh of several closed bodies --
+        a convex decomposition, a CAD assembly, pieces that touch or overlap --
+        becomes their boolean union (manifold3d through ``trimesh.boolean``),
+        so that faces inside the solid and coincident faces of touching bodies
+        never become contact faces. Inward-facing bodies are cavities and are
+        subtracted. What was done is listed in :attr:`notes`. A mesh whose
+        size (bounding-box diagonal) is outside :data:`PLAUSIBLE_SIZE_M` gets a
+        :class:`MeshScaleWarning` naming ``scale``.
+
+        Parameters
+        ----------
+        mesh : trimesh.Trimesh
+            The mesh, in the units ``scale`` converts to metres.
+        repair : bool
+            First merge vertices closer than
+            ``MeshTolerances.repair_merge_distance`` (relative to size), fill
+            holes of area up to ``repair_hole_area`` of the mesh's area, and
+            make the winding consistent and outward.
+
         Raises:
-            MeshLoadError: the mesh is empty.
-            DegenerateMeshError: triangles of zero area, or no enclosed volume.
-            NonWatertightMeshError: open boundary or inconsistent winding.
+            MeshLoadError: the mesh is empty or has non-finite vertices.
+            DegenerateMeshError: every triangle has zero area, or no enclosed volume.
+            NonWatertightMeshError: a body with an open boundary or inconsistent
+                winding (the message suggests ``repair`` when it was off).
         """
         tol = tolerances or MeshTolerances()
         scale = as_positive("scale", scale)
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise MeshLoadError(source, "the mesh holds no triangles")
-        m = trimesh.Trimesh(
-            vertices=np.asarray(mesh.vertices, dtype=float) * scale,
-            faces=np.asarray(mesh.faces),
-            process=True,
-        )
-        if not np.all(np.isfinite(m.vertices)):
+        vertices = np.asarray(mesh.vertices, dtype=float) * scale
+        if not np.all(np.isfinite(vertices)):
             raise MeshLoadError(source, "vertex coordinates include NaN or infinity")
-        # Triangles whose vertices merged into one another are artefacts; drop them.
-        faces = m.faces
-        collapsed = (
-            (faces[:, 0] == faces[:, 1])
-            | (faces[:, 1] == faces[:, 2])
-            | (faces[:, 0] == faces[:, 2])
-        )
-        if collapsed.any():
-            m.update_faces(~collapsed)
-            m.remove_unreferenced_vertices()
+        raw = trimesh.Trimesh(vertices=vertices, faces=np.asarray(mesh.faces), process=False)
+        m = raw.copy()
+        m.merge_vertices()
+        notes: list[str] = []
+        _drop_collapsed(m)
         if len(m.faces) == 0:
             raise DegenerateMeshError(source, "every triangle has zero area")
         size = float(np.linalg.norm(m.bounds[1] - m.bounds[0]))
         if size <= 0.0:
             raise DegenerateMeshError(source, "all vertices coincide")
-        tiny = m.area_faces < (tol.degenerate_area * size) ** 2
-        if tiny.any():
-            raise DegenerateMeshError(
-                source,
-                f"{int(tiny.sum())} triangle(s) of zero area (first: triangle "
-                f"{int(np.flatnonzero(tiny)[0])}); remove or repair them",
-            )
-        if not m.is_watertight:
-            open_edges = _count_open_edges(m)
-            raise NonWatertightMeshError(
-                source, f"{open_edges} edge(s) are not shared by two triangles"
-            )
-        if not m.is_winding_consistent:
-            raise NonWatertightMeshError(source, "triangle winding is inconsistent")
+        dropped = _drop_zero_area(m, tol, size)
+        if dropped:
+            notes.append(f"{dropped} triangle(s) of zero area dropped (they add no surface)")
+        if len(m.faces) == 0:
+            raise DegenerateMeshError(source, "every triangle has zero area")
+        if repair:
+            notes += _repair(m, tol, size)
+        m, solid_notes = _solid(m, raw, source, tol, size, repair)
+        notes += solid_notes
         if m.volume < 0.0:
-            m.invert()
+            # Rebuilt rather than ``invert()``: that keeps stale cached normals.
+            m = trimesh.Trimesh(m.vertices, np.fliplr(m.faces), process=False)
         if not m.volume > (1e-9 * size) ** 3:
             raise DegenerateMeshError(source, "the mesh encloses no volume")
+        lo, hi = PLAUSIBLE_SIZE_M
+        if not lo <= size <= hi:
+            warnings.warn(
+                f"mesh {source!r} is {size:.4g} m across (bounding-box diagonal), outside "
+                f"{lo * 1e3:g} mm to {hi:g} m: are its units metres? give the factor to "
+                "metres with --scale (scale= in Python), e.g. --scale 0.001 for millimetres",
+                MeshScaleWarning,
+                stacklevel=2,
+            )
         faces_out, tri_faces = _merge_planar_faces(m, tol, size)
-        return cls(m, faces_out, readonly(tri_faces), source, scale, tol)
+        return cls(m, faces_out, readonly(tri_faces), source, scale, tol, tuple(notes))
 
     # -- properties ---------------------------------------------------------- #
 
@@ -278,9 +321,16 @@ class Polyhedron:
     def snap(self, points: npt.ArrayLike, *, tolerance: float | None = None) -> Contacts:
         """Snap contact points onto the surface and attach their faces' normals.
 
+        Snapping is for points a user gives; contacts the library chooses keep
+        the face they were chosen on.
+
         Raises:
             ContactOffSurfaceError: a point is farther than ``tolerance`` (default
                 :attr:`contact_tolerance`) from the surface.
+            AmbiguousContactError: a point is as close (within
+                ``MeshTolerances.coplanar_distance`` of the size) to a second face
+                whose normal differs from the nearest face's: on an edge, or where
+                faces coincide with opposite normals. The message names both faces.
         """
         pts = as_points("contacts", points)
         tol = self.contact_tolerance if tolerance is None else tolerance
@@ -288,6 +338,7 @@ class Polyhedron:
         for i, d in enumerate(dist):
             if d > tol:
                 raise ContactOffSurfaceError(i, pts[i], float(d), tol)
+        self._check_unambiguous(pts, faces, dist)
         # Put each point exactly on its face plane.
         normals = self.normals[faces]
         offsets = np.array([self.faces[f].offset for f in faces])
@@ -296,15 +347,289 @@ class Polyhedron:
             readonly(on_plane), readonly(faces.astype(int)), readonly(normals), readonly(dist)
         )
 
+    def _check_unambiguous(self, pts: np.ndarray, faces: np.ndarray, dist: np.ndarray) -> None:
+        """Raise AmbiguousContactError for a point equally near two differently facing faces."""
+        slack = self.tolerances.coplanar_distance * self.size
+        cos_same = math.cos(self.tolerances.coplanar_angle)
+        normals = self.normals
+        tree = self.mesh.triangles_tree
+        for i, (p, f, d) in enumerate(zip(pts, faces, dist, strict=True)):
+            reach = float(d) + slack
+            box = np.concatenate([p - reach, p + reach])
+            near = np.fromiter(tree.intersection(box), dtype=int)
+            if len(near) == 0:
+                continue
+            other = self.triangle_faces[near]
+            differs = normals[other] @ normals[int(f)] < cos_same
+            if not differs.any():
+                continue
+            near, other = near[differs], other[differs]
+            q = _closest_on_triangles(self.mesh.triangles[near], p)
+            gap = np.linalg.norm(q - p, axis=1)
+            k = int(np.argmin(gap))
+            if gap[k] <= reach:
+                g = int(other[k])
+                raise AmbiguousContactError(
+                    i,
+                    p,
+                    (int(f), g),
+                    (normals[int(f)], normals[g]),
+                    float(d),
+                )
+
     def describe(self) -> dict[str, Any]:
         """A JSON-ready summary (source, scale, face count)."""
         return {"source": self.source, "scale": self.scale, "n_faces": self.n_faces}
 
 
-def _count_open_edges(m: trimesh.Trimesh) -> int:
-    edges = np.sort(m.edges, axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    return int(np.sum(counts != 2))
+# --------------------------------------------------------------------------- #
+# Loading: from a triangle soup of bodies to one closed solid.
+# --------------------------------------------------------------------------- #
+
+_REPAIR_HINT = "--repair (repair=True) merges near-duplicate vertices and fills small holes"
+
+
+def _closest_on_triangles(triangles: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Closest point of each triangle (shape (k, 3, 3)) to one point, shape (k, 3)."""
+    q = trimesh.triangles.closest_point(triangles, np.repeat(point[None], len(triangles), 0))
+    return np.asarray(q)
+
+
+def _drop_collapsed(m: trimesh.Trimesh) -> int:
+    """Drop triangles two of whose vertices merged into one (artefacts of merging)."""
+    f = m.faces
+    collapsed = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    if collapsed.any():
+        m.update_faces(~collapsed)
+        m.remove_unreferenced_vertices()
+    return int(collapsed.sum())
+
+
+def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int:
+    tiny = m.area_faces < (tol.degenerate_area * size) ** 2
+    if tiny.any():
+        m.update_faces(~tiny)
+        m.remove_unreferenced_vertices()
+    return int(tiny.sum())
+
+
+def _edge_counts(m: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges, shape (k, 2), and how many triangles use each."""
+    edges, counts = np.unique(np.sort(m.edges, axis=1), axis=0, return_counts=True)
+    return edges, counts
+
+
+def _repair(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> list[str]:
+    """Merge near-duplicate vertices, fill small holes, fix the winding (in place)."""
+    from scipy.sparse.csgraph import connected_components as components
+    from scipy.spatial import cKDTree
+
+    notes = []
+    verts = np.asarray(m.vertices)
+    pairs = cKDTree(verts).query_pairs(tol.repair_merge_distance * size, output_type="ndarray")
+    if len(pairs):
+        n = len(verts)
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, label = components(graph, directed=False)
+        first = np.full(label.max() + 1, -1)
+        for v in range(n):  # the lowest index of each group represents it
+            if first[label[v]] < 0:
+                first[label[v]] = v
+        m.faces = first[label][m.faces]
+        collapsed = _drop_collapsed(m)
+        notes.append(
+            f"repair: {n - len(np.unique(first[label]))} near-duplicate vertices merged"
+            + (f", {collapsed} triangle(s) collapsed" if collapsed else "")
+        )
+    filled = _fill_small_holes(m, tol.repair_hole_area * float(m.area))
+    if filled:
+        notes.append(f"repair: {filled} hole(s) filled")
+    before = m.faces.copy()
+    trimesh.repair.fix_normals(m, multibody=True)
+    flipped = int(np.sum(np.any(before != m.faces, axis=1)))
+    if flipped:
+        notes.append(f"repair: {flipped} triangle(s) re-oriented")
+    return notes
+
+
+def _fill_small_holes(m: trimesh.Trimesh, max_area: float) -> int:
+    """Close each boundary loop of area at most ``max_area`` with a triangle fan."""
+    edges, counts = _edge_counts(m)
+    open_keys = {tuple(e) for e in edges[counts == 1].tolist()}
+    if not open_keys:
+        return 0
+    nxt: dict[int, int] = {}
+    for a, b in np.asarray(m.edges).tolist():  # directed edges as the triangles use them
+        if (min(a, b), max(a, b)) in open_keys:
+            if a in nxt:
+                return 0  # a vertex on two boundary loops: leave it to the user
+            nxt[a] = b
+    verts = np.asarray(m.vertices)
+    new_faces = []
+    filled = 0
+    seen: set[int] = set()
+    for start in list(nxt):
+        if start in seen:
+            continue
+        loop = [start]
+        seen.add(start)
+        while nxt.get(loop[-1]) is not None and nxt[loop[-1]] != start:
+            loop.append(nxt[loop[-1]])
+            if loop[-1] in seen:
+                break
+            seen.add(loop[-1])
+        if nxt.get(loop[-1]) != start or len(loop) < 3:
+            continue
+        # The hole's triangles run against the boundary's direction.
+        fan = [[loop[0], loop[k + 1], loop[k]] for k in range(1, len(loop) - 1)]
+        tri = verts[np.array(fan)]
+        area = (
+            0.5
+            * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+        )
+        if area <= max_area:
+            new_faces += fan
+            filled += 1
+    if new_faces:
+        m.faces = np.vstack([m.faces, np.array(new_faces, dtype=m.faces.dtype)])
+    return filled
+
+
+def _open_detail(m: trimesh.Trimesh) -> str:
+    _, counts = _edge_counts(m)
+    parts = []
+    if np.any(counts == 1):
+        parts.append(f"{int(np.sum(counts == 1))} edge(s) are not shared by two triangles")
+    if np.any(counts > 2):
+        parts.append(f"{int(np.sum(counts > 2))} edge(s) are shared by more than two triangles")
+    if not parts and not m.is_winding_consistent:
+        parts.append("triangle winding is inconsistent")
+    return "; ".join(parts)
+
+
+def _not_closed(source: str, detail: str, repair: bool) -> NonWatertightMeshError:
+    return NonWatertightMeshError(source, detail, hint=None if repair else _REPAIR_HINT)
+
+
+def _is_closed(m: trimesh.Trimesh) -> bool:
+    return bool(m.is_watertight and m.is_winding_consistent)
+
+
+def _drop_coincident_pairs(m: trimesh.Trimesh) -> int:
+    """Remove pairs of triangles on the same three vertices with opposite winding.
+
+    Two bodies that touch along a wall whose vertices coincide (merged on
+    load) share that wall's triangles, once from each side; the wall is then
+    inside the solid, and removing both copies is what the union would do.
+    """
+    f = np.asarray(m.faces)
+    key = np.sort(f, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    drop = np.zeros(len(f), dtype=bool)
+    for g in np.flatnonzero(counts == 2):
+        a, b = np.flatnonzero(inverse.reshape(-1) == g)
+        # Opposite winding: b is an odd permutation of a.
+        rolled = [np.roll(f[a], k) for k in range(3)]
+        if not any(np.array_equal(r, f[b]) for r in rolled):
+            drop[[a, b]] = True
+    if drop.any():
+        m.update_faces(~drop)
+        m.remove_unreferenced_vertices()
+    return int(drop.sum()) // 2
+
+
+def _bodies_of(
+    m: trimesh.Trimesh, raw: trimesh.Trimesh, source: str, repair: bool
+) -> tuple[list[trimesh.Trimesh], list[str]]:
+    """The closed bodies of ``m``, with notes; raises if one is not closed."""
+    notes: list[str] = []
+    _, counts = _edge_counts(m)
+    if np.any(counts > 2):
+        pairs = _drop_coincident_pairs(m)
+        if pairs:
+            notes.append(f"{pairs} pair(s) of coincident opposite triangles removed")
+        _, counts = _edge_counts(m)
+    if np.any(counts > 2):
+        # Bodies touching at merged vertices: take the bodies as the file gave them.
+        bodies = [b for b in raw.split(only_watertight=False) if len(b.faces)]
+        for b in bodies:
+            b.merge_vertices()
+        if len(bodies) < 2 or not all(_is_closed(b) for b in bodies):
+            raise _not_closed(
+                source,
+                _open_detail(m) + " (bodies that touch along shared vertices: export them "
+                "as separate objects, or as one solid)",
+                repair,
+            )
+        return bodies, notes
+    bodies = m.split(only_watertight=False) if len(m.faces) else []
+    if len(bodies) <= 1:
+        return [m], notes
+    for k, b in enumerate(bodies):
+        if not _is_closed(b):
+            raise _not_closed(source, f"body {k + 1} of {len(bodies)}: {_open_detail(b)}", repair)
+    return bodies, notes
+
+
+def _solid(
+    m: trimesh.Trimesh,
+    raw: trimesh.Trimesh,
+    source: str,
+    tol: MeshTolerances,
+    size: float,
+    repair: bool,
+) -> tuple[trimesh.Trimesh, list[str]]:
+    """The closed solid ``m`` describes, with what was done to get it."""
+    bodies, notes = _bodies_of(m, raw, source, repair)
+    if len(bodies) == 1:
+        solid = bodies[0]
+        if not _is_closed(solid):
+            raise _not_closed(source, _open_detail(solid), repair)
+        return solid, notes
+    if sum(b.volume for b in bodies) < 0.0:  # the whole mesh is inside out
+        bodies = [_flipped(b) for b in bodies]
+    solids = [b for b in bodies if b.volume > 0.0]
+    cavities = [_flipped(b) for b in bodies if b.volume < 0.0]
+    try:
+        merged = trimesh.boolean.union(solids, engine="manifold") if len(solids) > 1 else solids[0]
+        if cavities:
+            merged = trimesh.boolean.difference([merged, *cavities], engine="manifold")
+    except Exception as exc:  # manifold3d rejects what it cannot make a volume of
+        raise MeshLoadError(
+            source, f"its {len(bodies)} bodies could not be merged into one solid ({exc})"
+        ) from None
+    merged = _restore_vertices(merged, np.vstack([b.vertices for b in bodies]), size)
+    merged.merge_vertices()
+    _drop_collapsed(merged)
+    _drop_zero_area(merged, tol, size)
+    if len(merged.faces) == 0:
+        raise DegenerateMeshError(source, "the union of its bodies encloses no volume")
+    if not _is_closed(merged):
+        raise _not_closed(source, "the union of its bodies: " + _open_detail(merged), repair)
+    what = f"{len(solids)} bodies merged into one solid"
+    if cavities:
+        what += f", {len(cavities)} cavity(ies) kept"
+    notes.append(what)
+    return merged, notes
+
+
+def _flipped(m: trimesh.Trimesh) -> trimesh.Trimesh:
+    return trimesh.Trimesh(m.vertices, np.fliplr(m.faces), process=False)
+
+
+def _restore_vertices(m: trimesh.Trimesh, original: np.ndarray, size: float) -> trimesh.Trimesh:
+    """Put union vertices that are input vertices back at their exact positions.
+
+    manifold3d works in single precision through trimesh; vertices it kept from
+    the bodies come back rounded, which would tilt faces by ~1e-7 rad.
+    """
+    from scipy.spatial import cKDTree
+
+    verts = np.array(m.vertices, dtype=float)
+    dist, idx = cKDTree(original).query(verts)
+    near = dist <= 1e-6 * size
+    verts[near] = original[idx[near]]
+    return trimesh.Trimesh(vertices=verts, faces=np.asarray(m.faces), process=False)
 
 
 def _merge_planar_faces(

@@ -246,7 +246,7 @@ def test_regions_needs_contacts_or_auto(capsys):
     assert code == 2 and "one of the arguments --contacts --auto is required" in err
 
 
-def test_degenerate_mesh_file(capsys, tmp_path):
+def test_zero_area_triangles_are_dropped_with_a_note(capsys, tmp_path):
     from helpers import sliver_cube
 
     v, f = sliver_cube()
@@ -258,7 +258,8 @@ def test_degenerate_mesh_file(capsys, tmp_path):
     code, out, err = run(
         capsys, "closure", str(path), "--contacts", "1,0.5,0.5;0,0.5,0.5;0.5,1,0.5"
     )
-    assert code == 2 and out == "" and "is degenerate: 1 triangle(s) of zero area" in err
+    assert code == 0 and "FORCE CLOSURE" in out
+    assert err == "object: 1 triangle(s) of zero area dropped (they add no surface)\n"
 
 
 IK_ARGS = [

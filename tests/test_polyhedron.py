@@ -143,12 +143,14 @@ def test_bad_meshes(tmp_path):
         Polyhedron.from_trimesh(flat)
 
 
-def test_zero_area_triangle_is_reported():
+def test_zero_area_triangle_is_dropped_with_a_note():
     v, f = sliver_cube()
     mesh = trimesh.Trimesh(vertices=np.array(v, float), faces=f, process=False)
     assert mesh.area_faces.min() == 0.0
-    with pytest.raises(DegenerateMeshError, match=r"1 triangle\(s\) of zero area"):
-        Polyhedron.from_trimesh(mesh)
+    poly = Polyhedron.from_trimesh(mesh)
+    assert poly.n_faces == 6 and poly.mesh.volume == pytest.approx(1.0)
+    assert poly.notes == ("1 triangle(s) of zero area dropped (they add no surface)",)
+    assert len(poly.mesh.faces) == len(f) - 1
 
 
 def test_unknown_object_lists_choices():

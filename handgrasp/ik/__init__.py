@@ -8,10 +8,32 @@ Two backends share one result type: ``pinocchio`` (damped least squares, the
 default) and ``mink`` (differential IK on a MuJoCo model with a QP solver).
 """
 
-from handgrasp.ik.assignment import enumerate_assignments
-from handgrasp.ik.result import IKResult
-from handgrasp.ik.solve import BACKENDS, solve_grasp_ik, solve_grasp_ik_all
-from handgrasp.ik.tolerances import IKTolerances
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported on first use: the CLI parser imports ik.command only
+    from handgrasp.ik.assignment import enumerate_assignments
+    from handgrasp.ik.result import IKResult
+    from handgrasp.ik.solve import BACKENDS, solve_grasp_ik, solve_grasp_ik_all
+    from handgrasp.ik.tolerances import IKTolerances
+
+_LAZY = {
+    "BACKENDS": "handgrasp.ik.solve",
+    "IKResult": "handgrasp.ik.result",
+    "IKTolerances": "handgrasp.ik.tolerances",
+    "enumerate_assignments": "handgrasp.ik.assignment",
+    "solve_grasp_ik": "handgrasp.ik.solve",
+    "solve_grasp_ik_all": "handgrasp.ik.solve",
+}
+
+
+def __getattr__(name: str) -> object:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'handgrasp.ik' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(module), name)
+
 
 __all__ = [
     "BACKENDS",

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from handgrasp.cli_types import non_negative_int
 from handgrasp.exceptions import InvalidArgumentError
+
+if TYPE_CHECKING:  # NumPy is imported when the command runs, not when the parser is built
+    import numpy as np
 
 __all__ = ["add_ik_arguments", "parse_vectors", "run_ik"]
 
@@ -24,7 +26,9 @@ def add_ik_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hand", default="allegro_right", help="hand name or hand.toml path")
     parser.add_argument("--backend", choices=["pinocchio", "mink"], default="pinocchio")
     parser.add_argument("--mu", type=float, default=0.36, help="friction coefficient")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the IK starts")
+    parser.add_argument(
+        "--seed", type=non_negative_int("--seed"), default=0, help="seed of the IK starts (>= 0)"
+    )
     parser.add_argument("--json", metavar="OUT", help="write the handgrasp.ik/1 JSON here")
     parser.add_argument(
         "--force", action="store_true", help="replace OUT even if handgrasp did not write it"
@@ -39,6 +43,8 @@ def parse_vectors(text: str, name: str, count: int = 4) -> np.ndarray:
     InvalidArgumentError
         If the text is not ``count`` semicolon-separated triples of numbers.
     """
+    import numpy as np
+
     try:
         rows = [[float(v) for v in part.split(",")] for part in text.split(";") if part.strip()]
         arr = np.array(rows, dtype=float)
@@ -66,6 +72,8 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
     HandGraspError
         For bad input; the CLI turns it into one line and exit code 2.
     """
+    import numpy as np
+
     from handgrasp._io import check_output_path, write_json
     from handgrasp._validate import as_mu
     from handgrasp.hands import load_hand
