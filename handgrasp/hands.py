@@ -15,16 +15,18 @@ A hand model is a four-finger hand description for precision grasps. The
   which the pad faces) and ``joints`` (URDF joint names from palm to tip);
 - ``[postures.<name>]``: optional start postures, ``joint name = radians``.
 
-Bundled hands live in ``handgrasp/robots/<name>/hand.toml``.
+Bundled hands live in the top-level ``robots/<name>/hand.toml`` of the source
+tree; an installed handgrasp has them in ``<prefix>/share/handgrasp/robots``.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -214,7 +216,20 @@ class Hand:
 
 
 def _robots_dir() -> Path:
-    return Path(str(resources.files("handgrasp") / "robots"))
+    """The folder of the bundled hand models: the source tree's, else the installed one."""
+    import sysconfig
+
+    source_tree = Path(__file__).resolve().parent.parent / "robots"
+    if source_tree.is_dir():
+        return source_tree
+    installed = [Path(sysconfig.get_path("data"))]
+    user_scheme = f"{os.name}_user"
+    if user_scheme in sysconfig.get_scheme_names():
+        installed.append(Path(sysconfig.get_path("data", user_scheme)))
+    for data in installed:
+        if (data / "share" / "handgrasp" / "robots").is_dir():
+            return data / "share" / "handgrasp" / "robots"
+    return source_tree
 
 
 def hand_names() -> list[str]:
