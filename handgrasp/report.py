@@ -621,6 +621,7 @@ def _scene_section(
         "legend": {"x": 0.0, "y": 1.0, "bgcolor": "rgba(255,255,255,0.75)"},
         "uirevision": "keep",
     }
+    layout["scene"]["camera"] = {"eye": _camera_eye(polyhedron, doc.get("regions") or [])}
     if hands:
         buttons = []
         for n, view in enumerate(hands):
@@ -643,6 +644,7 @@ def _scene_section(
                 "args": [{"visible": [True] * n_static + [False] * (len(traces) - n_static)}],
             }
         )
+        hand_meshes = [g[0] for g in groups]  # the first trace of each hand is its mesh
         layout["updatemenus"] = [
             {
                 "type": "dropdown",
@@ -653,10 +655,65 @@ def _scene_section(
                 "y": 1.0,
                 "yanchor": "top",
                 "bgcolor": "#ffffff",
-            }
+            },
+            # The hand hides the regions on the faces under it: it starts
+            # translucent, and these buttons make it opaque or fainter.
+            {
+                "type": "buttons",
+                "direction": "left",
+                "buttons": [
+                    {
+                        "label": f"hand {label}",
+                        "method": "restyle",
+                        "args": [{"opacity": opacity}, hand_meshes],
+                    }
+                    for label, opacity in (("opaque", 1.0), ("translucent", _HAND_OPACITY))
+                ],
+                "active": 1,
+                "x": 1.0,
+                "xanchor": "right",
+                "y": 0.92,
+                "yanchor": "top",
+                "bgcolor": "#ffffff",
+            },
         ]
     fig = go.Figure(data=traces, layout=layout)
     return _figure(fig, "hg-scene", "scene"), shown
+
+
+#: Opacity of the hand meshes when the page opens (the regions show through).
+_HAND_OPACITY = 0.4
+
+
+def _camera_eye(polyhedron: Polyhedron, regions: list[Any]) -> dict[str, float]:
+    """A plotly camera eye looking at the faces that hold the regions.
+
+    The view direction is the area-weighted mean outward normal of the region
+    faces (the largest region's face when they cancel out), tilted by about
+    20 deg so that the view stays three-dimensional. Without regions, plotly's
+    default eye.
+    """
+    weighted = np.zeros(3)
+    best, best_area = None, 0.0
+    for region in regions:
+        face = region.get("face")
+        area = _as_float(region.get("area")) or 0.0
+        if not isinstance(face, int) or not 0 <= face < len(polyhedron.faces) or area <= 0:
+            continue
+        normal = np.asarray(polyhedron.faces[face].normal, dtype=float)
+        weighted += area * normal
+        if area > best_area:
+            best, best_area = normal, area
+    if best is None:
+        return {"x": 1.25, "y": 1.25, "z": 1.25}
+    d = weighted if np.linalg.norm(weighted) > 0.25 * best_area else best
+    d = d / np.linalg.norm(d)
+    side = np.cross(d, [0.0, 0.0, 1.0])
+    if np.linalg.norm(side) < 0.3:
+        side = np.cross(d, [1.0, 0.0, 0.0])
+    up = np.cross(side / np.linalg.norm(side), d)
+    eye = 2.0 * (d + 0.36 * up) / np.linalg.norm(d + 0.36 * up)
+    return {"x": float(eye[0]), "y": float(eye[1]), "z": float(eye[2])}
 
 
 def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -697,6 +754,7 @@ def _hand_traces(view: _HandView, *, visible: bool) -> list[Any]:
             cmax=1,
             showscale=False,
             flatshading=False,
+            opacity=_HAND_OPACITY,
             lighting={"ambient": 0.45, "diffuse": 0.8, "specular": 0.25, "roughness": 0.6},
             name=f"hand, rank {rank}",
             legendgroup=group,
