@@ -515,54 +515,101 @@ def _is_closed(m: trimesh.Trimesh) -> bool:
     return bool(m.is_watertight and m.is_winding_consistent)
 
 
-def _drop_coincident_pairs(m: trimesh.Trimesh) -> int:
-    """Remove pairs of triangles on the same three vertices with opposite winding.
+def _drop_coincident_walls(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int:
+    """Remove the triangles of walls covered from both sides (in place); return how many.
 
     Two bodies that touch along a wall whose vertices coincide (merged on
-    load) share that wall's triangles, once from each side; the wall is then
-    inside the solid, and removing both copies is what the union would do.
+    load) have that wall twice, once from each side, triangulated alike or
+    not. Such a wall is inside the solid: on each plane holding triangles of
+    both orientations, every triangle lying inside the part covered from both
+    sides is removed, which is what the union of the bodies would do.
     """
-    f = np.asarray(m.faces)
-    key = np.sort(f, axis=1)
-    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    drop = np.zeros(len(f), dtype=bool)
-    for g in np.flatnonzero(counts == 2):
-        a, b = np.flatnonzero(inverse.reshape(-1) == g)
-        # Opposite winding: b is an odd permutation of a.
-        rolled = [np.roll(f[a], k) for k in range(3)]
-        if not any(np.array_equal(r, f[b]) for r in rolled):
-            drop[[a, b]] = True
+    normals = np.asarray(m.face_normals)
+    tris = np.asarray(m.triangles)
+    # One key per plane, whatever the orientation: the normal made to point into
+    # the half-space of its first non-zero component, and the offset.
+    lead = np.argmax(np.abs(normals) > 1e-6, axis=1)
+    sign = np.sign(normals[np.arange(len(normals)), lead])
+    canon = normals * sign[:, None]
+    offset = np.einsum("ij,ij->i", canon, tris[:, 0])
+    keys = np.column_stack(
+        [
+            np.round(canon / max(tol.coplanar_angle, 1e-12)),
+            np.round(offset / max(tol.coplanar_distance * size, 1e-300)),
+        ]
+    )
+    _, plane = np.unique(keys, axis=0, return_inverse=True)
+    plane = plane.reshape(-1)
+    drop = np.zeros(len(tris), dtype=bool)
+    for g in np.unique(plane):
+        idx = np.flatnonzero(plane == g)
+        if len(idx) < 2 or len(np.unique(sign[idx])) < 2:
+            continue
+        n = canon[idx[0]]
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        axes = np.vstack([u, np.cross(n, u)])
+        polys = shapely.polygons((tris[idx] - tris[idx[0], 0]) @ axes.T)
+        front = shapely.union_all(polys[sign[idx] > 0])
+        back = shapely.union_all(polys[sign[idx] < 0])
+        both = shapely.intersection(front, back)
+        if both.is_empty:
+            continue
+        areas = shapely.area(polys)
+        covered = shapely.area(shapely.intersection(polys, both))
+        drop[idx[covered >= (1.0 - 1e-6) * areas]] = True
     if drop.any():
         m.update_faces(~drop)
         m.remove_unreferenced_vertices()
-    return int(drop.sum()) // 2
+    return int(drop.sum())
+
+
+def _split(m: trimesh.Trimesh) -> list[trimesh.Trimesh]:
+    """The edge-connected pieces of ``m``, as they are (``Trimesh.split`` fills holes)."""
+    pieces = trimesh.graph.connected_components(
+        m.face_adjacency, nodes=np.arange(len(m.faces)), min_len=1
+    )
+    if len(pieces) <= 1:
+        return [m]
+    out = m.submesh([np.sort(p) for p in pieces], append=False, repair=False)
+    return [b for b in out if len(b.faces)]
 
 
 def _bodies_of(
-    m: trimesh.Trimesh, raw: trimesh.Trimesh, source: str, repair: bool
+    m: trimesh.Trimesh,
+    raw: trimesh.Trimesh,
+    source: str,
+    tol: MeshTolerances,
+    size: float,
+    repair: bool,
 ) -> tuple[list[trimesh.Trimesh], list[str]]:
     """The closed bodies of ``m``, with notes; raises if one is not closed."""
     notes: list[str] = []
     _, counts = _edge_counts(m)
     if np.any(counts > 2):
-        pairs = _drop_coincident_pairs(m)
-        if pairs:
-            notes.append(f"{pairs} pair(s) of coincident opposite triangles removed")
-        _, counts = _edge_counts(m)
-    if np.any(counts > 2):
-        # Bodies touching at merged vertices: take the bodies as the file gave them.
-        bodies = [b for b in raw.split(only_watertight=False) if len(b.faces)]
+        # Bodies touching at merged vertices. The bodies as the file gave them,
+        # when they are closed; else the walls covered from both sides go.
+        bodies = _split(raw)
         for b in bodies:
             b.merge_vertices()
-        if len(bodies) < 2 or not all(_is_closed(b) for b in bodies):
+        if len(bodies) >= 2 and all(_is_closed(b) for b in bodies):
+            return bodies, notes
+        detail = _open_detail(m)
+        removed = _drop_coincident_walls(m, tol, size)
+        if removed:
+            notes.append(
+                f"{removed} triangle(s) of walls between touching bodies removed "
+                "(coincident faces of opposite orientation)"
+            )
+        _, counts = _edge_counts(m)
+        if np.any(counts > 2):
             raise _not_closed(
                 source,
-                _open_detail(m) + " (bodies that touch along shared vertices: export them "
+                detail + " (bodies that touch along shared vertices: export them "
                 "as separate objects, or as one solid)",
                 repair,
             )
-        return bodies, notes
-    bodies = m.split(only_watertight=False) if len(m.faces) else []
+    bodies = _split(m) if len(m.faces) else []
     if len(bodies) <= 1:
         return [m], notes
     for k, b in enumerate(bodies):
@@ -580,7 +627,7 @@ def _solid(
     repair: bool,
 ) -> tuple[trimesh.Trimesh, list[str]]:
     """The closed solid ``m`` describes, with what was done to get it."""
-    bodies, notes = _bodies_of(m, raw, source, repair)
+    bodies, notes = _bodies_of(m, raw, source, tol, size, repair)
     if len(bodies) == 1:
         solid = bodies[0]
         if not _is_closed(solid):
