@@ -64,11 +64,11 @@ def test_non_convex_faces_and_holes():
 def test_coplanar_triangles_merge_and_curved_surfaces_do_not():
     # A subdivided box still has 6 faces.
     box = trimesh.creation.box(extents=(1, 2, 3)).subdivide().subdivide()
-    assert Polyhedron.from_trimesh(box).n_faces == 6
+    assert Polyhedron.from_trimesh(box, scale=0.05).n_faces == 6
     # A fine sphere has small angles between neighbours but no planar faces
     # larger than a triangle.
     sphere = trimesh.creation.icosphere(subdivisions=4)
-    poly = Polyhedron.from_trimesh(sphere)
+    poly = Polyhedron.from_trimesh(sphere, scale=0.05)
     assert poly.n_faces == len(sphere.faces)
 
 
