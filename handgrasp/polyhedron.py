@@ -15,7 +15,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -571,7 +571,8 @@ def _split(m: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     )
     if len(pieces) <= 1:
         return [m]
-    out = m.submesh([np.sort(p) for p in pieces], append=False, repair=False)
+    # append=False gives one mesh per piece
+    out = cast(list, m.submesh([np.sort(p) for p in pieces], append=False, repair=False))
     return [b for b in out if len(b.faces)]
 
 
