@@ -406,11 +406,46 @@ def _drop_collapsed(m: trimesh.Trimesh) -> int:
 
 
 def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int:
-    tiny = m.area_faces < (tol.degenerate_area * size) ** 2
-    if tiny.any():
-        m.update_faces(~tiny)
-        m.remove_unreferenced_vertices()
-    return int(tiny.sum())
+    """Remove triangles of (near) zero area without opening the surface (in place).
+
+    A zero-area triangle (p, x, q) has its middle vertex x on its longest edge
+    pq. Where another triangle (p, q, d) lies across that edge (a T-junction
+    the sliver was filling), that triangle is split at x into (p, x, d) and
+    (x, q, d), which keeps every edge shared; otherwise the sliver just goes.
+    Returns the number of triangles removed.
+    """
+    tiny = np.flatnonzero(m.area_faces < (tol.degenerate_area * size) ** 2)
+    if not len(tiny):
+        return 0
+    faces = [list(f) for f in np.asarray(m.faces).tolist()]
+    verts = np.asarray(m.vertices)
+    owner = {(f[k], f[(k + 1) % 3]): t for t, f in enumerate(faces) for k in range(3)}
+    is_tiny = np.zeros(len(faces), dtype=bool)
+    is_tiny[tiny] = True
+    removed = np.zeros(len(faces) + 2 * len(tiny), dtype=bool)
+    for t in tiny:
+        f = faces[t]
+        if removed[t]:
+            continue
+        removed[t] = True
+        # Rotate to (p, x, q) with pq the longest edge (x opposite to it).
+        lengths = [np.linalg.norm(verts[f[(k + 1) % 3]] - verts[f[(k + 2) % 3]]) for k in range(3)]
+        k = int(np.argmax(lengths))  # vertex k is x, opposite to the longest edge
+        x, q, p = f[k], f[(k + 1) % 3], f[(k + 2) % 3]
+        n = owner.get((p, q))  # the triangle across pq runs p -> q
+        if n is None or removed[n] or is_tiny[n] or n == t:
+            continue
+        g = faces[n]
+        d = next(v for v in g if v not in (p, q))
+        removed[n] = True
+        for new in ([p, x, d], [x, q, d]):
+            faces.append(new)
+            for j in range(3):
+                owner[(new[j], new[(j + 1) % 3])] = len(faces) - 1
+    keep = ~removed[: len(faces)]
+    m.faces = np.array(faces, dtype=np.int64)[keep]
+    m.remove_unreferenced_vertices()
+    return len(tiny)
 
 
 def _edge_counts(m: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:

@@ -156,3 +156,24 @@ def test_zero_area_triangle_is_dropped_with_a_note():
 def test_unknown_object_lists_choices():
     with pytest.raises(UnknownObjectError, match="built-in objects: box, prism, frustum14"):
         objects.get("sphere")
+
+
+def test_zero_area_sliver_in_a_t_junction_is_removed_without_opening_the_mesh():
+    # A box edge p-q gets a midpoint x on one side only (a T-junction), closed by a
+    # sliver (p, x, q) of zero area, as CAD exports do.
+    box = trimesh.creation.box(extents=(0.06, 0.05, 0.04))
+    v, f = np.array(box.vertices), [list(t) for t in np.asarray(box.faces).tolist()]
+    a = 0
+    p, q, _d = f[a]
+    b = next(i for i, t in enumerate(f) if i != a and p in t and q in t)
+    e = next(w for w in f[b] if w not in (p, q))
+    x = len(v)
+    v = np.vstack([v, (v[p] + v[q]) / 2])
+    f[b] = [q, x, e]
+    f += [[x, p, e], [p, x, q]]
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.area_faces.min() == 0.0
+    poly = Polyhedron.from_trimesh(mesh)
+    assert poly.notes == ("1 triangle(s) of zero area dropped (they add no surface)",)
+    assert poly.n_faces == 6 and poly.mesh.volume == pytest.approx(0.06 * 0.05 * 0.04)
+    assert poly.mesh.area_faces.min() > 0.0
