@@ -456,7 +456,6 @@ def _edge_counts(m: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
 
 def _repair(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> list[str]:
     """Merge near-duplicate vertices, fill small holes, fix the winding (in place)."""
-    from scipy.sparse.csgraph import connected_components as components
     from scipy.spatial import cKDTree
 
     notes = []
@@ -465,11 +464,9 @@ def _repair(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> list[str]:
     if len(pairs):
         n = len(verts)
         graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-        _, label = components(graph, directed=False)
-        first = np.full(label.max() + 1, -1)
-        for v in range(n):  # the lowest index of each group represents it
-            if first[label[v]] < 0:
-                first[label[v]] = v
+        _, label = connected_components(graph, directed=False)
+        first = np.full(label.max() + 1, n)
+        np.minimum.at(first, label, np.arange(n))  # the lowest index represents its group
         m.faces = first[label][m.faces]
         collapsed = _drop_collapsed(m)
         notes.append(
