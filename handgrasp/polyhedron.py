@@ -59,6 +59,10 @@ class MeshTolerances:
     repair_hole_area: float = 0.01
 
 
+#: Edges of a union shorter than this fraction of the size are rounding artefacts
+#: (manifold3d computes in single precision through trimesh).
+UNION_SHORT_EDGE = 1e-7
+
 #: Sizes [m] (bounding-box diagonal) outside which a mesh is probably not in metres.
 PLAUSIBLE_SIZE_M = (0.005, 2.0)
 
@@ -420,7 +424,8 @@ def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int
     faces = [list(f) for f in np.asarray(m.faces).tolist()]
     verts = np.asarray(m.vertices)
     owner = {(f[k], f[(k + 1) % 3]): t for t, f in enumerate(faces) for k in range(3)}
-    is_tiny = np.zeros(len(faces), dtype=bool)
+    # Sized for the triangles the splits add (two per sliver at most).
+    is_tiny = np.zeros(len(faces) + 2 * len(tiny), dtype=bool)
     is_tiny[tiny] = True
     removed = np.zeros(len(faces) + 2 * len(tiny), dtype=bool)
     for t in tiny:
@@ -679,9 +684,10 @@ def _solid(
             source, f"its {len(bodies)} bodies could not be merged into one solid ({exc})"
         ) from None
     merged = _restore_vertices(merged, np.vstack([b.vertices for b in bodies]), size)
-    merged.merge_vertices()
-    _drop_collapsed(merged)
-    _drop_zero_area(merged, tol, size)
+    # No merging of vertices here: manifold3d keeps two vertices at one position
+    # apart where parts of the solid touch along an edge, and merging them would
+    # make that edge shared by four triangles.
+    _clean_union(merged, tol, size)
     if len(merged.faces) == 0:
         raise DegenerateMeshError(source, "the union of its bodies encloses no volume")
     if not _is_closed(merged):
@@ -691,6 +697,36 @@ def _solid(
         what += f", {len(cavities)} cavity(ies) kept"
     notes.append(what)
     return merged, notes
+
+
+def _clean_union(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> None:
+    """Remove the needles and caps a single-precision union leaves (in place).
+
+    Edges shorter than ``UNION_SHORT_EDGE`` of the size are collapsed (their
+    two triangles go), then zero-area triangles are removed as on load; a few
+    rounds, as each can expose the other.
+    """
+    for _ in range(4):
+        collapsed = _collapse_short_edges(m, UNION_SHORT_EDGE * size)
+        collapsed += _drop_collapsed(m)
+        dropped = _drop_zero_area(m, tol, size)
+        if not collapsed and not dropped:
+            return
+
+
+def _collapse_short_edges(m: trimesh.Trimesh, length: float) -> int:
+    """Merge the two ends of every edge shorter than ``length`` [m]; return how many."""
+    edges = np.asarray(m.edges_unique)
+    short = edges[np.asarray(m.edges_unique_length) < length]
+    if not len(short):
+        return 0
+    n = len(m.vertices)
+    graph = coo_matrix((np.ones(len(short)), (short[:, 0], short[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    first = np.full(label.max() + 1, n)
+    np.minimum.at(first, label, np.arange(n))
+    m.faces = first[label][np.asarray(m.faces)]
+    return len(short)
 
 
 def _flipped(m: trimesh.Trimesh) -> trimesh.Trimesh:
