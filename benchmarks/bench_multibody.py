@@ -9,7 +9,8 @@ as a user would: ``handgrasp regions FILE --auto`` and ``handgrasp plan FILE
 --auto``. Prints per object the bodies, the faces of the merged solid, the
 exit codes, the number of regions, the reachable grasps and the wall time.
 Every object must succeed (exit 0 and regions found); the script exits 1
-otherwise.
+otherwise. When the optional ``vhacdx`` package is installed, two real V-HACD
+convex decompositions (the built-in frame and a torus, 12 hulls each) are run too.
 
 The builders are also used by ``tests/test_multibody.py``.
 """
@@ -86,6 +87,24 @@ def blob() -> list[trimesh.Trimesh]:
     return bodies
 
 
+def _vhacd(mesh: trimesh.Trimesh, hulls: int) -> list[trimesh.Trimesh]:
+    parts = trimesh.decomposition.convex_decomposition(mesh, maxConvexHulls=hulls)
+    parts = parts if isinstance(parts, list) else [parts]
+    return [trimesh.Trimesh(**p) if isinstance(p, dict) else p for p in parts]
+
+
+def frame_vhacd() -> list[trimesh.Trimesh]:
+    """A V-HACD convex decomposition (12 hulls) of the built-in frame x1.5 (needs vhacdx)."""
+    from handgrasp import objects
+
+    return _vhacd(objects.get("frame").mesh.copy().apply_scale(1.5), 12)
+
+
+def torus_vhacd() -> list[trimesh.Trimesh]:
+    """A V-HACD convex decomposition (12 hulls) of a 14 cm torus (needs vhacdx)."""
+    return _vhacd(trimesh.creation.torus(0.05, 0.02, major_sections=16, minor_sections=8), 12)
+
+
 #: name -> builder; each returns the closed bodies [m].
 MESHES: dict[str, Callable[[], list[trimesh.Trimesh]]] = {
     "three_boxes": three_boxes,
@@ -94,6 +113,12 @@ MESHES: dict[str, Callable[[], list[trimesh.Trimesh]]] = {
     "hexagon": hexagon,
     "stepped": stepped,
     "blob20": blob,
+}
+
+#: Real convex decompositions, run when the optional vhacdx package is installed.
+DECOMPOSITIONS: dict[str, Callable[[], list[trimesh.Trimesh]]] = {
+    "frame_vhacd": frame_vhacd,
+    "torus_vhacd": torus_vhacd,
 }
 
 
@@ -136,7 +161,14 @@ def main() -> int:
         folder.mkdir(parents=True, exist_ok=True)
         print(f"{'object':<12}{'bodies':>7}{'faces':>7}  {'regions':>14}  {'plan':>24}  merge note")
         failures = 0
-        for name, build in MESHES.items():
+        meshes = dict(MESHES)
+        try:
+            import vhacdx  # noqa: F401
+
+            meshes.update(DECOMPOSITIONS)
+        except ImportError:
+            print("(vhacdx is not installed: the V-HACD decompositions are left out)")
+        for name, build in meshes.items():
             bodies = build()
             path = write_obj(bodies, folder / f"{name}.obj")
             rj = folder / f"{name}.regions.json"
