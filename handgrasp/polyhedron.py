@@ -278,6 +278,7 @@ class Polyhedron:
                 stacklevel=2,
             )
         faces_out, tri_faces = _merge_planar_faces(m, tol, size)
+        _check_no_coincident_faces(faces_out, tol, size, source)
         return cls(m, faces_out, readonly(tri_faces), source, scale, tol, tuple(notes))
 
     # -- properties ---------------------------------------------------------- #
@@ -727,6 +728,47 @@ def _collapse_short_edges(m: trimesh.Trimesh, length: float) -> int:
     np.minimum.at(first, label, np.arange(n))
     m.faces = first[label][np.asarray(m.faces)]
     return len(short)
+
+
+def _check_no_coincident_faces(
+    faces: tuple[Face, ...], tol: MeshTolerances, size: float, source: str
+) -> None:
+    """Raise if two faces overlap on one plane with opposite normals.
+
+    Bodies are merged into one solid before this point, so this happens only
+    when parts of one body touch each other without sharing vertices; a point
+    there would have two opposite normals.
+    """
+    if len(faces) < 2:
+        return
+    normals = np.array([f.normal for f in faces])
+    offsets = np.array([f.offset for f in faces])
+    cos_tol = math.cos(tol.coplanar_angle)
+    dist = tol.coplanar_distance * size
+    i_idx, j_idx = np.nonzero(np.triu(normals @ normals.T < -cos_tol, 1))
+    for i, j in zip(i_idx.tolist(), j_idx.tolist(), strict=True):
+        if abs(offsets[i] + offsets[j]) > dist:
+            continue
+        fi, fj = faces[i], faces[j]
+        rings = shapely.get_parts(fj.polygon)
+        mapped = shapely.union_all(
+            [
+                shapely.Polygon(
+                    fi.to_plane(fj.from_plane(np.asarray(r.exterior.coords))),
+                    [fi.to_plane(fj.from_plane(np.asarray(h.coords))) for h in r.interiors],
+                )
+                for r in rings
+            ]
+        )
+        overlap = float(shapely.intersection(fi.polygon, shapely.make_valid(mapped)).area)
+        if overlap > (10.0 * dist) ** 2:
+            raise DegenerateMeshError(
+                source,
+                f"faces {i} and {j} lie on one plane with opposite normals over "
+                f"{overlap:.3g} m^2 (parts of one body touch there without sharing "
+                "vertices); export the touching parts as separate bodies, which are "
+                "merged into one solid",
+            )
 
 
 def _flipped(m: trimesh.Trimesh) -> trimesh.Trimesh:

@@ -19,6 +19,7 @@ import trimesh
 from handgrasp import (
     AmbiguousContactError,
     ContactOffSurfaceError,
+    DegenerateMeshError,
     NonWatertightMeshError,
     Polyhedron,
     objects,
@@ -338,3 +339,35 @@ def test_plan_auto_on_multibody_meshes(tmp_path, name):
     assert f"wrote {out}" in stdout
     ranking = json.loads(out.read_text())["ranking"]
     assert ranking and any(g["feasible"] for g in ranking)
+
+
+@pytest.mark.parametrize(("slit", "outcome"), [(1e-7, "error"), (1e-4, 10)])
+def test_one_body_touching_itself_is_an_error_not_a_silent_double_normal(slit, outcome):
+    # A C-shaped block whose slit is far below the face tolerance: the two slit
+    # walls coincide with opposite normals, in one body (no union can help).
+    import shapely
+
+    w = slit
+    c = shapely.Polygon(
+        [
+            (0, 0),
+            (0.02, 0),
+            (0.02, 0.02),
+            (0.02 + w, 0.02),
+            (0.02 + w, 0),
+            (0.04, 0),
+            (0.04, 0.04),
+            (0, 0.04),
+        ]
+    )
+    mesh = trimesh.creation.extrude_polygon(c, 0.03)
+    assert mesh.is_watertight and mesh.body_count == 1
+    if outcome == "error":
+        with pytest.raises(
+            DegenerateMeshError,
+            match=r"faces \d+ and \d+ lie on one plane with "
+            r"opposite normals over 0\.0006 m\^2",
+        ):
+            Polyhedron.from_trimesh(mesh)
+    else:
+        assert Polyhedron.from_trimesh(mesh).n_faces == outcome
