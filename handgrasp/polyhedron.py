@@ -63,6 +63,10 @@ class MeshTolerances:
 #: (manifold3d computes in single precision through trimesh).
 UNION_SHORT_EDGE = 1e-7
 
+#: Union vertices within this fraction of the size of an input vertex or plane are
+#: put back on it (single-precision rounding is about 3e-8 of the size).
+UNION_RESTORE = 1e-6
+
 #: Sizes [m] (bounding-box diagonal) outside which a mesh is probably not in metres.
 PLAUSIBLE_SIZE_M = (0.005, 2.0)
 
@@ -684,7 +688,7 @@ def _solid(
         raise MeshLoadError(
             source, f"its {len(bodies)} bodies could not be merged into one solid ({exc})"
         ) from None
-    merged = _restore_vertices(merged, np.vstack([b.vertices for b in bodies]), size)
+    merged = _restore_vertices(merged, bodies, size)
     # No merging of vertices here: manifold3d keeps two vertices at one position
     # apart where parts of the solid touch along an edge, and merging them would
     # make that edge shared by four triangles.
@@ -775,18 +779,49 @@ def _flipped(m: trimesh.Trimesh) -> trimesh.Trimesh:
     return trimesh.Trimesh(m.vertices, np.fliplr(m.faces), process=False)
 
 
-def _restore_vertices(m: trimesh.Trimesh, original: np.ndarray, size: float) -> trimesh.Trimesh:
-    """Put union vertices that are input vertices back at their exact positions.
+def _restore_vertices(
+    m: trimesh.Trimesh, bodies: list[trimesh.Trimesh], size: float
+) -> trimesh.Trimesh:
+    """Undo the single-precision rounding of a union's vertices.
 
-    manifold3d works in single precision through trimesh; vertices it kept from
-    the bodies come back rounded, which would tilt faces by ~1e-7 rad.
+    manifold3d works in single precision through trimesh. A vertex it kept
+    from a body goes back to that body's exact position; a new vertex (where
+    surfaces cross) goes to the nearest point on the planes of the body
+    triangles that pass within ``UNION_RESTORE`` of the size of it -- the
+    crossing of those planes when there are three independent ones. Without
+    this, faces of the union tilt by ~1e-7 rad.
     """
     from scipy.spatial import cKDTree
 
+    reach = UNION_RESTORE * size
+    original = np.vstack([b.vertices for b in bodies])
     verts = np.array(m.vertices, dtype=float)
     dist, idx = cKDTree(original).query(verts)
-    near = dist <= 1e-6 * size
-    verts[near] = original[idx[near]]
+    kept = dist <= reach
+    verts[kept] = original[idx[kept]]
+    new = np.flatnonzero(~kept)
+    if len(new):
+        starts = np.cumsum([0] + [len(b.vertices) for b in bodies[:-1]])
+        faces = np.vstack([b.faces + k for b, k in zip(bodies, starts, strict=True)])
+        soup = trimesh.Trimesh(vertices=original, faces=faces, process=False)
+        normals = np.asarray(soup.face_normals)
+        tris = np.asarray(soup.triangles)
+        offsets = np.einsum("ij,ij->i", normals, tris[:, 0])
+        tree = soup.triangles_tree
+        for v in new:
+            x0 = verts[v]
+            near = np.fromiter(tree.intersection(np.concatenate([x0 - reach, x0 + reach])), int)
+            if not len(near):
+                continue
+            q = trimesh.triangles.closest_point(tris[near], np.repeat(x0[None], len(near), 0))
+            near = near[np.linalg.norm(q - x0, axis=1) <= reach]
+            if not len(near):
+                continue
+            a, b = normals[near], offsets[near]
+            # Least-norm correction onto the planes' intersection (rank-aware).
+            step = np.linalg.lstsq(a, b - a @ x0, rcond=1e-6)[0]
+            if np.linalg.norm(step) <= reach:
+                verts[v] = x0 + step
     return trimesh.Trimesh(vertices=verts, faces=np.asarray(m.faces), process=False)
 
 

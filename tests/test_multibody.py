@@ -72,7 +72,7 @@ def on_outer_surface(points: np.ndarray, normals: np.ndarray, boxes, eps: float 
     """Points on the union's boundary whose outward normal points out of every box."""
     outside = depth_inside(points + eps * normals, boxes) < 0.0
     inside = depth_inside(points - eps * normals, boxes) > 0.0
-    on = np.abs(depth_inside(points, boxes)) < 1e-7  # [m]; the union is single precision
+    on = np.abs(depth_inside(points, boxes)) < 1e-9  # [m]
     return on & outside & inside
 
 
@@ -109,11 +109,13 @@ def sample_polygon(exterior: list, holes: list, rng: np.random.Generator, n: int
 def test_issue_boxes_load_as_their_union(tmp_path):
     poly = Polyhedron.from_file(issue_obj(tmp_path / "three_boxes.obj"))
     assert poly.notes == ("3 bodies merged into one solid",)
-    # Volume of the union by inclusion-exclusion (only A and B overlap). manifold3d
-    # computes in single precision through trimesh: new vertices carry ~1e-8 m errors.
+    # Volume of the union by inclusion-exclusion (only A and B overlap); the union's
+    # single-precision vertices are restored onto the boxes' planes.
     assert poly.mesh.volume == pytest.approx(
-        0.08 * 0.06 * 0.05 + 0.06 * 0.08 * 0.04 - 0.04 * 0.06 * 0.04 + 0.04**3, rel=1e-6
+        0.08 * 0.06 * 0.05 + 0.06 * 0.08 * 0.04 - 0.04 * 0.06 * 0.04 + 0.04**3, rel=1e-12
     )
+    # every face normal is exactly axis-aligned
+    np.testing.assert_allclose(np.abs(poly.normals).max(axis=1), 1.0, atol=1e-12)
     # No face lies inside the solid, none is a coincident wall (a point of each
     # face, which for a non-convex face need not be its centroid).
     inner = [f.polygon.representative_point() for f in poly.faces]
