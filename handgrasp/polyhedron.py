@@ -53,6 +53,9 @@ class MeshTolerances:
     contact_distance: float = 1e-3
     #: Triangles with area below ``(area * size)**2`` count as degenerate.
     degenerate_area: float = 1e-10
+    #: So do triangles whose height (twice the area over the longest edge) is below
+    #: this fraction of size: collinear vertices to rounding, with a long edge.
+    degenerate_height: float = 1e-10
     #: Repair merges vertices closer than this fraction of size.
     repair_merge_distance: float = 1e-5
     #: Repair fills a hole when its area is at most this fraction of the mesh's area.
@@ -414,6 +417,20 @@ def _drop_collapsed(m: trimesh.Trimesh) -> int:
     return int(collapsed.sum())
 
 
+def _degenerate(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> np.ndarray:
+    """Triangles of (near) zero area or height, or without a normal, shape (n,) bool."""
+    area = np.asarray(m.area_faces)
+    tris = np.asarray(m.triangles)
+    longest = np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max(axis=1)
+    height = 2.0 * area / np.maximum(longest, 1e-300)
+    no_normal = np.linalg.norm(np.asarray(m.face_normals), axis=1) < 0.5
+    return (
+        (area < (tol.degenerate_area * size) ** 2)
+        | (height < tol.degenerate_height * size)
+        | no_normal
+    )
+
+
 def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int:
     """Remove triangles of (near) zero area without opening the surface (in place).
 
@@ -421,41 +438,53 @@ def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int
     pq. Where another triangle (p, q, d) lies across that edge (a T-junction
     the sliver was filling), that triangle is split at x into (p, x, d) and
     (x, q, d), which keeps every edge shared; otherwise the sliver just goes.
-    Returns the number of triangles removed.
+    A split can leave a new sliver (chains of slivers), so this repeats a few
+    rounds. Returns the number of degenerate triangles found at first.
     """
-    tiny = np.flatnonzero(m.area_faces < (tol.degenerate_area * size) ** 2)
-    if not len(tiny):
-        return 0
-    faces = [list(f) for f in np.asarray(m.faces).tolist()]
-    verts = np.asarray(m.vertices)
+    found = int(np.sum(_degenerate(m, tol, size)))
+    for _ in range(8):
+        tiny = np.flatnonzero(_degenerate(m, tol, size))
+        if not len(tiny):
+            break
+        m.faces = _split_caps(np.asarray(m.faces), np.asarray(m.vertices), tiny)
+        _drop_collapsed(m)
+    m.remove_unreferenced_vertices()
+    return found
+
+
+def _split_caps(faces_in: np.ndarray, verts: np.ndarray, tiny: np.ndarray) -> np.ndarray:
+    """One round of :func:`_drop_zero_area`: the new faces, shape (k, 3)."""
+    faces = [list(f) for f in faces_in.tolist()]
     owner = {(f[k], f[(k + 1) % 3]): t for t, f in enumerate(faces) for k in range(3)}
-    # Sized for the triangles the splits add (two per sliver at most).
-    is_tiny = np.zeros(len(faces) + 2 * len(tiny), dtype=bool)
-    is_tiny[tiny] = True
     removed = np.zeros(len(faces) + 2 * len(tiny), dtype=bool)
-    for t in tiny:
+
+    def drop(t: int) -> None:
+        removed[t] = True
         f = faces[t]
+        for k in range(3):
+            key = (f[k], f[(k + 1) % 3])
+            if owner.get(key) == t:
+                del owner[key]
+
+    for t in tiny.tolist():
         if removed[t]:
             continue
-        removed[t] = True
+        f = faces[t]
         # Rotate to (p, x, q) with pq the longest edge (x opposite to it).
         lengths = [np.linalg.norm(verts[f[(k + 1) % 3]] - verts[f[(k + 2) % 3]]) for k in range(3)]
-        k = int(np.argmax(lengths))  # vertex k is x, opposite to the longest edge
+        k = int(np.argmax(lengths))
         x, q, p = f[k], f[(k + 1) % 3], f[(k + 2) % 3]
+        drop(t)
         n = owner.get((p, q))  # the triangle across pq runs p -> q
-        if n is None or removed[n] or is_tiny[n] or n == t:
+        if n is None or x in faces[n]:
             continue
-        g = faces[n]
-        d = next(v for v in g if v not in (p, q))
-        removed[n] = True
+        d = next(v for v in faces[n] if v not in (p, q))
+        drop(n)
         for new in ([p, x, d], [x, q, d]):
             faces.append(new)
             for j in range(3):
                 owner[(new[j], new[(j + 1) % 3])] = len(faces) - 1
-    keep = ~removed[: len(faces)]
-    m.faces = np.array(faces, dtype=np.int64)[keep]
-    m.remove_unreferenced_vertices()
-    return len(tiny)
+    return np.array(faces, dtype=np.int64)[~removed[: len(faces)]]
 
 
 def _edge_counts(m: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
