@@ -4,7 +4,7 @@
 
 Each benchmark runs as its own process with the arguments below, so that one
 benchmark's imports and caches do not distort another's. ``--quick`` uses the
-short arguments (a look in about two minutes on 2 cores instead of tens of
+short arguments (a look in about a minute on 2 cores, 47 s here, instead of tens of
 minutes); the figures in the README come from the full arguments. ``--list``
 prints the scripts and their arguments without running them. Names select
 benchmarks (``startup``, ``closure``, ...). Exits 1 if any benchmark failed.
