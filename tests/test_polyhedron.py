@@ -64,11 +64,11 @@ def test_non_convex_faces_and_holes():
 def test_coplanar_triangles_merge_and_curved_surfaces_do_not():
     # A subdivided box still has 6 faces.
     box = trimesh.creation.box(extents=(1, 2, 3)).subdivide().subdivide()
-    assert Polyhedron.from_trimesh(box).n_faces == 6
+    assert Polyhedron.from_trimesh(box, scale=0.05).n_faces == 6
     # A fine sphere has small angles between neighbours but no planar faces
     # larger than a triangle.
     sphere = trimesh.creation.icosphere(subdivisions=4)
-    poly = Polyhedron.from_trimesh(sphere)
+    poly = Polyhedron.from_trimesh(sphere, scale=0.05)
     assert poly.n_faces == len(sphere.faces)
 
 
@@ -143,14 +143,37 @@ def test_bad_meshes(tmp_path):
         Polyhedron.from_trimesh(flat)
 
 
-def test_zero_area_triangle_is_reported():
+def test_zero_area_triangle_is_dropped_with_a_note():
     v, f = sliver_cube()
     mesh = trimesh.Trimesh(vertices=np.array(v, float), faces=f, process=False)
     assert mesh.area_faces.min() == 0.0
-    with pytest.raises(DegenerateMeshError, match=r"1 triangle\(s\) of zero area"):
-        Polyhedron.from_trimesh(mesh)
+    poly = Polyhedron.from_trimesh(mesh)
+    assert poly.n_faces == 6 and poly.mesh.volume == pytest.approx(1.0)
+    assert poly.notes == ("1 triangle(s) of zero area dropped (they add no surface)",)
+    assert len(poly.mesh.faces) == len(f) - 1
 
 
 def test_unknown_object_lists_choices():
     with pytest.raises(UnknownObjectError, match="built-in objects: box, prism, frustum14"):
         objects.get("sphere")
+
+
+def test_zero_area_sliver_in_a_t_junction_is_removed_without_opening_the_mesh():
+    # A box edge p-q gets a midpoint x on one side only (a T-junction), closed by a
+    # sliver (p, x, q) of zero area, as CAD exports do.
+    box = trimesh.creation.box(extents=(0.06, 0.05, 0.04))
+    v, f = np.array(box.vertices), [list(t) for t in np.asarray(box.faces).tolist()]
+    a = 0
+    p, q, _d = f[a]
+    b = next(i for i, t in enumerate(f) if i != a and p in t and q in t)
+    e = next(w for w in f[b] if w not in (p, q))
+    x = len(v)
+    v = np.vstack([v, (v[p] + v[q]) / 2])
+    f[b] = [q, x, e]
+    f += [[x, p, e], [p, x, q]]
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.area_faces.min() == 0.0
+    poly = Polyhedron.from_trimesh(mesh)
+    assert poly.notes == ("1 triangle(s) of zero area dropped (they add no surface)",)
+    assert poly.n_faces == 6 and poly.mesh.volume == pytest.approx(0.06 * 0.05 * 0.04)
+    assert poly.mesh.area_faces.min() > 0.0
