@@ -11,9 +11,10 @@ import argparse
 import math
 import os
 import sys
+import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from handgrasp.cli_types import OneLineParser, non_negative_int, positive_float, positive_int
 from handgrasp.exceptions import HandGraspError, InvalidArgumentError
@@ -175,8 +176,9 @@ def cmd_ik(args: argparse.Namespace) -> int:
     return run_ik(args, _loader(args))
 
 
-def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> np.ndarray:
-    """The initial three contacts: ``--contacts``, or the best one ``--auto`` finds.
+def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> Any:
+    """The initial three contacts: ``--contacts`` (points, snapped later), or the
+    best grasp ``--auto`` finds (an ``InitialGrasp``: its contacts keep their faces).
 
     Raises:
         InvalidArgumentError: neither or both given, or ``--contacts`` malformed.
@@ -194,7 +196,7 @@ def initial_contacts(args: argparse.Namespace, poly: Polyhedron) -> np.ndarray:
             f"--auto found no three-contact force-closure grasp on {poly.source} with "
             f"mu = {args.mu:g}; give --contacts or a larger --mu"
         )
-    return grasps[0].points
+    return grasps[0]
 
 
 def cmd_regions(args: argparse.Namespace) -> int:
@@ -205,16 +207,22 @@ def cmd_regions(args: argparse.Namespace) -> int:
     from handgrasp.selection import select_candidates
 
     outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
+    stages = _Stages.on(sys.stderr)
+    stages("loading the mesh")
     poly = load_object(args.mesh, args.scale, repair=args.repair)
+    stages("initial grasp" if args.contacts is None else "initial contacts")
     contacts = initial_contacts(args, poly)
+    stages("regions")
     regions = contact_regions(
         poly, contacts, args.mu, tolerance=args.tolerance, completion=not args.paper_only
     )
+    stages("fourth-contact candidates")
     cands = (
         select_candidates(regions, args.candidates, rng=np.random.default_rng(args.seed))
         if regions.regions
         else []
     )
+    stages("writing")
     doc = regions.to_json(cands)
     texts = []
     if "--json" in outs:
@@ -225,9 +233,48 @@ def cmd_regions(args: argparse.Namespace) -> int:
         texts.append((outs["--html"], render_regions_html(doc, poly)))
     # Files first: a closed stdout (``| head``) must not cost the user their outputs.
     write_all(texts)
-    _print_regions(poly, regions, cands, args.mu)
+    stages.close()
+    _print_regions(poly, regions, cands, args.mu, per_face=args.per_face)
     _print_wrote(path for path, _ in texts)
     return 0
+
+
+class _Stages:
+    """Names the running stage on one line of a terminal (after a second); silent
+    when the stream is not a terminal."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+        self.start = time.perf_counter()
+        self.width = 0
+
+    @classmethod
+    def on(cls, stream: Any) -> _Stages:
+        isatty = getattr(stream, "isatty", None)
+        return cls(stream) if isatty is not None and isatty() else _QuietStages(stream)
+
+    def __call__(self, stage: str) -> None:
+        elapsed = time.perf_counter() - self.start
+        if elapsed < 1.0:
+            return
+        text = f"{stage}... {elapsed:5.1f} s"
+        self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+        self.stream.flush()
+        self.width = len(text)
+
+    def close(self) -> None:
+        if self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+
+
+class _QuietStages(_Stages):
+    def __call__(self, stage: str) -> None:
+        return None
+
+
+#: Patches listed in the summary (the rest are counted).
+_PATCH_ROWS = 20
 
 
 def _print_wrote(paths: Iterable[object]) -> None:
@@ -236,7 +283,12 @@ def _print_wrote(paths: Iterable[object]) -> None:
 
 
 def _print_regions(
-    poly: Polyhedron, regions: RegionSet, cands: Sequence[Candidate], mu: float
+    poly: Polyhedron,
+    regions: RegionSet,
+    cands: Sequence[Candidate],
+    mu: float,
+    *,
+    per_face: bool = False,
 ) -> None:
     from handgrasp.closure import force_closure
 
@@ -252,14 +304,37 @@ def _print_regions(
             "three-finger force-closure grasps for this initial grasp"
         )
         return
+    patches = regions.patches()
     print(
-        f"\n{len(regions.regions)} regions on {len({r.face for r in regions.regions})} faces "
-        f"({regions.seconds * 1e3:.0f} ms, boundaries within {regions.tolerance * 1e3:.3f} mm):"
+        f"\n{len(regions.regions)} regions on {len({r.face for r in regions.regions})} faces, "
+        f"{len(patches)} patches ({regions.seconds * 1e3:.0f} ms, boundaries within "
+        f"{regions.tolerance * 1e3:.3f} mm):"
     )
-    print(f"  {'face':>4}  {'lift':<9} {'source':<10} {'case':<4} {'area [cm^2]':>11}")
-    for r in regions.regions:
-        lift = ",".join(f"P{i + 1}" for i in r.lift)
-        print(f"  {r.face:4d}  {lift:<9} {r.source:<10} {r.case or '-':<4} {r.area * 1e4:11.3f}")
+    if per_face:
+        print(f"  {'face':>4}  {'lift':<9} {'source':<10} {'case':<4} {'area [cm^2]':>11}")
+        for r in regions.regions:
+            lift = ",".join(f"P{i + 1}" for i in r.lift)
+            print(
+                f"  {r.face:4d}  {lift:<9} {r.source:<10} {r.case or '-':<4} {r.area * 1e4:11.3f}"
+            )
+    else:
+        shown = patches[:_PATCH_ROWS]
+        print(
+            f"  {'patch':>5}  {'lift':<9} {'faces':>6}  {'first face':>10}  {'source':<17} "
+            f"{'area [cm^2]':>11}"
+        )
+        for pt in shown:
+            lift = ",".join(f"P{i + 1}" for i in pt.lift)
+            print(
+                f"  {pt.id:5d}  {lift:<9} {len(pt.faces):6d}  {pt.faces[0]:10d}  "
+                f"{'+'.join(pt.sources):<17} {pt.area * 1e4:11.3f}"
+            )
+        if len(patches) > len(shown):
+            rest = sum(p.area for p in patches[len(shown) :])
+            print(
+                f"  ... {len(patches) - len(shown)} smaller patches ({rest * 1e4:.3f} cm^2); "
+                "--per-face lists every region"
+            )
     if cands:
         print("\nbest fourth contacts (score: paper §II-C, 1 = coplanar and symmetric):")
         print(f"  {'#':>2}  {'P4 [m]':<28} {'face':>4}  {'lift':<9} {'score':>6}")
@@ -395,6 +470,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="boundary approximation bound [m] (default 0.1%% of the object size)",
     )
     p.add_argument("--paper-only", action="store_true", help="leave out the completion regions")
+    p.add_argument(
+        "--per-face",
+        action="store_true",
+        help="list every region (one row per face) instead of the patches",
+    )
     _add_output(p, html=True)
     p.set_defaults(func=cmd_regions)
 

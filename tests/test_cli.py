@@ -173,6 +173,32 @@ def test_regions_on_builtin_with_auto(capsys, tmp_path):
     assert {r["source"] for r in doc["regions"]} <= {"paper", "completion"}
 
 
+def test_regions_summary_lists_patches_and_per_face_lists_regions(capsys, tmp_path):
+    sphere = tmp_path / "sphere.stl"
+    trimesh.creation.icosphere(subdivisions=3, radius=0.06).export(sphere)
+    out = tmp_path / "s.json"
+    code, stdout, _ = run(capsys, "regions", str(sphere), "--auto", "--json", str(out))
+    assert code == 0
+    doc = json.loads(out.read_text())
+    n_regions = len(doc["regions"])
+    n_patches = len({r["patch"] for r in doc["regions"]})
+    assert n_patches < n_regions
+    lines = stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if "patches (" in line)
+    assert f"{n_regions} regions" in lines[head] and f"{n_patches} patches" in lines[head]
+    assert lines[head + 1].split()[:2] == ["patch", "lift"]
+    table = lines[head + 2 : lines.index("", head)]
+    assert len(table) == min(n_patches, 20)
+    assert all(line.split()[0].isdigit() for line in table)
+    code, stdout, _ = run(capsys, "regions", str(sphere), "--auto", "--per-face")
+    assert code == 0
+    lines = stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if "patches (" in line)
+    assert lines[head + 1].split()[:2] == ["face", "lift"]
+    table = lines[head + 2 : lines.index("", head)]
+    assert len(table) == n_regions
+
+
 def test_regions_on_mesh_file_with_scale(capsys, tmp_path):
     mesh = trimesh.creation.box(extents=(80, 60, 50))  # millimetres
     path = tmp_path / "box_mm.stl"
