@@ -877,13 +877,22 @@ def _check_no_coincident_faces(
     """
     if len(faces) < 2:
         return
+    from scipy.spatial import cKDTree
+
     normals = np.array([f.normal for f in faces])
     offsets = np.array([f.offset for f in faces])
     cos_tol = math.cos(tol.coplanar_angle)
     dist = tol.coplanar_distance * size
-    i_idx, j_idx = np.nonzero(np.triu(normals @ normals.T < -cos_tol, 1))
-    for i, j in zip(i_idx.tolist(), j_idx.tolist(), strict=True):
-        if abs(offsets[i] + offsets[j]) > dist:
+    # Planes as points (size * n, d): face j's plane reversed lands on face i's
+    # when the two coincide with opposite normals. A tree finds the candidates
+    # without comparing every pair (meshes of 80 000 faces).
+    plane = np.column_stack([normals * size, offsets])
+    near = cKDTree(plane).query_ball_tree(
+        cKDTree(-plane), r=2.0 * max(tol.coplanar_angle * size, dist)
+    )
+    pairs = sorted({(min(i, j), max(i, j)) for i, js in enumerate(near) for j in js if i != j})
+    for i, j in pairs:
+        if normals[i] @ normals[j] >= -cos_tol or abs(offsets[i] + offsets[j]) > dist:
             continue
         fi, fj = faces[i], faces[j]
         rings = shapely.get_parts(fj.polygon)
