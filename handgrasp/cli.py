@@ -213,9 +213,13 @@ def cmd_regions(args: argparse.Namespace) -> int:
     stages("initial grasp" if args.contacts is None else "initial contacts")
     contacts = initial_contacts(args, poly)
     stages("regions")
-    regions = contact_regions(
-        poly, contacts, args.mu, tolerance=args.tolerance, completion=not args.paper_only
-    )
+    found = getattr(contacts, "regions", None)
+    if found is not None and args.tolerance is None and not args.paper_only:
+        regions = found  # --auto computed them to choose its grasp
+    else:
+        regions = contact_regions(
+            poly, contacts, args.mu, tolerance=args.tolerance, completion=not args.paper_only
+        )
     stages("fourth-contact candidates")
     cands = (
         select_candidates(regions, args.candidates, rng=np.random.default_rng(args.seed))
@@ -223,8 +227,8 @@ def cmd_regions(args: argparse.Namespace) -> int:
         else []
     )
     stages("writing")
-    doc = regions.to_json(cands)
     texts = []
+    doc = regions.to_json(cands) if outs else {}
     if "--json" in outs:
         texts.append((outs["--json"], json_text(doc)))
     if "--html" in outs:

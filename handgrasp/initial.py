@@ -9,7 +9,8 @@ regions are not empty come first.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -34,6 +35,9 @@ class InitialGrasp:
     margin: float
     #: Total area [m^2] of the fourth-finger regions (NaN if not computed).
     region_area: float = math.nan
+    #: The regions themselves (default tolerance, with the completion) when
+    #: ``check_regions`` computed them, so that callers need not compute them again.
+    regions: Any = field(default=None, compare=False, repr=False)
 
 
 def find_initial_grasps(
@@ -121,7 +125,7 @@ def find_initial_grasps(
                 continue
             regions = contact_regions(polyhedron, g, mu)
             area = float(sum(r.area for r in regions.regions))
-            scored = InitialGrasp(g.points, g.faces, g.normals, g.margin, area)
+            scored = InitialGrasp(g.points, g.faces, g.normals, g.margin, area, regions)
             (with_regions if area > 0.0 else without).append(scored)
         grasps = with_regions + without
     return grasps[:count]
