@@ -57,7 +57,7 @@ _LAZY = {
     "RankedGrasp": "handgrasp.ranking",
     "find_hand_initial_grasps": "handgrasp.hand_grasps",
     "hold_initial_grasp": "handgrasp.hand_grasps",
-    "plan": "handgrasp.ranking",
+    "plan": "handgrasp.planning",
     "render_plan_html": "handgrasp.report",
     "render_regions_html": "handgrasp.report",
 }

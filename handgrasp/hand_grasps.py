@@ -14,6 +14,8 @@
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -241,6 +243,8 @@ def sample_hand_grasps(
     samples: int = 800,
     refine: int = 150,
     rounds: int = 12,
+    deadline: float = math.inf,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[HandInitial]:
     """Initial FCGs taken from four-finger configurations the hand reaches, best first.
 
@@ -262,7 +266,9 @@ def sample_hand_grasps(
        whose contacts are exactly force closure with the largest margin is the
        initial grasp, the last finger's contact the P4 hint.
 
-    Stops after ``count`` grasps on distinct face triples; ordered by margin.
+    Stops after ``count`` grasps on distinct face triples, or when
+    ``time.perf_counter()`` passes ``deadline``; ordered by margin.
+    ``progress(done, refine)`` is called after each slid placement.
 
     Returns
     -------
@@ -314,7 +320,11 @@ def sample_hand_grasps(
     trip_roles = [(thumb, others[a], others[b]) for a, b in ((0, 1), (1, 2), (0, 2))]
     out: list[HandInitial] = []
     seen: set[tuple[int, ...]] = set()
-    for k in order[: int(refine)]:
+    for done, k in enumerate(order[: int(refine)], start=1):
+        if time.perf_counter() >= deadline:
+            break
+        if progress is not None:
+            progress(done, int(refine))
         found = _slide_to_surface(polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds)
         if found is None:
             continue

@@ -117,7 +117,7 @@ def run_plan(
 
     from handgrasp._io import atomic_write_text, check_output_path
     from handgrasp.hands import load_hand
-    from handgrasp.ranking import plan
+    from handgrasp.planning import plan
 
     json_out = check_output_path(args.json, force=args.force) if args.json else None
     html_out = check_output_path(args.html, force=args.force) if args.html else None

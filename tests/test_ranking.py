@@ -12,7 +12,7 @@ from handgrasp import objects
 from handgrasp.closure import force_closure
 from handgrasp.exceptions import InvalidArgumentError, NotForceClosureError
 from handgrasp.polyhedron import Polyhedron
-from handgrasp.ranking import DEFAULT_TOP, QUALITY_WEIGHTS, plan
+from handgrasp.ranking import DEFAULT_TOP, QUALITY_WEIGHTS, duplicate_of, plan
 from tests.ik_fixtures import check_independently, hand
 
 MU = 0.36
@@ -38,12 +38,27 @@ def test_feasible_first_and_some_reached(plans):
     assert flags == sorted(flags, reverse=True)
     assert sum(flags) >= 2, [g.ik.reasons for g in p.grasps]
     assert [g.rank for g in p.grasps] == list(range(1, len(p.grasps) + 1))
-    feasible = p.feasible
-    assert all(
-        a.quality["quality"] >= b.quality["quality"] - 1e-12
-        for a, b in itertools.pairwise(feasible)
-        if a.gaiting == b.gaiting
-    )
+    # Within a group (P4 face, assignment, lift set) of distinct grasps the spread
+    # order keeps the quality order; no grasp duplicates an earlier one unless
+    # only duplicates follow in its tier.
+    faces = [p.candidates[g.candidate].face for g in p.grasps]
+    for tier in {(g.feasible, g.gaiting) for g in p.grasps}:
+        rows = [
+            (g, f) for g, f in zip(p.grasps, faces, strict=True) if (g.feasible, g.gaiting) == tier
+        ]
+        dup = [
+            duplicate_of(g, [h for h, _ in rows[:i]]) is not None for i, (g, _) in enumerate(rows)
+        ]
+        assert dup == sorted(dup)
+        groups: dict = {}
+        for (g, f), d in zip(rows, dup, strict=True):
+            if not d:
+                groups.setdefault((f, tuple(sorted(g.ik.assignment.items())), g.lift), []).append(g)
+        for members in groups.values():
+            assert all(
+                (a.ik.badness(), -a.quality["quality"]) <= (b.ik.badness(), -b.quality["quality"])
+                for a, b in itertools.pairwise(members)
+            )
 
 
 def test_feasible_grasps_pass_independent_fk(plans, box15):

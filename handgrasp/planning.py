@@ -1,0 +1,1053 @@
+"""The planning pipeline behind :func:`plan`: explicit stages, the fallback order as data.
+
+Stages, each a function from typed values to typed values::
+
+    request     validate_request   every argument checked once (the boundary)
+    initial     initial_triples    geometric three-contact FCGs for the hand
+    holds       held_grasp         the hand holding a triple with thumb and two fingers
+    regions     regions_of         the fourth-finger regions of an initial grasp
+    screen      candidates_of      P4 candidates, screened by the free finger's reach
+    IK          solve_candidates   the precision-grasp IK of each candidate
+    rank        rank_grasps        exact lift sets, quality, order (:mod:`handgrasp.ranking`)
+
+:func:`plan_initials` composes regions -> screen -> IK -> rank for a stream
+of initial grasps. :func:`plan` runs the strategies of :data:`AUTO_STRATEGIES`
+(no contacts given) or :data:`GIVEN_STRATEGIES` in order, and returns the
+first plan with a grasp the hand reaches. The order, in one place:
+
+given contacts
+    ``held``: the hand holds the user's grasp (thumb and two fingers) and
+    its configurations screen and start the candidates; then ``given``: the
+    user's grasp without a hand configuration.
+no contacts
+    ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
+    the default span and, when fewer than ``top / 2`` grasps are reached and
+    the object is larger than the default span (:func:`object_diameter`), at
+    the wide span; then ``geometric``: the triples without a hand
+    configuration, and ``hand-first``: initial grasps taken from four-finger
+    configurations the hand reaches. Both fallbacks exist for objects
+    whose triples the hand cannot form, so they run **only when the hand
+    holds none of the triples**: when it holds some and still reaches no
+    fourth-finger candidate, the note says so at once (its free finger
+    touches no region point from any palm pose tried) instead of running
+    the slower searches to exhaustion.
+
+Fail fast. Before any search, :func:`reach_test` compares the object's size
+with the hand (a necessary test: four fingertips need contacts at least
+the finger spacing apart, and the thumb must span the object's narrowest
+width within the hand's span); a plan that fails it has an empty ranking
+and a note. ``time_budget`` [s] bounds the whole search: stages and
+strategies are not started once it is spent, the hand-first search and the
+IK stop dispatching work, and the note says what ran.
+
+Parallelism. The IK of the candidates runs in a process pool of ``workers``
+processes (``workers=1`` runs in-process). Each candidate has its own seed,
+derived from the caller's generator once, before any work is dispatched, and
+the final sort is total, so the result does not depend on ``workers``
+(unless the time budget cuts the IK short).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, fields, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+import trimesh
+
+from handgrasp._validate import as_mu, as_points, as_positive
+from handgrasp.closure import force_closure, proposition1_batch
+from handgrasp.exceptions import InvalidArgumentError, NotForceClosureError
+from handgrasp.hand_grasps import (
+    DEFAULT_SPAN_M,
+    TRIPLE_POOL,
+    WIDE_SPAN_M,
+    HandInitial,
+    find_hand_initial_grasps,
+    finger_spacing,
+    hold_initial_grasp,
+    sample_hand_grasps,
+)
+from handgrasp.hands import Hand, load_hand
+from handgrasp.ik.result import IKResult
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.ranking import (
+    DEFAULT_TOP,
+    Plan,
+    RankedGrasp,
+    default_workers,
+    rank_grasps,
+    torque_length,
+)
+from handgrasp.regions import RegionSet, contact_regions
+from handgrasp.screening import FreeFingerScreen, far_from, screened_candidates
+from handgrasp.selection import Candidate, select_candidates
+
+__all__ = [
+    "AUTO_STRATEGIES",
+    "GIVEN_STRATEGIES",
+    "Budget",
+    "CandidateSet",
+    "InitialGrasp",
+    "PlanRequest",
+    "Strategy",
+    "candidates_of",
+    "default_workers",
+    "held_grasp",
+    "initial_triples",
+    "plan",
+    "plan_initials",
+    "reach_test",
+    "regions_of",
+    "solve_candidates",
+    "validate_request",
+]
+
+#: Fill-in candidates verified first when none passed the free-finger screen.
+PROBE_CANDIDATES = 4
+
+#: Stage progress callback: ``stage_progress(stage, done, total)``.
+StageProgress = Callable[[str, int, int], None]
+
+
+# --------------------------------------------------------------------------- #
+# Values passed between the stages.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Wall-clock budget of one :func:`plan` call (``limit`` None: unbounded)."""
+
+    #: ``time.perf_counter()`` at the start [s].
+    start: float
+    #: Seconds allowed, or None.
+    limit: float | None = None
+
+    @property
+    def deadline(self) -> float:
+        """``perf_counter`` value after which no new work starts (inf when unbounded)."""
+        return math.inf if self.limit is None else self.start + self.limit
+
+    def spent(self) -> bool:
+        """True once the budget is used up."""
+        return time.perf_counter() >= self.deadline
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """The validated arguments of :func:`plan`; inner stages trust them."""
+
+    polyhedron: Polyhedron
+    hand: Hand
+    mu: float
+    #: The user's initial grasp, snapped and force closure, shape (3, 3); None: search.
+    contacts: np.ndarray | None
+    top: int
+    backend: str
+    workers: int
+    initial_tries: int
+    max_assignments: int | None
+    max_starts: int
+    hand_first: bool
+    hold_initial: bool
+    #: Smallest distance [m] between two contacts of different fingers.
+    spacing: float
+    budget: Budget
+    progress: Callable[[int, int], None] | None = None
+    stage_progress: StageProgress | None = None
+
+    def report(self, stage: str, done: int, total: int) -> None:
+        """Forward stage progress to the caller (no-op without a callback)."""
+        if self.stage_progress is not None:
+            self.stage_progress(stage, done, total)
+
+
+def validate_request(
+    polyhedron: Polyhedron,
+    hand: Hand | str,
+    mu: float,
+    contacts: npt.ArrayLike | None,
+    *,
+    top: int,
+    backend: str,
+    workers: int | None,
+    initial_tries: int,
+    max_assignments: int | None,
+    max_starts: int,
+    hand_first: bool,
+    hold_initial: bool,
+    time_budget: float | None,
+    progress: Callable[[int, int], None] | None,
+    stage_progress: StageProgress | None,
+) -> PlanRequest:
+    """Check every argument of :func:`plan` once; see there for the meaning and errors."""
+    from handgrasp.ik.solve import BACKENDS
+
+    start = time.perf_counter()
+    mu = as_mu(mu)
+    _positive_int("top", top)
+    _positive_int("initial_tries", initial_tries)
+    _positive_int("max_starts", max_starts)
+    if max_assignments is not None:
+        _positive_int("max_assignments", max_assignments)
+    n_workers = default_workers() if workers is None else workers
+    _positive_int("workers", n_workers)
+    if backend not in BACKENDS:
+        raise InvalidArgumentError("backend", backend, f"choose one of {list(BACKENDS)}")
+    limit = None if time_budget is None else as_positive("time_budget", time_budget)
+    hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
+    snapped = None
+    if contacts is not None:
+        contacts_in = polyhedron.snap(as_points("contacts", contacts, 3))
+        fc = force_closure(contacts_in.points, contacts_in.normals, mu)
+        if not fc.is_force_closure:
+            raise NotForceClosureError(fc.margin, mu, fc.min_mu)
+        snapped = contacts_in.points
+    return PlanRequest(
+        polyhedron=polyhedron,
+        hand=hand_model,
+        mu=mu,
+        contacts=snapped,
+        top=int(top),
+        backend=backend,
+        workers=int(n_workers),
+        initial_tries=int(initial_tries),
+        max_assignments=None if max_assignments is None else int(max_assignments),
+        max_starts=int(max_starts),
+        hand_first=bool(hand_first),
+        hold_initial=bool(hold_initial),
+        spacing=finger_spacing(hand_model),
+        budget=Budget(start, limit),
+        progress=progress,
+        stage_progress=stage_progress,
+    )
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise InvalidArgumentError(name, value, "a positive integer")
+
+
+@dataclass(frozen=True)
+class InitialGrasp:
+    """An initial three-contact FCG and the hand configurations that hold it.
+
+    ``hints`` empty: a geometric or given grasp without a hand configuration.
+    ``held`` True: the configurations are the hand holding it with thumb and
+    two fingers (:func:`held_grasp`); several held grasps are then compared
+    by their screened candidates. Otherwise one hint is a hand-first
+    configuration (:func:`~handgrasp.hand_grasps.sample_hand_grasps`).
+    """
+
+    contacts: np.ndarray
+    hints: tuple[HandInitial, ...] = ()
+    held: bool = False
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """The P4 candidates chosen for one initial grasp, with what their IK needs."""
+
+    regions: RegionSet
+    chosen: tuple[Candidate, ...]
+    #: The configuration the candidates' IK starts from (None: warm starts only).
+    hint: HandInitial | None
+    free_finger: FreeFingerScreen | None
+    #: ``id(candidate)`` -> the screen that passed it and its grid joints.
+    free_of: Mapping[int, tuple[FreeFingerScreen, np.ndarray | None]]
+    #: Candidates among the first ``top`` that passed the free-finger screen.
+    screened: int
+
+
+# --------------------------------------------------------------------------- #
+# Stages.
+# --------------------------------------------------------------------------- #
+
+
+def reach_test(req: PlanRequest) -> str:
+    """A necessary test that the hand can grasp the object at all; "" when it may.
+
+    With the object's extent along its principal axes ``e1 >= e2 >= e3``:
+    four contacts pairwise at least the finger spacing apart need
+    ``e1 >= spacing`` (else they do not fit), and a thumb opposing the other
+    fingers spans at least the narrowest width, so ``e3`` must not exceed
+    the wide span :data:`~handgrasp.hand_grasps.WIDE_SPAN_M`.
+    """
+    mesh = req.polyhedron.mesh
+    centred = np.asarray(mesh.vertices) - np.asarray(mesh.vertices).mean(axis=0)
+    _u, _s, vt = np.linalg.svd(centred, full_matrices=False)
+    extent = np.sort(np.ptp(centred @ vt.T, axis=0))[::-1]
+    if extent[0] < req.spacing:
+        return (
+            f"the object is {extent[0] * 1e3:.0f} mm long, less than the "
+            f"{req.spacing * 1e3:.0f} mm two fingertips need between their contacts: "
+            "the hand cannot place four fingertips on it (try --scale)"
+        )
+    if extent[-1] > WIDE_SPAN_M:
+        return (
+            f"the object's narrowest width is {extent[-1] * 1e3:.0f} mm, more than the hand's "
+            f"{WIDE_SPAN_M * 1e3:.0f} mm span from thumb to fingers: the hand cannot oppose "
+            "its thumb to the other fingers across it (try --scale)"
+        )
+    return ""
+
+
+def object_diameter(polyhedron: Polyhedron) -> float:
+    """Largest distance [m] between two points of the object (over its hull vertices)."""
+    hull = np.asarray(polyhedron.mesh.convex_hull.vertices, dtype=float)
+    best = 0.0
+    for chunk in np.array_split(hull, max(1, len(hull) // 256)):
+        d = np.linalg.norm(chunk[:, None] - hull[None], axis=2)
+        best = max(best, float(d.max()))
+    return best
+
+
+def initial_triples(
+    req: PlanRequest, gen: np.random.Generator, span: float = DEFAULT_SPAN_M
+) -> list[np.ndarray]:
+    """Geometric three-contact FCGs for the hand (:func:`find_hand_initial_grasps`)."""
+    return find_hand_initial_grasps(
+        req.polyhedron,
+        req.mu,
+        req.hand,
+        gen,
+        count=max(TRIPLE_POOL, req.initial_tries),
+        span=span,
+    )
+
+
+def held_grasp(
+    req: PlanRequest, triple: np.ndarray, gen: np.random.Generator
+) -> InitialGrasp | None:
+    """The hand holding ``triple`` with thumb and two fingers, one hint per finger pair."""
+    held = hold_initial_grasp(req.polyhedron, req.mu, req.hand, triple, gen)
+    if not held:
+        return None
+    return InitialGrasp(held[0].contacts, tuple(held), held=True)
+
+
+def regions_of(req: PlanRequest, initial: InitialGrasp) -> RegionSet:
+    """The fourth-finger regions of an initial grasp."""
+    return contact_regions(req.polyhedron, initial.contacts, req.mu)
+
+
+def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
+    """The hand's fourth contact as a P4 candidate, when a region holds it."""
+    from handgrasp.selection import selection_score
+
+    lift = regions.lift_at(hint.fourth[None], [hint.fourth_face])[0]
+    if not lift:
+        return None
+    poly = regions.polyhedron
+    face = poly.faces[hint.fourth_face]
+    uv = face.to_plane(hint.fourth[None])
+    index = next(
+        k
+        for k, r in enumerate(regions.regions)
+        if r.face == hint.fourth_face and shapely.contains_xy(r.polygon, uv[:, 0], uv[:, 1])[0]
+    )
+    normal = np.asarray(face.normal, dtype=float)[None]
+    scores, lp = selection_score(
+        regions.contacts.points, regions.contacts.normals, hint.fourth[None], normal, poly.size
+    )
+    point = face.from_plane(uv)[0]
+    return Candidate(
+        point, hint.fourth_face, lift, float(scores[0]), index, (int(lp[0][0]), int(lp[0][1]))
+    )
+
+
+def candidates_of(
+    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
+) -> CandidateSet:
+    """P4 candidates: screened by the free finger's reach first, then fill-ins.
+
+    With a hand configuration, the region points its free finger touches
+    (:func:`~handgrasp.screening.screened_candidates`) come first, the hand's
+    own fourth contact before them when a region holds it; the list is
+    filled with the other candidates nearest to the free finger. All are at
+    least the finger spacing from the initial contacts. Unscreened candidates
+    miss more often: one extra is verified per unscreened candidate among
+    the first ``top`` (the ranking keeps ``top``).
+    """
+    top = req.top
+    hint = initial.hints[0] if initial.hints else None
+    if not regions.regions:
+        return CandidateSet(regions, (), hint, None, {}, 0)
+    sel_rng = np.random.default_rng(gen.integers(2**63))
+    near: list[Candidate] = []
+    free_finger: FreeFingerScreen | None = None
+    free_of: dict[int, tuple[FreeFingerScreen, np.ndarray | None]] = {}
+    settled = False
+    if hint is not None:
+        given = hint
+        free_finger, screened = screened_candidates(
+            req.polyhedron, req.hand, req.mu, regions, hint, initial.hints[1:], top,
+            req.spacing, gen,
+        )  # fmt: skip
+        hint = free_finger.hint
+        settled = hint is not given  # its fourth contact is then a verified P4
+        near = [c for c, _f in screened]
+        free_of = {id(c): f for c, f in screened}
+    first = _hint_candidate(regions, hint) if hint is not None else None
+    # The unscreened candidates are only needed to fill the list.
+    filled = len(near) + (first is not None and settled) >= top
+    pool = [] if filled else select_candidates(regions, 4 * top, rng=sel_rng)
+    if hint is not None:
+        # Nearest to the hand's fourth finger first (stable: ties keep score order).
+        gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
+        pool = [pool[i] for i in np.argsort(gap, kind="stable")]
+    pool = [*near, *pool]
+    if first is not None:
+        pool = [first, *pool]
+    keep = far_from(
+        np.array([c.point for c in pool]).reshape(-1, 3), regions.contacts.points, req.spacing
+    )
+    chosen = [c for c, ok in zip(pool, keep, strict=True) if ok]
+    screened_ids = {id(c) for c in near}
+    if first is not None and settled:
+        screened_ids.add(id(first))
+    extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
+    n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
+    return CandidateSet(
+        regions, tuple(chosen[: top + extra]), hint, free_finger, free_of, n_screened
+    )
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(hand: Hand | str, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Pool initializer: the hand (inherited when forked) and the object mesh."""
+    _WORKER["hand"] = hand if isinstance(hand, Hand) else load_hand(hand)
+    _WORKER["mesh"] = trimesh.Trimesh(vertices, faces, process=False)
+
+
+def _pack(result: IKResult) -> dict[str, Any]:
+    """Picklable fields of an IK result (its mappings are read-only proxies)."""
+    out = {}
+    for f in fields(result):
+        value = getattr(result, f.name)
+        out[f.name] = dict(value) if isinstance(value, Mapping) else value
+    return out
+
+
+def _unpack(packed: dict[str, Any]) -> IKResult:
+    values: dict[str, Any] = {
+        k: MappingProxyType(v) if isinstance(v, dict) else v for k, v in packed.items()
+    }
+    return IKResult(**values)
+
+
+def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
+    from handgrasp.ik.solve import solve_grasp_ik
+
+    index, points, normals, lp, seed, mu, backend, ik_options = job
+    result = solve_grasp_ik(
+        _WORKER["hand"],
+        points,
+        normals,
+        mu,
+        backend,
+        obstacle=_WORKER["mesh"],
+        lp=lp,
+        rng=np.random.default_rng(seed),
+        **ik_options,
+    )
+    return index, _pack(result)
+
+
+def _run_jobs(
+    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float
+) -> dict[int, IKResult]:
+    """Solve the jobs in-process or in a pool; no job starts after ``deadline``."""
+    results: dict[int, IKResult] = {}
+    total = len(jobs)
+    mesh = req.polyhedron.mesh
+
+    def done(k: int, packed: dict[str, Any]) -> None:
+        results[k] = _unpack(packed)
+        if req.progress is not None:
+            req.progress(len(results), total)
+        req.report("IK", len(results), total)
+
+    if req.workers <= 1 or total <= 1:
+        _WORKER.update(hand=req.hand, mesh=mesh)
+        try:
+            for job in jobs:
+                if time.perf_counter() >= deadline:
+                    break
+                done(*_solve_job(job))
+        finally:
+            _WORKER.clear()
+        return results
+    _warm(req.hand, mesh)
+    methods = multiprocessing.get_all_start_methods()
+    # Forking shares the already built hand models; elsewhere workers reload the hand.
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    hand_arg: Hand | str = req.hand if ctx.get_start_method() == "fork" else str(req.hand.source)
+    with ProcessPoolExecutor(
+        max_workers=min(req.workers, total),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(hand_arg, np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+    ) as pool:
+        futures = [pool.submit(_solve_job, job) for job in jobs]
+        for fut in as_completed(futures):
+            if fut.cancelled():
+                continue
+            done(*fut.result())
+            if time.perf_counter() >= deadline:
+                for other in futures:
+                    other.cancel()
+    return results
+
+
+def _warm(hand: Hand, mesh: trimesh.Trimesh) -> None:
+    """Build the per-hand models once before forking, so workers inherit them."""
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+
+    pm = PinocchioHandModel.for_hand(hand)
+    CollisionChecker.for_hand(hand, pm.model, mesh)
+
+
+def solve_candidates(
+    req: PlanRequest, cands: CandidateSet, gen: np.random.Generator
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[int, IKResult]]:
+    """The IK of every candidate: its four contacts and normals, and the results by index.
+
+    With a hand configuration, each candidate's IK uses its finger
+    assignment and starts from it with the free finger on the candidate's
+    best workspace sample; otherwise the IK searches assignments from its
+    warm starts. Results may miss candidates when the time budget ran out.
+
+    Fail fast: when a hand configuration's free finger touches none of the
+    candidates (all are fill-ins), the first :data:`PROBE_CANDIDATES`
+    (those nearest the free finger) are verified first, and the others only
+    when one of those is reached.
+    """
+    regions = cands.regions
+    seeds = gen.integers(2**63, size=len(cands.chosen))
+    ik_options = {"max_assignments": req.max_assignments, "max_starts": req.max_starts}
+    jobs = []
+    fours = []
+    for k, cand in enumerate(cands.chosen):
+        pts4 = np.vstack([regions.contacts.points, cand.point])
+        nrm4 = np.vstack([regions.contacts.normals, req.polyhedron.normals[cand.face]])
+        fours.append((pts4, nrm4))
+        options: dict[str, Any] = dict(ik_options)
+        if cands.hint is not None and cands.free_finger is not None:
+            screen, joints = cands.free_of.get(id(cand), (cands.free_finger, None))
+            options["assignment"] = screen.hint.assignment
+            if req.backend == "pinocchio":
+                options["start"] = screen.start(pts4[3], nrm4[3], joints)
+        lp = tuple(int(v) for v in cand.lp)
+        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
+    deadline = req.budget.deadline
+    if cands.hint is None or cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
+        return fours, _run_jobs(req, jobs, deadline)
+    # No candidate passed the free-finger screen: probe the nearest fill-ins first
+    # and verify the rest only when the probe reaches one.
+    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
+    if any(r.feasible for r in results.values()):
+        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
+    return fours, results
+
+
+def _grasps_of(
+    req: PlanRequest,
+    cands: CandidateSet,
+    fours: list[tuple[np.ndarray, np.ndarray]],
+    results: dict[int, IKResult],
+) -> tuple[RankedGrasp, ...]:
+    """Exact lift sets of the solved candidates, then :func:`~handgrasp.ranking.rank_grasps`."""
+    solved = sorted(results)
+    if not solved:
+        return ()
+    props = proposition1_batch(
+        np.array([fours[k][0] for k in solved]), np.array([fours[k][1] for k in solved]), req.mu
+    )
+    grasps = []
+    for k, prop in zip(solved, props, strict=True):
+        pts4, nrm4 = fours[k]
+        margins = tuple(float(r.margin) for r in prop.subset_results)
+        grasps.append(
+            RankedGrasp.unranked(
+                k, pts4, nrm4, prop.liftable, margins, results[k], cands.chosen[k].score, req.mu
+            )
+        )
+    centre = np.asarray(req.polyhedron.mesh.center_mass, dtype=float)
+    return rank_grasps(
+        grasps,
+        req.top,
+        faces=[c.face for c in cands.chosen],
+        mu=req.mu,
+        centre=centre,
+        length=torque_length(req.polyhedron.mesh.vertices, centre),
+    )
+
+
+# --------------------------------------------------------------------------- #
+# Composition for a stream of initial grasps.
+# --------------------------------------------------------------------------- #
+
+
+def plan_initials(
+    req: PlanRequest,
+    initials: Iterable[InitialGrasp],
+    gen: np.random.Generator,
+    stats: dict[str, int] | None = None,
+) -> Plan:
+    """Regions -> screen -> IK -> rank for the first initial grasp with candidates.
+
+    Held initial grasps are compared by their screened candidates instead:
+    the one with the most is kept, and the search stops at one with at least
+    a quarter of ``top`` screened. Stops early when the time budget is spent.
+    ``stats`` (optional) receives ``screened``: the candidates of the chosen
+    grasp that passed the free-finger screen, and ``verified``: those solved.
+    """
+    timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
+    picked: CandidateSet | None = None
+    last: CandidateSet | None = None
+    spent = False
+    for n, initial in enumerate(initials, start=1):
+        t1 = time.perf_counter()
+        req.report("regions", n, 0)
+        found = regions_of(req, initial)
+        t2 = time.perf_counter()
+        timings["regions"] += t2 - t1
+        req.report("screen", n, 0)
+        last = candidates_of(req, found, initial, gen)
+        timings["selection"] += time.perf_counter() - t2
+        if last.chosen and not initial.held:
+            picked = last
+            break
+        if last.chosen and (picked is None or last.screened > picked.screened):
+            picked = last
+        if picked is not None and last.screened >= max(1, req.top // 4):
+            break
+        if req.budget.spent():
+            spent = True
+            break
+    state = picked if picked is not None else last
+    poly, hand, mu, backend = req.polyhedron, req.hand, req.mu, req.backend
+    if state is None:
+        note = (
+            "no three-contact force-closure grasp with contacts between "
+            f"{req.spacing * 1e3:.0f} mm and {DEFAULT_SPAN_M * 1e3:.0f} mm apart was found on "
+            "the object; the hand cannot grasp it with fingertips (try --scale)"
+        )
+        return Plan(poly, hand, mu, None, (), (), backend, note, timings)
+    if not state.chosen:
+        why = (
+            "the initial grasp has no fourth-finger region (no face admits a P4 with a "
+            "lift promise)"
+            if not state.regions.regions
+            else f"every fourth-finger candidate lies within {req.spacing * 1e3:.0f} mm of an "
+            "initial contact, closer than two fingertips can touch"
+        )
+        return Plan(poly, hand, mu, state.regions, (), (), backend, why, timings)
+    if spent and picked is None:
+        return Plan(poly, hand, mu, state.regions, (), (), backend, "", timings)
+
+    t3 = time.perf_counter()
+    fours, results = solve_candidates(req, state, gen)
+    if stats is not None:
+        stats["screened"] = state.screened
+        stats["verified"] = len(results)
+        stats["candidates"] = len(state.chosen)
+    timings["ik"] = time.perf_counter() - t3
+    t4 = time.perf_counter()
+    ranked = _grasps_of(req, state, fours, results)
+    timings["ranking"] = time.perf_counter() - t4
+    note = ""
+    if not any(g.feasible for g in ranked):
+        reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
+        note = (
+            f"the hand reaches none of the {len(ranked)} candidates "
+            f"(IK failures: {', '.join(reasons) or 'unknown'}); the object may be too small "
+            "or too large for the hand (try --scale)"
+        )
+    return Plan(poly, hand, mu, state.regions, state.chosen, ranked, backend, note, timings)
+
+
+# --------------------------------------------------------------------------- #
+# Strategies: the fallback order as data.
+# --------------------------------------------------------------------------- #
+
+
+@dataclass
+class SearchState:
+    """What the strategies of one :func:`plan` call share (mutable, per call)."""
+
+    triples: list[np.ndarray] = field(default_factory=list)
+    #: Initial grasps the hand held with thumb and two fingers.
+    held: int = 0
+    #: Summed wall time per stage [s].
+    timings: dict[str, float] = field(default_factory=dict)
+    #: Per strategy that ran without reaching a grasp, why (in order).
+    notes: list[str] = field(default_factory=list)
+
+    def add(self, timings: Mapping[str, float]) -> None:
+        for k, v in timings.items():
+            self.timings[k] = self.timings.get(k, 0.0) + v
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """One way of choosing initial grasps, tried in the order of its tuple.
+
+    ``run`` returns a plan (or None when it had nothing to plan from);
+    ``enabled`` says whether it runs at all, given the request and what
+    the earlier strategies found; ``result`` marks the plan returned when no
+    strategy reaches a grasp (the first such plan).
+    """
+
+    name: str
+    run: Callable[[PlanRequest, SearchState, np.random.Generator], Plan | None]
+    enabled: Callable[[PlanRequest, SearchState], bool]
+    result: bool = True
+
+
+def _attempt(
+    req: PlanRequest,
+    state: SearchState,
+    gen: np.random.Generator,
+    initials: Iterable[InitialGrasp],
+    t_initial: float,
+    stats: dict[str, int] | None = None,
+) -> Plan:
+    plan_ = plan_initials(req, initials, gen, stats)
+    state.add({"initial": t_initial, **plan_.timings})
+    return plan_
+
+
+def _held_given(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
+    assert req.contacts is not None  # enabled only with contacts
+    t0 = time.perf_counter()
+    req.report("holds", 0, 1)
+    held = held_grasp(req, req.contacts, gen)
+    if held is None:
+        state.add({"initial": time.perf_counter() - t0})
+        return None
+    state.held += 1
+    return _attempt(req, state, gen, [held], time.perf_counter() - t0)
+
+
+def _given(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
+    assert req.contacts is not None
+    return _attempt(req, state, gen, [InitialGrasp(req.contacts)], 0.0)
+
+
+def _triples(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> None:
+    if not state.triples:
+        t0 = time.perf_counter()
+        req.report("initial", 0, 1)
+        state.triples = initial_triples(req, gen)
+        state.add({"initial": time.perf_counter() - t0})
+
+
+def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
+    """Triples the hand holds, at the default span, then the wide one when few are reached."""
+    best: Plan | None = None
+    stats: dict[str, int] = {}
+    hold_time = 0.0
+
+    def held_grasps(pool: list[np.ndarray]) -> Iterator[InitialGrasp]:
+        # Lazily: a first held grasp whose candidates fill the list costs no more holds.
+        nonlocal hold_time
+        count = 0
+        for n, triple in enumerate(pool, start=1):
+            if req.budget.spent():
+                return
+            req.report("holds", n, len(pool))
+            t = time.perf_counter()
+            held = held_grasp(req, triple, gen)
+            hold_time += time.perf_counter() - t
+            if held is not None:
+                state.held += 1
+                count += 1
+                yield held
+                if count >= req.initial_tries:
+                    return
+
+    for span in (DEFAULT_SPAN_M, WIDE_SPAN_M):
+        if req.budget.spent():
+            break
+        if span > DEFAULT_SPAN_M and object_diameter(req.polyhedron) <= DEFAULT_SPAN_M:
+            break  # every triple of the object already fits the default span
+        t0 = time.perf_counter()
+        pool = state.triples if span == DEFAULT_SPAN_M else initial_triples(req, gen, span)
+        hold_time = 0.0
+        got: dict[str, int] = {}
+        held_plan = _attempt(req, state, gen, held_grasps(pool), time.perf_counter() - t0, got)
+        state.add({"initial": hold_time})
+        if held_plan.regions is not None and (
+            best is None or len(held_plan.feasible) > len(best.feasible)
+        ):
+            best, stats = held_plan, got
+        if best is not None and 2 * len(best.feasible) >= req.top:
+            break
+    if best is not None and not best.feasible:
+        state.notes.append(_held_note(state.held, best, stats))
+    return best
+
+
+def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
+    """Why the held grasps gave no reached grasp."""
+    reasons = sorted({r.split(":")[0] for g in best.grasps for r in g.ik.reasons})
+    failures = f" (IK failures: {', '.join(reasons)})" if reasons else ""
+    head = f"the hand holds {held} of the initial grasps with thumb and two fingers, but "
+    if best.regions is None or not best.candidates:
+        return head + (best.note or "they give no fourth-finger candidate")
+    screened, verified = stats.get("screened", 0), stats.get("verified", 0)
+    total = stats.get("candidates", len(best.candidates))
+    if screened == 0:
+        rest = f"; the other {total - verified} were not verified" if verified < total else ""
+        return head + (
+            "its free finger touches none of their fourth-finger region points from any "
+            f"palm pose tried, and the IK reaches none of the {verified} candidates nearest "
+            f"to it{failures}{rest}"
+        )
+    return head + (
+        f"the IK reaches none of the {verified} candidates ({screened} of them within the "
+        f"free finger's sampled reach){failures}"
+    )
+
+
+def _geometric(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
+    plain = _attempt(
+        req, state, gen, [InitialGrasp(t) for t in state.triples[: req.initial_tries]], 0.0
+    )
+    if not plain.feasible:
+        state.notes.append(plain.note)
+    return plain
+
+
+def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
+    t0 = time.perf_counter()
+    found = sample_hand_grasps(
+        req.polyhedron,
+        req.mu,
+        req.hand,
+        gen,
+        count=req.initial_tries,
+        deadline=req.budget.deadline,
+        progress=(lambda done, total: req.report("hand-first", done, total)),
+    )
+    t_initial = time.perf_counter() - t0
+    for hand_initial in found:
+        if req.budget.spent():
+            break
+        alt = _attempt(
+            req, state, gen, [InitialGrasp(hand_initial.contacts, (hand_initial,))], t_initial
+        )
+        t_initial = 0.0
+        if alt.feasible:
+            return alt
+    state.add({"initial": t_initial})
+    state.notes.append(
+        f"the hand-first search tried {len(found)} initial grasps from configurations the "
+        "hand reaches, and the hand reaches no candidate of those either"
+        if found
+        else "the hand-first search found no four-finger configuration touching the object"
+    )
+    return None
+
+
+def _none_held(req: PlanRequest, state: SearchState) -> bool:
+    return state.held == 0
+
+
+#: Strategies when the caller gives the initial grasp, in order.
+GIVEN_STRATEGIES: tuple[Strategy, ...] = (
+    Strategy("held", _held_given, lambda req, _s: req.hold_initial, result=False),
+    Strategy("given", _given, lambda _r, _s: True),
+)
+#: Strategies when the initial grasp is searched, in order (see the module docstring).
+AUTO_STRATEGIES: tuple[Strategy, ...] = (
+    Strategy("held", _held_auto, lambda req, _s: req.hold_initial),
+    Strategy("geometric", _geometric, _none_held),
+    Strategy("hand-first", _hand_first, lambda req, s: req.hand_first and _none_held(req, s),
+             result=False),
+)  # fmt: skip
+
+
+def run_strategies(
+    req: PlanRequest, strategies: tuple[Strategy, ...], gen: np.random.Generator
+) -> Plan:
+    """Run ``strategies`` in order; the first plan with a reached grasp wins.
+
+    When none reaches one, the first plan of a ``result`` strategy is
+    returned (an empty plan when there is none) with a note joining why each
+    strategy failed, and why later ones did not run.
+    """
+    state = SearchState()
+    fallback: Plan | None = None
+    skipped: list[str] = []
+    stopped = ""
+    for strategy in strategies:
+        if req.budget.spent():
+            stopped = strategy.name
+            break
+        if strategy.name in ("held", "geometric") and req.contacts is None:
+            _triples(req, state, gen)
+        if not strategy.enabled(req, state):
+            skipped.append(strategy.name)
+            continue
+        got = strategy.run(req, state, gen)
+        if got is None:
+            continue
+        if got.feasible:
+            return replace(got, timings=dict(state.timings), initial_source=strategy.name)
+        if strategy.result and fallback is None:
+            fallback = replace(got, initial_source=strategy.name)
+    notes = [n for n in state.notes if n]
+    if state.held and any(s in skipped for s in ("geometric", "hand-first")):
+        notes.append(
+            "the geometric and hand-first searches, meant for objects whose initial grasps "
+            "the hand cannot hold, were not run; the object is likely too small or too large "
+            "for the hand's fingertips (try --scale)"
+        )
+    if stopped or req.budget.spent():
+        notes.append(
+            f"the time budget of {req.budget.limit:g} s ran out"
+            + (f" before the {stopped} search" if stopped else "")
+        )
+    if fallback is None:
+        fallback = Plan(
+            req.polyhedron, req.hand, req.mu, None, (), (), req.backend, "", {}, "",
+        )  # fmt: skip
+        if not notes:
+            notes.append(
+                "no three-contact force-closure grasp with contacts between "
+                f"{req.spacing * 1e3:.0f} mm and {DEFAULT_SPAN_M * 1e3:.0f} mm apart was found "
+                "on the object; the hand cannot grasp it with fingertips (try --scale)"
+            )
+    note = "; ".join(dict.fromkeys(notes)) or fallback.note
+    return replace(fallback, timings=dict(state.timings), note=note)
+
+
+# --------------------------------------------------------------------------- #
+# plan().
+# --------------------------------------------------------------------------- #
+
+
+def plan(
+    polyhedron: Polyhedron,
+    hand: Hand | str,
+    mu: float,
+    contacts: npt.ArrayLike | None = None,
+    *,
+    top: int = DEFAULT_TOP,
+    rng: np.random.Generator | None = None,
+    backend: str = "pinocchio",
+    workers: int | None = None,
+    initial_tries: int = 3,
+    max_assignments: int | None = 2,
+    max_starts: int = 4,
+    progress: Callable[[int, int], None] | None = None,
+    hand_first: bool = True,
+    hold_initial: bool = True,
+    time_budget: float | None = None,
+    stage_progress: StageProgress | None = None,
+) -> Plan:
+    """Ranked four-finger gaiting grasps of ``polyhedron`` that ``hand`` reaches.
+
+    Parameters
+    ----------
+    polyhedron : Polyhedron
+        The object [m].
+    hand : Hand or str
+        A hand model, or a name / ``hand.toml`` path for :func:`load_hand`.
+    mu : float
+        Coulomb friction coefficient (cone half-angle atan(mu)).
+    contacts : array-like, shape (3, 3), optional
+        The initial three-contact FCG [m]; held by the hand first when it can
+        (its configuration then screens and starts the candidates). Default:
+        found by :func:`find_hand_initial_grasps`; of its first
+        ``TRIPLE_POOL`` grasps, up to ``initial_tries`` that the hand holds are
+        planned until one gives a grasp the hand reaches.
+    top : int
+        Length of the ranking (the number of P4 candidates verified by IK, plus one
+        per unscreened candidate among them).
+    rng : numpy.random.Generator, optional
+        Randomness (initial grasp search, P4 sampling, per-candidate IK seeds);
+        default ``np.random.default_rng(0)``.
+    backend : {"pinocchio", "mink"}
+        IK backend.
+    workers : int, optional
+        Processes for the IK (default :func:`default_workers`; 1 runs in-process).
+        The result does not depend on it.
+    initial_tries : int
+        Held initial grasps planned (and geometric ones without a hold) when
+        ``contacts`` is None.
+    max_assignments, max_starts : int
+        Finger assignments tried per candidate and IK starts per assignment.
+    progress : callable, optional
+        ``progress(done, total)`` after each candidate's IK.
+    hand_first : bool
+        Allow the hand-first search (:func:`sample_hand_grasps`) when the
+        hand holds none of the geometric initial grasps and reaches none of
+        the grasps built on them without a hold.
+    hold_initial : bool
+        Hold the initial grasps with thumb and two fingers first (False: the
+        baseline pipeline, geometric initial grasps used as they are).
+    time_budget : float, optional
+        Seconds for the whole search; no new stage, strategy or IK job starts
+        once they are spent, and the note says so. Default: unbounded.
+    stage_progress : callable, optional
+        ``stage_progress(stage, done, total)`` as stages advance (``total``
+        0 when unknown); stages: initial, holds, regions, screen, IK, hand-first.
+
+    Returns
+    -------
+    Plan
+        Feasible grasps first (see :mod:`handgrasp.ranking` for the order).
+        An empty ranking, or one without feasible grasps, is a normal result;
+        :attr:`Plan.note` says why.
+
+    Raises
+    ------
+    NotForceClosureError
+        The given initial grasp is not force closure.
+    UnknownHandError, HandFileError
+        ``hand`` names no loadable hand.
+    InvalidArgumentError, InvalidFrictionError, ShapeError, ContactOffSurfaceError
+        Bad input.
+    """
+    req = validate_request(
+        polyhedron,
+        hand,
+        mu,
+        contacts,
+        top=top,
+        backend=backend,
+        workers=workers,
+        initial_tries=initial_tries,
+        max_assignments=max_assignments,
+        max_starts=max_starts,
+        hand_first=hand_first,
+        hold_initial=hold_initial,
+        time_budget=time_budget,
+        progress=progress,
+        stage_progress=stage_progress,
+    )
+    gen = np.random.default_rng(0) if rng is None else rng
+    hopeless = reach_test(req)
+    if hopeless:
+        return Plan(
+            req.polyhedron, req.hand, req.mu, None, (), (), req.backend, hopeless,
+            {"initial": time.perf_counter() - req.budget.start},
+        )  # fmt: skip
+    strategies = GIVEN_STRATEGIES if req.contacts is not None else AUTO_STRATEGIES
+    return run_strategies(req, strategies, gen)

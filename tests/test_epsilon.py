@@ -1,0 +1,135 @@
+"""Ferrari-Canny L1 epsilon (ranking.epsilon_l1): known cases, an LP reference, invariances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+from scipy.spatial.transform import Rotation
+
+from handgrasp.ranking import epsilon_l1, primitive_wrenches, torque_length
+
+MU = 0.36
+
+
+def _box_grasp(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Four contacts on a box 6 cm long, 4 cm wide: on -x and +x, on -y and +y."""
+    hx, hy = 0.03, 0.02
+    jitter = rng.uniform(-0.005, 0.005, size=(4, 2))
+    points = np.array(
+        [
+            [-hx, jitter[0, 0], jitter[0, 1]],
+            [hx, jitter[1, 0], jitter[1, 1]],
+            [jitter[2, 0], -hy, jitter[2, 1]],
+            [jitter[3, 0], hy, jitter[3, 1]],
+        ]
+    )
+    normals = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0], [0, 1.0, 0]])
+    return points, normals
+
+
+def _ray_length(w: np.ndarray, u: np.ndarray) -> float:
+    """Largest t with t u in conv(w), by LP (independent of qhull)."""
+    k = len(w)
+    # variables: lambda (k), t; maximise t s.t. W^T lambda - t u = 0, sum lambda = 1.
+    a_eq = np.zeros((7, k + 1))
+    a_eq[:6, :k] = w.T
+    a_eq[:6, k] = -u
+    a_eq[6, :k] = 1.0
+    b_eq = np.r_[np.zeros(6), 1.0]
+    c = np.zeros(k + 1)
+    c[k] = -1.0
+    res = linprog(c, A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)])
+    assert res.status == 0
+    return float(res.x[k])
+
+
+def test_two_contacts_and_frictionless_contacts_have_zero_epsilon():
+    # Two antipodal contacts cannot resist a torque about their common line, and
+    # frictionless contacts at face centres no torque at all: the hull is flat.
+    p = np.array([[-0.03, 0, 0], [0.03, 0, 0]])
+    n = np.array([[-1.0, 0, 0], [1.0, 0, 0]])
+    assert epsilon_l1(p, n, MU, np.zeros(3), 0.03) == 0.0
+    faces = np.vstack([np.eye(3), -np.eye(3)])
+    assert epsilon_l1(0.02 * faces, faces, 1e-12, np.zeros(3), 0.02) == 0.0
+
+
+def test_not_force_closure_is_zero():
+    # All four contacts on one face: every force pushes the same way.
+    p = np.array([[0.0, 0, 0.02], [0.01, 0, 0.02], [0, 0.01, 0.02], [0.01, 0.01, 0.02]])
+    n = np.tile([0.0, 0.0, 1.0], (4, 1))
+    assert epsilon_l1(p, n, MU, np.zeros(3), 0.03) == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_matches_an_lp_reference(seed):
+    rng = np.random.default_rng(seed)
+    p, n = _box_grasp(rng)
+    length = torque_length(p, np.zeros(3))
+    eps = epsilon_l1(p, n, MU, np.zeros(3), length)
+    assert eps > 0.0
+    w = primitive_wrenches(p, n, MU, np.zeros(3), length)
+    # Every direction's ray leaves the hull no closer than epsilon ...
+    dirs = rng.normal(size=(40, 6))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    rays = np.array([_ray_length(w, u) for u in dirs])
+    assert rays.min() >= eps - 1e-9
+    # ... and along the normal of the nearest facet it leaves at exactly epsilon.
+    from scipy.spatial import ConvexHull
+
+    eq = ConvexHull(w).equations
+    nearest = eq[np.argmin(-eq[:, -1]), :6]
+    assert _ray_length(w, nearest) == pytest.approx(eps, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5, 6])
+def test_invariant_under_rigid_motion(seed):
+    rng = np.random.default_rng(seed)
+    p, n = _box_grasp(rng)
+    centre = rng.uniform(-0.005, 0.005, 3)
+    length = 0.05
+    rot = Rotation.random(random_state=seed).as_matrix()
+    shift = rng.uniform(-1.0, 1.0, 3)
+    before = epsilon_l1(p, n, MU, centre, length)
+    after = epsilon_l1(p @ rot.T + shift, n @ rot.T, MU, rot @ centre + shift, length)
+    assert before > 0.0
+    assert after == pytest.approx(before, rel=1e-7)
+
+
+def test_finer_pyramid_and_more_friction_only_grow_the_ball():
+    # The 8 edges are a subset of the 16 (same angles), and a wider cone contains
+    # the narrower one's pyramid after rescaling: epsilon cannot decrease.
+    p, n = _box_grasp(np.random.default_rng(7))
+    e8 = epsilon_l1(p, n, MU, np.zeros(3), 0.05, edges=8)
+    e16 = epsilon_l1(p, n, MU, np.zeros(3), 0.05, edges=16)
+    wider = epsilon_l1(p, n, 2 * MU, np.zeros(3), 0.05, edges=8)
+    assert e16 >= e8 - 1e-12 and wider >= e8 - 1e-12
+
+
+def test_plan_reports_epsilon_for_reached_grasps():
+    from handgrasp import objects
+    from handgrasp.closure import force_closure
+    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.ranking import plan
+    from tests.ik_fixtures import hand
+
+    base = objects.get("box")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    p = plan(poly, hand(), MU, top=4, rng=np.random.default_rng(0), workers=1)
+    assert p.feasible
+    centre = np.asarray(poly.mesh.center_mass)
+    length = torque_length(poly.mesh.vertices, centre)
+    for g in p.feasible:
+        q = g.quality
+        assert q["epsilon"] == pytest.approx(
+            epsilon_l1(g.contacts, g.normals, MU, centre, length), rel=1e-9
+        )
+        assert q["epsilon"] > 0.0
+        lifts = [q[f"epsilon_without_P{k + 1}"] for k in g.lift]
+        assert q["epsilon_lift_min"] == min(lifts)
+        for k in g.lift:
+            rest = [i for i in range(4) if i != k]
+            assert force_closure(g.contacts[rest], g.normals[rest], MU).is_force_closure
+            assert q[f"epsilon_without_P{k + 1}"] > 0.0
+    doc = p.to_json()
+    assert any("epsilon" in key for key in doc["ranking"][0]["quality"])
