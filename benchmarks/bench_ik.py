@@ -1,24 +1,29 @@
-"""IK solves per second per backend, on fixed candidate sets (one process = one core).
+"""IK solves per second, this code against a baseline commit in the same run (one core each).
 
 Sets:
   reachable  contacts from random in-limit hand configurations (fingertip-sphere
              FK, normals along the pads), finger assignment given, finger-finger
              collisions checked, no object;
   box2x      candidate grasps on a 12 x 10 x 8 cm box, hand-object collision on,
-             one given assignment (the first human-like one), i.e. one IK problem;
-  box2x-all  the same grasps through solve_grasp_ik with the assignment search
-             (up to 4 assignments x 6 starts, stops at the first feasible one);
+             one given assignment (the first human-like one), cold starts;
   held       the P4 candidates plan() screens on the 60-face ovoid x2.5, each
              started from the configuration holding the initial grasp with the
              free finger on its workspace sample (how plan() solves them),
-             hand-object collision on; pinocchio only;
+             hand-object collision on;
   held-cold  the same problems and assignments from the usual warm starts
-             (the baseline for held, in the same process).
+             (cold starts on the plan's candidates, collision on).
 
-Prints, per backend and set: median time per solve [ms], median solves/s
-(1000 / median ms), mean solves/s, and the feasible share.
+Each set is solved by this checkout in-process and by the baseline revision
+(``--baseline``, default the commit before issue 11) in a server process
+(benchmarks/_baseline.py), alternately, ``--repeat`` times; the problems are
+built by each side's own code from the same seeds. Prints per set and code the
+median wall time per solve [ms], median solves/s (1000 / median ms), mean
+solves/s, the median CPU time of a solve (``time.process_time``: less sensitive
+to other processes on a shared machine) and its solves/s, the feasible share,
+and the speed-up of the medians.
 
 Usage: python benchmarks/bench_ik.py [--count N] [--backends pinocchio,mink]
+       [--baseline REV | --no-baseline] [--repeat 1]
 """
 
 from __future__ import annotations
@@ -30,21 +35,20 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from handgrasp import objects
-from handgrasp.hand_grasps import find_hand_initial_grasps, finger_spacing, hold_initial_grasp
-from handgrasp.hands import load_hand
-from handgrasp.ik import enumerate_assignments, solve_grasp_ik
-from handgrasp.polyhedron import Polyhedron
-from handgrasp.regions import contact_regions
-from handgrasp.screening import screened_candidates
-from tests.ik_fixtures import IDENTITY, box_mesh, reachable_grasps
-from tests.test_ik import _candidate_grasps
+_SERVING = "--serve" in sys.argv
+if not _SERVING:  # the baseline server imports handgrasp from its own tree (PYTHONPATH)
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def _held_problems(hand):
     """plan()'s screened P4 problems on the ovoid x2.5: (contacts, normals, options)."""
+    from handgrasp import objects
+    from handgrasp.hand_grasps import find_hand_initial_grasps, finger_spacing, hold_initial_grasp
+    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.regions import contact_regions
+    from handgrasp.screening import screened_candidates
+
     base = objects.get("pentakis60")
     poly = Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
     gen = np.random.default_rng(0)
@@ -67,48 +71,115 @@ def _held_problems(hand):
     return poly.mesh, warm, cold
 
 
-def _run(label, backend, problems, **kwargs):
-    times, feasible = [], 0
+_CACHE: dict = {}
+
+
+def _problems(count: int):
+    """All sets: name -> (problems, extra solve options). Built once per process."""
+    if "sets" in _CACHE:
+        return _CACHE["sets"]
+    from handgrasp.hands import load_hand
+    from handgrasp.ik import enumerate_assignments, solve_grasp_ik
+    from tests.ik_fixtures import IDENTITY, box_mesh, reachable_grasps
+    from tests.test_ik import _candidate_grasps
+
+    hand = load_hand("allegro_right")
+    reach = [
+        (g.contacts, g.normals, {"assignment": IDENTITY})
+        for g in reachable_grasps(hand, count, seed=123)
+    ]
+    mesh = box_mesh().apply_scale(2.0)
+    cands = _candidate_grasps(mesh, max(20, count // 4), seed=99)
+    one = [(p, n, {"assignment": enumerate_assignments(p, n)[0]}) for p, n in cands]
+    ovoid, held_warm, held_cold = _held_problems(hand)
+    # Warm the per-hand caches (model loading is not part of a solve).
+    for m in (mesh, ovoid):
+        solve_grasp_ik(hand, *reach[0][:2], 0.36, "pinocchio", assignment=IDENTITY, obstacle=m)
+    sets = {
+        "reachable": (reach, {}),
+        "box2x": (one, {"obstacle": mesh}),
+        "held": (held_warm, {"obstacle": ovoid, "max_starts": 4}),
+        "held-cold": (held_cold, {"obstacle": ovoid, "max_starts": 4}),
+    }
+    _CACHE["sets"] = sets
+    _CACHE["hand"] = hand
+    return sets
+
+
+def measure(name: str, backend: str, count: int) -> dict:
+    """Solve one set; per-solve times [ms] and the feasible count."""
+    from handgrasp.ik import solve_grasp_ik
+
+    problems, kwargs = _problems(count)[name]
+    hand = _CACHE["hand"]
+    if backend != "pinocchio":
+        problems = [(p, n, {k: v for k, v in e.items() if k != "start"}) for p, n, e in problems]
+    times, cpu, feasible = [], [], 0
     for i, (p, n, extra) in enumerate(problems):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = solve_grasp_ik(
-            HAND, p, n, 0.36, backend, rng=np.random.default_rng(i), **extra, **kwargs
+            hand, p, n, 0.36, backend, rng=np.random.default_rng(i), **extra, **kwargs
         )
+        cpu.append((time.process_time() - c0) * 1e3)
         times.append((time.perf_counter() - t0) * 1e3)
-        feasible += res.feasible
-    t = np.array(times)
+        feasible += bool(res.feasible)
+    return {"times": times, "cpu": cpu, "feasible": feasible}
+
+
+def _row(name: str, backend: str, code: str, out: dict) -> tuple[float, float]:
+    t = np.array(out["times"])
+    med = float(np.median(t))
+    cpu = float(np.median(out["cpu"]))
     print(
-        f"{backend:<10} {label:<10} {len(t):>5} {np.median(t):>10.2f} {1000 / np.median(t):>10.0f}"
-        f" {1000 / t.mean():>10.0f} {feasible / len(t):>9.0%}"
+        f"{backend:<10} {name:<10} {code:<9} {len(t):>5} {med:>10.2f} {1000 / med:>10.0f}"
+        f" {1000 / t.mean():>10.0f} {cpu:>8.2f} {1000 / cpu:>8.0f}"
+        f" {out['feasible'] / len(t):>9.0%}",
+        flush=True,
     )
+    return med, cpu
+
+
+def main() -> None:
+    from _baseline import DEFAULT_REV, Baseline
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=200)
+    parser.add_argument("--backends", default="pinocchio")
+    parser.add_argument("--sets", default="reachable,box2x,held,held-cold")
+    parser.add_argument("--baseline", default=DEFAULT_REV)
+    parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--repeat", type=int, default=1)
+    args = parser.parse_args()
+    base = None if args.no_baseline else Baseline(__file__, args.baseline)
+    print(
+        f"{'backend':<10} {'set':<10} {'code':<9} {'n':>5} {'median ms':>10} {'solves/s':>10}"
+        f" {'mean /s':>10} {'cpu ms':>8} {'cpu /s':>8} {'feasible':>9}"
+    )
+    _problems(args.count)
+    try:
+        for backend in args.backends.split(","):
+            for name in args.sets.split(","):
+                if name.startswith("held") and backend != "pinocchio":
+                    continue
+                for _ in range(args.repeat):
+                    now = _row(name, backend, "this", measure(name, backend, args.count))
+                    if base is not None:
+                        out = base.call("measure", name=name, backend=backend, count=args.count)
+                        old = _row(name, backend, "baseline", out)
+                        print(
+                            f"{'':<21} speed-up of the median: wall {old[0] / now[0]:.2f}x,"
+                            f" CPU {old[1] / now[1]:.2f}x",
+                            flush=True,
+                        )
+    finally:
+        if base is not None:
+            base.close()
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--count", type=int, default=200)
-    parser.add_argument("--backends", default="pinocchio,mink")
-    args = parser.parse_args()
-    HAND = load_hand("allegro_right")
-    reach = [
-        (g.contacts, g.normals, {"assignment": IDENTITY})
-        for g in reachable_grasps(HAND, args.count, seed=123)
-    ]
-    mesh = box_mesh().apply_scale(2.0)
-    cands = _candidate_grasps(mesh, max(20, args.count // 4), seed=99)
-    one = [(p, n, {"assignment": enumerate_assignments(p, n)[0]}) for p, n in cands]
-    full = [(p, n, {}) for p, n in cands]
-    # warm the per-hand caches (model loading is not part of a solve)
-    for backend in args.backends.split(","):
-        solve_grasp_ik(HAND, *reach[0][:2], 0.36, backend, assignment=IDENTITY, obstacle=mesh)
-    print(
-        f"{'backend':<10} {'set':<10} {'n':>5} {'median ms':>10} {'solves/s':>10}"
-        f" {'mean /s':>10} {'feasible':>9}"
-    )
-    ovoid, held_warm, held_cold = _held_problems(HAND)
-    for backend in args.backends.split(","):
-        _run("reachable", backend, reach)
-        _run("box2x", backend, one, obstacle=mesh)
-        _run("box2x-all", backend, full, obstacle=mesh)
-        if backend == "pinocchio":
-            _run("held", backend, held_warm, obstacle=ovoid, max_starts=4)
-            _run("held-cold", backend, held_cold, obstacle=ovoid, max_starts=4)
+    if _SERVING:
+        from _baseline import serve
+
+        serve({"measure": measure})
+    else:
+        main()

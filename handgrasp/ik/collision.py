@@ -9,7 +9,9 @@ negative distance (penetration depth from GJK/EPA) instead of the positive
 distance to the nearest surface a plain mesh-to-primitive distance would give.
 
 Signed distances are in metres: positive is clearance, negative penetration.
-A cheap broad phase (bounding spheres) runs before any coal call.
+All pairs are measured by one C++ call per configuration
+(``pinocchio.computeDistances``); reading the results from Python, not coal,
+is the cost, so only the near pairs' witness points are read.
 """
 
 from __future__ import annotations
@@ -208,8 +210,9 @@ class CollisionChecker:
     """Distances between the hand primitives, the object pieces and other fingers.
 
     Build one per (hand, object) with :meth:`for_hand`; it is cached and
-    shared. Per solve, call :meth:`create_data` and pass the result to the
-    query methods together with Pinocchio data whose placements are current.
+    shared. Per solve, call :meth:`create_data`; after each :meth:`update`
+    (placements and all distances, one C++ call) the query methods read the
+    pairs they need from that data.
 
     Attributes
     ----------
@@ -278,6 +281,10 @@ class CollisionChecker:
                 ff.append((a, b, len(gm.collisionPairs) - 1))
         self.finger_pairs = np.array(ff, dtype=int).reshape(-1, 3)
         self.geometry_model = gm
+        self._pairs = list(gm.collisionPairs)
+        #: The geometry data of the last :meth:`distances` and its distances (one
+        #: solve at a time per process uses a checker; :meth:`update` clears it).
+        self._last: tuple[Any, np.ndarray] | None = None
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -295,7 +302,7 @@ class CollisionChecker:
         return self.geometry_model.createData()
 
     def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        res = pin.computeDistance(self.geometry_model, gdata, int(pair))
+        res = gdata.distanceResults[int(pair)]
         p1 = np.array(res.getNearestPoint1())
         p2 = np.array(res.getNearestPoint2())
         # coal's normal points from the first object to the second; moving the
@@ -307,8 +314,14 @@ class CollisionChecker:
         return float(res.min_distance), p1, p2, direction
 
     def update(self, model: Any, data: Any, gdata: Any) -> None:
-        """Refresh primitive placements from the current Pinocchio ``data``."""
+        """Refresh placements from the current Pinocchio ``data``.
+
+        The next query then measures every collision pair with one
+        ``pinocchio.computeDistances`` call (C++) and reads their distances
+        once (:meth:`distances`); witness points are read only for the near pairs.
+        """
         pin.updateGeometryPlacements(model, data, self.geometry_model, gdata)
+        self._last = None
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
         """World centres of the hand primitives, shape (g, 3) [m]."""
@@ -319,6 +332,16 @@ class CollisionChecker:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
         return frozenset().union(*(self._tips_by_role[r] for r in roles))
 
+    def distances(self, gdata: Any) -> np.ndarray:
+        """Signed distances [m] of every collision pair at the last :meth:`update`, (n_pairs,)."""
+        last = self._last
+        if last is not None and last[0] is gdata:
+            return last[1]
+        pin.computeDistances(self.geometry_model, gdata)
+        dist = np.fromiter((r.min_distance for r in gdata.distanceResults), float, len(self._pairs))
+        self._last = (gdata, dist)
+        return dist
+
     def hand_object(
         self,
         gdata: Any,
@@ -326,62 +349,39 @@ class CollisionChecker:
         *,
         skip: frozenset[int] = frozenset(),
     ) -> list[Proximity]:
-        """Hand-object pairs closer than ``margin`` [m] (after a bounding-sphere cull).
+        """Hand-object pairs closer than ``margin`` [m].
 
         For each hand primitive only its nearest object piece is reported;
         the geometry ids in ``skip`` (e.g. :meth:`tips_of` some fingers) are left out.
         """
-        obj = self.object
-        if obj is None:
+        if self.object is None:
             return []
-        centres = self.hand_centres(gdata)
-        gap = (
-            np.linalg.norm(centres[:, None, :] - obj.centres[None, :, :], axis=2)
-            - self.hand_radii[:, None]
-            - obj.radii[None, :]
-        )
+        dist = self.distances(gdata)[self.object_pairs]  # (n_hand, pieces)
+        piece = np.argmin(dist, axis=1)
+        best = dist[np.arange(self.n_hand), piece]
         out: list[Proximity] = []
-        for g in np.flatnonzero(gap.min(axis=1) < margin):
+        for g in np.flatnonzero(best < margin):
             if g in skip:
                 continue
-            best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
-            for k in np.flatnonzero(gap[g] < margin):
-                r = self._pair(gdata, self.object_pairs[g, k])
-                if best is None or r[0] < best[0]:
-                    best = r
-            if best is not None and best[0] < margin:
-                d, p1, p2, direction = best
-                out.append(
-                    Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
-                )
+            d, p1, p2, direction = self._pair(gdata, self.object_pairs[g, piece[g]])
+            out.append(
+                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+            )
         return out
 
     def finger_finger(self, gdata: Any, margin: float) -> list[Proximity]:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
         if len(self.finger_pairs) == 0:
             return []
-        centres = self.hand_centres(gdata)
-        a, b = self.finger_pairs[:, 0], self.finger_pairs[:, 1]
-        gap = (
-            np.linalg.norm(centres[a] - centres[b], axis=1)
-            - self.hand_radii[a]
-            - self.hand_radii[b]
-        )
+        dist = self.distances(gdata)[self.finger_pairs[:, 2]]
         out: list[Proximity] = []
-        for i in np.flatnonzero(gap < margin):
+        for i in np.flatnonzero(dist < margin):
             ga, gb, pair = self.finger_pairs[i]
             d, p1, p2, direction = self._pair(gdata, pair)
-            if d < margin:
-                name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
-                out.append(
-                    Proximity(
-                        name,
-                        d,
-                        p1,
-                        p2,
-                        direction,
-                        int(self.hand_joint[ga]),
-                        int(self.hand_joint[gb]),
-                    )
+            name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
+            out.append(
+                Proximity(
+                    name, d, p1, p2, direction, int(self.hand_joint[ga]), int(self.hand_joint[gb])
                 )
+            )
         return out

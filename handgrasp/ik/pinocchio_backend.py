@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 import trimesh
+from scipy.linalg.lapack import dposv as _dposv
 
 from handgrasp.hands import Hand
 from handgrasp.ik.collision import CollisionChecker
@@ -47,6 +48,9 @@ __all__ = [
 ]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Index permutations for row-wise cross products (np.cross is slow on small arrays).
+_YZX = np.array([1, 2, 0])
+_ZXY = np.array([2, 0, 1])
 
 
 class PinocchioHandModel:
@@ -407,6 +411,18 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``a x = b`` for a symmetric positive definite ``a`` (damped normal equations).
+
+    LAPACK's Cholesky solver directly: ``numpy.linalg.solve`` spends more time in
+    its Python checks than in the 22 x 22 factorisation.
+    """
+    _c, x, info = _dposv(a, b, lower=False, overwrite_a=False, overwrite_b=False)
+    if info != 0:  # not positive definite (never with the damping): the general solver
+        return np.linalg.solve(a, b)
+    return np.asarray(x)
+
+
 def _solve_from(
     pm: PinocchioHandModel,
     q: np.ndarray,
@@ -447,6 +463,11 @@ def _solve_from(
     jac_rows = work.rows
     rhs = work.rhs
     active = targets.active
+    frames = [f for f, on in zip(pm.tip_frames, active, strict=True) if on]
+    act = np.asarray(active, dtype=bool)
+    centres_act = centres[act]
+    inward_act = inward[act]
+    pad_act = pad_axes[act]
     # Tips of active fingers touch the object by design: no collision rows for them.
     skip_tips = (
         checker.tips_of([r for r, on in zip(pm.roles, active, strict=True) if on])
@@ -456,40 +477,38 @@ def _solve_from(
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        n_rows = 0
-        sq_err = 0.0
-        max_err = 0.0
-        pad_ok = True
-        pad_excess = 0.0
-        for i, fid in enumerate(pm.tip_frames):
-            if not active[i]:
-                continue
-            oMf = data.oMf[fid]
-            jac = pin.getFrameJacobian(model, data, fid, _LWA)
-            e = centres[i] - oMf.translation
-            e2 = float(e @ e)
-            sq_err += e2
-            if e2 > max_err:
-                max_err = e2
-            jac_rows[n_rows : n_rows + 3] = jac[:3]
-            rhs[n_rows : n_rows + 3] = e
-            n_rows += 3
-            a = oMf.rotation @ pad_axes[i]
-            d = inward[i]
-            theta = math.acos(max(-1.0, min(1.0, float(a @ d))))
-            if theta > theta_ok:
-                pad_ok = False
-                pad_excess += theta - theta_ok
-            if theta > theta_goal:
-                c = _cross(a, d)
-                cn = math.sqrt(float(c @ c))
-                if cn < 1e-9:  # pad exactly opposite: any axis orthogonal to a will do
-                    c = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
-                    cn = math.sqrt(float(c @ c))
-                jac_rows[n_rows] = (s.pad_weight / cn) * (c @ jac[3:])
-                rhs[n_rows] = s.pad_weight * (theta - theta_goal)
-                n_rows += 1
-        max_err = math.sqrt(max_err)
+        # All active fingers at once: positions, pad axes, their Jacobian rows.
+        jac = np.array([pin.getFrameJacobian(model, data, f, _LWA) for f in frames])
+        placements = [data.oMf[f] for f in frames]
+        pos = np.array([m.translation for m in placements])
+        pads = np.einsum(
+            "mij,mj->mi", np.array([m.rotation for m in placements]), pad_act, optimize=False
+        )
+        e = centres_act - pos
+        e2 = np.einsum("mi,mi->m", e, e)
+        sq_err = float(e2.sum())
+        max_err = math.sqrt(float(e2.max()))
+        theta = np.arccos(np.clip(np.einsum("mi,mi->m", pads, inward_act), -1.0, 1.0))
+        over = theta - theta_ok
+        pad_ok = not bool((over > 0.0).any())
+        pad_excess = float(over[over > 0.0].sum())
+        n_pos = 3 * len(frames)
+        jac_rows[:n_pos] = jac[:, :3].reshape(n_pos, -1)
+        rhs[:n_pos] = e.reshape(-1)
+        n_rows = n_pos
+        turn = np.flatnonzero(theta > theta_goal)
+        if len(turn):
+            pa, pb = pads[turn], inward_act[turn]
+            c = pa[:, _YZX] * pb[:, _ZXY] - pa[:, _ZXY] * pb[:, _YZX]  # rows of pa x pb
+            cn = np.sqrt(np.einsum("mi,mi->m", c, c))
+            for j in np.flatnonzero(cn < 1e-9):  # pad exactly opposite: any orthogonal axis
+                a = pads[turn[j]]
+                c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+                cn[j] = math.sqrt(float(c[j] @ c[j]))
+            rows = np.einsum("mk,mkv->mv", c, jac[turn, 3:], optimize=False)
+            jac_rows[n_rows : n_rows + len(turn)] = (s.pad_weight / cn)[:, None] * rows
+            rhs[n_rows : n_rows + len(turn)] = s.pad_weight * (theta[turn] - theta_goal)
+            n_rows += len(turn)
         violation = 0.0
         collision_ok = True
         extra_rows: list[np.ndarray] = []
@@ -554,7 +573,7 @@ def _solve_from(
             w_post *= s.posture_decay
         lam = s.damping + s.damping_error * e_sq
         jtj += lam * eye
-        dq = np.linalg.solve(jtj, jte)
+        dq = _spd_solve(jtj, jte)
         # Freeze joints that would be pushed through a limit, and re-solve.
         qj = q[7:]
         blocked = ((qj <= lower + 1e-9) & (dq[6:] < 0)) | ((qj >= upper - 1e-9) & (dq[6:] > 0))
@@ -564,7 +583,7 @@ def _solve_from(
             jtj[:, idx] = 0.0
             jtj[idx, idx] = 1.0
             jte[idx] = 0.0
-            dq = np.linalg.solve(jtj, jte)
+            dq = _spd_solve(jtj, jte)
         scale = max(
             1.0,
             float(np.abs(dq[6:]).max()) / s.max_joint_step,
