@@ -1,99 +1,231 @@
-"""End-to-end time of ``plan`` per stage, median over runs, against a baseline.
+"""``plan`` per stage on built-in and generated meshes, this code against a baseline commit.
 
-For each object, ``plan`` with the default pipeline and the baseline
-pipeline run alternately in the same process, ``--runs`` times each:
+Objects: built-ins at hand-sized scales, and five generated meshes of about
+12 cm (the sizes a new user tries; generated the same way in both processes):
 
-- default: the geometric initial grasps are held with the thumb and two
-  fingers first (three-finger IK), and the P4 candidates are screened by
-  what the free finger touches (``hold_initial=True``, the default);
-- baseline: the geometric initial grasp used as is, P4 candidates in §II-C
-  score order, no hand-first fallback (``hold_initial=False,
-  hand_first=False``): the pipeline before the hand-aware stages.
+- ``scan``: a smooth "scanned" pebble, an icosphere (3 subdivisions, 1 280
+  triangles) deformed by low-frequency radial waves;
+- ``pieces``: a multi-piece decomposition, 12 overlapping convex pieces along
+  a bent bar, merged into one solid (manifold3d through trimesh);
+- ``torus``: a ring, 10 cm across, 3.2 cm thick;
+- ``capsule``: 11 cm long, 5.6 cm across;
+- ``mug``: a cup (outer 8 cm, wall 6 mm, 9 cm tall) with a box handle, non-convex.
 
-Prints per object and pipeline the median wall time of each stage (initial
-grasp, regions, selection, IK, ranking), the total, the number of
-IK-verified (feasible) grasps out of the ranking's length, and the ratios
-baseline / default of the total time and default / baseline of the feasible
-count.
+For each object, ``plan`` of this checkout (in-process) and of the baseline
+revision (``--baseline``, default the commit before issue 11; a server
+process, benchmarks/_baseline.py) run alternately ``--runs`` times after one
+untimed run each. Prints per object and code the median time of each stage
+(initial grasp, regions, selection, IK, ranking), the median total, the grasps
+the hand reaches out of the ranking's length, the distinct reached grasps among
+the first 8 (same finger assignment and every contact within 5 mm counts as
+the same grasp, tested here for both codes alike) and how many (P4 face,
+assignment, lift set) groups those 8 span, then the ratio of the totals.
 
-Usage: python benchmarks/bench_plan.py [--runs 5] [--top 32] [--workers 2]
-       [--objects pentakis60:2.0,pentakis60:2.5,box:1.5]
+Usage: python benchmarks/bench_plan.py [--runs 3] [--top 32] [--workers 2]
+       [--objects box:1.5,pentakis60:1.5,scan,torus] [--baseline REV | --no-baseline]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from handgrasp import objects
-from handgrasp.hands import load_hand
-from handgrasp.polyhedron import Polyhedron
-from handgrasp.ranking import DEFAULT_TOP, default_workers, plan
+_SERVING = "--serve" in sys.argv
+if not _SERVING:  # the baseline server imports handgrasp from its own tree (PYTHONPATH)
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 STAGES = ("initial", "regions", "selection", "ik", "ranking")
-PIPELINES = {
-    "default": {},
-    "baseline": {"hold_initial": False, "hand_first": False},
-}
+BUILTINS = (
+    "box:1.5,box:2.0,prism:2.0,frustum14:1.5,frustum14:2.0,pentakis60:1.5,"
+    "pentakis60:2.0,pentakis60:2.5,l_block:2.0,frame:1.5"
+)
+GENERATED = "scan,pieces,torus,capsule,mug"
+#: Same grasp for the "distinct" count: same assignment, every contact within this [m].
+SAME_M = 0.005
+
+
+def _scan() -> Any:
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v = np.asarray(m.vertices)
+    th, ph = np.arccos(np.clip(v[:, 2], -1, 1)), np.arctan2(v[:, 1], v[:, 0])
+    r = 1.0 + 0.12 * np.sin(2 * th) * np.cos(3 * ph) + 0.08 * np.cos(3 * th + 0.5)
+    v = v * r[:, None] * np.array([0.06, 0.045, 0.04])
+    return trimesh.Trimesh(v, m.faces, process=True)
+
+
+def _pieces() -> Any:
+    import trimesh
+
+    rng = np.random.default_rng(11)
+    parts = []
+    for k in range(12):
+        t = k / 11.0
+        centre = np.array([0.11 * (t - 0.5), 0.03 * np.sin(3.0 * t), 0.0])
+        pts = centre + rng.normal(size=(40, 3)) * np.array([0.012, 0.014, 0.016])
+        parts.append(trimesh.convex.convex_hull(pts))
+    return trimesh.boolean.union(parts)
+
+
+def _torus() -> Any:
+    import trimesh
+
+    return trimesh.creation.torus(0.034, 0.016, major_sections=48, minor_sections=16)
+
+
+def _capsule() -> Any:
+    import trimesh
+
+    return trimesh.creation.capsule(height=0.054, radius=0.028, count=[24, 24])
+
+
+def _mug() -> Any:
+    import trimesh
+
+    outer = trimesh.creation.cylinder(radius=0.04, height=0.09, sections=48)
+    inner = trimesh.creation.cylinder(radius=0.034, height=0.09, sections=48)
+    inner.apply_translation([0, 0, 0.006])
+    cup = trimesh.boolean.difference([outer, inner])
+    handle = trimesh.creation.box([0.035, 0.012, 0.06])
+    hole = trimesh.creation.box([0.02, 0.03, 0.04])
+    handle.apply_translation([0.052, 0, 0])
+    hole.apply_translation([0.055, 0, 0])
+    return trimesh.boolean.difference([trimesh.boolean.union([cup, handle]), hole])
+
+
+MESHES = {"scan": _scan, "pieces": _pieces, "torus": _torus, "capsule": _capsule, "mug": _mug}
+_POLY: dict[str, Any] = {}
+
+
+def _object(spec: str) -> Any:
+    from handgrasp import objects
+    from handgrasp.polyhedron import Polyhedron
+
+    if spec not in _POLY:
+        if spec in MESHES:
+            _POLY[spec] = Polyhedron.from_trimesh(MESHES[spec](), source=spec)
+        else:
+            name, scale = spec.split(":")
+            base = objects.get(name)
+            _POLY[spec] = Polyhedron.from_trimesh(base.mesh, scale=float(scale), source=name)
+    return _POLY[spec]
+
+
+def _distinct(grasps: list[Any], faces: list[int]) -> tuple[int, int]:
+    """Distinct reached grasps among the first 8, and their (face, assignment, lift) groups."""
+    kept: list[Any] = []
+    groups = set()
+    for g, face in list(zip(grasps, faces, strict=True))[:8]:
+        if not g.feasible:
+            continue
+        same = any(
+            dict(g.ik.assignment) == dict(h.ik.assignment)
+            and float(np.linalg.norm(g.contacts - h.contacts, axis=1).max()) <= SAME_M
+            for h in kept
+        )
+        if not same:
+            kept.append(g)
+            groups.add((face, tuple(sorted(g.ik.assignment.items())), tuple(g.lift)))
+    return len(kept), len(groups)
+
+
+def measure(spec: str, top: int, workers: int) -> dict[str, Any]:
+    """One timed ``plan`` on an object: stage times, total, reached, distinct, note."""
+    from handgrasp.hands import load_hand
+    from handgrasp.ranking import plan
+
+    hand = _POLY.setdefault("_hand", load_hand("allegro_right"))
+    poly = _object(spec)
+    t0 = time.perf_counter()
+    result = plan(poly, hand, 0.36, top=top, rng=np.random.default_rng(0), workers=workers)
+    total = time.perf_counter() - t0
+    faces = [result.candidates[g.candidate].face for g in result.grasps]
+    distinct, groups = _distinct(list(result.grasps), faces)
+    return {
+        "timings": {k: float(v) for k, v in result.timings.items()},
+        "total": total,
+        "reached": len(result.feasible),
+        "ranked": len(result.grasps),
+        "distinct": distinct,
+        "groups": groups,
+        "faces": poly.n_faces,
+        "note": result.note,
+    }
+
+
+def _line(label: str, code: str, runs: list[dict[str, Any]]) -> float:
+    med = [statistics.median(r["timings"].get(s, 0.0) for r in runs) for s in STAGES]
+    total = statistics.median(r["total"] for r in runs)
+    last = runs[-1]
+    reached = f"{last['reached']}/{last['ranked']}"
+    distinct = f"{last['distinct']} ({last['groups']})"
+    print(
+        f"{label:<16}{code:<10}"
+        + "".join(f"{m:>10.2f}" for m in med)
+        + f"{total:>9.2f}{reached:>9}{distinct:>12}",
+        flush=True,
+    )
+    return total
 
 
 def main() -> None:
+    from _baseline import DEFAULT_REV, Baseline
+
+    from handgrasp.ranking import DEFAULT_TOP, default_workers
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--top", type=int, default=DEFAULT_TOP)
     parser.add_argument("--workers", type=int, default=default_workers())
-    parser.add_argument("--objects", default="pentakis60:2.0,pentakis60:2.5,box:1.5")
+    parser.add_argument("--objects", default=f"{BUILTINS},{GENERATED}")
+    parser.add_argument("--baseline", default=DEFAULT_REV)
+    parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--notes", action="store_true", help="print this code's plan notes")
     args = parser.parse_args()
-    hand = load_hand("allegro_right")
+    base = None if args.no_baseline else Baseline(__file__, args.baseline)
     print(f"top {args.top}, workers {args.workers}, runs {args.runs} (median times [s])")
     print(
-        f"{'object':<16}{'pipeline':<10}"
+        f"{'object':<16}{'code':<10}"
         + "".join(f"{s:>10}" for s in STAGES)
-        + f"{'total':>10}{'feasible':>10}"
+        + f"{'total':>9}{'reached':>9}{'distinct8':>12}"
     )
-    for spec in args.objects.split(","):
-        name, scale = spec.split(":")
-        base = objects.get(name)
-        poly = Polyhedron.from_trimesh(base.mesh, scale=float(scale), source=base.source)
-        # One untimed run per pipeline: builds the cached hand models and tables.
-        for options in PIPELINES.values():
-            plan(poly, hand, 0.36, top=args.top, workers=args.workers, **options)
-        rows: dict[str, list[dict[str, float]]] = {k: [] for k in PIPELINES}
-        totals: dict[str, list[float]] = {k: [] for k in PIPELINES}
-        feasible: dict[str, tuple[int, int]] = {}
-        for _ in range(args.runs):
-            for key, options in PIPELINES.items():
-                t0 = time.perf_counter()
-                result = plan(
-                    poly,
-                    hand,
-                    0.36,
-                    top=args.top,
-                    rng=np.random.default_rng(0),
-                    workers=args.workers,
-                    **options,
-                )
-                totals[key].append(time.perf_counter() - t0)
-                rows[key].append(result.timings)
-                feasible[key] = (len(result.feasible), len(result.grasps))
-        label = f"{name} x{scale}"
-        for key in PIPELINES:
-            med = [statistics.median(r.get(s, 0.0) for r in rows[key]) for s in STAGES]
-            n_ok, n_all = feasible[key]
-            print(
-                f"{label:<16}{key:<10}"
-                + "".join(f"{m:>10.2f}" for m in med)
-                + f"{statistics.median(totals[key]):>10.2f}"
-                + f"{f'{n_ok}/{n_all}':>10}"
-            )
-        speed = statistics.median(totals["baseline"]) / statistics.median(totals["default"])
-        ok_d, ok_b = feasible["default"][0], feasible["baseline"][0]
-        gain = f"{ok_d / ok_b:.1f}x" if ok_b else f"{ok_d} vs 0"
-        print(f"{'':<16}{'ratio':<10}time baseline/default {speed:.2f}x, feasible {gain}")
+    try:
+        for spec in args.objects.split(","):
+            label = f"{spec} ({_object(spec).n_faces}f)"
+            kw = {"spec": spec, "top": args.top, "workers": args.workers}
+            # One untimed run each: builds the cached hand models, tables, decompositions.
+            measure(**kw)
+            if base is not None:
+                base.call("measure", **kw)
+            mine: list[dict[str, Any]] = []
+            theirs: list[dict[str, Any]] = []
+            for _ in range(args.runs):
+                mine.append(measure(**kw))
+                if base is not None:
+                    theirs.append(base.call("measure", **kw))
+            now = _line(label, "this", mine)
+            if base is not None:
+                old = _line("", "baseline", theirs)
+                print(f"{'':<16}{'ratio':<10}total baseline/this {old / now:.2f}x", flush=True)
+            if args.notes and mine[-1]["note"]:
+                print(f"{'':<16}note: {mine[-1]['note']}", flush=True)
+    finally:
+        if base is not None:
+            base.close()
 
 
 if __name__ == "__main__":
-    main()
+    if _SERVING:
+        from _baseline import serve
+
+        serve({"measure": measure})
+    else:
+        main()

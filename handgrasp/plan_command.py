@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TextIO
 
+from handgrasp.cli_types import positive_float as _positive_float
 from handgrasp.cli_types import positive_int as _positive_int
 from handgrasp.exceptions import InvalidArgumentError
 
@@ -58,11 +59,23 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="IK processes (default min(2, CPU count); results do not depend on it)",
     )
+    p.add_argument(
+        "--time-budget",
+        type=_positive_float("--time-budget", "expected a positive number of seconds"),
+        default=None,
+        metavar="S",
+        help="seconds for the whole search; no stage starts after them (default: no limit)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 class ProgressBar:
-    """A one-line progress bar on a terminal, shown only after ``delay`` seconds."""
+    """A one-line progress bar on a terminal, shown only after ``delay`` seconds.
+
+    Call it as ``bar(done, total)`` (the IK), or pass :meth:`stage` as the
+    planner's ``stage_progress``: the line then names the stage running
+    (``total`` 0 shows a count without a bar).
+    """
 
     def __init__(self, stream: TextIO, label: str, *, delay: float = 1.0, width: int = 30):
         self.stream = stream
@@ -71,6 +84,7 @@ class ProgressBar:
         self.width = width
         self.start = time.perf_counter()
         self.shown = False
+        self._last = 0
 
     @staticmethod
     def wanted(stream: TextIO, quiet: bool) -> bool:
@@ -79,15 +93,26 @@ class ProgressBar:
         return not quiet and bool(isatty and isatty())
 
     def __call__(self, done: int, total: int) -> None:
+        self._draw(self.label, done, total)
+
+    def stage(self, stage: str, done: int, total: int) -> None:
+        """Progress of a planning stage (``handgrasp.planning.plan``'s ``stage_progress``)."""
+        self._draw(stage, done, total)
+
+    def _draw(self, label: str, done: int, total: int) -> None:
         elapsed = time.perf_counter() - self.start
-        if elapsed < self.delay and done < total:
+        if elapsed < self.delay and (done < total or not self.shown):
             return
-        if elapsed < self.delay and not self.shown:
-            return
-        filled = int(self.width * done / max(total, 1))
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {done}/{total} {elapsed:5.1f} s")
+        if total > 0:
+            filled = int(self.width * done / max(total, 1))
+            bar = "[" + "#" * filled + "-" * (self.width - filled) + f"] {done}/{total}"
+        else:
+            bar = f"{done}"
+        text = f"{label} {bar} {elapsed:5.1f} s"
+        pad = " " * max(0, self._last - len(text))
+        self.stream.write(f"\r{text}{pad}")
         self.stream.flush()
+        self._last = len(text)
         self.shown = True
 
     def close(self) -> None:
@@ -137,7 +162,8 @@ def run_plan(
             rng=np.random.default_rng(args.seed),
             backend=args.backend,
             workers=args.workers,
-            progress=bar,
+            time_budget=getattr(args, "time_budget", None),
+            stage_progress=None if bar is None else bar.stage,
         )
     finally:
         if bar is not None:
@@ -196,11 +222,17 @@ def run_demo(
         backend="pinocchio",
         workers=default_workers(),
         quiet=getattr(args, "quiet", False),
+        time_budget=None,
         json=None,
         html=args.html,
         force=getattr(args, "force", False),
     )
     return run_plan(ns, load_object, parse_vectors)
+
+
+def _eps(value: float | None) -> str:
+    """An epsilon for the table: 4 decimals, "-" when not computed (unreached grasps)."""
+    return "-" if value is None or not math.isfinite(value) else f"{value:.4f}"
 
 
 def print_plan(result: Plan, out: TextIO) -> None:
@@ -235,12 +267,13 @@ def print_plan(result: Plan, out: TextIO) -> None:
     if result.grasps:
         head = (
             f"{'rank':>4} {'P4 face':>7} {'T I M R':>9} {'lift':<12} {'reach':<5} "
-            f"{'quality':>7} {'FC marg':>7} {'pad max':>7} {'tip err':>7}  reason"
+            f"{'quality':>7} {'epsilon':>7} {'eps lift':>8} {'FC marg':>7} {'pad max':>7} "
+            f"{'tip err':>7}  reason"
         )
         print(head, file=out)
         print(
-            f"{'':>4} {'':>7} {'(contact)':>9} {'':<12} {'':<5} {'':>7} {'[deg]':>7} "
-            f"{'[deg]':>7} {'[mm]':>7}",
+            f"{'':>4} {'':>7} {'(contact)':>9} {'':<12} {'':<5} {'':>7} {'(L1)':>7} "
+            f"{'(min)':>8} {'[deg]':>7} {'[deg]':>7} {'[mm]':>7}",
             file=out,
         )
         for g in result.grasps:
@@ -254,6 +287,7 @@ def print_plan(result: Plan, out: TextIO) -> None:
             print(
                 f"{g.rank:>4} {cand.face:>7} {assign:>9} {lift:<12} "
                 f"{'yes' if g.feasible else 'no':<5} {g.quality['quality']:>7.3f} "
+                f"{_eps(g.quality.get('epsilon')):>7} {_eps(g.quality.get('epsilon_lift_min')):>8} "
                 f"{margin:>7.1f} {max(pads) if pads else float('nan'):>7.1f} "
                 f"{g.ik.max_tip_error_mm:>7.2f}  {reason}",
                 file=out,

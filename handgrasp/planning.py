@@ -81,6 +81,7 @@ from handgrasp.ik.result import IKResult
 from handgrasp.polyhedron import Polyhedron
 from handgrasp.ranking import (
     DEFAULT_TOP,
+    DUPLICATE_DISTANCE_M,
     Plan,
     RankedGrasp,
     default_workers,
@@ -374,7 +375,8 @@ def candidates_of(
     (:func:`~handgrasp.screening.screened_candidates`) come first, the hand's
     own fourth contact before them when a region holds it; the list is
     filled with the other candidates nearest to the free finger. All are at
-    least the finger spacing from the initial contacts. Unscreened candidates
+    least the finger spacing from the initial contacts and the duplicate
+    distance from each other (:func:`_spread`). Unscreened candidates
     miss more often: one extra is verified per unscreened candidate among
     the first ``top`` (the ranking keeps ``top``).
     """
@@ -411,7 +413,7 @@ def candidates_of(
     keep = far_from(
         np.array([c.point for c in pool]).reshape(-1, 3), regions.contacts.points, req.spacing
     )
-    chosen = [c for c, ok in zip(pool, keep, strict=True) if ok]
+    chosen = _spread([c for c, ok in zip(pool, keep, strict=True) if ok])
     screened_ids = {id(c) for c in near}
     if first is not None and settled:
         screened_ids.add(id(first))
@@ -420,6 +422,20 @@ def candidates_of(
     return CandidateSet(
         regions, tuple(chosen[: top + extra]), hint, free_finger, free_of, n_screened
     )
+
+
+def _spread(pool: list[Candidate]) -> list[Candidate]:
+    """The candidates in order, without those closer than the duplicate distance to an earlier one.
+
+    All candidates share the initial contacts, so two of them closer than
+    :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` would be duplicate grasps
+    (with the same assignment): verifying both spends an IK on no new grasp.
+    """
+    kept: list[Candidate] = []
+    for c in pool:
+        if all(float(np.linalg.norm(c.point - k.point)) >= DUPLICATE_DISTANCE_M for k in kept):
+            kept.append(c)
+    return kept
 
 
 _WORKER: dict[str, Any] = {}

@@ -11,9 +11,10 @@ worker-independent tie break). Within that order the ranking prefers spread:
 face, finger assignment, lift set) has been taken least often so far, so the
 top of a ranking shows different faces, assignments and lift sets before it
 repeats one. A grasp is a **duplicate** of a better one when both have the same
-finger assignment and every contact lies within :data:`DUPLICATE_DISTANCE_M`
-of its counterpart; duplicates follow every distinct grasp, so ``top=K``
-gives K distinct grasps whenever K distinct ones were verified.
+finger assignment and every contact lies closer than :data:`DUPLICATE_DISTANCE_M`
+to its counterpart; duplicates follow every distinct grasp, so ``top=K`` gives
+K distinct grasps whenever K distinct ones were verified (the planner also
+keeps its candidates that far apart).
 
 The quality, in [0, 1], is a weighted mean of normalised margins::
 
@@ -452,7 +453,7 @@ def duplicate_of(g: RankedGrasp, others: Sequence[RankedGrasp]) -> int | None:
         if dict(g.ik.assignment) != dict(h.ik.assignment):
             continue
         gap = np.linalg.norm(np.asarray(g.contacts) - np.asarray(h.contacts), axis=1)
-        if float(gap.max()) <= DUPLICATE_DISTANCE_M:
+        if float(gap.max()) < DUPLICATE_DISTANCE_M:
             return i
     return None
 

@@ -24,6 +24,7 @@ import numpy as np
 from handgrasp.hand_grasps import PAD_FIT_M_PER_RAD, HandInitial, configuration_of
 from handgrasp.hands import Hand
 from handgrasp.polyhedron import Polyhedron
+from handgrasp.ranking import DUPLICATE_DISTANCE_M
 from handgrasp.regions import RegionSet
 from handgrasp.selection import Candidate, select_candidates
 
@@ -132,7 +133,8 @@ class FreeFingerScreen:
         return q
 
 
-#: P4 points drawn per region for the free-finger screen.
+#: P4 points drawn per region for the free-finger screen. Screened candidates are
+#: also at least the ranking's duplicate distance apart (distinct grasps).
 SCREEN_SAMPLES_PER_REGION = 128
 #: Smallest distance between two screened P4 candidates, as a fraction of the
 #: object size (half the selection's default: the part of the regions a
@@ -325,7 +327,7 @@ def screened_candidates(
         top,
         rng=np.random.default_rng(seed),
         samples_per_region=SCREEN_SAMPLES_PER_REGION,
-        min_spacing=SCREEN_SPACING * polyhedron.size,
+        min_spacing=max(SCREEN_SPACING * polyhedron.size, DUPLICATE_DISTANCE_M),
         accept=screens.accept,
     )
     pairs = [

@@ -1,0 +1,150 @@
+"""The staged planner: validation, fallback order, fail-fast tests, time budget, ranking order."""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+
+import numpy as np
+import pytest
+
+from handgrasp import objects
+from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.ik.result import IKResult
+from handgrasp.planning import AUTO_STRATEGIES, GIVEN_STRATEGIES, plan
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.ranking import DUPLICATE_DISTANCE_M, RankedGrasp, duplicate_of, rank_grasps
+from tests.ik_fixtures import check_independently, hand
+
+MU = 0.36
+ROLES = ("thumb", "index", "middle", "ring")
+
+
+def _poly(name: str, scale: float) -> Polyhedron:
+    base = objects.get(name)
+    return Polyhedron.from_trimesh(base.mesh, scale=scale, source=base.source)
+
+
+def test_fallback_order_is_data():
+    assert [s.name for s in AUTO_STRATEGIES] == ["held", "geometric", "hand-first"]
+    assert [s.name for s in GIVEN_STRATEGIES] == ["held", "given"]
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("workers", 0), ("initial_tries", 0), ("max_starts", 0), ("time_budget", -1.0)],
+)
+def test_bad_arguments_are_named(name, value):
+    with pytest.raises(InvalidArgumentError, match=name):
+        plan(_poly("box", 1.5), hand(), MU, **{name: value})
+
+
+@pytest.mark.parametrize(("scale", "words"), [(0.1, "fingertips need"), (5.0, "narrowest width")])
+def test_reach_test_ends_hopeless_objects_at_once(scale, words):
+    # 8 x 6 x 5 mm: four fingertips do not fit; 40 x 30 x 25 cm: the thumb cannot
+    # span the narrowest width. No stage runs; the note says why.
+    calls: list[str] = []
+    p = plan(
+        _poly("box", scale),
+        hand(),
+        MU,
+        workers=1,
+        stage_progress=lambda stage, _d, _t: calls.append(stage),
+    )
+    assert p.grasps == () and p.regions is None
+    assert words in p.note
+    assert calls == []
+
+
+def test_time_budget_stops_the_search_with_a_note():
+    # A budget far below one held grasp's cost: the search stops after the first
+    # stage that checks it, and the note says the budget ran out.
+    p = plan(_poly("pentakis60", 1.5), hand(), MU, workers=1, time_budget=1e-3)
+    assert not p.feasible
+    assert "time budget of 0.001 s ran out" in p.note
+
+
+def test_failure_path_says_why_and_skips_the_fallbacks():
+    # The 8 cm ovoid: the hand holds initial grasps but its free finger reaches
+    # no region point; the slow fallbacks (meant for grasps the hand cannot
+    # hold) are not run, and the note explains both.
+    stages: list[str] = []
+    p = plan(
+        _poly("pentakis60", 1.5),
+        hand(),
+        MU,
+        workers=1,
+        stage_progress=lambda stage, _d, _t: stages.append(stage),
+    )
+    assert not p.feasible and p.initial_source == "held"
+    assert "free finger touches none" in p.note
+    assert "were not run" in p.note
+    assert "hand-first" not in stages
+    assert {"initial", "holds", "regions", "screen", "IK"} <= set(stages)
+
+
+def _ik(assignment: dict[str, int], feasible: bool = True) -> IKResult:
+    zero = MappingProxyType({r: 0.0 for r in ROLES})
+    return IKResult(
+        feasible=feasible,
+        reasons=() if feasible else ("tip_error: thumb 3.0 mm > 1 mm",),
+        tip_error_mm=zero,
+        pad_angle_deg=zero,
+        min_distance_mm=0.0,
+        joint_margin_rad=0.1,
+        palm_position=np.zeros(3),
+        palm_quaternion_wxyz=np.array([1.0, 0, 0, 0]),
+        joints=MappingProxyType({}),
+        iterations=1,
+        time_ms=1.0,
+        backend="pinocchio",
+        assignment=MappingProxyType(assignment),
+    )
+
+
+def _grasp(k: int, p4: list[float], score: float, assignment: dict[str, int]) -> RankedGrasp:
+    # A box 6 x 4 x 4 cm: P1, P2 on the x faces, P3 on -y, P4 on +y (all lifts promised).
+    contacts = np.array([[-0.03, 0, 0], [0.03, 0, 0], [0, -0.02, 0], p4])
+    normals = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0], [0, 1.0, 0]])
+    margins = (0.1, 0.1, 0.1, 0.1)
+    return RankedGrasp.unranked(
+        k, contacts, normals, (0, 1, 2, 3), margins, _ik(assignment), score, MU
+    )
+
+
+def test_rank_grasps_dedupes_and_spreads():
+    a = {"thumb": 0, "index": 1, "middle": 2, "ring": 3}
+    b = {"thumb": 1, "index": 0, "middle": 2, "ring": 3}
+    near = 0.4 * DUPLICATE_DISTANCE_M
+    grasps = [
+        _grasp(0, [0.0, 0.02, 0.0], 0.9, a),
+        _grasp(1, [near, 0.02, 0.0], 0.89, a),  # duplicate of 0
+        _grasp(2, [0.0, 0.02, 2 * near], 0.88, a),  # 0.8 x the distance: duplicate of 0
+        _grasp(3, [0.0, 0.02, 0.01], 0.87, a),  # distinct, same group as 0
+        _grasp(4, [near, 0.02, 0.0], 0.5, b),  # other assignment: distinct
+    ]
+    faces = [3, 3, 3, 3, 3]
+    ranked = rank_grasps(grasps, 3, faces=faces, mu=MU, centre=np.zeros(3), length=0.04)
+    # Three distinct grasps exist and top=3 gives them; the other assignment's
+    # group comes second (spread) although its quality is lower.
+    assert [g.candidate for g in ranked] == [0, 4, 3]
+    assert [g.rank for g in ranked] == [1, 2, 3]
+    for i, g in enumerate(ranked):
+        assert duplicate_of(g, ranked[:i]) is None
+        assert g.quality["epsilon"] > 0.0
+    everything = rank_grasps(grasps, 5, faces=faces, mu=MU, centre=np.zeros(3), length=0.04)
+    assert [g.candidate for g in everything] == [0, 4, 3, 1, 2]
+
+
+def test_top_k_gives_k_distinct_grasps_on_the_box():
+    p = plan(_poly("box", 1.5), hand(), MU, top=8, rng=np.random.default_rng(0), workers=1)
+    reached = p.feasible
+    assert len(reached) == 8
+    for i, g in enumerate(reached):
+        assert duplicate_of(g, reached[:i]) is None
+    box = _poly("box", 1.5)
+    for g in reached[:2]:  # the independent FK re-check of reached grasps
+        chk = check_independently(hand(), g.ik, g.contacts, g.normals, box.mesh)
+        assert max(chk.tip_error_m.values()) < 1.5e-3, chk
+        assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
+        assert chk.max_depth_m < 2e-3, chk
