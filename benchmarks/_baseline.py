@@ -53,6 +53,11 @@ class Baseline:
         if not str(where).startswith(self._tmp.name):
             raise RuntimeError(f"baseline server imported handgrasp from {where}")
 
+    @property
+    def path(self) -> str:
+        """The directory holding the baseline's ``handgrasp/`` and ``tests/``."""
+        return self._tmp.name
+
     def call(self, fn: str, /, **kwargs: Any) -> Any:
         """``fn(**kwargs)`` in the baseline process; JSON in, JSON out."""
         assert self._proc.stdin is not None and self._proc.stdout is not None

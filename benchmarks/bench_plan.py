@@ -21,8 +21,15 @@ the first 8 (same finger assignment and every contact within 5 mm counts as
 the same grasp, tested here for both codes alike) and how many (P4 face,
 assignment, lift set) groups those 8 span, then the ratio of the totals.
 
+``--failure`` measures the failure path instead: ``pentakis60`` x1.5 (the
+hand reaches nothing) against ``box`` x1.5, alternately, in-process (``plan``,
+the default top) and through the CLI (``handgrasp plan MESH --scale S --auto
+--quiet``, a fresh process each time, as a user runs it), for this code and the
+baseline, and prints the medians and the ratio failure / box.
+
 Usage: python benchmarks/bench_plan.py [--runs 3] [--top 32] [--workers 2]
        [--objects box:1.5,pentakis60:1.5,scan,torus] [--baseline REV | --no-baseline]
+       python benchmarks/bench_plan.py --failure [--runs 5]
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +47,9 @@ _SERVING = "--serve" in sys.argv
 if not _SERVING:  # the baseline server imports handgrasp from its own tree (PYTHONPATH)
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+if TYPE_CHECKING:
+    from _baseline import Baseline
 
 STAGES = ("initial", "regions", "selection", "ik", "ranking")
 BUILTINS = (
@@ -158,6 +168,7 @@ def measure(spec: str, top: int, workers: int) -> dict[str, Any]:
         "groups": groups,
         "faces": poly.n_faces,
         "note": result.note,
+        "source": result.initial_source,
     }
 
 
@@ -176,6 +187,53 @@ def _line(label: str, code: str, runs: list[dict[str, Any]]) -> float:
     return total
 
 
+def _cli_seconds(spec: str, pythonpath: str | None) -> float:
+    """Wall time of ``handgrasp plan`` on a built-in object in a fresh process."""
+    import os
+    import subprocess
+
+    name, scale = spec.split(":")
+    env = dict(os.environ)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = pythonpath
+    code = "import sys; from handgrasp.cli import main; sys.exit(main())"
+    argv = [sys.executable, "-c", code, "plan", name, "--scale", scale, "--auto", "--quiet"]
+    t0 = time.perf_counter()
+    subprocess.run(argv, env=env, check=True, capture_output=True, cwd=pythonpath)
+    return time.perf_counter() - t0
+
+
+def failure_path(runs: int, top: int, workers: int, base: Baseline | None) -> None:
+    """The failure path (pentakis60 x1.5) against the box x1.5, in-process and by CLI."""
+    specs = ("box:1.5", "pentakis60:1.5")
+    codes = ["this"] + (["baseline"] if base is not None else [])
+    inproc: dict[tuple[str, str], list[float]] = {(c, s): [] for c in codes for s in specs}
+    cli: dict[tuple[str, str], list[float]] = {(c, s): [] for c in codes for s in specs}
+    notes: dict[str, str] = {}
+    for spec in specs:  # untimed: caches
+        measure(spec, top, workers)
+        if base is not None:
+            base.call("measure", spec=spec, top=top, workers=workers)
+    for _ in range(runs):
+        for spec in specs:
+            out = measure(spec, top, workers)
+            inproc[("this", spec)].append(out["total"])
+            notes[spec] = out["note"]
+            cli[("this", spec)].append(_cli_seconds(spec, None))
+            if base is not None:
+                inproc[("baseline", spec)].append(
+                    base.call("measure", spec=spec, top=top, workers=workers)["total"]
+                )
+                cli[("baseline", spec)].append(_cli_seconds(spec, base.path))
+    print(f"failure path, median of {runs} [s]: box x1.5, pentakis60 x1.5, ratio")
+    for code in codes:
+        for what, table in (("in-process", inproc), ("CLI", cli)):
+            box = statistics.median(table[(code, specs[0])])
+            bad = statistics.median(table[(code, specs[1])])
+            print(f"{code:<10}{what:<12}{box:>8.2f}{bad:>8.2f}{bad / box:>8.2f}x", flush=True)
+    print(f"note (this code): {notes[specs[1]]}")
+
+
 def main() -> None:
     from _baseline import DEFAULT_REV, Baseline
 
@@ -189,8 +247,16 @@ def main() -> None:
     parser.add_argument("--baseline", default=DEFAULT_REV)
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--notes", action="store_true", help="print this code's plan notes")
+    parser.add_argument("--failure", action="store_true", help="the failure path only")
     args = parser.parse_args()
     base = None if args.no_baseline else Baseline(__file__, args.baseline)
+    if args.failure:
+        try:
+            failure_path(args.runs, args.top, args.workers, base)
+        finally:
+            if base is not None:
+                base.close()
+        return
     print(f"top {args.top}, workers {args.workers}, runs {args.runs} (median times [s])")
     print(
         f"{'object':<16}{'code':<10}"
@@ -215,6 +281,9 @@ def main() -> None:
             if base is not None:
                 old = _line("", "baseline", theirs)
                 print(f"{'':<16}{'ratio':<10}total baseline/this {old / now:.2f}x", flush=True)
+            if args.notes:
+                other = theirs[-1]["source"] if theirs else "-"
+                print(f"{'':<16}initial grasp: this {mine[-1]['source']}, baseline {other}")
             if args.notes and mine[-1]["note"]:
                 print(f"{'':<16}note: {mine[-1]['note']}", flush=True)
     finally:

@@ -21,16 +21,19 @@ given contacts
     user's grasp without a hand configuration.
 no contacts
     ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
-    the default span and, when fewer than ``top / 2`` grasps are reached and
-    the object is larger than the default span (:func:`object_diameter`), at
-    the wide span; then ``geometric``: the triples without a hand
-    configuration, and ``hand-first``: initial grasps taken from four-finger
-    configurations the hand reaches. Both fallbacks exist for objects
+    the default span and, when fewer than ``top / 2`` grasps are reached, at
+    the wide span (a new sample of triples; on small objects that is the
+    only difference, and it finds grasps there, e.g. on a capsule); then
+    ``geometric``: the triples without a hand configuration, and
+    ``hand-first``: initial grasps taken from four-finger configurations
+    the hand reaches. Both fallbacks exist for objects
     whose triples the hand cannot form, so they run **only when the hand
     holds none of the triples**: when it holds some and still reaches no
     fourth-finger candidate, the note says so at once (its free finger
     touches no region point from any palm pose tried) instead of running
-    the slower searches to exhaustion.
+    the slower searches to exhaustion. When no candidate passes the
+    free-finger screen, the IK probes the :data:`PROBE_CANDIDATES` nearest
+    the free finger first and verifies the rest only if one is reached.
 
 Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
@@ -302,16 +305,6 @@ def reach_test(req: PlanRequest) -> str:
     return ""
 
 
-def object_diameter(polyhedron: Polyhedron) -> float:
-    """Largest distance [m] between two points of the object (over its hull vertices)."""
-    hull = np.asarray(polyhedron.mesh.convex_hull.vertices, dtype=float)
-    best = 0.0
-    for chunk in np.array_split(hull, max(1, len(hull) // 256)):
-        d = np.linalg.norm(chunk[:, None] - hull[None], axis=2)
-        best = max(best, float(d.max()))
-    return best
-
-
 def initial_triples(
     req: PlanRequest, gen: np.random.Generator, span: float = DEFAULT_SPAN_M
 ) -> list[np.ndarray]:
@@ -375,8 +368,9 @@ def candidates_of(
     (:func:`~handgrasp.screening.screened_candidates`) come first, the hand's
     own fourth contact before them when a region holds it; the list is
     filled with the other candidates nearest to the free finger. All are at
-    least the finger spacing from the initial contacts and the duplicate
-    distance from each other (:func:`_spread`). Unscreened candidates
+    least the finger spacing from the initial contacts; those within the
+    duplicate distance of a better one come after the others
+    (:func:`_spread`). Unscreened candidates
     miss more often: one extra is verified per unscreened candidate among
     the first ``top`` (the ranking keeps ``top``).
     """
@@ -425,17 +419,19 @@ def candidates_of(
 
 
 def _spread(pool: list[Candidate]) -> list[Candidate]:
-    """The candidates in order, without those closer than the duplicate distance to an earlier one.
+    """The candidates, those closer than the duplicate distance to an earlier one moved last.
 
     All candidates share the initial contacts, so two of them closer than
     :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` would be duplicate grasps
-    (with the same assignment): verifying both spends an IK on no new grasp.
+    (with the same assignment): the distinct ones are verified first, the
+    others (in their order) only fill the list.
     """
     kept: list[Candidate] = []
+    later: list[Candidate] = []
     for c in pool:
-        if all(float(np.linalg.norm(c.point - k.point)) >= DUPLICATE_DISTANCE_M for k in kept):
-            kept.append(c)
-    return kept
+        near = any(float(np.linalg.norm(c.point - k.point)) < DUPLICATE_DISTANCE_M for k in kept)
+        (later if near else kept).append(c)
+    return kept + later
 
 
 _WORKER: dict[str, Any] = {}
@@ -495,7 +491,8 @@ def _run_jobs(
             req.progress(len(results), total)
         req.report("IK", len(results), total)
 
-    if req.workers <= 1 or total <= 1:
+    # A handful of jobs (the fail-fast probe) costs less in-process than a pool's start.
+    if req.workers <= 1 or total <= PROBE_CANDIDATES:
         _WORKER.update(hand=req.hand, mesh=mesh)
         try:
             for job in jobs:
@@ -799,8 +796,6 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     for span in (DEFAULT_SPAN_M, WIDE_SPAN_M):
         if req.budget.spent():
             break
-        if span > DEFAULT_SPAN_M and object_diameter(req.polyhedron) <= DEFAULT_SPAN_M:
-            break  # every triple of the object already fits the default span
         t0 = time.perf_counter()
         pool = state.triples if span == DEFAULT_SPAN_M else initial_triples(req, gen, span)
         hold_time = 0.0
