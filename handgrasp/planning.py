@@ -115,6 +115,9 @@ __all__ = [
     "validate_request",
 ]
 
+#: Screened candidates drawn per ranking place: more than ``top`` so that, with the
+#: near-duplicates moved last (:func:`_spread`), the first ``top`` can be distinct.
+SCREENED_PER_TOP = 2
 #: Fill-in candidates verified first when none passed the free-finger screen.
 PROBE_CANDIDATES = 4
 
@@ -365,7 +368,8 @@ def candidates_of(
     """P4 candidates: screened by the free finger's reach first, then fill-ins.
 
     With a hand configuration, the region points its free finger touches
-    (:func:`~handgrasp.screening.screened_candidates`) come first, the hand's
+    (:func:`~handgrasp.screening.screened_candidates`, ``SCREENED_PER_TOP * top``
+    of them) come first, the hand's
     own fourth contact before them when a region holds it; the list is
     filled with the other candidates nearest to the free finger. All are at
     least the finger spacing from the initial contacts; those within the
@@ -387,7 +391,7 @@ def candidates_of(
         given = hint
         free_finger, screened = screened_candidates(
             req.polyhedron, req.hand, req.mu, regions, hint, initial.hints[1:], top,
-            req.spacing, gen,
+            req.spacing, gen, count=SCREENED_PER_TOP * top,
         )  # fmt: skip
         hint = free_finger.hint
         settled = hint is not given  # its fourth contact is then a verified P4

@@ -24,7 +24,6 @@ import numpy as np
 from handgrasp.hand_grasps import PAD_FIT_M_PER_RAD, HandInitial, configuration_of
 from handgrasp.hands import Hand
 from handgrasp.polyhedron import Polyhedron
-from handgrasp.ranking import DUPLICATE_DISTANCE_M
 from handgrasp.regions import RegionSet
 from handgrasp.selection import Candidate, select_candidates
 
@@ -133,8 +132,7 @@ class FreeFingerScreen:
         return q
 
 
-#: P4 points drawn per region for the free-finger screen. Screened candidates are
-#: also at least the ranking's duplicate distance apart (distinct grasps).
+#: P4 points drawn per region for the free-finger screen.
 SCREEN_SAMPLES_PER_REGION = 128
 #: Smallest distance between two screened P4 candidates, as a fraction of the
 #: object size (half the selection's default: the part of the regions a
@@ -309,11 +307,13 @@ def screened_candidates(
     top: int,
     spacing: float,
     gen: np.random.Generator,
+    count: int | None = None,
 ) -> tuple[FreeFingerScreen, list[tuple[Candidate, tuple[FreeFingerScreen, np.ndarray | None]]]]:
     """P4 candidates the hint's free finger touches, each with the screen that passed it.
 
     The region points that one of the :class:`PalmScreens` accepts are
-    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`).
+    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`),
+    ``count`` of them (default ``top``; ``top`` also sets how far the screens settle).
     Also returns the screen of the configuration to order the other
     candidates by: the first settled one when there is one (its hint's fourth
     contact is a feasible P4), else that of ``hint``.
@@ -324,10 +324,10 @@ def screened_candidates(
     )
     near = select_candidates(
         regions,
-        top,
+        top if count is None else int(count),
         rng=np.random.default_rng(seed),
         samples_per_region=SCREEN_SAMPLES_PER_REGION,
-        min_spacing=max(SCREEN_SPACING * polyhedron.size, DUPLICATE_DISTANCE_M),
+        min_spacing=SCREEN_SPACING * polyhedron.size,
         accept=screens.accept,
     )
     pairs = [
