@@ -88,6 +88,8 @@ from handgrasp.ranking import (
     Plan,
     RankedGrasp,
     default_workers,
+    epsilon_key,
+    epsilon_l1,
     rank_grasps,
     torque_length,
 )
@@ -463,10 +465,28 @@ def _unpack(packed: dict[str, Any]) -> IKResult:
     return IKResult(**values)
 
 
-def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
+def _job_epsilons(
+    points: np.ndarray, normals: np.ndarray, mu: float, centre: np.ndarray, length: float
+) -> dict[str, float]:
+    """Epsilon of a reached grasp and of its four triples, keyed by ``epsilon_key`` (hex).
+
+    Computed in the IK worker, next to the solve, so that the pool shares
+    the qhull work; the initial triple's value is kept per process.
+    """
+    memo: dict[bytes, float] = _WORKER.setdefault("epsilons", {})
+    out = {}
+    for subset in ([0, 1, 2, 3], [1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]):
+        key = epsilon_key(points[subset], normals[subset])
+        if key not in memo:
+            memo[key] = epsilon_l1(points[subset], normals[subset], mu, centre, length)
+        out[key.hex()] = memo[key]
+    return out
+
+
+def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any], dict[str, float]]:
     from handgrasp.ik.solve import solve_grasp_ik
 
-    index, points, normals, lp, seed, mu, backend, ik_options = job
+    index, points, normals, lp, seed, mu, backend, ik_options, centre, length = job
     result = solve_grasp_ik(
         _WORKER["hand"],
         points,
@@ -478,19 +498,27 @@ def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
         rng=np.random.default_rng(seed),
         **ik_options,
     )
-    return index, _pack(result)
+    eps = _job_epsilons(points, normals, mu, centre, length) if result.feasible else {}
+    return index, _pack(result), eps
 
 
 def _run_jobs(
-    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float
+    req: PlanRequest,
+    jobs: list[tuple[Any, ...]],
+    deadline: float,
+    epsilons: dict[bytes, float],
 ) -> dict[int, IKResult]:
-    """Solve the jobs in-process or in a pool; no job starts after ``deadline``."""
+    """Solve the jobs in-process or in a pool; no job starts after ``deadline``.
+
+    The epsilons the jobs computed are added to ``epsilons``.
+    """
     results: dict[int, IKResult] = {}
     total = len(jobs)
     mesh = req.polyhedron.mesh
 
-    def done(k: int, packed: dict[str, Any]) -> None:
+    def done(k: int, packed: dict[str, Any], eps: dict[str, float]) -> None:
         results[k] = _unpack(packed)
+        epsilons.update({bytes.fromhex(h): v for h, v in eps.items()})
         if req.progress is not None:
             req.progress(len(results), total)
         req.report("IK", len(results), total)
@@ -504,7 +532,8 @@ def _run_jobs(
                     break
                 done(*_solve_job(job))
         finally:
-            _WORKER.clear()
+            for key in ("hand", "mesh", "epsilons"):
+                _WORKER.pop(key, None)
         return results
     _warm(req.hand, mesh)
     methods = multiprocessing.get_all_start_methods()
@@ -539,7 +568,7 @@ def _warm(hand: Hand, mesh: trimesh.Trimesh) -> None:
 
 def solve_candidates(
     req: PlanRequest, cands: CandidateSet, gen: np.random.Generator
-) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[int, IKResult]]:
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[int, IKResult], dict[bytes, float]]:
     """The IK of every candidate: its four contacts and normals, and the results by index.
 
     With a hand configuration, each candidate's IK uses its finger
@@ -551,8 +580,13 @@ def solve_candidates(
     candidates (all are fill-ins), the first :data:`PROBE_CANDIDATES`
     (those nearest the free finger) are verified first, and the others only
     when one of those is reached.
+
+    Also returns the Ferrari-Canny epsilons of the reached grasps and their
+    triples (:func:`~handgrasp.ranking.epsilon_key` -> value), computed in the jobs.
     """
     regions = cands.regions
+    centre = np.asarray(req.polyhedron.mesh.center_mass, dtype=float)
+    length = torque_length(req.polyhedron.mesh.vertices, centre)
     seeds = gen.integers(2**63, size=len(cands.chosen))
     ik_options = {"max_assignments": req.max_assignments, "max_starts": req.max_starts}
     jobs = []
@@ -568,16 +602,18 @@ def solve_candidates(
             if req.backend == "pinocchio":
                 options["start"] = screen.start(pts4[3], nrm4[3], joints)
         lp = tuple(int(v) for v in cand.lp)
-        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
+        job = (k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options, centre, length)
+        jobs.append(job)
     deadline = req.budget.deadline
+    eps: dict[bytes, float] = {}
     if cands.hint is None or cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
-        return fours, _run_jobs(req, jobs, deadline)
+        return fours, _run_jobs(req, jobs, deadline, eps), eps
     # No candidate passed the free-finger screen: probe the nearest fill-ins first
     # and verify the rest only when the probe reaches one.
-    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
+    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline, eps)
     if any(r.feasible for r in results.values()):
-        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
-    return fours, results
+        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline, eps))
+    return fours, results, eps
 
 
 def _grasps_of(
@@ -585,6 +621,7 @@ def _grasps_of(
     cands: CandidateSet,
     fours: list[tuple[np.ndarray, np.ndarray]],
     results: dict[int, IKResult],
+    epsilons: dict[bytes, float],
 ) -> tuple[RankedGrasp, ...]:
     """Exact lift sets of the solved candidates, then :func:`~handgrasp.ranking.rank_grasps`."""
     solved = sorted(results)
@@ -610,6 +647,7 @@ def _grasps_of(
         mu=req.mu,
         centre=centre,
         length=torque_length(req.polyhedron.mesh.vertices, centre),
+        epsilons=epsilons,
     )
 
 
@@ -677,14 +715,14 @@ def plan_initials(
         return Plan(poly, hand, mu, state.regions, (), (), backend, "", timings)
 
     t3 = time.perf_counter()
-    fours, results = solve_candidates(req, state, gen)
+    fours, results, epsilons = solve_candidates(req, state, gen)
     if stats is not None:
         stats["screened"] = state.screened
         stats["verified"] = len(results)
         stats["candidates"] = len(state.chosen)
     timings["ik"] = time.perf_counter() - t3
     t4 = time.perf_counter()
-    ranked = _grasps_of(req, state, fours, results)
+    ranked = _grasps_of(req, state, fours, results, epsilons)
     timings["ranking"] = time.perf_counter() - t4
     note = ""
     if not any(g.feasible for g in ranked):

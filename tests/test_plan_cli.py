@@ -98,3 +98,36 @@ def test_closed_stdout_keeps_outputs_and_exits_0(tmp_path):
     assert proc.returncode == 0, err.decode()
     assert b"Traceback" not in err and b"internal error" not in err, err.decode()
     assert json.loads(js.read_text())["schema"] == "handgrasp.plan/1"
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "soon"])
+def test_bad_time_budget_exits_2_on_one_line(capsys, value):
+    with pytest.raises(SystemExit) as exc:
+        main([*BASE, "--time-budget", value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--time-budget" in err[-1] and "seconds" in err[-1]
+
+
+def test_table_shows_epsilon(capsys):
+    code, out, _err = run(capsys, *BASE, "--time-budget", "60")
+    assert code == 0
+    assert "epsilon" in out and "eps lift" in out
+    row = next(line for line in out.splitlines() if line.strip().startswith("1 "))
+    cells = row.split()  # rank, face, 4 assignment digits, lift, reach, quality, epsilon
+    assert cells[7] == "yes" and float(cells[9]) > 0.0
+
+
+def test_progress_bar_names_the_stage():
+    import io
+
+    from handgrasp.plan_command import ProgressBar
+
+    stream = io.StringIO()
+    bar = ProgressBar(stream, "IK", delay=0.0)
+    bar.stage("holds", 2, 16)
+    bar.stage("regions", 1, 0)
+    bar(3, 4)
+    bar.close()
+    text = stream.getvalue()
+    assert "holds [" in text and "2/16" in text and "regions 1" in text and "IK [" in text
