@@ -764,13 +764,15 @@ class Strategy:
     ``run`` returns a plan (or None when it had nothing to plan from);
     ``enabled`` says whether it runs at all, given the request and what
     the earlier strategies found; ``result`` marks the plan returned when no
-    strategy reaches a grasp (the first such plan).
+    strategy reaches a grasp (the first such plan); ``triples``: it needs the
+    geometric initial triples (found once, before the first that does).
     """
 
     name: str
     run: Callable[[PlanRequest, SearchState, np.random.Generator], Plan | None]
     enabled: Callable[[PlanRequest, SearchState], bool]
     result: bool = True
+    triples: bool = False
 
 
 def _attempt(
@@ -928,8 +930,8 @@ GIVEN_STRATEGIES: tuple[Strategy, ...] = (
 )
 #: Strategies when the initial grasp is searched, in order (see the module docstring).
 AUTO_STRATEGIES: tuple[Strategy, ...] = (
-    Strategy("held", _held_auto, lambda req, _s: req.hold_initial),
-    Strategy("geometric", _geometric, _none_held),
+    Strategy("held", _held_auto, lambda req, _s: req.hold_initial, triples=True),
+    Strategy("geometric", _geometric, _none_held, triples=True),
     Strategy("hand-first", _hand_first, lambda req, s: req.hand_first and _none_held(req, s),
              result=False),
 )  # fmt: skip
@@ -952,7 +954,7 @@ def run_strategies(
         if req.budget.spent():
             stopped = strategy.name
             break
-        if strategy.name in ("held", "geometric") and req.contacts is None:
+        if strategy.triples:
             _triples(req, state, gen)
         if not strategy.enabled(req, state):
             skipped.append(strategy.name)
