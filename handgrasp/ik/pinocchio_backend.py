@@ -464,6 +464,7 @@ def _solve_from(
     rhs = work.rhs
     active = targets.active
     frames = [f for f, on in zip(pm.tip_frames, active, strict=True) if on]
+    o_m_f = data.oMf  # the placements vector, updated in place by Pinocchio
     act = np.asarray(active, dtype=bool)
     centres_act = centres[act]
     inward_act = inward[act]
@@ -479,11 +480,9 @@ def _solve_from(
         pin.updateFramePlacements(model, data)
         # All active fingers at once: positions, pad axes, their Jacobian rows.
         jac = np.array([pin.getFrameJacobian(model, data, f, _LWA) for f in frames])
-        placements = [data.oMf[f] for f in frames]
-        pos = np.array([m.translation for m in placements])
-        pads = np.einsum(
-            "mij,mj->mi", np.array([m.rotation for m in placements]), pad_act, optimize=False
-        )
+        placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
+        pos = placements[:, :3, 3]
+        pads = np.einsum("mij,mj->mi", placements[:, :3, :3], pad_act, optimize=False)
         e = centres_act - pos
         e2 = np.einsum("mi,mi->m", e, e)
         sq_err = float(e2.sum())
@@ -593,7 +592,8 @@ def _solve_from(
         if scale > 1.0:
             dq /= scale
         q = pin.integrate(model, q, dq)
-        np.clip(q[7:], lower, upper, out=q[7:])
+        qj = q[7:]
+        np.minimum(np.maximum(qj, lower, out=qj), upper, out=qj)  # np.clip, without its overhead
     return best_q, it
 
 
