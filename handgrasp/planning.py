@@ -88,8 +88,6 @@ from handgrasp.ranking import (
     Plan,
     RankedGrasp,
     default_workers,
-    epsilon_key,
-    epsilon_l1,
     rank_grasps,
     torque_length,
 )
@@ -465,28 +463,10 @@ def _unpack(packed: dict[str, Any]) -> IKResult:
     return IKResult(**values)
 
 
-def _job_epsilons(
-    points: np.ndarray, normals: np.ndarray, mu: float, centre: np.ndarray, length: float
-) -> dict[str, float]:
-    """Epsilon of a reached grasp and of its four triples, keyed by ``epsilon_key`` (hex).
-
-    Computed in the IK worker, next to the solve, so that the pool shares
-    the qhull work; the initial triple's value is kept per process.
-    """
-    memo: dict[bytes, float] = _WORKER.setdefault("epsilons", {})
-    out = {}
-    for subset in ([0, 1, 2, 3], [1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]):
-        key = epsilon_key(points[subset], normals[subset])
-        if key not in memo:
-            memo[key] = epsilon_l1(points[subset], normals[subset], mu, centre, length)
-        out[key.hex()] = memo[key]
-    return out
-
-
-def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any], dict[str, float]]:
+def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
     from handgrasp.ik.solve import solve_grasp_ik
 
-    index, points, normals, lp, seed, mu, backend, ik_options, centre, length = job
+    index, points, normals, lp, seed, mu, backend, ik_options = job
     result = solve_grasp_ik(
         _WORKER["hand"],
         points,
@@ -498,27 +478,19 @@ def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any], dict[str, flo
         rng=np.random.default_rng(seed),
         **ik_options,
     )
-    eps = _job_epsilons(points, normals, mu, centre, length) if result.feasible else {}
-    return index, _pack(result), eps
+    return index, _pack(result)
 
 
 def _run_jobs(
-    req: PlanRequest,
-    jobs: list[tuple[Any, ...]],
-    deadline: float,
-    epsilons: dict[bytes, float],
+    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float
 ) -> dict[int, IKResult]:
-    """Solve the jobs in-process or in a pool; no job starts after ``deadline``.
-
-    The epsilons the jobs computed are added to ``epsilons``.
-    """
+    """Solve the jobs in-process or in a pool; no job starts after ``deadline``."""
     results: dict[int, IKResult] = {}
     total = len(jobs)
     mesh = req.polyhedron.mesh
 
-    def done(k: int, packed: dict[str, Any], eps: dict[str, float]) -> None:
+    def done(k: int, packed: dict[str, Any]) -> None:
         results[k] = _unpack(packed)
-        epsilons.update({bytes.fromhex(h): v for h, v in eps.items()})
         if req.progress is not None:
             req.progress(len(results), total)
         req.report("IK", len(results), total)
@@ -532,8 +504,7 @@ def _run_jobs(
                     break
                 done(*_solve_job(job))
         finally:
-            for key in ("hand", "mesh", "epsilons"):
-                _WORKER.pop(key, None)
+            _WORKER.clear()
         return results
     _warm(req.hand, mesh)
     methods = multiprocessing.get_all_start_methods()
@@ -568,7 +539,7 @@ def _warm(hand: Hand, mesh: trimesh.Trimesh) -> None:
 
 def solve_candidates(
     req: PlanRequest, cands: CandidateSet, gen: np.random.Generator
-) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[int, IKResult], dict[bytes, float]]:
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[int, IKResult]]:
     """The IK of every candidate: its four contacts and normals, and the results by index.
 
     With a hand configuration, each candidate's IK uses its finger
@@ -580,13 +551,8 @@ def solve_candidates(
     candidates (all are fill-ins), the first :data:`PROBE_CANDIDATES`
     (those nearest the free finger) are verified first, and the others only
     when one of those is reached.
-
-    Also returns the Ferrari-Canny epsilons of the reached grasps and their
-    triples (:func:`~handgrasp.ranking.epsilon_key` -> value), computed in the jobs.
     """
     regions = cands.regions
-    centre = np.asarray(req.polyhedron.mesh.center_mass, dtype=float)
-    length = torque_length(req.polyhedron.mesh.vertices, centre)
     seeds = gen.integers(2**63, size=len(cands.chosen))
     ik_options = {"max_assignments": req.max_assignments, "max_starts": req.max_starts}
     jobs = []
@@ -602,18 +568,16 @@ def solve_candidates(
             if req.backend == "pinocchio":
                 options["start"] = screen.start(pts4[3], nrm4[3], joints)
         lp = tuple(int(v) for v in cand.lp)
-        job = (k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options, centre, length)
-        jobs.append(job)
+        jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
     deadline = req.budget.deadline
-    eps: dict[bytes, float] = {}
     if cands.hint is None or cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
-        return fours, _run_jobs(req, jobs, deadline, eps), eps
+        return fours, _run_jobs(req, jobs, deadline)
     # No candidate passed the free-finger screen: probe the nearest fill-ins first
     # and verify the rest only when the probe reaches one.
-    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline, eps)
+    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
     if any(r.feasible for r in results.values()):
-        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline, eps))
-    return fours, results, eps
+        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
+    return fours, results
 
 
 def _grasps_of(
@@ -621,7 +585,6 @@ def _grasps_of(
     cands: CandidateSet,
     fours: list[tuple[np.ndarray, np.ndarray]],
     results: dict[int, IKResult],
-    epsilons: dict[bytes, float],
 ) -> tuple[RankedGrasp, ...]:
     """Exact lift sets of the solved candidates, then :func:`~handgrasp.ranking.rank_grasps`."""
     solved = sorted(results)
@@ -647,7 +610,6 @@ def _grasps_of(
         mu=req.mu,
         centre=centre,
         length=torque_length(req.polyhedron.mesh.vertices, centre),
-        epsilons=epsilons,
     )
 
 
@@ -715,14 +677,14 @@ def plan_initials(
         return Plan(poly, hand, mu, state.regions, (), (), backend, "", timings)
 
     t3 = time.perf_counter()
-    fours, results, epsilons = solve_candidates(req, state, gen)
+    fours, results = solve_candidates(req, state, gen)
     if stats is not None:
         stats["screened"] = state.screened
         stats["verified"] = len(results)
         stats["candidates"] = len(state.chosen)
     timings["ik"] = time.perf_counter() - t3
     t4 = time.perf_counter()
-    ranked = _grasps_of(req, state, fours, results, epsilons)
+    ranked = _grasps_of(req, state, fours, results)
     timings["ranking"] = time.perf_counter() - t4
     note = ""
     if not any(g.feasible for g in ranked):

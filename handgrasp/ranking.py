@@ -78,7 +78,6 @@ __all__ = [
     "Plan",
     "RankedGrasp",
     "duplicate_of",
-    "epsilon_key",
     "epsilon_l1",
     "find_hand_initial_grasps",
     "grasp_quality",
@@ -406,13 +405,6 @@ def torque_length(vertices: npt.ArrayLike, centre: npt.ArrayLike) -> float:
     return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d))))
 
 
-def epsilon_key(points: np.ndarray, normals: np.ndarray) -> bytes:
-    """The cache key of a contact set's epsilon (its exact coordinates)."""
-    p = np.ascontiguousarray(points, dtype=float)
-    n = np.ascontiguousarray(normals, dtype=float)
-    return p.tobytes() + n.tobytes()
-
-
 def _epsilon_cached(
     points: np.ndarray,
     normals: np.ndarray,
@@ -421,7 +413,7 @@ def _epsilon_cached(
     length: float,
     cache: dict[bytes, float],
 ) -> float:
-    key = epsilon_key(points, normals)
+    key = np.ascontiguousarray(points).tobytes() + np.ascontiguousarray(normals).tobytes()
     if key not in cache:
         cache[key] = epsilon_l1(points, normals, mu, centre, length)
     return cache[key]
@@ -474,16 +466,13 @@ def rank_grasps(
     mu: float,
     centre: npt.ArrayLike,
     length: float,
-    epsilons: dict[bytes, float] | None = None,
 ) -> tuple[RankedGrasp, ...]:
     """The first ``top`` grasps in the documented order, ranked 1.., with their epsilons.
 
     Sorted by the order key; within each tier (reached, gaiting) the
     distinct grasps are taken with preference for spread (module
     docstring), then that tier's duplicates in key order.
-    ``faces[g.candidate]`` is the face of each grasp's P4. ``epsilons``
-    (:func:`epsilon_key` -> value, e.g. computed next to the IK in the
-    workers) holds epsilons already known; the others are computed here.
+    ``faces[g.candidate]`` is the face of each grasp's P4.
     """
     ordered = sorted(grasps, key=_sort_key)
     distinct: list[RankedGrasp] = []
@@ -507,7 +496,7 @@ def rank_grasps(
         kept.extend(g for g in dupes if _sort_key(g)[:2] == tier)
     kept = kept[: int(top)]
     c = np.asarray(centre, dtype=float)
-    cache: dict[bytes, float] = {} if epsilons is None else dict(epsilons)
+    cache: dict[bytes, float] = {}
     unreached = {"epsilon": math.nan, "epsilon_lift_min": math.nan}
     return tuple(
         replace(
