@@ -94,7 +94,7 @@ _LAZY = {
     "hand_names": "handgrasp.hands",
     "hold_initial_grasp": "handgrasp.hand_grasps",
     "load_hand": "handgrasp.hands",
-    "plan": "handgrasp.ranking",
+    "plan": "handgrasp.planning",
     "proposition1": "handgrasp.closure",
     "proposition1_batch": "handgrasp.closure",
     "render_plan_html": "handgrasp.report",

@@ -307,11 +307,13 @@ def screened_candidates(
     top: int,
     spacing: float,
     gen: np.random.Generator,
+    count: int | None = None,
 ) -> tuple[FreeFingerScreen, list[tuple[Candidate, tuple[FreeFingerScreen, np.ndarray | None]]]]:
     """P4 candidates the hint's free finger touches, each with the screen that passed it.
 
     The region points that one of the :class:`PalmScreens` accepts are
-    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`).
+    chosen by the §II-C score (:func:`~handgrasp.selection.select_candidates`),
+    ``count`` of them (default ``top``; ``top`` also sets how far the screens settle).
     Also returns the screen of the configuration to order the other
     candidates by: the first settled one when there is one (its hint's fourth
     contact is a feasible P4), else that of ``hint``.
@@ -322,7 +324,7 @@ def screened_candidates(
     )
     near = select_candidates(
         regions,
-        top,
+        top if count is None else int(count),
         rng=np.random.default_rng(seed),
         samples_per_region=SCREEN_SAMPLES_PER_REGION,
         min_spacing=SCREEN_SPACING * polyhedron.size,
