@@ -101,7 +101,8 @@ def find_hand_initial_grasps(
     *,
     samples: int = 4000,
     span: float = DEFAULT_SPAN_M,
-) -> list[np.ndarray]:
+    with_faces: bool = False,
+) -> list[Any]:
     """Three-contact FCGs whose contacts a hand can touch together, best first.
 
     Uniform surface triples (seeded) are kept when every pairwise distance
@@ -115,7 +116,9 @@ def find_hand_initial_grasps(
     Returns
     -------
     list of np.ndarray, shape (3, 3)
-        Up to ``count`` contact triples [m] (empty when none qualifies).
+        Up to ``count`` contact triples [m] (empty when none qualifies); with
+        ``with_faces``, :class:`~handgrasp.initial.InitialGrasp` values that also
+        carry each contact's face (the one it was sampled on), normals and margin.
 
     Raises:
         InvalidArgumentError: ``count`` or ``samples`` not positive.
@@ -152,14 +155,20 @@ def find_hand_initial_grasps(
         return []
     margins = force_closure_triples(triples[idx], normals[idx], mu).margin
     order = idx[np.argsort(-margins, kind="stable")]
-    out: list[np.ndarray] = []
+    out: list[Any] = []
     seen: set[tuple[int, ...]] = set()
+    margin_of = dict(zip(idx.tolist(), margins.tolist(), strict=True))
     for k in order:
         key = tuple(sorted(face_triples[k].tolist()))
         if key in seen:
             continue
         seen.add(key)
-        out.append(triples[k])
+        if with_faces:
+            from handgrasp.initial import InitialGrasp
+
+            out.append(InitialGrasp(triples[k], face_triples[k], normals[k], margin_of[int(k)]))
+        else:
+            out.append(triples[k])
         if len(out) >= count:
             break
     return out
@@ -442,8 +451,12 @@ def hold_initial_grasp(
     rng: np.random.Generator | None = None,
     *,
     count: int | None = None,
+    faces: npt.ArrayLike | None = None,
 ) -> list[HandInitial]:
     """The hand holding a three-contact grasp with thumb and two fingers, one per pair.
+
+    ``contacts`` may carry their faces (an ``InitialGrasp``, ``Contacts``, or
+    ``faces=``): they are then kept; bare points are snapped to the nearest faces.
 
     The thumb goes on the contact whose normal opposes the other two most.
     The two others are tried with the finger pairs of
@@ -469,7 +482,9 @@ def hold_initial_grasp(
 
     mu = as_mu(mu)
     rng = np.random.default_rng(0) if rng is None else rng
-    snapped = polyhedron.snap(np.asarray(contacts, dtype=float))
+    from handgrasp.regions import initial_contacts
+
+    snapped = initial_contacts(polyhedron, contacts, faces)
     order = _thumb_first(snapped.normals)
     pts, nrm = snapped.points[order], snapped.normals[order]
     faces = tuple(int(f) for f in np.asarray(snapped.faces)[order])

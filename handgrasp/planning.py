@@ -66,7 +66,7 @@ import numpy.typing as npt
 import shapely
 import trimesh
 
-from handgrasp._validate import as_mu, as_points, as_positive
+from handgrasp._validate import as_mu, as_positive
 from handgrasp.closure import force_closure, proposition1_batch
 from handgrasp.exceptions import InvalidArgumentError, NotForceClosureError
 from handgrasp.hand_grasps import (
@@ -91,7 +91,7 @@ from handgrasp.ranking import (
     rank_grasps,
     torque_length,
 )
-from handgrasp.regions import RegionSet, contact_regions
+from handgrasp.regions import RegionSet, contact_regions, initial_contacts
 from handgrasp.screening import FreeFingerScreen, far_from, screened_candidates
 from handgrasp.selection import Candidate, select_candidates
 
@@ -171,6 +171,8 @@ class PlanRequest:
     budget: Budget
     progress: Callable[[int, int], None] | None = None
     stage_progress: StageProgress | None = None
+    #: The faces the user's contacts were snapped to (None without contacts).
+    contact_faces: tuple[int, ...] | None = None
 
     def report(self, stage: str, done: int, total: int) -> None:
         """Forward stage progress to the caller (no-op without a callback)."""
@@ -213,12 +215,14 @@ def validate_request(
     limit = None if time_budget is None else as_positive("time_budget", time_budget)
     hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
     snapped = None
+    snapped_faces = None
     if contacts is not None:
-        contacts_in = polyhedron.snap(as_points("contacts", contacts, 3))
+        contacts_in = initial_contacts(polyhedron, contacts)
         fc = force_closure(contacts_in.points, contacts_in.normals, mu)
         if not fc.is_force_closure:
             raise NotForceClosureError(fc.margin, mu, fc.min_mu)
         snapped = contacts_in.points
+        snapped_faces = tuple(int(f) for f in contacts_in.faces)
     return PlanRequest(
         polyhedron=polyhedron,
         hand=hand_model,
@@ -236,6 +240,7 @@ def validate_request(
         budget=Budget(start, limit),
         progress=progress,
         stage_progress=stage_progress,
+        contact_faces=snapped_faces,
     )
 
 
@@ -258,6 +263,9 @@ class InitialGrasp:
     contacts: np.ndarray
     hints: tuple[HandInitial, ...] = ()
     held: bool = False
+    #: The face of each contact where it is known (held, hand-first and given
+    #: grasps); None: bare points, snapped to the nearest faces.
+    faces: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -310,8 +318,9 @@ def reach_test(req: PlanRequest) -> str:
 
 def initial_triples(
     req: PlanRequest, gen: np.random.Generator, span: float = DEFAULT_SPAN_M
-) -> list[np.ndarray]:
-    """Geometric three-contact FCGs for the hand (:func:`find_hand_initial_grasps`)."""
+) -> list[Any]:
+    """Geometric three-contact FCGs for the hand (:func:`find_hand_initial_grasps`),
+    each carrying the faces its contacts were sampled on."""
     return find_hand_initial_grasps(
         req.polyhedron,
         req.mu,
@@ -319,22 +328,26 @@ def initial_triples(
         gen,
         count=max(TRIPLE_POOL, req.initial_tries),
         span=span,
+        with_faces=True,
     )
 
 
 def held_grasp(
-    req: PlanRequest, triple: np.ndarray, gen: np.random.Generator
+    req: PlanRequest,
+    triple: Any,
+    gen: np.random.Generator,
+    faces: tuple[int, ...] | None = None,
 ) -> InitialGrasp | None:
     """The hand holding ``triple`` with thumb and two fingers, one hint per finger pair."""
-    held = hold_initial_grasp(req.polyhedron, req.mu, req.hand, triple, gen)
+    held = hold_initial_grasp(req.polyhedron, req.mu, req.hand, triple, gen, faces=faces)
     if not held:
         return None
-    return InitialGrasp(held[0].contacts, tuple(held), held=True)
+    return InitialGrasp(held[0].contacts, tuple(held), held=True, faces=held[0].faces)
 
 
 def regions_of(req: PlanRequest, initial: InitialGrasp) -> RegionSet:
     """The fourth-finger regions of an initial grasp."""
-    return contact_regions(req.polyhedron, initial.contacts, req.mu)
+    return contact_regions(req.polyhedron, initial.contacts, req.mu, faces=initial.faces)
 
 
 def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
@@ -706,7 +719,8 @@ def plan_initials(
 class SearchState:
     """What the strategies of one :func:`plan` call share (mutable, per call)."""
 
-    triples: list[np.ndarray] = field(default_factory=list)
+    #: Geometric initial grasps (``handgrasp.initial.InitialGrasp``: points and faces).
+    triples: list[Any] = field(default_factory=list)
     #: Initial grasps the hand held with thumb and two fingers.
     held: int = 0
     #: Summed wall time per stage [s].
@@ -754,7 +768,7 @@ def _held_given(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
     assert req.contacts is not None  # enabled only with contacts
     t0 = time.perf_counter()
     req.report("holds", 0, 1)
-    held = held_grasp(req, req.contacts, gen)
+    held = held_grasp(req, req.contacts, gen, faces=req.contact_faces)
     if held is None:
         state.add({"initial": time.perf_counter() - t0})
         return None
@@ -764,7 +778,7 @@ def _held_given(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
 
 def _given(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
     assert req.contacts is not None
-    return _attempt(req, state, gen, [InitialGrasp(req.contacts)], 0.0)
+    return _attempt(req, state, gen, [InitialGrasp(req.contacts, faces=req.contact_faces)], 0.0)
 
 
 def _triples(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> None:
@@ -781,7 +795,7 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     stats: dict[str, int] = {}
     hold_time = 0.0
 
-    def held_grasps(pool: list[np.ndarray]) -> Iterator[InitialGrasp]:
+    def held_grasps(pool: list[Any]) -> Iterator[InitialGrasp]:
         # Lazily: a first held grasp whose candidates fill the list costs no more holds.
         nonlocal hold_time
         count = 0
@@ -843,7 +857,14 @@ def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
 
 def _geometric(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
     plain = _attempt(
-        req, state, gen, [InitialGrasp(t) for t in state.triples[: req.initial_tries]], 0.0
+        req,
+        state,
+        gen,
+        [
+            InitialGrasp(t.points, faces=tuple(int(f) for f in t.faces))
+            for t in state.triples[: req.initial_tries]
+        ],
+        0.0,
     )
     if not plain.feasible:
         state.notes.append(plain.note)
@@ -866,7 +887,11 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         if req.budget.spent():
             break
         alt = _attempt(
-            req, state, gen, [InitialGrasp(hand_initial.contacts, (hand_initial,))], t_initial
+            req,
+            state,
+            gen,
+            [InitialGrasp(hand_initial.contacts, (hand_initial,), faces=hand_initial.faces)],
+            t_initial,
         )
         t_initial = 0.0
         if alt.feasible:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import trimesh
 from batch_fixtures import (
     SEED,
     TOP,
@@ -168,7 +169,7 @@ def _task(item: BatchInput, **options) -> ObjectTask:
 
 def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     # pentakis60 at x1.5 (8 cm) is too small for the Allegro hand: its plan searches
-    # for several seconds before it gives up (README benchmarks).
+    # for about a second before it gives up, twice the limit.
     slow = _task(BatchInput("small_ovoid", "pentakis60", 1.5), time_limit=0.5)
     fast = _task(BatchInput("box", "box", 1.5), time_limit=60.0)
     results = {}
@@ -607,13 +608,19 @@ def test_worker_killed_mid_task_fails_that_object_and_the_batch_goes_on(
 
 def test_time_limit_on_a_cluster_worker_fails_that_object_only(dask_cluster, tmp_path):
     _, client = dask_cluster
+    # A 1 152-face torus the hand cannot hold: its plan searches for about 6 s
+    # (the 8 cm ovoid now fails fast, in about 1 s, so it no longer serves).
+    torus = tmp_path / "torus.obj"
+    trimesh.creation.torus(
+        major_radius=0.045, minor_radius=0.018, major_sections=48, minor_sections=24
+    ).export(torus)
     listing = tmp_path / "objects.txt"
-    listing.write_text("pentakis60 1.5 slow\nbox 1.5 box\n")
+    listing.write_text(f"{torus} 1.0 slow\nbox 1.5 box\n")
     table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
     rows = {r["object"]: r for r in table.to_pylist()}
     assert rows["slow"]["status"] == "error"
     assert rows["slow"]["error"] == "stopped at the time limit of 2 s"
-    assert rows["slow"]["n_faces"] == 60
+    assert rows["slow"]["n_faces"] == 1152
     assert rows["box"]["status"] == "ok", rows["box"]["error"]
     # A failed object is tried again by the next run; the object that was ok is kept.
     again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
