@@ -12,7 +12,7 @@ import sys
 from collections.abc import Mapping
 from typing import Any, TextIO
 
-from handgrasp.cli_types import positive_float, positive_int
+from handgrasp.cli_types import non_negative_int, positive_float, positive_int
 from handgrasp.exceptions import InvalidArgumentError
 
 __all__ = ["EXIT_SOME_FAILED", "add_batch_arguments", "cmd_batch"]
@@ -21,29 +21,6 @@ __all__ = ["EXIT_SOME_FAILED", "add_batch_arguments", "cmd_batch"]
 EXIT_SOME_FAILED = 3
 #: Seconds to wait for the scheduler given by --scheduler.
 CONNECT_TIMEOUT_S = 10
-
-
-def _non_negative_int(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"invalid --seed {value!r}: expected an integer >= 0")
-    return n
-
-
-def _count(name: str) -> Any:
-    def parse(value: str) -> int:
-        try:
-            n = int(value)
-        except ValueError:
-            n = -1
-        if n < 0:
-            raise argparse.ArgumentTypeError(f"invalid {name} {value!r}: expected an integer >= 0")
-        return n
-
-    return parse
 
 
 def add_batch_arguments(p: argparse.ArgumentParser) -> None:
@@ -77,7 +54,7 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--seed",
-        type=_non_negative_int,
+        type=non_negative_int("--seed"),
         default=0,
         help="batch seed; each object's seed derives from it and the object's name (default 0)",
     )
@@ -103,7 +80,7 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--allowed-failures",
         metavar="N",
-        type=_count("--allowed-failures"),
+        type=non_negative_int("--allowed-failures"),
         default=None,
         help="worker deaths an object may cause before it is an error (local cluster; "
         "Dask's default 3)",
