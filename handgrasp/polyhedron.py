@@ -130,6 +130,16 @@ class Contacts:
     distances: np.ndarray
 
 
+def expand_ranges(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``r`` and indices ``start[r] .. start[r] + count[r] - 1``, concatenated.
+
+    Returns (row of each index, the indices), both of length ``count.sum()``.
+    """
+    rows = np.repeat(np.arange(len(count)), count)
+    first = np.repeat(start - np.cumsum(count) + count, count)
+    return rows, first + np.arange(int(np.sum(count)))
+
+
 @dataclass(frozen=True)
 class FaceArrays:
     """Per-face data of a polyhedron as flat arrays, for whole-mesh vectorised tests.
@@ -172,10 +182,7 @@ class FaceArrays:
 
         The vertices of ``faces[r]`` appear as rows ``r``, in ring order.
         """
-        counts = self.ring_counts[faces]
-        rows = np.repeat(np.arange(len(faces)), counts)
-        first = np.repeat(self.ring_start[faces] - np.cumsum(counts) + counts, counts)
-        return rows, first + np.arange(int(counts.sum()))
+        return expand_ranges(self.ring_start[faces], self.ring_counts[faces])
 
     def to_plane(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
         """2-D coordinates of ``points[i]`` in the frame of ``faces[i]``, shape (n, 2)."""

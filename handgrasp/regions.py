@@ -72,7 +72,7 @@ from handgrasp._validate import as_mu, as_points, as_positive, readonly
 from handgrasp.closure import force_closure
 from handgrasp.cones import direction_in_cone
 from handgrasp.exceptions import ContactOffSurfaceError, InvalidArgumentError, NotForceClosureError
-from handgrasp.polyhedron import Contacts, FaceArrays, Polyhedron
+from handgrasp.polyhedron import Contacts, FaceArrays, Polyhedron, expand_ranges
 from handgrasp.region_sets import CHAIN, CONE, FULL, LINE, OUT, PART, RAY
 
 #: Default approximation bound, as a fraction of the object size (bounding-box diagonal).
@@ -738,10 +738,7 @@ class _Assembly:
         s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            counts = s_start[owner_face + 1] - s_start[owner_face]
-            own = np.repeat(np.arange(len(owner_face)), counts)
-            first = np.repeat(s_start[owner_face] - np.cumsum(counts) + counts, counts)
-            return own, first + np.arange(int(counts.sum()))
+            return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
         c_own, c_smp = pairs(f_of)
         c_in = table.member(rows[c_own], fa.from_plane(uface[srow[c_smp]], suv[c_smp]))
