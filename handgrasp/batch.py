@@ -295,20 +295,31 @@ class BatchOptions:
     backend: str = "pinocchio"
     #: Per-object time limit [s] (None: none); not part of the fingerprint.
     time_limit: float | None = None
+    #: Also compute the load capacities and run the MuJoCo hold and lift tests
+    #: (``handgrasp plan --simulate``): the plan document then carries
+    #: ``capacity`` and ``simulation`` (a ``handgrasp.sim/1`` document).
+    simulate: bool = False
 
     def fingerprinted(self) -> dict[str, Any]:
-        """The options that decide a plan (all but ``time_limit``)."""
-        return {
+        """The options that decide a plan (all but ``time_limit``).
+
+        ``simulate`` enters only when set, so that plans made without it keep
+        their fingerprints.
+        """
+        out: dict[str, Any] = {
             "mu": self.mu,
             "hand": self.hand,
             "top": self.top,
             "seed": self.seed,
             "backend": self.backend,
         }
+        if self.simulate:
+            out["simulate"] = True
+        return out
 
 
 def _validated_options(
-    mu: Any, hand: Any, top: Any, seed: Any, backend: Any, time_limit: Any
+    mu: Any, hand: Any, top: Any, seed: Any, backend: Any, time_limit: Any, simulate: Any = False
 ) -> tuple[BatchOptions, Hand]:
     """Check every option once, on the client, before any task is submitted."""
     from handgrasp._validate import as_mu
@@ -324,12 +335,14 @@ def _validated_options(
         raise InvalidArgumentError("backend", backend, f"choose one of {list(BACKENDS)}")
     if time_limit is not None:
         time_limit = _positive_scale("time limit [s]", time_limit)
+    if not isinstance(simulate, bool):
+        raise InvalidArgumentError("simulate", simulate, "True or False")
     hand_spec = str(hand)
     model = load_hand(hand_spec)
     if Path(hand_spec).exists():
         # Workers may run elsewhere: give them an absolute path.
         hand_spec = str(Path(hand_spec).resolve())
-    options = BatchOptions(mu, hand_spec, top, seed, str(backend), time_limit)
+    options = BatchOptions(mu, hand_spec, top, seed, str(backend), time_limit, simulate)
     return options, model
 
 
@@ -572,7 +585,19 @@ def _plan_doc(task: ObjectTask, info: dict[str, Any]) -> dict[str, Any]:
         backend=opts.backend,
         workers=1,  # the batch's parallelism is one object per Dask worker
     )
-    return result.to_json()
+    if not opts.simulate:
+        return result.to_json()
+    import argparse
+
+    from handgrasp.plan_command import capacity_and_simulation
+
+    # The same capacity annotation and simulation as ``handgrasp plan --simulate``.
+    result, extra, _ = capacity_and_simulation(
+        result, argparse.Namespace(mass=None, rank_by="quality", simulate=True)
+    )
+    doc = result.to_json()
+    doc.update(extra)
+    return doc
 
 
 def _batch_block(task: ObjectTask, seconds: float, worker: str) -> dict[str, Any]:
@@ -849,6 +874,7 @@ def run(
     seed: int = 0,
     backend: str = "pinocchio",
     time_limit: float | None = None,
+    simulate: bool = False,
     workers: int | None = None,
     allowed_failures: int | None = None,
     force: bool = False,
@@ -875,6 +901,10 @@ def run(
         Batch seed (>= 0); object ``name`` uses :func:`object_seed` of it.
     time_limit : float, optional
         Per-object limit [s]; an object still planning then is ``error``.
+    simulate : bool
+        Also annotate load capacities (default mass: 500 kg/m^3 x the mesh
+        volume) and run the MuJoCo hold and lift tests of the reached grasps;
+        the plan documents then carry ``capacity`` and ``simulation``.
     workers : int, optional
         Worker processes of the ``LocalCluster`` (default ``os.cpu_count()``);
         only without ``client``.
@@ -905,7 +935,7 @@ def run(
         raised before any task is submitted.
     """
     items = collect_inputs(inputs, scale)
-    options, _ = _validated_options(mu, hand, top, seed, backend, time_limit)
+    options, _ = _validated_options(mu, hand, top, seed, backend, time_limit, simulate)
     if client is not None and (workers is not None or allowed_failures is not None):
         which = "workers" if workers is not None else "allowed_failures"
         raise InvalidArgumentError(

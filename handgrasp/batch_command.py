@@ -86,6 +86,11 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
         "Dask's default 3)",
     )
     p.add_argument(
+        "--simulate",
+        action="store_true",
+        help="also load capacities and MuJoCo hold and lift tests (in each plan document)",
+    )
+    p.add_argument(
         "--force", action="store_true", help="replace output files handgrasp did not write"
     )
     p.add_argument("--quiet", action="store_true", help="no per-object progress lines")
@@ -118,6 +123,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "backend": args.backend,
         "time_limit": args.time_limit,
+        "simulate": args.simulate,
         "force": args.force,
         "progress": None if args.quiet else _ProgressLines(sys.stderr),
         "on_client": lambda client: _describe_cluster(client, sys.stderr),

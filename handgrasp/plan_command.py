@@ -194,7 +194,7 @@ def run_plan(
     finally:
         if bar is not None:
             bar.close()
-    result, extra, sim = _capacity_and_simulation(result, args)
+    result, extra, sim = capacity_and_simulation(result, args)
     doc = result.to_json()
     doc.update(extra)
     texts: list[tuple[Any, str]] = []
@@ -223,7 +223,7 @@ def run_plan(
     return 0
 
 
-def _capacity_and_simulation(result: Plan, args: argparse.Namespace) -> tuple[Plan, dict, Any]:
+def capacity_and_simulation(result: Plan, args: argparse.Namespace) -> tuple[Plan, dict, Any]:
     """Annotate the plan with load capacities (and simulate with --simulate).
 
     Returns the annotated plan, the extra plan-JSON keys (``capacity``, and

@@ -627,3 +627,24 @@ def test_time_limit_on_a_cluster_worker_fails_that_object_only(dask_cluster, tmp
     rows = {r["object"]: r for r in again.to_pylist()}
     assert (rows["slow"]["resumed"], rows["slow"]["status"]) == (False, "error")
     assert (rows["box"]["resumed"], rows["box"]["status"]) == (True, "ok")
+
+
+def test_simulate_puts_capacity_and_the_sim_document_in_the_plan():
+    plain = _task(BatchInput("box", "box", 1.5))
+    simulated = _task(BatchInput("box", "box", 1.5), simulate=True)
+    # Plans made without --simulate keep their fingerprints; with it they differ.
+    assert "simulate" not in plain.options.fingerprinted()
+    assert plain.fingerprint != simulated.fingerprint
+    result = batch.plan_object(simulated)
+    assert result["status"] == "ok", result["error"]
+    doc = json.loads(result["text"])
+    assert doc["batch"]["options"]["simulate"] is True
+    sim = doc["simulation"]
+    assert sim["schema"] == "handgrasp.sim/1"
+    reached = [g for g in doc["ranking"] if g["feasible"]]
+    assert reached and len(sim["grasps"]) == len(reached)
+    assert {g["rank"] for g in sim["grasps"]} == {g["rank"] for g in reached}
+    for g in sim["grasps"]:
+        assert len(g["lifts"]) == 4 and isinstance(g["hold"]["ok"], bool)
+    assert doc["capacity"]["mass_kg"] > 0
+    assert all("capacity_kg" in g["quality"] for g in reached)
