@@ -67,8 +67,9 @@ def test_every_promise_holds_point_by_point(case):
 
 
 #: Share of valid P4 the certificates reach. On the torus they are 73 % (the
-#: previous, ray-cast construction reached the same 405 of 556 sampled points:
-#: the gap is in the sufficient conditions, not in the polygons).
+#: previous, ray-cast construction reached the same points: see
+#: benchmarks/bench_regions_baseline.py; the gap is in the sufficient
+#: conditions, not in the polygons).
 _COVERAGE = {"sphere20480": 0.97, "torus2048": 0.70}
 
 
