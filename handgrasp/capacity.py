@@ -233,8 +233,8 @@ class _Problem:
         points: np.ndarray,
         normals: np.ndarray,
         mu: float,
-        jacobians: Sequence[np.ndarray],
-        limits: Sequence[np.ndarray],
+        jacobians: Sequence[npt.ArrayLike],
+        limits: Sequence[npt.ArrayLike],
         edges: int,
     ) -> None:
         n = len(points)
@@ -323,14 +323,7 @@ def load_capacity(
     for i, lim in enumerate(torque_limits):
         if np.any(np.asarray(lim, dtype=float) < 0):
             raise InvalidArgumentError(f"torque_limits[{i}]", lim, "non-negative [N m]")
-    prob = _Problem(
-        pts,
-        nrm,
-        mu,
-        [np.asarray(j, float) for j in jacobians],
-        [np.asarray(lim, float) for lim in torque_limits],
-        edges,
-    )
+    prob = _Problem(pts, nrm, mu, jacobians, torque_limits, edges)
     nvar = prob.n * prob.m
     weights, forces, loads = [], [], []
     a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
@@ -402,14 +395,7 @@ def plan_contact_forces(
     nrm = as_unit_vectors("normals", normals, len(pts))
     mu = as_mu(mu)
     w_ext = np.asarray(external_wrench, dtype=float).reshape(6)
-    prob = _Problem(
-        pts,
-        nrm,
-        mu,
-        [np.asarray(j, float) for j in jacobians],
-        [np.asarray(lim, float) for lim in torque_limits],
-        edges,
-    )
+    prob = _Problem(pts, nrm, mu, jacobians, torque_limits, edges)
     nvar = prob.n * prob.m
     for share in (torque_share, 1.0):
         a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
