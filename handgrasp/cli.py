@@ -11,7 +11,6 @@ import argparse
 import math
 import os
 import sys
-import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any
@@ -203,11 +202,20 @@ def cmd_regions(args: argparse.Namespace) -> int:
     import numpy as np
 
     from handgrasp._io import check_output_paths, json_text, write_all
+    from handgrasp.plan_command import ProgressBar
     from handgrasp.regions import contact_regions
     from handgrasp.selection import select_candidates
 
     outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
-    stages = _Stages.on(sys.stderr)
+    bar = ProgressBar(sys.stderr, "regions") if ProgressBar.wanted(sys.stderr, False) else None
+    done = 0
+
+    def stages(name: str) -> None:
+        nonlocal done
+        if bar is not None:
+            bar.stage(name, done, 5)  # five stages, from loading to writing
+        done += 1
+
     stages("loading the mesh")
     poly = load_object(args.mesh, args.scale, repair=args.repair)
     stages("initial grasp" if args.contacts is None else "initial contacts")
@@ -237,44 +245,11 @@ def cmd_regions(args: argparse.Namespace) -> int:
         texts.append((outs["--html"], render_regions_html(doc, poly)))
     # Files first: a closed stdout (``| head``) must not cost the user their outputs.
     write_all(texts)
-    stages.close()
+    if bar is not None:
+        bar.close()
     _print_regions(poly, regions, cands, args.mu, per_face=args.per_face)
     _print_wrote(path for path, _ in texts)
     return 0
-
-
-class _Stages:
-    """Names the running stage on one line of a terminal (after a second); silent
-    when the stream is not a terminal."""
-
-    def __init__(self, stream: Any) -> None:
-        self.stream = stream
-        self.start = time.perf_counter()
-        self.width = 0
-
-    @classmethod
-    def on(cls, stream: Any) -> _Stages:
-        isatty = getattr(stream, "isatty", None)
-        return cls(stream) if isatty is not None and isatty() else _QuietStages(stream)
-
-    def __call__(self, stage: str) -> None:
-        elapsed = time.perf_counter() - self.start
-        if elapsed < 1.0:
-            return
-        text = f"{stage}... {elapsed:5.1f} s"
-        self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
-        self.stream.flush()
-        self.width = len(text)
-
-    def close(self) -> None:
-        if self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-            self.stream.flush()
-
-
-class _QuietStages(_Stages):
-    def __call__(self, stage: str) -> None:
-        return None
 
 
 #: Patches listed in the summary (the rest are counted).
