@@ -383,6 +383,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return run_plan(args, _loader(args), parse_vectors)
 
 
+def cmd_gait(args: argparse.Namespace) -> int:
+    from handgrasp.gait_command import run_gait
+
+    return run_gait(args, _loader(args), parse_vectors)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from handgrasp.sim_command import run_simulate
 
@@ -472,6 +478,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_plan_arguments(p)
     _add_output(p, html=True)
     p.set_defaults(func=cmd_plan)
+
+    from handgrasp.gait_command import add_gait_arguments
+
+    p = sub.add_parser("gait", help="a finger gait: one finger moved at a time, palm fixed")
+    _add_mesh_args(p)
+    _add_mu(p)
+    add_gait_arguments(p)
+    _add_output(p, html=True)
+    p.set_defaults(func=cmd_gait)
 
     from handgrasp.batch_command import add_batch_arguments, cmd_batch
 

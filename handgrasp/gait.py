@@ -49,7 +49,7 @@ import heapq
 import itertools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -90,6 +90,8 @@ PLACE_BRANCHES = 3
 PLACE_TRIES = 8
 #: P4 points drawn per region for the screen.
 PLACE_SAMPLES = 96
+#: Resolution [rad] of the triple margins that order the screened P4 points.
+SCORE_RESOLUTION = 1e-3
 #: Default largest number of moves.
 DEFAULT_MAX_STEPS = 12
 #: Default wall-clock budget of one search [s].
@@ -170,7 +172,7 @@ class Goal:
     finger: str | None = None
 
     @staticmethod
-    def parse(text: str, roles: Sequence[str], n_faces: int) -> Goal:
+    def parse(text: str | Goal, roles: Sequence[str], n_faces: int) -> Goal:
         """``cycle``, ``cycle:K``, ``free-face:F`` or ``relocate:FINGER:F``.
 
         Raises:
@@ -383,6 +385,8 @@ class _Planner:
         self.radius = {f.role: f.tip_radius for f in hand.fingers}
         self._pin = pin
         self._palm: tuple[np.ndarray, np.ndarray] | None = None
+        #: Regions of the three-finger states made (``id(state)``; the states stay alive).
+        self._regions: dict[int, RegionSet] = {}
 
     # -- goal ---------------------------------------------------------------- #
 
@@ -416,28 +420,40 @@ class _Planner:
     # -- states -------------------------------------------------------------- #
 
     def _margin_lift(
-        self, touches: Sequence[Touch]
+        self, touches: Sequence[Touch], *, exact: bool = False
     ) -> tuple[float, tuple[str, ...]]:
+        """Margin [rad] and lift set of touching contacts.
+
+        Three contacts: their exact margin. Four: the largest margin of the
+        triples that stay when one finger lifts (a lower bound of the
+        four-contact margin, cheap enough for the search), or with ``exact``
+        the four-contact margin itself (the pyramid LP of
+        :func:`~handgrasp.closure.force_closure`).
+        """
         pts = np.array([t.point for t in touches])
         nrm = np.array([t.normal for t in touches])
-        margin = float(force_closure(pts, nrm, self.mu).margin)
         if len(touches) < 4:
-            return margin, ()
+            return float(force_closure(pts, nrm, self.mu).margin), ()
         rest = np.array([[j for j in range(4) if j != k] for k in range(4)])
-        fc = force_closure_triples(pts[rest], nrm[rest], self.mu, margin=False)
+        fc = force_closure_triples(pts[rest], nrm[rest], self.mu)
         lift = tuple(t.finger for t, ok in zip(touches, fc.is_force_closure, strict=True) if ok)
-        return margin, lift
+        if exact:
+            return float(force_closure(pts, nrm, self.mu).margin), lift
+        return float(fc.margin.max()), lift
 
     def regions_of(self, state: GaitState) -> RegionSet:
         if state.regions is not None:
             return state.regions
-        self.counts["regions"] = self.counts.get("regions", 0) + 1
-        return contact_regions(
-            self.poly,
-            np.array([t.point for t in state.touches]),
-            self.mu,
-            faces=[t.face for t in state.touches],
-        )
+        key = id(state)
+        if key not in self._regions:
+            self.counts["regions"] = self.counts.get("regions", 0) + 1
+            self._regions[key] = contact_regions(
+                self.poly,
+                np.array([t.point for t in state.touches]),
+                self.mu,
+                faces=[t.face for t in state.touches],
+            )
+        return self._regions[key]
 
     def _ordered(self, touches: Sequence[Touch]) -> tuple[Touch, ...]:
         roles = self.hand.roles
@@ -456,7 +472,7 @@ class _Planner:
         low = math.inf
         current = q
         height = 0.0
-        steps = int(round(APPROACH_HEIGHT_M / APPROACH_STEP_M))
+        steps = round(APPROACH_HEIGHT_M / APPROACH_STEP_M)
         for k in range(1, steps + 1):
             h = k * APPROACH_STEP_M
             centre = touch.point + (r + h) * touch.normal
@@ -466,9 +482,7 @@ class _Planner:
             )
             if not ok:
                 break
-            gap = mover.segment(
-                q, finger, path[-1], mover.joints(nxt, finger), tip_touches=True
-            )
+            gap = mover.segment(q, finger, path[-1], mover.joints(nxt, finger), tip_touches=True)
             if gap is None:
                 break
             low = min(low, gap)
@@ -560,7 +574,7 @@ class _Planner:
             p4 = np.array([t.point for t in four])
             n4 = np.array([t.normal for t in four])
             rest = np.array([[j for j in range(4) if j != i] for i in range(4)])
-            fc = force_closure_triples(p4[rest], n4[rest], self.mu)
+            fc = force_closure_triples(p4[rest], n4[rest], self.mu, resolution=SCORE_RESOLUTION)
             lift = tuple(t.finger for t, ok in zip(four, fc.is_force_closure, strict=True) if ok)
             worst = float(fc.margin[fc.is_force_closure].min()) if lift else -math.inf
             out.append((pts[k], int(c.face), nrm[k], memo[pts[k].tobytes()], lift, worst))
@@ -576,38 +590,33 @@ class _Planner:
             return sum(1 for f in lift if (t := node.state.touch(f)) and t.face == g.face)
         return 1 if g.finger in lift else 0
 
-    def place(self, node: _Node) -> list[_Node]:
+    def place(self, node: _Node) -> Iterator[_Node]:
+        """Four-finger successors, best-ordered P4 first, made one at a time."""
         s = node.state
         free = next(f for f in self.hand.roles if f not in s.fingers)
         regions = self.regions_of(s)
         if not regions.regions:
             self.blocked["no_region"] = self.blocked.get("no_region", 0) + 1
-            return []
+            return
         cands = self._screened(s, free, regions)
         if not cands:
             self.blocked["unreachable"] = self.blocked.get("unreachable", 0) + 1
-            return []
-        if self.goal.kind == "relocate" and free == self.goal.finger:
-            cands.sort(key=lambda c: c[1] != self.goal.face)
+            return
+        to_face = self.goal.kind == "relocate" and free == self.goal.finger
+        goal_face = self.goal.face
         cands.sort(
-            key=lambda c: (
-                self.goal.kind == "relocate" and free == self.goal.finger and c[1] != self.goal.face,
-                -self._useful(node, free, c[4]),
-                -c[5],
-            )
+            key=lambda c: (to_face and c[1] != goal_face, -self._useful(node, free, c[4]), -c[5])
         )
-        out: list[_Node] = []
+        made = 0
         for point, face, normal, grid, _lift, _worst in cands[:PLACE_TRIES]:
-            if len(out) >= PLACE_BRANCHES or time.perf_counter() > self.deadline:
-                break
+            if made >= PLACE_BRANCHES or time.perf_counter() > self.deadline:
+                return
             child = self._place_at(node, free, Touch(free, point, normal, face), grid)
             if child is not None:
-                out.append(child)
-        return out
+                made += 1
+                yield child
 
-    def _place_at(
-        self, node: _Node, free: str, touch: Touch, grid: np.ndarray
-    ) -> _Node | None:
+    def _place_at(self, node: _Node, free: str, touch: Touch, grid: np.ndarray) -> _Node | None:
         from handgrasp.ik.pinocchio_backend import GraspTargets, evaluate
 
         s = node.state
@@ -677,12 +686,15 @@ class _Planner:
             None,
         )
 
-    def expand(self, node: _Node) -> list[_Node]:
+    def expand(self, node: _Node) -> Iterator[_Node]:
+        """The successors of a state, made lazily (the search asks for one at a time)."""
         self.counts["expanded"] = self.counts.get("expanded", 0) + 1
         s = node.state
         if len(s.touches) == 3:
-            return self.place(node)
-        out = []
+            yield from self.place(node)
+            return
+        if not s.lift:
+            self.blocked["no_lift"] = self.blocked.get("no_lift", 0) + 1
         for finger in s.lift:
             if self.goal.kind == "cycle":
                 left = self.goal.count - len(node.relocated)
@@ -693,43 +705,80 @@ class _Planner:
                     continue  # the distinct fingers the cycle needs would not fit
             child = self.lift(node, finger)
             if child is not None:
-                out.append(child)
-        if not s.lift:
-            self.blocked["no_lift"] = self.blocked.get("no_lift", 0) + 1
-        return out
+                yield child
 
     def key(self, node: _Node) -> tuple[Any, ...]:
+        """States with the same fingers on the same contacts (and, for a cycle, the
+        same relocations so far) are one state of the search."""
         cells = tuple(
             (t.finger, *np.round(t.point / SAME_CONTACT_M).astype(int).tolist())
             for t in node.state.touches
         )
-        return (cells, node.placed_first, node.relocated, node.pending)
+        if self.goal.kind != "cycle":
+            return cells
+        return (cells, node.placed_first, tuple(sorted(node.relocated)), node.pending)
+
+    def face_reachable(self, q: np.ndarray, finger: str, face: int) -> bool:
+        """Whether ``finger`` can touch face ``face`` at all with the palm fixed.
+
+        A necessary test: points spread over the face, screened by the
+        finger's sampled workspace (pad in the cone, links out of the
+        object), other fingers ignored.
+        """
+        fa = self.poly.face_arrays
+        tri = np.flatnonzero(self.poly.triangle_faces == face)
+        mesh = self.poly.mesh
+        corners = np.asarray(mesh.vertices)[np.asarray(mesh.faces)[tri]]  # (t, 3, 3)
+        w = self.rng.dirichlet(np.ones(3), size=(len(tri), 64))
+        pts = np.einsum("tkc,tcd->tkd", w, corners).reshape(-1, 3)
+        nrm = np.broadcast_to(fa.normals[face], pts.shape)
+        rot, pos = self._palm_frame(q)
+        ok, _miss, _joints = self.table.screen(
+            finger, rot, pos, pts, nrm, self.alpha, planes=self.planes
+        )
+        return bool(ok.any())
 
     def search(self, start: GaitState) -> tuple[_Node, bool]:
-        """A* from the start; the goal node, or the node that came closest."""
+        """A* from the start; the goal node, or the node that came closest.
+
+        The priority is (moves + estimate, -moves, -worst margin): shortest
+        gaits first, and among equal estimates the deeper state, then the one
+        whose worst margin so far is larger. Successors are made lazily: a
+        popped state makes its next successor and goes back on the heap, so
+        that a state's later (worse-ordered) P4 points are only tried when the
+        first ones lead nowhere.
+        """
         root = _Node(start, None, None, 0, start.margin, False, (), None)
         tie = itertools.count()
-        heap = [(self.estimate(root), -root.worst, next(tie), root)]
+
+        def priority(n: _Node) -> tuple[int, int, float]:
+            return (n.steps + self.estimate(n), -n.steps, -n.worst)
+
+        heap: list[tuple[Any, ...]] = [(*priority(root), next(tie), root, None)]
         seen = {self.key(root)}
         best = root
         while heap:
-            _f, _w, _t, node = heapq.heappop(heap)
-            if self.done(node):
-                return node, True
-            if (self.estimate(node), -node.steps) < (self.estimate(best), -best.steps):
-                best = node
-            if node.steps >= self.max_steps or time.perf_counter() > self.deadline:
+            entry = heapq.heappop(heap)
+            node, successors = entry[-2], entry[-1]
+            if successors is None:
+                if self.done(node):
+                    return node, True
+                if (self.estimate(node), -node.steps) < (self.estimate(best), -best.steps):
+                    best = node
+                if node.steps >= self.max_steps:
+                    continue
+                successors = self.expand(node)
+            if time.perf_counter() > self.deadline:
+                break
+            child = next(successors, None)
+            if child is None:
                 continue
-            for child in self.expand(node):
-                k = self.key(child)
-                if k in seen:
-                    continue
-                seen.add(k)
-                if child.steps + self.estimate(child) > self.max_steps:
-                    continue
-                heapq.heappush(
-                    heap, (child.steps + self.estimate(child), -child.worst, next(tie), child)
-                )
+            heapq.heappush(heap, (*entry[:-3], next(tie), node, successors))
+            k = self.key(child)
+            if k in seen or child.steps + self.estimate(child) > self.max_steps:
+                continue
+            seen.add(k)
+            heapq.heappush(heap, (*priority(child), next(tie), child, None))
         return best, False
 
 
@@ -748,7 +797,8 @@ def _numbered(nodes: list[_Node], planner: _Planner) -> tuple[list[GaitState], l
     for k, n in enumerate(nodes):
         s = n.state
         regions = planner.regions_of(s) if len(s.touches) == 3 else None
-        states.append(GaitState(k, s.touches, s.q, s.margin, s.lift, regions))
+        margin = planner._margin_lift(s.touches, exact=True)[0] if len(s.touches) == 4 else s.margin
+        states.append(GaitState(k, s.touches, s.q, margin, s.lift, regions))
         if n.move is not None:
             m = n.move
             moves.append(GaitMove(k - 1, k, m.action, m.finger, m.waypoints, m.min_distance))
@@ -780,6 +830,8 @@ def _blocked_note(goal: Goal, blocked: dict[str, int], best: _Node, starts: int)
         "path": "no collision-free path for the moving finger",
         "retreat": "a finger that cannot retreat along its contact normal",
         "no_lift": "a four-finger state that lets no finger lift",
+        "face_out_of_reach": f"{goal.finger} reaching no point of face {goal.face} with the "
+        "palm where the start holds it",
     }
     parts = [f"{why[k]} ({v}x)" for k, v in sorted(blocked.items(), key=lambda kv: -kv[1])]
     got = f"the closest state reached is {best.steps} moves in"
@@ -898,7 +950,15 @@ def plan_gait(
             polyhedron, req.hand, req.mu, the_goal, int(max_steps), gen, deadline, counts, blocked
         )
         start = _start_state(hint, planner, req.hand)
-        node, ok = planner.search(start)
+        if (
+            the_goal.kind == "relocate"
+            and not planner.done(_Node(start, None, None, 0, 0.0, False, (), None))
+            and not planner.face_reachable(start.q, str(the_goal.finger), int(the_goal.face or 0))
+        ):
+            blocked["face_out_of_reach"] = blocked.get("face_out_of_reach", 0) + 1
+            node, ok = _Node(start, None, None, 0, start.margin, False, (), None), False
+        else:
+            node, ok = planner.search(start)
         score = (planner.estimate(node), -node.steps)
         if ok or best_score is None or score < best_score:
             best_chain, best_planner, best_score = _chain(node), planner, score

@@ -332,7 +332,7 @@ class FingerMover:
         return best_q, False
 
     def _point_jacobian(self, joint: int, point: np.ndarray) -> Any:
-        """Linear Jacobian (3, nv) of a world point fixed to ``joint`` (after computeJointJacobians)."""
+        """Linear Jacobian (3, nv) of a world point fixed to ``joint`` (Jacobians computed)."""
         jac = pin.getJointJacobian(self.model, self.data, joint, _LWA)
         r = np.asarray(point) - np.asarray(self.data.oMi[joint].translation)
         skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
