@@ -96,8 +96,12 @@ SCORE_RESOLUTION = 1e-3
 DEFAULT_MAX_STEPS = 12
 #: Default wall-clock budget of one search [s].
 DEFAULT_TIME_BUDGET_S = 30.0
+#: States expanded from one held start before the next start is tried.
+MAX_EXPANSIONS_PER_START = 60
 #: Held starts tried (different initial grasps or finger pairs) before giving up.
-START_TRIES = 3
+START_TRIES = 6
+#: Held configurations (finger pairs) taken per initial grasp.
+HOLDS_PER_GRASP = 1
 #: Two states are the same when the same fingers touch within this distance [m].
 SAME_CONTACT_M = 1e-3
 
@@ -385,6 +389,8 @@ class _Planner:
         self.radius = {f.role: f.tip_radius for f in hand.fingers}
         self._pin = pin
         self._palm: tuple[np.ndarray, np.ndarray] | None = None
+        #: States expanded by this search.
+        self.expanded = 0
         #: Regions of the three-finger states made (``id(state)``; the states stay alive).
         self._regions: dict[int, RegionSet] = {}
 
@@ -491,6 +497,48 @@ class _Planner:
         if height < MIN_RETREAT_M - 1e-9:
             return None
         return path, low
+
+    def settled_start(self, hint: HandInitial, start: GaitState) -> GaitState | None:
+        """The start's grasp held with the free finger settled on a region point, retreated.
+
+        :func:`~handgrasp.screening.settle_free_finger` moves the palm and the
+        fingers (a four-finger IK, from the hint's configuration) until the
+        free finger touches one of the region points drawn near it; the free
+        finger then retreats along that point's normal. None when that fails.
+        """
+        from handgrasp.screening import far_from, settle_free_finger
+        from handgrasp.selection import select_candidates
+
+        regions = self.regions_of(start)
+        if not regions.regions:
+            return None
+        contacts = np.array([t.point for t in start.touches])
+        picked = select_candidates(
+            regions,
+            48,
+            rng=np.random.default_rng(self.rng.integers(2**63)),
+            min_spacing=0.01 * self.poly.size,
+            accept=lambda p, _n: far_from(p, contacts, self.spacing),
+        )
+        if not picked:
+            return None
+        points = np.array([c.point for c in picked])
+        normals = np.array([self.poly.normals[c.face] for c in picked], dtype=float)
+        self.counts["ik"] = self.counts.get("ik", 0) + 1
+        settled, _tried = settle_free_finger(
+            self.poly, self.hand, self.mu, hint, points, normals, self.rng
+        )
+        if settled is None:
+            return None
+        free = settled.roles[3]
+        face = int(settled.fourth_face)
+        touch = Touch(free, settled.fourth, np.asarray(self.poly.normals[face], float), face)
+        out = self.retreat(settled.q, free, touch)
+        if out is None:
+            return None
+        self._palm = None  # a new palm pose
+        q = self.mover.with_joints(settled.q, free, out[0][-1])
+        return GaitState(0, start.touches, q, start.margin, start.lift)
 
     def lift(self, node: _Node, finger: str) -> _Node | None:
         s = node.state
@@ -767,6 +815,10 @@ class _Planner:
                     best = node
                 if node.steps >= self.max_steps:
                     continue
+                if self.expanded >= MAX_EXPANSIONS_PER_START:
+                    self.blocked["expansions"] = self.blocked.get("expansions", 0) + 1
+                    break
+                self.expanded += 1
                 successors = self.expand(node)
             if time.perf_counter() > self.deadline:
                 break
@@ -830,6 +882,7 @@ def _blocked_note(goal: Goal, blocked: dict[str, int], best: _Node, starts: int)
         "path": "no collision-free path for the moving finger",
         "retreat": "a finger that cannot retreat along its contact normal",
         "no_lift": "a four-finger state that lets no finger lift",
+        "expansions": f"the {MAX_EXPANSIONS_PER_START} states a start may expand",
         "face_out_of_reach": f"{goal.finger} reaching no point of face {goal.face} with the "
         "palm where the start holds it",
     }
@@ -916,59 +969,74 @@ def plan_gait(
         if progress is not None:
             progress(stage, done, total)
 
-    report("starts", 0, START_TRIES)
-    starts: list[HandInitial] = []
-    if req.contacts is not None:
-        held = held_grasp(req, req.contacts, gen, faces=req.contact_faces)
-        starts = list(held.hints[:START_TRIES]) if held is not None else []
-        where = "the given grasp"
-    else:
-        where = "the object's three-contact grasps"
+    def held_starts() -> Iterator[HandInitial]:
+        """Held configurations to start from, made only as the search asks for them."""
+        if req.contacts is not None:
+            held = held_grasp(req, req.contacts, gen, faces=req.contact_faces)
+            yield from held.hints if held is not None else ()
+            return
         for triple in initial_triples(req, gen):
-            if len(starts) >= START_TRIES or time.perf_counter() > deadline:
-                break
+            if time.perf_counter() > deadline:
+                return
             held = held_grasp(req, triple, gen, faces=getattr(triple, "faces", None))
             if held is not None:
-                starts.append(held.hints[0])
-    timings["starts"] = time.perf_counter() - t0
-    if not starts:
-        note = (
-            f"the hand holds none of {where} with the thumb and two fingers, so no gait "
-            "can start (try --scale, or other --contacts)"
-        )
-        return Gait(polyhedron, req.hand, req.mu, the_goal, False, note, (), (), timings, counts)
+                yield from held.hints[:HOLDS_PER_GRASP]
 
+    where = "the given grasp" if req.contacts is not None else "the object's three-contact grasps"
     best_chain: list[_Node] | None = None
     best_planner: _Planner | None = None
     best_score: tuple[int, int] | None = None
     reached = False
-    t1 = time.perf_counter()
-    for k, hint in enumerate(starts, start=1):
-        report("search", k, len(starts))
-        counts["starts"] = k
+    t_search = 0.0
+    t_held = time.perf_counter()
+    k = 0
+    for hint in held_starts():
+        if k >= START_TRIES or reached or time.perf_counter() > deadline:
+            break
         planner = _Planner(
             polyhedron, req.hand, req.mu, the_goal, int(max_steps), gen, deadline, counts, blocked
         )
-        start = _start_state(hint, planner, req.hand)
-        if (
-            the_goal.kind == "relocate"
-            and not planner.done(_Node(start, None, None, 0, 0.0, False, (), None))
-            and not planner.face_reachable(start.q, str(the_goal.finger), int(the_goal.face or 0))
-        ):
-            blocked["face_out_of_reach"] = blocked.get("face_out_of_reach", 0) + 1
-            node, ok = _Node(start, None, None, 0, start.margin, False, (), None), False
-        else:
-            node, ok = planner.search(start)
-        score = (planner.estimate(node), -node.steps)
-        if ok or best_score is None or score < best_score:
-            best_chain, best_planner, best_score = _chain(node), planner, score
-        if ok:
-            reached = True
-            break
-        if time.perf_counter() > deadline:
-            break
-    timings["search"] = time.perf_counter() - t1
-    assert best_chain is not None and best_planner is not None
+        start: GaitState | None = _start_state(hint, planner, req.hand)
+        settled = False
+        while start is not None and k < START_TRIES:
+            k += 1
+            t1 = time.perf_counter()
+            report("search", k, START_TRIES)
+            counts["starts"] = k
+            if (
+                the_goal.kind == "relocate"
+                and not planner.done(_Node(start, None, None, 0, 0.0, False, (), None))
+                and not planner.face_reachable(
+                    start.q, str(the_goal.finger), int(the_goal.face or 0)
+                )
+            ):
+                blocked["face_out_of_reach"] = blocked.get("face_out_of_reach", 0) + 1
+                node, ok = _Node(start, None, None, 0, start.margin, False, (), None), False
+            else:
+                node, ok = planner.search(start)
+            score = (planner.estimate(node), -node.steps)
+            if ok or best_score is None or score < best_score:
+                best_chain, best_planner, best_score = _chain(node), planner, score
+            if not ok and node.steps == 0 and not settled and time.perf_counter() < deadline:
+                # The free finger reached nothing from this palm pose: hold the same
+                # grasp with the palm moved so that it touches a region point (then
+                # retreated), and search again from there.
+                start, settled = planner.settled_start(hint, start), True
+            else:
+                start = None
+            t_search += time.perf_counter() - t1
+            if ok:
+                reached = True
+                break
+    timings["starts"] = time.perf_counter() - t_held - t_search
+    timings["search"] = t_search
+    if best_chain is None or best_planner is None:
+        note = (
+            f"the hand holds none of {where} with the thumb and two fingers, so no gait "
+            "can start (try --scale, or other --contacts)"
+        )
+        timings["total"] = time.perf_counter() - t0
+        return Gait(polyhedron, req.hand, req.mu, the_goal, False, note, (), (), timings, counts)
     states, moves = _numbered(best_chain, best_planner)
     if reached:
         note = f"goal {the_goal.text()} reached in {len(moves)} moves"
