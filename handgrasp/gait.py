@@ -876,7 +876,8 @@ def _start_state(hint: HandInitial, planner: _Planner, hand: Hand) -> GaitState:
 def _blocked_note(goal: Goal, blocked: dict[str, int], best: _Node, starts: int) -> str:
     why = {
         "no_region": "a three-finger grasp with no fourth-finger region",
-        "unreachable": "no region point the free finger reaches with the palm fixed",
+        "unreachable": "no region point the free finger reaches with the palm fixed"
+        + (f" off face {goal.face}" if goal.kind == "free-face" else ""),
         "ik": "the free finger's IK failing on the screened points",
         "approach": "no straight approach along the contact normal",
         "path": "no collision-free path for the moving finger",

@@ -303,3 +303,40 @@ def test_the_recheck_catches_a_tampered_gait():
     bad = replace(gait, states=(gait.states[0], replace(s, q=q), *gait.states[2:]))
     with pytest.raises(AssertionError):
         _check_gait(bad)
+
+
+#: A held initial grasp on the 60-face ovoid x2.5 (from find_hand_initial_grasps, seed 0):
+#: the thumb on face 23, the middle and ring fingers both on face 36.
+OVOID_START = [[-0.002564, 0.024342, -0.046567], [-0.025465, -0.058203, 0.000325],
+               [0.004609, -0.053688, 0.008364]]  # fmt: skip
+OVOID_FACES = [23, 36, 36]
+
+
+def test_free_face_clears_a_face_two_fingers_touch():
+    poly = _poly("pentakis60", 2.5)
+    gait = plan_gait(
+        poly, hand(), MU, OVOID_START, faces=OVOID_FACES, goal="free-face:36",
+        rng=np.random.default_rng(0),
+    )  # fmt: skip
+    assert gait.reached, gait.note
+    assert sum(t.face == 36 for t in gait.states[0].touches) == 2
+    assert all(t.face != 36 for t in gait.states[-1].touches)
+    assert all(t.face != 36 for s in gait.states[1:] for t in s.touches if t.finger == "index")
+    assert len(gait.moves) >= 3  # both fingers leave face 36, one at a time
+    _check_gait(gait)
+
+
+def test_free_face_on_the_box_is_unreachable_and_says_why():
+    # On a box, with mu < 0.5, every force-closure grasp has contacts on two opposite
+    # faces; from an opposed start the fixed palm leaves the fingers no third face.
+    gait = _gait("box", 1.5, "cycle")
+    start = gait.states[0]
+    face = next(t.face for t in start.touches if t.finger != "thumb")
+    out = plan_gait(
+        gait.polyhedron, hand(), MU, np.array([t.point for t in start.touches]),
+        faces=[t.face for t in start.touches], goal=f"free-face:{face}",
+        rng=np.random.default_rng(0), time_budget=10.0,
+    )  # fmt: skip
+    assert not out.reached
+    assert f"free-face:{face} not reached" in out.note and "blocked by" in out.note
+    _check_gait(out)
