@@ -39,6 +39,7 @@ if TYPE_CHECKING:  # the names for type checkers; at run time they load on first
         ShapeError,
         UnknownObjectError,
     )
+    from handgrasp.gait import Gait, GaitMove, GaitState, Goal, plan_gait
     from handgrasp.initial import InitialGrasp, find_initial_grasps
     from handgrasp.polyhedron import Contacts, Face, MeshTolerances, Polyhedron
     from handgrasp.regions import Patch, Region, RegionSet, contact_regions
@@ -60,6 +61,10 @@ _LAZY = {
     "Face": "handgrasp.polyhedron",
     "FingerTable": "handgrasp.ik.finger_table",
     "ForceClosureResult": "handgrasp.closure",
+    "Gait": "handgrasp.gait",
+    "GaitMove": "handgrasp.gait",
+    "GaitState": "handgrasp.gait",
+    "Goal": "handgrasp.gait",
     "Hand": "handgrasp.hands",
     "HandGraspError": "handgrasp.exceptions",
     "HandInitial": "handgrasp.hand_grasps",
@@ -95,6 +100,7 @@ _LAZY = {
     "hold_initial_grasp": "handgrasp.hand_grasps",
     "load_hand": "handgrasp.hands",
     "plan": "handgrasp.planning",
+    "plan_gait": "handgrasp.gait",
     "proposition1": "handgrasp.closure",
     "proposition1_batch": "handgrasp.closure",
     "render_plan_html": "handgrasp.report",
@@ -132,6 +138,10 @@ __all__ = [
     "Face",
     "FingerTable",
     "ForceClosureResult",
+    "Gait",
+    "GaitMove",
+    "GaitState",
+    "Goal",
     "Hand",
     "HandGraspError",
     "HandInitial",
@@ -171,6 +181,7 @@ __all__ = [
     "load_capacity",
     "load_hand",
     "plan",
+    "plan_gait",
     "proposition1",
     "proposition1_batch",
     "render_plan_html",

@@ -84,6 +84,9 @@ APPROACH_STEP_M = 0.003
 #: The smallest retreat height [m] a finger must reach for a move to count
 #: (a finger held back by its joint limits may stop lower than APPROACH_HEIGHT_M).
 MIN_RETREAT_M = 0.006
+#: Smallest distance [m] between the contact a finger is lifted from and the one it is
+#: placed on again, for a relocation to count in a cycle.
+MIN_RELOCATION_M = 0.01
 #: Successor four-finger states made per expanded three-finger state.
 PLACE_BRANCHES = 3
 #: Screened P4 points whose single-finger IK and path are tried per expansion.
@@ -351,6 +354,8 @@ class _Node:
     relocated: tuple[str, ...]
     #: The finger lifted last and not yet placed again (None on four-finger states).
     pending: str | None
+    #: Where that finger was lifted from [m] (None on four-finger states).
+    lifted_from: np.ndarray | None = None
 
 
 class _Planner:
@@ -563,6 +568,7 @@ class _Planner:
             node.placed_first,
             node.relocated,
             finger,
+            touch.point,
         )
 
     def _palm_frame(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -647,6 +653,11 @@ class _Planner:
             self.blocked["no_region"] = self.blocked.get("no_region", 0) + 1
             return
         cands = self._screened(s, free, regions)
+        if node.lifted_from is not None and self.goal.kind == "cycle":
+            # A relocation goes somewhere new.
+            cands = [
+                c for c in cands if np.linalg.norm(c[0] - node.lifted_from) >= MIN_RELOCATION_M
+            ]
         if not cands:
             self.blocked["unreachable"] = self.blocked.get("unreachable", 0) + 1
             return
@@ -743,7 +754,10 @@ class _Planner:
             return
         if not s.lift:
             self.blocked["no_lift"] = self.blocked.get("no_lift", 0) + 1
-        for finger in s.lift:
+        just_placed = node.move.finger if node.move is not None else None
+        # Fingers not relocated yet first, the one just placed last.
+        order = sorted(s.lift, key=lambda f: (f in node.relocated, f == just_placed))
+        for finger in order:
             if self.goal.kind == "cycle":
                 left = self.goal.count - len(node.relocated)
                 need = min(self.goal.count, 3) - len(set(node.relocated))
