@@ -93,6 +93,9 @@ PLACE_BRANCHES = 3
 PLACE_TRIES = 8
 #: P4 points drawn per region for the screen.
 PLACE_SAMPLES = 96
+#: Largest miss [m] of the nearest sampled fingertip position for a screened P4 point
+#: (the palm cannot move to make up for it, unlike in plan()'s screen).
+SCREEN_RADIUS_M = 0.008
 #: Resolution [rad] of the triple margins that order the screened P4 points.
 SCORE_RESOLUTION = 1e-3
 #: Default largest number of moves.
@@ -396,8 +399,8 @@ class _Planner:
         self._palm: tuple[np.ndarray, np.ndarray] | None = None
         #: States expanded by this search.
         self.expanded = 0
-        #: Regions of the three-finger states made (``id(state)``; the states stay alive).
-        self._regions: dict[int, RegionSet] = {}
+        #: Regions of the three-finger states made, by their exact contacts.
+        self._regions: dict[tuple[Any, ...], RegionSet] = {}
 
     # -- goal ---------------------------------------------------------------- #
 
@@ -455,7 +458,7 @@ class _Planner:
     def regions_of(self, state: GaitState) -> RegionSet:
         if state.regions is not None:
             return state.regions
-        key = id(state)
+        key = tuple((t.finger, t.face, t.point.tobytes()) for t in state.touches)
         if key not in self._regions:
             self.counts["regions"] = self.counts.get("regions", 0) + 1
             self._regions[key] = contact_regions(
@@ -602,7 +605,7 @@ class _Planner:
                 idx = np.flatnonzero(ok)
                 got, _miss, joints = self.table.screen(
                     free, rot, pos, points[idx], normals[idx], self.alpha,
-                    avoid=avoid, planes=self.planes,
+                    radius=SCREEN_RADIUS_M, avoid=avoid, planes=self.planes,
                 )  # fmt: skip
                 ok[idx] = got
                 for k in idx[got]:
@@ -684,16 +687,6 @@ class _Planner:
         q_grid = s.q.copy()
         q_grid[7 + self.table.q_index(free)] = grid
         centre = touch.point + r * touch.normal
-        reached = None
-        for start in (q_grid, s.q):
-            self.counts["ik"] = self.counts.get("ik", 0) + 1
-            q, ok = mover.reach(start, free, centre, -touch.normal, self.alpha, touching=True)
-            if ok:
-                reached = q
-                break
-        if reached is None:
-            self.blocked["ik"] = self.blocked.get("ik", 0) + 1
-            return None
         four = self._ordered([*s.touches, touch])
         assignment = {t.finger: k for k, t in enumerate(four)}
         targets = GraspTargets.build(
@@ -703,18 +696,22 @@ class _Planner:
             self.mu,
             assignment,
         )
-        verdict = evaluate(
-            mover.pm,
-            reached,
-            targets,
-            mover.checker,
-            self.tolerances,
-            backend="pinocchio",
-            iterations=0,
-            time_ms=0.0,
-            gdata=mover.gdata,
-        )
-        if not verdict.feasible:
+        reached = None
+        for start in (q_grid, s.q):
+            self.counts["ik"] = self.counts.get("ik", 0) + 1
+            q, _converged = mover.reach(
+                start, free, centre, -touch.normal, self.alpha, touching=True
+            )
+            # The IK's own feasibility test decides (tip within its tolerance, pad in
+            # the cone, no penetration, no finger collision), as for the full IK.
+            verdict = evaluate(
+                mover.pm, q, targets, mover.checker, self.tolerances,
+                backend="pinocchio", iterations=0, time_ms=0.0, gdata=mover.gdata,
+            )  # fmt: skip
+            if verdict.feasible:
+                reached = q
+                break
+        if reached is None:
             self.blocked["ik"] = self.blocked.get("ik", 0) + 1
             return None
         approach = self.retreat(reached, free, touch)
