@@ -438,47 +438,49 @@ def _xyz(points: np.ndarray) -> dict[str, np.ndarray]:
     return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}
 
 
-def _scene_section(
-    doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_HandView]
-) -> tuple[str, dict[tuple[int, ...], float]]:
-    """The 3-D view, and the area [m^2] drawn in the colour of each lift set."""
+def _object_traces(polyhedron: Polyhedron, hair: float) -> list[Any]:
+    """The object's faces and its face edges (lifted ``hair`` [m] off the faces), as traces."""
     import plotly.graph_objects as go
 
     mesh = polyhedron.mesh
-    size = float(np.linalg.norm(mesh.extents))
-    hair = 2e-3 * size  # lifts regions and edges off the faces against z-fighting
-    traces: list[Any] = []
-
     v = np.asarray(mesh.vertices, dtype=float)
     f = np.asarray(mesh.faces)
-    traces.append(
-        go.Mesh3d(
-            **_xyz(v),
-            i=f[:, 0],
-            j=f[:, 1],
-            k=f[:, 2],
-            color=_OBJECT_COLOUR,
-            flatshading=True,
-            lighting={"ambient": 0.55, "diffuse": 0.7, "specular": 0.05, "roughness": 0.9},
-            name="object",
-            showlegend=True,
-            hoverinfo="skip",
-        )
+    faces = go.Mesh3d(
+        **_xyz(v),
+        i=f[:, 0],
+        j=f[:, 1],
+        k=f[:, 2],
+        color=_OBJECT_COLOUR,
+        flatshading=True,
+        lighting={"ambient": 0.55, "diffuse": 0.7, "specular": 0.05, "roughness": 0.9},
+        name="object",
+        showlegend=True,
+        hoverinfo="skip",
     )
-    edges = _face_edges(polyhedron, 0.5 * hair)
-    traces.append(
-        go.Scatter3d(
-            **_xyz(edges),
-            mode="lines",
-            line={"color": "#5b646e", "width": 2},
-            name="face edges",
-            hoverinfo="skip",
-        )
+    edges = go.Scatter3d(
+        **_xyz(_face_edges(polyhedron, 0.5 * hair)),
+        mode="lines",
+        line={"color": "#5b646e", "width": 2},
+        name="face edges",
+        hoverinfo="skip",
     )
+    return [faces, edges]
 
-    # regions, overlaid per face, one trace per lift set
+
+def _region_meshes(
+    regions: Sequence[Mapping[str, Any]],
+    polyhedron: Polyhedron,
+    hair: float,
+    where: str = "regions",
+) -> dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, float]]:
+    """Triangles of the regions, overlaid per face, grouped by the union of their lift sets.
+
+    Returns lift key -> (vertices [m] shape (n, 3), triangles shape (m, 3), area [m^2]),
+    larger lift sets first, the triangles ``hair`` [m] off their faces. ``where``
+    names the regions list in error messages.
+    """
     by_face: dict[int, list[tuple[Any, tuple[int, ...]]]] = {}
-    for n, region in enumerate(doc.get("regions") or []):
+    for n, region in enumerate(regions):
         face = region.get("face")
         if (
             not isinstance(face, int)
@@ -486,7 +488,7 @@ def _scene_section(
             or not 0 <= face < len(polyhedron.faces)
         ):
             raise InvalidArgumentError(
-                f"regions[{n}].face",
+                f"{where}[{n}].face",
                 face,
                 f"a face index 0..{len(polyhedron.faces) - 1} of the polyhedron "
                 "(is the document from another object?)",
@@ -501,7 +503,7 @@ def _scene_section(
     for face, pieces in sorted(by_face.items()):
         for key, shape in _overlay(pieces).items():
             by_lift.setdefault(key, []).append(_triangulate(polyhedron.faces[face], shape, hair))
-    shown: dict[tuple[int, ...], float] = {}
+    out: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, float]] = {}
     for key in sorted(by_lift, key=lambda k: (-len(k), k)):
         verts, tris = [], []
         offset = 0
@@ -513,7 +515,24 @@ def _scene_section(
             continue
         rv, rt = np.vstack(verts), np.vstack(tris)
         e1, e2 = rv[rt[:, 1]] - rv[rt[:, 0]], rv[rt[:, 2]] - rv[rt[:, 0]]
-        shown[key] = float(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1).sum())
+        out[key] = (rv, rt, float(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1).sum()))
+    return out
+
+
+def _scene_section(
+    doc: Mapping[str, Any], polyhedron: Polyhedron, hands: list[_HandView]
+) -> tuple[str, dict[tuple[int, ...], float]]:
+    """The 3-D view, and the area [m^2] drawn in the colour of each lift set."""
+    import plotly.graph_objects as go
+
+    size = float(np.linalg.norm(polyhedron.mesh.extents))
+    hair = 2e-3 * size  # lifts regions and edges off the faces against z-fighting
+    traces: list[Any] = _object_traces(polyhedron, hair)
+
+    # regions, overlaid per face, one trace per lift set
+    shown: dict[tuple[int, ...], float] = {}
+    for key, (rv, rt, area) in _region_meshes(doc.get("regions") or [], polyhedron, hair).items():
+        shown[key] = area
         label = f"P4 here: lift {_lift_text(key)}"
         traces.append(
             go.Mesh3d(
