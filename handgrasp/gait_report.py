@@ -17,6 +17,8 @@ network). The page holds
   be lifted;
 - the moves table and the states table.
 
+``report.html#frame=N`` opens the page at frame N, ``report.html#play`` plays it.
+
 The hand is drawn as five meshes: the palm, which never moves (the gait has
 one palm pose), and one per finger. A frame sends only which posture of each
 finger it shows; the vertices of every distinct finger posture are embedded
@@ -333,7 +335,8 @@ def _frames(states: list[_State], moves: list[_Move]) -> list[_Frame]:
 
 def _state_label(states: list[_State], n: int) -> str:
     s = states[n]
-    return f"state {s.index}: {', '.join(s.fingers)} on the object"
+    margin = f", margin {math.degrees(s.margin_rad):.1f}°" if s.margin_rad is not None else ""
+    return f"state {s.index}: {', '.join(s.fingers)} on the object{margin}"
 
 
 # --------------------------------------------------------------------------- #
@@ -841,13 +844,20 @@ def _outcome(gait: Mapping[str, Any], states: list[_State], moves: list[_Move]) 
     css = "reached" if reached is True else "not-reached"
     note = gait.get("note") or ""
     n_waypoints = sum(len(m.waypoints) for m in moves)
+    timings = gait.get("timings_s")
+    times = ""
+    if isinstance(timings, Mapping):
+        items = [(k, _as_float(v)) for k, v in timings.items()]
+        times = ", ".join(f"{_esc(k)} {v:.2f} s" for k, v in items if v is not None)
     return (
         f'<div class="gait-outcome {css}" id="gait-outcome">'
         f"<p><strong>Goal</strong>: <code>{_esc(_goal_text(gait.get('goal')))}</code> — "
         f'<strong class="verdict">{verdict}</strong></p>'
         + (f'<p class="note">{_esc(note)}</p>' if note else "")
         + f'<p class="meta">{len(states)} held states, {len(moves)} moves, '
-        f"{n_waypoints} waypoints; one palm pose for the whole gait.</p></div>"
+        f"{n_waypoints} waypoints; one palm pose for the whole gait."
+        + (f" Time: {times}." if times else "")
+        + "</p></div>"
     )
 
 
@@ -1008,9 +1018,10 @@ _GAIT_SCRIPT = """
     document.getElementById('hg-gait-next').addEventListener('click', function () {
       stop(); show(Math.min(g.frames.length - 1, wanted + 1));
     });
-    // a link to one frame: report.html#frame=N
+    // links: report.html#frame=N opens at frame N, report.html#play plays the gait
     var m = /^#frame=(\\d+)$/.exec(window.location.hash);
     if (m) { show(Math.min(g.frames.length - 1, parseInt(m[1], 10))); }
+    if (window.location.hash === '#play') { start(); }
     document.body.setAttribute('data-gait-ready', '1');
   }
 

@@ -15,6 +15,7 @@ import math
 import re
 import shutil
 import subprocess
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -275,11 +276,13 @@ def test_goal_reached_and_note_at_the_top():
     assert "cycle" in outcome.group(2) and ">reached<" in outcome.group(2)
     assert "lifted once &lt;and&gt; placed back" in outcome.group(2)  # escaped
     assert page.index('id="gait-outcome"') < page.index('id="hg-scene"')
+    assert "Time: total 1.00 s." in outcome.group(2)
     doc = gait_doc(1)
     doc.update(reached=False, goal={"kind": "free-face", "face": 3}, note="no path")
-    page = render_gait_html(doc, box15(), hand=hand())
+    page = render_gait_html(doc, box15())  # the hand loaded by the name in the document
     assert 'class="gait-outcome not-reached"' in page
     assert "free-face (face 3)" in page and ">not reached<" in page and "no path" in page
+    assert len(traces_with(figures(page)["hg-scene"], "hand-mesh")) == 5
 
 
 def test_posed_hand_tips_match_pinocchio_forward_kinematics():
@@ -460,14 +463,8 @@ def test_a_long_gait_stays_small():
 # --------------------------------------------------------------------------- #
 
 
-@pytest.mark.slow
-def test_gait_report_steps_in_headless_chromium(tmp_path):
-    if shutil.which(CHROMIUM) is None:
-        pytest.skip("chromium not installed: apt-get install chromium")
-    report = tmp_path / "gait.html"
-    report.write_text(gait_html(), encoding="utf-8")
-    target = 2 + WAYPOINTS  # a waypoint frame of the second move
-    url = report.resolve().as_uri() + f"#frame={target}"
+def _chromium_dom(tmp_path: Path, url: str) -> str:
+    """The DOM after the page's scripts ran (15 s of virtual time); fails on a JS error."""
     run = subprocess.run(
         [
             CHROMIUM,
@@ -487,6 +484,17 @@ def test_gait_report_steps_in_headless_chromium(tmp_path):
     assert 'data-gait-ready="1"' in dom
     console = [line for line in run.stderr.splitlines() if "CONSOLE" in line]
     assert not [line for line in console if "Uncaught" in line or "Error" in line], console
+    return dom
+
+
+@pytest.mark.slow
+def test_gait_report_steps_in_headless_chromium(tmp_path):
+    if shutil.which(CHROMIUM) is None:
+        pytest.skip("chromium not installed: apt-get install chromium")
+    report = tmp_path / "gait.html"
+    report.write_text(gait_html(), encoding="utf-8")
+    target = 2 + WAYPOINTS  # a waypoint frame of the second move
+    dom = _chromium_dom(tmp_path, report.resolve().as_uri() + f"#frame={target}")
     scene = dom[dom.index('id="hg-scene"') :][:600]
     assert f'data-frame="{target}"' in scene  # the slider step went through Plotly.react
     assert re.search(r'<input type="range" id="hg-gait-slider"[^>]*max="42"', dom)
@@ -494,3 +502,20 @@ def test_gait_report_steps_in_headless_chromium(tmp_path):
     assert label is not None and label.group(1).startswith("move 1: lift")
     assert re.search(r'<tr data-move="1" class="current">', dom)
     assert "WebGL is not supported" not in re.sub(r"<script.*?</script>", "", dom, flags=re.S)
+
+
+@pytest.mark.slow
+def test_gait_report_plays_to_the_end_in_headless_chromium(tmp_path):
+    if shutil.which(CHROMIUM) is None:
+        pytest.skip("chromium not installed: apt-get install chromium")
+    # one move of 4 waypoints: 6 frames, each redrawn by software WebGL
+    doc = gait_doc(1)
+    doc["moves"][0]["waypoints"] = doc["moves"][0]["waypoints"][4::5]
+    report = tmp_path / "gait.html"
+    report.write_text(render_gait_html(doc, box15(), hand=hand()), encoding="utf-8")
+    dom = _chromium_dom(tmp_path, report.resolve().as_uri() + "#play")
+    assert 'data-frame="5"' in dom[dom.index('id="hg-scene"') :][:600]
+    assert re.search(r'<button type="button" id="hg-gait-play">▶ play</button>', dom)
+    label = re.search(r'<span id="hg-gait-label">(.*?)</span>', dom)
+    assert label is not None and label.group(1).startswith("state 1:")
+    assert re.search(r'<tr data-state="1" class="current">', dom)
