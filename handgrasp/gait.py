@@ -149,6 +149,9 @@ class GaitState:
     lift: tuple[str, ...]
     #: The fourth-finger regions of a three-finger state (None on four-finger states).
     regions: RegionSet | None = None
+    #: Torque-limited load capacity [kg] of the touching fingers in this configuration,
+    #: worst of the six gravity directions (:func:`~handgrasp.capacity.held_capacity`).
+    capacity_kg: float = math.nan
 
     @property
     def fingers(self) -> tuple[str, ...]:
@@ -257,6 +260,8 @@ class Gait:
     #: Work done: ``regions`` (region computations), ``ik`` (single-finger IK
     #: solves), ``expanded`` (states expanded), ``starts`` (held starts tried).
     counts: dict[str, int] = field(default_factory=dict)
+    #: The mass [kg] every state had to carry (None: not asked).
+    mass: float | None = None
 
     @property
     def palm_q(self) -> np.ndarray | None:
@@ -283,6 +288,7 @@ class Gait:
                 "joints": pm.joints_from_q(s.q),
                 "margin_rad": float(s.margin),
                 "lift": list(s.lift),
+                "capacity_kg": None if math.isnan(s.capacity_kg) else float(s.capacity_kg),
             }
             if s.regions is not None:
                 doc = s.regions.to_json()
@@ -329,6 +335,11 @@ class Gait:
             "moves": moves,
             "timings_s": dict(self.timings),
             "counts": dict(self.counts),
+            "mass_kg": self.mass,
+            "min_capacity_kg": min(
+                (float(s.capacity_kg) for s in self.states if not math.isnan(s.capacity_kg)),
+                default=None,
+            ),
             "path_step_rad": _path_step(),
         }
 
@@ -375,6 +386,7 @@ class _Planner:
         deadline: float,
         counts: dict[str, int],
         blocked: dict[str, int],
+        mass: float | None = None,
     ) -> None:
         import pinocchio as pin
 
@@ -397,6 +409,10 @@ class _Planner:
         self.radius = {f.role: f.tip_radius for f in hand.fingers}
         self._pin = pin
         self._palm: tuple[np.ndarray, np.ndarray] | None = None
+        self.mass = mass
+        self.centre_of_mass = np.asarray(polyhedron.mesh.center_mass, dtype=float)
+        #: Lift capacities [kg] of the four-finger states made (when a mass is asked).
+        self._lift_capacity: dict[int, dict[str, float]] = {}
         #: States expanded by this search.
         self.expanded = 0
         #: Regions of the three-finger states made, by their exact contacts.
@@ -506,6 +522,26 @@ class _Planner:
             return None
         return path, low
 
+    def capacity(self, touches: Sequence[Touch], q: np.ndarray) -> tuple[float, dict[str, float]]:
+        """Load capacity [kg] of the touching fingers at ``q``, and (four fingers) of
+        the three left by each finger's lift."""
+        from handgrasp.capacity import held_capacity
+
+        x, y, z, qx, qy, qz, qw = (float(v) for v in q[:7])
+        cap = held_capacity(
+            self.hand,
+            np.array([t.point for t in touches]),
+            np.array([t.normal for t in touches]),
+            [t.finger for t in touches],
+            [x, y, z],
+            [qw, qx, qy, qz],
+            self.mover.pm.joints_from_q(q),
+            self.mu,
+            self.centre_of_mass,
+        )
+        lifts = {t.finger: c.capacity_kg for t, c in zip(touches, cap.lifts, strict=False)}
+        return cap.full.capacity_kg, lifts
+
     def settled_start(self, hint: HandInitial, start: GaitState) -> GaitState | None:
         """The start's grasp held with the free finger settled on a region point, retreated.
 
@@ -552,6 +588,12 @@ class _Planner:
         s = node.state
         touch = s.touch(finger)
         assert touch is not None
+        if (
+            self.mass is not None
+            and self._lift_capacity.get(id(s), {}).get(finger, 0.0) < self.mass
+        ):
+            self.blocked["weak"] = self.blocked.get("weak", 0) + 1
+            return None
         out = self.retreat(s.q, finger, touch)
         if out is None:
             self.blocked["retreat"] = self.blocked.get("retreat", 0) + 1
@@ -726,10 +768,17 @@ class _Planner:
         joints_path, low_free = free_part
         waypoints = np.array([*joints_path[:-1], *up[::-1]])
         margin, lift = self._margin_lift(four)
+        if self.mass is not None:
+            full, lifts = self.capacity(four, reached)
+            if full < self.mass:
+                self.blocked["weak"] = self.blocked.get("weak", 0) + 1
+                return None
         relocated = node.relocated
         if node.pending == free:
             relocated = (*relocated, free)
         state = GaitState(-1, four, reached, margin, lift)
+        if self.mass is not None:
+            self._lift_capacity[id(state)] = lifts
         move = GaitMove(-1, -1, "place", free, waypoints, min(low_up, low_free))
         return _Node(
             state,
@@ -861,7 +910,8 @@ def _numbered(nodes: list[_Node], planner: _Planner) -> tuple[list[GaitState], l
         s = n.state
         regions = planner.regions_of(s) if len(s.touches) == 3 else None
         margin = planner._margin_lift(s.touches, exact=True)[0] if len(s.touches) == 4 else s.margin
-        states.append(GaitState(k, s.touches, s.q, margin, s.lift, regions))
+        capacity = planner.capacity(s.touches, s.q)[0]
+        states.append(GaitState(k, s.touches, s.q, margin, s.lift, regions, capacity))
         if n.move is not None:
             m = n.move
             moves.append(GaitMove(k - 1, k, m.action, m.finger, m.waypoints, m.min_distance))
@@ -895,6 +945,8 @@ def _blocked_note(goal: Goal, blocked: dict[str, int], best: _Node, starts: int)
         "retreat": "a finger that cannot retreat along its contact normal",
         "no_lift": "a four-finger state that lets no finger lift",
         "expansions": f"the {MAX_EXPANSIONS_PER_START} states a start may expand",
+        "weak": "states that cannot carry the mass with the joints' torque limits",
+        "weak_start": "held starts that cannot carry the mass",
         "face_out_of_reach": f"{goal.finger} reaching no point of face {goal.face} with the "
         "palm where the start holds it",
     }
@@ -920,6 +972,7 @@ def plan_gait(
     time_budget: float | None = DEFAULT_TIME_BUDGET_S,
     faces: npt.ArrayLike | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    mass: float | None = None,
 ) -> Gait:
     """Plan a finger gait with the palm fixed (see the module docs).
 
@@ -944,6 +997,13 @@ def plan_gait(
         Wall-clock seconds for the whole search (None: unbounded).
     progress : callable, optional
         ``progress(stage, done, total)`` as the planner goes.
+    mass : float, optional
+        Object mass [kg] every state must carry: a state counts only when the
+        torque-limited load capacity of its touching fingers
+        (:func:`~handgrasp.capacity.held_capacity`, worst of six gravity
+        directions) is at least ``mass``, a lift only when the three fingers
+        left carry it. Default: not asked (every state's capacity is still
+        reported).
 
     Returns
     -------
@@ -964,6 +1024,9 @@ def plan_gait(
         raise InvalidArgumentError("max_steps", max_steps, "a positive integer")
     if max_steps < 1:
         raise InvalidArgumentError("max_steps", max_steps, "a positive integer")
+    from handgrasp._validate import as_positive
+
+    mass_kg = None if mass is None else as_positive("mass", mass)
     req = validate_request(
         polyhedron, hand, mu, contacts if faces is None else _with_faces(contacts, faces),
         top=1, backend="pinocchio", workers=1, initial_tries=START_TRIES,
@@ -1002,15 +1065,23 @@ def plan_gait(
     t_search = 0.0
     t_held = time.perf_counter()
     k = 0
+    best_start_kg = 0.0  # the largest load capacity of a held start (with a mass)
     for hint in held_starts():
         if k >= START_TRIES or reached or time.perf_counter() > deadline:
             break
         planner = _Planner(
-            polyhedron, req.hand, req.mu, the_goal, int(max_steps), gen, deadline, counts, blocked
-        )
+            polyhedron, req.hand, req.mu, the_goal, int(max_steps), gen, deadline, counts,
+            blocked, mass_kg,
+        )  # fmt: skip
         start: GaitState | None = _start_state(hint, planner, req.hand)
         settled = False
         while start is not None and k < START_TRIES:
+            if mass_kg is not None:
+                carried = planner.capacity(start.touches, start.q)[0]
+                best_start_kg = max(best_start_kg, carried)
+                if carried < mass_kg:
+                    blocked["weak_start"] = blocked.get("weak_start", 0) + 1
+                    break
             k += 1
             t1 = time.perf_counter()
             report("search", k, START_TRIES)
@@ -1047,8 +1118,16 @@ def plan_gait(
             f"the hand holds none of {where} with the thumb and two fingers, so no gait "
             "can start (try --scale, or other --contacts)"
         )
+        if blocked.get("weak_start"):
+            note = (
+                f"none of the {blocked['weak_start']} held starts carries {mass_kg:g} kg with "
+                f"the joints' torque limits (the strongest carries {best_start_kg:.3f} kg), "
+                "so no gait can start with that mass"
+            )
         timings["total"] = time.perf_counter() - t0
-        return Gait(polyhedron, req.hand, req.mu, the_goal, False, note, (), (), timings, counts)
+        return Gait(
+            polyhedron, req.hand, req.mu, the_goal, False, note, (), (), timings, counts, mass_kg
+        )
     states, moves = _numbered(best_chain, best_planner)
     if reached:
         note = f"goal {the_goal.text()} reached in {len(moves)} moves"
@@ -1066,6 +1145,7 @@ def plan_gait(
         tuple(moves),
         timings,
         counts,
+        mass_kg,
     )
 
 

@@ -58,6 +58,13 @@ def add_gait_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"seconds for the search (default {_DEFAULT_BUDGET_S:g})",
     )
+    p.add_argument(
+        "--mass",
+        type=positive_float("--mass"),
+        default=None,
+        help="object mass [kg] every state must carry with the joints' torque limits "
+        "(default: not required; each state's capacity is reported)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -95,6 +102,7 @@ def run_gait(
             rng=np.random.default_rng(args.seed),
             time_budget=args.time_budget,
             progress=None if bar is None else bar.stage,
+            mass=args.mass,
         )
     finally:
         if bar is not None:
@@ -149,14 +157,17 @@ def print_gait(gait: Gait, out: TextIO) -> None:
         )
         print(
             f"{'step':>4} {'move':<14} {'touching':<22} {'margin':>7} {'lift':<18} "
-            f"{'waypts':>6} {'clear':>6}",
+            f"{'waypts':>6} {'clear':>6} {'carries':>7}",
             file=out,
         )
-        print(f"{'':>4} {'':<14} {'':<22} {'[deg]':>7} {'':<18} {'':>6} {'[mm]':>6}", file=out)
+        print(
+            f"{'':>4} {'':<14} {'':<22} {'[deg]':>7} {'':<18} {'':>6} {'[mm]':>6} {'[kg]':>7}",
+            file=out,
+        )
         s0 = gait.states[0]
         print(
             f"{0:>4} {'start (held)':<14} {_touching(s0):<22} {math.degrees(s0.margin):>7.1f} "
-            f"{','.join(s0.lift) or '-':<18} {'':>6} {'':>6}",
+            f"{','.join(s0.lift) or '-':<18} {'':>6} {'':>6} {s0.capacity_kg:>7.3f}",
             file=out,
         )
         for m in gait.moves:
@@ -164,10 +175,18 @@ def print_gait(gait: Gait, out: TextIO) -> None:
             print(
                 f"{m.end:>4} {m.action + ' ' + m.finger:<14} {_touching(s):<22} "
                 f"{math.degrees(s.margin):>7.1f} {','.join(s.lift) or '-':<18} "
-                f"{len(m.waypoints):>6} {m.min_distance * 1e3:>6.1f}",
+                f"{len(m.waypoints):>6} {m.min_distance * 1e3:>6.1f} {s.capacity_kg:>7.3f}",
                 file=out,
             )
     print(f"{'reached' if gait.reached else 'not reached'}: {gait.note}", file=out)
+    if gait.states:
+        weakest = min(s.capacity_kg for s in gait.states)
+        asked = f" (asked: {gait.mass:g} kg)" if gait.mass is not None else ""
+        print(
+            f"load: every state carries {weakest:.3f} kg with the joints' torque limits "
+            f"(worst of six gravity directions){asked}",
+            file=out,
+        )
     t = gait.timings
     c = gait.counts
     print(

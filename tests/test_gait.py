@@ -40,9 +40,7 @@ def _poly(name: str, scale: float) -> Polyhedron:
 
 @lru_cache(maxsize=4)
 def _gait(name: str, scale: float, goal: str, seed: int = 0) -> Gait:
-    return plan_gait(
-        _poly(name, scale), hand(), MU, goal=goal, rng=np.random.default_rng(seed)
-    )
+    return plan_gait(_poly(name, scale), hand(), MU, goal=goal, rng=np.random.default_rng(seed))
 
 
 @lru_cache(maxsize=1)
@@ -207,9 +205,7 @@ def _check_gait(gait: Gait) -> None:
         assert {before.touches[i].finger for i in promised} <= set(after.lift)
 
 
-@pytest.mark.parametrize(
-    "name,scale", [("box", 1.5), ("frustum14", 1.5), ("pentakis60", 2.5)]
-)
+@pytest.mark.parametrize("name,scale", [("box", 1.5), ("frustum14", 1.5), ("pentakis60", 2.5)])
 def test_cycle_is_reached_and_every_claim_holds(name, scale):
     gait = _gait(name, scale, "cycle")
     assert gait.reached, gait.note
@@ -340,3 +336,27 @@ def test_free_face_on_the_box_is_unreachable_and_says_why():
     assert not out.reached
     assert f"free-face:{face} not reached" in out.note and "blocked by" in out.note
     _check_gait(out)
+
+
+def test_a_mass_every_state_must_carry():
+    from handgrasp.capacity import held_capacity
+
+    poly = _poly("box", 1.5)
+    gait = plan_gait(poly, hand(), MU, goal="cycle:1", rng=np.random.default_rng(0), mass=0.1)
+    assert gait.reached, gait.note
+    doc = gait.to_json()
+    assert doc["mass_kg"] == 0.1
+    com = poly.mesh.center_mass
+    for s in doc["states"]:
+        # Recomputed from the JSON alone: the capacity the state claims, at least the mass.
+        cap = held_capacity(
+            hand(), [c["point"] for c in s["contacts"]], [c["normal"] for c in s["contacts"]],
+            [c["finger"] for c in s["contacts"]], doc["palm_pose"]["position"],
+            doc["palm_pose"]["quaternion_wxyz"], s["joints"], MU, com,
+        )  # fmt: skip
+        assert cap.full.capacity_kg == pytest.approx(s["capacity_kg"], rel=1e-6)
+        assert s["capacity_kg"] >= 0.1
+    assert doc["min_capacity_kg"] == min(s["capacity_kg"] for s in doc["states"])
+    heavy = plan_gait(poly, hand(), MU, goal="cycle:1", rng=np.random.default_rng(0), mass=5.0)
+    assert not heavy.reached and not heavy.states
+    assert "carries 5 kg" in heavy.note
