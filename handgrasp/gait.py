@@ -522,12 +522,30 @@ class _Planner:
             return None
         return path, low
 
-    def capacity(self, touches: Sequence[Touch], q: np.ndarray) -> tuple[float, dict[str, float]]:
-        """Load capacity [kg] of the touching fingers at ``q``, and (four fingers) of
-        the three left by each finger's lift."""
-        from handgrasp.capacity import held_capacity
+    def capacity(
+        self, touches: Sequence[Touch], q: np.ndarray, *, lifts: bool = True
+    ) -> tuple[float, dict[str, float]]:
+        """Load capacity [kg] of the touching fingers at ``q``, and (four fingers,
+        ``lifts``) of the three left by each finger's lift."""
+        from handgrasp.capacity import (
+            contact_jacobians,
+            held_capacity,
+            load_capacity,
+            torque_limits,
+        )
 
         x, y, z, qx, qy, qz, qw = (float(v) for v in q[:7])
+        if not lifts:
+            pts = np.array([t.point for t in touches])
+            roles = [t.finger for t in touches]
+            jac = contact_jacobians(
+                self.hand, [x, y, z], [qw, qx, qy, qz], self.mover.pm.joints_from_q(q), pts, roles
+            )
+            by_joint = torque_limits(self.hand)
+            lims = [np.array([by_joint[j] for j in self.hand.finger(r).joints]) for r in roles]
+            normals = np.array([t.normal for t in touches])
+            full = load_capacity(pts, normals, self.mu, jac, lims, self.centre_of_mass)
+            return full.capacity_kg, {}
         cap = held_capacity(
             self.hand,
             np.array([t.point for t in touches]),
@@ -539,8 +557,8 @@ class _Planner:
             self.mu,
             self.centre_of_mass,
         )
-        lifts = {t.finger: c.capacity_kg for t, c in zip(touches, cap.lifts, strict=False)}
-        return cap.full.capacity_kg, lifts
+        by_lift = {t.finger: c.capacity_kg for t, c in zip(touches, cap.lifts, strict=False)}
+        return cap.full.capacity_kg, by_lift
 
     def settled_start(self, hint: HandInitial, start: GaitState) -> GaitState | None:
         """The start's grasp held with the free finger settled on a region point, retreated.
@@ -667,15 +685,28 @@ class _Planner:
         pts = np.array([c.point for c in picked])
         nrm = np.array([self.poly.normals[c.face] for c in picked], dtype=float)
         touches = list(state.touches)
+        fours = [
+            self._ordered([*touches, Touch(free, pts[k], nrm[k], int(c.face))])
+            for k, c in enumerate(picked)
+        ]
+        p4 = np.array([[t.point for t in four] for four in fours])  # (m, 4, 3)
+        n4 = np.array([[t.normal for t in four] for four in fours])
+        rest = np.array([[j for j in range(4) if j != i] for i in range(4)])  # (4, 3)
+        m = len(fours)
+        # Every candidate's four triples in one batch: first the verdicts, then the
+        # margins of the force-closure ones only.
+        tri_p, tri_n = p4[:, rest].reshape(-1, 3, 3), n4[:, rest].reshape(-1, 3, 3)
+        ok = force_closure_triples(tri_p, tri_n, self.mu, margin=False).is_force_closure
+        margins = np.full(len(ok), -np.inf)
+        if ok.any():
+            margins[ok] = force_closure_triples(
+                tri_p[ok], tri_n[ok], self.mu, resolution=SCORE_RESOLUTION
+            ).margin
+        ok4, margins4 = ok.reshape(m, 4), margins.reshape(m, 4)
         out = []
         for k, c in enumerate(picked):
-            four = self._ordered([*touches, Touch(free, pts[k], nrm[k], int(c.face))])
-            p4 = np.array([t.point for t in four])
-            n4 = np.array([t.normal for t in four])
-            rest = np.array([[j for j in range(4) if j != i] for i in range(4)])
-            fc = force_closure_triples(p4[rest], n4[rest], self.mu, resolution=SCORE_RESOLUTION)
-            lift = tuple(t.finger for t, ok in zip(four, fc.is_force_closure, strict=True) if ok)
-            worst = float(fc.margin[fc.is_force_closure].min()) if lift else -math.inf
+            lift = tuple(t.finger for t, yes in zip(fours[k], ok4[k], strict=True) if yes)
+            worst = float(margins4[k][ok4[k]].min()) if lift else -math.inf
             out.append((pts[k], int(c.face), nrm[k], memo[pts[k].tobytes()], lift, worst))
         return out
 
@@ -910,7 +941,7 @@ def _numbered(nodes: list[_Node], planner: _Planner) -> tuple[list[GaitState], l
         s = n.state
         regions = planner.regions_of(s) if len(s.touches) == 3 else None
         margin = planner._margin_lift(s.touches, exact=True)[0] if len(s.touches) == 4 else s.margin
-        capacity = planner.capacity(s.touches, s.q)[0]
+        capacity = planner.capacity(s.touches, s.q, lifts=False)[0]
         states.append(GaitState(k, s.touches, s.q, margin, s.lift, regions, capacity))
         if n.move is not None:
             m = n.move
@@ -1077,7 +1108,7 @@ def plan_gait(
         settled = False
         while start is not None and k < START_TRIES:
             if mass_kg is not None:
-                carried = planner.capacity(start.touches, start.q)[0]
+                carried = planner.capacity(start.touches, start.q, lifts=False)[0]
                 best_start_kg = max(best_start_kg, carried)
                 if carried < mass_kg:
                     blocked["weak_start"] = blocked.get("weak_start", 0) + 1
