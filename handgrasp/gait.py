@@ -102,6 +102,8 @@ SCORE_RESOLUTION = 1e-3
 DEFAULT_MAX_STEPS = 12
 #: Default wall-clock budget of one search [s].
 DEFAULT_TIME_BUDGET_S = 30.0
+#: Starts taken from plan()'s reached grasps once the held starts are used up.
+PLAN_STARTS = 3
 #: States expanded from one held start before the next start is tried.
 MAX_EXPANSIONS_PER_START = 60
 #: Held starts tried (different initial grasps or finger pairs) before giving up.
@@ -559,6 +561,35 @@ class _Planner:
         )
         by_lift = {t.finger: c.capacity_kg for t, c in zip(touches, cap.lifts, strict=False)}
         return cap.full.capacity_kg, by_lift
+
+    def plan_start(self, planned: Any, grasp: Any) -> GaitState | None:
+        """A start from a grasp :func:`plan` reached: its configuration, P4's finger lifted.
+
+        The three initial contacts stay held as the IK put them; the finger on P4
+        retreats along P4's normal (None when it cannot), so the first move can put
+        it back on a point the hand is known to reach.
+        """
+        from handgrasp.hand_grasps import configuration_of
+
+        q = configuration_of(self.mover.pm, grasp.ik)
+        finger_at = {k: role for role, k in grasp.ik.assignment.items()}
+        faces = [int(f) for f in planned.regions.contacts.faces]
+        face4 = int(planned.candidates[grasp.candidate].face)
+        free = finger_at[3]
+        touch = Touch(free, grasp.contacts[3].copy(), grasp.normals[3].copy(), face4)
+        out = self.retreat(q, free, touch)
+        if out is None:
+            return None
+        self._palm = None  # a new palm pose
+        q = self.mover.with_joints(q, free, out[0][-1])
+        touches = self._ordered(
+            [
+                Touch(finger_at[k], grasp.contacts[k].copy(), grasp.normals[k].copy(), faces[k])
+                for k in range(3)
+            ]
+        )
+        margin, lift = self._margin_lift(touches)
+        return GaitState(0, touches, q, margin, lift)
 
     def settled_start(self, hint: HandInitial, start: GaitState) -> GaitState | None:
         """The start's grasp held with the free finger settled on a region point, retreated.
@@ -1048,7 +1079,7 @@ def plan_gait(
         NotForceClosureError: given contacts that are not force closure.
         ContactOffSurfaceError: given contacts off the surface.
     """
-    from handgrasp.planning import held_grasp, initial_triples, validate_request
+    from handgrasp.planning import held_grasp, initial_triples, plan, validate_request
 
     t0 = time.perf_counter()
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer):
@@ -1075,18 +1106,36 @@ def plan_gait(
         if progress is not None:
             progress(stage, done, total)
 
-    def held_starts() -> Iterator[HandInitial]:
-        """Held configurations to start from, made only as the search asks for them."""
+    def held_starts() -> Iterator[HandInitial | tuple[Any, Any]]:
+        """Held configurations to start from, made only as the search asks for them.
+
+        First the hand holding initial grasps with the thumb and two fingers (the
+        given grasp, or geometric triples); then the grasps :func:`plan` ranks as
+        reached, each as the start (plan, grasp) with its fourth finger lifted.
+        """
         if req.contacts is not None:
             held = held_grasp(req, req.contacts, gen, faces=req.contact_faces)
-            yield from held.hints if held is not None else ()
+            yield from held.hints[:START_TRIES] if held is not None else ()
+        else:
+            made = 0
+            for triple in initial_triples(req, gen):
+                if time.perf_counter() > deadline or made >= START_TRIES:
+                    break
+                held = held_grasp(req, triple, gen, faces=getattr(triple, "faces", None))
+                if held is not None:
+                    made += 1
+                    yield from held.hints[:HOLDS_PER_GRASP]
+        left = deadline - time.perf_counter()
+        if left <= 0:
             return
-        for triple in initial_triples(req, gen):
-            if time.perf_counter() > deadline:
-                return
-            held = held_grasp(req, triple, gen, faces=getattr(triple, "faces", None))
-            if held is not None:
-                yield from held.hints[:HOLDS_PER_GRASP]
+        report("plan", 0, PLAN_STARTS)
+        planned = plan(
+            polyhedron, req.hand, req.mu, req.contacts, top=2 * PLAN_STARTS,
+            rng=np.random.default_rng(gen.integers(2**63)), workers=1,
+            time_budget=None if math.isinf(left) else left,
+        )  # fmt: skip
+        for grasp in planned.feasible[:PLAN_STARTS]:
+            yield (planned, grasp)
 
     where = "the given grasp" if req.contacts is not None else "the object's three-contact grasps"
     best_chain: list[_Node] | None = None
@@ -1098,15 +1147,18 @@ def plan_gait(
     k = 0
     best_start_kg = 0.0  # the largest load capacity of a held start (with a mass)
     for hint in held_starts():
-        if k >= START_TRIES or reached or time.perf_counter() > deadline:
+        if k >= START_TRIES + PLAN_STARTS or reached or time.perf_counter() > deadline:
             break
         planner = _Planner(
             polyhedron, req.hand, req.mu, the_goal, int(max_steps), gen, deadline, counts,
             blocked, mass_kg,
         )  # fmt: skip
-        start: GaitState | None = _start_state(hint, planner, req.hand)
-        settled = False
-        while start is not None and k < START_TRIES:
+        start: GaitState | None
+        if isinstance(hint, tuple):
+            start, settled = planner.plan_start(*hint), True
+        else:
+            start, settled = _start_state(hint, planner, req.hand), False
+        while start is not None and k < START_TRIES + PLAN_STARTS:
             if mass_kg is not None:
                 carried = planner.capacity(start.touches, start.q, lifts=False)[0]
                 best_start_kg = max(best_start_kg, carried)
@@ -1135,6 +1187,7 @@ def plan_gait(
                 # The free finger reached nothing from this palm pose: hold the same
                 # grasp with the palm moved so that it touches a region point (then
                 # retreated), and search again from there.
+                assert not isinstance(hint, tuple)
                 start, settled = planner.settled_start(hint, start), True
             else:
                 start = None
