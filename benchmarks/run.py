@@ -32,6 +32,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str]]] = {
     "bench_regions_baseline.py": ([], ["--samples", "2000"]),
     "bench_sim.py": (["--top", "8"], ["--top", "1", "--objects", "box:1.5", "--rounds", "1"]),
     "bench_batch.py": ([], ["--objects", "2", "--runs", "1", "--top", "4"]),
+    "bench_gait.py": (["--seeds", "8"], ["--seeds", "2", "--objects", "box:1.5"]),
 }
 
 

@@ -1079,7 +1079,7 @@ def plan_gait(
         NotForceClosureError: given contacts that are not force closure.
         ContactOffSurfaceError: given contacts off the surface.
     """
-    from handgrasp.planning import held_grasp, initial_triples, plan, validate_request
+    from handgrasp.planning import held_grasp, initial_triples, plan, reach_test, validate_request
 
     t0 = time.perf_counter()
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer):
@@ -1105,6 +1105,14 @@ def plan_gait(
     def report(stage: str, done: int, total: int) -> None:
         if progress is not None:
             progress(stage, done, total)
+
+    hopeless = reach_test(req)  # the object's size against the hand's (a necessary test)
+    if hopeless:
+        timings["total"] = time.perf_counter() - t0
+        return Gait(
+            polyhedron, req.hand, req.mu, the_goal, False, hopeless, (), (), timings, counts,
+            mass_kg,
+        )  # fmt: skip
 
     def held_starts() -> Iterator[HandInitial | tuple[Any, Any]]:
         """Held configurations to start from, made only as the search asks for them.
