@@ -417,6 +417,8 @@ class _Planner:
         self._lift_capacity: dict[int, dict[str, float]] = {}
         #: States expanded by this search.
         self.expanded = 0
+        #: Faces each finger may reach, per palm pose (:meth:`reach_faces`).
+        self._reach: dict[tuple[Any, ...], np.ndarray] = {}
         #: Regions of the three-finger states made, by their exact contacts.
         self._regions: dict[tuple[Any, ...], RegionSet] = {}
 
@@ -473,17 +475,45 @@ class _Planner:
             return float(force_closure(pts, nrm, self.mu).margin), lift
         return float(fc.margin.max()), lift
 
+    def reach_faces(self, q: np.ndarray, finger: str) -> np.ndarray:
+        """Faces that ``finger`` may touch with the palm where ``q`` puts it.
+
+        A necessary test: a face is kept when one of its triangles' bounding
+        spheres meets the ball that holds every sampled fingertip centre of the
+        finger (in the palm frame, :class:`~handgrasp.ik.finger_table.FingerTable`),
+        grown by the tip radius and the screen's miss.
+        """
+        rot, pos = self._palm_frame(q)
+        key = (finger, pos.tobytes(), rot.tobytes())
+        if key not in self._reach:
+            f = self.table._finger(finger)
+            centre = rot @ f.ball_centre + pos
+            radius = f.ball_radius + self.radius[finger] + SCREEN_RADIUS_M
+            tri = np.asarray(self.poly.mesh.triangles)  # (t, 3, 3)
+            mid = tri.mean(axis=1)
+            spread = np.linalg.norm(tri - mid[:, None], axis=2).max(axis=1)
+            near = np.linalg.norm(mid - centre, axis=1) <= radius + spread
+            self._reach[key] = np.unique(self.poly.triangle_faces[near])
+        return self._reach[key]
+
     def regions_of(self, state: GaitState) -> RegionSet:
+        """The fourth-finger regions of a three-finger state, on the faces its free
+        finger may reach (:meth:`reach_faces`)."""
         if state.regions is not None:
             return state.regions
-        key = tuple((t.finger, t.face, t.point.tobytes()) for t in state.touches)
+        key: tuple[Any, ...] = (
+            *((t.finger, t.face, t.point.tobytes()) for t in state.touches),
+            state.q[:7].tobytes(),
+        )
         if key not in self._regions:
             self.counts["regions"] = self.counts.get("regions", 0) + 1
+            free = next(f for f in self.hand.roles if f not in state.fingers)
             self._regions[key] = contact_regions(
                 self.poly,
                 np.array([t.point for t in state.touches]),
                 self.mu,
                 faces=[t.face for t in state.touches],
+                only=self.reach_faces(state.q, free),
             )
         return self._regions[key]
 

@@ -417,6 +417,7 @@ def contact_regions(
     faces: npt.ArrayLike | None = None,
     tolerance: float | None = None,
     completion: bool = True,
+    only: npt.ArrayLike | None = None,
 ) -> RegionSet:
     """Regions of the object's faces for a fourth finger (paper §II-B plus completion).
 
@@ -438,6 +439,9 @@ def contact_regions(
     completion : bool
         Also compute the completion regions (C1 pairs inside the initial grasp
         and mixed certificates).
+    only : array-like of int, optional
+        Compute the regions of these faces only (e.g. the faces a finger can
+        reach); the other faces get none. Default: every face.
 
     Raises:
         ContactOffSurfaceError: a contact is not on the surface (or its face).
@@ -458,7 +462,16 @@ def contact_regions(
         if tolerance is None
         else as_positive("tolerance", tolerance)
     )
-    regions = _construct(polyhedron, pts, -nrm, alpha, tol, completion)
+    allowed = None
+    if only is not None:
+        allowed = np.zeros(polyhedron.n_faces, dtype=bool)
+        idx = np.asarray(only, dtype=int).reshape(-1)
+        if len(idx) and (idx.min() < 0 or idx.max() >= polyhedron.n_faces):
+            raise InvalidArgumentError(
+                "only", idx.tolist(), f"face indices in 0..{polyhedron.n_faces - 1}"
+            )
+        allowed[idx] = True
+    regions = _construct(polyhedron, pts, -nrm, alpha, tol, completion, allowed)
     return RegionSet(
         polyhedron, snapped, mu, tol, regions, initial.margin, time.perf_counter() - t0
     )
@@ -480,11 +493,19 @@ def _orientation(pts: np.ndarray, u: np.ndarray, alpha: float, a: int, b: int) -
 
 
 def _construct(
-    poly: Polyhedron, pts: np.ndarray, u: np.ndarray, alpha: float, tol: float, completion: bool
+    poly: Polyhedron,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    tol: float,
+    completion: bool,
+    allowed: np.ndarray | None = None,
 ) -> tuple[Region, ...]:
     fa = poly.face_arrays
     n_faces = poly.n_faces
-    all_faces = np.arange(n_faces)
+    if allowed is None:
+        allowed = np.ones(n_faces, dtype=bool)
+    all_faces = np.flatnonzero(allowed)
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
     inside = {
@@ -502,7 +523,9 @@ def _construct(
         # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
         # n_l (or of both -u_a and -n_l for a pair spread apart).
         height = fa.offsets - fa.normals @ pts[a]
-        base = np.flatnonzero((fa.normals @ u[a] > cos_2a) & (np.abs(height) >= 1e-12 * poly.size))
+        base = np.flatnonzero(
+            (fa.normals @ u[a] > cos_2a) & (np.abs(height) >= 1e-12 * poly.size) & allowed
+        )
         # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
         # about the foot of P_a: skip the orientation on faces it misses.
         per_o = {o: base[disk_meets_faces(fa, base, pts[a], o, alpha)] for o in orients}
@@ -542,19 +565,29 @@ def _construct(
                 continue
             for sx in (1.0, -1.0):
                 q = rows.add(
-                    LINE, all_faces, apex=pts[a], other=pts[b] - pts[a], axis=-sx * fa.normals
+                    LINE,
+                    all_faces,
+                    apex=pts[a],
+                    other=pts[b] - pts[a],
+                    axis=-sx * fa.normals[all_faces],
                 )
                 certs.add(all_faces, 3 - a - b, -1, q)
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            for f, chain in _chain_rows(fa, pts[a], pts[b], u[a], u[b], alpha):
+            for f, chain in _chain_rows(fa, pts[a], pts[b], u[a], u[b], alpha, allowed):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
     table = rs_.build_table(rows.blocks, alpha)
     return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
 
 
 def _chain_rows(
-    fa: FaceArrays, pa: np.ndarray, pb: np.ndarray, ua: np.ndarray, ub: np.ndarray, alpha: float
+    fa: FaceArrays,
+    pa: np.ndarray,
+    pb: np.ndarray,
+    ua: np.ndarray,
+    ub: np.ndarray,
+    alpha: float,
+    allowed: np.ndarray | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Chain certificates that the triple (A, B, X) is FC, X on face f, for all faces.
 
@@ -587,7 +620,7 @@ def _chain_rows(
         full = [np.broadcast_to(k, (n_faces, 3)) for k in axes]
         # Three cones of half-angle alpha share a direction only if every
         # two axes are closer than 2 alpha (a necessary test: it only prunes).
-        meet = np.ones(n_faces, dtype=bool)
+        meet = np.ones(n_faces, dtype=bool) if allowed is None else allowed.copy()
         for x, y in itertools.combinations(full, 2):
             meet &= np.einsum("ij,ij->i", x, y) > cos_2a
         f = np.flatnonzero(meet)
@@ -601,6 +634,8 @@ def _chain_rows(
         z = pa + t * (pb - pa)
         # X - z must be inside the cone about n on this face.
         f = np.flatnonzero(disk_meets_faces(fa, np.arange(n_faces), z, 1.0, alpha))
+        if allowed is not None:
+            f = f[allowed[f]]
         if not len(f):
             continue
         # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has

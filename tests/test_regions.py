@@ -289,3 +289,33 @@ def test_json_polygons_batch_matches_per_region_including_holes(region_sets):
             for ha, hb in zip(a["holes"], b["holes"], strict=True):
                 np.testing.assert_allclose(ha, hb, atol=1e-15)
     assert len(batch[-1]["polygons"]) == 2 and len(batch[-1]["polygons"][0]["holes"]) == 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_regions_of_chosen_faces_are_those_of_all_faces_there(seed):
+    """``only=`` computes the same regions on the faces it names, and none elsewhere."""
+    base = objects.get("pentakis60")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
+    grasp = find_initial_grasps(poly, 0.36, rng=np.random.default_rng(seed), count=1)[0]
+    full = contact_regions(poly, grasp, 0.36)
+    rng = np.random.default_rng(seed)
+    faces_with = sorted({r.face for r in full.regions})
+    chosen = set(rng.choice(faces_with, size=max(1, len(faces_with) // 2), replace=False).tolist())
+    chosen |= set(rng.choice(poly.n_faces, size=10, replace=False).tolist())
+    part = contact_regions(poly, grasp, 0.36, only=sorted(chosen))
+    assert {r.face for r in part.regions} <= chosen
+
+    def by_face_lift(rs):
+        out = {}
+        for r in rs.regions:
+            key = (r.face, r.lift, r.source)
+            out[key] = out.get(key, 0.0) + r.area
+        return out
+
+    want = {k: v for k, v in by_face_lift(full).items() if k[0] in chosen}
+    got = by_face_lift(part)
+    assert set(got) == set(want)
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v, rel=1e-9, abs=1e-12)
+    with pytest.raises(InvalidArgumentError):
+        contact_regions(poly, grasp, 0.36, only=[poly.n_faces])
