@@ -24,11 +24,16 @@ half-angle ``beta_i``, ``cos beta_i = cos alpha / cos phi_i``, about the
 projected axis (``phi_i`` is the angle between ``u_i`` and the plane; the wedge is
 empty if ``phi_i >= alpha``). Each wedge is two strict linear inequalities in
 ``c``, so FC iff the open polyhedral cone ``{c : A c > 0}`` (A is 6 x 3) is not
-empty. We compute ``s* = max_{|c|<=1} min_k a_k . c`` over unit rows ``a_k``
-exactly: the optimum has at most three active rows, so it is among 41
-candidates (6 rows, 15 bisectors, 20 three-row solutions). FC iff ``s* > 0``.
-No cone is linearised: the verdict is exact up to floating-point rounding, and
-grasps with ``|margin| < BOUNDARY_TOL`` are flagged as boundary cases.
+empty. Eliminating one tension (Fourier-Motzkin) leaves strict inequalities
+in two unknowns, which have a solution iff their normals lie in an open
+half-plane: iff the largest angular gap between them exceeds pi
+(:mod:`handgrasp._fc3` gives the details). That gap minus pi is a continuous
+*slack*, positive exactly where the grasp is FC, and ``alpha*`` is its first
+sign change, found by a safeguarded root find (ITP) in a few steps. No cone
+is linearised: the verdict is exact up to floating-point rounding, and grasps
+with ``|margin| < BOUNDARY_TOL`` are flagged as boundary cases. The test runs
+compiled with numba where it is installed (cached on disk after the first
+call) and vectorised with NumPy otherwise (or with ``HANDGRASP_JIT=0``).
 
 More contacts. Any superset of an FC grasp is FC, so a 4-contact grasp with an
 FC triple is decided exactly. Otherwise the cones are linearised by m-sided
@@ -42,26 +47,26 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linprog
 
+from handgrasp import _fc3
 from handgrasp._validate import as_mu, as_points, as_unit_vectors, readonly
 from handgrasp.exceptions import DegenerateContactsError, ShapeError
 
 #: Grasps whose friction-angle margin is smaller than this [rad] are boundary cases.
 BOUNDARY_TOL = 1e-9
 #: Relative distance below which contacts count as coincident or collinear.
-DEGENERACY_TOL = 1e-9
+DEGENERACY_TOL = _fc3.COLLINEAR_TOL
 #: Resolution [rad] of the friction-angle margin of three-contact grasps (the
 #: verdict itself does not depend on it).
 MARGIN_RESOLUTION = 1e-9
 
 _HALF_PI = 0.5 * math.pi
-# Largest half-angle tried: a cone of half-angle pi/2 is a half-space.
-_ALPHA_MAX = _HALF_PI - 1e-12
 
 
 @dataclass(frozen=True)
@@ -126,123 +131,62 @@ class Proposition1Result:
 # Three contacts: exact planar test, batched.
 # --------------------------------------------------------------------------- #
 
-_PAIRS = np.array(list(itertools.combinations(range(6), 2)))
+#: Environment variable: set to ``0`` to use the NumPy path even where numba is installed.
+JIT_ENV = "HANDGRASP_JIT"
+_jit_state: dict[str, object] = {}
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (np.cross is slow on small batches)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+def _jit_kernel() -> object | None:
+    """The compiled kernel module, or None (numba missing or switched off by ``JIT_ENV``).
 
-
-_TRIPLES = np.array(list(itertools.combinations(range(6), 3)))
-_PAIR_INDEX = {(int(a), int(b)): k for k, (a, b) in enumerate(_PAIRS)}
-# For a triple (p, q, r): the indices of the pairs (q, r), (p, r), (p, q); with
-# a_r x a_p = -(a_p x a_r) the Cramer numerator is x_qr - x_pr + x_pq.
-_TRIPLE_PAIRS = np.array(
-    [[_PAIR_INDEX[(q, r)], _PAIR_INDEX[(p, r)], _PAIR_INDEX[(p, q)]] for p, q, r in _TRIPLES]
-)
-
-
-@dataclass(frozen=True)
-class _TripleGeometry:
-    """Per-triple quantities that do not depend on alpha."""
-
-    edges: np.ndarray  # (n, 3, 2, 3): for contact i, the two edge vectors used in c-space
-    cos_phi: np.ndarray  # (n, 3): cos of the angle between u_i and the grasp plane
-    w: np.ndarray  # (n, 3, 3): unit in-plane projection of u_i
-    w_perp: np.ndarray  # (n, 3, 3): nu x w
-    sin_phi2: np.ndarray  # (n, 3): sin^2 of that angle
-    valid: np.ndarray  # (n,): non-collinear
-
-
-def _triple_geometry(points: np.ndarray, normals: np.ndarray) -> _TripleGeometry:
-    p0, p1, p2 = points[:, 0], points[:, 1], points[:, 2]
-    e01, e02, e12 = p1 - p0, p2 - p0, p2 - p1
-    scale = np.maximum.reduce(
-        [np.linalg.norm(e01, axis=1), np.linalg.norm(e02, axis=1), np.linalg.norm(e12, axis=1)]
-    )
-    scale = np.where(scale > 0.0, scale, 1.0)
-    nu = _cross(e01, e02)
-    area2 = np.linalg.norm(nu, axis=1)
-    valid = area2 > DEGENERACY_TOL * scale * scale
-    nu = nu / np.where(area2 > 0.0, area2, 1.0)[:, None]
-    u = -normals
-    s = np.einsum("nij,nj->ni", u, nu)
-    w = u - s[:, :, None] * nu[:, None, :]
-    cos_phi = np.linalg.norm(w, axis=2)
-    w = w / np.where(cos_phi > 1e-15, cos_phi, 1.0)[:, :, None]
-    w_perp = _cross(nu[:, None, :], w)
-    # Unit edges (c is then measured in units of force per unit edge; only the
-    # sign of the test depends on it, never the verdict).
-    inv = 1.0 / scale[:, None]
-    edges = np.stack(
-        [
-            np.stack([e01 * inv, e02 * inv], axis=1),  # f_0 = c01 e01 + c02 e02
-            np.stack([-e01 * inv, e12 * inv], axis=1),  # f_1 = c01 e10 + c12 e12
-            np.stack([-e02 * inv, -e12 * inv], axis=1),  # f_2 = c02 e20 + c12 e21
-        ],
-        axis=1,
-    )
-    return _TripleGeometry(edges, cos_phi, w, w_perp, s * s, valid)
-
-
-# Where each contact's two edge coefficients sit in c = (c01, c02, c12).
-_C_SLOTS = ((0, 1), (0, 2), (1, 2))
-
-
-def _depth(geom: _TripleGeometry, alpha: np.ndarray, *, raw: bool = False) -> np.ndarray:
-    """``s*`` of the planar test for half-angles ``alpha`` (shape ``(n,)``); > 0 iff FC.
-
-    With ``raw`` the value is not masked where a wedge is empty: it is then a
-    continuous, non-decreasing function of alpha above ``max phi_i`` (the
-    feasible set of c grows with the wedges), used for root finding.
+    Imported on first use, so that importing handgrasp does not import numba.
     """
-    n = geom.valid.shape[0]
-    # cos(beta) = cos(alpha)/cos(phi); sin(beta) from sin^2(alpha) - sin^2(phi)
-    # keeps full precision for tiny cones.
-    safe_cos_phi = np.where(geom.cos_phi > 0.0, geom.cos_phi, 1.0)
-    sin_a2 = (np.sin(alpha) ** 2)[:, None]
-    open_wedge = geom.sin_phi2 < sin_a2
-    cos_b = np.cos(alpha)[:, None] / safe_cos_phi
-    sin_b = np.sqrt(np.maximum(sin_a2 - geom.sin_phi2, 0.0)) / safe_cos_phi
-    # Inward normals of the two wedge edges, (n, 3, 2, 3).
-    m_plus = sin_b[..., None] * geom.w - cos_b[..., None] * geom.w_perp
-    m_minus = sin_b[..., None] * geom.w + cos_b[..., None] * geom.w_perp
-    m = np.stack([m_plus, m_minus], axis=2)
-    grid = np.zeros((n, 3, 2, 3))
-    proj = np.einsum("nisk,niek->nise", m, geom.edges)  # (n, contact, side, edge)
-    for i, (a, b) in enumerate(_C_SLOTS):
-        grid[:, i, :, a] = proj[:, i, :, 0]
-        grid[:, i, :, b] = proj[:, i, :, 1]
-    rows = grid.reshape(n, 6, 3)
-    rows /= np.maximum(np.linalg.norm(rows, axis=2, keepdims=True), 1e-300)
-    # Candidates for the max-min direction: rows, bisectors of pairs, and for
-    # three rows (a, b, c) the solution of [a; b; c] x = 1, which is
-    # (b x c + c x a + a x b) / det (Cramer's rule).
-    ra, rb = rows[:, _PAIRS[:, 0]], rows[:, _PAIRS[:, 1]]
-    bis = ra + rb
-    cross = _cross(ra, rb)  # (n, 15, 3), pair (p, q) -> a_p x a_q
-    ta, tb, tc = _TRIPLE_PAIRS.T
-    sol = cross[:, ta] - cross[:, tb] + cross[:, tc]
-    det = np.einsum("ntk,ntk->nt", rows[:, _TRIPLES[:, 0]], cross[:, ta])
-    # Every unit candidate c gives a lower bound min_k a_k.c <= s*, so a
-    # spurious candidate (det ~ 0) can never overstate the depth.
-    sol *= np.where(det >= 0.0, 1.0, -1.0)[..., None]
-    cand = np.concatenate([rows, bis, sol], axis=1)  # (n, 41, 3)
-    cand_norm = np.linalg.norm(cand, axis=2)
-    cand /= np.maximum(cand_norm, 1e-300)[..., None]
-    values = np.einsum("nck,nrk->ncr", cand, rows).min(axis=2)
-    # A zero candidate is no direction: leave it out (it would cap s* at 0).
-    values = np.where(cand_norm > 1e-300, values, -2.0)
-    depth = values.max(axis=1)
-    if raw:
-        return depth
-    feasible = geom.valid & open_wedge.all(axis=1)
-    return np.where(feasible, depth, -1.0)
+    if "kernel" not in _jit_state:
+        kernel: object | None = None
+        if os.environ.get(JIT_ENV, "1") != "0":
+            try:
+                from handgrasp import _fc3_jit
+
+                kernel = _fc3_jit
+            except ImportError:
+                kernel = None
+        _jit_state["kernel"] = kernel
+    return _jit_state["kernel"]
+
+
+def _triples(
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    alpha: float,
+    margin: bool,
+    resolution: float,
+    *,
+    jit: bool | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Verdicts and margins [rad] (NaN unless ``margin``) of validated triples (n, 3, 3).
+
+    ``jit`` None uses the compiled kernel where available; False forces the
+    NumPy path, True requires the kernel.
+    """
+    kernel = _jit_kernel() if jit is not False else None
+    if jit and kernel is None:
+        raise RuntimeError("the compiled force-closure kernel is unavailable (is numba installed?)")
+    if kernel is not None:
+        return kernel.triples(  # type: ignore[attr-defined, no-any-return]
+            np.ascontiguousarray(pts, dtype=float),
+            np.ascontiguousarray(nrm, dtype=float),
+            alpha,
+            margin,
+            resolution,
+        )
+    frames = _fc3.triple_frames(pts, nrm)
+    n = pts.shape[0]
+    verdict = _fc3.slack(frames, np.full(n, alpha)) > 0.0
+    if not margin:
+        return verdict, np.full(n, np.nan)
+    margins = alpha - _fc3.alpha_star(frames, resolution, alpha, verdict)
+    # Within the resolution the direct verdict decides the sign.
+    return verdict, np.where(verdict, np.maximum(margins, 0.0), np.minimum(margins, 0.0))
 
 
 def force_closure_triples(
@@ -264,15 +208,18 @@ def force_closure_triples(
     mu : float
         Coulomb friction coefficient.
     margin : bool
-        Also compute the friction-angle margins (to ``MARGIN_RESOLUTION``, by
-        bisection with the same vectorised test); the verdicts alone are
-        about 30 times faster.
+        Also compute the friction-angle margins (to ``resolution``, by a
+        safeguarded root find on the test's continuous slack: a few steps
+        where it is smooth, never more than bisection).
     resolution : float
-        Resolution [rad] of the margins (default ``MARGIN_RESOLUTION``); a
-        coarser one is cheaper (one bisection step per halving).
+        Resolution [rad] of the margins (default ``MARGIN_RESOLUTION``): the
+        margin returned is at most this much below the exact one, never above.
 
     Collinear or coincident triples are simply not force closure here (no
-    error), so that a batch of random triples can be tested at once.
+    error), so that a batch of random triples can be tested at once. The test
+    runs compiled (numba, one pass per triple) where numba is installed, else
+    vectorised with NumPy; both give the same verdicts and margins within the
+    resolution.
 
     Raises:
         ShapeError, NonFiniteInputError, InvalidFrictionError: bad input.
@@ -284,49 +231,8 @@ def force_closure_triples(
         raise ShapeError("normals", nrm.shape, f"the shape of points, {pts.shape}")
     lengths = np.linalg.norm(nrm, axis=2, keepdims=True)
     nrm = nrm / np.where(lengths > 0.0, lengths, 1.0)
-    geom = _triple_geometry(pts, nrm)
-    n = pts.shape[0]
-    verdict = _depth(geom, np.full(n, alpha)) > 0.0
-    if not margin:
-        return BatchForceClosure(readonly(verdict), readonly(np.full(n, np.nan)))
-    margins = alpha - _bisect_alpha_star(geom, alpha, verdict, resolution)
-    # Within the bisection resolution the direct verdict decides the sign.
-    margins = np.where(verdict, np.maximum(margins, 0.0), np.minimum(margins, 0.0))
+    verdict, margins = _triples(pts, nrm, alpha, margin, resolution)
     return BatchForceClosure(readonly(verdict), readonly(margins))
-
-
-def _bisect_alpha_star(
-    geom: _TripleGeometry,
-    alpha: float | None = None,
-    verdict: np.ndarray | None = None,
-    resolution: float = MARGIN_RESOLUTION,
-) -> np.ndarray:
-    """alpha* per triple, by bisection on the (monotone) verdict.
-
-    The depth itself is useless for secant steps: it sits at exactly 0 over
-    whole ranges of alpha (whenever two contacts alone are antipodal, c can
-    leave the third force at zero), so plain bisection it is. A known verdict
-    at ``alpha`` halves the bracket: alpha* <= alpha where FC, >= alpha where not.
-    """
-    n = geom.valid.shape[0]
-    # alpha must exceed every phi_i (the plane must cut every cone): start there.
-    lo = np.arcsin(np.sqrt(np.clip(geom.sin_phi2.max(axis=1), 0.0, 1.0)))
-    hi = np.full(n, _ALPHA_MAX)
-    never = _depth(geom, hi) <= 0.0
-    if alpha is not None and verdict is not None:
-        hi = np.where(verdict, np.minimum(alpha, hi), hi)
-        lo = np.where(verdict, lo, np.maximum(lo, alpha))
-    lo = np.minimum(lo, hi)
-    # Each triple's own step count (so that a triple gets the same alpha* alone
-    # or in any batch).
-    steps = np.ceil(np.log2(np.maximum(hi - lo, resolution) / resolution)).astype(int)
-    for step in range(int(steps.max()) if n else 0):
-        mid = 0.5 * (lo + hi)
-        fc = _depth(geom, mid) > 0.0
-        live = step < steps
-        hi = np.where(live & fc, mid, hi)
-        lo = np.where(live & ~fc, mid, lo)
-    return np.where(never, _HALF_PI, hi)
 
 
 def _as_batch(name: str, value: npt.ArrayLike) -> np.ndarray:
@@ -378,26 +284,65 @@ def force_closure(points: npt.ArrayLike, normals: npt.ArrayLike, mu: float) -> F
         # line through them: G has rank <= 5.
         return ForceClosureResult(False, alpha - _HALF_PI, math.inf, False, "rank-deficient")
     if k == 3:
-        batch = force_closure_triples(pts[None], nrm[None], math.tan(alpha))
-        return _result_from_margin(bool(batch.is_force_closure[0]), float(batch.margin[0]), alpha)
+        verdict, margins = _triples(pts[None], nrm[None], alpha, True, MARGIN_RESOLUTION)
+        return _result_from_margin(bool(verdict[0]), float(margins[0]), alpha)
     return _force_closure_many(pts, nrm, alpha)
 
 
 def _check_degenerate(pts: np.ndarray) -> None:
     k = pts.shape[0]
+    if k == 3:
+        _check_degenerate_three(pts.tolist())
+        return
     centred = pts - pts.mean(axis=0)
     size = float(np.max(np.linalg.norm(centred, axis=1))) if k > 1 else 0.0
     for a, b in itertools.combinations(range(k), 2):
         if np.linalg.norm(pts[a] - pts[b]) <= DEGENERACY_TOL * max(size, 1e-300):
-            raise DegenerateContactsError(
-                f"contacts {a} and {b} coincide at {pts[a].tolist()}; contacts must be distinct"
-            )
+            raise _coincident(pts, a, b)
     if k >= 3:
         sv = np.linalg.svd(centred, compute_uv=False)
         if sv[1] <= DEGENERACY_TOL * sv[0]:
-            raise DegenerateContactsError(
-                f"all {k} contacts are collinear; a grasp needs contacts that span a plane"
-            )
+            raise _collinear(k)
+
+
+def _check_degenerate_three(p: list[list[float]]) -> None:
+    """:func:`_check_degenerate` for three contacts in scalar arithmetic (no SVD).
+
+    The centred points have two singular values with ``s0^2 + s1^2`` the
+    squared Frobenius norm and ``s0^2 s1^2 = |e01 x e02|^2 / 3``.
+    """
+    c = [sum(p[i][d] for i in range(3)) / 3.0 for d in range(3)]
+    centred = [[p[i][d] - c[d] for d in range(3)] for i in range(3)]
+    sq = [math.fsum(x * x for x in row) for row in centred]
+    size = math.sqrt(max(sq))
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        if math.dist(p[a], p[b]) <= DEGENERACY_TOL * max(size, 1e-300):
+            raise _coincident(np.asarray(p), a, b)
+    e1 = [p[1][d] - p[0][d] for d in range(3)]
+    e2 = [p[2][d] - p[0][d] for d in range(3)]
+    cross = (
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    )
+    frob = sum(sq)
+    prod = math.fsum(x * x for x in cross) / 3.0
+    s0_sq = 0.5 * (frob + math.sqrt(max(frob * frob - 4.0 * prod, 0.0)))
+    s1_sq = prod / s0_sq if s0_sq > 0.0 else 0.0
+    if s1_sq <= DEGENERACY_TOL * DEGENERACY_TOL * s0_sq:
+        raise _collinear(3)
+
+
+def _coincident(pts: np.ndarray, a: int, b: int) -> DegenerateContactsError:
+    return DegenerateContactsError(
+        f"contacts {a} and {b} coincide at {pts[a].tolist()}; contacts must be distinct"
+    )
+
+
+def _collinear(k: int) -> DegenerateContactsError:
+    return DegenerateContactsError(
+        f"all {k} contacts are collinear; a grasp needs contacts that span a plane"
+    )
 
 
 def _result_from_margin(verdict: bool, margin: float, alpha: float) -> ForceClosureResult:
@@ -585,10 +530,9 @@ def proposition1(points4: npt.ArrayLike, normals4: npt.ArrayLike, mu: float) -> 
     _check_degenerate(pts)
     subsets = tuple(tuple(j for j in range(4) if j != lift) for lift in range(4))
     idx = np.array(subsets)
-    batch = force_closure_triples(pts[idx], nrm[idx], math.tan(alpha))
+    verdict, margins = _triples(pts[idx], nrm[idx], alpha, True, MARGIN_RESOLUTION)
     results = tuple(
-        _result_from_margin(bool(v), float(m), alpha)
-        for v, m in zip(batch.is_force_closure, batch.margin, strict=True)
+        _result_from_margin(bool(v), float(m), alpha) for v, m in zip(verdict, margins, strict=True)
     )
     liftable = tuple(lift for lift in range(4) if results[lift])
     return Proposition1Result(subsets, results, liftable)  # type: ignore[arg-type]
@@ -626,13 +570,11 @@ def proposition1_batch(
         return []
     all_pts = np.concatenate([p[idx] for p, _q in checked])
     all_nrm = np.concatenate([q[idx] for _p, q in checked])
-    batch = force_closure_triples(all_pts, all_nrm, math.tan(alpha))
+    verdict, margins = _triples(all_pts, all_nrm, alpha, True, MARGIN_RESOLUTION)
     out = []
     for g in range(len(checked)):
         results = tuple(
-            _result_from_margin(
-                bool(batch.is_force_closure[4 * g + s]), float(batch.margin[4 * g + s]), alpha
-            )
+            _result_from_margin(bool(verdict[4 * g + s]), float(margins[4 * g + s]), alpha)
             for s in range(4)
         )
         liftable = tuple(lift for lift in range(4) if results[lift])

@@ -17,7 +17,7 @@ from handgrasp import (
     objects,
     proposition1,
 )
-from handgrasp.closure import proposition1_batch
+from handgrasp.closure import MARGIN_RESOLUTION, proposition1_batch
 
 MUS = (0.2, 0.36, 0.6, 1.0)
 PER_MU = 28  # 4 x 28 = 112 grasps
@@ -69,13 +69,17 @@ def _same(a, b) -> None:
     assert a.gaiting == b.gaiting
     for ra, rb in zip(a.subset_results, b.subset_results, strict=True):
         assert ra.is_force_closure == rb.is_force_closure
-        assert ra.margin == pytest.approx(rb.margin, abs=1e-12)
+        # Normalising unnormalised normals moves them by an ulp, and the root
+        # find then by up to its resolution (margins are exact to that only).
+        assert ra.margin == pytest.approx(rb.margin, abs=MARGIN_RESOLUTION)
         assert ra.boundary == rb.boundary
         assert ra.method == rb.method
         if math.isinf(rb.min_mu):
             assert math.isinf(ra.min_mu)
         else:
-            assert ra.min_mu == pytest.approx(rb.min_mu, rel=1e-9, abs=1e-12)
+            assert math.atan(ra.min_mu) == pytest.approx(
+                math.atan(rb.min_mu), abs=MARGIN_RESOLUTION
+            )
 
 
 @pytest.mark.parametrize("mu_index", range(len(MUS)))
