@@ -4,20 +4,31 @@ Same arithmetic, step for step, as the NumPy reference (frames, eliminated
 constraints, largest angular gap, ITP steps), written as scalar loops so that
 one triple costs microseconds instead of a hundred NumPy calls. Importing this
 module imports numba (an ImportError means: use the NumPy path). Compiled code
-is cached on disk (``cache=True``): next to this file when its folder is
-writable, else in numba's user cache folder, or in ``NUMBA_CACHE_DIR`` when set.
+is cached on disk (``cache=True``): in ``NUMBA_CACHE_DIR`` when set, else next
+to this file when its folder is writable, else in numba's user cache folder
+(``~/.cache/numba``); with none of them writable it is compiled once per process.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
 
 from handgrasp._fc3 import ALPHA_MAX, COLLINEAR_TOL, ITP_KAPPA1, ITP_SLACK_STEPS
 
-_jit = numba.njit(cache=True, nogil=True)
+
+def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+    except RuntimeError:
+        # No writable cache folder anywhere (read-only install, no user cache,
+        # no NUMBA_CACHE_DIR): compile once per process instead.
+        return numba.njit(nogil=True)(fn)  # type: ignore[no-any-return]
+
 
 # Frame layout per triple, shape (16,): edges e01, e02, e12 (x, y) at 0..5,
 # unit in-plane axes w_0..w_2 (x, y) at 6..11, sin^2 phi_0..2 at 12..14,
