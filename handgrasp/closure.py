@@ -45,6 +45,7 @@ relative ``1 - cos(pi/1024) ~ 5e-6`` of ``mu``, is reported as a boundary case.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -133,25 +134,21 @@ class Proposition1Result:
 
 #: Environment variable: set to ``0`` to use the NumPy path even where numba is installed.
 JIT_ENV = "HANDGRASP_JIT"
-_jit_state: dict[str, object] = {}
 
 
+@functools.cache
 def _jit_kernel() -> object | None:
     """The compiled kernel module, or None (numba missing or switched off by ``JIT_ENV``).
 
     Imported on first use, so that importing handgrasp does not import numba.
     """
-    if "kernel" not in _jit_state:
-        kernel: object | None = None
-        if os.environ.get(JIT_ENV, "1") != "0":
-            try:
-                from handgrasp import _fc3_jit
-
-                kernel = _fc3_jit
-            except ImportError:
-                kernel = None
-        _jit_state["kernel"] = kernel
-    return _jit_state["kernel"]
+    if os.environ.get(JIT_ENV, "1") == "0":
+        return None
+    try:
+        from handgrasp import _fc3_jit
+    except ImportError:
+        return None
+    return _fc3_jit
 
 
 def _triples(

@@ -99,19 +99,21 @@ def test_verdicts_agree_with_lp_reference(jit):
 
 
 def test_numpy_path_is_used_when_switched_off(monkeypatch):
-    monkeypatch.setenv(closure.JIT_ENV, "0")
-    monkeypatch.setattr(closure, "_jit_state", {})
-    assert closure._jit_kernel() is None
     pts, nrm = _random_triples(25, 200)
-    off = force_closure_triples(pts, nrm, 0.36)
-    monkeypatch.setattr(closure, "_jit_state", {})
-    monkeypatch.delenv(closure.JIT_ENV)
+    monkeypatch.setenv(closure.JIT_ENV, "0")
+    closure._jit_kernel.cache_clear()
+    try:
+        assert closure._jit_kernel() is None
+        off = force_closure_triples(pts, nrm, 0.36)
+        with pytest.raises(RuntimeError, match="numba"):
+            _triples(pts, nrm, 0.3, False, MARGIN_RESOLUTION, jit=True)
+    finally:
+        monkeypatch.delenv(closure.JIT_ENV)
+        closure._jit_kernel.cache_clear()
+    assert (closure._jit_kernel() is not None) == HAVE_JIT
     on = force_closure_triples(pts, nrm, 0.36)
     np.testing.assert_array_equal(off.is_force_closure, on.is_force_closure)
     np.testing.assert_allclose(off.margin, on.margin, rtol=0.0, atol=MARGIN_RESOLUTION)
-    with pytest.raises(RuntimeError, match="numba"):
-        monkeypatch.setattr(closure, "_jit_state", {"kernel": None})
-        _triples(pts, nrm, 0.3, False, MARGIN_RESOLUTION, jit=True)
 
 
 @pytest.mark.parametrize("jit", [False, True])
