@@ -39,6 +39,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+#: Environment variable: set to ``0`` to use the NumPy paths even where numba is installed.
+JIT_ENV = "HANDGRASP_JIT"
 #: Relative area below which three contacts count as collinear.
 COLLINEAR_TOL = 1e-9
 #: Largest half-angle tried: a cone of half-angle pi/2 is a half-space.

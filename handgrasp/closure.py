@@ -132,8 +132,8 @@ class Proposition1Result:
 # Three contacts: exact planar test, batched.
 # --------------------------------------------------------------------------- #
 
-#: Environment variable: set to ``0`` to use the NumPy path even where numba is installed.
-JIT_ENV = "HANDGRASP_JIT"
+#: Environment variable: set to ``0`` to use the NumPy paths even where numba is installed.
+JIT_ENV = _fc3.JIT_ENV
 
 
 @functools.cache

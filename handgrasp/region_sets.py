@@ -33,13 +33,16 @@ unit axis ``k``):
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import shapely
 
+from handgrasp._fc3 import JIT_ENV
 from handgrasp.cones import direction_in_cone, tangent_basis
 from handgrasp.polyhedron import FaceArrays
 
@@ -162,13 +165,48 @@ def _cone_interval(
     return lo, hi
 
 
-def chain_member(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
+@functools.cache
+def _chain_kernel() -> Any:
+    """The compiled :func:`chain_member` (numba), or None (missing, or ``HANDGRASP_JIT=0``)."""
+    if os.environ.get(JIT_ENV, "1") == "0":
+        return None
+    try:
+        from handgrasp import _sets_jit
+    except ImportError:
+        return None
+    return _sets_jit
+
+
+def chain_member(
+    x: np.ndarray,
+    chain: np.ndarray,
+    cos2: float,
+    rows: np.ndarray | None = None,
+    *,
+    jit: bool | None = None,
+) -> np.ndarray:
     """``exists t in (t_min, t_max)``: ``w_j(t) = c_j + s_j x + t (d_j + g_j x)`` in cone j.
 
     ``chain`` rows hold, per cone j: c (3), s (1), d (3), g (1), axis (3); then
-    t_min, t_max. This one oracle expresses the parallel-force and concurrent
-    certificates.
+    t_min, t_max. Point ``x[i]`` is tested against ``chain[rows[i]]`` (against
+    ``chain[i]`` without ``rows``). This one oracle expresses the
+    parallel-force and concurrent certificates. It runs compiled where numba
+    is installed (``jit=None``), on the NumPy path with ``jit=False``; both do
+    the same arithmetic.
     """
+    kernel = _chain_kernel() if jit is not False else None
+    if kernel is None:
+        return _chain_member_numpy(x, chain if rows is None else chain[rows], cos2)
+    idx = np.arange(len(x)) if rows is None else np.asarray(rows, dtype=np.int64)
+    return kernel.chain_member(  # type: ignore[no-any-return]
+        np.ascontiguousarray(x, dtype=float),
+        np.ascontiguousarray(chain, dtype=float),
+        np.ascontiguousarray(idx, dtype=np.int64),
+        cos2,
+    )
+
+
+def _chain_member_numpy(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.ndarray:
     lo = chain[:, -2].copy()
     hi = chain[:, -1].copy()
     # The interval only shrinks: rows already empty are dropped before the next cone.
@@ -254,7 +292,7 @@ class SetTable:
             elif k == LINE:
                 out[sel] = line_meets_cone(p, self.other[r], xs, self.axis[r], cos2)
             else:
-                out[sel] = chain_member(xs, self.chain[self.chain_of[r]], cos2)
+                out[sel] = chain_member(xs, self.chain, cos2, self.chain_of[r])
         return out
 
 

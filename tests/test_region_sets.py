@@ -104,3 +104,30 @@ def test_classification_agrees_with_the_oracle_at_face_vertices(kind):
                 uv = uv[shapely.contains_xy(fa.polygons[f], uv[:, 0], uv[:, 1])]
                 pts = fa.from_plane(np.full(len(uv), f), uv)
                 assert not table.member(np.full(len(uv), r), pts).any()
+
+
+def test_compiled_chain_membership_equals_the_numpy_path():
+    """The numba chain oracle gives the NumPy oracle's answer on every tested point."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(7)
+    checked = inside = 0
+    for _name, poly, table in TABLES:
+        if not len(table.chain):
+            continue
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind == rs.CHAIN)
+        rows = rows[rng.integers(0, len(rows), 3000)]
+        f = table.face[rows]
+        lo, hi = fa.bounds[f, :2], fa.bounds[f, 2:]
+        uv = lo + rng.random((len(rows), 2)) * (hi - lo)
+        x = fa.from_plane(f, uv)
+        cos2 = float(np.cos(table.alpha) ** 2)
+        chain_rows = table.chain_of[rows]
+        fast = rs.chain_member(x, table.chain, cos2, chain_rows, jit=True)
+        slow = rs.chain_member(x, table.chain, cos2, chain_rows, jit=False)
+        np.testing.assert_array_equal(fast, slow)
+        checked += len(rows)
+        inside += int(slow.sum())
+    # Both answers occur often enough to make the comparison mean something.
+    assert checked >= 9000 and 0.02 * checked < inside < 0.98 * checked, (checked, inside)
