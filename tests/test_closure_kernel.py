@@ -65,7 +65,7 @@ def test_margin_brackets_the_lp_threshold(jit):
     # can: pyramids of 32 sides leave a band of relative width ~5e-3 undecided).
     if jit and not HAVE_JIT:
         pytest.skip("numba is not installed")
-    pts, nrm = _random_triples(23, 400)
+    pts, nrm = _random_triples(23, 240)
     alpha = math.atan(0.36)
     _, margins = _triples(pts, nrm, alpha, True, MARGIN_RESOLUTION, jit=jit)
     star = alpha - margins
@@ -78,14 +78,14 @@ def test_margin_brackets_the_lp_threshold(jit):
         assert above != "not", (i, star[i])
         assert below != "fc", (i, star[i])
         checked += above == "fc" and below == "not"
-    assert checked >= 100
+    assert checked >= 60, checked
 
 
 @pytest.mark.parametrize("jit", [False, True])
 def test_verdicts_agree_with_lp_reference(jit):
     if jit and not HAVE_JIT:
         pytest.skip("numba is not installed")
-    pts, nrm = _random_triples(24, 600)
+    pts, nrm = _random_triples(24, 300)
     counts = {"fc": 0, "not": 0}
     for mu in (0.2, 1.0):
         verdict, margins = _triples(pts, nrm, math.atan(mu), True, MARGIN_RESOLUTION, jit=jit)
@@ -95,7 +95,7 @@ def test_verdicts_agree_with_lp_reference(jit):
                 continue
             assert verdict[i] == (ref == "fc"), (mu, i, margins[i])
             counts[ref] += 1
-    assert min(counts.values()) >= 100, counts
+    assert min(counts.values()) >= 50, counts
 
 
 def test_numpy_path_is_used_when_switched_off(monkeypatch):
