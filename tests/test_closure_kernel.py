@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -145,3 +148,40 @@ def test_box_known_answers_on_both_paths():
         assert m[0] == pytest.approx(math.atan(0.36), abs=MARGIN_RESOLUTION)
         _, m = _triples(offset, nrm, math.atan(0.36), True, MARGIN_RESOLUTION, jit=jit)
         assert math.atan(0.36) - m[0] == pytest.approx(math.atan(0.25), abs=MARGIN_RESOLUTION)
+
+
+_PROBE = (
+    "from handgrasp import closure; "
+    "r = closure.force_closure([[0.04, 0, 0], [-0.04, -0.02, 0], [0, 0.03, 0]], "
+    "[[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]], 0.36); "
+    "print(closure._jit_kernel() is not None, repr(r.min_mu))"
+)
+
+
+@pytest.mark.skipif(not HAVE_JIT, reason="numba is not installed")
+def test_kernel_caches_in_numba_cache_dir_and_works_without_any_cache(tmp_path):
+    """NUMBA_CACHE_DIR receives the compiled kernel; with no usable cache folder at all
+    (as for a read-only install and no user cache) the kernel is compiled in memory."""
+    cache = tmp_path / "numba-cache"
+    base = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    base.pop(closure.JIT_ENV, None)
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _PROBE],
+            env={**base, **extra},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for extra in (
+            {"NUMBA_CACHE_DIR": str(cache)},
+            {"NUMBA_CACHE_LOCATOR_CLASSES": "ZipCacheLocator"},
+        )
+    ]
+    for proc in runs:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        used, min_mu = out.split()
+        assert used == "True"
+        assert float(min_mu) == pytest.approx(0.25, rel=1e-7)
+    assert any(cache.rglob("_fc3_jit.*.nbi")), sorted(p.name for p in cache.rglob("*"))
