@@ -537,10 +537,19 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+#: The environment switch of the compiled kernels (``handgrasp._fc3.JIT_ENV``).
+JIT_ENV = "HANDGRASP_JIT"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
+    if args.command != "batch":
+        # One object per process: importing numba and loading its cached kernels costs
+        # more (about 0.4 s) than they save, so the NumPy paths run unless the user sets
+        # HANDGRASP_JIT=1. Batches run many objects per worker and keep the default.
+        os.environ.setdefault(JIT_ENV, "0")
     try:
         code = int(args.func(args))
         sys.stdout.flush()  # a closed stdout shows up here, not at interpreter exit

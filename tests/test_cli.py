@@ -308,3 +308,9 @@ def test_ik_does_not_overwrite_foreign_files(capsys, tmp_path):
 def test_ik_bad_mu(capsys):
     code, _, err = run(capsys, *IK_ARGS, "--mu", "-1")
     assert code == 2 and "mu must be a positive finite number" in err
+
+
+def test_cli_names_the_compiled_kernels_switch_of_the_library():
+    from handgrasp import _fc3, cli
+
+    assert cli.JIT_ENV == _fc3.JIT_ENV
