@@ -86,11 +86,11 @@ APPROACH_STEP_M = 0.003
 MIN_RETREAT_M = 0.006
 #: Smallest distance [m] between the contact a finger is lifted from and the one it is
 #: placed on again, for a relocation to count in a cycle.
-MIN_RELOCATION_M = 0.01
+MIN_RELOCATION_M = 0.006
 #: Successor four-finger states made per expanded three-finger state.
 PLACE_BRANCHES = 3
 #: Screened P4 points whose single-finger IK and path are tried per expansion.
-PLACE_TRIES = 8
+PLACE_TRIES = 12
 #: P4 points drawn per region for the screen.
 PLACE_SAMPLES = 96
 #: Largest miss [m] of the nearest sampled fingertip position for a screened P4 point
