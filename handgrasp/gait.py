@@ -372,6 +372,21 @@ class _Node:
     pending: str | None
     #: Where that finger was lifted from [m] (None on four-finger states).
     lifted_from: np.ndarray | None = None
+    #: Load capacity [kg] of the three fingers left by each lift (four-finger states,
+    #: when a mass is asked).
+    lift_kg: dict[str, float] | None = None
+
+    def child(self, state: GaitState, move: GaitMove, **changes: Any) -> _Node:
+        """The node one move further (``changes``: the fields that change besides these)."""
+        fields = {
+            "placed_first": self.placed_first,
+            "relocated": self.relocated,
+            "pending": None,
+            "lifted_from": None,
+            "lift_kg": None,
+            **changes,
+        }
+        return _Node(state, self, move, self.steps + 1, min(self.worst, state.margin), **fields)
 
 
 class _Planner:
@@ -413,8 +428,7 @@ class _Planner:
         self._palm: tuple[np.ndarray, np.ndarray] | None = None
         self.mass = mass
         self.centre_of_mass = np.asarray(polyhedron.mesh.center_mass, dtype=float)
-        #: Lift capacities [kg] of the four-finger states made (when a mass is asked).
-        self._lift_capacity: dict[int, dict[str, float]] = {}
+
         #: States expanded by this search.
         self.expanded = 0
         #: Faces each finger may reach, per palm pose (:meth:`reach_faces`).
@@ -667,10 +681,7 @@ class _Planner:
         s = node.state
         touch = s.touch(finger)
         assert touch is not None
-        if (
-            self.mass is not None
-            and self._lift_capacity.get(id(s), {}).get(finger, 0.0) < self.mass
-        ):
+        if self.mass is not None and (node.lift_kg or {}).get(finger, 0.0) < self.mass:
             self.blocked["weak"] = self.blocked.get("weak", 0) + 1
             return None
         out = self.retreat(s.q, finger, touch)
@@ -683,17 +694,7 @@ class _Planner:
         margin, lift = self._margin_lift(rest)
         state = GaitState(-1, rest, q, margin, lift)
         move = GaitMove(-1, -1, "lift", finger, np.array(path), low)
-        return _Node(
-            state,
-            node,
-            move,
-            node.steps + 1,
-            min(node.worst, margin),
-            node.placed_first,
-            node.relocated,
-            finger,
-            touch.point,
-        )
+        return node.child(state, move, pending=finger, lifted_from=touch.point)
 
     def _palm_frame(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._palm is None:
@@ -860,6 +861,7 @@ class _Planner:
         joints_path, low_free = free_part
         waypoints = np.array([*joints_path[:-1], *up[::-1]])
         margin, lift = self._margin_lift(four)
+        lifts: dict[str, float] = {}
         if self.mass is not None:
             full, lifts = self.capacity(four, reached)
             if full < self.mass:
@@ -869,18 +871,13 @@ class _Planner:
         if node.pending == free:
             relocated = (*relocated, free)
         state = GaitState(-1, four, reached, margin, lift)
-        if self.mass is not None:
-            self._lift_capacity[id(state)] = lifts
         move = GaitMove(-1, -1, "place", free, waypoints, min(low_up, low_free))
-        return _Node(
+        return node.child(
             state,
-            node,
             move,
-            node.steps + 1,
-            min(node.worst, margin),
-            True,
-            relocated,
-            None,
+            placed_first=True,
+            relocated=relocated,
+            lift_kg=lifts if self.mass is not None else None,
         )
 
     def expand(self, node: _Node) -> Iterator[_Node]:

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TextIO
 
-from handgrasp.cli_types import non_negative_int, positive_float, positive_int
+from handgrasp.cli_types import positive_float, positive_int
 
 if TYPE_CHECKING:
     from handgrasp.gait import Gait
@@ -26,18 +26,9 @@ _DEFAULT_BUDGET_S = 30.0  # handgrasp.gait.DEFAULT_TIME_BUDGET_S
 
 def add_gait_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``handgrasp gait`` after MESH, --scale and --mu."""
-    group = p.add_mutually_exclusive_group(required=True)
-    group.add_argument("--contacts", help="initial grasp 'x,y,z;x,y,z;x,y,z' [m]")
-    group.add_argument(
-        "--auto", action="store_true", help="start from an initial grasp the hand holds"
-    )
-    p.add_argument(
-        "--seed",
-        type=non_negative_int("--seed"),
-        default=0,
-        help="seed of all randomness, an integer >= 0 (default 0)",
-    )
-    p.add_argument("--hand", default="allegro_right", help="hand name or hand.toml path")
+    from handgrasp.plan_command import add_start_arguments
+
+    add_start_arguments(p, "start from an initial grasp the hand holds")
     p.add_argument(
         "--goal",
         required=True,

@@ -22,7 +22,15 @@ if TYPE_CHECKING:
     from handgrasp.polyhedron import Polyhedron
     from handgrasp.ranking import Plan
 
-__all__ = ["DEMO_OBJECT", "DEMO_SCALE", "ProgressBar", "add_plan_arguments", "run_demo", "run_plan"]
+__all__ = [
+    "DEMO_OBJECT",
+    "DEMO_SCALE",
+    "ProgressBar",
+    "add_plan_arguments",
+    "add_start_arguments",
+    "run_demo",
+    "run_plan",
+]
 
 #: The demo object and its scale: an 12 x 9 x 7.5 cm box, which the Allegro
 #: hand (fingertips 24 mm wide, about 30 mm apart) grasps with thumb opposition.
@@ -38,13 +46,11 @@ _ROLE_LETTER = {"thumb": "T", "index": "I", "middle": "M", "ring": "R"}
 DEFAULT_TOP = 32
 
 
-def add_plan_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``handgrasp plan`` after MESH, --scale and --mu."""
+def add_start_arguments(p: argparse.ArgumentParser, auto_help: str) -> None:
+    """``--contacts`` | ``--auto``, ``--seed`` and ``--hand`` (``plan`` and ``gait``)."""
     group = p.add_mutually_exclusive_group(required=True)
     group.add_argument("--contacts", help="initial grasp 'x,y,z;x,y,z;x,y,z' [m]")
-    group.add_argument(
-        "--auto", action="store_true", help="find an initial grasp suited to the hand"
-    )
+    group.add_argument("--auto", action="store_true", help=auto_help)
     p.add_argument(
         "--seed",
         type=non_negative_int("--seed"),
@@ -52,6 +58,11 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
         help="seed of all randomness, an integer >= 0 (default 0)",
     )
     p.add_argument("--hand", default="allegro_right", help="hand name or hand.toml path")
+
+
+def add_plan_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``handgrasp plan`` after MESH, --scale and --mu."""
+    add_start_arguments(p, "find an initial grasp suited to the hand")
     p.add_argument(
         "--top",
         type=_positive_int("--top"),
