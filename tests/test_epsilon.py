@@ -133,3 +133,43 @@ def test_plan_reports_epsilon_for_reached_grasps():
             assert q[f"epsilon_without_P{k + 1}"] > 0.0
     doc = p.to_json()
     assert any("epsilon" in key for key in doc["ranking"][0]["quality"])
+
+
+@pytest.mark.parametrize(("mu", "half"), [(0.2, 0.02), (0.36, 0.03), (0.5, 0.05), (1.5, 0.04)])
+def test_cube_face_centres_with_a_four_edge_pyramid_match_the_hand_derivation(mu, half):
+    r"""Six contacts at the face centres of a cube, 4-edge pyramids: epsilon = mu / sqrt(3).
+
+    Derivation (independent of the code). Contacts ``p = a s e_i`` with outward
+    normals ``s e_i`` (``s = +-1``, ``i = 1..3``), torque about the centre,
+    torque length ``L = a``. The four pyramid edges of a contact are
+    ``f = -s e_i + mu t e_j`` (``t = +-1``, ``j != i``): whichever tangent
+    axis ``u`` is chosen, ``{+-u, +-v} = {+-e_j, +-e_k}``. Their torques are
+    ``(a s e_i) x f / a = mu s t eps_ijk e_k``, so the 24 primitive wrenches are
+    ``w(i, j, s, t) = (-s e_i + mu t e_j, mu s t eps_ijk e_k)``.
+
+    Upper bound: with ``d = (0, (1, 1, 1) / sqrt 3)``, every ``d . w = mu s t
+    eps_ijk / sqrt 3 <= mu / sqrt 3``: the hull lies in that half-space.
+
+    Lower bound: for a unit direction ``d = (x, y)``, fix ``k``, ``(i, j, k)``
+    cyclic, ``g = sign(y_k)``. The wrenches of ``(i, j)`` with ``s t = g`` give
+    ``d . w = mu |y_k| + s (mu g x_j - x_i)``, best ``mu |y_k| + |x_i - mu g x_j|``;
+    those of ``(j, i)`` with ``s t = -g`` give ``mu |y_k| + |x_j + mu g x_i|``.
+    The squares of the two absolute values sum to ``(1 + mu^2)(x_i^2 + x_j^2)``,
+    so the larger is at least ``mu rho_k / sqrt 2`` with ``rho_k^2 = x_i^2 + x_j^2``,
+    and the support value ``h(d) >= mu (|y_k| + rho_k / sqrt 2)`` for each ``k``.
+    Summing the squares over ``k`` (cross terms are non-negative):
+    ``sum_k (|y_k| + rho_k / sqrt 2)^2 >= |y|^2 + |x|^2 = 1``, hence for some ``k``
+    the bracket is at least ``1 / sqrt 3`` and ``h(d) >= mu / sqrt 3``.
+
+    So the largest ball about the origin in the hull has radius exactly
+    ``mu / sqrt 3``, for any cube size ``a`` (and any ``mu > 0``).
+    """
+    faces = np.vstack([np.eye(3), -np.eye(3)])
+    eps = epsilon_l1(half * faces, faces, mu, np.zeros(3), half, edges=4)
+    assert eps == pytest.approx(mu / np.sqrt(3.0), rel=1e-7)
+    # The same cube moved rigidly (a rotation of the cube onto itself, then any
+    # translation; the centre moves with it): the same epsilon.
+    rot = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    shift = np.array([0.3, -0.7, 1.1])
+    moved = epsilon_l1(half * faces @ rot.T + shift, faces @ rot.T, mu, shift, half, edges=4)
+    assert moved == pytest.approx(eps, rel=1e-7)
