@@ -63,6 +63,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import scipy.spatial
 import shapely
 import trimesh
 
@@ -107,6 +108,7 @@ __all__ = [
     "default_workers",
     "held_grasp",
     "initial_triples",
+    "object_diameter",
     "plan",
     "plan_initials",
     "reach_test",
@@ -727,6 +729,9 @@ class SearchState:
     timings: dict[str, float] = field(default_factory=dict)
     #: Per strategy that ran without reaching a grasp, why (in order).
     notes: list[str] = field(default_factory=list)
+    #: The held stage skipped its wide-span pass (the object is no wider than the
+    #: default span and the first pass tried its whole pool).
+    span_skipped: bool = False
 
     def add(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -789,20 +794,40 @@ def _triples(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> 
         state.add({"initial": time.perf_counter() - t0})
 
 
+def object_diameter(polyhedron: Polyhedron) -> float:
+    """Largest distance [m] between two points of the object (its hull's vertices)."""
+    points = np.asarray(polyhedron.mesh.convex_hull.vertices, dtype=float)
+    if len(points) < 2:
+        return 0.0
+    return float(scipy.spatial.distance.pdist(points).max())
+
+
 def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
-    """Triples the hand holds, at the default span, then the wide one when few are reached."""
+    """Triples the hand holds, at the default span, then the wide one when few are reached.
+
+    Fail fast: the wide span admits more triples only on an object whose
+    diameter (:func:`object_diameter`) exceeds the default span. On a smaller
+    object both spans keep the same triples, so the second pass is only a new
+    sample of the same distribution; it is skipped when the first pass tried
+    every triple of its pool (the hand held fewer than ``initial_tries`` of
+    them: it holds few triples of that distribution, and a second sample
+    would cost as much to end the same way, e.g. on pentakis60 x1.5).
+    """
     best: Plan | None = None
     stats: dict[str, int] = {}
     hold_time = 0.0
 
-    def held_grasps(pool: list[Any]) -> Iterator[InitialGrasp]:
+    def held_grasps(pool: list[Any], start: list[int]) -> Iterator[InitialGrasp]:
         # Lazily: a first held grasp whose candidates fill the list costs no more holds.
+        # ``start[0]``: the next untried triple of ``pool`` (advanced as triples are tried).
         nonlocal hold_time
         count = 0
-        for n, triple in enumerate(pool, start=1):
+        while start[0] < len(pool):
             if req.budget.spent():
                 return
-            req.report("holds", n, len(pool))
+            triple = pool[start[0]]
+            start[0] += 1
+            req.report("holds", start[0], len(pool))
             t = time.perf_counter()
             held = held_grasp(req, triple, gen)
             hold_time += time.perf_counter() - t
@@ -813,14 +838,25 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
                 if count >= req.initial_tries:
                     return
 
+    diameter = object_diameter(req.polyhedron)
+    same_triples = diameter <= DEFAULT_SPAN_M
+    cursor = [0]
     for span in (DEFAULT_SPAN_M, WIDE_SPAN_M):
         if req.budget.spent():
             break
         t0 = time.perf_counter()
-        pool = state.triples if span == DEFAULT_SPAN_M else initial_triples(req, gen, span)
+        if span == DEFAULT_SPAN_M:
+            pool = state.triples
+        elif same_triples and cursor[0] >= len(state.triples):
+            state.span_skipped = True
+            break
+        else:
+            pool, cursor = initial_triples(req, gen, span), [0]
         hold_time = 0.0
         got: dict[str, int] = {}
-        held_plan = _attempt(req, state, gen, held_grasps(pool), time.perf_counter() - t0, got)
+        held_plan = _attempt(
+            req, state, gen, held_grasps(pool, cursor), time.perf_counter() - t0, got
+        )
         state.add({"initial": hold_time})
         if held_plan.regions is not None and (
             best is None or len(held_plan.feasible) > len(best.feasible)
@@ -829,7 +865,15 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         if best is not None and 2 * len(best.feasible) >= req.top:
             break
     if best is not None and not best.feasible:
-        state.notes.append(_held_note(state.held, best, stats))
+        note = _held_note(state.held, best, stats)
+        if state.span_skipped:
+            note += (
+                f"; no wide-span search: the object is {diameter * 1e3:.0f} mm across, within "
+                f"the default {DEFAULT_SPAN_M * 1e3:.0f} mm span, so a wider span admits no "
+                f"other triples, and the hand held only {state.held} of the "
+                f"{len(state.triples)} sampled"
+            )
+        state.notes.append(note)
     return best
 
 

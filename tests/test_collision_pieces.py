@@ -44,3 +44,33 @@ def test_frame_decomposition_pieces_are_solid(scale):
     # the pieces still cover the object: its volume within the sum of theirs
     total = sum(ConvexHull(p).volume for p in geo.vertices)
     assert total >= 0.95 * poly.mesh.volume
+
+
+def test_copied_geometry_data_measures_like_a_new_one():
+    # create_data copies a pristine GeometryData: the same distances as one built
+    # afresh, and measuring with a copy leaves the next copy unchanged.
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+    from tests.ik_fixtures import hand
+
+    base = objects.get("frame")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pm = PinocchioHandModel.for_hand(hand())
+    checker = CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
+    data = pm.model.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = pin.neutral(pm.model)
+        q[:3] = rng.uniform(-0.03, 0.03, 3)
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        pin.forwardKinematics(pm.model, data, q)
+        fresh = checker.geometry_model.createData()
+        checker.update(pm.model, data, fresh)
+        want = checker.distances(fresh).copy()
+        for _copy in range(2):
+            gdata = checker.create_data()
+            assert gdata is not fresh
+            checker.update(pm.model, data, gdata)
+            np.testing.assert_array_equal(checker.distances(gdata), want)

@@ -8,7 +8,7 @@ from types import MappingProxyType
 import numpy as np
 import pytest
 
-from handgrasp import objects
+from handgrasp import objects, planning
 from handgrasp.exceptions import InvalidArgumentError
 from handgrasp.ik.result import IKResult
 from handgrasp.planning import AUTO_STRATEGIES, GIVEN_STRATEGIES, plan
@@ -64,11 +64,21 @@ def test_time_budget_stops_the_search_with_a_note():
     assert "time budget of 0.001 s ran out" in p.note
 
 
-def test_failure_path_says_why_and_skips_the_fallbacks():
+def test_failure_path_says_why_and_skips_the_fallbacks(monkeypatch):
     # The 8 cm ovoid: the hand holds initial grasps but its free finger reaches
     # no region point; the slow fallbacks (meant for grasps the hand cannot
     # hold) are not run, and the note explains both.
+    # It is 87 mm across, within the default span: the wide span would keep the
+    # same triples, so no second pool is sampled once the first is used up.
     stages: list[str] = []
+    pools: list[float] = []
+    real = planning.initial_triples
+
+    def counted(req, gen, span=planning.DEFAULT_SPAN_M):
+        pools.append(span)
+        return real(req, gen, span)
+
+    monkeypatch.setattr(planning, "initial_triples", counted)
     p = plan(
         _poly("pentakis60", 1.5),
         hand(),
@@ -79,8 +89,19 @@ def test_failure_path_says_why_and_skips_the_fallbacks():
     assert not p.feasible and p.initial_source == "held"
     assert "free finger touches none" in p.note
     assert "were not run" in p.note
+    assert "no wide-span search: the object is 87 mm across" in p.note
+    assert pools == [planning.DEFAULT_SPAN_M]
     assert "hand-first" not in stages
     assert {"initial", "holds", "regions", "screen", "IK"} <= set(stages)
+
+
+@pytest.mark.parametrize(("name", "scale"), [("pentakis60", 1.5), ("box", 1.5), ("frame", 1.0)])
+def test_object_diameter_is_the_largest_vertex_distance(name, scale):
+    # Reference: every pair of mesh vertices (not only the hull's).
+    poly = _poly(name, scale)
+    v = np.asarray(poly.mesh.vertices)
+    brute = float(np.linalg.norm(v[:, None] - v[None], axis=2).max())
+    assert planning.object_diameter(poly) == pytest.approx(brute, rel=1e-12)
 
 
 def _ik(assignment: dict[str, int], feasible: bool = True) -> IKResult:

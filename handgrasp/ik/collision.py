@@ -285,6 +285,8 @@ class CollisionChecker:
         #: The geometry data of the last :meth:`distances` and its distances (one
         #: solve at a time per process uses a checker; :meth:`update` clears it).
         self._last: tuple[Any, np.ndarray] | None = None
+        #: The pristine geometry data that :meth:`create_data` copies (built on first use).
+        self._template: Any = None
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -298,8 +300,16 @@ class CollisionChecker:
         return hand.cached(key, build)
 
     def create_data(self) -> Any:
-        """Fresh ``pinocchio.GeometryData`` for one solve."""
-        return self.geometry_model.createData()
+        """Fresh ``pinocchio.GeometryData`` for one solve.
+
+        A copy of a pristine one built once per checker and never measured
+        with (so coal's GJK warm-start state is that of a new object, and
+        results do not depend on earlier solves): building one costs about
+        3 ms with a 64-piece decomposition (1 494 pairs), copying microseconds.
+        """
+        if self._template is None:
+            self._template = self.geometry_model.createData()
+        return self._template.copy()
 
     def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         res = gdata.distanceResults[int(pair)]
