@@ -46,9 +46,11 @@ def test_frame_decomposition_pieces_are_solid(scale):
     assert total >= 0.95 * poly.mesh.volume
 
 
-def test_copied_geometry_data_measures_like_a_new_one():
-    # create_data copies a pristine GeometryData: the same distances as one built
-    # afresh, and measuring with a copy leaves the next copy unchanged.
+def test_broad_phase_reports_what_measuring_every_pair_reports():
+    # distances(gdata, within) measures only the pairs whose bounding spheres
+    # come closer than ``within``; the near pairs reported must be those of
+    # measuring every pair (one computeDistances call), on a 64-piece V-HACD
+    # object, for random hand configurations around it.
     import pinocchio as pin
 
     from handgrasp.ik.collision import CollisionChecker
@@ -61,16 +63,25 @@ def test_copied_geometry_data_measures_like_a_new_one():
     checker = CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
     data = pm.model.createData()
     rng = np.random.default_rng(3)
-    for _ in range(3):
+    culled = 0
+    for _ in range(12):
         q = pin.neutral(pm.model)
-        q[:3] = rng.uniform(-0.03, 0.03, 3)
+        q[:3] = np.asarray(poly.mesh.centroid) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
         q[7:] = rng.uniform(pm.lower, pm.upper)
         pin.forwardKinematics(pm.model, data, q)
-        fresh = checker.geometry_model.createData()
-        checker.update(pm.model, data, fresh)
-        want = checker.distances(fresh).copy()
-        for _copy in range(2):
-            gdata = checker.create_data()
-            assert gdata is not fresh
-            checker.update(pm.model, data, gdata)
-            np.testing.assert_array_equal(checker.distances(gdata), want)
+        for margin in (0.0, 2e-3, 0.05):
+            every = checker.create_data()
+            checker.update(pm.model, data, every)
+            exact = checker.distances(every).copy()  # within=inf: all pairs, one call
+            want = checker.hand_object(every, margin) + checker.finger_finger(every, margin)
+            broad = checker.create_data()
+            checker.update(pm.model, data, broad)
+            got = checker.hand_object(broad, margin) + checker.finger_finger(broad, margin)
+            assert [(p.name, p.distance) for p in got] == [(p.name, p.distance) for p in want]
+            for p, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(p.point, w.point)
+            bounds = checker.lower_bounds(broad)
+            assert np.all(bounds <= exact + 1e-9)  # a lower bound of every distance
+            culled += int(np.sum(bounds >= margin))
+    assert culled > 0  # the broad phase did leave pairs out

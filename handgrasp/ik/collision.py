@@ -17,6 +17,7 @@ is the cost, so only the near pairs' witness points are read.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -29,7 +30,19 @@ import trimesh
 from handgrasp.exceptions import MeshError
 from handgrasp.hands import Hand
 
-__all__ = ["CollisionChecker", "ObjectGeometry", "Proximity", "object_geometry"]
+__all__ = [
+    "BROAD_PHASE_SHARE",
+    "CollisionChecker",
+    "ObjectGeometry",
+    "Proximity",
+    "object_geometry",
+]
+
+#: :meth:`CollisionChecker.distances` measures the pairs its broad phase keeps one
+#: by one while they are at most this share of all pairs, else all in one C++ call
+#: (one pair alone costs about 1.4 times its share of the batched call, read-out
+#: included: 2.9 against 2.1 us on a 64-piece mug).
+BROAD_PHASE_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -282,11 +295,22 @@ class CollisionChecker:
         self.finger_pairs = np.array(ff, dtype=int).reshape(-1, 3)
         self.geometry_model = gm
         self._pairs = list(gm.collisionPairs)
-        #: The geometry data of the last :meth:`distances` and its distances (one
-        #: solve at a time per process uses a checker; :meth:`update` clears it).
-        self._last: tuple[Any, np.ndarray] | None = None
-        #: The pristine geometry data that :meth:`create_data` copies (built on first use).
-        self._template: Any = None
+        # Per collision pair: its two bounding spheres (hand geometry ``first``; the
+        # second a hand geometry or an object piece) for the broad phase.
+        n_pairs = len(self._pairs)
+        self._first = np.zeros(n_pairs, dtype=int)
+        self._second = np.full(n_pairs, -1, dtype=int)
+        self._piece = np.full(n_pairs, -1, dtype=int)
+        if obstacle is not None:
+            for k in range(len(obstacle.pieces)):
+                self._first[self.object_pairs[:, k]] = np.arange(n_hand)
+                self._piece[self.object_pairs[:, k]] = k
+        for a, b, pair in ff:
+            self._first[pair], self._second[pair] = a, b
+        #: The geometry data of the last :meth:`distances`, the ``within`` it was
+        #: measured for and its distances (one solve at a time per process uses a
+        #: checker; :meth:`update` clears it).
+        self._last: tuple[Any, float, np.ndarray] | None = None
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -300,16 +324,8 @@ class CollisionChecker:
         return hand.cached(key, build)
 
     def create_data(self) -> Any:
-        """Fresh ``pinocchio.GeometryData`` for one solve.
-
-        A copy of a pristine one built once per checker and never measured
-        with (so coal's GJK warm-start state is that of a new object, and
-        results do not depend on earlier solves): building one costs about
-        3 ms with a 64-piece decomposition (1 494 pairs), copying microseconds.
-        """
-        if self._template is None:
-            self._template = self.geometry_model.createData()
-        return self._template.copy()
+        """Fresh ``pinocchio.GeometryData`` for one solve."""
+        return self.geometry_model.createData()
 
     def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         res = gdata.distanceResults[int(pair)]
@@ -342,14 +358,54 @@ class CollisionChecker:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
         return frozenset().union(*(self._tips_by_role[r] for r in roles))
 
-    def distances(self, gdata: Any) -> np.ndarray:
-        """Signed distances [m] of every collision pair at the last :meth:`update`, (n_pairs,)."""
+    def lower_bounds(self, gdata: Any) -> np.ndarray:
+        """Bounding-sphere lower bounds [m] of every pair's distance at the last update, (n_pairs,).
+
+        ``|c_a - c_b| - r_a - r_b`` for the spheres about the two geometries
+        (hand primitives about their frame origin, object pieces about their
+        box centre): never more than the signed distance.
+        """
+        centres = self.hand_centres(gdata)
+        first = centres[self._first]
+        bound = -self.hand_radii[self._first]
+        hand = self._second >= 0
+        second = np.empty_like(first)
+        second[hand] = centres[self._second[hand]]
+        bound[hand] -= self.hand_radii[self._second[hand]]
+        if self.object is not None:
+            obj = ~hand
+            second[obj] = self.object.centres[self._piece[obj]]
+            bound[obj] -= self.object.radii[self._piece[obj]]
+        return bound + np.linalg.norm(first - second, axis=1)
+
+    def distances(self, gdata: Any, within: float = math.inf) -> np.ndarray:
+        """Signed distances [m] of the collision pairs at the last :meth:`update`, (n_pairs,).
+
+        Exact for every pair whose bounding-sphere lower bound
+        (:meth:`lower_bounds`) is below ``within``; the others hold that lower
+        bound (at least ``within``, so no query with a margin up to ``within``
+        reports them, and a per-geometry nearest piece closer than ``within``
+        is the exact one). Few pairs pass on a decomposed object (about 90 of
+        1 494 within 2 mm in a grasp on a 64-piece mesh): they are measured one
+        by one, otherwise all at once by one ``pinocchio.computeDistances`` call.
+        """
         last = self._last
-        if last is not None and last[0] is gdata:
-            return last[1]
-        pin.computeDistances(self.geometry_model, gdata)
-        dist = np.fromiter((r.min_distance for r in gdata.distanceResults), float, len(self._pairs))
-        self._last = (gdata, dist)
+        if last is not None and last[0] is gdata and last[1] >= within:
+            return last[2]
+        n_pairs = len(self._pairs)
+        if math.isfinite(within):
+            bound = self.lower_bounds(gdata)
+            near = np.flatnonzero(bound < within)
+        else:
+            bound, near = None, np.arange(n_pairs)
+        if bound is not None and len(near) <= BROAD_PHASE_SHARE * n_pairs:
+            gm = self.geometry_model
+            dist = bound
+            dist[near] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in near]
+        else:
+            pin.computeDistances(self.geometry_model, gdata)
+            dist = np.fromiter((r.min_distance for r in gdata.distanceResults), float, n_pairs)
+        self._last = (gdata, within, dist)
         return dist
 
     def hand_object(
@@ -366,7 +422,7 @@ class CollisionChecker:
         """
         if self.object is None:
             return []
-        dist = self.distances(gdata)[self.object_pairs]  # (n_hand, pieces)
+        dist = self.distances(gdata, margin)[self.object_pairs]  # (n_hand, pieces)
         piece = np.argmin(dist, axis=1)
         best = dist[np.arange(self.n_hand), piece]
         out: list[Proximity] = []
@@ -383,7 +439,7 @@ class CollisionChecker:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
         if len(self.finger_pairs) == 0:
             return []
-        dist = self.distances(gdata)[self.finger_pairs[:, 2]]
+        dist = self.distances(gdata, margin)[self.finger_pairs[:, 2]]
         out: list[Proximity] = []
         for i in np.flatnonzero(dist < margin):
             ga, gb, pair = self.finger_pairs[i]
