@@ -22,8 +22,10 @@ given contacts
 no contacts
     ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
     the default span and, when fewer than ``top / 2`` grasps are reached, at
-    the wide span (a new sample of triples; on small objects that is the
-    only difference, and it finds grasps there, e.g. on a capsule); then
+    the wide span (a new sample of triples; on objects within the default
+    span that is the only difference, and it finds grasps there, e.g. on a
+    capsule, but it is skipped when the first pass tried its whole pool:
+    see :func:`_held_auto`); then
     ``geometric``: the triples without a hand configuration, and
     ``hand-first``: initial grasps taken from four-finger configurations
     the hand reaches. Both fallbacks exist for objects

@@ -71,7 +71,7 @@ def test_broad_phase_reports_what_measuring_every_pair_reports():
         q[7:] = rng.uniform(pm.lower, pm.upper)
         pin.forwardKinematics(pm.model, data, q)
         for margin in (0.0, 2e-3, 0.05):
-            every = checker.create_data()
+            every = checker.geometry_model.createData()
             checker.update(pm.model, data, every)
             exact = checker.distances(every).copy()  # within=inf: all pairs, one call
             want = checker.hand_object(every, margin) + checker.finger_finger(every, margin)
@@ -85,3 +85,34 @@ def test_broad_phase_reports_what_measuring_every_pair_reports():
             assert np.all(bounds <= exact + 1e-9)  # a lower bound of every distance
             culled += int(np.sum(bounds >= margin))
     assert culled > 0  # the broad phase did leave pairs out
+
+
+def test_the_shared_geometry_data_measures_like_a_new_one_whatever_came_before():
+    # create_data hands out one GeometryData per checker with coal's cached GJK
+    # guess off: after any other configurations it gives the distances a new
+    # GeometryData gives (bit for bit), so solves do not depend on earlier ones.
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+    from tests.ik_fixtures import hand
+
+    base = objects.get("frame")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pm = PinocchioHandModel.for_hand(hand())
+    checker = CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
+    shared = checker.create_data()
+    assert checker.create_data() is shared
+    data = pm.model.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(12):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(poly.mesh.centroid) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        pin.forwardKinematics(pm.model, data, q)
+        fresh = checker.geometry_model.createData()
+        checker.update(pm.model, data, fresh)
+        want = checker.distances(fresh).copy()
+        checker.update(pm.model, data, shared)
+        np.testing.assert_array_equal(checker.distances(shared), want)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -311,6 +312,8 @@ class CollisionChecker:
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
         self._last: tuple[Any, float, np.ndarray] | None = None
+        #: The geometry data :meth:`create_data` hands out (built on first use).
+        self._data: Any = None
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -324,8 +327,27 @@ class CollisionChecker:
         return hand.cached(key, build)
 
     def create_data(self) -> Any:
-        """Fresh ``pinocchio.GeometryData`` for one solve."""
-        return self.geometry_model.createData()
+        """The checker's ``pinocchio.GeometryData``, built once per checker and process.
+
+        Coal's cached GJK guess is switched off for every pair, so a distance
+        depends only on the current placements, not on the configurations
+        measured before (with it on, a reused data gave distances up to 1e-6 m
+        apart from a new one's): every solve sees what a fresh data would
+        give, whichever solves ran before in that process. Building one costs
+        3-6 ms on a 64-piece decomposition (1 494 pairs), once instead of per solve.
+        Queries read the data of the last :meth:`update` only, so solves in
+        one process may share it.
+        """
+        if self._data is None:
+            gdata = self.geometry_model.createData()
+            with warnings.catch_warnings():
+                # Deprecated in coal in favour of ``gjk_initial_guess`` (already
+                # ``DefaultGuess``), but pinocchio sets it and coal still obeys it.
+                warnings.simplefilter("ignore", DeprecationWarning)
+                for request in gdata.distanceRequests:
+                    request.enable_cached_gjk_guess = False
+            self._data = gdata
+        return self._data
 
     def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         res = gdata.distanceResults[int(pair)]
