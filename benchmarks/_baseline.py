@@ -33,8 +33,16 @@ class Baseline:
     def __init__(self, script: str, rev: str = DEFAULT_REV) -> None:
         self.rev = rev
         self._tmp = tempfile.TemporaryDirectory(prefix="handgrasp-baseline-")
+        # Later revisions keep the bundled hands in robots/ (next to handgrasp/).
+        has_robots = (
+            subprocess.run(
+                ["git", "-C", str(REPO), "cat-file", "-e", f"{rev}:robots"], capture_output=True
+            ).returncode
+            == 0
+        )
+        paths = ["handgrasp", "tests"] + (["robots"] if has_robots else [])
         archive = subprocess.run(
-            ["git", "-C", str(REPO), "archive", rev, "handgrasp", "tests"],
+            ["git", "-C", str(REPO), "archive", rev, *paths],
             capture_output=True,
             check=True,
         ).stdout

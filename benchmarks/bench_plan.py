@@ -18,8 +18,10 @@ untimed run each. Prints per object and code the median time of each stage
 (initial grasp, regions, selection, IK, ranking), the median total, the grasps
 the hand reaches out of the ranking's length, the distinct reached grasps among
 the first 8 (same finger assignment and every contact within 5 mm counts as
-the same grasp, tested here for both codes alike) and how many (P4 face,
-assignment, lift set) groups those 8 span, then the ratio of the totals.
+the same grasp, tested here for both codes alike), how many (P4 face,
+assignment, lift set) groups those 8 span and the median CPU time of the
+process (``time.process_time``: the whole plan only with ``--workers 1``),
+then the ratio of the totals.
 
 ``--failure`` measures the failure path instead: ``pentakis60`` x1.5 (the
 hand reaches nothing) against ``box`` x1.5, alternately, in-process (``plan``,
@@ -154,14 +156,15 @@ def measure(spec: str, top: int, workers: int) -> dict[str, Any]:
 
     hand = _POLY.setdefault("_hand", load_hand("allegro_right"))
     poly = _object(spec)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = plan(poly, hand, 0.36, top=top, rng=np.random.default_rng(0), workers=workers)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
     faces = [result.candidates[g.candidate].face for g in result.grasps]
     distinct, groups = _distinct(list(result.grasps), faces)
     return {
         "timings": {k: float(v) for k, v in result.timings.items()},
         "total": total,
+        "cpu": cpu,
         "reached": len(result.feasible),
         "ranked": len(result.grasps),
         "distinct": distinct,
@@ -175,13 +178,17 @@ def measure(spec: str, top: int, workers: int) -> dict[str, Any]:
 def _line(label: str, code: str, runs: list[dict[str, Any]]) -> float:
     med = [statistics.median(r["timings"].get(s, 0.0) for r in runs) for s in STAGES]
     total = statistics.median(r["total"] for r in runs)
+    # CPU of this process: the whole plan with --workers 1 (less sensitive to other
+    # jobs on a shared machine than wall time); "-" from a baseline without it.
+    cpus = [r["cpu"] for r in runs if "cpu" in r]
+    cpu = f"{statistics.median(cpus):>8.2f}" if len(cpus) == len(runs) else f"{'-':>8}"
     last = runs[-1]
     reached = f"{last['reached']}/{last['ranked']}"
     distinct = f"{last['distinct']} ({last['groups']})"
     print(
         f"{label:<16}{code:<10}"
         + "".join(f"{m:>10.2f}" for m in med)
-        + f"{total:>9.2f}{reached:>9}{distinct:>12}",
+        + f"{total:>9.2f}{reached:>9}{distinct:>12}{cpu}",
         flush=True,
     )
     return total
@@ -261,7 +268,7 @@ def main() -> None:
     print(
         f"{'object':<16}{'code':<10}"
         + "".join(f"{s:>10}" for s in STAGES)
-        + f"{'total':>9}{'reached':>9}{'distinct8':>12}"
+        + f"{'total':>9}{'reached':>9}{'distinct8':>12}{'cpu':>8}"
     )
     try:
         for spec in args.objects.split(","):
