@@ -169,8 +169,8 @@ def _task(item: BatchInput, **options) -> ObjectTask:
 
 def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     # pentakis60 at x1.5 (8 cm) is too small for the Allegro hand: its plan searches
-    # for about a second before it gives up, twice the limit.
-    slow = _task(BatchInput("small_ovoid", "pentakis60", 1.5), time_limit=0.5)
+    # for about 0.4-0.6 s before it gives up, four times the limit or more.
+    slow = _task(BatchInput("small_ovoid", "pentakis60", 1.5), time_limit=0.1)
     fast = _task(BatchInput("box", "box", 1.5), time_limit=60.0)
     results = {}
 
@@ -184,7 +184,7 @@ def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     thread.start()
     thread.join(timeout=120)
     assert results["slow"]["status"] == "error"
-    assert results["slow"]["error"] == "stopped at the time limit of 0.5 s"
+    assert results["slow"]["error"] == "stopped at the time limit of 0.1 s"
     assert results["slow"]["text"] is None
     assert results["fast"]["status"] == "ok", results["fast"]["error"]
     assert results["after"] == "clean"

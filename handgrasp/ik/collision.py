@@ -9,9 +9,11 @@ negative distance (penetration depth from GJK/EPA) instead of the positive
 distance to the nearest surface a plain mesh-to-primitive distance would give.
 
 Signed distances are in metres: positive is clearance, negative penetration.
-All pairs are measured by one C++ call per configuration
-(``pinocchio.computeDistances``); reading the results from Python, not coal,
-is the cost, so only the near pairs' witness points are read.
+A query measures only the pairs whose bounding spheres come within its margin
+(a broad phase): one by one when they are few (a grasp on a 64-piece
+decomposition: about 90 of 1 494 pairs within 2 mm), otherwise all pairs in
+one C++ call (``pinocchio.computeDistances``). Reading results from Python,
+not coal, is much of the cost, so only the near pairs' witness points are read.
 """
 
 from __future__ import annotations
@@ -224,9 +226,9 @@ class CollisionChecker:
     """Distances between the hand primitives, the object pieces and other fingers.
 
     Build one per (hand, object) with :meth:`for_hand`; it is cached and
-    shared. Per solve, call :meth:`create_data`; after each :meth:`update`
-    (placements and all distances, one C++ call) the query methods read the
-    pairs they need from that data.
+    shared. :meth:`create_data` gives the geometry data (one per checker and
+    process, shared by its solves); after each :meth:`update` (placements) the
+    query methods measure (:meth:`distances`) and read the pairs they need.
 
     Attributes
     ----------
