@@ -811,9 +811,9 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     diameter (:func:`object_diameter`) exceeds the default span. On a smaller
     object both spans keep the same triples, so the second pass is only a new
     sample of the same distribution; it is skipped when the first pass tried
-    every triple of its pool (the hand held fewer than ``initial_tries`` of
-    them: it holds few triples of that distribution, and a second sample
-    would cost as much to end the same way, e.g. on pentakis60 x1.5).
+    every triple of its pool (the hand held at most ``initial_tries`` of its
+    ``TRIPLE_POOL``: it holds few triples of that distribution, and a second
+    sample would cost as much to end the same way, e.g. on pentakis60 x1.5).
     """
     best: Plan | None = None
     stats: dict[str, int] = {}
