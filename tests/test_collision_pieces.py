@@ -44,3 +44,75 @@ def test_frame_decomposition_pieces_are_solid(scale):
     # the pieces still cover the object: its volume within the sum of theirs
     total = sum(ConvexHull(p).volume for p in geo.vertices)
     assert total >= 0.95 * poly.mesh.volume
+
+
+def test_broad_phase_reports_what_measuring_every_pair_reports():
+    # distances(gdata, within) measures only the pairs whose bounding spheres
+    # come closer than ``within``; the near pairs reported must be those of
+    # measuring every pair (one computeDistances call), on a 64-piece V-HACD
+    # object, for random hand configurations around it.
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+    from tests.ik_fixtures import hand
+
+    base = objects.get("frame")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pm = PinocchioHandModel.for_hand(hand())
+    checker = CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
+    data = pm.model.createData()
+    rng = np.random.default_rng(3)
+    culled = 0
+    for _ in range(12):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(poly.mesh.centroid) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        pin.forwardKinematics(pm.model, data, q)
+        for margin in (0.0, 2e-3, 0.05):
+            every = checker.geometry_model.createData()
+            checker.update(pm.model, data, every)
+            exact = checker.distances(every).copy()  # within=inf: all pairs, one call
+            want = checker.hand_object(every, margin) + checker.finger_finger(every, margin)
+            broad = checker.create_data()
+            checker.update(pm.model, data, broad)
+            got = checker.hand_object(broad, margin) + checker.finger_finger(broad, margin)
+            assert [(p.name, p.distance) for p in got] == [(p.name, p.distance) for p in want]
+            for p, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(p.point, w.point)
+            bounds = checker.lower_bounds(broad)
+            assert np.all(bounds <= exact + 1e-9)  # a lower bound of every distance
+            culled += int(np.sum(bounds >= margin))
+    assert culled > 0  # the broad phase did leave pairs out
+
+
+def test_the_shared_geometry_data_measures_like_a_new_one_whatever_came_before():
+    # create_data hands out one GeometryData per checker with coal's cached GJK
+    # guess off: after any other configurations it gives the distances a new
+    # GeometryData gives (bit for bit), so solves do not depend on earlier ones.
+    import pinocchio as pin
+
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+    from tests.ik_fixtures import hand
+
+    base = objects.get("frame")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pm = PinocchioHandModel.for_hand(hand())
+    checker = CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
+    shared = checker.create_data()
+    assert checker.create_data() is shared
+    data = pm.model.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(12):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(poly.mesh.centroid) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        pin.forwardKinematics(pm.model, data, q)
+        fresh = checker.geometry_model.createData()
+        checker.update(pm.model, data, fresh)
+        want = checker.distances(fresh).copy()
+        checker.update(pm.model, data, shared)
+        np.testing.assert_array_equal(checker.distances(shared), want)
