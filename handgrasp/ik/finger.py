@@ -47,6 +47,9 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: configurations of a path [rad]. On the Allegro (palm-to-tip chains of at
 #: most 0.17 m) it moves a point of the finger by at most 1.7 mm between checks.
 PATH_STEP_RAD = 0.01
+#: Clearances are measured exactly up to this distance [m]; farther pairs report a
+#: lower bound of at least it (the collision checker's broad phase).
+CLEARANCE_WITHIN_M = 0.05
 #: Random via points tried by :meth:`FingerMover.connect` after the postures.
 VIA_SAMPLES = 40
 
@@ -57,7 +60,8 @@ class Clearance:
 
     ``body`` is the nearest of the finger's links other than the fingertip
     sphere to the object, ``tip`` that of the fingertip sphere, ``fingers``
-    the nearest primitive of another finger (inf when there is none).
+    the nearest primitive of another finger (inf when there is none); exact
+    up to :data:`CLEARANCE_WITHIN_M`, a lower bound beyond.
     """
 
     body: float
@@ -127,7 +131,7 @@ class FingerMover:
         """The finger's signed distances to the object and the other fingers at ``q``."""
         pin.forwardKinematics(self.model, self.data, q)
         self.checker.update(self.model, self.data, self.gdata)
-        dist = self.checker.distances(self.gdata)
+        dist = self.checker.distances(self.gdata, CLEARANCE_WITHIN_M)
         body, tip, fingers = self._body_pairs[role], self._tip_pairs[role], self._finger_pairs[role]
         return Clearance(
             float(dist[body].min()) if len(body) else math.inf,
@@ -291,7 +295,7 @@ class FingerMover:
             clear = True
             if collision_mode or converged:
                 ck.update(model, data, self.gdata)
-                dist = ck.distances(self.gdata)
+                dist = ck.distances(self.gdata, 2e-3)
                 for pair in pairs[dist[pairs] < 2e-3]:
                     d, p1, p2, direction = ck._pair(self.gdata, int(pair))
                     a_geom, b_geom = ck._pairs[int(pair)].first, ck._pairs[int(pair)].second
