@@ -326,31 +326,15 @@ def load_capacity(
     prob = _Problem(pts, nrm, mu, jacobians, torque_limits, edges)
     nvar = prob.n * prob.m
     weights, forces, loads = [], [], []
-    a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
-    b_ub = np.concatenate([prob.tau_max, prob.tau_max, np.full(prob.n, FORCE_CAP_N)])
-    a_ub = np.hstack([a_ub, np.zeros((len(a_ub), 1))])
-    cost = np.zeros(nvar + 1)
-    cost[-1] = -1.0
-    for d in dirs:
-        load = np.concatenate([d, np.cross(com, d)])
-        a_eq = np.hstack([prob.wrench, load[:, None]])
-        res = linprog(
-            cost,
-            A_ub=a_ub,
-            b_ub=b_ub,
-            A_eq=a_eq,
-            b_eq=np.zeros(6),
-            bounds=(0, None),
-            method="highs",
-        )
-        if res.status != 0:  # pragma: no cover - W = 0, lam = 0 is always feasible
+    for res_x in _solve_directions(prob, com, np.asarray(dirs, dtype=float), nvar):
+        if res_x is None:  # pragma: no cover - W = 0, lam = 0 is always feasible
             weights.append(0.0)
             forces.append(np.zeros((prob.n, 3)))
             loads.append(np.zeros(len(prob.tau_max)))
             continue
-        weights.append(float(res.x[-1]) if res.x[-1] > 0 else 0.0)
-        forces.append(prob.forces(res.x[:-1]))
-        tau = prob.torque @ res.x[:-1]
+        weights.append(float(res_x[-1]) if res_x[-1] > 0 else 0.0)
+        forces.append(prob.forces(res_x[:-1]))
+        tau = prob.torque @ res_x[:-1]
         loads.append(np.abs(tau) / np.maximum(prob.tau_max, 1e-12))
     w = np.array(weights)
     f = np.array(forces)
@@ -361,6 +345,41 @@ def load_capacity(
     jl = np.array(loads)
     jl.flags.writeable = False
     return Capacity(d, w, f, edges, jl)
+
+
+def _solve_directions(
+    prob: _Problem, com: np.ndarray, dirs: np.ndarray, nvar: int
+) -> list[np.ndarray | None]:
+    """The capacity LP of every gravity direction, solved as one block-diagonal LP.
+
+    The directions' LPs share no variable, so maximising the sum of their
+    weights maximises each (the feasible set is their product): one HiGHS call
+    instead of one per direction, whose set-up dominated the solve. Returns,
+    per direction, its variables (pyramid tensions, then W), or None.
+    """
+    from scipy import sparse
+
+    k = len(dirs)
+    a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
+    b_ub = np.concatenate([prob.tau_max, prob.tau_max, np.full(prob.n, FORCE_CAP_N)])
+    a_ub = np.hstack([a_ub, np.zeros((len(a_ub), 1))])
+    blocks_eq = []
+    for d in dirs:
+        load = np.concatenate([d, np.cross(com, d)])
+        blocks_eq.append(np.hstack([prob.wrench, load[:, None]]))
+    cost = np.tile(np.r_[np.zeros(nvar), -1.0], k)
+    res = linprog(
+        cost,
+        A_ub=sparse.block_diag([a_ub] * k, format="csr"),
+        b_ub=np.tile(b_ub, k),
+        A_eq=sparse.block_diag(blocks_eq, format="csr"),
+        b_eq=np.zeros(6 * k),
+        bounds=(0, None),
+        method="highs",
+    )
+    if res.status != 0:  # pragma: no cover - all zeros is always feasible
+        return [None] * k
+    return list(np.asarray(res.x).reshape(k, nvar + 1))
 
 
 def plan_contact_forces(
