@@ -116,3 +116,55 @@ def test_the_shared_geometry_data_measures_like_a_new_one_whatever_came_before()
         want = checker.distances(fresh).copy()
         checker.update(pm.model, data, shared)
         np.testing.assert_array_equal(checker.distances(shared), want)
+
+
+def _l_block():
+    base = objects.get("l_block")
+    return Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source).mesh
+
+
+def test_decompositions_are_kept_on_disk_and_reused(tmp_path, monkeypatch):
+    from handgrasp.ik import collision
+
+    monkeypatch.setenv(collision.CACHE_ENV, str(tmp_path))
+    mesh = _l_block()
+    collision._object_geometry_cached.cache_clear()
+    first = object_geometry(mesh)
+    assert not first.convex
+    files = list(tmp_path.glob("pieces-v*.npz"))
+    assert len(files) == 1 and first.digest in files[0].name
+    # A later process (the in-memory cache cleared) reads the file: no decomposition runs.
+    collision._object_geometry_cached.cache_clear()
+
+    def no_decomposition(mesh):
+        raise AssertionError("decomposed again")
+
+    monkeypatch.setattr(collision, "_decompose", no_decomposition)
+    again = object_geometry(mesh)
+    assert len(again.vertices) == len(first.vertices)
+    for a, b in zip(again.vertices, first.vertices, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(again.radii, first.radii)
+    collision._object_geometry_cached.cache_clear()
+
+
+def test_a_broken_or_unwritable_cache_only_costs_a_decomposition(tmp_path, monkeypatch):
+    from handgrasp.ik import collision
+
+    mesh = _l_block()
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")
+    monkeypatch.setenv(collision.CACHE_ENV, str(blocker / "cache"))
+    collision._object_geometry_cached.cache_clear()
+    assert len(object_geometry(mesh).pieces) > 1  # nothing could be written: still works
+    monkeypatch.setenv(collision.CACHE_ENV, str(tmp_path))
+    collision._object_geometry_cached.cache_clear()
+    digest = object_geometry(mesh).digest
+    path = next(tmp_path.glob(f"pieces-v*-{digest}.npz"))
+    path.write_bytes(b"not an npz file")
+    collision._object_geometry_cached.cache_clear()
+    assert len(object_geometry(mesh).pieces) > 1  # unreadable: decomposed again, rewritten
+    assert collision._read_pieces(digest) is not None
+    monkeypatch.setenv(collision.CACHE_ENV, "")  # switched off
+    assert collision._pieces_file(digest) is None
+    collision._object_geometry_cached.cache_clear()

@@ -18,11 +18,15 @@ not coal, is much of the cost, so only the near pairs' witness points are read.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
+import os
+import tempfile
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import coal
@@ -181,6 +185,80 @@ def object_geometry(mesh: trimesh.Trimesh) -> ObjectGeometry:
     return _object_geometry_cached(_MeshKey(mesh))
 
 
+#: Environment variable: the folder of the on-disk cache of convex decompositions
+#: (default ``$XDG_CACHE_HOME/handgrasp`` or ``~/.cache/handgrasp``; empty: no cache).
+CACHE_ENV = "HANDGRASP_CACHE_DIR"
+#: Version of the cached decomposition files (bump when the decomposition changes).
+_PIECES_VERSION = 1
+
+
+def _cache_dir() -> Path | None:
+    """The folder of the decomposition cache, or None when switched off."""
+    given = os.environ.get(CACHE_ENV)
+    if given is not None:
+        return Path(given) if given else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "handgrasp"
+
+
+def _pieces_file(digest: str) -> Path | None:
+    folder = _cache_dir()
+    return None if folder is None else folder / f"pieces-v{_PIECES_VERSION}-{digest}.npz"
+
+
+def _read_pieces(digest: str) -> list[np.ndarray] | None:
+    """The cached decomposition of a mesh (its digest), or None (absent or unreadable)."""
+    path = _pieces_file(digest)
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            parts = [np.asarray(data[f"piece_{k}"], dtype=float) for k in range(len(data.files))]
+    except (OSError, ValueError, KeyError):
+        return None
+    ok = parts and all(p.ndim == 2 and p.shape[1] == 3 and len(p) >= 4 for p in parts)
+    return parts if ok else None
+
+
+def _write_pieces(digest: str, parts: list[np.ndarray]) -> None:
+    """Keep a decomposition for later processes; any OS error just skips it."""
+    path = _pieces_file(digest)
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".pieces-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                arrays: dict[str, Any] = {f"piece_{k}": p for k, p in enumerate(parts)}
+                np.savez(fh, **arrays)
+            os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+    except OSError:
+        return
+
+
+def _decompose(mesh: trimesh.Trimesh) -> list[np.ndarray]:
+    """Convex pieces (hull vertices) of a non-convex mesh by V-HACD."""
+    try:
+        decomposed = mesh.convex_decomposition()
+    except Exception as exc:  # vhacdx missing or failing: say so plainly
+        raise MeshError(f"convex decomposition of the non-convex obstacle failed: {exc}") from exc
+    if isinstance(decomposed, trimesh.Trimesh):
+        decomposed = [decomposed]
+    parts = [
+        hull
+        for m in decomposed
+        if (hull := _solid_hull_points(np.asarray(m.vertices, dtype=float))) is not None
+    ]
+    if not parts:
+        raise MeshError("convex decomposition of the obstacle returned no pieces")
+    return parts
+
+
 @lru_cache(maxsize=16)
 def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     mesh = key.mesh
@@ -188,21 +266,10 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     if convex:
         parts = [np.asarray(mesh.vertices, dtype=float)]
     else:
-        try:
-            decomposed = mesh.convex_decomposition()
-        except Exception as exc:  # vhacdx missing or failing: say so plainly
-            raise MeshError(
-                f"convex decomposition of the non-convex obstacle failed: {exc}"
-            ) from exc
-        if isinstance(decomposed, trimesh.Trimesh):
-            decomposed = [decomposed]
-        parts = [
-            hull
-            for m in decomposed
-            if (hull := _solid_hull_points(np.asarray(m.vertices, dtype=float))) is not None
-        ]
-        if not parts:
-            raise MeshError("convex decomposition of the obstacle returned no pieces")
+        cached = _read_pieces(key.digest)
+        parts = cached if cached is not None else _decompose(mesh)
+        if cached is None:
+            _write_pieces(key.digest, parts)
     pieces = tuple(_convex_from_points(p) for p in parts)
     centres = np.array([0.5 * (p.min(axis=0) + p.max(axis=0)) for p in parts])
     radii = np.array(
