@@ -375,12 +375,27 @@ def render_gait_html(
     Raises
     ------
     InvalidArgumentError
-        If ``gait`` is not a ``handgrasp.gait/1`` document, has no states, or
+        If ``gait`` is not a ``handgrasp.gait/1`` document, lacks ``states`` (an
+        empty list, a gait that never started, gives a page with its note), or
         a state, move, contact, face index, joint name or the palm pose is
         malformed (the message names the entry).
     """
     _check_schema(gait, GAIT_SCHEMA, "gait")
     hand_doc = gait.get("hand") or {}
+    title = title or f"handgrasp gait: {gait.get('object', {}).get('source', 'object')}"
+    if gait.get("states") == []:
+        # A gait that never started (no held start): the outcome and its note only.
+        if gait.get("moves"):
+            raise _fail("moves", gait.get("moves"), "expected no moves in a gait without states")
+        return _document(
+            title,
+            [
+                _header(title, gait, hand_doc.get("name")),
+                _outcome(gait, [], []),
+                '<div class="notice" id="no-states">No held state: the gait never started, '
+                "so there is nothing to show in 3-D.</div>",
+            ],
+        )
     notices: list[str] = []
     if hand is None:
         try:
@@ -404,7 +419,6 @@ def render_gait_html(
             raise _fail("palm_pose", dict(pose), f"{shape}: {exc}") from None
         hand_view = _hand_frames(hand, frames, position, quaternion)
 
-    title = title or f"handgrasp gait: {gait.get('object', {}).get('source', 'object')}"
     sections = [_header(title, gait, hand_doc.get("name"))]
     sections.append(_outcome(gait, states, moves))
     sections += [f'<div class="notice">{html.escape(n)}</div>' for n in notices]

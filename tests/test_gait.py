@@ -360,3 +360,15 @@ def test_a_mass_every_state_must_carry():
     heavy = plan_gait(poly, hand(), MU, goal="cycle:1", rng=np.random.default_rng(0), mass=5.0)
     assert not heavy.reached and not heavy.states
     assert "carries 5 kg" in heavy.note
+
+
+def test_cli_gait_that_never_starts_still_writes_its_reports(tmp_path, capsys):
+    out, page = tmp_path / "g.json", tmp_path / "g.html"
+    code = main(["gait", "box", "--scale", "0.1", "--auto", "--goal", "cycle",
+                 "--json", str(out), "--html", str(page)])  # fmt: skip
+    assert code == 0
+    assert "not reached" in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert doc["states"] == [] and doc["moves"] == [] and not doc["reached"]
+    assert "try --scale" in doc["note"]
+    assert doc["note"].split(":")[0][:20] in page.read_text()

@@ -395,8 +395,13 @@ def test_bad_documents_rejected():
     no_states = {k: v for k, v in good.items() if k != "states"}
     with pytest.raises(InvalidArgumentError, match="states"):
         render_gait_html(no_states, box15(), hand=hand())
-    with pytest.raises(InvalidArgumentError, match="non-empty"):
-        render_gait_html({**good, "states": []}, box15(), hand=hand())
+    # A gait that never started: a page with its note, no 3-D view; moves without states fail.
+    never = {**good, "states": [], "moves": [], "reached": False, "note": "no held start <x>"}
+    page = render_gait_html(never, box15(), hand=hand())
+    assert 'id="no-states"' in page and "no held start &lt;x&gt;" in page
+    assert "3-D view" not in page
+    with pytest.raises(InvalidArgumentError, match="moves"):
+        render_gait_html({**never, "moves": good["moves"]}, box15(), hand=hand())
 
     def broken(edit: Any) -> dict[str, Any]:
         doc = json.loads(json.dumps(good))
