@@ -372,3 +372,10 @@ def test_cli_gait_that_never_starts_still_writes_its_reports(tmp_path, capsys):
     assert doc["states"] == [] and doc["moves"] == [] and not doc["reached"]
     assert "try --scale" in doc["note"]
     assert doc["note"].split(":")[0][:20] in page.read_text()
+
+
+def test_cli_defaults_are_the_planners():
+    from handgrasp import gait, gait_command
+
+    assert gait_command._DEFAULT_MAX_STEPS == gait.DEFAULT_MAX_STEPS
+    assert gait_command._DEFAULT_BUDGET_S == gait.DEFAULT_TIME_BUDGET_S
