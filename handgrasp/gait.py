@@ -49,6 +49,7 @@ import heapq
 import itertools
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -376,6 +377,11 @@ class _Node:
     #: when a mass is asked).
     lift_kg: dict[str, float] | None = None
 
+    @staticmethod
+    def root(state: GaitState) -> _Node:
+        """The node of a held start: no move made yet."""
+        return _Node(state, None, None, 0, state.margin, False, (), None)
+
     def child(self, state: GaitState, move: GaitMove, **changes: Any) -> _Node:
         """The node one move further (``changes``: the fields that change besides these)."""
         fields = {
@@ -401,8 +407,8 @@ class _Planner:
         max_steps: int,
         rng: np.random.Generator,
         deadline: float,
-        counts: dict[str, int],
-        blocked: dict[str, int],
+        counts: Counter[str],
+        blocked: Counter[str],
         mass: float | None = None,
     ) -> None:
         import pinocchio as pin
@@ -425,7 +431,6 @@ class _Planner:
         self.spacing = finger_spacing(hand)
         self.radius = {f.role: f.tip_radius for f in hand.fingers}
         self._pin = pin
-        self._palm: tuple[np.ndarray, np.ndarray] | None = None
         self.mass = mass
         self.centre_of_mass = np.asarray(polyhedron.mesh.center_mass, dtype=float)
 
@@ -520,7 +525,7 @@ class _Planner:
             state.q[:7].tobytes(),
         )
         if key not in self._regions:
-            self.counts["regions"] = self.counts.get("regions", 0) + 1
+            self.counts["regions"] += 1
             free = next(f for f in self.hand.roles if f not in state.fingers)
             self._regions[key] = contact_regions(
                 self.poly,
@@ -552,7 +557,7 @@ class _Planner:
         for k in range(1, steps + 1):
             h = k * APPROACH_STEP_M
             centre = touch.point + (r + h) * touch.normal
-            self.counts["ik"] = self.counts.get("ik", 0) + 1
+            self.counts["ik"] += 1
             nxt, ok = mover.reach(
                 current, finger, centre, inward, self.alpha, touching=False, max_iterations=30
             )
@@ -624,7 +629,6 @@ class _Planner:
         out = self.retreat(q, free, touch)
         if out is None:
             return None
-        self._palm = None  # a new palm pose
         q = self.mover.with_joints(q, free, out[0][-1])
         touches = self._ordered(
             [
@@ -661,7 +665,7 @@ class _Planner:
             return None
         points = np.array([c.point for c in picked])
         normals = np.array([self.poly.normals[c.face] for c in picked], dtype=float)
-        self.counts["ik"] = self.counts.get("ik", 0) + 1
+        self.counts["ik"] += 1
         settled, _tried = settle_free_finger(
             self.poly, self.hand, self.mu, hint, points, normals, self.rng
         )
@@ -673,7 +677,6 @@ class _Planner:
         out = self.retreat(settled.q, free, touch)
         if out is None:
             return None
-        self._palm = None  # a new palm pose
         q = self.mover.with_joints(settled.q, free, out[0][-1])
         return GaitState(0, start.touches, q, start.margin, start.lift)
 
@@ -682,11 +685,11 @@ class _Planner:
         touch = s.touch(finger)
         assert touch is not None
         if self.mass is not None and (node.lift_kg or {}).get(finger, 0.0) < self.mass:
-            self.blocked["weak"] = self.blocked.get("weak", 0) + 1
+            self.blocked["weak"] += 1
             return None
         out = self.retreat(s.q, finger, touch)
         if out is None:
-            self.blocked["retreat"] = self.blocked.get("retreat", 0) + 1
+            self.blocked["retreat"] += 1
             return None
         path, low = out
         q = self.mover.with_joints(s.q, finger, path[-1])
@@ -697,10 +700,9 @@ class _Planner:
         return node.child(state, move, pending=finger, lifted_from=touch.point)
 
     def _palm_frame(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self._palm is None:
-            palm = self._pin.XYZQUATToSE3(q[:7])
-            self._palm = (np.asarray(palm.rotation), np.asarray(palm.translation))
-        return self._palm
+        """Rotation (3, 3) and position (3,) of the palm in configuration ``q``."""
+        palm = self._pin.XYZQUATToSE3(q[:7])
+        return np.asarray(palm.rotation), np.asarray(palm.translation)
 
     def _screened(
         self, state: GaitState, free: str, regions: RegionSet
@@ -788,7 +790,7 @@ class _Planner:
         free = next(f for f in self.hand.roles if f not in s.fingers)
         regions = self.regions_of(s)
         if not regions.regions:
-            self.blocked["no_region"] = self.blocked.get("no_region", 0) + 1
+            self.blocked["no_region"] += 1
             return
         cands = self._screened(s, free, regions)
         if node.lifted_from is not None and self.goal.kind == "cycle":
@@ -797,7 +799,7 @@ class _Planner:
                 c for c in cands if np.linalg.norm(c[0] - node.lifted_from) >= MIN_RELOCATION_M
             ]
         if not cands:
-            self.blocked["unreachable"] = self.blocked.get("unreachable", 0) + 1
+            self.blocked["unreachable"] += 1
             return
         to_face = self.goal.kind == "relocate" and free == self.goal.finger
         goal_face = self.goal.face
@@ -833,7 +835,7 @@ class _Planner:
         )
         reached = None
         for start in (q_grid, s.q):
-            self.counts["ik"] = self.counts.get("ik", 0) + 1
+            self.counts["ik"] += 1
             q, _converged = mover.reach(
                 start, free, centre, -touch.normal, self.alpha, touching=True
             )
@@ -847,16 +849,16 @@ class _Planner:
                 reached = q
                 break
         if reached is None:
-            self.blocked["ik"] = self.blocked.get("ik", 0) + 1
+            self.blocked["ik"] += 1
             return None
         approach = self.retreat(reached, free, touch)
         if approach is None:
-            self.blocked["approach"] = self.blocked.get("approach", 0) + 1
+            self.blocked["approach"] += 1
             return None
         up, low_up = approach
         free_part = mover.connect(s.q, free, mover.joints(s.q, free), up[-1], self.rng)
         if free_part is None:
-            self.blocked["path"] = self.blocked.get("path", 0) + 1
+            self.blocked["path"] += 1
             return None
         joints_path, low_free = free_part
         waypoints = np.array([*joints_path[:-1], *up[::-1]])
@@ -865,7 +867,7 @@ class _Planner:
         if self.mass is not None:
             full, lifts = self.capacity(four, reached)
             if full < self.mass:
-                self.blocked["weak"] = self.blocked.get("weak", 0) + 1
+                self.blocked["weak"] += 1
                 return None
         relocated = node.relocated
         if node.pending == free:
@@ -882,13 +884,13 @@ class _Planner:
 
     def expand(self, node: _Node) -> Iterator[_Node]:
         """The successors of a state, made lazily (the search asks for one at a time)."""
-        self.counts["expanded"] = self.counts.get("expanded", 0) + 1
+        self.counts["expanded"] += 1
         s = node.state
         if len(s.touches) == 3:
             yield from self.place(node)
             return
         if not s.lift:
-            self.blocked["no_lift"] = self.blocked.get("no_lift", 0) + 1
+            self.blocked["no_lift"] += 1
         just_placed = node.move.finger if node.move is not None else None
         # Fingers not relocated yet first, the one just placed last.
         order = sorted(s.lift, key=lambda f: (f in node.relocated, f == just_placed))
@@ -945,7 +947,7 @@ class _Planner:
         that a state's later (worse-ordered) P4 points are only tried when the
         first ones lead nowhere.
         """
-        root = _Node(start, None, None, 0, start.margin, False, (), None)
+        root = _Node.root(start)
         tie = itertools.count()
 
         def priority(n: _Node) -> tuple[int, int, float]:
@@ -965,7 +967,7 @@ class _Planner:
                 if node.steps >= self.max_steps:
                     continue
                 if self.expanded >= MAX_EXPANSIONS_PER_START:
-                    self.blocked["expansions"] = self.blocked.get("expansions", 0) + 1
+                    self.blocked["expansions"] += 1
                     break
                 self.expanded += 1
                 successors = self.expand(node)
@@ -1012,7 +1014,8 @@ def _numbered(nodes: list[_Node], planner: _Planner) -> tuple[list[GaitState], l
 # --------------------------------------------------------------------------- #
 
 
-def _start_state(hint: HandInitial, planner: _Planner, hand: Hand) -> GaitState:
+def _start_state(hint: HandInitial, planner: _Planner) -> GaitState:
+    """The held start of a three-finger hold: its contacts, configuration and margin."""
     touches = planner._ordered(
         [
             Touch(hint.roles[k], hint.contacts[k].copy(), hint.normals[k].copy(), hint.faces[k])
@@ -1126,8 +1129,8 @@ def plan_gait(
     gen = np.random.default_rng(0) if rng is None else rng
     deadline = req.budget.deadline
     timings: dict[str, float] = {}
-    counts: dict[str, int] = {"regions": 0, "ik": 0, "expanded": 0, "starts": 0}
-    blocked: dict[str, int] = {}
+    counts: Counter[str] = Counter(regions=0, ik=0, expanded=0, starts=0)
+    blocked: Counter[str] = Counter()
 
     def report(stage: str, done: int, total: int) -> None:
         if progress is not None:
@@ -1192,13 +1195,13 @@ def plan_gait(
         if isinstance(hint, tuple):
             start, settled = planner.plan_start(*hint), True
         else:
-            start, settled = _start_state(hint, planner, req.hand), False
+            start, settled = _start_state(hint, planner), False
         while start is not None and k < START_TRIES + PLAN_STARTS:
             if mass_kg is not None:
                 carried = planner.capacity(start.touches, start.q, lifts=False)[0]
                 best_start_kg = max(best_start_kg, carried)
                 if carried < mass_kg:
-                    blocked["weak_start"] = blocked.get("weak_start", 0) + 1
+                    blocked["weak_start"] += 1
                     break
             k += 1
             t1 = time.perf_counter()
@@ -1206,13 +1209,13 @@ def plan_gait(
             counts["starts"] = k
             if (
                 the_goal.kind == "relocate"
-                and not planner.done(_Node(start, None, None, 0, 0.0, False, (), None))
+                and not planner.done(_Node.root(start))
                 and not planner.face_reachable(
                     start.q, str(the_goal.finger), int(the_goal.face or 0)
                 )
             ):
-                blocked["face_out_of_reach"] = blocked.get("face_out_of_reach", 0) + 1
-                node, ok = _Node(start, None, None, 0, start.margin, False, (), None), False
+                blocked["face_out_of_reach"] += 1
+                node, ok = _Node.root(start), False
             else:
                 node, ok = planner.search(start)
             score = (planner.estimate(node), -node.steps)
