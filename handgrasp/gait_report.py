@@ -58,6 +58,7 @@ from handgrasp.report import (
     _region_meshes,
     _segments,
     _xyz,
+    hand_opacity_buttons,
 )
 
 __all__ = ["GAIT_SCHEMA", "render_gait_html"]
@@ -643,26 +644,7 @@ def _scene_section(
         "uirevision": "keep",
     }
     if part_traces:
-        layout["updatemenus"] = [
-            {
-                "type": "buttons",
-                "direction": "left",
-                "buttons": [
-                    {
-                        "label": f"hand {label}",
-                        "method": "restyle",
-                        "args": [{"opacity": opacity}, part_traces],
-                    }
-                    for label, opacity in (("opaque", 1.0), ("translucent", _HAND_OPACITY))
-                ],
-                "active": 1,
-                "x": 1.0,
-                "xanchor": "right",
-                "y": 1.0,
-                "yanchor": "top",
-                "bgcolor": "#ffffff",
-            }
-        ]
+        layout["updatemenus"] = [hand_opacity_buttons(part_traces)]
     fig = go.Figure(data=traces, layout=layout)
 
     data = {

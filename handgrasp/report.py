@@ -677,24 +677,7 @@ def _scene_section(
             },
             # The hand hides the regions on the faces under it: it starts
             # translucent, and these buttons make it opaque or fainter.
-            {
-                "type": "buttons",
-                "direction": "left",
-                "buttons": [
-                    {
-                        "label": f"hand {label}",
-                        "method": "restyle",
-                        "args": [{"opacity": opacity}, hand_meshes],
-                    }
-                    for label, opacity in (("opaque", 1.0), ("translucent", _HAND_OPACITY))
-                ],
-                "active": 1,
-                "x": 1.0,
-                "xanchor": "right",
-                "y": 0.92,
-                "yanchor": "top",
-                "bgcolor": "#ffffff",
-            },
+            hand_opacity_buttons(hand_meshes, y=0.92),
         ]
     fig = go.Figure(data=traces, layout=layout)
     return _figure(fig, "hg-scene", "scene"), shown
@@ -702,6 +685,32 @@ def _scene_section(
 
 #: Opacity of the hand meshes when the page opens (the regions show through).
 _HAND_OPACITY = 0.4
+
+
+def hand_opacity_buttons(traces: list[int], *, y: float = 1.0) -> dict[str, Any]:
+    """A plotly button row making the hand mesh ``traces`` opaque or translucent.
+
+    The hand starts translucent (``_HAND_OPACITY``) so that the regions on the
+    faces under it show; shared by the plan and the gait reports.
+    """
+    return {
+        "type": "buttons",
+        "direction": "left",
+        "buttons": [
+            {
+                "label": f"hand {label}",
+                "method": "restyle",
+                "args": [{"opacity": opacity}, traces],
+            }
+            for label, opacity in (("opaque", 1.0), ("translucent", _HAND_OPACITY))
+        ],
+        "active": 1,
+        "x": 1.0,
+        "xanchor": "right",
+        "y": y,
+        "yanchor": "top",
+        "bgcolor": "#ffffff",
+    }
 
 
 def _camera_eye(polyhedron: Polyhedron, regions: list[Any]) -> dict[str, float]:
