@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,11 +29,17 @@ from handgrasp.gait import plan_gait
 from handgrasp.planning import plan
 from handgrasp.polyhedron import Polyhedron
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plan import MESHES  # the generated meshes: scan, pieces, torus, capsule, mug
+
 MU = 0.36
 
 
 def _object(spec: str) -> tuple[str, Polyhedron]:
+    """A built-in object ``name:scale``, or a generated mesh of bench_plan.py by name."""
     name, _, scale = spec.partition(":")
+    if name in MESHES:
+        return name, Polyhedron.from_trimesh(MESHES[name](), source=name)
     base = objects.get(name)
     poly = Polyhedron.from_trimesh(base.mesh, scale=float(scale or 1.0), source=base.source)
     return f"{name} x{float(scale or 1.0):g}", poly
@@ -40,7 +48,12 @@ def _object(spec: str) -> tuple[str, Polyhedron]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=8, help="seeds per object (>= 2)")
-    ap.add_argument("--objects", default="box:1.5,pentakis60:2.5")
+    ap.add_argument(
+        "--objects",
+        default="box:1.5,pentakis60:2.5",
+        help="built-in name:scale, or a generated mesh of bench_plan.py (scan, pieces, torus, "
+        "capsule, mug)",
+    )
     args = ap.parse_args()
     hand = load_hand("allegro_right")
     rows = []
