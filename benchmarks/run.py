@@ -34,6 +34,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str]]] = {
     "bench_batch.py": ([], ["--objects", "2", "--runs", "1", "--top", "4"]),
     "bench_gait.py": (["--seeds", "8"], ["--seeds", "2", "--objects", "box:1.5"]),
     "bench_decomposition_cache.py": (["--runs", "3"], ["--runs", "1"]),
+    "probe_box_faces.py": (["--gaits"], ["--scales", "1", "--tries", "20"]),
 }
 
 

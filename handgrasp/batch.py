@@ -7,6 +7,8 @@ caller's ``distributed.Client``) and writes into the output folder
 - ``<object>.plan.json``: the ``handgrasp.plan/1`` document of the object,
   plus a ``batch`` block (the options, the object's seed, a fingerprint, the
   time and the worker);
+- ``<object>.gait.json`` (with a gait goal, ``--gait cycle``): the object's
+  ``handgrasp.gait/1`` document with the same ``batch`` block;
 - ``summary.parquet``: one row per input (the columns are listed in :func:`run`);
 - ``summary.html``: a self-contained overview page (the table and a plot of the
   grasps the hand reaches per object).
@@ -17,8 +19,9 @@ Seeds. Object ``name`` of a batch seeded ``seed`` is planned with
 neither on the scheduler, nor on the number of workers, nor on the order.
 
 Resume. The fingerprint hashes the planning options (mu, hand, top, seed,
-backend), the object's name and scale, and the content of its mesh file. An
-object whose ``<object>.plan.json`` holds the same fingerprint is not planned
+backend, and the gait goal when one is asked), the object's name and scale, and
+the content of its mesh file. An object whose ``<object>.plan.json`` (and
+``<object>.gait.json``, with a goal) holds the same fingerprint is not planned
 again; its summary row is read back from that file. Every file is written to a
 temporary file and renamed, by the client as each object completes, and no
 more objects are submitted at a time than the cluster has worker threads, so
@@ -90,6 +93,8 @@ SUMMARY_FILE = "summary.parquet"
 OVERVIEW_FILE = "summary.html"
 #: Suffix of each object's plan document.
 PLAN_SUFFIX = ".plan.json"
+#: Each object's gait document (``--gait``): ``<object>.gait.json``.
+GAIT_SUFFIX = ".gait.json"
 #: ``schema`` of the summary table (Parquet key-value metadata) and of the
 #: ``batch`` block of each plan document.
 SUMMARY_SCHEMA_NAME = "handgrasp.batch-summary/1"
@@ -299,12 +304,16 @@ class BatchOptions:
     #: (``handgrasp plan --simulate``): the plan document then carries
     #: ``capacity`` and ``simulation`` (a ``handgrasp.sim/1`` document).
     simulate: bool = False
+    #: A gait goal (``cycle`` or ``cycle:K``, as :meth:`~handgrasp.gait.Goal.text`
+    #: spells it) planned per object after its plan, into ``<object>.gait.json``;
+    #: None: no gait.
+    gait: str | None = None
 
     def fingerprinted(self) -> dict[str, Any]:
         """The options that decide a plan (all but ``time_limit``).
 
-        ``simulate`` enters only when set, so that plans made without it keep
-        their fingerprints.
+        ``simulate`` and ``gait`` enter only when set, so that plans made
+        without them keep their fingerprints.
         """
         out: dict[str, Any] = {
             "mu": self.mu,
@@ -315,11 +324,20 @@ class BatchOptions:
         }
         if self.simulate:
             out["simulate"] = True
+        if self.gait is not None:
+            out["gait"] = self.gait
         return out
 
 
 def _validated_options(
-    mu: Any, hand: Any, top: Any, seed: Any, backend: Any, time_limit: Any, simulate: Any = False
+    mu: Any,
+    hand: Any,
+    top: Any,
+    seed: Any,
+    backend: Any,
+    time_limit: Any,
+    simulate: Any = False,
+    gait: Any = None,
 ) -> tuple[BatchOptions, Hand]:
     """Check every option once, on the client, before any task is submitted."""
     from handgrasp._validate import as_mu
@@ -342,8 +360,31 @@ def _validated_options(
     if Path(hand_spec).exists():
         # Workers may run elsewhere: give them an absolute path.
         hand_spec = str(Path(hand_spec).resolve())
-    options = BatchOptions(mu, hand_spec, top, seed, str(backend), time_limit, simulate)
+    goal = None if gait is None else _batch_goal(gait, model)
+    options = BatchOptions(mu, hand_spec, top, seed, str(backend), time_limit, simulate, goal)
     return options, model
+
+
+def _batch_goal(gait: Any, hand: Hand) -> str:
+    """A batch's gait goal, spelled as :meth:`~handgrasp.gait.Goal.text` spells it.
+
+    Only ``cycle`` and ``cycle:K``: the other goals name a face index, which
+    means a different face on every object.
+    """
+    from handgrasp.gait import Goal
+
+    text = str(gait).strip()
+    if text.split(":")[0] in ("free-face", "relocate"):
+        raise InvalidArgumentError(
+            "gait",
+            gait,
+            "a batch plans cycle or cycle:K; free-face and relocate name a face index, "
+            "which is a different face on every object (use handgrasp gait per object)",
+        )
+    try:
+        return Goal.parse(text, hand.roles, 1).text()
+    except InvalidArgumentError as exc:
+        raise InvalidArgumentError("gait", gait, "cycle or cycle:K (K in 1..24)") from exc
 
 
 def object_seed(seed: int, name: str) -> int:
@@ -529,18 +570,22 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
         ``status`` (``"ok"`` or ``"error"``), ``error`` (message or None),
         ``n_faces`` (None if the mesh did not load), ``time_s``, ``worker``,
         and for ``ok`` the plan document as JSON text in ``text`` and its
-        summary figures in ``stats``. Faults of the object (a bad mesh, an
-        exception, the time limit) are returned, never raised.
+        summary figures in ``stats``; with a gait goal also the gait document
+        in ``gait_text`` (None without one). Faults of the object (a bad mesh,
+        an exception, the time limit) are returned, never raised.
     """
     t0 = time.perf_counter()
     worker = _worker_name()
     info: dict[str, Any] = {"n_faces": None}
     error: str | None = None
     doc: dict[str, Any] | None = None
+    gait: dict[str, Any] | None = None
     try:
         _warm_up(task)
         with _time_limit(task.options.time_limit):
             doc = _plan_doc(task, info)
+            if task.options.gait is not None:
+                gait = _gait_doc(task, info["polyhedron"])
     except TimeLimitExceeded:
         error = f"stopped at the time limit of {task.options.time_limit:g} s"
     except HandGraspError as exc:
@@ -548,14 +593,20 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
     except Exception as exc:  # an internal error on one object must not end the batch
         error = f"internal error: {type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
-    text = stats = None
-    if doc is not None:
-        doc["batch"] = _batch_block(task, seconds, worker)
+    text = stats = gait_text = None
+    if doc is not None and (gait is not None or task.options.gait is None):
+        block = _batch_block(task, seconds, worker)
+        doc["batch"] = block
         try:
             text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
             stats = plan_stats(doc)
-        except ValueError as exc:  # a NaN or infinity the plan document should not hold
-            error = f"internal error: the plan document is not valid JSON ({exc})"
+            if gait is not None:
+                gait["batch"] = block
+                gait_text = json.dumps(gait, indent=2, allow_nan=False) + "\n"
+                stats.update(gait_stats(gait))
+        except ValueError as exc:  # a NaN or infinity the documents should not hold
+            text = gait_text = stats = None
+            error = f"internal error: the plan or gait document is not valid JSON ({exc})"
     return {
         "name": task.item.name,
         "status": "error" if text is None else "ok",
@@ -564,6 +615,7 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
         "time_s": seconds,
         "worker": worker,
         "text": text,
+        "gait_text": gait_text,
         "stats": stats,
     }
 
@@ -575,6 +627,7 @@ def _plan_doc(task: ObjectTask, info: dict[str, Any]) -> dict[str, Any]:
 
     poly = _load_object(task.item)
     info["n_faces"] = poly.n_faces
+    info["polyhedron"] = poly
     opts = task.options
     result = plan(
         poly,
@@ -598,6 +651,32 @@ def _plan_doc(task: ObjectTask, info: dict[str, Any]) -> dict[str, Any]:
     doc = result.to_json()
     doc.update(extra)
     return doc
+
+
+def _gait_doc(task: ObjectTask, poly: Polyhedron) -> dict[str, Any]:
+    """The object's gait document (``handgrasp.gait/1``), with the batch's goal.
+
+    The same call as ``handgrasp gait MESH --auto --goal GOAL --seed``: the
+    planner finds its own start (a reached goal or not, both are results).
+    """
+    import numpy as np
+
+    from handgrasp.gait import plan_gait
+
+    opts = task.options
+    gait = plan_gait(
+        poly,
+        _hand(opts.hand),
+        opts.mu,
+        goal=str(opts.gait),
+        rng=np.random.default_rng(task.seed),
+    )
+    return gait.to_json()
+
+
+def gait_stats(doc: Mapping[str, Any]) -> dict[str, Any]:
+    """Summary figures of a ``handgrasp.gait/1`` document: ``gait_reached``, ``gait_moves``."""
+    return {"gait_reached": bool(doc.get("reached")), "gait_moves": len(doc.get("moves") or [])}
 
 
 def _batch_block(task: ObjectTask, seconds: float, worker: str) -> dict[str, Any]:
@@ -663,6 +742,8 @@ def _summary_schema() -> pa.Schema:
             ("worker", pa.string()),
             ("resumed", pa.bool_()),
             ("seed", pa.uint64()),
+            ("gait_reached", pa.bool_()),
+            ("gait_moves", pa.int64()),
         ],
         metadata={"schema": SUMMARY_SCHEMA_NAME},
     )
@@ -686,11 +767,13 @@ def _row(task: ObjectTask, result: Mapping[str, Any], *, resumed: bool) -> dict[
         "worker": result.get("worker"),
         "resumed": resumed,
         "seed": task.seed,
+        "gait_reached": stats.get("gait_reached"),
+        "gait_moves": stats.get("gait_moves"),
     }
 
 
-def _kept_result(path: Path, task: ObjectTask) -> dict[str, Any] | None:
-    """The result stored in an existing plan file with the task's fingerprint, else None."""
+def _kept_doc(path: Path, task: ObjectTask) -> dict[str, Any] | None:
+    """An existing output document with the task's fingerprint, else None."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError):
@@ -698,13 +781,32 @@ def _kept_result(path: Path, task: ObjectTask) -> dict[str, Any] | None:
     block = doc.get("batch") if isinstance(doc, dict) else None
     if not isinstance(block, dict) or block.get("fingerprint") != task.fingerprint:
         return None
+    return doc
+
+
+def _kept_result(path: Path, task: ObjectTask) -> dict[str, Any] | None:
+    """The result stored in an existing plan file with the task's fingerprint, else None.
+
+    With a gait goal, the object's gait file must be there with the same
+    fingerprint too (a run stopped between the two files plans the object again).
+    """
+    doc = _kept_doc(path, task)
+    if doc is None:
+        return None
+    block = doc["batch"]
+    stats = plan_stats(doc)
+    if task.options.gait is not None:
+        gait = _kept_doc(path.with_name(f"{task.item.name}{GAIT_SUFFIX}"), task)
+        if gait is None:
+            return None
+        stats.update(gait_stats(gait))
     return {
         "status": "ok",
         "error": None,
         "n_faces": (doc.get("object") or {}).get("n_faces"),
         "time_s": block.get("time_s"),
         "worker": block.get("worker"),
-        "stats": plan_stats(doc),
+        "stats": stats,
     }
 
 
@@ -826,13 +928,25 @@ def _overview_table(rows: list[dict[str, Any]]) -> str:
     def num(value: Any, digits: int) -> str:
         return "" if value is None else f"{value:.{digits}f}"
 
+    gaits = any(r.get("gait_reached") is not None for r in rows)
     head = (
         "<tr><th>object</th><th>status</th><th>faces</th><th>regions</th>"
-        "<th>reached / ranked</th><th>best quality</th><th>epsilon</th><th>time [s]</th>"
-        "<th>worker</th><th>error</th></tr>"
+        "<th>reached / ranked</th><th>best quality</th><th>epsilon</th>"
+        + ("<th>gait</th>" if gaits else "")
+        + "<th>time [s]</th><th>worker</th><th>error</th></tr>"
     )
     body = []
     for r in rows:
+        gait = ""
+        if gaits:
+            if r.get("gait_reached") is None:
+                gait = "<td></td>"
+            else:
+                what = "reached" if r["gait_reached"] else "not reached"
+                gait = (
+                    f'<td><a href="{html.escape(r["object"] + GAIT_SUFFIX)}">{what}</a>, '
+                    f"{r['gait_moves']} moves</td>"
+                )
         name = html.escape(r["object"])
         link = (
             f'<a href="{html.escape(r["object"] + PLAN_SUFFIX)}">{name}</a>'
@@ -847,7 +961,8 @@ def _overview_table(rows: list[dict[str, Any]]) -> str:
             f'<td class="num">{"" if r["n_faces"] is None else r["n_faces"]}</td>'
             f'<td class="num">{"" if r["n_regions"] is None else r["n_regions"]}</td>'
             f'<td class="num">{reached}</td><td class="num">{num(r["best_quality"], 3)}</td>'
-            f'<td class="num">{num(r["epsilon"], 4)}</td><td class="num">{num(r["time_s"], 2)}</td>'
+            f'<td class="num">{num(r["epsilon"], 4)}</td>{gait}'
+            f'<td class="num">{num(r["time_s"], 2)}</td>'
             f"<td>{html.escape(r['worker'] or '')}</td>"
             f'<td class="reasons">{html.escape(r["error"] or "")}</td></tr>'
         )
@@ -875,6 +990,7 @@ def run(
     backend: str = "pinocchio",
     time_limit: float | None = None,
     simulate: bool = False,
+    gait: str | None = None,
     workers: int | None = None,
     allowed_failures: int | None = None,
     force: bool = False,
@@ -905,6 +1021,11 @@ def run(
         Also annotate load capacities (default mass: 500 kg/m^3 x the mesh
         volume) and run the MuJoCo hold and lift tests of the reached grasps;
         the plan documents then carry ``capacity`` and ``simulation``.
+    gait : str, optional
+        A gait goal, ``cycle`` or ``cycle:K``: each object's gait
+        (:func:`~handgrasp.gait.plan_gait` from its own start, the object's
+        seed) is written to ``<object>.gait.json`` and summarised in the
+        ``gait_reached`` and ``gait_moves`` columns (null without a goal).
     workers : int, optional
         Worker processes of the ``LocalCluster`` (default ``os.cpu_count()``);
         only without ``client``.
@@ -926,7 +1047,7 @@ def run(
         One row per input, in input order; the columns of ``summary.parquet``:
         object, path, scale, n_faces, status (``ok``/``error``), error,
         n_regions, n_feasible, n_ranked, best_quality, epsilon, time_s, worker,
-        resumed (kept from an earlier run), seed.
+        resumed (kept from an earlier run), seed, gait_reached, gait_moves.
 
     Raises
     ------
@@ -935,7 +1056,7 @@ def run(
         raised before any task is submitted.
     """
     items = collect_inputs(inputs, scale)
-    options, _ = _validated_options(mu, hand, top, seed, backend, time_limit, simulate)
+    options, _ = _validated_options(mu, hand, top, seed, backend, time_limit, simulate, gait)
     if client is not None and (workers is not None or allowed_failures is not None):
         which = "workers" if workers is not None else "allowed_failures"
         raise InvalidArgumentError(
@@ -974,6 +1095,8 @@ def run(
         check_output_path(overview_path, force=force)
         for task in tasks:
             check_output_path(out_dir / f"{task.item.name}{PLAN_SUFFIX}", force=force)
+            if options.gait is not None:
+                check_output_path(out_dir / f"{task.item.name}{GAIT_SUFFIX}", force=force)
     else:
         try:
             out_dir.mkdir(parents=True)
@@ -1042,9 +1165,10 @@ def _check_output_folder(out_dir: Path) -> bool:
 
 def _remove_stale_temporaries(out_dir: Path, name: str) -> None:
     """Temporary files a killed run left for this object (never read, just clutter)."""
-    for tmp in out_dir.glob(f".{name}{PLAN_SUFFIX}.*.tmp"):
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+    for suffix in (PLAN_SUFFIX, GAIT_SUFFIX):
+        for tmp in out_dir.glob(f".{name}{suffix}.*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
 
 def _task_key(task: ObjectTask) -> str:
@@ -1087,6 +1211,8 @@ def _run_tasks(
                 result = _future_result(fut, task)
                 if result["text"] is not None:
                     _write_text(out_dir / f"{task.item.name}{PLAN_SUFFIX}", result["text"])
+                if result.get("gait_text") is not None:
+                    _write_text(out_dir / f"{task.item.name}{GAIT_SUFFIX}", result["gait_text"])
                 rows[task.item.name] = _row(task, result, resumed=False)
                 if progress is not None:
                     progress(rows[task.item.name], len(rows), total)

@@ -91,6 +91,12 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
         help="also load capacities and MuJoCo hold and lift tests (in each plan document)",
     )
     p.add_argument(
+        "--gait",
+        metavar="GOAL",
+        default=None,
+        help="also plan a finger gait per object (cycle or cycle:K) into <object>.gait.json",
+    )
+    p.add_argument(
         "--force", action="store_true", help="replace output files handgrasp did not write"
     )
     p.add_argument("--quiet", action="store_true", help="no per-object progress lines")
@@ -124,6 +130,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         "backend": args.backend,
         "time_limit": args.time_limit,
         "simulate": args.simulate,
+        "gait": args.gait,
         "force": args.force,
         "progress": None if args.quiet else _ProgressLines(sys.stderr),
         "on_client": lambda client: _describe_cluster(client, sys.stderr),
@@ -183,6 +190,9 @@ class _ProgressLines:
             what = f"error: {row['error']}"
         else:
             reached = f"{row['n_feasible']}/{row['n_ranked']} grasps reached"
+            if row.get("gait_reached") is not None:
+                gait = "reached" if row["gait_reached"] else "not reached"
+                reached += f", gait {gait} ({row['gait_moves']} moves)"
             if row["resumed"]:
                 what = f"kept from an earlier run ({reached})"
             else:

@@ -258,6 +258,8 @@ def test_local_cluster_plans_every_object_and_marks_the_broken_one(local_run):
     broken = by_name.pop("broken")
     assert broken["status"] == "error" and "cannot load mesh" in broken["error"]
     assert broken["n_faces"] is None and broken["n_feasible"] is None
+    assert {(r["gait_reached"], r["gait_moves"]) for r in rows} == {(None, None)}  # not asked
+    assert not list((root / "out").glob("*.gait.json"))
     assert not (root / "out" / "broken.plan.json").exists()
     assert {r["status"] for r in by_name.values()} == {"ok"}
     assert sorted(n for n, _, _ in seen) == sorted(names)
@@ -411,6 +413,8 @@ def test_outputs_not_written_by_handgrasp_are_left_alone(tmp_path):
         (["batch", "box", "--out", "o", "--scheduler", "tcp://h:1", "--workers", "2"], "--workers"),
         (["batch", "box", "--out", "o", "--hand", "no_such_hand"], "no_such_hand"),
         (["batch", "box", "--out", "file.txt"], "exists and is not a folder"),
+        (["batch", "box", "--out", "o", "--gait", "free-face:2"], "different face on every"),
+        (["batch", "box", "--out", "o", "--gait", "cycle:0"], "invalid gait"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line_and_no_output(
@@ -648,3 +652,46 @@ def test_simulate_puts_capacity_and_the_sim_document_in_the_plan():
         assert len(g["lifts"]) == 4 and isinstance(g["hold"]["ok"], bool)
     assert doc["capacity"]["mass_kg"] > 0
     assert all("capacity_kg" in g["quality"] for g in reached)
+
+
+# --------------------------------------------------------------------------- #
+# Gaits in a batch.
+# --------------------------------------------------------------------------- #
+
+
+def test_gait_goal_writes_each_object_s_gait_and_resumes_only_with_it(tmp_path):
+    from handgrasp.gait import plan_gait
+
+    out = tmp_path / "out"
+    opts = {"scale": 1.5, "top": TOP, "seed": SEED, "gait": "cycle:1"}
+    table = batch.run(["box"], out, workers=1, **opts)
+    (row,) = table.to_pylist()
+    assert row["status"] == "ok", row["error"]
+    doc = json.loads((out / "box.gait.json").read_text())
+    plan_doc = read_plan(out, "box")
+    assert doc["schema"] == "handgrasp.gait/1" and doc["goal"] == {"kind": "cycle", "count": 1}
+    assert doc["batch"]["fingerprint"] == plan_doc["batch"]["fingerprint"]
+    assert doc["batch"]["options"]["gait"] == "cycle:1"
+    assert (row["gait_reached"], row["gait_moves"]) == (doc["reached"], len(doc["moves"]))
+    # The same gait as plan_gait called directly with the object's seed.
+    poly = Polyhedron.from_trimesh(handgrasp.objects.get("box").mesh, scale=1.5, source="box")
+    ref = plan_gait(
+        poly, handgrasp.load_hand("allegro_right"), 0.36, goal="cycle:1",
+        rng=np.random.default_rng(batch.object_seed(SEED, "box")),
+    ).to_json()  # fmt: skip
+    assert doc["reached"] and ref["reached"]
+    assert doc["states"] == ref["states"] and doc["moves"] == ref["moves"]
+    page = (out / "summary.html").read_text()
+    assert 'href="box.gait.json"' in page
+    # A second run keeps both files; without the gait file the object is planned again.
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("box.*.json")}
+    again = batch.run(["box"], out, workers=1, **opts).to_pylist()[0]
+    assert again["resumed"] and again["gait_moves"] == row["gait_moves"]
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("box.*.json")} == stamps
+    (out / "box.gait.json").unlink()
+    third = batch.run(["box"], out, workers=1, **opts).to_pylist()[0]
+    assert not third["resumed"] and (out / "box.gait.json").exists()
+    # Without a goal the plan's fingerprint is the old one, and no gait column is filled.
+    item = batch.collect_inputs(["box"], 1.5)[0]
+    assert _task(item).fingerprint != _task(item, gait="cycle:1").fingerprint
+    assert "gait" not in _task(item).options.fingerprinted()
