@@ -180,10 +180,11 @@ def print_gait(gait: Gait, out: TextIO) -> None:
         )
     t = gait.timings
     c = gait.counts
+    stages = ", ".join(f"{k} {v:.2f} s" for k, v in t.items() if k != "total")
     print(
         "time: "
-        + ", ".join(f"{k} {v:.2f} s" for k, v in t.items() if k != "total")
-        + f"; total {t.get('total', 0.0):.2f} s; "
+        + (f"{stages}; " if stages else "")
+        + f"total {t.get('total', 0.0):.2f} s; "
         + ", ".join(f"{v} {k}" for k, v in c.items()),
         file=out,
     )

@@ -362,14 +362,25 @@ def _region_shape(face: Any, polygons: Sequence[Mapping[str, Any]]) -> Any:
         ]
         shape = shapely.Polygon(face.to_plane(exterior), holes)
         if not shape.is_valid:
-            # keep only the areal parts of the repaired geometry
-            parts = shapely.get_parts(shapely.make_valid(shape))
-            shape = shapely.MultiPolygon(
-                [g for g in parts if isinstance(g, shapely.Polygon) and g.area > 0.0]
-            )
+            # A polygon that comes back from 3-D with a zero-width spike: keep the areal
+            # parts of the repaired geometry (make_valid may nest them, e.g. a
+            # MultiPolygon beside the spike's LineString in a GeometryCollection).
+            shape = shapely.MultiPolygon(_areal_parts(shapely.make_valid(shape)))
         if not shape.is_empty and shape.area > 0.0:
             shapes.append(shape)
     return shapely.union_all(shapes) if shapes else shapely.Polygon()
+
+
+def _areal_parts(geometry: Any) -> list[Any]:
+    """The polygons of positive area in a geometry, collections and multi-parts flattened."""
+    out = []
+    for part in shapely.get_parts(geometry):
+        if isinstance(part, shapely.Polygon):
+            if part.area > 0.0:
+                out.append(part)
+        elif isinstance(part, shapely.MultiPolygon | shapely.GeometryCollection):
+            out.extend(_areal_parts(part))
+    return out
 
 
 def _overlay(pieces: list[tuple[Any, tuple[int, ...]]]) -> dict[tuple[int, ...], Any]:
@@ -381,6 +392,8 @@ def _overlay(pieces: list[tuple[Any, tuple[int, ...]]]) -> dict[tuple[int, ...],
     """
     cells: list[tuple[Any, frozenset[int]]] = []
     for shape, lift in pieces:
+        if shape.is_empty:  # GEOS's overlay fails on an empty operand
+            continue
         rest = shape
         split: list[tuple[Any, frozenset[int]]] = []
         for cell, cell_lift in cells:

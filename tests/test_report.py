@@ -320,6 +320,31 @@ def test_overlapping_regions_coloured_by_union_of_lift_sets():
     assert areas[(0,)] == pytest.approx(0.02 * 0.04, rel=1e-9)
 
 
+def test_a_region_with_a_zero_width_spike_is_drawn_and_an_empty_one_skipped():
+    # A region polygon can come back from its 3-D JSON form with an edge that runs out
+    # and back (a zero-width spike): make_valid then nests the area in a collection.
+    # The view keeps that area; a region with nothing left draws nothing (and GEOS's
+    # overlay, which fails on an empty operand, never sees it).
+    doc = _regions_doc()
+    fz = box2().faces[doc["regions"][1]["face"]]
+    c = fz.to_plane([[0.0, 0.0, 0.05]])[0]
+    # A spike out to (-1, 0) and back, then a bow tie of two triangles (area 1/4 each), in cm.
+    ring = [[0, 0], [-1, 0], [0, 0], [1, 1], [1, 0], [0, 1]]
+    spiked = fz.from_plane(0.01 * np.asarray(ring, dtype=float) + c).tolist()
+    doc["regions"][1]["polygons"] = [{"exterior": spiked, "holes": []}]
+    doc["regions"][2]["face"] = doc["regions"][1]["face"]
+    doc["regions"][2]["polygons"] = [{"exterior": spiked[:2], "holes": []}]  # no area left
+    fig = figures(render_regions_html(doc, box2()))["hg-scene"]
+    areas = {}
+    for t in fig["data"]:
+        if (t.get("meta") or {}).get("handgrasp") == "regions":
+            v = np.c_[decode(t["x"]), decode(t["y"]), decode(t["z"])]
+            tri = np.c_[decode(t["i"]), decode(t["j"]), decode(t["k"])].astype(int)
+            areas[tuple(t["meta"]["lift"])] = trimesh.triangles.area(v[tri]).sum()
+    lift = tuple(doc["regions"][1]["lift"])
+    assert areas[lift] == pytest.approx(0.5 * 0.01**2, rel=1e-9)  # both triangles
+
+
 def test_posed_hand_matches_yourdfpy_forward_kinematics():
     doc = plan_doc()
     fig = figures(plan_html())["hg-scene"]
