@@ -70,19 +70,14 @@ def run_gait(
     """
     import numpy as np
 
-    from handgrasp._io import check_output_paths, write_all
     from handgrasp.gait import Goal, plan_gait
-    from handgrasp.hands import load_hand
-    from handgrasp.plan_command import ProgressBar
+    from handgrasp.plan_command import start_command, write_outputs
 
-    outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
-    json_out, html_out = outs.get("--json"), outs.get("--html")
-    poly = load_object(args.mesh, args.scale)
-    hand = load_hand(args.hand)
-    goal = Goal.parse(args.goal, hand.roles, poly.n_faces)
-    contacts = None if args.auto else parse_vectors(args.contacts, 3, "--contacts")
-    bar = ProgressBar(sys.stderr, "gait") if ProgressBar.wanted(sys.stderr, args.quiet) else None
+    json_out, html_out, poly, hand, contacts, bar = start_command(
+        args, load_object, parse_vectors, "gait"
+    )
     try:
+        goal = Goal.parse(args.goal, hand.roles, poly.n_faces)
         gait = plan_gait(
             poly,
             hand,
@@ -110,10 +105,7 @@ def run_gait(
             print("HTML report skipped: handgrasp.gait_report is not available", file=sys.stderr)
         else:
             texts.append((html_out, html))
-    write_all(texts)
-    print_gait(gait, sys.stdout)
-    for path, _text in texts:
-        print(f"wrote {path}")
+    write_outputs(texts, lambda out: print_gait(gait, out))
     return 0
 
 

@@ -12,19 +12,21 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any, NamedTuple, TextIO
 
 from handgrasp.cli_types import non_negative_int
 from handgrasp.cli_types import positive_float as _positive_float
 from handgrasp.cli_types import positive_int as _positive_int
 
 if TYPE_CHECKING:
+    from handgrasp.hands import Hand
     from handgrasp.polyhedron import Polyhedron
     from handgrasp.ranking import Plan
 
 __all__ = [
     "DEMO_OBJECT",
     "DEMO_SCALE",
+    "CommandStart",
     "ProgressBar",
     "add_plan_arguments",
     "add_start_arguments",
@@ -161,6 +163,51 @@ class ProgressBar:
             self.stream.flush()
 
 
+class CommandStart(NamedTuple):
+    """What ``plan`` and ``gait`` read from their common arguments, checked once."""
+
+    #: The checked ``--json`` and ``--html`` paths (None when not asked).
+    json_out: Any
+    html_out: Any
+    polyhedron: Polyhedron
+    hand: Hand
+    #: The ``--contacts`` points (3, 3), or None with ``--auto``.
+    contacts: Any
+    #: A progress bar on a terminal (None when quiet or piped).
+    bar: ProgressBar | None
+
+
+def start_command(
+    args: argparse.Namespace,
+    load_object: Callable[[str, float], Polyhedron],
+    parse_vectors: Callable[[str, int | None, str], Any],
+    label: str,
+) -> CommandStart:
+    """The output paths (checked before any work), the object, the hand, the contacts."""
+    from handgrasp._io import check_output_paths
+    from handgrasp.hands import load_hand
+
+    outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
+    poly = load_object(args.mesh, args.scale)
+    hand = load_hand(args.hand)
+    contacts = None if args.auto else parse_vectors(args.contacts, 3, "--contacts")
+    bar = ProgressBar(sys.stderr, label) if ProgressBar.wanted(sys.stderr, args.quiet) else None
+    return CommandStart(outs.get("--json"), outs.get("--html"), poly, hand, contacts, bar)
+
+
+def write_outputs(texts: list[tuple[Any, str]], print_result: Callable[[TextIO], None]) -> None:
+    """Write every output file, then print the result and the files written.
+
+    Files first: a closed stdout (``| head``) must not cost the user their outputs.
+    """
+    from handgrasp._io import write_all
+
+    write_all(texts)
+    print_result(sys.stdout)
+    for path, _text in texts:
+        print(f"wrote {path}")
+
+
 def run_plan(
     args: argparse.Namespace,
     load_object: Callable[[str, float], Polyhedron],
@@ -179,16 +226,11 @@ def run_plan(
     """
     import numpy as np
 
-    from handgrasp._io import check_output_paths, write_all
-    from handgrasp.hands import load_hand
     from handgrasp.planning import plan
 
-    outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
-    json_out, html_out = outs.get("--json"), outs.get("--html")
-    poly = load_object(args.mesh, args.scale)
-    hand = load_hand(args.hand)
-    contacts = None if args.auto else parse_vectors(args.contacts, 3, "--contacts")
-    bar = ProgressBar(sys.stderr, "IK") if ProgressBar.wanted(sys.stderr, args.quiet) else None
+    json_out, html_out, poly, hand, contacts, bar = start_command(
+        args, load_object, parse_vectors, "IK"
+    )
     try:
         result = plan(
             poly,
@@ -226,11 +268,9 @@ def run_plan(
             print("HTML report skipped: handgrasp.report is not available", file=sys.stderr)
         else:
             texts.append((html_out, html))
-    # Files first: a closed stdout (``| head``) must not cost the user their outputs.
-    write_all(texts)
-    print_plan(result, sys.stdout, sim=sim, capacity_note=extra["capacity"]["note"])
-    for path, _text in texts:
-        print(f"wrote {path}")
+    write_outputs(
+        texts, lambda out: print_plan(result, out, sim=sim, capacity_note=extra["capacity"]["note"])
+    )
     return 0
 
 
