@@ -56,6 +56,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import weakref
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -679,6 +680,47 @@ def _face_samples(fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.nda
     return np.concatenate(rows_l), np.vstack(uv_l)
 
 
+class _SampleStore:
+    """The :func:`_face_samples` of one object and tolerance, computed once per face."""
+
+    def __init__(self, n_faces: int) -> None:
+        self.start = np.full(n_faces, -1)
+        self.count = np.zeros(n_faces, dtype=int)
+        self.uv = np.zeros((0, 2))
+
+    def get(self, fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """Samples of ``faces`` (unique), grouped by face in the order of ``faces``."""
+        missing = faces[self.start[faces] < 0]
+        if len(missing):
+            srow, suv = _face_samples(fa, missing, tol)
+            order = np.argsort(srow, kind="stable")
+            self.start[missing] = len(self.uv) + np.searchsorted(
+                srow[order], np.arange(len(missing))
+            )
+            self.count[missing] = np.bincount(srow, minlength=len(missing))
+            self.uv = np.vstack([self.uv, suv[order]])
+        rows, idx = expand_ranges(self.start[faces], self.count[faces])
+        return rows, self.uv[idx]
+
+
+#: Face samples per object (weakly held) and tolerance.
+_SAMPLES: weakref.WeakKeyDictionary[Polyhedron, dict[float, _SampleStore]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _cached_face_samples(
+    poly: Polyhedron, faces: np.ndarray, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_face_samples` of ``faces`` (unique), sorted by row, computed once per object."""
+    per_tol = _SAMPLES.setdefault(poly, {})
+    if tol not in per_tol:
+        if len(per_tol) >= 4:
+            per_tol.pop(next(iter(per_tol)))
+        per_tol[tol] = _SampleStore(poly.n_faces)
+    return per_tol[tol].get(poly.face_arrays, faces, tol)
+
+
 class _Assembly:
     """Statuses, polygons and certificate geometries of one construction.
 
@@ -765,11 +807,9 @@ class _Assembly:
         rows, faces, tris = rows[~all_in], faces[~all_in], tris[~all_in]
         if not len(rows):
             return
-        # Samples once per face; pairs (chain, sample of its face).
+        # Samples once per face (cached per object); pairs (chain, sample of its face).
         uface, f_of = np.unique(faces, return_inverse=True)
-        srow, suv = _face_samples(fa, uface, self.tol)
-        order = np.argsort(srow, kind="stable")
-        srow, suv = srow[order], suv[order]
+        srow, suv = _cached_face_samples(self.poly, uface, self.tol)
         s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
