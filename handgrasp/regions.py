@@ -687,20 +687,26 @@ class _SampleStore:
         self.start = np.full(n_faces, -1)
         self.count = np.zeros(n_faces, dtype=int)
         self.uv = np.zeros((0, 2))
+        self.xyz = np.zeros((0, 3))
 
-    def get(self, fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-        """Samples of ``faces`` (unique), grouped by face in the order of ``faces``."""
+    def get(
+        self, fa: FaceArrays, faces: np.ndarray, tol: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Samples of ``faces`` (unique), grouped by face in the order of ``faces``.
+
+        Returns (row of each sample in ``faces``, uv (n, 2), the same points in 3-D (n, 3)).
+        """
         missing = faces[self.start[faces] < 0]
         if len(missing):
             srow, suv = _face_samples(fa, missing, tol)
             order = np.argsort(srow, kind="stable")
-            self.start[missing] = len(self.uv) + np.searchsorted(
-                srow[order], np.arange(len(missing))
-            )
+            srow, suv = srow[order], suv[order]
+            self.start[missing] = len(self.uv) + np.searchsorted(srow, np.arange(len(missing)))
             self.count[missing] = np.bincount(srow, minlength=len(missing))
-            self.uv = np.vstack([self.uv, suv[order]])
+            self.uv = np.vstack([self.uv, suv])
+            self.xyz = np.vstack([self.xyz, fa.from_plane(missing[srow], suv)])
         rows, idx = expand_ranges(self.start[faces], self.count[faces])
-        return rows, self.uv[idx]
+        return rows, self.uv[idx], self.xyz[idx]
 
 
 #: Face samples per object (weakly held) and tolerance.
@@ -711,7 +717,7 @@ _SAMPLES: weakref.WeakKeyDictionary[Polyhedron, dict[float, _SampleStore]] = (
 
 def _cached_face_samples(
     poly: Polyhedron, faces: np.ndarray, tol: float
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_face_samples` of ``faces`` (unique), sorted by row, computed once per object."""
     per_tol = _SAMPLES.setdefault(poly, {})
     if tol not in per_tol:
@@ -751,6 +757,8 @@ class _Assembly:
         self.is_chain = (kinds == CHAIN).any(axis=1)
         self.geoms = np.full(len(self.face), None, dtype=object)
         self.has_geom = np.zeros(len(self.face), dtype=bool)
+        # Certificates whose geometry is the face polygon itself (no PART set).
+        self.whole = np.zeros(len(self.face), dtype=bool)
         self._chains()
 
     def _polygonise(self, rows: np.ndarray) -> None:
@@ -771,13 +779,16 @@ class _Assembly:
         if len(todo):
             self.has_geom[todo] = True
             g = self.fa.polygons[self.face[todo]].copy()
+            whole = np.ones(len(todo), dtype=bool)
             for level in range(3):
                 s = self.sets[todo, level]
                 m = s >= 0
                 m[m] = self.status[s[m]] == PART
                 if m.any():
                     g[m] = shapely.intersection(g[m], self.polys[s[m]])
+                    whole &= ~m
             self.geoms[todo] = g
+            self.whole[todo] = whole
         return self.geoms[certs]
 
     def _chains(self) -> None:
@@ -809,14 +820,14 @@ class _Assembly:
             return
         # Samples once per face (cached per object); pairs (chain, sample of its face).
         uface, f_of = np.unique(faces, return_inverse=True)
-        srow, suv = _cached_face_samples(self.poly, uface, self.tol)
+        srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
         s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
         c_own, c_smp = pairs(f_of)
-        c_in = table.member(rows[c_own], fa.from_plane(uface[srow[c_smp]], suv[c_smp]))
+        c_in = table.member(rows[c_own], sxyz[c_smp])
         if not c_in.any():
             return
         # Coverage of each sample per triple: exact certificates, then chains.
@@ -825,7 +836,15 @@ class _Assembly:
         if len(live):
             geoms = self._geometries(live)
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
-            inside_e = shapely.contains_xy(geoms[e_own], suv[e_smp, 0], suv[e_smp, 1])
+            # Samples are inside their face: only clipped geometries need the test.
+            inside_e = self.whole[live][e_own]
+            test = np.flatnonzero(~inside_e)
+            if len(test):
+                clipped = np.unique(e_own[test])
+                shapely.prepare(geoms[clipped])
+                inside_e[test] = shapely.contains_xy(
+                    geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
+                )
             np.logical_or.at(cov, (e_smp[inside_e], self.tri[live][e_own[inside_e]]), True)
         chain_cov = np.zeros_like(cov)
         np.logical_or.at(chain_cov, (c_smp[c_in], tris[c_own[c_in]]), True)
@@ -835,11 +854,16 @@ class _Assembly:
         useful = c_in & ~cov[c_smp, tri_p] & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
-        for r in np.flatnonzero(np.bincount(c_own[useful], minlength=len(rows)) > 0):
-            m = c_smp[(c_own == r) & useful]
+        u_own, u_smp = c_own[useful], c_smp[useful]
+        order = np.argsort(u_own, kind="stable")
+        u_own, u_smp = u_own[order], u_smp[order]
+        cuts = np.flatnonzero(np.r_[True, u_own[1:] != u_own[:-1], True]) if len(u_own) else []
+        for lo, hi in itertools.pairwise(np.asarray(cuts, dtype=int).tolist()):
+            r = int(u_own[lo])
+            m = u_smp[lo:hi]
             if (~claimed[m, tris[r]]).any():
                 claimed[m, tris[r]] = True
-                kept.append(int(r))
+                kept.append(r)
         if not kept:
             return
         kr = np.array(kept)
