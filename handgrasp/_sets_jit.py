@@ -72,3 +72,101 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
             hi = min(hi, b)
         out[i] = lo < hi
     return out
+
+
+@_jit
+def clip_convex(
+    subj: np.ndarray,
+    subj_start: np.ndarray,
+    subj_of: np.ndarray,
+    clip: np.ndarray,
+    clip_start: np.ndarray,
+    clip_of: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Polygon ``subj_of[i]`` clipped by the convex polygons ``clip_of[i, :]`` (-1: none).
+
+    Rings are vertex runs ``subj[subj_start[k]:subj_start[k + 1]]`` (either
+    orientation, not closed); so are the clip rings. Sutherland-Hodgman, one
+    clip edge at a time, points on an edge kept. Returns (vertices (V, 2),
+    start (n + 1,)) of the results, in the subject's orientation; a result
+    with fewer than three vertices is empty.
+    """
+    n = subj_of.shape[0]
+    cap = 0
+    for i in range(n):
+        s = subj_of[i]
+        m = subj_start[s + 1] - subj_start[s]
+        for j in range(clip_of.shape[1]):
+            c = clip_of[i, j]
+            if c >= 0:
+                m += clip_start[c + 1] - clip_start[c]
+        cap = max(cap, m)
+    cur = np.empty((cap + 1, 2))
+    nxt = np.empty((cap + 1, 2))
+    out = np.empty((n * (cap + 1), 2))
+    start = np.zeros(n + 1, dtype=np.int64)
+    used = 0
+    for i in range(n):
+        s = subj_of[i]
+        k = 0
+        for v in range(subj_start[s], subj_start[s + 1]):
+            cur[k, 0] = subj[v, 0]
+            cur[k, 1] = subj[v, 1]
+            k += 1
+        for j in range(clip_of.shape[1]):
+            c = clip_of[i, j]
+            if c < 0 or k < 3:
+                continue
+            c0, c1 = clip_start[c], clip_start[c + 1]
+            # Orientation of the clip ring (twice its signed area).
+            area2 = 0.0
+            for e in range(c0, c1):
+                f = e + 1 if e + 1 < c1 else c0
+                area2 += clip[e, 0] * clip[f, 1] - clip[f, 0] * clip[e, 1]
+            sign = 1.0 if area2 > 0.0 else -1.0
+            for e in range(c0, c1):
+                if k < 3:
+                    break
+                f = e + 1 if e + 1 < c1 else c0
+                ax, ay = clip[e, 0], clip[e, 1]
+                dx, dy = clip[f, 0] - ax, clip[f, 1] - ay
+                q = 0
+                px, py = cur[k - 1, 0], cur[k - 1, 1]
+                sp = sign * (dx * (py - ay) - dy * (px - ax))
+                for v in range(k):
+                    x, y = cur[v, 0], cur[v, 1]
+                    sv = sign * (dx * (y - ay) - dy * (x - ax))
+                    if sv >= 0.0:
+                        if sp < 0.0:
+                            t = sp / (sp - sv)
+                            nxt[q, 0] = px + t * (x - px)
+                            nxt[q, 1] = py + t * (y - py)
+                            q += 1
+                        nxt[q, 0] = x
+                        nxt[q, 1] = y
+                        q += 1
+                    elif sp > 0.0:
+                        t = sp / (sp - sv)
+                        nxt[q, 0] = px + t * (x - px)
+                        nxt[q, 1] = py + t * (y - py)
+                        q += 1
+                    px, py, sp = x, y, sv
+                cur, nxt = nxt, cur
+                k = q
+        # Drop repeated vertices (an edge through a vertex emits it twice).
+        q = 0
+        for v in range(k):
+            if q > 0 and cur[v, 0] == out[used + q - 1, 0] and cur[v, 1] == out[used + q - 1, 1]:
+                continue
+            out[used + q, 0] = cur[v, 0]
+            out[used + q, 1] = cur[v, 1]
+            q += 1
+        while q > 1 and out[used, 0] == out[used + q - 1, 0]:
+            if out[used, 1] != out[used + q - 1, 1]:
+                break
+            q -= 1
+        if q < 3:
+            q = 0
+        used += q
+        start[i + 1] = used
+    return out[:used].copy(), start

@@ -177,6 +177,60 @@ def _chain_kernel() -> Any:
     return _sets_jit
 
 
+def clip_by_convex(
+    subjects: np.ndarray, clips: np.ndarray, convex: np.ndarray, *, jit: bool | None = None
+) -> np.ndarray:
+    """``subjects[i]`` intersected with the convex polygons ``clips[i, :]`` (None: no clip).
+
+    ``subjects`` (n,) and ``clips`` (n, k) are shapely polygon arrays (the clips
+    convex, e.g. :func:`inner_polygons`). Rows with ``convex[i]`` (a convex
+    subject without holes) are clipped by the compiled Sutherland-Hodgman
+    kernel where numba is installed (``jit=None``); the others, and every row
+    with ``jit=False``, by GEOS. Both give the same set up to rounding; results
+    of zero area come back empty.
+    """
+    out = subjects.copy()
+    kernel = _chain_kernel() if jit is not False else None
+    fast = np.asarray(convex, dtype=bool) & (kernel is not None)
+    for j in range(clips.shape[1]):
+        m = ~fast & (clips[:, j] != None)  # noqa: E711 (elementwise on an object array)
+        if m.any():
+            out[m] = shapely.intersection(out[m], clips[m, j])
+    rows = np.flatnonzero(fast)
+    if not len(rows):
+        return out
+    sub = subjects[rows]
+    cl = clips[rows]
+    has = cl != None  # noqa: E711
+    uniq_geoms = list({id(g): g for g in cl[has]}.values())
+    pos = {id(g): k for k, g in enumerate(uniq_geoms)}
+    clip_of = np.full(cl.shape, -1, dtype=np.int64)
+    clip_of[has] = [pos[id(g)] for g in cl[has]]
+
+    def rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+        last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
+        xy, ring = xy[~last], ring[~last]
+        return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
+
+    s_xy, s_start = rings(sub)
+    c_xy, c_start = rings(np.array(uniq_geoms, dtype=object))
+    xy, start = kernel.clip_convex(  # type: ignore[union-attr]
+        s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
+    )
+    counts = np.diff(start)
+    res = np.full(len(rows), shapely.Polygon(), dtype=object)
+    ok = np.flatnonzero(counts >= 3)
+    if len(ok):
+        polys = shapely.polygons(
+            shapely.linearrings(xy, indices=np.repeat(np.arange(len(ok)), counts[ok]))
+        )
+        keep = shapely.area(polys) > 0.0
+        res[ok[keep]] = polys[keep]
+    out[rows] = res
+    return out
+
+
 def chain_member(
     x: np.ndarray,
     chain: np.ndarray,

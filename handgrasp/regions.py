@@ -709,6 +709,21 @@ class _SampleStore:
         return rows, self.uv[idx], self.xyz[idx]
 
 
+#: Whether each face polygon is convex without holes, per object (weakly held).
+_CONVEX: weakref.WeakKeyDictionary[Polyhedron, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def _convex_faces(poly: Polyhedron) -> np.ndarray:
+    """(F,) bool: face polygon convex (its hull's area within 1e-9) and without holes."""
+    if poly not in _CONVEX:
+        polys = poly.face_arrays.polygons
+        hull = shapely.area(shapely.convex_hull(polys))
+        _CONVEX[poly] = (shapely.get_num_interior_rings(polys) == 0) & (
+            shapely.area(polys) >= (1.0 - 1e-9) * hull
+        )
+    return _CONVEX[poly]
+
+
 #: Face samples per object (weakly held) and tolerance.
 _SAMPLES: weakref.WeakKeyDictionary[Polyhedron, dict[float, _SampleStore]] = (
     weakref.WeakKeyDictionary()
@@ -778,16 +793,17 @@ class _Assembly:
         todo = certs[~self.has_geom[certs]]
         if len(todo):
             self.has_geom[todo] = True
-            g = self.fa.polygons[self.face[todo]].copy()
-            whole = np.ones(len(todo), dtype=bool)
+            clips = np.full((len(todo), 3), None, dtype=object)
             for level in range(3):
                 s = self.sets[todo, level]
                 m = s >= 0
                 m[m] = self.status[s[m]] == PART
-                if m.any():
-                    g[m] = shapely.intersection(g[m], self.polys[s[m]])
-                    whole &= ~m
-            self.geoms[todo] = g
+                clips[m, level] = self.polys[s[m]]
+            whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
+            f = self.face[todo]
+            self.geoms[todo] = rs_.clip_by_convex(
+                self.fa.polygons[f], clips, _convex_faces(self.poly)[f] & ~whole
+            )
             self.whole[todo] = whole
         return self.geoms[certs]
 
@@ -857,8 +873,10 @@ class _Assembly:
         u_own, u_smp = c_own[useful], c_smp[useful]
         order = np.argsort(u_own, kind="stable")
         u_own, u_smp = u_own[order], u_smp[order]
-        cuts = np.flatnonzero(np.r_[True, u_own[1:] != u_own[:-1], True]) if len(u_own) else []
-        for lo, hi in itertools.pairwise(np.asarray(cuts, dtype=int).tolist()):
+        cuts: list[int] = []
+        if len(u_own):
+            cuts = np.flatnonzero(np.r_[True, u_own[1:] != u_own[:-1], True]).tolist()
+        for lo, hi in itertools.pairwise(cuts):
             r = int(u_own[lo])
             m = u_smp[lo:hi]
             if (~claimed[m, tris[r]]).any():

@@ -131,3 +131,38 @@ def test_compiled_chain_membership_equals_the_numpy_path():
         inside += int(slow.sum())
     # Both answers occur often enough to make the comparison mean something.
     assert checked >= 9000 and 0.02 * checked < inside < 0.98 * checked, (checked, inside)
+
+
+def test_compiled_convex_clipping_equals_geos():
+    """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(11)
+    n = 400
+
+    def hulls(k: int, spread: float) -> np.ndarray:
+        pts = rng.random((k, 6, 2)) * spread + rng.random((k, 1, 2)) * (1.0 - spread)
+        return shapely.convex_hull(shapely.multipoints(pts))
+
+    subjects = hulls(n, 0.6)
+    clips = np.full((n, 3), None, dtype=object)
+    for j in range(3):
+        use = rng.random(n) < 0.7
+        clips[use, j] = hulls(int(use.sum()), 0.5)
+    # Degenerate rows: the clip is the subject itself, shares one edge, or is far away.
+    box = shapely.box(0.0, 0.0, 1.0, 1.0)
+    subjects[:3] = box
+    clips[:3] = None
+    clips[0, 0] = box
+    clips[1, 0] = shapely.box(1.0, 0.0, 2.0, 1.0)
+    clips[2, 0] = shapely.box(5.0, 5.0, 6.0, 6.0)
+    convex = np.ones(n, dtype=bool)
+    fast = rs.clip_by_convex(subjects, clips, convex, jit=True)
+    slow = rs.clip_by_convex(subjects, clips, convex, jit=False)
+    diff = shapely.area(shapely.symmetric_difference(fast, slow))
+    assert (diff <= 1e-12 * shapely.area(subjects)).all()
+    assert shapely.equals(fast[0], box) and fast[1].is_empty and fast[2].is_empty
+    # Every compiled result is a valid polygon or empty, with area exactly where GEOS has it.
+    assert shapely.is_valid(fast).all()
+    assert ((shapely.area(slow) > 1e-12) == ~shapely.is_empty(fast)).all()
+    assert 0.2 * n < (~shapely.is_empty(fast)).sum() < 0.9 * n
