@@ -352,38 +352,35 @@ class SetTable:
 
 def build_table(blocks: list[dict[str, Any]], alpha: float) -> SetTable:
     """Concatenate blocks of rows (dicts of arrays with a ``kind`` scalar) into one table."""
-    kinds, faces, apex, axis, other, sense, chains, chain_mask = [], [], [], [], [], [], [], []
-    for b in blocks:
-        m = len(b["face"])
-        if not m:
-            continue
-        kinds.append(np.full(m, b["kind"], dtype=int))
-        faces.append(np.asarray(b["face"], dtype=int))
-        z = np.zeros((m, 3))
-        apex.append(np.broadcast_to(b.get("apex", z), (m, 3)))
-        axis.append(np.broadcast_to(b.get("axis", z), (m, 3)))
-        other.append(np.broadcast_to(b.get("other", z), (m, 3)))
-        sense.append(np.broadcast_to(np.asarray(b.get("sense", 1.0), dtype=float), (m,)))
-        is_chain = b["kind"] == CHAIN
-        chain_mask.append(np.full(m, is_chain))
-        if is_chain:
+    blocks = [b for b in blocks if len(b["face"])]
+    sizes = [len(b["face"]) for b in blocks]
+    n = sum(sizes)
+    kind = np.zeros(n, dtype=int)
+    face = np.zeros(n, dtype=int)
+    apex, axis, other = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    sense = np.ones(n)
+    chain_of = np.full(n, -1)
+    chains = []
+    lo = n_chain = 0
+    for b, m in zip(blocks, sizes, strict=True):
+        sl = slice(lo, lo + m)
+        kind[sl] = b["kind"]
+        face[sl] = b["face"]
+        for name, col in (("apex", apex), ("axis", axis), ("other", other), ("sense", sense)):
+            if name in b:
+                col[sl] = b[name]
+        if b["kind"] == CHAIN:
             chains.append(b["chain"])
-    if not kinds:
-        e3 = np.zeros((0, 3))
-        return SetTable(
-            np.zeros(0, int), np.zeros(0, int), e3, e3, e3, np.zeros(0),
-            np.zeros((0, CHAIN_WIDTH)), np.zeros(0, int), alpha,
-        )  # fmt: skip
-    mask = np.concatenate(chain_mask)
-    chain_of = np.full(len(mask), -1)
-    chain_of[mask] = np.arange(int(mask.sum()))
+            chain_of[sl] = np.arange(n_chain, n_chain + m)
+            n_chain += m
+        lo += m
     return SetTable(
-        kind=np.concatenate(kinds),
-        face=np.concatenate(faces),
-        apex=np.vstack(apex),
-        axis=np.vstack(axis),
-        other=np.vstack(other),
-        sense=np.concatenate(sense),
+        kind=kind,
+        face=face,
+        apex=apex,
+        axis=axis,
+        other=other,
+        sense=sense,
         chain=np.vstack(chains) if chains else np.zeros((0, CHAIN_WIDTH)),
         chain_of=chain_of,
         alpha=alpha,

@@ -392,9 +392,10 @@ class _Certs:
 
     def add(self, face: np.ndarray, c: int, first: int, *sets: np.ndarray | int) -> None:
         m = len(face)
-        cols = [np.broadcast_to(np.asarray(s), (m,)) for s in sets]
-        cols += [np.full(m, -1)] * (3 - len(cols))
-        self.parts.append((face, np.full(m, c), np.full(m, first), np.column_stack(cols)))
+        cols = np.full((m, 3), -1)
+        for j, s in enumerate(sets):
+            cols[:, j] = s
+        self.parts.append((face, np.full(m, c), np.full(m, first), cols))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not self.parts:
