@@ -19,12 +19,23 @@ _CHAIN_CONES = 3
 
 
 @_jit
-def _interval(w0: np.ndarray, e: np.ndarray, axis: np.ndarray, cos2: float) -> tuple[float, float]:
-    ek = e[0] * axis[0] + e[1] * axis[1] + e[2] * axis[2]
-    wk = w0[0] * axis[0] + w0[1] * axis[1] + w0[2] * axis[2]
-    ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-    we = w0[0] * e[0] + w0[1] * e[1] + w0[2] * e[2]
-    ww = w0[0] * w0[0] + w0[1] * w0[1] + w0[2] * w0[2]
+def _interval(
+    w0x: float,
+    w0y: float,
+    w0z: float,
+    ex: float,
+    ey: float,
+    ez: float,
+    ax: float,
+    ay: float,
+    az: float,
+    cos2: float,
+) -> tuple[float, float]:
+    ek = ex * ax + ey * ay + ez * az
+    wk = w0x * ax + w0y * ay + w0z * az
+    ee = ex * ex + ey * ey + ez * ez
+    we = w0x * ex + w0y * ey + w0z * ez
+    ww = w0x * w0x + w0y * w0y + w0z * w0z
     qa = ek * ek - cos2 * ee
     qb = wk * ek - cos2 * we
     qc = wk * wk - cos2 * ww
@@ -53,23 +64,25 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
     """True where ``x[i]`` (n, 3) is in the set ``chain[rows[i]]`` (chain: (m, CHAIN_WIDTH))."""
     n = x.shape[0]
     out = np.zeros(n, dtype=np.bool_)
-    w0 = np.empty(3)
-    e = np.empty(3)
     width = chain.shape[1]
     for i in range(n):
         r = rows[i]
-        lo = chain[r, width - 2]
-        hi = chain[r, width - 1]
+        c = chain[r]
+        lo = c[width - 2]
+        hi = c[width - 1]
+        px, py, pz = x[i, 0], x[i, 1], x[i, 2]
         for j in range(_CHAIN_CONES):
             if not lo < hi:
                 break
-            base = 11 * j
-            for k in range(3):
-                w0[k] = chain[r, base + k] + chain[r, base + 3] * x[i, k]
-                e[k] = chain[r, base + 4 + k] + chain[r, base + 7] * x[i, k]
-            a, b = _interval(w0, e, chain[r, base + 8 : base + 11], cos2)
+            b = 11 * j
+            s, g = c[b + 3], c[b + 7]
+            a, t = _interval(
+                c[b] + s * px, c[b + 1] + s * py, c[b + 2] + s * pz,
+                c[b + 4] + g * px, c[b + 5] + g * py, c[b + 6] + g * pz,
+                c[b + 8], c[b + 9], c[b + 10], cos2,
+            )  # fmt: skip
             lo = max(lo, a)
-            hi = min(hi, b)
+            hi = min(hi, t)
         out[i] = lo < hi
     return out
 

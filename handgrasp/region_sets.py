@@ -334,9 +334,16 @@ class SetTable:
             return out
         cos2 = math.cos(self.alpha) ** 2
         kind = self.kind[rows]
-        for k in np.unique(kind):
-            sel = np.flatnonzero(kind == k)
-            r, xs = rows[sel], x[sel]
+        kinds = np.unique(kind)
+        for k in kinds:
+            if len(kinds) == 1:  # one kind: no gathers
+                sel, r, xs = slice(None), rows, x
+            else:
+                sel = np.flatnonzero(kind == k)
+                r, xs = rows[sel], x[sel]
+            if k == CHAIN:
+                out[sel] = chain_member(xs, self.chain, cos2, self.chain_of[r])
+                continue
             p = self.apex[r]
             if k == CONE:
                 out[sel] = direction_in_cone(xs - p, self.axis[r], self.alpha)
@@ -345,8 +352,6 @@ class SetTable:
                 out[sel] = ray_meets_cone(p, d, self.other[r], self.axis[r], cos2)
             elif k == LINE:
                 out[sel] = line_meets_cone(p, self.other[r], xs, self.axis[r], cos2)
-            else:
-                out[sel] = chain_member(xs, self.chain, cos2, self.chain_of[r])
         return out
 
 
