@@ -527,8 +527,10 @@ def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarra
             "vij,vj->vi", normals[vrow], fa.ring_points[vidx] - table.apex[rows[flat]][vrow]
         )
         rejects = (vals <= 0.0) & active[vrow]
-        all_reject = np.ones((len(flat), 3), dtype=bool)
-        np.logical_and.at(all_reject, vrow, rejects)
+        # Rows are runs of vrow (every face has vertices).
+        all_reject = np.logical_and.reduceat(
+            rejects, np.searchsorted(vrow, np.arange(len(flat))), axis=0
+        )
         one_plane_out = (all_reject & active).any(axis=1)
         ray_empty = (kind[flat] == RAY) & ~active.any(axis=1)
         poly_out[flat] = one_plane_out | ray_empty
@@ -842,8 +844,7 @@ def inner_polygons(
     # closed convex set), then keep what the oracle accepts: a vertex it
     # rejects is a rounding casualty, dropped.
     counts = np.bincount(prow, minlength=m)
-    sums = np.zeros((m, 2))
-    np.add.at(sums, prow, uv)
+    sums = np.column_stack([np.bincount(prow, weights=uv[:, k], minlength=m) for k in range(2)])
     mean = sums / np.maximum(counts, 1)[:, None]
     uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
     if len(conic):

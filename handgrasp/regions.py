@@ -58,7 +58,7 @@ import math
 import time
 import weakref
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -862,9 +862,9 @@ class _Assembly:
                 inside_e[test] = shapely.contains_xy(
                     geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
                 )
-            np.logical_or.at(cov, (e_smp[inside_e], self.tri[live][e_own[inside_e]]), True)
+            cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
         chain_cov = np.zeros_like(cov)
-        np.logical_or.at(chain_cov, (c_smp[c_in], tris[c_own[c_in]]), True)
+        chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
         other = cov | chain_cov
         tri_p = tris[c_own]
         others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
@@ -886,8 +886,10 @@ class _Assembly:
         if not kept:
             return
         kr = np.array(kept)
-        sums = np.zeros((len(rows), 2))
-        np.add.at(sums, c_own[c_in], suv[c_smp[c_in]])
+        in_own, in_uv = c_own[c_in], suv[c_smp[c_in]]
+        sums = np.column_stack(
+            [np.bincount(in_own, weights=in_uv[:, k], minlength=len(rows)) for k in range(2)]
+        )
         cnt = np.bincount(c_own[c_in], minlength=len(rows))
         self.centre[rows[kr]] = sums[kr] / np.maximum(cnt[kr], 1)[:, None]
         self.status[rows[kr]] = PART
@@ -995,7 +997,11 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     total = np.bincount(label, weights=area)
     rank = np.empty(len(total), dtype=int)
     rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
-    return tuple(replace(r, patch=int(rank[label[k]])) for k, r in enumerate(regions))
+    patch = rank[label].tolist()
+    return tuple(
+        Region(r.face, r.lift, r.source, r.case, r.polygon, p)
+        for r, p in zip(regions, patch, strict=True)
+    )
 
 
 def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
