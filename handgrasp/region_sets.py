@@ -335,6 +335,7 @@ class SetTable:
         cos2 = math.cos(self.alpha) ** 2
         kind = self.kind[rows]
         kinds = np.unique(kind)
+        sel: slice | np.ndarray
         for k in kinds:
             if len(kinds) == 1:  # one kind: no gathers
                 sel, r, xs = slice(None), rows, x

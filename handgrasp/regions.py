@@ -335,14 +335,18 @@ def initial_contacts(
 
 
 def disk_meets_faces(
-    fa: FaceArrays, faces: np.ndarray, apex: np.ndarray, sign: float, alpha: float
+    fa: FaceArrays,
+    faces: np.ndarray,
+    apex: np.ndarray,
+    sign: float | np.ndarray,
+    alpha: float,
 ) -> np.ndarray:
     """Whether ``{X on face f : X - apex within alpha of sign * n_f}`` meets face f.
 
     With the cone axis along the plane normal the section is exactly the open
     disk of radius ``h tan(alpha)`` about the foot of ``apex``, ``h`` the
     signed height of the plane above ``apex`` along ``sign * n``. ``apex`` is
-    one point (3,) or one per face (m, 3).
+    one point (3,) or one per face (m, 3); ``sign`` one value or one per face (m,).
     """
     apex = np.broadcast_to(np.asarray(apex, dtype=float), (len(faces), 3))
     nrm = fa.normals[faces]
@@ -521,16 +525,28 @@ def _construct(
     }
     rows, certs = _Rows(), _Certs()
     orients = (1.0, -1.0) if completion else (1.0,)
-    for a in range(3):
-        # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
-        # n_l (or of both -u_a and -n_l for a pair spread apart).
-        height = fa.offsets - fa.normals @ pts[a]
-        base = np.flatnonzero(
-            (fa.normals @ u[a] > cos_2a) & (np.abs(height) >= 1e-12 * poly.size) & allowed
+    # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l (or
+    # of both -u_a and -n_l for a pair spread apart). C_fo (X - P_a within
+    # alpha of o n_l) cuts the face plane in a disk about the foot of P_a:
+    # skip the orientation on faces it misses. All (a, o) in one batch.
+    bases = [
+        np.flatnonzero(
+            (fa.normals @ u[a] > cos_2a)
+            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * poly.size)
+            & allowed
         )
-        # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
-        # about the foot of P_a: skip the orientation on faces it misses.
-        per_o = {o: base[disk_meets_faces(fa, base, pts[a], o, alpha)] for o in orients}
+        for a in range(3)
+    ]
+    keys = [(a, o) for a in range(3) for o in orients]
+    b_faces = np.concatenate([bases[a] for a, _ in keys])
+    b_len = [len(bases[a]) for a, _ in keys]
+    b_apex = np.repeat(pts[[a for a, _ in keys]], b_len, axis=0)
+    b_sign = np.repeat([o for _, o in keys], b_len)
+    meets = np.split(disk_meets_faces(fa, b_faces, b_apex, b_sign, alpha), np.cumsum(b_len)[:-1])
+    disk_ok = dict(zip(keys, meets, strict=True))
+    for a in range(3):
+        base = bases[a]
+        per_o = {o: base[disk_ok[(a, o)]] for o in orients}
         per_o = {o: f for o, f in per_o.items() if len(f)}
         if not per_o:
             continue
@@ -632,10 +648,13 @@ def _chain_rows(
             cones = [(-base, 1.0, step, 0.0, sig * k[f]) for k in full]
             out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
     zero = np.zeros(3)
-    for t in _CONCURRENT_T:
-        z = pa + t * (pb - pa)
-        # X - z must be inside the cone about n on this face.
-        f = np.flatnonzero(disk_meets_faces(fa, np.arange(n_faces), z, 1.0, alpha))
+    # X - z must be inside the cone about n on this face (all z in one batch).
+    zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
+    z_ok = disk_meets_faces(
+        fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
+    ).reshape(len(zs), n_faces)
+    for t, z, ok in zip(_CONCURRENT_T, zs, z_ok, strict=True):
+        f = np.flatnonzero(ok)
         if allowed is not None:
             f = f[allowed[f]]
         if not len(f):
