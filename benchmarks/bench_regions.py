@@ -1,6 +1,6 @@
 """Fourth-finger regions: construction time against brute force, and coverage.
 
-    python benchmarks/bench_regions.py [--runs N] [--grid MM]
+    python benchmarks/bench_regions.py [--runs N] [--grid MM] [--cpu] [--no-coverage]
 
 Timing: all regions for the 60-face built-in object (and the box and the
 frame) and a fixed initial FCG (found with seed 1), median of N runs, with and
@@ -11,6 +11,8 @@ face and runs the exact batched force-closure test on the three triples of
 every grid point; its time is reported as measured, and scaled by
 (spacing / tolerance)^2 to the resolution of the regions' boundary bound (0.1 %
 of the object size), where the two maps resolve region edges equally well.
+With ``--cpu`` every time (the LP baseline too) is the process's CPU time
+instead of wall time, which other processes on a shared machine disturb less.
 
 Coverage: for two initial grasps per built-in object, the share of valid P4
 (points where at least two of the three triples with P4 are FC), sampled
@@ -36,6 +38,8 @@ from handgrasp.initial import find_initial_grasps
 from handgrasp.regions import contact_regions
 
 MU = 0.36
+#: The clock of every timing (``--cpu`` switches it to process time).
+CLOCK = time.perf_counter
 
 
 def exact_lifts(contacts, normals, points, point_normals):
@@ -62,14 +66,17 @@ def lp_time(poly, grasp, repeats: int = 200) -> float:
 
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         lp_force_closure(grasp.points, grasp.normals, MU)
-        times.append(time.perf_counter() - t0)
+        times.append(CLOCK() - t0)
     return statistics.median(times)
 
 
 def timing(runs: int, grid_mm: float) -> None:
-    print(f"regions, mu={MU}, median of {runs} calls; baseline: one LP force-closure test")
+    clock = "CPU time" if CLOCK is time.process_time else "wall time"
+    print(
+        f"regions, mu={MU}, median of {runs} calls ({clock}); baseline: one LP force-closure test"
+    )
     print(
         f"{'object':<12} {'faces':>5} {'construction':<20} {'regions':>7} {'time':>9} "
         f"{'LP test':>9} {'x LP':>6}"
@@ -84,9 +91,9 @@ def timing(runs: int, grid_mm: float) -> None:
         for completion in (True, False):
             times = []
             for _ in range(runs):
-                t0 = time.perf_counter()
+                t0 = CLOCK()
                 rs = contact_regions(poly, grasp, MU, completion=completion)
-                times.append(time.perf_counter() - t0)
+                times.append(CLOCK() - t0)
             t = statistics.median(times)
             kind = "paper + completion" if completion else "paper only"
             print(
@@ -99,9 +106,9 @@ def timing(runs: int, grid_mm: float) -> None:
     tol = rs.tolerance
     spacing = grid_mm * 1e-3
     pts, nrm = face_grid(poly, spacing)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     exact_lifts(rs.contacts.points, rs.contacts.normals, pts, nrm)
-    brute = time.perf_counter() - t0
+    brute = CLOCK() - t0
     brute_equal = brute * (spacing / tol) ** 2
     print(
         f"\nbrute force on pentakis60: exact lift test on a {grid_mm:g} mm grid "
@@ -151,7 +158,11 @@ def main() -> None:
     parser.add_argument("--grid", type=float, default=0.5, help="brute-force grid spacing [mm]")
     parser.add_argument("--samples", type=int, default=10000)
     parser.add_argument("--no-coverage", action="store_true")
+    parser.add_argument("--cpu", action="store_true", help="time CPU instead of wall time")
     args = parser.parse_args()
+    if args.cpu:
+        global CLOCK
+        CLOCK = time.process_time
     timing(args.runs, args.grid)
     if not args.no_coverage:
         coverage(args.samples)
