@@ -231,6 +231,34 @@ def clip_by_convex(
     return out
 
 
+def convex_kernel_available() -> bool:
+    """Whether :func:`intersect_convex` can run (numba installed and not switched off)."""
+    return _chain_kernel() is not None
+
+
+_ONE_RING = np.array([0], dtype=np.int64)
+_ONE_CLIP = np.zeros((1, 1), dtype=np.int64)
+
+
+def intersect_convex(a: Any, b: Any) -> Any:
+    """The intersection of two convex polygons without holes by the compiled kernel.
+
+    Returns a shapely Polygon, or None when it is empty or of zero area. Needs
+    :func:`convex_kernel_available`; the same set as GEOS up to rounding
+    (tested against it with :func:`clip_by_convex`).
+    """
+    kernel = _chain_kernel()
+    xa = shapely.get_coordinates(a.exterior)[:-1]
+    xb = shapely.get_coordinates(b.exterior)[:-1]
+    xy, _ = kernel.clip_convex(  # type: ignore[union-attr]
+        xa, np.array([0, len(xa)]), _ONE_RING, xb, np.array([0, len(xb)]), _ONE_CLIP
+    )
+    if len(xy) < 3:
+        return None
+    poly = shapely.Polygon(xy)
+    return poly if poly.area > 0.0 else None
+
+
 def chain_member(
     x: np.ndarray,
     chain: np.ndarray,

@@ -974,6 +974,7 @@ class _Assembly:
             idx, geoms = idx[order], geoms[order]
             starts = np.searchsorted(self.face[idx], geo_faces)
             ends = np.r_[starts[1:], len(idx)]
+            convex, fast_clip = _convex_faces(self.poly), rs_.convex_kernel_available()
             for f, lo, hi in zip(geo_faces, starts, ends, strict=True):
                 pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
                 for k in range(lo, hi):
@@ -983,7 +984,10 @@ class _Assembly:
                     )
                 if sum(len(v) for v in pieces.values()) < 2:
                     continue
-                out.extend(_decompose(int(f), pieces, inside, completion, tol, fa.polygons[f]))
+                quick = bool(convex[f]) and fast_clip
+                out.extend(
+                    _decompose(int(f), pieces, inside, completion, tol, fa.polygons[f], quick)
+                )
         # Deterministic order: face, then lift set, then source.
         out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
         return _with_patches(fa, out)
@@ -1036,8 +1040,13 @@ class _FaceAlgebra:
     ``None`` is the empty set and the face polygon itself (by identity) the
     whole face, so that faces crossed by one set boundary cost few overlays."""
 
-    def __init__(self, whole: BaseGeometry, min_area: float) -> None:
+    def __init__(
+        self, whole: BaseGeometry, min_area: float, convex: Iterable[BaseGeometry] = ()
+    ) -> None:
         self.whole, self.min_area = whole, min_area
+        # Geometries known to be convex polygons (by id; the dict keeps them
+        # alive): their intersections go to the compiled convex clip.
+        self.convex = {id(g): g for g in convex}
 
     def union(self, geoms: list[BaseGeometry | None]) -> BaseGeometry | None:
         real = [g for g in geoms if g is not None]
@@ -1054,6 +1063,11 @@ class _FaceAlgebra:
             return b
         if b is self.whole:
             return a
+        if id(a) in self.convex and id(b) in self.convex:
+            g = rs_.intersect_convex(a, b)
+            if g is not None:
+                self.convex[id(g)] = g
+            return g
         return self._nonempty(a.intersection(b))
 
     def minus(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
@@ -1080,12 +1094,20 @@ def _decompose(
     completion: bool,
     tol: float,
     whole: BaseGeometry,
+    convex_pieces: bool = False,
 ) -> list[Region]:
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
-    ``whole`` is the face polygon; pieces that are that very object cover the face.
+    ``whole`` is the face polygon; pieces that are that very object cover the
+    face. With ``convex_pieces`` (a convex face, the compiled kernel present)
+    the pieces are convex polygons and their intersections skip GEOS.
     """
-    alg = _FaceAlgebra(whole, tol * tol)
+    convex = (
+        [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
+        if convex_pieces
+        else []
+    )
+    alg = _FaceAlgebra(whole, tol * tol, convex)
     # Paper R_i: pair (i, X) used for both triples without j and without k.
     paper: dict[int, BaseGeometry | None] = {}
     for i in range(3):

@@ -166,3 +166,16 @@ def test_compiled_convex_clipping_equals_geos():
     assert shapely.is_valid(fast).all()
     assert ((shapely.area(slow) > 1e-12) == ~shapely.is_empty(fast)).all()
     assert 0.2 * n < (~shapely.is_empty(fast)).sum() < 0.9 * n
+    # The scalar form used by the face decomposition: one convex pair at a time.
+    met = 0
+    for a, b in zip(subjects[3:100], clips[3:100, 0], strict=True):
+        if b is None:
+            continue
+        got = rs.intersect_convex(a, b)
+        want = a.intersection(b)
+        if got is None:
+            assert want.area <= 1e-12
+        else:
+            met += 1
+            assert got.symmetric_difference(want).area <= 1e-12 * a.area
+    assert met >= 10
