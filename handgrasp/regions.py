@@ -876,7 +876,8 @@ class _Assembly:
             inside_e = self.whole[live][e_own]
             test = np.flatnonzero(~inside_e)
             if len(test):
-                clipped = np.unique(e_own[test])
+                clipped = np.zeros(len(live), dtype=bool)
+                clipped[e_own[test]] = True
                 shapely.prepare(geoms[clipped])
                 inside_e[test] = shapely.contains_xy(
                     geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
