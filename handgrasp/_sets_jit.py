@@ -100,7 +100,8 @@ def clip_convex(
 
     Rings are vertex runs ``subj[subj_start[k]:subj_start[k + 1]]`` (either
     orientation, not closed); so are the clip rings. Sutherland-Hodgman, one
-    clip edge at a time, points on an edge kept. Returns (vertices (V, 2),
+    clip edge at a time, points on an edge kept; vertices closer to the
+    previous one than 1e-9 of the subject's extent dropped. Returns (vertices (V, 2),
     start (n + 1,)) of the results, in the subject's orientation; a result
     with fewer than three vertices is empty.
     """
@@ -166,16 +167,28 @@ def clip_convex(
                     px, py, sp = x, y, sv
                 cur, nxt = nxt, cur
                 k = q
-        # Drop repeated vertices (an edge through a vertex emits it twice).
+        # Drop vertices within a 1e-9 fraction of the subject's extent of the
+        # previous one (an edge through a vertex emits it twice, up to rounding):
+        # GEOS overlays fail on such near-zero edges, and dropping a vertex of a
+        # convex polygon only shrinks it.
+        lo_x, hi_x = math.inf, -math.inf
+        lo_y, hi_y = math.inf, -math.inf
+        for v in range(subj_start[s], subj_start[s + 1]):
+            lo_x, hi_x = min(lo_x, subj[v, 0]), max(hi_x, subj[v, 0])
+            lo_y, hi_y = min(lo_y, subj[v, 1]), max(hi_y, subj[v, 1])
+        eps = 1e-9 * max(hi_x - lo_x, hi_y - lo_y)
         q = 0
         for v in range(k):
-            if q > 0 and cur[v, 0] == out[used + q - 1, 0] and cur[v, 1] == out[used + q - 1, 1]:
-                continue
+            if q > 0:
+                p = used + q - 1
+                if abs(cur[v, 0] - out[p, 0]) <= eps and abs(cur[v, 1] - out[p, 1]) <= eps:
+                    continue
             out[used + q, 0] = cur[v, 0]
             out[used + q, 1] = cur[v, 1]
             q += 1
-        while q > 1 and out[used, 0] == out[used + q - 1, 0]:
-            if out[used, 1] != out[used + q - 1, 1]:
+        while q > 1:
+            p = used + q - 1
+            if abs(out[used, 0] - out[p, 0]) > eps or abs(out[used, 1] - out[p, 1]) > eps:
                 break
             q -= 1
         if q < 3:

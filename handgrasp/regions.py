@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import shapely
+import shapely.errors
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from shapely.geometry.base import BaseGeometry
@@ -808,24 +809,39 @@ class _Assembly:
         valid = self.sets >= 0
         return np.where(valid, self.status[np.maximum(self.sets, 0)], FULL).min(axis=1)
 
+    def _clip(self, certs: np.ndarray, jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Face polygon clipped by the PART sets of each certificate, and whether none is."""
+        clips = np.full((len(certs), 3), None, dtype=object)
+        for level in range(3):
+            s = self.sets[certs, level]
+            m = s >= 0
+            m[m] = self.status[s[m]] == PART
+            clips[m, level] = self.polys[s[m]]
+        whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
+        f = self.face[certs]
+        geoms = rs_.clip_by_convex(
+            self.fa.polygons[f], clips, _convex_faces(self.poly)[f] & ~whole, jit=jit
+        )
+        return geoms, whole
+
     def _geometries(self, certs: np.ndarray) -> np.ndarray:
-        """Face polygon clipped by the PART sets of each certificate (memoised)."""
+        """:meth:`_clip` of each certificate, memoised."""
         todo = certs[~self.has_geom[certs]]
         if len(todo):
             self.has_geom[todo] = True
-            clips = np.full((len(todo), 3), None, dtype=object)
-            for level in range(3):
-                s = self.sets[todo, level]
-                m = s >= 0
-                m[m] = self.status[s[m]] == PART
-                clips[m, level] = self.polys[s[m]]
-            whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
-            f = self.face[todo]
-            self.geoms[todo] = rs_.clip_by_convex(
-                self.fa.polygons[f], clips, _convex_faces(self.poly)[f] & ~whole
-            )
-            self.whole[todo] = whole
+            self.geoms[todo], self.whole[todo] = self._clip(todo)
         return self.geoms[certs]
+
+    def _pieces(
+        self, certs: np.ndarray, geoms: np.ndarray
+    ) -> dict[int, list[tuple[BaseGeometry, int | None]]]:
+        """The (geometry, pair contact or None) of each certificate, by triple."""
+        pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
+        for c, first, g in zip(
+            self.tri[certs].tolist(), self.first[certs].tolist(), geoms, strict=True
+        ):
+            pieces[c].append((g, first if first >= 0 else None))
+        return pieces
 
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
@@ -977,18 +993,25 @@ class _Assembly:
             ends = np.r_[starts[1:], len(idx)]
             convex, fast_clip = _convex_faces(self.poly), rs_.convex_kernel_available()
             for f, lo, hi in zip(geo_faces, starts, ends, strict=True):
-                pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
-                for k in range(lo, hi):
-                    c_first = int(self.first[idx[k]])
-                    pieces[int(self.tri[idx[k]])].append(
-                        (geoms[k], c_first if c_first >= 0 else None)
-                    )
-                if sum(len(v) for v in pieces.values()) < 2:
+                if hi - lo < 2:
                     continue
+                pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
                 quick = bool(convex[f]) and fast_clip
-                out.extend(
-                    _decompose(int(f), pieces, inside, completion, tol, fa.polygons[f], quick)
-                )
+                try:
+                    found = _decompose(
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick
+                    )
+                except shapely.errors.GEOSException:
+                    if not quick:
+                        raise
+                    # A compiled clip left an edge GEOS cannot node: this face by GEOS alone.
+                    redo = self._clip(idx[lo:hi], jit=False)[0]
+                    keep = ~shapely.is_empty(redo)
+                    pieces = self._pieces(idx[lo:hi][keep], redo[keep])
+                    found = _decompose(
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], False
+                    )
+                out.extend(found)
         # Deterministic order: face, then lift set, then source.
         out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
         return _with_patches(fa, out)

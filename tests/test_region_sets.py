@@ -159,8 +159,11 @@ def test_compiled_convex_clipping_equals_geos():
     convex = np.ones(n, dtype=bool)
     fast = rs.clip_by_convex(subjects, clips, convex, jit=True)
     slow = rs.clip_by_convex(subjects, clips, convex, jit=False)
-    diff = shapely.area(shapely.symmetric_difference(fast, slow))
-    assert (diff <= 1e-12 * shapely.area(subjects)).all()
+    # The same sets: equal areas and boundaries within rounding of each other
+    # (overlays of polygons equal to rounding are unreliable in GEOS itself).
+    np.testing.assert_allclose(shapely.area(fast), shapely.area(slow), rtol=1e-9, atol=1e-15)
+    both = ~shapely.is_empty(fast) & ~shapely.is_empty(slow)
+    assert (shapely.hausdorff_distance(fast[both], slow[both]) <= 1e-9).all()
     assert shapely.equals(fast[0], box) and fast[1].is_empty and fast[2].is_empty
     # Every compiled result is a valid polygon or empty, with area exactly where GEOS has it.
     assert shapely.is_valid(fast).all()
@@ -177,5 +180,6 @@ def test_compiled_convex_clipping_equals_geos():
             assert want.area <= 1e-12
         else:
             met += 1
-            assert got.symmetric_difference(want).area <= 1e-12 * a.area
+            assert got.area == pytest.approx(want.area, rel=1e-9)
+            assert got.hausdorff_distance(want) <= 1e-9
     assert met >= 10

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import shapely.errors
 import trimesh
 from helpers import (
     exact_lifts,
@@ -319,3 +320,55 @@ def test_regions_of_chosen_faces_are_those_of_all_faces_there(seed):
         assert got[k] == pytest.approx(v, rel=1e-9, abs=1e-12)
     with pytest.raises(InvalidArgumentError):
         contact_regions(poly, grasp, 0.36, only=[poly.n_faces])
+
+
+def _region_keys(rs):
+    return [(r.face, r.lift, r.source, r.case) for r in rs.regions]
+
+
+def test_compiled_clipping_gives_the_geos_regions_and_geos_redoes_faces_it_rejects(monkeypatch):
+    """With the compiled convex clip the regions are GEOS's (to rounding); a face whose
+    overlay GEOS rejects is decomposed again from GEOS-clipped pieces alone."""
+    from handgrasp import region_sets as rs
+    from handgrasp import regions as reg
+
+    if not rs.convex_kernel_available():
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    poly = objects.get("pentakis60")
+    g = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
+    fast = contact_regions(poly, g, MU)
+    real_clip, real_decompose = rs.clip_by_convex, reg._decompose
+    with monkeypatch.context() as m:
+        m.setattr(rs, "clip_by_convex", lambda a, b, c, jit=None: real_clip(a, b, c, jit=False))
+        m.setattr(rs, "convex_kernel_available", lambda: False)
+        geos = contact_regions(poly, g, MU)
+    calls = {"quick": 0}
+
+    def refuses_quick(*args):
+        if args[-1]:
+            calls["quick"] += 1
+            raise shapely.errors.GEOSException("TopologyException: found non-noded intersection")
+        return real_decompose(*args)
+
+    monkeypatch.setattr(reg, "_decompose", refuses_quick)
+    redone = contact_regions(poly, g, MU)
+    assert calls["quick"] >= 10
+    # Overlays of two polygons equal to rounding are unreliable in GEOS, and equal
+    # sets may come as different rings: compare areas and membership of points
+    # farther than rounding from either boundary.
+    rng = np.random.default_rng(5)
+    fa = poly.face_arrays
+    for got in (fast, redone):
+        assert _region_keys(got) == _region_keys(geos)
+        for a, b in zip(got.regions, geos.regions, strict=True):
+            assert a.area == pytest.approx(b.area, rel=1e-9)
+            lo, hi = fa.bounds[a.face, :2], fa.bounds[a.face, 2:]
+            uv = lo + rng.random((300, 2)) * (hi - lo)
+            pts = shapely.points(uv)
+            clear = np.minimum(
+                shapely.distance(a.polygon.boundary, pts), shapely.distance(b.polygon.boundary, pts)
+            ) > (1e-9 * poly.size)
+            np.testing.assert_array_equal(
+                shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
+                shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
+            )
