@@ -730,19 +730,30 @@ class _SampleStore:
         return rows, self.uv[idx], self.xyz[idx]
 
 
-#: Whether each face polygon is convex without holes, per object (weakly held).
+#: Per object (weakly held) and face: 1 convex without holes, 0 not, -1 not yet known.
 _CONVEX: weakref.WeakKeyDictionary[Polyhedron, np.ndarray] = weakref.WeakKeyDictionary()
 
 
-def _convex_faces(poly: Polyhedron) -> np.ndarray:
-    """(F,) bool: face polygon convex (its hull's area within 1e-9) and without holes."""
-    if poly not in _CONVEX:
-        polys = poly.face_arrays.polygons
+def _convex_faces(poly: Polyhedron, faces: np.ndarray) -> np.ndarray:
+    """Whether each face polygon is convex (its hull's area within 1e-9) without holes.
+
+    Decided on first request per face and kept; False for every face without the
+    compiled clip (which is all it is for).
+    """
+    faces = np.asarray(faces, dtype=int)
+    if not rs_.convex_kernel_available():
+        return np.zeros(len(faces), dtype=bool)
+    known = _CONVEX.get(poly)
+    if known is None:
+        known = _CONVEX[poly] = np.full(poly.n_faces, -1, dtype=np.int8)
+    todo = np.unique(faces[known[faces] < 0])
+    if len(todo):
+        polys = poly.face_arrays.polygons[todo]
         hull = shapely.area(shapely.convex_hull(polys))
-        _CONVEX[poly] = (shapely.get_num_interior_rings(polys) == 0) & (
+        known[todo] = (shapely.get_num_interior_rings(polys) == 0) & (
             shapely.area(polys) >= (1.0 - 1e-9) * hull
         )
-    return _CONVEX[poly]
+    return known[faces] == 1
 
 
 #: Face samples per object (weakly held) and tolerance.
@@ -820,7 +831,7 @@ class _Assembly:
         whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
         f = self.face[certs]
         geoms = rs_.clip_by_convex(
-            self.fa.polygons[f], clips, _convex_faces(self.poly)[f] & ~whole, jit=jit
+            self.fa.polygons[f], clips, _convex_faces(self.poly, f) & ~whole, jit=jit
         )
         return geoms, whole
 
@@ -991,12 +1002,11 @@ class _Assembly:
             idx, geoms = idx[order], geoms[order]
             starts = np.searchsorted(self.face[idx], geo_faces)
             ends = np.r_[starts[1:], len(idx)]
-            convex, fast_clip = _convex_faces(self.poly), rs_.convex_kernel_available()
-            for f, lo, hi in zip(geo_faces, starts, ends, strict=True):
+            convex = _convex_faces(self.poly, geo_faces)
+            for f, lo, hi, quick in zip(geo_faces, starts, ends, convex.tolist(), strict=True):
                 if hi - lo < 2:
                     continue
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
-                quick = bool(convex[f]) and fast_clip
                 try:
                     found = _decompose(
                         int(f), pieces, inside, completion, tol, fa.polygons[f], quick
