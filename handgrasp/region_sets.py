@@ -177,6 +177,88 @@ def _chain_kernel() -> Any:
     return _sets_jit
 
 
+def clip_by_convex(
+    subjects: np.ndarray, clips: np.ndarray, convex: np.ndarray, *, jit: bool | None = None
+) -> np.ndarray:
+    """``subjects[i]`` intersected with the convex polygons ``clips[i, :]`` (None: no clip).
+
+    ``subjects`` (n,) and ``clips`` (n, k) are shapely polygon arrays (the clips
+    convex, e.g. :func:`inner_polygons`). Rows with ``convex[i]`` (a convex
+    subject without holes) are clipped by the compiled Sutherland-Hodgman
+    kernel where numba is installed (``jit=None``); the others, and every row
+    with ``jit=False``, by GEOS. Both give the same set up to rounding; results
+    of zero area come back empty.
+    """
+    out = subjects.copy()
+    kernel = _chain_kernel() if jit is not False else None
+    fast = np.asarray(convex, dtype=bool) & (kernel is not None)
+    for j in range(clips.shape[1]):
+        m = ~fast & (clips[:, j] != None)  # noqa: E711 (elementwise on an object array)
+        if m.any():
+            out[m] = shapely.intersection(out[m], clips[m, j])
+    rows = np.flatnonzero(fast)
+    if not len(rows):
+        return out
+    sub = subjects[rows]
+    cl = clips[rows]
+    has = cl != None  # noqa: E711
+    uniq_geoms = list({id(g): g for g in cl[has]}.values())
+    pos = {id(g): k for k, g in enumerate(uniq_geoms)}
+    clip_of = np.full(cl.shape, -1, dtype=np.int64)
+    clip_of[has] = [pos[id(g)] for g in cl[has]]
+
+    def rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+        last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
+        xy, ring = xy[~last], ring[~last]
+        return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
+
+    s_xy, s_start = rings(sub)
+    c_xy, c_start = rings(np.array(uniq_geoms, dtype=object))
+    xy, start = kernel.clip_convex(  # type: ignore[union-attr]
+        s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
+    )
+    counts = np.diff(start)
+    res = np.full(len(rows), shapely.Polygon(), dtype=object)
+    ok = np.flatnonzero(counts >= 3)
+    if len(ok):
+        polys = shapely.polygons(
+            shapely.linearrings(xy, indices=np.repeat(np.arange(len(ok)), counts[ok]))
+        )
+        keep = shapely.area(polys) > 0.0
+        res[ok[keep]] = polys[keep]
+    out[rows] = res
+    return out
+
+
+def convex_kernel_available() -> bool:
+    """Whether :func:`intersect_convex` can run (numba installed and not switched off)."""
+    return _chain_kernel() is not None
+
+
+_ONE_RING = np.array([0], dtype=np.int64)
+_ONE_CLIP = np.zeros((1, 1), dtype=np.int64)
+
+
+def intersect_convex(a: Any, b: Any) -> Any:
+    """The intersection of two convex polygons without holes by the compiled kernel.
+
+    Returns a shapely Polygon, or None when it is empty or of zero area. Needs
+    :func:`convex_kernel_available`; the same set as GEOS up to rounding
+    (tested against it with :func:`clip_by_convex`).
+    """
+    kernel = _chain_kernel()
+    xa = shapely.get_coordinates(a.exterior)[:-1]
+    xb = shapely.get_coordinates(b.exterior)[:-1]
+    xy, _ = kernel.clip_convex(  # type: ignore[union-attr]
+        xa, np.array([0, len(xa)]), _ONE_RING, xb, np.array([0, len(xb)]), _ONE_CLIP
+    )
+    if len(xy) < 3:
+        return None
+    poly = shapely.Polygon(xy)
+    return poly if poly.area > 0.0 else None
+
+
 def chain_member(
     x: np.ndarray,
     chain: np.ndarray,
@@ -280,9 +362,17 @@ class SetTable:
             return out
         cos2 = math.cos(self.alpha) ** 2
         kind = self.kind[rows]
-        for k in np.unique(kind):
-            sel = np.flatnonzero(kind == k)
-            r, xs = rows[sel], x[sel]
+        kinds = np.unique(kind)
+        sel: slice | np.ndarray
+        for k in kinds:
+            if len(kinds) == 1:  # one kind: no gathers
+                sel, r, xs = slice(None), rows, x
+            else:
+                sel = np.flatnonzero(kind == k)
+                r, xs = rows[sel], x[sel]
+            if k == CHAIN:
+                out[sel] = chain_member(xs, self.chain, cos2, self.chain_of[r])
+                continue
             p = self.apex[r]
             if k == CONE:
                 out[sel] = direction_in_cone(xs - p, self.axis[r], self.alpha)
@@ -291,45 +381,40 @@ class SetTable:
                 out[sel] = ray_meets_cone(p, d, self.other[r], self.axis[r], cos2)
             elif k == LINE:
                 out[sel] = line_meets_cone(p, self.other[r], xs, self.axis[r], cos2)
-            else:
-                out[sel] = chain_member(xs, self.chain, cos2, self.chain_of[r])
         return out
 
 
 def build_table(blocks: list[dict[str, Any]], alpha: float) -> SetTable:
     """Concatenate blocks of rows (dicts of arrays with a ``kind`` scalar) into one table."""
-    kinds, faces, apex, axis, other, sense, chains, chain_mask = [], [], [], [], [], [], [], []
-    for b in blocks:
-        m = len(b["face"])
-        if not m:
-            continue
-        kinds.append(np.full(m, b["kind"], dtype=int))
-        faces.append(np.asarray(b["face"], dtype=int))
-        z = np.zeros((m, 3))
-        apex.append(np.broadcast_to(b.get("apex", z), (m, 3)))
-        axis.append(np.broadcast_to(b.get("axis", z), (m, 3)))
-        other.append(np.broadcast_to(b.get("other", z), (m, 3)))
-        sense.append(np.broadcast_to(np.asarray(b.get("sense", 1.0), dtype=float), (m,)))
-        is_chain = b["kind"] == CHAIN
-        chain_mask.append(np.full(m, is_chain))
-        if is_chain:
+    blocks = [b for b in blocks if len(b["face"])]
+    sizes = [len(b["face"]) for b in blocks]
+    n = sum(sizes)
+    kind = np.zeros(n, dtype=int)
+    face = np.zeros(n, dtype=int)
+    apex, axis, other = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    sense = np.ones(n)
+    chain_of = np.full(n, -1)
+    chains = []
+    lo = n_chain = 0
+    for b, m in zip(blocks, sizes, strict=True):
+        sl = slice(lo, lo + m)
+        kind[sl] = b["kind"]
+        face[sl] = b["face"]
+        for name, col in (("apex", apex), ("axis", axis), ("other", other), ("sense", sense)):
+            if name in b:
+                col[sl] = b[name]
+        if b["kind"] == CHAIN:
             chains.append(b["chain"])
-    if not kinds:
-        e3 = np.zeros((0, 3))
-        return SetTable(
-            np.zeros(0, int), np.zeros(0, int), e3, e3, e3, np.zeros(0),
-            np.zeros((0, CHAIN_WIDTH)), np.zeros(0, int), alpha,
-        )  # fmt: skip
-    mask = np.concatenate(chain_mask)
-    chain_of = np.full(len(mask), -1)
-    chain_of[mask] = np.arange(int(mask.sum()))
+            chain_of[sl] = np.arange(n_chain, n_chain + m)
+            n_chain += m
+        lo += m
     return SetTable(
-        kind=np.concatenate(kinds),
-        face=np.concatenate(faces),
-        apex=np.vstack(apex),
-        axis=np.vstack(axis),
-        other=np.vstack(other),
-        sense=np.concatenate(sense),
+        kind=kind,
+        face=face,
+        apex=apex,
+        axis=axis,
+        other=other,
+        sense=sense,
         chain=np.vstack(chains) if chains else np.zeros((0, CHAIN_WIDTH)),
         chain_of=chain_of,
         alpha=alpha,
@@ -471,8 +556,10 @@ def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarra
             "vij,vj->vi", normals[vrow], fa.ring_points[vidx] - table.apex[rows[flat]][vrow]
         )
         rejects = (vals <= 0.0) & active[vrow]
-        all_reject = np.ones((len(flat), 3), dtype=bool)
-        np.logical_and.at(all_reject, vrow, rejects)
+        # Rows are runs of vrow (every face has vertices).
+        all_reject = np.logical_and.reduceat(
+            rejects, np.searchsorted(vrow, np.arange(len(flat))), axis=0
+        )
         one_plane_out = (all_reject & active).any(axis=1)
         ray_empty = (kind[flat] == RAY) & ~active.any(axis=1)
         poly_out[flat] = one_plane_out | ray_empty
@@ -786,8 +873,7 @@ def inner_polygons(
     # closed convex set), then keep what the oracle accepts: a vertex it
     # rejects is a rounding casualty, dropped.
     counts = np.bincount(prow, minlength=m)
-    sums = np.zeros((m, 2))
-    np.add.at(sums, prow, uv)
+    sums = np.column_stack([np.bincount(prow, weights=uv[:, k], minlength=m) for k in range(2)])
     mean = sums / np.maximum(counts, 1)[:, None]
     uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
     if len(conic):

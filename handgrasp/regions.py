@@ -56,13 +56,15 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import weakref
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import shapely
+import shapely.errors
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from shapely.geometry.base import BaseGeometry
@@ -334,14 +336,18 @@ def initial_contacts(
 
 
 def disk_meets_faces(
-    fa: FaceArrays, faces: np.ndarray, apex: np.ndarray, sign: float, alpha: float
+    fa: FaceArrays,
+    faces: np.ndarray,
+    apex: np.ndarray,
+    sign: float | np.ndarray,
+    alpha: float,
 ) -> np.ndarray:
     """Whether ``{X on face f : X - apex within alpha of sign * n_f}`` meets face f.
 
     With the cone axis along the plane normal the section is exactly the open
     disk of radius ``h tan(alpha)`` about the foot of ``apex``, ``h`` the
     signed height of the plane above ``apex`` along ``sign * n``. ``apex`` is
-    one point (3,) or one per face (m, 3).
+    one point (3,) or one per face (m, 3); ``sign`` one value or one per face (m,).
     """
     apex = np.broadcast_to(np.asarray(apex, dtype=float), (len(faces), 3))
     nrm = fa.normals[faces]
@@ -391,9 +397,10 @@ class _Certs:
 
     def add(self, face: np.ndarray, c: int, first: int, *sets: np.ndarray | int) -> None:
         m = len(face)
-        cols = [np.broadcast_to(np.asarray(s), (m,)) for s in sets]
-        cols += [np.full(m, -1)] * (3 - len(cols))
-        self.parts.append((face, np.full(m, c), np.full(m, first), np.column_stack(cols)))
+        cols = np.full((m, 3), -1)
+        for j, s in enumerate(sets):
+            cols[:, j] = s
+        self.parts.append((face, np.full(m, c), np.full(m, first), cols))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not self.parts:
@@ -519,16 +526,28 @@ def _construct(
     }
     rows, certs = _Rows(), _Certs()
     orients = (1.0, -1.0) if completion else (1.0,)
-    for a in range(3):
-        # Step 1 (gamma test): X - P_a must be within alpha of both u_a and
-        # n_l (or of both -u_a and -n_l for a pair spread apart).
-        height = fa.offsets - fa.normals @ pts[a]
-        base = np.flatnonzero(
-            (fa.normals @ u[a] > cos_2a) & (np.abs(height) >= 1e-12 * poly.size) & allowed
+    # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l (or
+    # of both -u_a and -n_l for a pair spread apart). C_fo (X - P_a within
+    # alpha of o n_l) cuts the face plane in a disk about the foot of P_a:
+    # skip the orientation on faces it misses. All (a, o) in one batch.
+    bases = [
+        np.flatnonzero(
+            (fa.normals @ u[a] > cos_2a)
+            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * poly.size)
+            & allowed
         )
-        # C_fo (X - P_a within alpha of o n_l) cuts the face plane in a disk
-        # about the foot of P_a: skip the orientation on faces it misses.
-        per_o = {o: base[disk_meets_faces(fa, base, pts[a], o, alpha)] for o in orients}
+        for a in range(3)
+    ]
+    keys = [(a, o) for a in range(3) for o in orients]
+    b_faces = np.concatenate([bases[a] for a, _ in keys])
+    b_len = [len(bases[a]) for a, _ in keys]
+    b_apex = np.repeat(pts[[a for a, _ in keys]], b_len, axis=0)
+    b_sign = np.repeat([o for _, o in keys], b_len)
+    meets = np.split(disk_meets_faces(fa, b_faces, b_apex, b_sign, alpha), np.cumsum(b_len)[:-1])
+    disk_ok = dict(zip(keys, meets, strict=True))
+    for a in range(3):
+        base = bases[a]
+        per_o = {o: base[disk_ok[(a, o)]] for o in orients}
         per_o = {o: f for o, f in per_o.items() if len(f)}
         if not per_o:
             continue
@@ -630,10 +649,13 @@ def _chain_rows(
             cones = [(-base, 1.0, step, 0.0, sig * k[f]) for k in full]
             out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
     zero = np.zeros(3)
-    for t in _CONCURRENT_T:
-        z = pa + t * (pb - pa)
-        # X - z must be inside the cone about n on this face.
-        f = np.flatnonzero(disk_meets_faces(fa, np.arange(n_faces), z, 1.0, alpha))
+    # X - z must be inside the cone about n on this face (all z in one batch).
+    zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
+    z_ok = disk_meets_faces(
+        fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
+    ).reshape(len(zs), n_faces)
+    for t, z, ok in zip(_CONCURRENT_T, zs, z_ok, strict=True):
+        f = np.flatnonzero(ok)
         if allowed is not None:
             f = f[allowed[f]]
         if not len(f):
@@ -679,6 +701,79 @@ def _face_samples(fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.nda
     return np.concatenate(rows_l), np.vstack(uv_l)
 
 
+class _SampleStore:
+    """The :func:`_face_samples` of one object and tolerance, computed once per face."""
+
+    def __init__(self, n_faces: int) -> None:
+        self.start = np.full(n_faces, -1)
+        self.count = np.zeros(n_faces, dtype=int)
+        self.uv = np.zeros((0, 2))
+        self.xyz = np.zeros((0, 3))
+
+    def get(
+        self, fa: FaceArrays, faces: np.ndarray, tol: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Samples of ``faces`` (unique), grouped by face in the order of ``faces``.
+
+        Returns (row of each sample in ``faces``, uv (n, 2), the same points in 3-D (n, 3)).
+        """
+        missing = faces[self.start[faces] < 0]
+        if len(missing):
+            srow, suv = _face_samples(fa, missing, tol)
+            order = np.argsort(srow, kind="stable")
+            srow, suv = srow[order], suv[order]
+            self.start[missing] = len(self.uv) + np.searchsorted(srow, np.arange(len(missing)))
+            self.count[missing] = np.bincount(srow, minlength=len(missing))
+            self.uv = np.vstack([self.uv, suv])
+            self.xyz = np.vstack([self.xyz, fa.from_plane(missing[srow], suv)])
+        rows, idx = expand_ranges(self.start[faces], self.count[faces])
+        return rows, self.uv[idx], self.xyz[idx]
+
+
+#: Per object (weakly held) and face: 1 convex without holes, 0 not, -1 not yet known.
+_CONVEX: weakref.WeakKeyDictionary[Polyhedron, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def _convex_faces(poly: Polyhedron, faces: np.ndarray) -> np.ndarray:
+    """Whether each face polygon is convex (its hull's area within 1e-9) without holes.
+
+    Decided on first request per face and kept; False for every face without the
+    compiled clip (which is all it is for).
+    """
+    faces = np.asarray(faces, dtype=int)
+    if not rs_.convex_kernel_available():
+        return np.zeros(len(faces), dtype=bool)
+    known = _CONVEX.get(poly)
+    if known is None:
+        known = _CONVEX[poly] = np.full(poly.n_faces, -1, dtype=np.int8)
+    todo = np.unique(faces[known[faces] < 0])
+    if len(todo):
+        polys = poly.face_arrays.polygons[todo]
+        hull = shapely.area(shapely.convex_hull(polys))
+        known[todo] = (shapely.get_num_interior_rings(polys) == 0) & (
+            shapely.area(polys) >= (1.0 - 1e-9) * hull
+        )
+    return known[faces] == 1
+
+
+#: Face samples per object (weakly held) and tolerance.
+_SAMPLES: weakref.WeakKeyDictionary[Polyhedron, dict[float, _SampleStore]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _cached_face_samples(
+    poly: Polyhedron, faces: np.ndarray, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_face_samples` of ``faces`` (unique), sorted by row, computed once per object."""
+    per_tol = _SAMPLES.setdefault(poly, {})
+    if tol not in per_tol:
+        if len(per_tol) >= 4:
+            per_tol.pop(next(iter(per_tol)))
+        per_tol[tol] = _SampleStore(poly.n_faces)
+    return per_tol[tol].get(poly.face_arrays, faces, tol)
+
+
 class _Assembly:
     """Statuses, polygons and certificate geometries of one construction.
 
@@ -709,6 +804,8 @@ class _Assembly:
         self.is_chain = (kinds == CHAIN).any(axis=1)
         self.geoms = np.full(len(self.face), None, dtype=object)
         self.has_geom = np.zeros(len(self.face), dtype=bool)
+        # Certificates whose geometry is the face polygon itself (no PART set).
+        self.whole = np.zeros(len(self.face), dtype=bool)
         self._chains()
 
     def _polygonise(self, rows: np.ndarray) -> None:
@@ -723,20 +820,39 @@ class _Assembly:
         valid = self.sets >= 0
         return np.where(valid, self.status[np.maximum(self.sets, 0)], FULL).min(axis=1)
 
+    def _clip(self, certs: np.ndarray, jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Face polygon clipped by the PART sets of each certificate, and whether none is."""
+        clips = np.full((len(certs), 3), None, dtype=object)
+        for level in range(3):
+            s = self.sets[certs, level]
+            m = s >= 0
+            m[m] = self.status[s[m]] == PART
+            clips[m, level] = self.polys[s[m]]
+        whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
+        f = self.face[certs]
+        geoms = rs_.clip_by_convex(
+            self.fa.polygons[f], clips, _convex_faces(self.poly, f) & ~whole, jit=jit
+        )
+        return geoms, whole
+
     def _geometries(self, certs: np.ndarray) -> np.ndarray:
-        """Face polygon clipped by the PART sets of each certificate (memoised)."""
+        """:meth:`_clip` of each certificate, memoised."""
         todo = certs[~self.has_geom[certs]]
         if len(todo):
             self.has_geom[todo] = True
-            g = self.fa.polygons[self.face[todo]].copy()
-            for level in range(3):
-                s = self.sets[todo, level]
-                m = s >= 0
-                m[m] = self.status[s[m]] == PART
-                if m.any():
-                    g[m] = shapely.intersection(g[m], self.polys[s[m]])
-            self.geoms[todo] = g
+            self.geoms[todo], self.whole[todo] = self._clip(todo)
         return self.geoms[certs]
+
+    def _pieces(
+        self, certs: np.ndarray, geoms: np.ndarray
+    ) -> dict[int, list[tuple[BaseGeometry, int | None]]]:
+        """The (geometry, pair contact or None) of each certificate, by triple."""
+        pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
+        for c, first, g in zip(
+            self.tri[certs].tolist(), self.first[certs].tolist(), geoms, strict=True
+        ):
+            pieces[c].append((g, first if first >= 0 else None))
+        return pieces
 
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
@@ -765,18 +881,16 @@ class _Assembly:
         rows, faces, tris = rows[~all_in], faces[~all_in], tris[~all_in]
         if not len(rows):
             return
-        # Samples once per face; pairs (chain, sample of its face).
+        # Samples once per face (cached per object); pairs (chain, sample of its face).
         uface, f_of = np.unique(faces, return_inverse=True)
-        srow, suv = _face_samples(fa, uface, self.tol)
-        order = np.argsort(srow, kind="stable")
-        srow, suv = srow[order], suv[order]
+        srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
         s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
         c_own, c_smp = pairs(f_of)
-        c_in = table.member(rows[c_own], fa.from_plane(uface[srow[c_smp]], suv[c_smp]))
+        c_in = table.member(rows[c_own], sxyz[c_smp])
         if not c_in.any():
             return
         # Coverage of each sample per triple: exact certificates, then chains.
@@ -785,26 +899,44 @@ class _Assembly:
         if len(live):
             geoms = self._geometries(live)
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
-            inside_e = shapely.contains_xy(geoms[e_own], suv[e_smp, 0], suv[e_smp, 1])
-            np.logical_or.at(cov, (e_smp[inside_e], self.tri[live][e_own[inside_e]]), True)
+            # Samples are inside their face: only clipped geometries need the test.
+            inside_e = self.whole[live][e_own]
+            test = np.flatnonzero(~inside_e)
+            if len(test):
+                clipped = np.zeros(len(live), dtype=bool)
+                clipped[e_own[test]] = True
+                shapely.prepare(geoms[clipped])
+                inside_e[test] = shapely.contains_xy(
+                    geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
+                )
+            cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
         chain_cov = np.zeros_like(cov)
-        np.logical_or.at(chain_cov, (c_smp[c_in], tris[c_own[c_in]]), True)
+        chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
         other = cov | chain_cov
         tri_p = tris[c_own]
         others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
         useful = c_in & ~cov[c_smp, tri_p] & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
-        for r in np.flatnonzero(np.bincount(c_own[useful], minlength=len(rows)) > 0):
-            m = c_smp[(c_own == r) & useful]
+        u_own, u_smp = c_own[useful], c_smp[useful]
+        order = np.argsort(u_own, kind="stable")
+        u_own, u_smp = u_own[order], u_smp[order]
+        cuts: list[int] = []
+        if len(u_own):
+            cuts = np.flatnonzero(np.r_[True, u_own[1:] != u_own[:-1], True]).tolist()
+        for lo, hi in itertools.pairwise(cuts):
+            r = int(u_own[lo])
+            m = u_smp[lo:hi]
             if (~claimed[m, tris[r]]).any():
                 claimed[m, tris[r]] = True
-                kept.append(int(r))
+                kept.append(r)
         if not kept:
             return
         kr = np.array(kept)
-        sums = np.zeros((len(rows), 2))
-        np.add.at(sums, c_own[c_in], suv[c_smp[c_in]])
+        in_own, in_uv = c_own[c_in], suv[c_smp[c_in]]
+        sums = np.column_stack(
+            [np.bincount(in_own, weights=in_uv[:, k], minlength=len(rows)) for k in range(2)]
+        )
         cnt = np.bincount(c_own[c_in], minlength=len(rows))
         self.centre[rows[kr]] = sums[kr] / np.maximum(cnt[kr], 1)[:, None]
         self.status[rows[kr]] = PART
@@ -870,16 +1002,26 @@ class _Assembly:
             idx, geoms = idx[order], geoms[order]
             starts = np.searchsorted(self.face[idx], geo_faces)
             ends = np.r_[starts[1:], len(idx)]
-            for f, lo, hi in zip(geo_faces, starts, ends, strict=True):
-                pieces: dict[int, list[tuple[BaseGeometry, int | None]]] = {0: [], 1: [], 2: []}
-                for k in range(lo, hi):
-                    c_first = int(self.first[idx[k]])
-                    pieces[int(self.tri[idx[k]])].append(
-                        (geoms[k], c_first if c_first >= 0 else None)
-                    )
-                if sum(len(v) for v in pieces.values()) < 2:
+            convex = _convex_faces(self.poly, geo_faces)
+            for f, lo, hi, quick in zip(geo_faces, starts, ends, convex.tolist(), strict=True):
+                if hi - lo < 2:
                     continue
-                out.extend(_decompose(int(f), pieces, inside, completion, tol, fa.polygons[f]))
+                pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
+                try:
+                    found = _decompose(
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick
+                    )
+                except shapely.errors.GEOSException:
+                    if not quick:
+                        raise
+                    # A compiled clip left an edge GEOS cannot node: this face by GEOS alone.
+                    redo = self._clip(idx[lo:hi], jit=False)[0]
+                    keep = ~shapely.is_empty(redo)
+                    pieces = self._pieces(idx[lo:hi][keep], redo[keep])
+                    found = _decompose(
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], False
+                    )
+                out.extend(found)
         # Deterministic order: face, then lift set, then source.
         out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
         return _with_patches(fa, out)
@@ -912,7 +1054,11 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     total = np.bincount(label, weights=area)
     rank = np.empty(len(total), dtype=int)
     rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
-    return tuple(replace(r, patch=int(rank[label[k]])) for k, r in enumerate(regions))
+    patch = rank[label].tolist()
+    return tuple(
+        Region(r.face, r.lift, r.source, r.case, r.polygon, p)
+        for r, p in zip(regions, patch, strict=True)
+    )
 
 
 def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
@@ -928,8 +1074,13 @@ class _FaceAlgebra:
     ``None`` is the empty set and the face polygon itself (by identity) the
     whole face, so that faces crossed by one set boundary cost few overlays."""
 
-    def __init__(self, whole: BaseGeometry, min_area: float) -> None:
+    def __init__(
+        self, whole: BaseGeometry, min_area: float, convex: Iterable[BaseGeometry] = ()
+    ) -> None:
         self.whole, self.min_area = whole, min_area
+        # Geometries known to be convex polygons (by id; the dict keeps them
+        # alive): their intersections go to the compiled convex clip.
+        self.convex = {id(g): g for g in convex}
 
     def union(self, geoms: list[BaseGeometry | None]) -> BaseGeometry | None:
         real = [g for g in geoms if g is not None]
@@ -946,6 +1097,11 @@ class _FaceAlgebra:
             return b
         if b is self.whole:
             return a
+        if id(a) in self.convex and id(b) in self.convex:
+            g = rs_.intersect_convex(a, b)
+            if g is not None:
+                self.convex[id(g)] = g
+            return g
         return self._nonempty(a.intersection(b))
 
     def minus(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
@@ -972,12 +1128,20 @@ def _decompose(
     completion: bool,
     tol: float,
     whole: BaseGeometry,
+    convex_pieces: bool = False,
 ) -> list[Region]:
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
-    ``whole`` is the face polygon; pieces that are that very object cover the face.
+    ``whole`` is the face polygon; pieces that are that very object cover the
+    face. With ``convex_pieces`` (a convex face, the compiled kernel present)
+    the pieces are convex polygons and their intersections skip GEOS.
     """
-    alg = _FaceAlgebra(whole, tol * tol)
+    convex = (
+        [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
+        if convex_pieces
+        else []
+    )
+    alg = _FaceAlgebra(whole, tol * tol, convex)
     # Paper R_i: pair (i, X) used for both triples without j and without k.
     paper: dict[int, BaseGeometry | None] = {}
     for i in range(3):
