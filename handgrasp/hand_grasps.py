@@ -254,6 +254,7 @@ def sample_hand_grasps(
     rounds: int = 12,
     deadline: float = math.inf,
     progress: Callable[[int, int], None] | None = None,
+    give_up: int | None = None,
 ) -> list[HandInitial]:
     """Initial FCGs taken from four-finger configurations the hand reaches, best first.
 
@@ -275,8 +276,11 @@ def sample_hand_grasps(
        whose contacts are exactly force closure with the largest margin is the
        initial grasp, the last finger's contact the P4 hint.
 
-    Stops after ``count`` grasps on distinct face triples, or when
-    ``time.perf_counter()`` passes ``deadline``; ordered by margin.
+    Stops after ``count`` grasps on distinct face triples, when
+    ``time.perf_counter()`` passes ``deadline``, or (``give_up``, optional)
+    when the ``give_up`` best-fitting placements slid gave no grasp at all
+    (the placements are tried best fit first, so the rest fit worse);
+    ordered by margin.
     ``progress(done, refine)`` is called after each slid placement.
 
     Returns
@@ -292,6 +296,8 @@ def sample_hand_grasps(
         raise InvalidArgumentError(
             "count/samples/refine", (count, samples, refine), "positive integers"
         )
+    if give_up is not None and int(give_up) < 1:
+        raise InvalidArgumentError("give_up", give_up, "a positive integer or None")
     rng = np.random.default_rng(0) if rng is None else rng
     n = int(samples)
     radii = np.array([f.tip_radius for f in hand.fingers])
@@ -331,6 +337,8 @@ def sample_hand_grasps(
     seen: set[tuple[int, ...]] = set()
     for done, k in enumerate(order[: int(refine)], start=1):
         if time.perf_counter() >= deadline:
+            break
+        if give_up is not None and done > give_up and not out:
             break
         if progress is not None:
             progress(done, int(refine))

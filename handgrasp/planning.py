@@ -21,8 +21,8 @@ given contacts
     user's grasp without a hand configuration.
 no contacts
     ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
-    the default span and, when fewer than ``top / 2`` grasps are reached, at
-    the wide span (a new sample of triples; on objects within the default
+    the default span and, when fewer than ``top / 2`` grasps and fewer than
+    :data:`ENOUGH_DISTINCT` distinct ones are reached, at the wide span (a new sample of triples; on objects within the default
     span that is the only difference, and it finds grasps there, e.g. on a
     capsule, but it is skipped when the first pass tried its whole pool:
     see :func:`_held_auto`); then
@@ -91,6 +91,7 @@ from handgrasp.ranking import (
     Plan,
     RankedGrasp,
     default_workers,
+    distinct_reached,
     rank_grasps,
     torque_length,
 )
@@ -124,6 +125,12 @@ __all__ = [
 SCREENED_PER_TOP = 2
 #: Fill-in candidates verified first when none passed the free-finger screen.
 PROBE_CANDIDATES = 4
+#: Distinct reached grasps (no two duplicates, :func:`~handgrasp.ranking.duplicate_of`)
+#: after which the held stage samples no new triples (no wide-span pass).
+ENOUGH_DISTINCT = 3
+#: Hand-first search: slid placements (best fit first, of 150) after which it gives
+#: up when none gave an initial grasp.
+HAND_FIRST_GIVE_UP = 50
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -565,9 +572,10 @@ def solve_candidates(
     warm starts. Results may miss candidates when the time budget ran out.
 
     Fail fast: when a hand configuration's free finger touches none of the
-    candidates (all are fill-ins), the first :data:`PROBE_CANDIDATES`
-    (those nearest the free finger) are verified first, and the others only
-    when one of those is reached.
+    candidates (all are fill-ins), or there is no hand configuration (the
+    geometric and given strategies), the first :data:`PROBE_CANDIDATES`
+    (nearest the free finger; best §II-C score without one) are verified
+    first, and the others only when one of those is reached.
     """
     regions = cands.regions
     seeds = gen.integers(2**63, size=len(cands.chosen))
@@ -587,10 +595,11 @@ def solve_candidates(
         lp = tuple(int(v) for v in cand.lp)
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
     deadline = req.budget.deadline
-    if cands.hint is None or cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
+    if cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
         return fours, _run_jobs(req, jobs, deadline)
-    # No candidate passed the free-finger screen: probe the nearest fill-ins first
-    # and verify the rest only when the probe reaches one.
+    # No candidate passed a free-finger screen (or there was no hand configuration
+    # to screen with): probe the first candidates and verify the rest only when
+    # the probe reaches one.
     results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
     if any(r.feasible for r in results.values()):
         results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
@@ -706,10 +715,17 @@ def plan_initials(
     note = ""
     if not any(g.feasible for g in ranked):
         reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
+        unverified = len(state.chosen) - len(results)
+        rest = (
+            f", the other {unverified} were not verified (none of the first "
+            f"{len(results)} was reached)"
+            if unverified > 0 and not req.budget.spent()
+            else ""
+        )
         note = (
             f"the hand reaches none of the {len(ranked)} candidates "
-            f"(IK failures: {', '.join(reasons) or 'unknown'}); the object may be too small "
-            "or too large for the hand (try --scale)"
+            f"(IK failures: {', '.join(reasons) or 'unknown'}){rest}; the object may be too "
+            "small or too large for the hand (try --scale)"
         )
     return Plan(poly, hand, mu, state.regions, state.chosen, ranked, backend, note, timings)
 
@@ -814,6 +830,10 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     every triple of its pool (the hand held at most ``initial_tries`` of its
     ``TRIPLE_POOL``: it holds few triples of that distribution, and a second
     sample would cost as much to end the same way, e.g. on pentakis60 x1.5).
+    "Few reached" means fewer than ``top / 2`` reached grasps *and* fewer than
+    :data:`ENOUGH_DISTINCT` distinct ones: a first pass with that many distinct
+    reached grasps is kept as it is (the wide pass would cost as much again for
+    more near-copies, e.g. on the scan-like mesh).
     """
     best: Plan | None = None
     stats: dict[str, int] = {}
@@ -864,7 +884,10 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             best is None or len(held_plan.feasible) > len(best.feasible)
         ):
             best, stats = held_plan, got
-        if best is not None and 2 * len(best.feasible) >= req.top:
+        if best is not None and (
+            2 * len(best.feasible) >= req.top
+            or distinct_reached(best.feasible) >= min(ENOUGH_DISTINCT, req.top)
+        ):
             break
     if best is not None and not best.feasible:
         note = _held_note(state.held, best, stats)
@@ -927,6 +950,7 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         count=req.initial_tries,
         deadline=req.budget.deadline,
         progress=(lambda done, total: req.report("hand-first", done, total)),
+        give_up=HAND_FIRST_GIVE_UP,
     )
     t_initial = time.perf_counter() - t0
     for hand_initial in found:
@@ -947,7 +971,8 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         f"the hand-first search tried {len(found)} initial grasps from configurations the "
         "hand reaches, and the hand reaches no candidate of those either"
         if found
-        else "the hand-first search found no four-finger configuration touching the object"
+        else "the hand-first search found no four-finger configuration touching the object "
+        f"(it gives up when the {HAND_FIRST_GIVE_UP} best-fitting palm placements give none)"
     )
     return None
 

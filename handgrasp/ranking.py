@@ -77,6 +77,7 @@ __all__ = [
     "HandInitial",
     "Plan",
     "RankedGrasp",
+    "distinct_reached",
     "duplicate_of",
     "epsilon_l1",
     "find_hand_initial_grasps",
@@ -456,6 +457,15 @@ def duplicate_of(g: RankedGrasp, others: Sequence[RankedGrasp]) -> int | None:
         if float(gap.max()) < DUPLICATE_DISTANCE_M:
             return i
     return None
+
+
+def distinct_reached(grasps: Sequence[RankedGrasp]) -> int:
+    """How many reached grasps of ``grasps`` are distinct (none duplicates an earlier one)."""
+    kept: list[RankedGrasp] = []
+    for g in grasps:
+        if g.feasible and duplicate_of(g, kept) is None:
+            kept.append(g)
+    return len(kept)
 
 
 def rank_grasps(
