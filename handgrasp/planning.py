@@ -22,8 +22,9 @@ given contacts
 no contacts
     ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
     the default span and, when fewer than ``top / 2`` grasps and fewer than
-    :data:`ENOUGH_DISTINCT` distinct ones are reached, at the wide span (a new sample of triples; on objects within the default
-    span that is the only difference, and it finds grasps there, e.g. on a
+    :data:`ENOUGH_DISTINCT` distinct ones are reached, at the wide span (a
+    new sample of triples; on objects within the default span that is the
+    only difference, and it finds grasps there, e.g. on a
     capsule, but it is skipped when the first pass tried its whole pool:
     see :func:`_held_auto`); then
     ``geometric``: the triples without a hand configuration, and
@@ -34,8 +35,11 @@ no contacts
     fourth-finger candidate, the note says so at once (its free finger
     touches no region point from any palm pose tried) instead of running
     the slower searches to exhaustion. When no candidate passes the
-    free-finger screen, the IK probes the :data:`PROBE_CANDIDATES` nearest
-    the free finger first and verifies the rest only if one is reached.
+    free-finger screen (or there is no hand configuration to screen with:
+    the geometric and given strategies), the IK probes the first
+    :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
+    The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
+    palm placements without an initial grasp.
 
 Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
@@ -43,7 +47,9 @@ the finger spacing apart, and the thumb must span the object's narrowest
 width within the hand's span); a plan that fails it has an empty ranking
 and a note. ``time_budget`` [s] bounds the whole search: stages and
 strategies are not started once it is spent, the hand-first search and the
-IK stop dispatching work, and the note says what ran.
+IK stop dispatching work, and the note says what ran. The IK runs in
+chunks of :data:`IK_CHUNK` candidates and starts no chunk once ``top``
+grasps are reached (the ranking keeps ``top``).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -131,6 +137,8 @@ ENOUGH_DISTINCT = 3
 #: Hand-first search: slid placements (best fit first, of 150) after which it gives
 #: up when none gave an initial grasp.
 HAND_FIRST_GIVE_UP = 50
+#: IK jobs dispatched together; no chunk starts once ``top`` grasps are reached.
+IK_CHUNK = 8
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -506,12 +514,20 @@ def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
 
 
 def _run_jobs(
-    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float
+    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float, enough: int | None = None
 ) -> dict[int, IKResult]:
-    """Solve the jobs in-process or in a pool; no job starts after ``deadline``."""
+    """Solve the jobs in-process or in a pool; no job starts after ``deadline``.
+
+    ``enough`` (optional): the jobs are dispatched in chunks of :data:`IK_CHUNK`
+    in their order, and no chunk starts once the finished ones reached
+    ``enough`` grasps. The chunks do not depend on ``workers``, so neither
+    does the result.
+    """
     results: dict[int, IKResult] = {}
     total = len(jobs)
     mesh = req.polyhedron.mesh
+    size = total if enough is None else IK_CHUNK
+    chunks = [jobs[i : i + size] for i in range(0, total, max(size, 1))]
 
     def done(k: int, packed: dict[str, Any]) -> None:
         results[k] = _unpack(packed)
@@ -519,14 +535,20 @@ def _run_jobs(
             req.progress(len(results), total)
         req.report("IK", len(results), total)
 
+    def satisfied() -> bool:
+        return enough is not None and sum(r.feasible for r in results.values()) >= enough
+
     # A handful of jobs (the fail-fast probe) costs less in-process than a pool's start.
     if req.workers <= 1 or total <= PROBE_CANDIDATES:
         _WORKER.update(hand=req.hand, mesh=mesh)
         try:
-            for job in jobs:
-                if time.perf_counter() >= deadline:
+            for chunk in chunks:
+                if satisfied():
                     break
-                done(*_solve_job(job))
+                for job in chunk:
+                    if time.perf_counter() >= deadline:
+                        return results
+                    done(*_solve_job(job))
         finally:
             _WORKER.clear()
         return results
@@ -541,14 +563,17 @@ def _run_jobs(
         initializer=_init_worker,
         initargs=(hand_arg, np.asarray(mesh.vertices), np.asarray(mesh.faces)),
     ) as pool:
-        futures = [pool.submit(_solve_job, job) for job in jobs]
-        for fut in as_completed(futures):
-            if fut.cancelled():
-                continue
-            done(*fut.result())
-            if time.perf_counter() >= deadline:
-                for other in futures:
-                    other.cancel()
+        for chunk in chunks:
+            if satisfied() or time.perf_counter() >= deadline:
+                break
+            futures = [pool.submit(_solve_job, job) for job in chunk]
+            for fut in as_completed(futures):
+                if fut.cancelled():
+                    continue
+                done(*fut.result())
+                if time.perf_counter() >= deadline:
+                    for other in futures:
+                        other.cancel()
     return results
 
 
@@ -569,7 +594,9 @@ def solve_candidates(
     With a hand configuration, each candidate's IK uses its finger
     assignment and starts from it with the free finger on the candidate's
     best workspace sample; otherwise the IK searches assignments from its
-    warm starts. Results may miss candidates when the time budget ran out.
+    warm starts. Results may miss candidates when the time budget ran out,
+    and the candidates after the :data:`IK_CHUNK` chunk in which ``top``
+    grasps were reached are not verified (the ranking keeps ``top``).
 
     Fail fast: when a hand configuration's free finger touches none of the
     candidates (all are fill-ins), or there is no hand configuration (the
@@ -596,13 +623,14 @@ def solve_candidates(
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
     deadline = req.budget.deadline
     if cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
-        return fours, _run_jobs(req, jobs, deadline)
+        return fours, _run_jobs(req, jobs, deadline, req.top)
     # No candidate passed a free-finger screen (or there was no hand configuration
     # to screen with): probe the first candidates and verify the rest only when
     # the probe reaches one.
     results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
     if any(r.feasible for r in results.values()):
-        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
+        found = sum(r.feasible for r in results.values())
+        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline, req.top - found))
     return fours, results
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from types import MappingProxyType
 
 import numpy as np
@@ -13,7 +14,13 @@ from handgrasp.exceptions import InvalidArgumentError
 from handgrasp.ik.result import IKResult
 from handgrasp.planning import AUTO_STRATEGIES, GIVEN_STRATEGIES, plan
 from handgrasp.polyhedron import Polyhedron
-from handgrasp.ranking import DUPLICATE_DISTANCE_M, RankedGrasp, duplicate_of, rank_grasps
+from handgrasp.ranking import (
+    DUPLICATE_DISTANCE_M,
+    RankedGrasp,
+    distinct_reached,
+    duplicate_of,
+    rank_grasps,
+)
 from tests.ik_fixtures import check_independently, hand
 
 MU = 0.36
@@ -169,3 +176,75 @@ def test_top_k_gives_k_distinct_grasps_on_the_box():
         assert max(chk.tip_error_m.values()) < 1.5e-3, chk
         assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
         assert chk.max_depth_m < 2e-3, chk
+
+
+def test_distinct_reached_counts_reached_grasps_no_two_duplicates():
+    a = {"thumb": 0, "index": 1, "middle": 2, "ring": 3}
+    b = {"thumb": 1, "index": 0, "middle": 2, "ring": 3}
+    near = 0.4 * DUPLICATE_DISTANCE_M
+    grasps = [
+        _grasp(0, [0.0, 0.02, 0.0], 0.9, a),
+        _grasp(1, [near, 0.02, 0.0], 0.89, a),  # duplicate of 0
+        _grasp(2, [0.0, 0.02, 0.01], 0.87, a),  # distinct
+        _grasp(3, [near, 0.02, 0.0], 0.5, b),  # other assignment: distinct
+        replace(_grasp(4, [0.0, 0.02, -0.01], 0.4, a), ik=_ik(a, feasible=False)),
+    ]
+    # Reference: greedy over the reached grasps with the definition written out.
+    kept: list[RankedGrasp] = []
+    for g in grasps:
+        if not g.feasible:
+            continue
+        if not any(
+            dict(g.ik.assignment) == dict(h.ik.assignment)
+            and np.linalg.norm(g.contacts - h.contacts, axis=1).max() < DUPLICATE_DISTANCE_M
+            for h in kept
+        ):
+            kept.append(g)
+    assert distinct_reached(grasps) == len(kept) == 3
+    assert distinct_reached(grasps[4:]) == 0
+
+
+def test_ik_stops_dispatching_chunks_once_enough_are_reached(monkeypatch):
+    # Fake jobs: job k is reached when k >= 10. With enough=2 the first chunk
+    # (jobs 0-7) reaches none, the second (8-15) reaches 6: no third chunk.
+    def fake(job):
+        return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] >= 10))
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=4, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    jobs = [(k,) for k in range(30)]
+    got = planning._run_jobs(req, jobs, math.inf, enough=2)
+    assert sorted(got) == list(range(2 * planning.IK_CHUNK))
+    assert sum(r.feasible for r in got.values()) == 2 * planning.IK_CHUNK - 10
+    assert sorted(planning._run_jobs(req, jobs, math.inf)) == list(range(30))
+
+
+def test_hand_first_gives_up_after_placements_without_a_grasp():
+    # pentakis60 x1.5: the hand-first search finds no grasp there; with
+    # give_up=3 it slides 3 placements and stops.
+    from handgrasp.hand_grasps import sample_hand_grasps
+
+    calls: list[int] = []
+    found = sample_hand_grasps(
+        _poly("pentakis60", 1.5), MU, hand(), np.random.default_rng(0), count=3,
+        give_up=3, progress=lambda done, _t: calls.append(done),
+    )  # fmt: skip
+    assert found == [] and calls == [1, 2, 3]
+    with pytest.raises(InvalidArgumentError, match="give_up"):
+        sample_hand_grasps(_poly("box", 1.5), MU, hand(), give_up=0)
+
+
+def test_geometric_search_probes_before_verifying_everything():
+    # The baseline pipeline (no holds) on the 8 cm ovoid: the first candidates'
+    # IK fails, so the rest are not verified, and the note says so.
+    p = plan(
+        _poly("pentakis60", 1.5), hand(), MU, workers=1, hold_initial=False, hand_first=False,
+        rng=np.random.default_rng(0),
+    )  # fmt: skip
+    assert not p.feasible
+    assert len(p.grasps) == planning.PROBE_CANDIDATES < len(p.candidates)
+    assert "were not verified" in p.note
