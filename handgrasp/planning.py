@@ -112,9 +112,11 @@ __all__ = [
     "CandidateSet",
     "InitialGrasp",
     "PlanRequest",
+    "ScreenedSet",
     "Strategy",
     "candidates_of",
     "default_workers",
+    "fill_candidates",
     "held_grasp",
     "initial_triples",
     "object_diameter",
@@ -122,6 +124,7 @@ __all__ = [
     "plan_initials",
     "reach_test",
     "regions_of",
+    "screen_candidates",
     "solve_candidates",
     "validate_request",
 ]
@@ -394,27 +397,42 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     )
 
 
-def candidates_of(
-    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
-) -> CandidateSet:
-    """P4 candidates: screened by the free finger's reach first, then fill-ins.
+@dataclass(frozen=True)
+class ScreenedSet:
+    """The screened part of :func:`candidates_of`, before the fill-in candidates.
 
-    With a hand configuration, the region points its free finger touches
-    (:func:`~handgrasp.screening.screened_candidates`, ``SCREENED_PER_TOP * top``
-    of them) come first, the hand's
-    own fourth contact before them when a region holds it; the list is
-    filled with the other candidates nearest to the free finger. All are at
-    least the finger spacing from the initial contacts; those within the
-    duplicate distance of a better one come after the others
-    (:func:`_spread`). Unscreened candidates
-    miss more often: one extra is verified per unscreened candidate among
-    the first ``top`` (the ranking keeps ``top``).
+    Held initial grasps are compared by it (:func:`plan_initials`); only the
+    one kept is filled (:func:`fill_candidates`), so the others cost no
+    fill-in selection.
     """
+
+    regions: RegionSet
+    hint: HandInitial | None
+    free_finger: FreeFingerScreen | None
+    free_of: Mapping[int, tuple[FreeFingerScreen, np.ndarray | None]]
+    #: Screened candidates (``SCREENED_PER_TOP * top`` at most), best first.
+    near: tuple[Candidate, ...]
+    #: The hand's own fourth contact as a candidate, when a region holds it.
+    first: Candidate | None
+    #: The hint was settled (its fourth contact is then a verified P4).
+    settled: bool
+    #: Seed of the fill-in selection (drawn before the screen, as it always was).
+    seed: int
+    #: Screened candidates among the first ``top`` before any fill-in: an upper
+    #: bound of :attr:`CandidateSet.screened` after filling, equal to it when the
+    #: screened candidates fill the list.
+    screened: int
+
+
+def screen_candidates(
+    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
+) -> ScreenedSet:
+    """The screened P4 candidates of one initial grasp (see :func:`candidates_of`)."""
     top = req.top
     hint = initial.hints[0] if initial.hints else None
     if not regions.regions:
-        return CandidateSet(regions, (), hint, None, {}, 0)
-    sel_rng = np.random.default_rng(gen.integers(2**63))
+        return ScreenedSet(regions, hint, None, {}, (), None, False, 0, 0)
+    seed = int(gen.integers(2**63))
     near: list[Candidate] = []
     free_finger: FreeFingerScreen | None = None
     free_of: dict[int, tuple[FreeFingerScreen, np.ndarray | None]] = {}
@@ -430,28 +448,70 @@ def candidates_of(
         near = [c for c, _f in screened]
         free_of = {id(c): f for c, f in screened}
     first = _hint_candidate(regions, hint) if hint is not None else None
+    part = ScreenedSet(regions, hint, free_finger, free_of, tuple(near), first, settled, seed, 0)
+    chosen, screened_ids = _chosen(req, part, [])
+    return replace(part, screened=sum(1 for c in chosen[:top] if id(c) in screened_ids))
+
+
+def _chosen(
+    req: PlanRequest, part: ScreenedSet, fill: list[Candidate]
+) -> tuple[list[Candidate], set[int]]:
+    """The hint's candidate, the screened ones, then ``fill``; far from the contacts, spread."""
+    pool = [*part.near, *fill]
+    if part.first is not None:
+        pool = [part.first, *pool]
+    keep = far_from(
+        np.array([c.point for c in pool]).reshape(-1, 3),
+        part.regions.contacts.points,
+        req.spacing,
+    )
+    screened_ids = {id(c) for c in part.near}
+    if part.first is not None and part.settled:
+        screened_ids.add(id(part.first))
+    return _spread([c for c, ok in zip(pool, keep, strict=True) if ok]), screened_ids
+
+
+def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
+    """The screened candidates filled up with the others (see :func:`candidates_of`)."""
+    top = req.top
+    regions, hint = part.regions, part.hint
+    if not regions.regions:
+        return CandidateSet(regions, (), hint, None, {}, 0)
     # The unscreened candidates are only needed to fill the list.
-    filled = len(near) + (first is not None and settled) >= top
-    pool = [] if filled else select_candidates(regions, 4 * top, rng=sel_rng)
+    filled = len(part.near) + (part.first is not None and part.settled) >= top
+    pool = (
+        [] if filled else select_candidates(regions, 4 * top, rng=np.random.default_rng(part.seed))
+    )
     if hint is not None:
         # Nearest to the hand's fourth finger first (stable: ties keep score order).
         gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
         pool = [pool[i] for i in np.argsort(gap, kind="stable")]
-    pool = [*near, *pool]
-    if first is not None:
-        pool = [first, *pool]
-    keep = far_from(
-        np.array([c.point for c in pool]).reshape(-1, 3), regions.contacts.points, req.spacing
-    )
-    chosen = _spread([c for c, ok in zip(pool, keep, strict=True) if ok])
-    screened_ids = {id(c) for c in near}
-    if first is not None and settled:
-        screened_ids.add(id(first))
+    chosen, screened_ids = _chosen(req, part, pool)
     extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
     n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
     return CandidateSet(
-        regions, tuple(chosen[: top + extra]), hint, free_finger, free_of, n_screened
+        regions, tuple(chosen[: top + extra]), hint, part.free_finger, part.free_of, n_screened
     )
+
+
+def candidates_of(
+    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
+) -> CandidateSet:
+    """P4 candidates: screened by the free finger's reach first, then fill-ins.
+
+    With a hand configuration, the region points its free finger touches
+    (:func:`~handgrasp.screening.screened_candidates`, ``SCREENED_PER_TOP * top``
+    of them) come first, the hand's
+    own fourth contact before them when a region holds it; the list is
+    filled with the other candidates nearest to the free finger. All are at
+    least the finger spacing from the initial contacts; those within the
+    duplicate distance of a better one come after the others
+    (:func:`_spread`). Unscreened candidates
+    miss more often: one extra is verified per unscreened candidate among
+    the first ``top`` (the ranking keeps ``top``). The two steps are
+    :func:`screen_candidates` and :func:`fill_candidates`.
+    """
+    return fill_candidates(req, screen_candidates(req, regions, initial, gen))
 
 
 def _spread(pool: list[Candidate]) -> list[Candidate]:
@@ -680,15 +740,18 @@ def plan_initials(
 ) -> Plan:
     """Regions -> screen -> IK -> rank for the first initial grasp with candidates.
 
-    Held initial grasps are compared by their screened candidates instead:
-    the one with the most is kept, and the search stops at one with at least
-    a quarter of ``top`` screened. Stops early when the time budget is spent.
+    Held initial grasps are compared by their screened candidates instead
+    (:attr:`ScreenedSet.screened`, before fill-ins): the one with the most is
+    kept, and the search stops at one with at least a quarter of ``top``
+    screened; only the kept one is filled (:func:`fill_candidates`). Stops
+    early when the time budget is spent.
     ``stats`` (optional) receives ``screened``: the candidates of the chosen
     grasp that passed the free-finger screen, and ``verified``: those solved.
     """
     timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
     picked: CandidateSet | None = None
     last: CandidateSet | None = None
+    held: list[ScreenedSet] = []  # screened, not yet filled (held initial grasps)
     spent = False
     for n, initial in enumerate(initials, start=1):
         t1 = time.perf_counter()
@@ -697,18 +760,32 @@ def plan_initials(
         t2 = time.perf_counter()
         timings["regions"] += t2 - t1
         req.report("screen", n, 0)
-        last = candidates_of(req, found, initial, gen)
+        part = screen_candidates(req, found, initial, gen)
+        if not initial.held:
+            last = fill_candidates(req, part)
+            timings["selection"] += time.perf_counter() - t2
+            if last.chosen:
+                picked = last
+                break
+            continue
         timings["selection"] += time.perf_counter() - t2
-        if last.chosen and not initial.held:
-            picked = last
-            break
-        if last.chosen and (picked is None or last.screened > picked.screened):
-            picked = last
-        if picked is not None and last.screened >= max(1, req.top // 4):
+        held.append(part)
+        if part.regions.regions and part.screened >= max(1, req.top // 4):
             break
         if req.budget.spent():
             spent = True
             break
+    if held and picked is None:
+        # Fill only the held grasp kept: most screened first (the first of equals);
+        # the next one only when every candidate of the first is too near a contact.
+        t2 = time.perf_counter()
+        order = sorted(range(len(held)), key=lambda i: (-held[i].screened, i))
+        for i in [i for i in order if held[i].regions.regions] or [len(held) - 1]:
+            last = fill_candidates(req, held[i])
+            if last.chosen:
+                picked = last
+                break
+        timings["selection"] += time.perf_counter() - t2
     state = picked if picked is not None else last
     poly, hand, mu, backend = req.polyhedron, req.hand, req.mu, req.backend
     if state is None:

@@ -248,3 +248,29 @@ def test_geometric_search_probes_before_verifying_everything():
     assert not p.feasible
     assert len(p.grasps) == planning.PROBE_CANDIDATES < len(p.candidates)
     assert "were not verified" in p.note
+
+
+def test_only_the_kept_held_grasp_is_filled(monkeypatch):
+    # pentakis60 x1.5: the hand holds 2 initial grasps, its free finger screens
+    # no candidate of either; both are screened, only the one kept gets the
+    # fill-in selection (planning.select_candidates; the screen has its own).
+    fills: list[int] = []
+    real = planning.select_candidates
+
+    def counted(regions, count, **kw):
+        fills.append(count)
+        return real(regions, count, **kw)
+
+    monkeypatch.setattr(planning, "select_candidates", counted)
+    screens: list[planning.ScreenedSet] = []
+    real_screen = planning.screen_candidates
+
+    def seen(req, regions, initial, gen):
+        screens.append(real_screen(req, regions, initial, gen))
+        return screens[-1]
+
+    monkeypatch.setattr(planning, "screen_candidates", seen)
+    p = plan(_poly("pentakis60", 1.5), hand(), MU, workers=1, rng=np.random.default_rng(0))
+    assert "holds 2 of the initial grasps" in p.note
+    assert len(screens) == 2 and all(s.screened == 0 for s in screens)
+    assert fills == [4 * planning.DEFAULT_TOP]
