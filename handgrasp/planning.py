@@ -142,6 +142,8 @@ ENOUGH_DISTINCT = 3
 HAND_FIRST_GIVE_UP = 50
 #: IK jobs dispatched together; no chunk starts once ``top`` grasps are reached.
 IK_CHUNK = 8
+#: IK starts of a fill-in candidate (not screened) started from a hand configuration.
+FILL_IN_STARTS = 1
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -653,10 +655,13 @@ def solve_candidates(
 
     With a hand configuration, each candidate's IK uses its finger
     assignment and starts from it with the free finger on the candidate's
-    best workspace sample; otherwise the IK searches assignments from its
-    warm starts. Results may miss candidates when the time budget ran out,
-    and the candidates after the :data:`IK_CHUNK` chunk in which ``top``
-    grasps were reached are not verified (the ranking keeps ``top``).
+    best workspace sample (fill-ins the free finger did not screen, except
+    the first candidate, get :data:`FILL_IN_STARTS` starts instead of
+    ``max_starts``: most of them fail, and a failure costs every start);
+    otherwise the IK searches assignments from its warm starts. Results may
+    miss candidates when the time budget ran out, and the candidates after
+    the :data:`IK_CHUNK` chunk in which ``top`` grasps were reached are not
+    verified (the ranking keeps ``top``).
 
     Fail fast: when a hand configuration's free finger touches none of the
     candidates (all are fill-ins), or there is no hand configuration (the
@@ -677,6 +682,10 @@ def solve_candidates(
         if cands.hint is not None and cands.free_finger is not None:
             screen, joints = cands.free_of.get(id(cand), (cands.free_finger, None))
             options["assignment"] = screen.hint.assignment
+            if id(cand) not in cands.free_of and k > 0:
+                # A fill-in the free finger did not screen: most fail, each failure
+                # costing every start; one start (from the hand's configuration).
+                options["max_starts"] = min(req.max_starts, FILL_IN_STARTS)
             if req.backend == "pinocchio":
                 options["start"] = screen.start(pts4[3], nrm4[3], joints)
         lp = tuple(int(v) for v in cand.lp)
