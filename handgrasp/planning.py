@@ -421,9 +421,13 @@ class ScreenedSet:
     #: Seed of the fill-in selection (drawn before the screen, as it always was).
     seed: int
     #: Screened candidates among the first ``top`` before any fill-in: an upper
-    #: bound of :attr:`CandidateSet.screened` after filling, equal to it when the
-    #: screened candidates fill the list.
+    #: bound of :attr:`CandidateSet.screened` after filling, equal to it when
+    #: :attr:`exact`.
     screened: int
+    #: The fill-ins cannot change :attr:`screened`: the distinct candidates
+    #: before them fill the first ``top``, or no screened one is a near-duplicate
+    #: (fill-ins only pass those).
+    exact: bool = True
 
 
 def screen_candidates(
@@ -451,14 +455,23 @@ def screen_candidates(
         free_of = {id(c): f for c, f in screened}
     first = _hint_candidate(regions, hint) if hint is not None else None
     part = ScreenedSet(regions, hint, free_finger, free_of, tuple(near), first, settled, seed, 0)
-    chosen, screened_ids = _chosen(req, part, [])
-    return replace(part, screened=sum(1 for c in chosen[:top] if id(c) in screened_ids))
+    chosen, screened_ids, n_kept = _chosen(req, part, [])
+    moved = any(id(c) in screened_ids for c in chosen[n_kept:])
+    return replace(
+        part,
+        screened=sum(1 for c in chosen[:top] if id(c) in screened_ids),
+        exact=n_kept >= top or not moved,
+    )
 
 
 def _chosen(
     req: PlanRequest, part: ScreenedSet, fill: list[Candidate]
-) -> tuple[list[Candidate], set[int]]:
-    """The hint's candidate, the screened ones, then ``fill``; far from the contacts, spread."""
+) -> tuple[list[Candidate], set[int], int]:
+    """The hint's candidate, the screened ones, then ``fill``; far from the contacts, spread.
+
+    Also returns the ids of the screened candidates and how many of the list
+    are distinct (the rest are near-duplicates moved last, :func:`_spread`).
+    """
     pool = [*part.near, *fill]
     if part.first is not None:
         pool = [part.first, *pool]
@@ -470,7 +483,8 @@ def _chosen(
     screened_ids = {id(c) for c in part.near}
     if part.first is not None and part.settled:
         screened_ids.add(id(part.first))
-    return _spread([c for c, ok in zip(pool, keep, strict=True) if ok]), screened_ids
+    kept, later = _spread_parts([c for c, ok in zip(pool, keep, strict=True) if ok])
+    return kept + later, screened_ids, len(kept)
 
 
 def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
@@ -488,7 +502,7 @@ def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
         # Nearest to the hand's fourth finger first (stable: ties keep score order).
         gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
         pool = [pool[i] for i in np.argsort(gap, kind="stable")]
-    chosen, screened_ids = _chosen(req, part, pool)
+    chosen, screened_ids, _n = _chosen(req, part, pool)
     extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
     n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
     return CandidateSet(
@@ -524,12 +538,18 @@ def _spread(pool: list[Candidate]) -> list[Candidate]:
     (with the same assignment): the distinct ones are verified first, the
     others (in their order) only fill the list.
     """
+    kept, later = _spread_parts(pool)
+    return kept + later
+
+
+def _spread_parts(pool: list[Candidate]) -> tuple[list[Candidate], list[Candidate]]:
+    """:func:`_spread` as its two parts: the distinct candidates, the near-duplicates."""
     kept: list[Candidate] = []
     later: list[Candidate] = []
     for c in pool:
         near = any(float(np.linalg.norm(c.point - k.point)) < DUPLICATE_DISTANCE_M for k in kept)
         (later if near else kept).append(c)
-    return kept + later
+    return kept, later
 
 
 _WORKER: dict[str, Any] = {}
@@ -749,18 +769,21 @@ def plan_initials(
 ) -> Plan:
     """Regions -> screen -> IK -> rank for the first initial grasp with candidates.
 
-    Held initial grasps are compared by their screened candidates instead
-    (:attr:`ScreenedSet.screened`, before fill-ins): the one with the most is
-    kept, and the search stops at one with at least a quarter of ``top``
-    screened; only the kept one is filled (:func:`fill_candidates`). Stops
-    early when the time budget is spent.
+    Held initial grasps are compared by their screened candidates instead:
+    the one with the most is kept, and the search stops at one with at least
+    a quarter of ``top`` screened. Only the kept one gets the fill-in
+    candidates (:func:`fill_candidates`), and the others only when the
+    fill-ins could change their count (:attr:`ScreenedSet.exact`), so the
+    choice is the same as with every grasp filled. Stops early when the time
+    budget is spent.
     ``stats`` (optional) receives ``screened``: the candidates of the chosen
     grasp that passed the free-finger screen, and ``verified``: those solved.
     """
     timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
     picked: CandidateSet | None = None
     last: CandidateSet | None = None
-    held: list[ScreenedSet] = []  # screened, not yet filled (held initial grasps)
+    # Held initial grasps: screened, and filled when that was needed to compare them.
+    held: list[tuple[ScreenedSet, CandidateSet | None]] = []
     spent = False
     for n, initial in enumerate(initials, start=1):
         t1 = time.perf_counter()
@@ -777,9 +800,12 @@ def plan_initials(
                 picked = last
                 break
             continue
+        # The fill-in is needed now only when it may change the screened count.
+        filled = None if part.exact or not part.regions.regions else fill_candidates(req, part)
         timings["selection"] += time.perf_counter() - t2
-        held.append(part)
-        if part.regions.regions and part.screened >= max(1, req.top // 4):
+        held.append((part, filled))
+        count = part.screened if filled is None else filled.screened
+        if part.regions.regions and count >= max(1, req.top // 4):
             break
         if req.budget.spent():
             spent = True
@@ -788,9 +814,15 @@ def plan_initials(
         # Fill only the held grasp kept: most screened first (the first of equals);
         # the next one only when every candidate of the first is too near a contact.
         t2 = time.perf_counter()
-        order = sorted(range(len(held)), key=lambda i: (-held[i].screened, i))
-        for i in [i for i in order if held[i].regions.regions] or [len(held) - 1]:
-            last = fill_candidates(req, held[i])
+
+        def screened_of(i: int) -> int:
+            part, filled = held[i]
+            return part.screened if filled is None else filled.screened
+
+        order = sorted(range(len(held)), key=lambda i: (-screened_of(i), i))
+        for i in [i for i in order if held[i][0].regions.regions] or [len(held) - 1]:
+            part, filled = held[i]
+            last = filled if filled is not None else fill_candidates(req, part)
             if last.chosen:
                 picked = last
                 break

@@ -274,3 +274,26 @@ def test_only_the_kept_held_grasp_is_filled(monkeypatch):
     assert "holds 2 of the initial grasps" in p.note
     assert len(screens) == 2 and all(s.screened == 0 for s in screens)
     assert fills == [4 * planning.DEFAULT_TOP]
+
+
+@pytest.mark.parametrize(("name", "scale"), [("frustum14", 1.5), ("pentakis60", 2.0)])
+def test_screened_count_before_fill_ins_is_exact_when_it_says_so(monkeypatch, name, scale):
+    # Each held grasp's screened count before fill-ins is an upper bound of the
+    # count after them, and equal when ``exact``: checked by filling every one.
+    seen: list[tuple[planning.PlanRequest, planning.ScreenedSet]] = []
+    real = planning.screen_candidates
+
+    def keep(req, regions, initial, gen):
+        seen.append((req, real(req, regions, initial, gen)))
+        return seen[-1][1]
+
+    monkeypatch.setattr(planning, "screen_candidates", keep)
+    p = plan(_poly(name, scale), hand(), MU, workers=1, rng=np.random.default_rng(0))
+    assert p.feasible and seen
+    for req, part in seen:
+        after = planning.fill_candidates(req, part).screened
+        assert after <= part.screened
+        if part.exact:
+            assert after == part.screened
+    if name == "frustum14":  # there the fill-ins do change a count: both cases are checked
+        assert any(not part.exact for _req, part in seen)
