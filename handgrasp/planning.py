@@ -21,9 +21,10 @@ given contacts
     user's grasp without a hand configuration.
 no contacts
     ``held``: geometric triples (:func:`initial_triples`) the hand holds, at
-    the default span and, when fewer than ``top / 2`` grasps are reached, at
-    the wide span (a new sample of triples; on objects within the default
-    span that is the only difference, and it finds grasps there, e.g. on a
+    the default span and, when fewer than ``top / 2`` grasps and fewer than
+    :data:`ENOUGH_DISTINCT` distinct ones are reached, at the wide span (a
+    new sample of triples; on objects within the default span that is the
+    only difference, and it finds grasps there, e.g. on a
     capsule, but it is skipped when the first pass tried its whole pool:
     see :func:`_held_auto`); then
     ``geometric``: the triples without a hand configuration, and
@@ -34,8 +35,11 @@ no contacts
     fourth-finger candidate, the note says so at once (its free finger
     touches no region point from any palm pose tried) instead of running
     the slower searches to exhaustion. When no candidate passes the
-    free-finger screen, the IK probes the :data:`PROBE_CANDIDATES` nearest
-    the free finger first and verifies the rest only if one is reached.
+    free-finger screen (or there is no hand configuration to screen with:
+    the geometric and given strategies), the IK probes the first
+    :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
+    The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
+    palm placements without an initial grasp.
 
 Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
@@ -43,7 +47,9 @@ the finger spacing apart, and the thumb must span the object's narrowest
 width within the hand's span); a plan that fails it has an empty ranking
 and a note. ``time_budget`` [s] bounds the whole search: stages and
 strategies are not started once it is spent, the hand-first search and the
-IK stop dispatching work, and the note says what ran.
+IK stop dispatching work, and the note says what ran. The IK runs in
+chunks of :data:`IK_CHUNK` candidates and starts no chunk once ``top``
+grasps are reached (the ranking keeps ``top``).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -91,6 +97,7 @@ from handgrasp.ranking import (
     Plan,
     RankedGrasp,
     default_workers,
+    distinct_reached,
     rank_grasps,
     torque_length,
 )
@@ -105,9 +112,11 @@ __all__ = [
     "CandidateSet",
     "InitialGrasp",
     "PlanRequest",
+    "ScreenedSet",
     "Strategy",
     "candidates_of",
     "default_workers",
+    "fill_candidates",
     "held_grasp",
     "initial_triples",
     "object_diameter",
@@ -115,6 +124,7 @@ __all__ = [
     "plan_initials",
     "reach_test",
     "regions_of",
+    "screen_candidates",
     "solve_candidates",
     "validate_request",
 ]
@@ -124,6 +134,16 @@ __all__ = [
 SCREENED_PER_TOP = 2
 #: Fill-in candidates verified first when none passed the free-finger screen.
 PROBE_CANDIDATES = 4
+#: Distinct reached grasps (no two duplicates, :func:`~handgrasp.ranking.duplicate_of`)
+#: after which the held stage samples no new triples (no wide-span pass).
+ENOUGH_DISTINCT = 3
+#: Hand-first search: slid placements (best fit first, of 150) after which it gives
+#: up when none gave an initial grasp.
+HAND_FIRST_GIVE_UP = 50
+#: IK jobs dispatched together; no chunk starts once ``top`` grasps are reached.
+IK_CHUNK = 8
+#: IK starts of a fill-in candidate (not screened) started from a hand configuration.
+FILL_IN_STARTS = 1
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -379,27 +399,46 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     )
 
 
-def candidates_of(
-    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
-) -> CandidateSet:
-    """P4 candidates: screened by the free finger's reach first, then fill-ins.
+@dataclass(frozen=True)
+class ScreenedSet:
+    """The screened part of :func:`candidates_of`, before the fill-in candidates.
 
-    With a hand configuration, the region points its free finger touches
-    (:func:`~handgrasp.screening.screened_candidates`, ``SCREENED_PER_TOP * top``
-    of them) come first, the hand's
-    own fourth contact before them when a region holds it; the list is
-    filled with the other candidates nearest to the free finger. All are at
-    least the finger spacing from the initial contacts; those within the
-    duplicate distance of a better one come after the others
-    (:func:`_spread`). Unscreened candidates
-    miss more often: one extra is verified per unscreened candidate among
-    the first ``top`` (the ranking keeps ``top``).
+    Held initial grasps are compared by it (:func:`plan_initials`); only the
+    one kept is filled (:func:`fill_candidates`), so the others cost no
+    fill-in selection.
     """
+
+    regions: RegionSet
+    hint: HandInitial | None
+    free_finger: FreeFingerScreen | None
+    free_of: Mapping[int, tuple[FreeFingerScreen, np.ndarray | None]]
+    #: Screened candidates (``SCREENED_PER_TOP * top`` at most), best first.
+    near: tuple[Candidate, ...]
+    #: The hand's own fourth contact as a candidate, when a region holds it.
+    first: Candidate | None
+    #: The hint was settled (its fourth contact is then a verified P4).
+    settled: bool
+    #: Seed of the fill-in selection (drawn before the screen, as it always was).
+    seed: int
+    #: Screened candidates among the first ``top`` before any fill-in: an upper
+    #: bound of :attr:`CandidateSet.screened` after filling, equal to it when
+    #: :attr:`exact`.
+    screened: int
+    #: The fill-ins cannot change :attr:`screened`: the distinct candidates
+    #: before them fill the first ``top``, or no screened one is a near-duplicate
+    #: (fill-ins only pass those).
+    exact: bool = True
+
+
+def screen_candidates(
+    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
+) -> ScreenedSet:
+    """The screened P4 candidates of one initial grasp (see :func:`candidates_of`)."""
     top = req.top
     hint = initial.hints[0] if initial.hints else None
     if not regions.regions:
-        return CandidateSet(regions, (), hint, None, {}, 0)
-    sel_rng = np.random.default_rng(gen.integers(2**63))
+        return ScreenedSet(regions, hint, None, {}, (), None, False, 0, 0)
+    seed = int(gen.integers(2**63))
     near: list[Candidate] = []
     free_finger: FreeFingerScreen | None = None
     free_of: dict[int, tuple[FreeFingerScreen, np.ndarray | None]] = {}
@@ -415,28 +454,80 @@ def candidates_of(
         near = [c for c, _f in screened]
         free_of = {id(c): f for c, f in screened}
     first = _hint_candidate(regions, hint) if hint is not None else None
+    part = ScreenedSet(regions, hint, free_finger, free_of, tuple(near), first, settled, seed, 0)
+    chosen, screened_ids, n_kept = _chosen(req, part, [])
+    moved = any(id(c) in screened_ids for c in chosen[n_kept:])
+    return replace(
+        part,
+        screened=sum(1 for c in chosen[:top] if id(c) in screened_ids),
+        exact=n_kept >= top or not moved,
+    )
+
+
+def _chosen(
+    req: PlanRequest, part: ScreenedSet, fill: list[Candidate]
+) -> tuple[list[Candidate], set[int], int]:
+    """The hint's candidate, the screened ones, then ``fill``; far from the contacts, spread.
+
+    Also returns the ids of the screened candidates and how many of the list
+    are distinct (the rest are near-duplicates moved last, :func:`_spread`).
+    """
+    pool = [*part.near, *fill]
+    if part.first is not None:
+        pool = [part.first, *pool]
+    keep = far_from(
+        np.array([c.point for c in pool]).reshape(-1, 3),
+        part.regions.contacts.points,
+        req.spacing,
+    )
+    screened_ids = {id(c) for c in part.near}
+    if part.first is not None and part.settled:
+        screened_ids.add(id(part.first))
+    kept, later = _spread_parts([c for c, ok in zip(pool, keep, strict=True) if ok])
+    return kept + later, screened_ids, len(kept)
+
+
+def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
+    """The screened candidates filled up with the others (see :func:`candidates_of`)."""
+    top = req.top
+    regions, hint = part.regions, part.hint
+    if not regions.regions:
+        return CandidateSet(regions, (), hint, None, {}, 0)
     # The unscreened candidates are only needed to fill the list.
-    filled = len(near) + (first is not None and settled) >= top
-    pool = [] if filled else select_candidates(regions, 4 * top, rng=sel_rng)
+    filled = len(part.near) + (part.first is not None and part.settled) >= top
+    pool = (
+        [] if filled else select_candidates(regions, 4 * top, rng=np.random.default_rng(part.seed))
+    )
     if hint is not None:
         # Nearest to the hand's fourth finger first (stable: ties keep score order).
         gap = [float(np.linalg.norm(c.point - hint.fourth)) for c in pool]
         pool = [pool[i] for i in np.argsort(gap, kind="stable")]
-    pool = [*near, *pool]
-    if first is not None:
-        pool = [first, *pool]
-    keep = far_from(
-        np.array([c.point for c in pool]).reshape(-1, 3), regions.contacts.points, req.spacing
-    )
-    chosen = _spread([c for c, ok in zip(pool, keep, strict=True) if ok])
-    screened_ids = {id(c) for c in near}
-    if first is not None and settled:
-        screened_ids.add(id(first))
+    chosen, screened_ids, _n = _chosen(req, part, pool)
     extra = sum(1 for c in chosen[:top] if id(c) not in screened_ids) if hint is not None else 0
     n_screened = sum(1 for c in chosen[:top] if id(c) in screened_ids)
     return CandidateSet(
-        regions, tuple(chosen[: top + extra]), hint, free_finger, free_of, n_screened
+        regions, tuple(chosen[: top + extra]), hint, part.free_finger, part.free_of, n_screened
     )
+
+
+def candidates_of(
+    req: PlanRequest, regions: RegionSet, initial: InitialGrasp, gen: np.random.Generator
+) -> CandidateSet:
+    """P4 candidates: screened by the free finger's reach first, then fill-ins.
+
+    With a hand configuration, the region points its free finger touches
+    (:func:`~handgrasp.screening.screened_candidates`, ``SCREENED_PER_TOP * top``
+    of them) come first, the hand's
+    own fourth contact before them when a region holds it; the list is
+    filled with the other candidates nearest to the free finger. All are at
+    least the finger spacing from the initial contacts; those within the
+    duplicate distance of a better one come after the others
+    (:func:`_spread`). Unscreened candidates
+    miss more often: one extra is verified per unscreened candidate among
+    the first ``top`` (the ranking keeps ``top``). The two steps are
+    :func:`screen_candidates` and :func:`fill_candidates`.
+    """
+    return fill_candidates(req, screen_candidates(req, regions, initial, gen))
 
 
 def _spread(pool: list[Candidate]) -> list[Candidate]:
@@ -447,12 +538,18 @@ def _spread(pool: list[Candidate]) -> list[Candidate]:
     (with the same assignment): the distinct ones are verified first, the
     others (in their order) only fill the list.
     """
+    kept, later = _spread_parts(pool)
+    return kept + later
+
+
+def _spread_parts(pool: list[Candidate]) -> tuple[list[Candidate], list[Candidate]]:
+    """:func:`_spread` as its two parts: the distinct candidates, the near-duplicates."""
     kept: list[Candidate] = []
     later: list[Candidate] = []
     for c in pool:
         near = any(float(np.linalg.norm(c.point - k.point)) < DUPLICATE_DISTANCE_M for k in kept)
         (later if near else kept).append(c)
-    return kept + later
+    return kept, later
 
 
 _WORKER: dict[str, Any] = {}
@@ -499,12 +596,20 @@ def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
 
 
 def _run_jobs(
-    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float
+    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float, enough: int | None = None
 ) -> dict[int, IKResult]:
-    """Solve the jobs in-process or in a pool; no job starts after ``deadline``."""
+    """Solve the jobs in-process or in a pool; no job starts after ``deadline``.
+
+    ``enough`` (optional): the jobs are dispatched in chunks of :data:`IK_CHUNK`
+    in their order, and no chunk starts once the finished ones reached
+    ``enough`` grasps. The chunks do not depend on ``workers``, so neither
+    does the result.
+    """
     results: dict[int, IKResult] = {}
     total = len(jobs)
     mesh = req.polyhedron.mesh
+    size = total if enough is None else IK_CHUNK
+    chunks = [jobs[i : i + size] for i in range(0, total, max(size, 1))]
 
     def done(k: int, packed: dict[str, Any]) -> None:
         results[k] = _unpack(packed)
@@ -512,14 +617,20 @@ def _run_jobs(
             req.progress(len(results), total)
         req.report("IK", len(results), total)
 
+    def satisfied() -> bool:
+        return enough is not None and sum(r.feasible for r in results.values()) >= enough
+
     # A handful of jobs (the fail-fast probe) costs less in-process than a pool's start.
     if req.workers <= 1 or total <= PROBE_CANDIDATES:
         _WORKER.update(hand=req.hand, mesh=mesh)
         try:
-            for job in jobs:
-                if time.perf_counter() >= deadline:
+            for chunk in chunks:
+                if satisfied():
                     break
-                done(*_solve_job(job))
+                for job in chunk:
+                    if time.perf_counter() >= deadline:
+                        return results
+                    done(*_solve_job(job))
         finally:
             _WORKER.clear()
         return results
@@ -534,14 +645,17 @@ def _run_jobs(
         initializer=_init_worker,
         initargs=(hand_arg, np.asarray(mesh.vertices), np.asarray(mesh.faces)),
     ) as pool:
-        futures = [pool.submit(_solve_job, job) for job in jobs]
-        for fut in as_completed(futures):
-            if fut.cancelled():
-                continue
-            done(*fut.result())
-            if time.perf_counter() >= deadline:
-                for other in futures:
-                    other.cancel()
+        for chunk in chunks:
+            if satisfied() or time.perf_counter() >= deadline:
+                break
+            futures = [pool.submit(_solve_job, job) for job in chunk]
+            for fut in as_completed(futures):
+                if fut.cancelled():
+                    continue
+                done(*fut.result())
+                if time.perf_counter() >= deadline:
+                    for other in futures:
+                        other.cancel()
     return results
 
 
@@ -561,13 +675,19 @@ def solve_candidates(
 
     With a hand configuration, each candidate's IK uses its finger
     assignment and starts from it with the free finger on the candidate's
-    best workspace sample; otherwise the IK searches assignments from its
-    warm starts. Results may miss candidates when the time budget ran out.
+    best workspace sample (fill-ins the free finger did not screen, except
+    the first candidate, get :data:`FILL_IN_STARTS` starts instead of
+    ``max_starts``: most of them fail, and a failure costs every start);
+    otherwise the IK searches assignments from its warm starts. Results may
+    miss candidates when the time budget ran out, and the candidates after
+    the :data:`IK_CHUNK` chunk in which ``top`` grasps were reached are not
+    verified (the ranking keeps ``top``).
 
     Fail fast: when a hand configuration's free finger touches none of the
-    candidates (all are fill-ins), the first :data:`PROBE_CANDIDATES`
-    (those nearest the free finger) are verified first, and the others only
-    when one of those is reached.
+    candidates (all are fill-ins), or there is no hand configuration (the
+    geometric and given strategies), the first :data:`PROBE_CANDIDATES`
+    (nearest the free finger; best §II-C score without one) are verified
+    first, and the others only when one of those is reached.
     """
     regions = cands.regions
     seeds = gen.integers(2**63, size=len(cands.chosen))
@@ -582,18 +702,24 @@ def solve_candidates(
         if cands.hint is not None and cands.free_finger is not None:
             screen, joints = cands.free_of.get(id(cand), (cands.free_finger, None))
             options["assignment"] = screen.hint.assignment
+            if id(cand) not in cands.free_of and k > 0:
+                # A fill-in the free finger did not screen: most fail, each failure
+                # costing every start; one start (from the hand's configuration).
+                options["max_starts"] = min(req.max_starts, FILL_IN_STARTS)
             if req.backend == "pinocchio":
                 options["start"] = screen.start(pts4[3], nrm4[3], joints)
         lp = tuple(int(v) for v in cand.lp)
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
     deadline = req.budget.deadline
-    if cands.hint is None or cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
-        return fours, _run_jobs(req, jobs, deadline)
-    # No candidate passed the free-finger screen: probe the nearest fill-ins first
-    # and verify the rest only when the probe reaches one.
+    if cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
+        return fours, _run_jobs(req, jobs, deadline, req.top)
+    # No candidate passed a free-finger screen (or there was no hand configuration
+    # to screen with): probe the first candidates and verify the rest only when
+    # the probe reaches one.
     results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
     if any(r.feasible for r in results.values()):
-        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline))
+        found = sum(r.feasible for r in results.values())
+        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline, req.top - found))
     return fours, results
 
 
@@ -645,13 +771,19 @@ def plan_initials(
 
     Held initial grasps are compared by their screened candidates instead:
     the one with the most is kept, and the search stops at one with at least
-    a quarter of ``top`` screened. Stops early when the time budget is spent.
+    a quarter of ``top`` screened. Only the kept one gets the fill-in
+    candidates (:func:`fill_candidates`), and the others only when the
+    fill-ins could change their count (:attr:`ScreenedSet.exact`), so the
+    choice is the same as with every grasp filled. Stops early when the time
+    budget is spent.
     ``stats`` (optional) receives ``screened``: the candidates of the chosen
     grasp that passed the free-finger screen, and ``verified``: those solved.
     """
     timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
     picked: CandidateSet | None = None
     last: CandidateSet | None = None
+    # Held initial grasps: screened, and filled when that was needed to compare them.
+    held: list[tuple[ScreenedSet, CandidateSet | None]] = []
     spent = False
     for n, initial in enumerate(initials, start=1):
         t1 = time.perf_counter()
@@ -660,18 +792,41 @@ def plan_initials(
         t2 = time.perf_counter()
         timings["regions"] += t2 - t1
         req.report("screen", n, 0)
-        last = candidates_of(req, found, initial, gen)
+        part = screen_candidates(req, found, initial, gen)
+        if not initial.held:
+            last = fill_candidates(req, part)
+            timings["selection"] += time.perf_counter() - t2
+            if last.chosen:
+                picked = last
+                break
+            continue
+        # The fill-in is needed now only when it may change the screened count.
+        filled = None if part.exact or not part.regions.regions else fill_candidates(req, part)
         timings["selection"] += time.perf_counter() - t2
-        if last.chosen and not initial.held:
-            picked = last
-            break
-        if last.chosen and (picked is None or last.screened > picked.screened):
-            picked = last
-        if picked is not None and last.screened >= max(1, req.top // 4):
+        held.append((part, filled))
+        count = part.screened if filled is None else filled.screened
+        if part.regions.regions and count >= max(1, req.top // 4):
             break
         if req.budget.spent():
             spent = True
             break
+    if held and picked is None:
+        # Fill only the held grasp kept: most screened first (the first of equals);
+        # the next one only when every candidate of the first is too near a contact.
+        t2 = time.perf_counter()
+
+        def screened_of(i: int) -> int:
+            part, filled = held[i]
+            return part.screened if filled is None else filled.screened
+
+        order = sorted(range(len(held)), key=lambda i: (-screened_of(i), i))
+        for i in [i for i in order if held[i][0].regions.regions] or [len(held) - 1]:
+            part, filled = held[i]
+            last = filled if filled is not None else fill_candidates(req, part)
+            if last.chosen:
+                picked = last
+                break
+        timings["selection"] += time.perf_counter() - t2
     state = picked if picked is not None else last
     poly, hand, mu, backend = req.polyhedron, req.hand, req.mu, req.backend
     if state is None:
@@ -706,10 +861,17 @@ def plan_initials(
     note = ""
     if not any(g.feasible for g in ranked):
         reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
+        unverified = len(state.chosen) - len(results)
+        rest = (
+            f", the other {unverified} were not verified (none of the first "
+            f"{len(results)} was reached)"
+            if unverified > 0 and not req.budget.spent()
+            else ""
+        )
         note = (
             f"the hand reaches none of the {len(ranked)} candidates "
-            f"(IK failures: {', '.join(reasons) or 'unknown'}); the object may be too small "
-            "or too large for the hand (try --scale)"
+            f"(IK failures: {', '.join(reasons) or 'unknown'}){rest}; the object may be too "
+            "small or too large for the hand (try --scale)"
         )
     return Plan(poly, hand, mu, state.regions, state.chosen, ranked, backend, note, timings)
 
@@ -814,6 +976,10 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     every triple of its pool (the hand held at most ``initial_tries`` of its
     ``TRIPLE_POOL``: it holds few triples of that distribution, and a second
     sample would cost as much to end the same way, e.g. on pentakis60 x1.5).
+    "Few reached" means fewer than ``top / 2`` reached grasps *and* fewer than
+    :data:`ENOUGH_DISTINCT` distinct ones: a first pass with that many distinct
+    reached grasps is kept as it is (the wide pass would cost as much again for
+    more near-copies, e.g. on the scan-like mesh).
     """
     best: Plan | None = None
     stats: dict[str, int] = {}
@@ -864,7 +1030,10 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             best is None or len(held_plan.feasible) > len(best.feasible)
         ):
             best, stats = held_plan, got
-        if best is not None and 2 * len(best.feasible) >= req.top:
+        if best is not None and (
+            2 * len(best.feasible) >= req.top
+            or distinct_reached(best.feasible) >= min(ENOUGH_DISTINCT, req.top)
+        ):
             break
     if best is not None and not best.feasible:
         note = _held_note(state.held, best, stats)
@@ -927,6 +1096,7 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         count=req.initial_tries,
         deadline=req.budget.deadline,
         progress=(lambda done, total: req.report("hand-first", done, total)),
+        give_up=HAND_FIRST_GIVE_UP,
     )
     t_initial = time.perf_counter() - t0
     for hand_initial in found:
@@ -947,7 +1117,8 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         f"the hand-first search tried {len(found)} initial grasps from configurations the "
         "hand reaches, and the hand reaches no candidate of those either"
         if found
-        else "the hand-first search found no four-finger configuration touching the object"
+        else "the hand-first search found no four-finger configuration touching the object "
+        f"(it gives up when the {HAND_FIRST_GIVE_UP} best-fitting palm placements give none)"
     )
     return None
 
