@@ -39,7 +39,11 @@ no contacts
     the geometric and given strategies), the IK probes the first
     :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
     The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
-    palm placements without an initial grasp.
+    palm placements without an initial grasp. Within a pass, the held grasp
+    with the most screened candidates is verified first; while fewer than
+    ``top / 2`` (and fewer than :data:`ENOUGH_DISTINCT` distinct) grasps are
+    reached, the next ones that have screened candidates (at most
+    :data:`NEXT_HELD`) are verified too, and the best plan is kept.
 
 Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
@@ -63,7 +67,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
@@ -144,6 +148,11 @@ HAND_FIRST_GIVE_UP = 50
 IK_CHUNK = 8
 #: IK starts of a fill-in candidate (not screened) started from a hand configuration.
 FILL_IN_STARTS = 1
+#: Held grasps of one pass, after the one kept, whose candidates are verified in turn
+#: while the grasps reached so far are few (fewer than ``top / 2`` and fewer than
+#: :data:`ENOUGH_DISTINCT` distinct): they are held and screened already; only those
+#: with candidates the free finger screened (the failure paths cost no more).
+NEXT_HELD = 2
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -810,6 +819,7 @@ def plan_initials(
         if req.budget.spent():
             spent = True
             break
+    later: list[int] = []  # held grasps to verify after the kept one, best first
     if held and picked is None:
         # Fill only the held grasp kept: most screened first (the first of equals);
         # the next one only when every candidate of the first is too near a contact.
@@ -820,11 +830,13 @@ def plan_initials(
             return part.screened if filled is None else filled.screened
 
         order = sorted(range(len(held)), key=lambda i: (-screened_of(i), i))
-        for i in [i for i in order if held[i][0].regions.regions] or [len(held) - 1]:
+        usable = [i for i in order if held[i][0].regions.regions] or [len(held) - 1]
+        for k, i in enumerate(usable):
             part, filled = held[i]
             last = filled if filled is not None else fill_candidates(req, part)
             if last.chosen:
                 picked = last
+                later = [j for j in usable[k + 1 :] if screened_of(j) > 0][:NEXT_HELD]
                 break
         timings["selection"] += time.perf_counter() - t2
     state = picked if picked is not None else last
@@ -847,17 +859,54 @@ def plan_initials(
         return Plan(poly, hand, mu, state.regions, (), (), backend, why, timings)
     if spent and picked is None:
         return Plan(poly, hand, mu, state.regions, (), (), backend, "", timings)
+    best = _verified(req, state, gen, timings, stats)
+    for i in later:
+        # The kept grasp reached few: the next held grasps of this pass, already held
+        # and screened, may reach more (their IK is the only new cost).
+        if _enough(req, best.feasible) or req.budget.spent():
+            break
+        part, filled = held[i]
+        t2 = time.perf_counter()
+        other = filled if filled is not None else fill_candidates(req, part)
+        timings["selection"] += time.perf_counter() - t2
+        if not other.chosen:
+            continue
+        more: dict[str, int] = {}
+        tried = _verified(req, other, gen, timings, more)
+        if (len(tried.feasible), distinct_reached(tried.feasible)) > (
+            len(best.feasible),
+            distinct_reached(best.feasible),
+        ):
+            best = tried
+            if stats is not None:
+                stats.update(more)
+    return best
 
+
+def _enough(req: PlanRequest, reached: Sequence[RankedGrasp]) -> bool:
+    """Whether ``reached`` is enough to stop looking: half of ``top``, or enough distinct."""
+    return 2 * len(reached) >= req.top or distinct_reached(reached) >= min(ENOUGH_DISTINCT, req.top)
+
+
+def _verified(
+    req: PlanRequest,
+    state: CandidateSet,
+    gen: np.random.Generator,
+    timings: dict[str, float],
+    stats: dict[str, int] | None,
+) -> Plan:
+    """IK -> rank for the candidates of one initial grasp (``timings`` summed in place)."""
+    poly, hand, mu, backend = req.polyhedron, req.hand, req.mu, req.backend
     t3 = time.perf_counter()
     fours, results = solve_candidates(req, state, gen)
     if stats is not None:
         stats["screened"] = state.screened
         stats["verified"] = len(results)
         stats["candidates"] = len(state.chosen)
-    timings["ik"] = time.perf_counter() - t3
+    timings["ik"] = timings.get("ik", 0.0) + time.perf_counter() - t3
     t4 = time.perf_counter()
     ranked = _grasps_of(req, state, fours, results)
-    timings["ranking"] = time.perf_counter() - t4
+    timings["ranking"] = timings.get("ranking", 0.0) + time.perf_counter() - t4
     note = ""
     if not any(g.feasible for g in ranked):
         reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
@@ -1030,10 +1079,7 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             best is None or len(held_plan.feasible) > len(best.feasible)
         ):
             best, stats = held_plan, got
-        if best is not None and (
-            2 * len(best.feasible) >= req.top
-            or distinct_reached(best.feasible) >= min(ENOUGH_DISTINCT, req.top)
-        ):
+        if best is not None and _enough(req, best.feasible):
             break
     if best is not None and not best.feasible:
         note = _held_note(state.held, best, stats)

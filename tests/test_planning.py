@@ -297,3 +297,45 @@ def test_screened_count_before_fill_ins_is_exact_when_it_says_so(monkeypatch, na
             assert after == part.screened
     if name == "frustum14":  # there the fill-ins do change a count: both cases are checked
         assert any(not part.exact for _req, part in seen)
+
+
+def _scan_like() -> Polyhedron:
+    """A smooth 1 280-face blob of about 12 x 9 x 8 cm (benchmarks/bench_plan.py's scan)."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v = np.asarray(m.vertices)
+    th, ph = np.arccos(np.clip(v[:, 2], -1, 1)), np.arctan2(v[:, 1], v[:, 0])
+    r = 1.0 + 0.12 * np.sin(2 * th) * np.cos(3 * ph) + 0.08 * np.cos(3 * th + 0.5)
+    v = v * r[:, None] * np.array([0.06, 0.045, 0.04])
+    return Polyhedron.from_trimesh(trimesh.Trimesh(v, m.faces, process=True), source="scan")
+
+
+def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
+    # Seed 3 on the scan-like blob (NumPy paths: the compiled ones round differently, and
+    # the random stream of the holds then takes another course): the held grasp kept
+    # reaches none, so the next held grasp of the pass that has screened candidates is
+    # verified too (at most NEXT_HELD), and the best of them is the plan.
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    passes: list[list[tuple[int, int]]] = []  # per plan_initials call: (screened, reached)
+    real_pass, real_verified = planning.plan_initials, planning._verified
+
+    def one_pass(*args, **kwargs):
+        passes.append([])
+        return real_pass(*args, **kwargs)
+
+    def verified(req, state, gen, timings, stats):
+        out = real_verified(req, state, gen, timings, stats)
+        passes[-1].append((state.screened, len(out.feasible)))
+        return out
+
+    monkeypatch.setattr(planning, "plan_initials", one_pass)
+    monkeypatch.setattr(planning, "_verified", verified)
+    p = plan(_scan_like(), hand(), MU, workers=1, rng=np.random.default_rng(3))
+    assert any(len(one) >= 2 for one in passes)  # the case this test is about happened
+    for one in passes:
+        assert len(one) <= 1 + planning.NEXT_HELD
+        assert all(screened > 0 for screened, _ in one[1:])
+        for k in range(1, len(one)):  # a next grasp only while fewer than top / 2 reached
+            assert 2 * max(r for _, r in one[:k]) < planning.DEFAULT_TOP
+    assert len(p.feasible) == max((r for one in passes for _, r in one), default=0)
