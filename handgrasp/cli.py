@@ -545,11 +545,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
-    if args.command != "batch":
+    switched = args.command != "batch" and JIT_ENV not in os.environ
+    if switched:
         # One object per process: importing numba and loading its cached kernels costs
         # more (about 0.4 s) than they save, so the NumPy paths run unless the user sets
-        # HANDGRASP_JIT=1. Batches run many objects per worker and keep the default.
-        os.environ.setdefault(JIT_ENV, "0")
+        # HANDGRASP_JIT=1. Batches run many objects per worker and keep the default. Set
+        # for this command only: a caller of main() in a longer process keeps its own.
+        os.environ[JIT_ENV] = "0"
+    try:
+        return _run(args)
+    finally:
+        if switched:
+            os.environ.pop(JIT_ENV, None)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         code = int(args.func(args))
         sys.stdout.flush()  # a closed stdout shows up here, not at interpreter exit

@@ -136,14 +136,19 @@ class Proposition1Result:
 JIT_ENV = _fc3.JIT_ENV
 
 
-@functools.cache
 def _jit_kernel() -> object | None:
     """The compiled kernel module, or None (numba missing or switched off by ``JIT_ENV``).
 
-    Imported on first use, so that importing handgrasp does not import numba.
+    The switch is read at every call (setting it mid-process takes effect); the module
+    is imported on first use, so that importing handgrasp does not import numba.
     """
     if os.environ.get(JIT_ENV, "1") == "0":
         return None
+    return _import_jit_kernel()
+
+
+@functools.cache
+def _import_jit_kernel() -> object | None:
     try:
         from handgrasp import _fc3_jit
     except ImportError:

@@ -165,11 +165,18 @@ def _cone_interval(
     return lo, hi
 
 
-@functools.cache
 def _chain_kernel() -> Any:
-    """The compiled :func:`chain_member` (numba), or None (missing, or ``HANDGRASP_JIT=0``)."""
+    """The compiled :func:`chain_member` (numba), or None (missing, or ``HANDGRASP_JIT=0``).
+
+    The switch is read at every call; the module is imported once, on first use.
+    """
     if os.environ.get(JIT_ENV, "1") == "0":
         return None
+    return _import_chain_kernel()
+
+
+@functools.cache
+def _import_chain_kernel() -> Any:
     try:
         from handgrasp import _sets_jit
     except ImportError:

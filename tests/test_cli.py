@@ -314,3 +314,20 @@ def test_cli_names_the_compiled_kernels_switch_of_the_library():
     from handgrasp import _fc3, cli
 
     assert cli.JIT_ENV == _fc3.JIT_ENV
+
+
+def test_cli_switches_the_compiled_kernels_off_for_its_command_only(monkeypatch):
+    import os
+
+    from handgrasp import cli
+
+    seen: list[str | None] = []
+    monkeypatch.setattr(
+        cli, "cmd_objects", lambda args: seen.append(os.environ.get(cli.JIT_ENV)) or 0
+    )
+    monkeypatch.delenv(cli.JIT_ENV, raising=False)
+    assert cli.main(["objects"]) == 0
+    assert seen == ["0"] and cli.JIT_ENV not in os.environ  # not left behind for the caller
+    monkeypatch.setenv(cli.JIT_ENV, "1")  # the user's own choice wins, and stays
+    assert cli.main(["objects"]) == 0
+    assert seen == ["0", "1"] and os.environ[cli.JIT_ENV] == "1"

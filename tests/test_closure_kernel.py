@@ -104,7 +104,6 @@ def test_verdicts_agree_with_lp_reference(jit):
 def test_numpy_path_is_used_when_switched_off(monkeypatch):
     pts, nrm = _random_triples(25, 200)
     monkeypatch.setenv(closure.JIT_ENV, "0")
-    closure._jit_kernel.cache_clear()
     try:
         assert closure._jit_kernel() is None
         off = force_closure_triples(pts, nrm, 0.36)
@@ -112,7 +111,6 @@ def test_numpy_path_is_used_when_switched_off(monkeypatch):
             _triples(pts, nrm, 0.3, False, MARGIN_RESOLUTION, jit=True)
     finally:
         monkeypatch.delenv(closure.JIT_ENV)
-        closure._jit_kernel.cache_clear()
     assert (closure._jit_kernel() is not None) == HAVE_JIT
     on = force_closure_triples(pts, nrm, 0.36)
     np.testing.assert_array_equal(off.is_force_closure, on.is_force_closure)

@@ -316,21 +316,7 @@ def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
     # the random stream of the holds then takes another course): the held grasp kept
     # reaches none, so the next held grasp of the pass that has screened candidates is
     # verified too (at most NEXT_HELD), and the best of them is the plan.
-    from handgrasp import closure, region_sets
-
-    kernels = (closure._jit_kernel, region_sets._chain_kernel)  # chosen once, on first use
     monkeypatch.setenv("HANDGRASP_JIT", "0")
-    for chosen in kernels:
-        chosen.cache_clear()
-    try:
-        _check_next_held(monkeypatch)
-    finally:
-        monkeypatch.undo()
-        for chosen in kernels:
-            chosen.cache_clear()
-
-
-def _check_next_held(monkeypatch) -> None:
     passes: list[list[tuple[int, int]]] = []  # per plan_initials call: (screened, reached)
     real_pass, real_verified = planning.plan_initials, planning._verified
 
