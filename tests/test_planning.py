@@ -300,15 +300,16 @@ def test_screened_count_before_fill_ins_is_exact_when_it_says_so(monkeypatch, na
 
 
 def _scan_like() -> Polyhedron:
-    """A smooth 1 280-face blob of about 12 x 9 x 8 cm (benchmarks/bench_plan.py's scan)."""
-    import trimesh
+    """benchmarks/bench_plan.py's scan-like mesh: a smooth 1 280-face blob, ~12 x 9 x 8 cm."""
+    import importlib.util
+    from pathlib import Path
 
-    m = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-    v = np.asarray(m.vertices)
-    th, ph = np.arccos(np.clip(v[:, 2], -1, 1)), np.arctan2(v[:, 1], v[:, 0])
-    r = 1.0 + 0.12 * np.sin(2 * th) * np.cos(3 * ph) + 0.08 * np.cos(3 * th + 0.5)
-    v = v * r[:, None] * np.array([0.06, 0.045, 0.04])
-    return Polyhedron.from_trimesh(trimesh.Trimesh(v, m.faces, process=True), source="scan")
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_plan.py"
+    spec = importlib.util.spec_from_file_location("bench_plan", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return Polyhedron.from_trimesh(bench.MESHES["scan"](), source="scan")
 
 
 def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):

@@ -300,6 +300,17 @@ def _urdf_with_meshes(h: Any) -> yourdfpy.URDF:
     )
 
 
+def _region_areas(page: str) -> dict[tuple[int, ...], float]:
+    """Area [m^2] of the drawn region triangles of a report page, per lift set."""
+    areas = {}
+    for t in figures(page)["hg-scene"]["data"]:
+        if (t.get("meta") or {}).get("handgrasp") == "regions":
+            v = np.c_[decode(t["x"]), decode(t["y"]), decode(t["z"])]
+            tri = np.c_[decode(t["i"]), decode(t["j"]), decode(t["k"])].astype(int)
+            areas[tuple(t["meta"]["lift"])] = trimesh.triangles.area(v[tri]).sum()
+    return areas
+
+
 def test_overlapping_regions_coloured_by_union_of_lift_sets():
     doc = _regions_doc()
     fz = box2().faces[doc["regions"][1]["face"]]
@@ -308,13 +319,7 @@ def test_overlapping_regions_coloured_by_union_of_lift_sets():
     doc["regions"][2]["polygons"][0]["exterior"] = _rect(
         fz, cz[0], cz[0] + 0.05, cz[1] - 0.02, cz[1] + 0.02
     )
-    fig = figures(render_regions_html(doc, box2()))["hg-scene"]
-    areas = {}
-    for t in fig["data"]:
-        if (t.get("meta") or {}).get("handgrasp") == "regions":
-            v = np.c_[decode(t["x"]), decode(t["y"]), decode(t["z"])]
-            tri = np.c_[decode(t["i"]), decode(t["j"]), decode(t["k"])].astype(int)
-            areas[tuple(t["meta"]["lift"])] = trimesh.triangles.area(v[tri]).sum()
+    areas = _region_areas(render_regions_html(doc, box2()))
     assert areas[(0, 1, 2)] == pytest.approx(0.05 * 0.06 - 1e-4 + 0.03 * 0.04, rel=1e-9)
     assert areas[(1, 2)] == pytest.approx(0.03 * 0.04, rel=1e-9)
     assert areas[(0,)] == pytest.approx(0.02 * 0.04, rel=1e-9)
@@ -334,13 +339,7 @@ def test_a_region_with_a_zero_width_spike_is_drawn_and_an_empty_one_skipped():
     doc["regions"][1]["polygons"] = [{"exterior": spiked, "holes": []}]
     doc["regions"][2]["face"] = doc["regions"][1]["face"]
     doc["regions"][2]["polygons"] = [{"exterior": spiked[:2], "holes": []}]  # no area left
-    fig = figures(render_regions_html(doc, box2()))["hg-scene"]
-    areas = {}
-    for t in fig["data"]:
-        if (t.get("meta") or {}).get("handgrasp") == "regions":
-            v = np.c_[decode(t["x"]), decode(t["y"]), decode(t["z"])]
-            tri = np.c_[decode(t["i"]), decode(t["j"]), decode(t["k"])].astype(int)
-            areas[tuple(t["meta"]["lift"])] = trimesh.triangles.area(v[tri]).sum()
+    areas = _region_areas(render_regions_html(doc, box2()))
     lift = tuple(doc["regions"][1]["lift"])
     assert areas[lift] == pytest.approx(0.5 * 0.01**2, rel=1e-9)  # both triangles
 
