@@ -33,14 +33,39 @@ FC angle above.
 
 from __future__ import annotations
 
+import functools
+import importlib
 import itertools
 import math
+import os
+from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
 
 #: Environment variable: set to ``0`` to use the NumPy paths even where numba is installed.
 JIT_ENV = "HANDGRASP_JIT"
+
+
+def compiled(module: str) -> ModuleType | None:
+    """The numba kernels ``handgrasp.<module>``, or None (numba missing, or ``JIT_ENV=0``).
+
+    The switch is read at every call (setting it mid-process takes effect); the module
+    is imported on first use, so that importing handgrasp does not import numba.
+    """
+    if os.environ.get(JIT_ENV, "1") == "0":
+        return None
+    return _import_compiled(module)
+
+
+@functools.cache
+def _import_compiled(module: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(f"handgrasp.{module}")
+    except ImportError:
+        return None
+
+
 #: Relative area below which three contacts count as collinear.
 COLLINEAR_TOL = 1e-9
 #: Largest half-angle tried: a cone of half-angle pi/2 is a half-space.

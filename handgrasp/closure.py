@@ -45,10 +45,8 @@ relative ``1 - cos(pi/1024) ~ 5e-6`` of ``mu``, is reported as a boundary case.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,23 +135,8 @@ JIT_ENV = _fc3.JIT_ENV
 
 
 def _jit_kernel() -> object | None:
-    """The compiled kernel module, or None (numba missing or switched off by ``JIT_ENV``).
-
-    The switch is read at every call (setting it mid-process takes effect); the module
-    is imported on first use, so that importing handgrasp does not import numba.
-    """
-    if os.environ.get(JIT_ENV, "1") == "0":
-        return None
-    return _import_jit_kernel()
-
-
-@functools.cache
-def _import_jit_kernel() -> object | None:
-    try:
-        from handgrasp import _fc3_jit
-    except ImportError:
-        return None
-    return _fc3_jit
+    """The compiled kernel module, or None (numba missing or switched off by ``JIT_ENV``)."""
+    return _fc3.compiled("_fc3_jit")
 
 
 def _triples(

@@ -33,16 +33,14 @@ unit axis ``k``):
 
 from __future__ import annotations
 
-import functools
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import shapely
 
-from handgrasp._fc3 import JIT_ENV
+from handgrasp._fc3 import compiled
 from handgrasp.cones import direction_in_cone, tangent_basis
 from handgrasp.polyhedron import FaceArrays
 
@@ -166,22 +164,8 @@ def _cone_interval(
 
 
 def _chain_kernel() -> Any:
-    """The compiled :func:`chain_member` (numba), or None (missing, or ``HANDGRASP_JIT=0``).
-
-    The switch is read at every call; the module is imported once, on first use.
-    """
-    if os.environ.get(JIT_ENV, "1") == "0":
-        return None
-    return _import_chain_kernel()
-
-
-@functools.cache
-def _import_chain_kernel() -> Any:
-    try:
-        from handgrasp import _sets_jit
-    except ImportError:
-        return None
-    return _sets_jit
+    """The compiled :func:`chain_member` (numba), or None (missing, or ``HANDGRASP_JIT=0``)."""
+    return compiled("_sets_jit")
 
 
 def clip_by_convex(
