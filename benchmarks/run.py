@@ -35,6 +35,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str]]] = {
     "bench_gait.py": (["--seeds", "8"], ["--seeds", "2", "--objects", "box:1.5"]),
     "bench_decomposition_cache.py": (["--runs", "3"], ["--runs", "1"]),
     "probe_box_faces.py": (["--gaits"], ["--scales", "1", "--tries", "20"]),
+    "bench_plan_seeds.py": ([], ["--objects", "capsule", "--seeds", "2"]),
 }
 
 
