@@ -324,27 +324,29 @@ class CandidateSet:
 def reach_test(req: PlanRequest) -> str:
     """A necessary test that the hand can grasp the object at all; "" when it may.
 
-    With the object's extent along its principal axes ``e1 >= e2 >= e3``:
-    four contacts pairwise at least the finger spacing apart need
-    ``e1 >= spacing`` (else they do not fit), and a thumb opposing the other
-    fingers spans at least the narrowest width, so ``e3`` must not exceed
-    the wide span :data:`~handgrasp.hand_grasps.WIDE_SPAN_M`.
+    Four contacts pairwise at least the finger spacing apart need an object
+    whose diameter is at least the spacing, and a thumb opposing the other
+    fingers spans at least the object's minimum width, so that width must not
+    exceed the wide span :data:`~handgrasp.hand_grasps.WIDE_SPAN_M`. Both are
+    judged from bounds that hold for the exact widths
+    (:func:`~handgrasp._widths.width_bounds` of the convex hull's vertices), so
+    the test never refuses an object the hand could grasp by these two rules.
     """
+    from handgrasp._widths import width_bounds
+
     mesh = req.polyhedron.mesh
-    centred = np.asarray(mesh.vertices) - np.asarray(mesh.vertices).mean(axis=0)
-    _u, _s, vt = np.linalg.svd(centred, full_matrices=False)
-    extent = np.sort(np.ptp(centred @ vt.T, axis=0))[::-1]
-    if extent[0] < req.spacing:
+    widths = width_bounds(np.asarray(mesh.convex_hull.vertices))
+    if widths.diameter_max < req.spacing:
         return (
-            f"the object is {extent[0] * 1e3:.0f} mm long, less than the "
+            f"the object is at most {widths.diameter_max * 1e3:.0f} mm long, less than the "
             f"{req.spacing * 1e3:.0f} mm two fingertips need between their contacts: "
             "the hand cannot place four fingertips on it (try --scale)"
         )
-    if extent[-1] > WIDE_SPAN_M:
+    if widths.min_width_min > WIDE_SPAN_M:
         return (
-            f"the object's narrowest width is {extent[-1] * 1e3:.0f} mm, more than the hand's "
-            f"{WIDE_SPAN_M * 1e3:.0f} mm span from thumb to fingers: the hand cannot oppose "
-            "its thumb to the other fingers across it (try --scale)"
+            f"the object's narrowest width is at least {widths.min_width_min * 1e3:.0f} mm, more "
+            f"than the hand's {WIDE_SPAN_M * 1e3:.0f} mm span from thumb to fingers: the hand "
+            "cannot oppose its thumb to the other fingers across it (try --scale)"
         )
     return ""
 

@@ -1,0 +1,99 @@
+"""Bounds on a point set's diameter and minimum width, for necessary size tests.
+
+The width of a point set along a unit direction ``d`` is
+``max(x . d) - min(x . d)``. Its largest value over all directions is the
+diameter, its smallest the minimum width (the thinnest slab that holds the
+set). Both are found here over a fixed set of directions, the vertices of a
+subdivided icosahedron, and then widened into bounds that hold for every
+direction:
+
+- the support function ``h(d) = max (x - c) . d`` about a centre ``c`` changes
+  by at most ``R |d - d'|`` between two unit directions, with ``R`` the largest
+  distance of a point from ``c``; every direction is within the angle
+  ``delta`` (the covering radius of the direction set, measured on its
+  triangles) of a sampled one, and ``|d - d'| <= delta``, so the minimum width
+  is at least the smallest sampled width minus ``2 R delta``;
+- the diameter's direction is within ``delta`` of a sampled direction, along
+  which the two end points are at least ``D cos(delta)`` apart, so the diameter
+  is at most the largest sampled width over ``cos(delta)``.
+
+A test that declares an object hopeless only from these bounds never refuses
+an object that the exact widths would admit.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["WidthBounds", "width_bounds"]
+
+#: Subdivisions of the icosahedron whose vertices are the sampled directions
+#: (3: 642 directions, covering radius about 4.8 degrees).
+SUBDIVISIONS = 3
+#: Points projected at once.
+_CHUNK = 4096
+
+
+class WidthBounds(NamedTuple):
+    """Bounds on the widths of a point set [same unit as the points]."""
+
+    #: At least the diameter (the largest width over all directions).
+    diameter_max: float
+    #: At most the minimum width over all directions (never negative).
+    min_width_min: float
+
+
+@lru_cache(maxsize=4)
+def _directions(subdivisions: int) -> tuple[np.ndarray, float]:
+    """Unit directions (n, 3) and their covering radius [rad]."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions)
+    dirs = np.asarray(sphere.vertices, dtype=float)
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    tri = dirs[np.asarray(sphere.faces)]
+    # The point of a spherical triangle farthest from its corners is the
+    # direction normal to the corners' plane (its spherical circumcentre); the
+    # triangles of a subdivided icosahedron are acute, so it lies inside.
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    normal *= np.sign(np.einsum("ij,ij->i", normal, tri[:, 0]))[:, None]
+    cos = np.einsum("ij,ij->i", normal, tri[:, 0]).min()
+    dirs.flags.writeable = False
+    return dirs, float(math.acos(min(1.0, float(cos))))
+
+
+def width_bounds(points: npt.ArrayLike) -> WidthBounds:
+    """Bounds on the diameter and the minimum width of ``points``.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, 3)
+        The points (e.g. a mesh's vertices, or its convex hull's).
+
+    Returns
+    -------
+    WidthBounds
+        ``diameter_max >= diameter`` and ``min_width_min <= minimum width``.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    dirs, delta = _directions(SUBDIVISIONS)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    local = pts - centre
+    radius = float(np.linalg.norm(local, axis=1).max())
+    high = np.full(len(dirs), -np.inf)
+    low = np.full(len(dirs), np.inf)
+    for start in range(0, len(local), _CHUNK):  # memory: one chunk x directions
+        proj = local[start : start + _CHUNK] @ dirs.T
+        np.maximum(high, proj.max(axis=0), out=high)
+        np.minimum(low, proj.min(axis=0), out=low)
+    widths = high - low
+    return WidthBounds(
+        float(widths.max() / math.cos(delta)),
+        max(0.0, float(widths.min()) - 2.0 * radius * delta),
+    )
