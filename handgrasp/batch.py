@@ -488,7 +488,8 @@ def _worker_name() -> str:
         return f"pid {os.getpid()}"
 
 
-#: While the thread is importing, the time limit waits this long [s] and looks again.
+#: Once passed, the time limit is set again every this long [s] until the block is left
+#: (and waits this long while the thread is importing).
 _IMPORT_RETRY_S = 0.02
 
 
@@ -512,8 +513,10 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     (signals only reach the main thread); a long call into C (a convex
     decomposition) finishes first. It is held back while the thread imports a
     module: an import cut in the middle leaves a broken module behind for every
-    later object of the worker process. A lock makes sure it cannot fire after
-    the block is left.
+    later object of the worker process. It is set again every
+    ``_IMPORT_RETRY_S`` until the block is left, as library code may catch and
+    drop it. A lock makes sure it cannot fire after the block is left, and one
+    set just before is taken back.
     """
     if seconds is None:
         yield
@@ -535,9 +538,11 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
                 return
             if not _importing(target):
                 set_exc(ctypes.py_object(TimeLimitExceeded))
-                if not _importing(target):
-                    return
-                set_exc(None)  # it entered an import meanwhile: take the exception back
+                if _importing(target):
+                    set_exc(None)  # it entered an import meanwhile: take the exception back
+            # Again until the block is left: code that catches BaseException
+            # (trimesh's mesh loaders try one parser after another that way) can
+            # swallow it, and the limit would then be lost.
             start(_IMPORT_RETRY_S)
 
     def set_exc(exc: Any) -> None:
@@ -547,18 +552,56 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     try:
         yield
     finally:
-        with lock:
-            armed[0] = False
+        while True:  # disarm; an exception set just before lands in here, or is taken back
+            try:
+                with lock:
+                    armed[0] = False
+                    set_exc(None)
+                break
+            except TimeLimitExceeded:
+                continue
         for timer in timers:
             timer.cancel()
 
 
-def _warm_up(task: ObjectTask) -> None:
-    """Import the planning stack and load the hand, outside the time limit."""
-    import handgrasp.ik.solve
-    import handgrasp.ranking  # noqa: F401
+#: (hand, backend, mu) pairs this worker process has warmed up.
+_WARMED: set[tuple[str, str, float]] = set()
 
-    _hand(task.options.hand)
+
+def _warm_up(task: ObjectTask) -> None:
+    """Pay the worker process's one-off set-up outside the time limit.
+
+    Importing the planning stack and loading the hand is not all of it: the
+    hand's kinematic model, its fingertip tables, the collision model and the
+    compiled kernels are built on first use, about 1.5 s together, which the
+    first object of every worker would otherwise be charged against its time
+    limit. One plan of the built-in box (x1.5, top 1) per hand, backend and
+    friction in the process builds them all; its result is dropped, and the
+    plans that follow are the same as without it (every cache is a pure
+    function of its inputs).
+    """
+    import numpy as np
+
+    from handgrasp import objects
+    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.ranking import plan
+
+    opts = task.options
+    hand = _hand(opts.hand)
+    key = (opts.hand, opts.backend, float(opts.mu))
+    if key in _WARMED:
+        return
+    box = objects.get("box")
+    plan(
+        Polyhedron.from_trimesh(box.mesh, scale=1.5, source="warm-up"),
+        hand,
+        opts.mu,
+        top=1,
+        rng=np.random.default_rng(0),
+        backend=opts.backend,
+        workers=1,
+    )
+    _WARMED.add(key)
 
 
 def plan_object(task: ObjectTask) -> dict[str, Any]:

@@ -190,6 +190,35 @@ def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     assert results["after"] == "clean"
 
 
+def test_time_limit_is_not_lost_to_code_that_catches_base_exception():
+    # trimesh's mesh loaders try one parser after another under `except BaseException`;
+    # a limit that passes inside one of them must still stop the block.
+    outcome = {"swallowed": 0}
+
+    def work() -> None:
+        t0 = time.monotonic()
+        try:
+            with batch._time_limit(0.05):
+                while time.monotonic() < t0 + 0.3:
+                    try:
+                        time.sleep(0.001)
+                    except BaseException:  # the library behaviour under test
+                        outcome["swallowed"] += 1
+                while time.monotonic() < t0 + 30:  # plain Python: the limit lands again
+                    pass
+        except batch.TimeLimitExceeded:
+            outcome["stopped"] = time.monotonic() - t0
+        time.sleep(0.2)  # no late exception after the block
+        outcome["after"] = "clean"
+
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join(timeout=60)
+    assert outcome["swallowed"] >= 1
+    assert 0.3 <= outcome["stopped"] < 20
+    assert outcome["after"] == "clean"
+
+
 def test_time_limit_waits_for_an_import_to_finish(tmp_path, monkeypatch):
     # A module whose import outlasts the limit: cut in the middle, it would stay
     # half-initialised for the rest of the worker process.
@@ -612,25 +641,30 @@ def test_worker_killed_mid_task_fails_that_object_and_the_batch_goes_on(
 
 def test_time_limit_on_a_cluster_worker_fails_that_object_only(dask_cluster, tmp_path):
     _, client = dask_cluster
-    # A 1 152-face torus the hand cannot hold: its plan searches for about 6 s
-    # (the 8 cm ovoid now fails fast, in about 1 s, so it no longer serves).
+    # A 1 152-face torus the hand cannot hold: it loads in about 1 s (so the row still
+    # has its face count) and its plan searches for several seconds more. The other
+    # object is a 1.5 x 1 x 0.75 cm box, which the size test ends in milliseconds with
+    # an empty plan (status ok), so that a loaded machine cannot push it over the
+    # limit too. Each worker's one-off set-up is paid before the limit starts
+    # (batch._warm_up).
     torus = tmp_path / "torus.obj"
     trimesh.creation.torus(
         major_radius=0.045, minor_radius=0.018, major_sections=48, minor_sections=24
     ).export(torus)
     listing = tmp_path / "objects.txt"
-    listing.write_text(f"{torus} 1.0 slow\nbox 1.5 box\n")
-    table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
+    listing.write_text(f"{torus} 1.0 slow\nbox 0.1 tiny\n")
+    table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
     rows = {r["object"]: r for r in table.to_pylist()}
     assert rows["slow"]["status"] == "error"
-    assert rows["slow"]["error"] == "stopped at the time limit of 2 s"
+    assert rows["slow"]["error"] == "stopped at the time limit of 3 s"
     assert rows["slow"]["n_faces"] == 1152
-    assert rows["box"]["status"] == "ok", rows["box"]["error"]
+    assert rows["tiny"]["status"] == "ok", rows["tiny"]["error"]
+    assert rows["tiny"]["n_feasible"] == 0
     # A failed object is tried again by the next run; the object that was ok is kept.
-    again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=2.0)
+    again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
     rows = {r["object"]: r for r in again.to_pylist()}
     assert (rows["slow"]["resumed"], rows["slow"]["status"]) == (False, "error")
-    assert (rows["box"]["resumed"], rows["box"]["status"]) == (True, "ok")
+    assert (rows["tiny"]["resumed"], rows["tiny"]["status"]) == (True, "ok")
 
 
 def test_simulate_puts_capacity_and_the_sim_document_in_the_plan():
