@@ -299,27 +299,26 @@ def test_screened_count_before_fill_ins_is_exact_when_it_says_so(monkeypatch, na
         assert any(not part.exact for _req, part in seen)
 
 
-def _scan_like() -> Polyhedron:
-    """benchmarks/bench_plan.py's scan-like mesh: a smooth 1 280-face blob, ~12 x 9 x 8 cm."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_plan.py"
-    spec = importlib.util.spec_from_file_location("bench_plan", path)
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    return Polyhedron.from_trimesh(bench.MESHES["scan"](), source="scan")
-
-
 def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
-    # Seed 3 on the scan-like blob (NumPy paths: the compiled ones round differently, and
-    # the random stream of the holds then takes another course): the held grasp kept
-    # reaches none, so the next held grasp of the pass that has screened candidates is
-    # verified too (at most NEXT_HELD), and the best of them is the plan.
-    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    # The case made on purpose rather than found by a seed (a seed's course changes
+    # with the libraries' rounding): every hold returns the same held grasp of the
+    # 60-face ovoid x2.0, so each pass holds several grasps with screened candidates
+    # (top 128: no grasp screens the quarter of top that ends the pass early), and
+    # the verification of the first grasp kept is made to reach nothing. The next
+    # held grasps of the pass (at most NEXT_HELD) are then verified, the best is kept.
+    real_hold, real_verified = planning.held_grasp, planning._verified
+    first: list[object] = []
+
+    def same_hold(req, triple, gen, faces=None):
+        if not first:
+            held = real_hold(req, triple, gen, faces=faces)
+            if held is None:
+                return None
+            first.append(held)
+        return first[0]
+
     passes: list[list[tuple[int, int]]] = []  # per plan_initials call: (screened, reached)
-    real_pass, real_verified = planning.plan_initials, planning._verified
+    real_pass = planning.plan_initials
 
     def one_pass(*args, **kwargs):
         passes.append([])
@@ -327,16 +326,20 @@ def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
 
     def verified(req, state, gen, timings, stats):
         out = real_verified(req, state, gen, timings, stats)
+        if not passes[-1]:  # the grasp kept reaches nothing
+            out = replace(out, grasps=())
         passes[-1].append((state.screened, len(out.feasible)))
         return out
 
+    monkeypatch.setattr(planning, "held_grasp", same_hold)
     monkeypatch.setattr(planning, "plan_initials", one_pass)
     monkeypatch.setattr(planning, "_verified", verified)
-    p = plan(_scan_like(), hand(), MU, workers=1, rng=np.random.default_rng(3))
-    assert any(len(one) >= 2 for one in passes)  # the case this test is about happened
+    top = 128
+    p = plan(_poly("pentakis60", 2.0), hand(), MU, top=top, workers=1, rng=np.random.default_rng(0))
+    assert first and any(len(one) >= 2 for one in passes)
     for one in passes:
         assert len(one) <= 1 + planning.NEXT_HELD
-        assert all(screened > 0 for screened, _ in one[1:])
-        for k in range(1, len(one)):  # a next grasp only while fewer than top / 2 reached
-            assert 2 * max(r for _, r in one[:k]) < planning.DEFAULT_TOP
-    assert len(p.feasible) == max((r for one in passes for _, r in one), default=0)
+        assert all(0 < screened < top // 4 for screened, _ in one)
+        for k in range(1, len(one)):  # a next grasp only while few are reached
+            assert 2 * max(r for _, r in one[:k]) < top
+    assert len(p.feasible) == max(r for one in passes for _, r in one) > 0
