@@ -200,17 +200,18 @@ class RegionSet:
         face = self.polyhedron.faces[region.face]
         geoms = getattr(region.polygon, "geoms", [region.polygon])
         out = []
+
+        def ring_3d(ring: Any) -> list[list[float]]:
+            xyz = face.from_plane(np.asarray(ring.coords)[:-1]).tolist()
+            return [p for k, p in enumerate(xyz) if p != xyz[k - 1]]  # as _all_polygons_3d
+
         for g in geoms:
             if g.is_empty or g.geom_type != "Polygon":
                 continue
-            out.append(
-                {
-                    "exterior": face.from_plane(np.asarray(g.exterior.coords)[:-1]).tolist(),
-                    "holes": [
-                        face.from_plane(np.asarray(h.coords)[:-1]).tolist() for h in g.interiors
-                    ],
-                }
-            )
+            exterior = ring_3d(g.exterior)
+            if len(exterior) >= 3:
+                holes = [h for h in map(ring_3d, g.interiors) if len(h) >= 3]
+                out.append({"exterior": exterior, "holes": holes})
         return out
 
     def _all_polygons_3d(self) -> list[list[dict[str, Any]]]:
@@ -237,15 +238,28 @@ class RegionSet:
         last = np.r_[ring_of[1:] != ring_of[:-1], True]
         coords, ring_of = coords[~last], ring_of[~last]  # drop the closing points
         faces = np.array([r.face for r in self.regions])[region_of[ring_part[ring_of]]]
-        xyz = self.polyhedron.face_arrays.from_plane(faces, coords).tolist()
+        xyz = self.polyhedron.face_arrays.from_plane(faces, coords)
+        # Vertices a hair apart in the plane can map onto the same 3-D point: drop
+        # a vertex equal to the one before it in its ring (the first is compared
+        # with the last), and then rings left with fewer than 3 vertices.
+        bounds = np.searchsorted(ring_of, np.arange(len(rings) + 1))
+        prev = np.arange(len(xyz)) - 1
+        starts = bounds[:-1][bounds[:-1] < bounds[1:]]
+        prev[starts] = bounds[1:][bounds[:-1] < bounds[1:]] - 1
+        keep = ~np.all(xyz == xyz[prev], axis=1)
+        ring_of = ring_of[keep]
+        points = xyz[keep].tolist()
         bounds = np.searchsorted(ring_of, np.arange(len(rings) + 1))
         out: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+        dropped = False  # the current part's exterior was degenerate
         for k in range(len(rings)):
-            ring = xyz[bounds[k] : bounds[k + 1]]
+            ring = points[bounds[k] : bounds[k + 1]]
             region = out[int(region_of[ring_part[k]])]
             if ring_k[k] == 0:
-                region.append({"exterior": ring, "holes": []})
-            else:
+                dropped = len(ring) < 3
+                if not dropped:
+                    region.append({"exterior": ring, "holes": []})
+            elif not dropped and len(ring) >= 3:
                 region[-1]["holes"].append(ring)
         return out
 

@@ -292,6 +292,36 @@ def test_json_polygons_batch_matches_per_region_including_holes(region_sets):
     assert len(batch[-1]["polygons"]) == 2 and len(batch[-1]["polygons"][0]["holes"]) == 1
 
 
+def test_json_rings_have_no_repeated_vertex_or_degenerate_ring(region_sets):
+    # Vertices a hair apart in the plane can map onto one 3-D point (seen on the three
+    # overlapping boxes of test_multibody); repeated ones do. The JSON drops the repeat,
+    # and a ring left with fewer than 3 vertices (here a hole, then a whole polygon).
+    from dataclasses import replace
+
+    _poly, rs = region_sets["frame#0"]
+    outer = [(-0.02, -0.02), (-0.02, -0.02), (0.02, -0.02), (0.02, 0.02), (-0.02, 0.02)]
+    sliver = [(0.0, 0.0), (0.001, 0.0), (0.001, 0.0)]
+    repeated = shapely.Polygon(outer, [sliver])
+    flat = shapely.Polygon([(0.03, 0.03), (0.031, 0.03), (0.031, 0.03)])
+    extra = replace(rs.regions[0], polygon=shapely.MultiPolygon([repeated, flat]))
+    rs2 = replace(rs, regions=(*rs.regions, extra))
+    batch = rs2.to_json()["regions"]
+    for doc, region in zip(batch, rs2.regions, strict=True):
+        single = rs2.polygons_3d(region)
+        assert [len(p["holes"]) for p in doc["polygons"]] == [len(p["holes"]) for p in single]
+        for a, b in zip(doc["polygons"], single, strict=True):
+            rings_b = [b["exterior"], *b["holes"]]
+            for ra, rb in zip([a["exterior"], *a["holes"]], rings_b, strict=True):
+                np.testing.assert_allclose(ra, rb, atol=1e-15)
+        for piece in doc["polygons"]:
+            for ring in [piece["exterior"], *piece["holes"]]:
+                xyz = np.asarray(ring)
+                assert len(xyz) >= 3
+                assert np.linalg.norm(xyz - np.roll(xyz, 1, axis=0), axis=1).min() > 0
+    (piece,) = batch[-1]["polygons"]
+    assert len(piece["exterior"]) == 4 and piece["holes"] == []
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_regions_of_chosen_faces_are_those_of_all_faces_there(seed):
     """``only=`` computes the same regions on the faces it names, and none elsewhere."""
