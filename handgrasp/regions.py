@@ -854,6 +854,77 @@ class _Assembly:
             pieces[c].append((g, first if first >= 0 else None))
         return pieces
 
+    def _pair_faces(
+        self, idx: np.ndarray, geoms: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    ) -> np.ndarray:
+        """Faces whose pieces are two polygons, neither the whole face, of two triples.
+
+        There the only region is their intersection (one convex clip), with
+        the one lift set of the two triples: :meth:`_pair_regions` does them
+        all at once instead of one :func:`_decompose` each.
+        """
+        two = np.flatnonzero(ends - starts == 2)
+        ok = np.zeros(len(starts), dtype=bool)
+        if not len(two):
+            return ok
+        a, b = starts[two], starts[two] + 1
+        ok[two] = (
+            (self.tri[idx[a]] != self.tri[idx[b]])
+            & ~self.whole[idx[a]]
+            & ~self.whole[idx[b]]
+            & (shapely.get_type_id(geoms[a]) == 3)
+            & (shapely.get_type_id(geoms[b]) == 3)
+        )
+        return ok
+
+    def _pair_regions(
+        self,
+        faces: np.ndarray,
+        ca: np.ndarray,
+        cb: np.ndarray,
+        ga: np.ndarray,
+        gb: np.ndarray,
+        quick: np.ndarray,
+        inside: dict[tuple[int, int], bool],
+        completion: bool,
+    ) -> list[Region]:
+        """The regions of :meth:`_pair_faces` (certificates ``ca``, ``cb``, pieces ``ga``, ``gb``).
+
+        The same sets as :func:`_decompose` gives them: with one certificate
+        of triples j < k and none of the third, i, the face's only lift set is
+        (j, k), on ``ga & gb``; it is the paper's R_i when both certificates
+        are the pair (i, X) (the first certificate of both triples with i),
+        else completion (dropped without it). Pieces smaller than tol^2 go.
+        """
+        if not len(faces):
+            return []
+        ta, tb = self.tri[ca], self.tri[cb]
+        swap = ta > tb  # subject: the lower triple's piece, as _decompose clips
+        lo_g, hi_g = np.where(swap, gb, ga), np.where(swap, ga, gb)
+        i = 3 - ta - tb
+        paper = (self.first[ca] == i) & (self.first[cb] == i)
+        keep = paper | completion
+        if not keep.any():
+            return []
+        faces, i, paper, quick = faces[keep], i[keep], paper[keep], quick[keep]
+        lo_g, hi_g = lo_g[keep], hi_g[keep]
+        j, k = np.minimum(ta, tb)[keep], np.maximum(ta, tb)[keep]
+        got = rs_.clip_by_convex(lo_g, hi_g[:, None], quick)
+        min_area = self.tol * self.tol
+        cases = [_paper_case(x, inside) for x in range(3)]
+        out = []
+        for f, g, jj, kk, ii, pp in zip(
+            faces.tolist(), got, j.tolist(), k.tolist(), i.tolist(), paper.tolist(), strict=True
+        ):
+            part = _clean(g, min_area)
+            if part.is_empty:
+                continue
+            if pp:
+                out.append(Region(f, (jj, kk), "paper", cases[ii], part))
+            else:
+                out.append(Region(f, (jj, kk), "completion", None, part))
+        return out
+
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
 
@@ -1003,9 +1074,23 @@ class _Assembly:
             starts = np.searchsorted(self.face[idx], geo_faces)
             ends = np.r_[starts[1:], len(idx)]
             convex = _convex_faces(self.poly, geo_faces)
-            for f, lo, hi, quick in zip(geo_faces, starts, ends, convex.tolist(), strict=True):
-                if hi - lo < 2:
-                    continue
+            pair = self._pair_faces(idx, geoms, starts, ends)
+            out.extend(
+                self._pair_regions(
+                    geo_faces[pair],
+                    idx[starts[pair]],
+                    idx[starts[pair] + 1],
+                    geoms[starts[pair]],
+                    geoms[starts[pair] + 1],
+                    convex[pair],
+                    inside,
+                    completion,
+                )
+            )
+            rest = np.flatnonzero(~pair & (ends - starts >= 2))
+            for f, lo, hi, quick in zip(
+                geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
+            ):
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
                 try:
                     found = _decompose(

@@ -372,3 +372,56 @@ def test_compiled_clipping_gives_the_geos_regions_and_geos_redoes_faces_it_rejec
                 shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
                 shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
             )
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+@pytest.mark.parametrize("completion", [True, False])
+def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
+    monkeypatch, jit, completion
+):
+    """Faces whose pieces are two polygons of two triples skip ``_decompose``: the batch
+    gives the same regions (faces, lift sets, sources, cases, areas, points inside)."""
+    from handgrasp import regions as reg
+
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
+    # Both sources on such faces (random0: paper regions with the completion on).
+    labels = ("pentakis60#0", "pentakis60#1", "prism#0", "random0", "random1")
+    fa_cases = [(p, c) for label, p, c in CASES if label in labels]
+    assert len(fa_cases) == len(labels)
+    calls = {"pair": 0}
+    real_pairs = reg._Assembly._pair_faces
+
+    def counted(self, *args):
+        got = real_pairs(self, *args)
+        calls["pair"] += int(got.sum())
+        return got
+
+    for poly, c in fa_cases:
+        with monkeypatch.context() as m:
+            m.setattr(reg._Assembly, "_pair_faces", counted)
+            fast = contact_regions(poly, c, MU, completion=completion)
+        with monkeypatch.context() as m:
+            m.setattr(
+                reg._Assembly,
+                "_pair_faces",
+                lambda self, idx, geoms, starts, ends: np.zeros(len(starts), dtype=bool),
+            )
+            slow = contact_regions(poly, c, MU, completion=completion)
+        assert _region_keys(fast) == _region_keys(slow)
+        assert [r.patch for r in fast.regions] == [r.patch for r in slow.regions]
+        rng = np.random.default_rng(3)
+        fa = poly.face_arrays
+        for a, b in zip(fast.regions, slow.regions, strict=True):
+            assert a.area == pytest.approx(b.area, rel=1e-9)
+            lo, hi = fa.bounds[a.face, :2], fa.bounds[a.face, 2:]
+            uv = lo + rng.random((200, 2)) * (hi - lo)
+            pts = shapely.points(uv)
+            clear = np.minimum(
+                shapely.distance(a.polygon.boundary, pts), shapely.distance(b.polygon.boundary, pts)
+            ) > (1e-9 * poly.size)
+            np.testing.assert_array_equal(
+                shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
+                shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
+            )
+    # The batch did take faces (on pentakis60 most crossed faces have two pieces).
+    assert calls["pair"] >= 10
