@@ -961,12 +961,23 @@ class _Assembly:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
         c_own, c_smp = pairs(f_of)
-        c_in = table.member(rows[c_own], sxyz[c_smp])
-        if not c_in.any():
-            return
-        # Coverage of each sample per triple: exact certificates, then chains.
+        # Coverage of each sample per triple by the exact certificates first:
+        # a chain is tested only on the samples its triple's exact ones miss.
         cov = np.zeros((len(suv), 3), dtype=bool)
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
+        if len(live):
+            # Certificates of whole faces cover every sample without a geometry.
+            whole = cstat[live] == FULL
+            e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
+            cov[e_smp, self.tri[live[whole]][e_own]] = True
+            live = live[~whole]
+        tri_p = tris[c_own]
+        need = ~cov[c_smp, tri_p]
+        if len(live):
+            # Only faces where some chain sample is still open need the clipped geometries.
+            open_face = np.zeros(len(uface), dtype=bool)
+            open_face[f_of[c_own[need]]] = True
+            live = live[open_face[np.searchsorted(uface, self.face[live])]]
         if len(live):
             geoms = self._geometries(live)
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
@@ -981,12 +992,19 @@ class _Assembly:
                     geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
                 )
             cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
+            need &= ~cov[c_smp, tri_p]
+        c_in = np.zeros(len(c_own), dtype=bool)
+        t = np.flatnonzero(need)
+        c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
+        if not c_in.any():
+            return
+        # Samples whose triple an exact certificate covers are not tested: the
+        # chain coverage matters only where ``cov`` is False, as before.
         chain_cov = np.zeros_like(cov)
         chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
         other = cov | chain_cov
-        tri_p = tris[c_own]
         others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
-        useful = c_in & ~cov[c_smp, tri_p] & others
+        useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
         u_own, u_smp = c_own[useful], c_smp[useful]
@@ -1004,6 +1022,11 @@ class _Assembly:
         if not kept:
             return
         kr = np.array(kept)
+        # Centres: the mean of every sample inside a kept chain (the untested too).
+        at_kr = np.zeros(len(rows), dtype=bool)
+        at_kr[kr] = True
+        t = np.flatnonzero(at_kr[c_own] & ~need)
+        c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
         in_own, in_uv = c_own[c_in], suv[c_smp[c_in]]
         sums = np.column_stack(
             [np.bincount(in_own, weights=in_uv[:, k], minlength=len(rows)) for k in range(2)]
