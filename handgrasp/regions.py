@@ -1189,6 +1189,13 @@ class _FaceAlgebra:
         # Geometries known to be convex polygons (by id; the dict keeps them
         # alive): their intersections go to the compiled convex clip.
         self.convex = {id(g): g for g in convex}
+        # Unions by the ids of their inputs, in order (kept with the result, so
+        # no id is reused): a triple's certificates often all share one pair
+        # contact, and then its union with and without that condition is one overlay.
+        self.unions: dict[tuple[int, ...], tuple[list[BaseGeometry], BaseGeometry | None]] = {}
+        self.inters: dict[
+            tuple[int, int], tuple[BaseGeometry, BaseGeometry, BaseGeometry | None]
+        ] = {}
 
     def union(self, geoms: list[BaseGeometry | None]) -> BaseGeometry | None:
         real = [g for g in geoms if g is not None]
@@ -1196,7 +1203,12 @@ class _FaceAlgebra:
             return self.whole
         if not real:
             return None
-        return real[0] if len(real) == 1 else self._nonempty(shapely.union_all(real))
+        if len(real) == 1:
+            return real[0]
+        key = tuple(id(g) for g in real)
+        if key not in self.unions:
+            self.unions[key] = (real, self._nonempty(shapely.union_all(real)))
+        return self.unions[key][1]
 
     def inter(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
         if a is None or b is None:
@@ -1205,12 +1217,17 @@ class _FaceAlgebra:
             return b
         if b is self.whole:
             return a
+        key = (id(a), id(b))
+        if key in self.inters:  # the three-triple lift set starts from the (0, 1) one
+            return self.inters[key][2]
         if id(a) in self.convex and id(b) in self.convex:
             g = rs_.intersect_convex(a, b)
             if g is not None:
                 self.convex[id(g)] = g
-            return g
-        return self._nonempty(a.intersection(b))
+        else:
+            g = self._nonempty(a.intersection(b))
+        self.inters[key] = (a, b, g)
+        return g
 
     def minus(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
         if a is None or b is None:
@@ -1283,8 +1300,13 @@ def _decompose(
                 continue
             out.append(Region(face, lift, "paper", _paper_case(i, inside), part))
             covered = part if covered is None else alg.union([covered, part])
+        # The rest is completion. The parts lie inside g: when their area leaves
+        # at most min_area of it, every piece of the rest is below min_area and
+        # ``clean`` would drop it.
+        if not completion or (covered is not None and g.area - covered.area <= alg.min_area):
+            continue
         rest = alg.clean(alg.minus(g, covered))
-        if completion and rest is not None:
+        if rest is not None:
             out.append(Region(face, lift, "completion", None, rest))
     return out
 
