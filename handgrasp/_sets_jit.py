@@ -196,3 +196,51 @@ def clip_convex(
         used += q
         start[i + 1] = used
     return out[:used].copy(), start
+
+
+@_jit
+def convex_hulls(xy: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull of each run ``xy[start[k]:start[k + 1]]``, each run sorted by (y, x).
+
+    Andrew's monotone chain (along y); points on a hull edge (collinear, to
+    rounding) are dropped. Returns (vertices (V, 2), start (n + 1,)); each hull
+    starts at its lowest point (least y, then least x) and runs clockwise, the
+    vertex order of GEOS's hulls. A hull of fewer than three vertices (all points
+    collinear) is empty.
+    """
+    n = start.shape[0] - 1
+    out = np.empty((2 * xy.shape[0] + 1, 2))
+    out_start = np.zeros(n + 1, dtype=np.int64)
+    used = 0
+    for r in range(n):
+        lo, hi = start[r], start[r + 1]
+        base = used
+        k = 0
+        # Lower chain, then upper chain (the last point of each is the first of the other).
+        for half in range(2):
+            floor = k + 2  # this chain holds at least two points before a pop
+            for step in range(hi - lo):
+                v = lo + step if half == 0 else hi - 1 - step
+                x, y = xy[v, 0], xy[v, 1]
+                while k >= floor:
+                    ax, ay = out[base + k - 2, 0], out[base + k - 2, 1]
+                    bx, by = out[base + k - 1, 0], out[base + k - 1, 1]
+                    if (bx - ax) * (y - ay) - (by - ay) * (x - ax) > 0.0:
+                        break
+                    k -= 1
+                out[base + k, 0] = x
+                out[base + k, 1] = y
+                k += 1
+            k -= 1  # the chain's last point starts the next one
+        if k < 3:
+            k = 0
+        # Counter-clockwise from the lowest point: reverse all but that one.
+        a, b = base + 1, base + k - 1
+        while a < b:
+            for c in range(2):
+                out[a, c], out[b, c] = out[b, c], out[a, c]
+            a += 1
+            b -= 1
+        used += k
+        out_start[r + 1] = used
+    return out[:used].copy(), out_start

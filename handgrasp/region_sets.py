@@ -209,8 +209,15 @@ def clip_by_convex(
     xy, start = kernel.clip_convex(  # type: ignore[union-attr]
         s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
     )
+    out[rows] = _ring_polygons(xy, start)
+    return out
+
+
+def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Polygons of the rings ``xy[start[k]:start[k + 1]]`` (not closed; rings of fewer
+    than three vertices give no vertex at all), empty where a ring has zero area."""
     counts = np.diff(start)
-    res = np.full(len(rows), shapely.Polygon(), dtype=object)
+    res = np.full(len(counts), shapely.Polygon(), dtype=object)
     ok = np.flatnonzero(counts >= 3)
     if len(ok):
         polys = shapely.polygons(
@@ -218,8 +225,7 @@ def clip_by_convex(
         )
         keep = shapely.area(polys) > 0.0
         res[ok[keep]] = polys[keep]
-    out[rows] = res
-    return out
+    return res
 
 
 def convex_kernel_available() -> bool:
@@ -875,6 +881,16 @@ def inner_polygons(
     keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))
     prow, uv = prow[keep], uv[keep]
     if not len(prow):
+        return out
+    kernel = _chain_kernel()
+    if kernel is not None:
+        # Compiled monotone chain: each row's points sorted by (y, x).
+        order = np.lexsort((uv[:, 0], uv[:, 1], prow))
+        prow, uv = prow[order], np.ascontiguousarray(uv[order])
+        present = np.unique(prow)
+        start = np.searchsorted(prow, np.r_[present, m])
+        hull_xy, hull_start = kernel.convex_hulls(uv, start)
+        out[present] = _ring_polygons(hull_xy, hull_start)
         return out
     order = np.argsort(prow, kind="stable")
     prow, uv = prow[order], uv[order]

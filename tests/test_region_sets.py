@@ -183,3 +183,56 @@ def test_compiled_convex_clipping_equals_geos():
             assert got.area == pytest.approx(want.area, rel=1e-9)
             assert got.hausdorff_distance(want) <= 1e-9
     assert met >= 10
+
+
+def test_compiled_convex_hulls_equal_geos():
+    """The monotone-chain kernel gives GEOS's hulls (same vertex count and area), with
+    duplicate, collinear and single points among the inputs."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(4)
+    xy_l, row_l = [], []
+    for r in range(300):
+        p = rng.random((int(rng.integers(1, 25)), 2))
+        if r % 3 == 0:
+            p = np.round(p * 4.0) / 4.0  # duplicates and points on hull edges
+        if r % 11 == 0:
+            p[:, 1] = 0.5  # all collinear: no polygon
+        xy_l.append(p)
+        row_l.append(np.full(len(p), r))
+    xy, row = np.vstack(xy_l), np.concatenate(row_l)
+    order = np.lexsort((xy[:, 0], xy[:, 1], row))
+    xy, row = np.ascontiguousarray(xy[order]), row[order]
+    hull_xy, start = kernel.convex_hulls(xy, np.searchsorted(row, np.arange(301)))
+    want = shapely.convex_hull(shapely.multipoints(xy, indices=row))
+    polygonal = shapely.get_type_id(want) == 3
+    counts = np.diff(start)
+    np.testing.assert_array_equal(counts >= 3, polygonal)
+    assert 200 < polygonal.sum() < 300
+    for r in np.flatnonzero(polygonal):
+        # GEOS's vertices in GEOS's order (from the lowest point, clockwise).
+        np.testing.assert_array_equal(
+            hull_xy[start[r] : start[r + 1]], shapely.get_coordinates(want[r].exterior)[:-1]
+        )
+
+
+def test_inner_polygons_of_the_compiled_hull_are_the_numpy_paths(monkeypatch):
+    """Inner polygons with the compiled hull and with GEOS's are the same polygons."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    compared = 0
+    for _, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero(table.kind != rs.CHAIN)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = rs.inner_polygons(table, fa, rows, tol)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = rs.inner_polygons(table, fa, rows, tol)
+        np.testing.assert_array_equal(shapely.is_empty(fast), shapely.is_empty(slow))
+        both = ~shapely.is_empty(slow)
+        assert shapely.equals(fast[both], slow[both]).all()
+        np.testing.assert_allclose(shapely.area(fast), shapely.area(slow), rtol=1e-12)
+        compared += int(both.sum())
+    assert compared >= 300
