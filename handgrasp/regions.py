@@ -868,6 +868,77 @@ class _Assembly:
             pieces[c].append((g, first if first >= 0 else None))
         return pieces
 
+    def _pair_faces(
+        self, idx: np.ndarray, geoms: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    ) -> np.ndarray:
+        """Faces whose pieces are two polygons, neither the whole face, of two triples.
+
+        There the only region is their intersection (one convex clip), with
+        the one lift set of the two triples: :meth:`_pair_regions` does them
+        all at once instead of one :func:`_decompose` each.
+        """
+        two = np.flatnonzero(ends - starts == 2)
+        ok = np.zeros(len(starts), dtype=bool)
+        if not len(two):
+            return ok
+        a, b = starts[two], starts[two] + 1
+        ok[two] = (
+            (self.tri[idx[a]] != self.tri[idx[b]])
+            & ~self.whole[idx[a]]
+            & ~self.whole[idx[b]]
+            & (shapely.get_type_id(geoms[a]) == 3)
+            & (shapely.get_type_id(geoms[b]) == 3)
+        )
+        return ok
+
+    def _pair_regions(
+        self,
+        faces: np.ndarray,
+        ca: np.ndarray,
+        cb: np.ndarray,
+        ga: np.ndarray,
+        gb: np.ndarray,
+        quick: np.ndarray,
+        inside: dict[tuple[int, int], bool],
+        completion: bool,
+    ) -> list[Region]:
+        """The regions of :meth:`_pair_faces` (certificates ``ca``, ``cb``, pieces ``ga``, ``gb``).
+
+        The same sets as :func:`_decompose` gives them: with one certificate
+        of triples j < k and none of the third, i, the face's only lift set is
+        (j, k), on ``ga & gb``; it is the paper's R_i when both certificates
+        are the pair (i, X) (the first certificate of both triples with i),
+        else completion (dropped without it). Pieces smaller than tol^2 go.
+        """
+        if not len(faces):
+            return []
+        ta, tb = self.tri[ca], self.tri[cb]
+        swap = ta > tb  # subject: the lower triple's piece, as _decompose clips
+        lo_g, hi_g = np.where(swap, gb, ga), np.where(swap, ga, gb)
+        i = 3 - ta - tb
+        paper = (self.first[ca] == i) & (self.first[cb] == i)
+        keep = paper | completion
+        if not keep.any():
+            return []
+        faces, i, paper, quick = faces[keep], i[keep], paper[keep], quick[keep]
+        lo_g, hi_g = lo_g[keep], hi_g[keep]
+        j, k = np.minimum(ta, tb)[keep], np.maximum(ta, tb)[keep]
+        got = rs_.clip_by_convex(lo_g, hi_g[:, None], quick)
+        min_area = self.tol * self.tol
+        cases = [_paper_case(x, inside) for x in range(3)]
+        out = []
+        for f, g, jj, kk, ii, pp in zip(
+            faces.tolist(), got, j.tolist(), k.tolist(), i.tolist(), paper.tolist(), strict=True
+        ):
+            part = _clean(g, min_area)
+            if part.is_empty:
+                continue
+            if pp:
+                out.append(Region(f, (jj, kk), "paper", cases[ii], part))
+            else:
+                out.append(Region(f, (jj, kk), "completion", None, part))
+        return out
+
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
 
@@ -904,12 +975,23 @@ class _Assembly:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
         c_own, c_smp = pairs(f_of)
-        c_in = table.member(rows[c_own], sxyz[c_smp])
-        if not c_in.any():
-            return
-        # Coverage of each sample per triple: exact certificates, then chains.
+        # Coverage of each sample per triple by the exact certificates first:
+        # a chain is tested only on the samples its triple's exact ones miss.
         cov = np.zeros((len(suv), 3), dtype=bool)
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
+        if len(live):
+            # Certificates of whole faces cover every sample without a geometry.
+            whole = cstat[live] == FULL
+            e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
+            cov[e_smp, self.tri[live[whole]][e_own]] = True
+            live = live[~whole]
+        tri_p = tris[c_own]
+        need = ~cov[c_smp, tri_p]
+        if len(live):
+            # Only faces where some chain sample is still open need the clipped geometries.
+            open_face = np.zeros(len(uface), dtype=bool)
+            open_face[f_of[c_own[need]]] = True
+            live = live[open_face[np.searchsorted(uface, self.face[live])]]
         if len(live):
             geoms = self._geometries(live)
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
@@ -924,12 +1006,19 @@ class _Assembly:
                     geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
                 )
             cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
+            need &= ~cov[c_smp, tri_p]
+        c_in = np.zeros(len(c_own), dtype=bool)
+        t = np.flatnonzero(need)
+        c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
+        if not c_in.any():
+            return
+        # Samples whose triple an exact certificate covers are not tested: the
+        # chain coverage matters only where ``cov`` is False, as before.
         chain_cov = np.zeros_like(cov)
         chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
         other = cov | chain_cov
-        tri_p = tris[c_own]
         others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
-        useful = c_in & ~cov[c_smp, tri_p] & others
+        useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
         u_own, u_smp = c_own[useful], c_smp[useful]
@@ -947,6 +1036,11 @@ class _Assembly:
         if not kept:
             return
         kr = np.array(kept)
+        # Centres: the mean of every sample inside a kept chain (the untested too).
+        at_kr = np.zeros(len(rows), dtype=bool)
+        at_kr[kr] = True
+        t = np.flatnonzero(at_kr[c_own] & ~need)
+        c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
         in_own, in_uv = c_own[c_in], suv[c_smp[c_in]]
         sums = np.column_stack(
             [np.bincount(in_own, weights=in_uv[:, k], minlength=len(rows)) for k in range(2)]
@@ -1017,9 +1111,23 @@ class _Assembly:
             starts = np.searchsorted(self.face[idx], geo_faces)
             ends = np.r_[starts[1:], len(idx)]
             convex = _convex_faces(self.poly, geo_faces)
-            for f, lo, hi, quick in zip(geo_faces, starts, ends, convex.tolist(), strict=True):
-                if hi - lo < 2:
-                    continue
+            pair = self._pair_faces(idx, geoms, starts, ends)
+            out.extend(
+                self._pair_regions(
+                    geo_faces[pair],
+                    idx[starts[pair]],
+                    idx[starts[pair] + 1],
+                    geoms[starts[pair]],
+                    geoms[starts[pair] + 1],
+                    convex[pair],
+                    inside,
+                    completion,
+                )
+            )
+            rest = np.flatnonzero(~pair & (ends - starts >= 2))
+            for f, lo, hi, quick in zip(
+                geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
+            ):
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
                 try:
                     found = _decompose(
@@ -1095,6 +1203,13 @@ class _FaceAlgebra:
         # Geometries known to be convex polygons (by id; the dict keeps them
         # alive): their intersections go to the compiled convex clip.
         self.convex = {id(g): g for g in convex}
+        # Unions by the ids of their inputs, in order (kept with the result, so
+        # no id is reused): a triple's certificates often all share one pair
+        # contact, and then its union with and without that condition is one overlay.
+        self.unions: dict[tuple[int, ...], tuple[list[BaseGeometry], BaseGeometry | None]] = {}
+        self.inters: dict[
+            tuple[int, int], tuple[BaseGeometry, BaseGeometry, BaseGeometry | None]
+        ] = {}
 
     def union(self, geoms: list[BaseGeometry | None]) -> BaseGeometry | None:
         real = [g for g in geoms if g is not None]
@@ -1102,7 +1217,12 @@ class _FaceAlgebra:
             return self.whole
         if not real:
             return None
-        return real[0] if len(real) == 1 else self._nonempty(shapely.union_all(real))
+        if len(real) == 1:
+            return real[0]
+        key = tuple(id(g) for g in real)
+        if key not in self.unions:
+            self.unions[key] = (real, self._nonempty(shapely.union_all(real)))
+        return self.unions[key][1]
 
     def inter(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
         if a is None or b is None:
@@ -1111,12 +1231,17 @@ class _FaceAlgebra:
             return b
         if b is self.whole:
             return a
+        key = (id(a), id(b))
+        if key in self.inters:  # the three-triple lift set starts from the (0, 1) one
+            return self.inters[key][2]
         if id(a) in self.convex and id(b) in self.convex:
             g = rs_.intersect_convex(a, b)
             if g is not None:
                 self.convex[id(g)] = g
-            return g
-        return self._nonempty(a.intersection(b))
+        else:
+            g = self._nonempty(a.intersection(b))
+        self.inters[key] = (a, b, g)
+        return g
 
     def minus(self, a: BaseGeometry | None, b: BaseGeometry | None) -> BaseGeometry | None:
         if a is None or b is None:
@@ -1189,8 +1314,13 @@ def _decompose(
                 continue
             out.append(Region(face, lift, "paper", _paper_case(i, inside), part))
             covered = part if covered is None else alg.union([covered, part])
+        # The rest is completion. The parts lie inside g: when their area leaves
+        # at most min_area of it, every piece of the rest is below min_area and
+        # ``clean`` would drop it.
+        if not completion or (covered is not None and g.area - covered.area <= alg.min_area):
+            continue
         rest = alg.clean(alg.minus(g, covered))
-        if completion and rest is not None:
+        if rest is not None:
             out.append(Region(face, lift, "completion", None, rest))
     return out
 
