@@ -11,6 +11,15 @@ Objects: built-ins at hand-sized scales, and five generated meshes of about
 - ``capsule``: 11 cm long, 5.6 cm across;
 - ``mug``: a cup (outer 8 cm, wall 6 mm, 9 cm tall) with a box handle, non-convex.
 
+and two CAD meshes found, not made, in example-robot-data (a dependency), in
+their own units (metres):
+
+- ``elbow``: the Unitree G1's right elbow link (``right_elbow_link.STL``,
+  1 774 triangles, 13 x 6.6 x 7.5 cm, non-convex);
+- ``hip``: the Laikago's hip (``hip.obj``, 800 triangles that share no
+  vertices in the file, one closed non-convex solid once they are merged,
+  9.8 x 8 x 8.2 cm).
+
 For each object, ``plan`` of this checkout (in-process) and of the baseline
 revision (``--baseline``, default the commit before issue 11; a server
 process, benchmarks/_baseline.py) run alternately ``--runs`` times after one
@@ -59,6 +68,8 @@ BUILTINS = (
     "pentakis60:2.0,pentakis60:2.5,l_block:2.0,frame:1.5"
 )
 GENERATED = "scan,pieces,torus,capsule,mug"
+#: Meshes found, not made: CAD parts of example-robot-data's robots.
+FOUND = "elbow,hip"
 #: Same grasp for the "distinct" count: same assignment, every contact within this [m].
 SAME_M = 0.005
 
@@ -113,7 +124,34 @@ def _mug() -> Any:
     return trimesh.boolean.difference([trimesh.boolean.union([cup, handle]), hole])
 
 
-MESHES = {"scan": _scan, "pieces": _pieces, "torus": _torus, "capsule": _capsule, "mug": _mug}
+def _found(relative: str) -> Any:
+    """A mesh of example-robot-data (a dependency), found from the interpreter's
+    site-packages so that the baseline's process finds the same file."""
+    import sysconfig
+
+    import trimesh
+
+    root = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots"
+    return trimesh.load(root / relative, force="mesh")
+
+
+def _elbow() -> Any:
+    return _found("g1_description/meshes/right_elbow_link.STL")
+
+
+def _hip() -> Any:
+    return _found("laikago_description/meshes/hip.obj")
+
+
+MESHES = {
+    "scan": _scan,
+    "pieces": _pieces,
+    "torus": _torus,
+    "capsule": _capsule,
+    "mug": _mug,
+    "elbow": _elbow,
+    "hip": _hip,
+}
 _POLY: dict[str, Any] = {}
 
 
@@ -250,7 +288,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--top", type=int, default=DEFAULT_TOP)
     parser.add_argument("--workers", type=int, default=default_workers())
-    parser.add_argument("--objects", default=f"{BUILTINS},{GENERATED}")
+    parser.add_argument("--objects", default=f"{BUILTINS},{GENERATED},{FOUND}")
     parser.add_argument("--baseline", default=DEFAULT_REV)
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--notes", action="store_true", help="print this code's plan notes")
