@@ -168,3 +168,100 @@ def test_a_broken_or_unwritable_cache_only_costs_a_decomposition(tmp_path, monke
     monkeypatch.setenv(collision.CACHE_ENV, "")  # switched off
     assert collision._pieces_file(digest) is None
     collision._object_geometry_cached.cache_clear()
+
+
+def _frame_checker():
+    from handgrasp.ik.collision import CollisionChecker
+    from handgrasp.ik.pinocchio_backend import PinocchioHandModel
+    from tests.ik_fixtures import hand
+
+    base = objects.get("frame")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pm = PinocchioHandModel.for_hand(hand())
+    return poly, pm, CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
+
+
+def _random_configurations(pm, centre, seed, count):
+    import pinocchio as pin
+
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(centre) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        yield q
+
+
+def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair():
+    # The oracle: pinocchio.computeDistances on every pair of a new GeometryData
+    # (no broad phase, no bounds), nearest piece per hand primitive by
+    # np.argmin over all pieces. The queries (which measure only the pairs
+    # their answer depends on) must report the same pairs, distances, witness
+    # points and directions, bit for bit, with and without skipped primitives.
+    import pinocchio as pin
+
+    poly, pm, checker = _frame_checker()
+    data = pm.model.createData()
+    shared = checker.create_data()
+    tips = checker.tips_of(["index", "thumb"])
+    reported = 0
+    for q in _random_configurations(pm, poly.mesh.centroid, 11, 16):
+        pin.forwardKinematics(pm.model, data, q)
+        oracle = checker.geometry_model.createData()
+        pin.updateGeometryPlacements(pm.model, data, checker.geometry_model, oracle)
+        pin.computeDistances(checker.geometry_model, oracle)
+        exact = np.array([r.min_distance for r in oracle.distanceResults])
+        checker.update(pm.model, data, shared)
+        for margin in (-1e-3, 0.0, 2e-3, 0.05):
+            for skip in (frozenset(), tips):
+                want = []
+                for g in range(checker.n_hand):
+                    row = exact[checker.object_pairs[g]]
+                    k = int(np.argmin(row))
+                    if row[k] < margin and g not in skip:
+                        want.append((checker.hand_names[g], int(checker.object_pairs[g, k])))
+                got = checker.hand_object(shared, margin, skip=skip)
+                assert [p.name for p in got] == [name for name, _ in want]
+                for p, (_, pair) in zip(got, want, strict=True):
+                    res = oracle.distanceResults[pair]
+                    assert p.distance == res.min_distance
+                    np.testing.assert_array_equal(p.point, np.array(res.getNearestPoint1()))
+                    np.testing.assert_array_equal(p.other_point, np.array(res.getNearestPoint2()))
+                    normal = -np.array(res.normal)
+                    np.testing.assert_array_equal(p.direction, normal / np.linalg.norm(normal))
+                reported += len(got)
+            pairs = checker.finger_pairs[:, 2]
+            want_ff = [int(pair) for pair in pairs if exact[pair] < margin]
+            got_ff = checker.finger_finger(shared, margin)
+            assert [p.distance for p in got_ff] == [exact[pair] for pair in want_ff]
+    assert reported > 0  # some primitives came within the margins
+
+
+def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound():
+    # The plane bounds (hull faces against a primitive's box or sphere) and the
+    # sphere bounds are never above the exact distance, and the nearest-piece
+    # query measures fewer pairs than the broad phase alone would.
+    import pinocchio as pin
+
+    poly, pm, checker = _frame_checker()
+    data = pm.model.createData()
+    gdata = checker.create_data()
+    geoms = np.repeat(np.arange(checker.n_hand), checker.object_pairs.shape[1])
+    pieces = np.tile(np.arange(checker.object_pairs.shape[1]), checker.n_hand)
+    measured = near = 0
+    tighter = 0
+    for q in _random_configurations(pm, poly.mesh.centroid, 12, 12):
+        pin.forwardKinematics(pm.model, data, q)
+        checker.update(pm.model, data, gdata)
+        checker.hand_object(gdata, 0.05)
+        measured += int(checker._have.sum())
+        near += int(np.sum(checker.lower_bounds(gdata)[checker.object_pairs] < 0.05))
+        exact = checker.distances(gdata).copy()[checker.object_pairs].reshape(-1)
+        plane = checker._plane_bounds(gdata, geoms, pieces)
+        sphere = checker.lower_bounds(gdata)[checker.object_pairs].reshape(-1)
+        assert np.all(plane <= exact + 1e-9)
+        assert np.all(sphere <= exact + 1e-9)
+        tighter += int(np.sum(plane > sphere))
+    assert 0 < measured < near
+    assert tighter > 0

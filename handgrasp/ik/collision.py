@@ -14,6 +14,11 @@ A query measures only the pairs whose bounding spheres come within its margin
 decomposition: about 90 of 1 494 pairs within 2 mm), otherwise all pairs in
 one C++ call (``pinocchio.computeDistances``). Reading results from Python,
 not coal, is much of the cost, so only the near pairs' witness points are read.
+The nearest-piece query (:meth:`CollisionChecker.hand_object`) measures fewer
+still: per hand primitive, only the pieces whose lower bound (bounding spheres,
+then the piece's hull planes against the primitive's box or sphere) is below
+the nearest distance found so far; every pair is measured at most once per
+placement update, whichever queries ask.
 """
 
 from __future__ import annotations
@@ -280,6 +285,41 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest)
 
 
+def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Face planes of the pieces' hulls, padded to one size: normals (k, f, 3), offsets (k, f).
+
+    ``n . x + c <= 0`` inside a piece, ``n`` an outward unit normal, so
+    ``max_f n_f . x + c_f`` is at most the signed distance of ``x`` to the
+    piece (equal inside it). A piece's short list is padded by repeating its
+    first plane (the maximum is unchanged); a piece qhull cannot hull gets
+    one plane that bounds nothing (``c = -inf``).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    planes = []
+    for points in parts:
+        try:
+            planes.append(ConvexHull(points).equations)
+        except (QhullError, ValueError):
+            planes.append(np.array([[0.0, 0.0, 0.0, -math.inf]]))
+    size = max((len(eq) for eq in planes), default=1)
+    normals = np.zeros((len(planes), size, 3))
+    offsets = np.zeros((len(planes), size))
+    for k, eq in enumerate(planes):
+        padded = np.vstack([eq, np.repeat(eq[:1], size - len(eq), axis=0)])
+        normals[k], offsets[k] = padded[:, :3], padded[:, 3]
+    return normals, offsets
+
+
+def _support_shape(geometry: Any) -> tuple[np.ndarray, float]:
+    """Half sides (3,) and radius of a box swept by a ball holding ``geometry`` in its frame."""
+    if isinstance(geometry, coal.Sphere):
+        return np.zeros(3), float(geometry.radius)
+    if isinstance(geometry, coal.Box):
+        return np.array(geometry.halfSide, dtype=float), 0.0
+    return np.zeros(3), _bounding_radius(geometry)
+
+
 def _bounding_radius(geometry: Any) -> float:
     if isinstance(geometry, coal.Sphere):
         return float(geometry.radius)
@@ -324,6 +364,8 @@ class CollisionChecker:
         tips: set[int] = set()
         tips_by_role: dict[str, set[int]] = {f.role: set() for f in hand.fingers}
         radii = np.zeros(n_hand)
+        halves = np.zeros((n_hand, 3))
+        rounds = np.zeros(n_hand)
         for gid, go in enumerate(gm.geometryObjects):
             self.hand_joint[gid] = go.parentJoint
             self.hand_finger.append(finger_of_joint.get(go.parentJoint, "palm"))
@@ -331,9 +373,15 @@ class CollisionChecker:
                 tips.add(gid)
                 tips_by_role[self.hand_finger[gid]].add(gid)
             radii[gid] = _bounding_radius(go.geometry)
+            halves[gid], rounds[gid] = _support_shape(go.geometry)
         self.tip_geoms = frozenset(tips)
         self._tips_by_role = {r: frozenset(g) for r, g in tips_by_role.items()}
         self.hand_radii = radii
+        #: Per hand primitive, half side lengths along its frame axes and a
+        #: radius: the primitive lies within that box swept by that ball
+        #: (boxes: their half sides and 0, spheres: 0 and their radius).
+        self._halves = halves
+        self._rounds = rounds
         self.hand_names = [go.name.rsplit("_", 1)[0] for go in gm.geometryObjects]
         self.n_hand = n_hand
         self.hand_geoms = np.arange(n_hand)
@@ -377,10 +425,31 @@ class CollisionChecker:
                 self._piece[self.object_pairs[:, k]] = k
         for a, b, pair in ff:
             self._first[pair], self._second[pair] = a, b
+        self._ff_first = self.finger_pairs[:, 0].copy()
+        self._ff_second = self.finger_pairs[:, 1].copy()
+        self._ff_pair = self.finger_pairs[:, 2].copy()
+        if obstacle is not None:
+            self._piece_centres = np.asarray(obstacle.centres, dtype=float)
+            self._piece_radii = np.asarray(obstacle.radii, dtype=float)
+            self._plane_normals, self._plane_offsets = _piece_planes(obstacle.vertices)
+        else:
+            self._piece_centres = np.zeros((0, 3))
+            self._piece_radii = np.zeros(0)
+            self._plane_normals, self._plane_offsets = np.zeros((0, 1, 3)), np.zeros((0, 1))
         #: The geometry data of the last :meth:`distances`, the ``within`` it was
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
         self._last: tuple[Any, float, np.ndarray] | None = None
+        #: What is known at the last :meth:`update`: for the geometry data
+        #: ``_state``, the exact distance of every pair with ``_have`` set
+        #: (each pair is measured at most once per update, whichever query
+        #: asks), and the lower bounds once computed.
+        self._state: Any = None
+        self._exact = np.zeros(n_pairs)
+        self._have = np.zeros(n_pairs, dtype=bool)
+        self._object_bound: np.ndarray | None = None
+        self._finger_bound: np.ndarray | None = None
+        self._bounds: np.ndarray | None = None
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
 
@@ -433,12 +502,51 @@ class CollisionChecker:
     def update(self, model: Any, data: Any, gdata: Any) -> None:
         """Refresh placements from the current Pinocchio ``data``.
 
-        The next query then measures every collision pair with one
-        ``pinocchio.computeDistances`` call (C++) and reads their distances
-        once (:meth:`distances`); witness points are read only for the near pairs.
+        Queries after it measure a pair at most once (:meth:`_measure`), and
+        only the pairs their answer depends on; witness points are read only
+        for the pairs reported.
         """
         pin.updateGeometryPlacements(model, data, self.geometry_model, gdata)
+        self._forget(gdata)
+
+    def _forget(self, gdata: Any) -> None:
+        """Start afresh: nothing measured or bounded for ``gdata``'s placements."""
         self._last = None
+        self._state = gdata
+        self._have.fill(False)
+        self._object_bound = self._finger_bound = self._bounds = None
+
+    def _known(self, gdata: Any) -> None:
+        """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
+        if gdata is not self._state:
+            self._forget(gdata)
+
+    def _measure(self, gdata: Any, pairs: np.ndarray) -> np.ndarray:
+        """Exact signed distances [m] of ``pairs`` (collision-pair ids), each measured once.
+
+        One ``pinocchio.computeDistance`` per pair not yet measured since the
+        last :meth:`update`; coal's cached GJK guess is off (:meth:`create_data`),
+        so a pair's distance does not depend on which pairs were measured
+        before it, nor on whether it was measured alone or in one
+        ``computeDistances`` call.
+        """
+        self._known(gdata)
+        need = pairs[~self._have[pairs]]
+        if len(need):
+            gm = self.geometry_model
+            self._exact[need] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in need]
+            self._have[need] = True
+        return self._exact[pairs]
+
+    def _measure_all(self, gdata: Any) -> None:
+        """Every pair at once (one C++ call)."""
+        self._known(gdata)
+        pin.computeDistances(self.geometry_model, gdata)
+        n_pairs = len(self._pairs)
+        self._exact[:] = np.fromiter(
+            (r.min_distance for r in gdata.distanceResults), float, n_pairs
+        )
+        self._have.fill(True)
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
         """World centres of the hand primitives, shape (g, 3) [m]."""
@@ -449,6 +557,26 @@ class CollisionChecker:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
         return frozenset().union(*(self._tips_by_role[r] for r in roles))
 
+    def _hand_object_bounds(self, gdata: Any) -> np.ndarray:
+        """Lower bounds (n_hand, pieces) [m] of the hand-object pairs (``object_pairs``' layout)."""
+        self._known(gdata)
+        if self._object_bound is None:
+            centres = self.hand_centres(gdata)
+            gap = centres[:, None, :] - self._piece_centres[None, :, :]
+            radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
+            self._object_bound = radii + np.linalg.norm(gap, axis=2)
+        return self._object_bound
+
+    def _finger_bounds(self, gdata: Any) -> np.ndarray:
+        """Lower bounds [m] of the finger-finger pairs (``finger_pairs``' rows)."""
+        self._known(gdata)
+        if self._finger_bound is None:
+            centres = self.hand_centres(gdata)
+            a, b = self._ff_first, self._ff_second
+            radii = -self.hand_radii[a] - self.hand_radii[b]
+            self._finger_bound = radii + np.linalg.norm(centres[a] - centres[b], axis=1)
+        return self._finger_bound
+
     def lower_bounds(self, gdata: Any) -> np.ndarray:
         """Bounding-sphere lower bounds [m] of every pair's distance at the last update, (n_pairs,).
 
@@ -456,18 +584,14 @@ class CollisionChecker:
         (hand primitives about their frame origin, object pieces about their
         box centre): never more than the signed distance.
         """
-        centres = self.hand_centres(gdata)
-        first = centres[self._first]
-        bound = -self.hand_radii[self._first]
-        hand = self._second >= 0
-        second = np.empty_like(first)
-        second[hand] = centres[self._second[hand]]
-        bound[hand] -= self.hand_radii[self._second[hand]]
-        if self.object is not None:
-            obj = ~hand
-            second[obj] = self.object.centres[self._piece[obj]]
-            bound[obj] -= self.object.radii[self._piece[obj]]
-        return bound + np.linalg.norm(first - second, axis=1)
+        self._known(gdata)
+        if self._bounds is None:
+            bound = np.empty(len(self._pairs))
+            if self.object is not None:
+                bound[self.object_pairs] = self._hand_object_bounds(gdata)
+            bound[self._ff_pair] = self._finger_bounds(gdata)
+            self._bounds = bound
+        return self._bounds
 
     def distances(self, gdata: Any, within: float = math.inf) -> np.ndarray:
         """Signed distances [m] of the collision pairs at the last :meth:`update`, (n_pairs,).
@@ -478,26 +602,66 @@ class CollisionChecker:
         reports them, and a per-geometry nearest piece closer than ``within``
         is the exact one). Few pairs pass on a decomposed object (about 90 of
         1 494 within 2 mm in a grasp on a 64-piece mesh): they are measured one
-        by one, otherwise all at once by one ``pinocchio.computeDistances`` call.
+        by one, otherwise all at once by one ``pinocchio.computeDistances`` call
+        (and then every pair holds its exact distance).
         """
+        self._known(gdata)
         last = self._last
         if last is not None and last[0] is gdata and last[1] >= within:
             return last[2]
-        n_pairs = len(self._pairs)
-        if math.isfinite(within):
-            bound = self.lower_bounds(gdata)
-            near = np.flatnonzero(bound < within)
+        bound = self.lower_bounds(gdata) if math.isfinite(within) else None
+        near = None if bound is None else np.flatnonzero(bound < within)
+        if bound is not None and near is not None and len(near) <= BROAD_PHASE_SHARE * len(bound):
+            dist = bound.copy()
+            dist[near] = self._measure(gdata, near)
         else:
-            bound, near = None, np.arange(n_pairs)
-        if bound is not None and len(near) <= BROAD_PHASE_SHARE * n_pairs:
-            gm = self.geometry_model
-            dist = bound
-            dist[near] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in near]
-        else:
-            pin.computeDistances(self.geometry_model, gdata)
-            dist = np.fromiter((r.min_distance for r in gdata.distanceResults), float, n_pairs)
+            if not self._have.all():
+                self._measure_all(gdata)
+            dist = self._exact.copy()
         self._last = (gdata, within, dist)
         return dist
+
+    #: Slack [m] on the lower bounds when a query skips a piece because its bound
+    #: exceeds an exact distance already measured or the margin: coal's
+    #: GJK/EPA distances err on the safe side (a distance no less, a depth no
+    #: more than the true one) but the hull planes and coal's hull are rounded
+    #: separately, so a piece is skipped only when its bound is more than this
+    #: (1 um) above.
+    BOUND_SLACK = 1e-6
+
+    def _exact_one(self, gdata: Any, pair: int) -> float:
+        """Exact distance of one pair (measured once per update; :meth:`_known` done)."""
+        if not self._have[pair]:
+            self._exact[pair] = pin.computeDistance(self.geometry_model, gdata, pair).min_distance
+            self._have[pair] = True
+        return float(self._exact[pair])
+
+    def _plane_bounds(self, gdata: Any, geoms: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+        """Separating-plane lower bounds [m] of hand primitive ``geoms[i]`` to piece ``pieces[i]``.
+
+        For a face plane ``n . x + c = 0`` of the piece (outward ``n``), the
+        primitive's least ``n . x + c`` is a lower bound of the signed distance:
+        apart, the plane separates them by at least that; overlapping, moving
+        the primitive by the depth along ``n`` is one way to part them, so the
+        penetration depth is at most minus that. The least ``n . x`` over a box
+        swept by a ball (centre ``o``, axes ``R``, half sides ``e``, radius
+        ``r``) is ``n . o - sum_i e_i |n . R_i| - r``; the bound is the largest
+        over the piece's faces.
+        """
+        omg = gdata.oMg
+        used = np.unique(geoms)
+        centres = np.zeros((self.n_hand, 3))
+        axes = np.zeros((self.n_hand, 3, 3))
+        for g in used:
+            placement = omg[int(g)]
+            centres[g] = placement.translation
+            axes[g] = placement.rotation
+        normals = self._plane_normals[pieces]  # (p, f, 3)
+        height = np.einsum("pfi,pi->pf", normals, centres[geoms])
+        height += self._plane_offsets[pieces]
+        spread = np.abs(np.einsum("pfi,pij->pfj", normals, axes[geoms]))
+        height -= np.einsum("pfj,pj->pf", spread, self._halves[geoms])
+        return height.max(axis=1) - self._rounds[geoms]
 
     def hand_object(
         self,
@@ -510,17 +674,51 @@ class CollisionChecker:
 
         For each hand primitive only its nearest object piece is reported;
         the geometry ids in ``skip`` (e.g. :meth:`tips_of` some fingers) are left out.
+
+        The answer is that of measuring every pair whose bounding-sphere bound
+        is below ``margin`` (:meth:`distances`): per primitive the least exact
+        distance, the lowest piece index among equal ones. Only the pairs it
+        depends on are measured: per primitive not skipped, the piece of least
+        sphere bound first; then the pieces whose bound is below ``margin`` and
+        that distance, in increasing order of a tighter bound (the larger of
+        the sphere bound and the primitive's bounding-sphere centre's height
+        over the piece's hull planes less its radius), each while that bound
+        is below the least distance so far and ``margin`` (plus
+        :data:`BOUND_SLACK`): a piece farther by a lower bound cannot be nearer.
         """
         if self.object is None:
             return []
-        dist = self.distances(gdata, margin)[self.object_pairs]  # (n_hand, pieces)
-        piece = np.argmin(dist, axis=1)
-        best = dist[np.arange(self.n_hand), piece]
+        table = self._hand_object_bounds(gdata)
+        first = np.argmin(table, axis=1)
+        live = table[np.arange(self.n_hand), first] < margin
+        for g in skip:
+            live[g] = False
+        geoms = np.flatnonzero(live)
+        if not len(geoms):
+            return []
+        pairs = self.object_pairs[geoms]
+        firsts = first[geoms]
+        best = self._measure(gdata, pairs[np.arange(len(geoms)), firsts])
+        best_piece = firsts.copy()
+        slack = self.BOUND_SLACK
+        sphere = table[geoms]
+        maybe = (sphere < margin) & (sphere < np.minimum(margin, best)[:, None] + slack)
+        maybe[np.arange(len(geoms)), firsts] = False
+        rows, pieces = np.nonzero(maybe)
+        if len(rows):
+            bound = np.maximum(sphere[rows, pieces], self._plane_bounds(gdata, geoms[rows], pieces))
+            order = np.lexsort((bound, rows))
+            for j in order[bound[order] < margin + slack]:
+                i, k, b = int(rows[j]), int(pieces[j]), float(bound[j])
+                if b >= min(margin, float(best[i])) + slack:
+                    continue
+                d = self._exact_one(gdata, int(pairs[i, k]))
+                if d < best[i] or (d == best[i] and k < best_piece[i]):
+                    best[i], best_piece[i] = d, k
         out: list[Proximity] = []
-        for g in np.flatnonzero(best < margin):
-            if g in skip:
-                continue
-            d, p1, p2, direction = self._pair(gdata, self.object_pairs[g, piece[g]])
+        for row in np.flatnonzero(best < margin):
+            g = int(geoms[row])
+            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]])
             out.append(
                 Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
             )
@@ -530,9 +728,13 @@ class CollisionChecker:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
         if len(self.finger_pairs) == 0:
             return []
-        dist = self.distances(gdata, margin)[self.finger_pairs[:, 2]]
+        bound = self._finger_bounds(gdata)
+        near = np.flatnonzero(bound < margin)
+        if not len(near):
+            return []
+        dist = self._measure(gdata, self._ff_pair[near])
         out: list[Proximity] = []
-        for i in np.flatnonzero(dist < margin):
+        for i in near[dist < margin]:
             ga, gb, pair = self.finger_pairs[i]
             d, p1, p2, direction = self._pair(gdata, pair)
             name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
