@@ -350,3 +350,30 @@ def test_screen_planes_keep_links_out_of_the_object(role):
     box = (np.vstack([np.eye(3), -np.eye(3)]), np.full(6, 10.0))
     ok, _miss, _j = table.screen(role, rot, pos, pts, nrm, ALPHA, planes=[box])
     assert not ok.any()
+
+
+def test_stacked_plane_heights_match_a_loop_over_pieces_and_faces():
+    # The screen's heights come from the pieces' planes stacked and padded to one
+    # size, in blocks; the oracle loops over pieces and their faces one by one.
+    from handgrasp.ik.finger_table import _lowest_heights
+
+    table = _table()
+    rng = np.random.default_rng(21)
+    planes = []
+    for _ in range(9):
+        count = int(rng.integers(1, 12))  # ragged: 1 to 11 faces
+        normals = rng.normal(size=(count, 3))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        planes.append((normals, rng.uniform(-0.05, 0.05, count)))
+    pn, off = table._stacked(planes)
+    assert table._stacked(planes)[0] is pn  # kept for the same list
+    points = rng.uniform(-0.1, 0.1, (3000, 3))
+    want = np.array(
+        [
+            min(max(float(n @ x - d) for n, d in zip(*piece, strict=True)) for piece in planes)
+            for x in points
+        ]
+    )
+    np.testing.assert_allclose(_lowest_heights(points, pn, off), want, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="planes"):
+        table._stacked([(np.zeros((2, 3)), np.zeros(3))])

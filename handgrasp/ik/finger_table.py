@@ -89,6 +89,21 @@ def _grid_test(
     return passed[safe]
 
 
+def _lowest_heights(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per point (n, 3), the least over pieces of the largest ``n_f . x - d_f`` over its planes.
+
+    ``normals`` (k, f, 3) and ``offsets`` (k, f) as from :meth:`FingerTable._stacked`;
+    at most about 2**22 heights are held at a time.
+    """
+    flat_n, flat_off = normals.reshape(-1, 3).T, offsets.reshape(-1)
+    block = max(1, (1 << 22) // max(1, flat_off.size))
+    low = np.empty(len(points))
+    for a in range(0, len(points), block):
+        h = (points[a : a + block] @ flat_n - flat_off).reshape(-1, *offsets.shape)
+        low[a : a + block] = h.max(axis=2).min(axis=1)
+    return low
+
+
 class FingerTable:
     """Per-finger grids of sphere centres and pad axes in the palm frame."""
 
@@ -99,6 +114,8 @@ class FingerTable:
         self._pm = pm
         # Built on first use, per finger (a finger's grid takes about 40 ms).
         self._fingers: dict[str, _Finger] = {}
+        #: The last ``planes`` given to :meth:`screen` and their stacked arrays.
+        self._planes_memo: tuple[object, np.ndarray, np.ndarray] | None = None
 
     def _finger(self, role: str) -> _Finger:
         if role not in self._fingers:
@@ -239,11 +256,10 @@ class FingerTable:
         local_d = -nrm @ rot_t.T
         local_planes = None
         if planes is not None:
-            local_planes = []
-            for normals_k, offsets_k in planes:
-                pn = np.asarray(normals_k, dtype=float)
-                shift = np.asarray(offsets_k, dtype=float) - pn @ palm_position
-                local_planes.append((pn @ rot_t.T, shift))
+            pn, off = self._stacked(planes)
+            flat = pn.reshape(-1, 3)
+            shift = off - (flat @ np.asarray(palm_position, dtype=float)).reshape(off.shape)
+            local_planes = ((flat @ rot_t.T).reshape(pn.shape), shift)
         k = min(int(neighbours), len(f.centres))
         ok = np.zeros(len(pts), dtype=bool)
         miss = np.full(len(pts), np.inf)
@@ -269,6 +285,33 @@ class FingerTable:
         ok[live], miss[live], joints[live] = sub_ok, sub_miss, sub_joints
         return ok, miss, joints
 
+    def _stacked(
+        self, planes: Sequence[tuple[np.ndarray, np.ndarray]]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The pieces' planes as normals (k, f, 3) and offsets (k, f), padded to one size.
+
+        A piece with fewer planes repeats its first one (its maximum height
+        is unchanged). Kept for the last ``planes`` object (its identity): the
+        screens of one object pass the same list every time.
+        """
+        memo = self._planes_memo
+        if memo is not None and memo[0] is planes:
+            return memo[1], memo[2]
+        pieces = [
+            (np.asarray(n, dtype=float).reshape(-1, 3), np.asarray(d, dtype=float).reshape(-1))
+            for n, d in planes
+        ]
+        if not pieces or any(len(n) == 0 or len(n) != len(d) for n, d in pieces):
+            raise ValueError("planes: each piece needs as many offsets as normals, at least one")
+        size = max(len(n) for n, _ in pieces)
+        normals = np.empty((len(pieces), size, 3))
+        offsets = np.empty((len(pieces), size))
+        for k, (n, d) in enumerate(pieces):
+            normals[k, : len(n)], offsets[k, : len(d)] = n, d
+            normals[k, len(n) :], offsets[k, len(d) :] = n[0], d[0]
+        self._planes_memo = (planes, normals, offsets)
+        return normals, offsets
+
     @staticmethod
     def _query(
         f: _Finger,
@@ -279,7 +322,7 @@ class FingerTable:
         k: int,
         avoid: np.ndarray | None,
         clearance: float,
-        planes: list[tuple[np.ndarray, np.ndarray]] | None,
+        planes: tuple[np.ndarray, np.ndarray] | None,
         body_clearance: float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         dist, idx = f.tree.query(local_c, k=k, distance_upper_bound=radius)
@@ -297,12 +340,12 @@ class FingerTable:
 
             good &= _grid_test(f, safe, good, clear_of_fingers)
         if planes is not None:
+            pn, off = planes
 
             def outside_object(skel: np.ndarray) -> np.ndarray:
                 body = np.delete(skel, f.tip_node, axis=1)
-                # (grid points, skeleton points): the lowest height over the pieces
-                height = np.min([(body @ pn.T - off).max(axis=2) for pn, off in planes], axis=0)
-                return height.min(axis=1) >= body_clearance
+                low = _lowest_heights(body.reshape(-1, 3), pn, off)
+                return low.reshape(body.shape[:2]).min(axis=1) >= body_clearance
 
             good &= _grid_test(f, safe, good, outside_object)
         score = np.where(good, dist, np.inf)
