@@ -11,7 +11,12 @@ Sets:
              free finger on its workspace sample (how plan() solves them),
              hand-object collision on;
   held-cold  the same problems and assignments from the usual warm starts
-             (cold starts on the plan's candidates, collision on).
+             (cold starts on the plan's candidates, collision on);
+  hip        the IK problems plan() solves on example-robot-data's laikago hip
+             mesh (a CAD export: non-convex, 800 faces, decomposed into convex
+             pieces), recorded from plan(rng 0) with its options (screened
+             starts, assignments), hand-object collision on;
+  hip-cold   the same problems without the given starts.
 
 Each set is solved by this checkout in-process and by the baseline revision
 (``--baseline``, default the commit before issue 11) in a server process
@@ -41,16 +46,60 @@ if not _SERVING:  # the baseline server imports handgrasp from its own tree (PYT
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
+def _ovoid():
+    from handgrasp import objects
+    from handgrasp.polyhedron import Polyhedron
+
+    base = objects.get("pentakis60")
+    return Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
+
+
+def _hip():
+    """example-robot-data's laikago hip: a found CAD mesh, decomposed for collisions."""
+    from handgrasp.hands import example_robot_data_share
+    from handgrasp.polyhedron import Polyhedron
+
+    share = example_robot_data_share()
+    return Polyhedron.from_file(share / "robots/laikago_description/meshes/hip.obj")
+
+
+def _plan_problems(hand, poly):
+    """The IK problems plan() solves on ``poly`` (its jobs, recorded): warm and cold sets.
+
+    plan(poly, hand, 0.36, rng 0, one worker), its solves recorded as they are
+    dispatched, with their options (the screened start, the assignment, the
+    starts); the cold set drops the given start.
+    """
+    from handgrasp import planning
+    from handgrasp.ranking import plan
+
+    jobs = []
+    real = planning._solve_job
+
+    def record(job):
+        jobs.append(job)
+        return real(job)
+
+    planning._solve_job = record
+    try:
+        plan(poly, hand, 0.36, rng=np.random.default_rng(0), workers=1)
+    finally:
+        planning._solve_job = real
+    warm, cold = [], []
+    for _index, points, normals, lp, _seed, _mu, _backend, options in jobs:
+        extra = {**options, "lp": lp}
+        warm.append((points, normals, extra))
+        cold.append((points, normals, {k: v for k, v in extra.items() if k != "start"}))
+    return poly.mesh, warm, cold
+
+
 def _held_problems(hand):
     """plan()'s screened P4 problems on the ovoid x2.5: (contacts, normals, options)."""
-    from handgrasp import objects
     from handgrasp.hand_grasps import find_hand_initial_grasps, finger_spacing, hold_initial_grasp
-    from handgrasp.polyhedron import Polyhedron
     from handgrasp.regions import contact_regions
     from handgrasp.screening import screened_candidates
 
-    base = objects.get("pentakis60")
-    poly = Polyhedron.from_trimesh(base.mesh, scale=2.5, source=base.source)
+    poly = _ovoid()
     gen = np.random.default_rng(0)
     held = []
     for triple in find_hand_initial_grasps(poly, 0.36, hand, gen, count=16):
@@ -92,14 +141,17 @@ def _problems(count: int):
     cands = _candidate_grasps(mesh, max(20, count // 4), seed=99)
     one = [(p, n, {"assignment": enumerate_assignments(p, n)[0]}) for p, n in cands]
     ovoid, held_warm, held_cold = _held_problems(hand)
+    hip, hip_warm, hip_cold = _plan_problems(hand, _hip())
     # Warm the per-hand caches (model loading is not part of a solve).
-    for m in (mesh, ovoid):
+    for m in (mesh, ovoid, hip):
         solve_grasp_ik(hand, *reach[0][:2], 0.36, "pinocchio", assignment=IDENTITY, obstacle=m)
     sets = {
         "reachable": (reach, {}),
         "box2x": (one, {"obstacle": mesh}),
         "held": (held_warm, {"obstacle": ovoid, "max_starts": 4}),
         "held-cold": (held_cold, {"obstacle": ovoid, "max_starts": 4}),
+        "hip": (hip_warm, {"obstacle": hip}),
+        "hip-cold": (hip_cold, {"obstacle": hip}),
     }
     _CACHE["sets"] = sets
     _CACHE["hand"] = hand
@@ -145,7 +197,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=200)
     parser.add_argument("--backends", default="pinocchio")
-    parser.add_argument("--sets", default="reachable,box2x,held,held-cold")
+    parser.add_argument("--sets", default="reachable,box2x,held,held-cold,hip,hip-cold")
     parser.add_argument("--baseline", default=DEFAULT_REV)
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--repeat", type=int, default=1)
@@ -159,7 +211,7 @@ def main() -> None:
     try:
         for backend in args.backends.split(","):
             for name in args.sets.split(","):
-                if name.startswith("held") and backend != "pinocchio":
+                if name.startswith(("held", "hip")) and backend != "pinocchio":
                     continue
                 for _ in range(args.repeat):
                     now = _row(name, backend, "this", measure(name, backend, args.count))

@@ -107,6 +107,10 @@ class ObjectGeometry:
         True if the mesh was convex (one exact piece).
     digest : str
         Hash of the mesh vertices and faces, used as a cache key.
+    planes : tuple of np.ndarray, optional
+        The pieces' hull planes, normals (k, f, 3) and offsets (k, f), padded
+        to one size (see ``_piece_planes``); computed from ``vertices`` when
+        not given.
     """
 
     pieces: tuple[Any, ...]
@@ -115,6 +119,7 @@ class ObjectGeometry:
     radii: np.ndarray
     convex: bool
     digest: str
+    planes: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _mesh_digest(mesh: trimesh.Trimesh) -> str:
@@ -282,7 +287,10 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     )
     centres.flags.writeable = False
     radii.flags.writeable = False
-    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest)
+    planes = _piece_planes(tuple(parts))
+    for array in planes:
+        array.flags.writeable = False
+    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest, planes)
 
 
 def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -431,7 +439,8 @@ class CollisionChecker:
         if obstacle is not None:
             self._piece_centres = np.asarray(obstacle.centres, dtype=float)
             self._piece_radii = np.asarray(obstacle.radii, dtype=float)
-            self._plane_normals, self._plane_offsets = _piece_planes(obstacle.vertices)
+            planes = obstacle.planes or _piece_planes(obstacle.vertices)
+            self._plane_normals, self._plane_offsets = planes
         else:
             self._piece_centres = np.zeros((0, 3))
             self._piece_radii = np.zeros(0)
