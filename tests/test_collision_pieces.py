@@ -247,8 +247,6 @@ def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound():
     poly, pm, checker = _frame_checker()
     data = pm.model.createData()
     gdata = checker.create_data()
-    geoms = np.repeat(np.arange(checker.n_hand), checker.object_pairs.shape[1])
-    pieces = np.tile(np.arange(checker.object_pairs.shape[1]), checker.n_hand)
     measured = near = 0
     tighter = 0
     for q in _random_configurations(pm, poly.mesh.centroid, 12, 12):
@@ -258,7 +256,7 @@ def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound():
         measured += int(checker._have.sum())
         near += int(np.sum(checker.lower_bounds(gdata)[checker.object_pairs] < 0.05))
         exact = checker.distances(gdata).copy()[checker.object_pairs].reshape(-1)
-        plane = checker._plane_bounds(gdata, geoms, pieces)
+        plane = checker._plane_bounds(gdata, np.arange(checker.n_hand)).reshape(-1)
         sphere = checker.lower_bounds(gdata)[checker.object_pairs].reshape(-1)
         assert np.all(plane <= exact + 1e-9)
         assert np.all(sphere <= exact + 1e-9)

@@ -16,7 +16,7 @@ one C++ call (``pinocchio.computeDistances``). Reading results from Python,
 not coal, is much of the cost, so only the near pairs' witness points are read.
 The nearest-piece query (:meth:`CollisionChecker.hand_object`) measures fewer
 still: per hand primitive, only the pieces whose lower bound (bounding spheres,
-then the piece's hull planes against the primitive's box or sphere) is below
+then the piece's hull planes against the primitive's bounding sphere) is below
 the nearest distance found so far; every pair is measured at most once per
 placement update, whichever queries ask.
 """
@@ -319,15 +319,6 @@ def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray
     return normals, offsets
 
 
-def _support_shape(geometry: Any) -> tuple[np.ndarray, float]:
-    """Half sides (3,) and radius of a box swept by a ball holding ``geometry`` in its frame."""
-    if isinstance(geometry, coal.Sphere):
-        return np.zeros(3), float(geometry.radius)
-    if isinstance(geometry, coal.Box):
-        return np.array(geometry.halfSide, dtype=float), 0.0
-    return np.zeros(3), _bounding_radius(geometry)
-
-
 def _bounding_radius(geometry: Any) -> float:
     if isinstance(geometry, coal.Sphere):
         return float(geometry.radius)
@@ -372,8 +363,6 @@ class CollisionChecker:
         tips: set[int] = set()
         tips_by_role: dict[str, set[int]] = {f.role: set() for f in hand.fingers}
         radii = np.zeros(n_hand)
-        halves = np.zeros((n_hand, 3))
-        rounds = np.zeros(n_hand)
         for gid, go in enumerate(gm.geometryObjects):
             self.hand_joint[gid] = go.parentJoint
             self.hand_finger.append(finger_of_joint.get(go.parentJoint, "palm"))
@@ -381,15 +370,9 @@ class CollisionChecker:
                 tips.add(gid)
                 tips_by_role[self.hand_finger[gid]].add(gid)
             radii[gid] = _bounding_radius(go.geometry)
-            halves[gid], rounds[gid] = _support_shape(go.geometry)
         self.tip_geoms = frozenset(tips)
         self._tips_by_role = {r: frozenset(g) for r, g in tips_by_role.items()}
         self.hand_radii = radii
-        #: Per hand primitive, half side lengths along its frame axes and a
-        #: radius: the primitive lies within that box swept by that ball
-        #: (boxes: their half sides and 0, spheres: 0 and their radius).
-        self._halves = halves
-        self._rounds = rounds
         self.hand_names = [go.name.rsplit("_", 1)[0] for go in gm.geometryObjects]
         self.n_hand = n_hand
         self.hand_geoms = np.arange(n_hand)
@@ -638,39 +621,25 @@ class CollisionChecker:
     #: (1 um) above.
     BOUND_SLACK = 1e-6
 
-    def _exact_one(self, gdata: Any, pair: int) -> float:
-        """Exact distance of one pair (measured once per update; :meth:`_known` done)."""
-        if not self._have[pair]:
-            self._exact[pair] = pin.computeDistance(self.geometry_model, gdata, pair).min_distance
-            self._have[pair] = True
-        return float(self._exact[pair])
+    def _plane_bounds(self, gdata: Any, geoms: np.ndarray) -> np.ndarray:
+        """Hull-plane lower bounds [m] of hand primitives ``geoms`` to every piece, (m, k).
 
-    def _plane_bounds(self, gdata: Any, geoms: np.ndarray, pieces: np.ndarray) -> np.ndarray:
-        """Separating-plane lower bounds [m] of hand primitive ``geoms[i]`` to piece ``pieces[i]``.
-
-        For a face plane ``n . x + c = 0`` of the piece (outward ``n``), the
-        primitive's least ``n . x + c`` is a lower bound of the signed distance:
-        apart, the plane separates them by at least that; overlapping, moving
-        the primitive by the depth along ``n`` is one way to part them, so the
-        penetration depth is at most minus that. The least ``n . x`` over a box
-        swept by a ball (centre ``o``, axes ``R``, half sides ``e``, radius
-        ``r``) is ``n . o - sum_i e_i |n . R_i| - r``; the bound is the largest
-        over the piece's faces.
+        A primitive lies within its bounding sphere (centre ``o``, radius
+        ``r``); for a face plane ``n . x + c = 0`` of a piece (outward ``n``),
+        ``n . o + c - r`` is a lower bound of their signed distance: apart, the
+        plane separates them by at least that; overlapping, moving the
+        primitive by minus that along ``n`` parts them, so the penetration
+        depth is at most that much. The bound is the largest over the piece's
+        faces (for a sphere whose centre is inside the piece, its exact signed
+        distance). One matrix product over every plane of the object.
         """
         omg = gdata.oMg
-        used = np.unique(geoms)
-        centres = np.zeros((self.n_hand, 3))
-        axes = np.zeros((self.n_hand, 3, 3))
-        for g in used:
-            placement = omg[int(g)]
-            centres[g] = placement.translation
-            axes[g] = placement.rotation
-        normals = self._plane_normals[pieces]  # (p, f, 3)
-        height = np.einsum("pfi,pi->pf", normals, centres[geoms])
-        height += self._plane_offsets[pieces]
-        spread = np.abs(np.einsum("pfi,pij->pfj", normals, axes[geoms]))
-        height -= np.einsum("pfj,pj->pf", spread, self._halves[geoms])
-        return height.max(axis=1) - self._rounds[geoms]
+        centres = np.array([omg[int(g)].translation for g in geoms])  # (m, 3)
+        offsets = self._plane_offsets
+        height = self._plane_normals.reshape(-1, 3) @ centres.T  # (k f, m)
+        height += offsets.reshape(-1, 1)
+        face = height.reshape(offsets.shape[0], offsets.shape[1], len(geoms)).max(axis=1)
+        return face.T - self.hand_radii[geoms, None]
 
     def hand_object(
         self,
@@ -687,43 +656,41 @@ class CollisionChecker:
         The answer is that of measuring every pair whose bounding-sphere bound
         is below ``margin`` (:meth:`distances`): per primitive the least exact
         distance, the lowest piece index among equal ones. Only the pairs it
-        depends on are measured: per primitive not skipped, the piece of least
-        sphere bound first; then the pieces whose bound is below ``margin`` and
-        that distance, in increasing order of a tighter bound (the larger of
-        the sphere bound and the primitive's bounding-sphere centre's height
-        over the piece's hull planes less its radius), each while that bound
-        is below the least distance so far and ``margin`` (plus
-        :data:`BOUND_SLACK`): a piece farther by a lower bound cannot be nearer.
+        depends on are measured. Per primitive not skipped, each piece whose
+        sphere bound is below ``margin`` gets a tighter bound (the larger of
+        that and :meth:`_plane_bounds`); the piece of least bound is measured
+        first, then the others whose bound is below both its distance and
+        ``margin`` (plus :data:`BOUND_SLACK`): a piece farther by a lower bound
+        cannot be nearer, nor closer than ``margin``.
         """
         if self.object is None:
             return []
         table = self._hand_object_bounds(gdata)
-        first = np.argmin(table, axis=1)
-        live = table[np.arange(self.n_hand), first] < margin
+        live = table.min(axis=1) < margin
         for g in skip:
             live[g] = False
         geoms = np.flatnonzero(live)
         if not len(geoms):
             return []
-        pairs = self.object_pairs[geoms]
-        firsts = first[geoms]
-        best = self._measure(gdata, pairs[np.arange(len(geoms)), firsts])
-        best_piece = firsts.copy()
         slack = self.BOUND_SLACK
         sphere = table[geoms]
-        maybe = (sphere < margin) & (sphere < np.minimum(margin, best)[:, None] + slack)
-        maybe[np.arange(len(geoms)), firsts] = False
-        rows, pieces = np.nonzero(maybe)
-        if len(rows):
-            bound = np.maximum(sphere[rows, pieces], self._plane_bounds(gdata, geoms[rows], pieces))
-            order = np.lexsort((bound, rows))
-            for j in order[bound[order] < margin + slack]:
-                i, k, b = int(rows[j]), int(pieces[j]), float(bound[j])
-                if b >= min(margin, float(best[i])) + slack:
-                    continue
-                d = self._exact_one(gdata, int(pairs[i, k]))
-                if d < best[i] or (d == best[i] and k < best_piece[i]):
-                    best[i], best_piece[i] = d, k
+        bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
+        bound[sphere >= margin] = np.inf  # never measured (nor by distances(margin))
+        first = np.argmin(bound, axis=1)
+        reach = bound[np.arange(len(geoms)), first] < margin + slack
+        geoms, bound, first = geoms[reach], bound[reach], first[reach]
+        if not len(geoms):
+            return []
+        pairs = self.object_pairs[geoms]
+        rows = np.arange(len(geoms))
+        exact = np.full(bound.shape, np.inf)
+        exact[rows, first] = self._measure(gdata, pairs[rows, first])
+        maybe = bound < np.minimum(margin, exact[rows, first])[:, None] + slack
+        maybe[rows, first] = False
+        if maybe.any():
+            exact[maybe] = self._measure(gdata, pairs[maybe])
+        best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
+        best = exact[rows, best_piece]
         out: list[Proximity] = []
         for row in np.flatnonzero(best < margin):
             g = int(geoms[row])
