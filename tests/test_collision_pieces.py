@@ -193,14 +193,20 @@ def _random_configurations(pm, centre, seed, count):
         yield q
 
 
-def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair():
+@pytest.mark.parametrize("few", [0, None, 10**9])
+def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(few, monkeypatch):
     # The oracle: pinocchio.computeDistances on every pair of a new GeometryData
     # (no broad phase, no bounds), nearest piece per hand primitive by
     # np.argmin over all pieces. The queries (which measure only the pairs
     # their answer depends on) must report the same pairs, distances, witness
-    # points and directions, bit for bit, with and without skipped primitives.
+    # points and directions, bit for bit, with and without skipped primitives;
+    # with the plane bounds always (few=0), as by default, and never.
     import pinocchio as pin
 
+    from handgrasp.ik.collision import CollisionChecker
+
+    if few is not None:
+        monkeypatch.setattr(CollisionChecker, "FEW_CANDIDATES", few)
     poly, pm, checker = _frame_checker()
     data = pm.model.createData()
     shared = checker.create_data()
@@ -238,12 +244,15 @@ def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair():
     assert reported > 0  # some primitives came within the margins
 
 
-def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound():
-    # The plane bounds (hull faces against a primitive's box or sphere) and the
+def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound(monkeypatch):
+    # The plane bounds (hull faces against a primitive's bounding sphere) and the
     # sphere bounds are never above the exact distance, and the nearest-piece
-    # query measures fewer pairs than the broad phase alone would.
+    # query with plane bounds measures fewer pairs than the broad phase alone would.
     import pinocchio as pin
 
+    from handgrasp.ik.collision import CollisionChecker
+
+    monkeypatch.setattr(CollisionChecker, "FEW_CANDIDATES", 0)
     poly, pm, checker = _frame_checker()
     data = pm.model.createData()
     gdata = checker.create_data()

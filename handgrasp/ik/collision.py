@@ -620,6 +620,10 @@ class CollisionChecker:
     #: separately, so a piece is skipped only when its bound is more than this
     #: (1 um) above.
     BOUND_SLACK = 1e-6
+    #: :meth:`hand_object` measures every pair within the sphere bound when there
+    #: are at most this many (the plane bounds cost about as much as 100
+    #: measurements on a 64-piece decomposition).
+    FEW_CANDIDATES = 64
 
     def _plane_bounds(self, gdata: Any, geoms: np.ndarray) -> np.ndarray:
         """Hull-plane lower bounds [m] of hand primitives ``geoms`` to every piece, (m, k).
@@ -674,8 +678,15 @@ class CollisionChecker:
             return []
         slack = self.BOUND_SLACK
         sphere = table[geoms]
+        near = sphere < margin
+        if int(near.sum()) <= self.FEW_CANDIDATES:
+            # Few pairs: measuring them all costs less than the plane bounds.
+            pairs = self.object_pairs[geoms]
+            exact = np.full(sphere.shape, np.inf)
+            exact[near] = self._measure(gdata, pairs[near])
+            return self._nearest_report(gdata, geoms, pairs, exact, margin)
         bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
-        bound[sphere >= margin] = np.inf  # never measured (nor by distances(margin))
+        bound[~near] = np.inf  # never measured (nor by distances(margin))
         first = np.argmin(bound, axis=1)
         reach = bound[np.arange(len(geoms)), first] < margin + slack
         geoms, bound, first = geoms[reach], bound[reach], first[reach]
@@ -689,8 +700,14 @@ class CollisionChecker:
         maybe[rows, first] = False
         if maybe.any():
             exact[maybe] = self._measure(gdata, pairs[maybe])
+        return self._nearest_report(gdata, geoms, pairs, exact, margin)
+
+    def _nearest_report(
+        self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
+    ) -> list[Proximity]:
+        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece)."""
         best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
-        best = exact[rows, best_piece]
+        best = exact[np.arange(len(geoms)), best_piece]
         out: list[Proximity] = []
         for row in np.flatnonzero(best < margin):
             g = int(geoms[row])
