@@ -621,9 +621,9 @@ class CollisionChecker:
     #: (1 um) above.
     BOUND_SLACK = 1e-6
     #: :meth:`hand_object` measures every pair within the sphere bound when there
-    #: are at most this many (the plane bounds cost about as much as 100
-    #: measurements on a 64-piece decomposition).
-    FEW_CANDIDATES = 64
+    #: are at most this many (measured one by one with coal they cost about as
+    #: much as the plane bounds on 64-piece decompositions at that count).
+    FEW_CANDIDATES = 256
 
     def _plane_bounds(self, gdata: Any, geoms: np.ndarray) -> np.ndarray:
         """Hull-plane lower bounds [m] of hand primitives ``geoms`` to every piece, (m, k).
