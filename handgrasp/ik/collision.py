@@ -14,6 +14,11 @@ A query measures only the pairs whose bounding spheres come within its margin
 decomposition: about 90 of 1 494 pairs within 2 mm), otherwise all pairs in
 one C++ call (``pinocchio.computeDistances``). Reading results from Python,
 not coal, is much of the cost, so only the near pairs' witness points are read.
+The nearest-piece query (:meth:`CollisionChecker.hand_object`) measures fewer
+still: per hand primitive, only the pieces whose lower bound (bounding spheres,
+then the piece's hull planes against the primitive's bounding sphere) is below
+the nearest distance found so far; every pair is measured at most once per
+placement update, whichever queries ask.
 """
 
 from __future__ import annotations
@@ -102,6 +107,10 @@ class ObjectGeometry:
         True if the mesh was convex (one exact piece).
     digest : str
         Hash of the mesh vertices and faces, used as a cache key.
+    planes : tuple of np.ndarray, optional
+        The pieces' hull planes, normals (k, f, 3) and offsets (k, f), padded
+        to one size (see ``_piece_planes``); computed from ``vertices`` when
+        not given.
     """
 
     pieces: tuple[Any, ...]
@@ -110,6 +119,7 @@ class ObjectGeometry:
     radii: np.ndarray
     convex: bool
     digest: str
+    planes: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _mesh_digest(mesh: trimesh.Trimesh) -> str:
@@ -277,7 +287,36 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     )
     centres.flags.writeable = False
     radii.flags.writeable = False
-    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest)
+    planes = _piece_planes(tuple(parts))
+    for array in planes:
+        array.flags.writeable = False
+    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest, planes)
+
+
+def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Face planes of the pieces' hulls, padded to one size: normals (k, f, 3), offsets (k, f).
+
+    ``n . x + c <= 0`` inside a piece, ``n`` an outward unit normal, so
+    ``max_f n_f . x + c_f`` is at most the signed distance of ``x`` to the
+    piece (equal inside it). A piece's short list is padded by repeating its
+    first plane (the maximum is unchanged); a piece qhull cannot hull gets
+    one plane that bounds nothing (``c = -inf``).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    planes = []
+    for points in parts:
+        try:
+            planes.append(ConvexHull(points).equations)
+        except (QhullError, ValueError):
+            planes.append(np.array([[0.0, 0.0, 0.0, -math.inf]]))
+    size = max((len(eq) for eq in planes), default=1)
+    normals = np.zeros((len(planes), size, 3))
+    offsets = np.zeros((len(planes), size))
+    for k, eq in enumerate(planes):
+        padded = np.vstack([eq, np.repeat(eq[:1], size - len(eq), axis=0)])
+        normals[k], offsets[k] = padded[:, :3], padded[:, 3]
+    return normals, offsets
 
 
 def _bounding_radius(geometry: Any) -> float:
@@ -377,10 +416,32 @@ class CollisionChecker:
                 self._piece[self.object_pairs[:, k]] = k
         for a, b, pair in ff:
             self._first[pair], self._second[pair] = a, b
+        self._ff_first = self.finger_pairs[:, 0].copy()
+        self._ff_second = self.finger_pairs[:, 1].copy()
+        self._ff_pair = self.finger_pairs[:, 2].copy()
+        if obstacle is not None:
+            self._piece_centres = np.asarray(obstacle.centres, dtype=float)
+            self._piece_radii = np.asarray(obstacle.radii, dtype=float)
+            planes = obstacle.planes or _piece_planes(obstacle.vertices)
+            self._plane_normals, self._plane_offsets = planes
+        else:
+            self._piece_centres = np.zeros((0, 3))
+            self._piece_radii = np.zeros(0)
+            self._plane_normals, self._plane_offsets = np.zeros((0, 1, 3)), np.zeros((0, 1))
         #: The geometry data of the last :meth:`distances`, the ``within`` it was
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
         self._last: tuple[Any, float, np.ndarray] | None = None
+        #: What is known at the last :meth:`update`: for the geometry data
+        #: ``_state``, the exact distance of every pair with ``_have`` set
+        #: (each pair is measured at most once per update, whichever query
+        #: asks), and the lower bounds once computed.
+        self._state: Any = None
+        self._exact = np.zeros(n_pairs)
+        self._have = np.zeros(n_pairs, dtype=bool)
+        self._object_bound: np.ndarray | None = None
+        self._finger_bound: np.ndarray | None = None
+        self._bounds: np.ndarray | None = None
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
 
@@ -433,12 +494,51 @@ class CollisionChecker:
     def update(self, model: Any, data: Any, gdata: Any) -> None:
         """Refresh placements from the current Pinocchio ``data``.
 
-        The next query then measures every collision pair with one
-        ``pinocchio.computeDistances`` call (C++) and reads their distances
-        once (:meth:`distances`); witness points are read only for the near pairs.
+        Queries after it measure a pair at most once (:meth:`_measure`), and
+        only the pairs their answer depends on; witness points are read only
+        for the pairs reported.
         """
         pin.updateGeometryPlacements(model, data, self.geometry_model, gdata)
+        self._forget(gdata)
+
+    def _forget(self, gdata: Any) -> None:
+        """Start afresh: nothing measured or bounded for ``gdata``'s placements."""
         self._last = None
+        self._state = gdata
+        self._have.fill(False)
+        self._object_bound = self._finger_bound = self._bounds = None
+
+    def _known(self, gdata: Any) -> None:
+        """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
+        if gdata is not self._state:
+            self._forget(gdata)
+
+    def _measure(self, gdata: Any, pairs: np.ndarray) -> np.ndarray:
+        """Exact signed distances [m] of ``pairs`` (collision-pair ids), each measured once.
+
+        One ``pinocchio.computeDistance`` per pair not yet measured since the
+        last :meth:`update`; coal's cached GJK guess is off (:meth:`create_data`),
+        so a pair's distance does not depend on which pairs were measured
+        before it, nor on whether it was measured alone or in one
+        ``computeDistances`` call.
+        """
+        self._known(gdata)
+        need = pairs[~self._have[pairs]]
+        if len(need):
+            gm = self.geometry_model
+            self._exact[need] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in need]
+            self._have[need] = True
+        return self._exact[pairs]
+
+    def _measure_all(self, gdata: Any) -> None:
+        """Every pair at once (one C++ call)."""
+        self._known(gdata)
+        pin.computeDistances(self.geometry_model, gdata)
+        n_pairs = len(self._pairs)
+        self._exact[:] = np.fromiter(
+            (r.min_distance for r in gdata.distanceResults), float, n_pairs
+        )
+        self._have.fill(True)
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
         """World centres of the hand primitives, shape (g, 3) [m]."""
@@ -449,6 +549,26 @@ class CollisionChecker:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
         return frozenset().union(*(self._tips_by_role[r] for r in roles))
 
+    def _hand_object_bounds(self, gdata: Any) -> np.ndarray:
+        """Lower bounds (n_hand, pieces) [m] of the hand-object pairs (``object_pairs``' layout)."""
+        self._known(gdata)
+        if self._object_bound is None:
+            centres = self.hand_centres(gdata)
+            gap = centres[:, None, :] - self._piece_centres[None, :, :]
+            radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
+            self._object_bound = radii + np.linalg.norm(gap, axis=2)
+        return self._object_bound
+
+    def _finger_bounds(self, gdata: Any) -> np.ndarray:
+        """Lower bounds [m] of the finger-finger pairs (``finger_pairs``' rows)."""
+        self._known(gdata)
+        if self._finger_bound is None:
+            centres = self.hand_centres(gdata)
+            a, b = self._ff_first, self._ff_second
+            radii = -self.hand_radii[a] - self.hand_radii[b]
+            self._finger_bound = radii + np.linalg.norm(centres[a] - centres[b], axis=1)
+        return self._finger_bound
+
     def lower_bounds(self, gdata: Any) -> np.ndarray:
         """Bounding-sphere lower bounds [m] of every pair's distance at the last update, (n_pairs,).
 
@@ -456,18 +576,14 @@ class CollisionChecker:
         (hand primitives about their frame origin, object pieces about their
         box centre): never more than the signed distance.
         """
-        centres = self.hand_centres(gdata)
-        first = centres[self._first]
-        bound = -self.hand_radii[self._first]
-        hand = self._second >= 0
-        second = np.empty_like(first)
-        second[hand] = centres[self._second[hand]]
-        bound[hand] -= self.hand_radii[self._second[hand]]
-        if self.object is not None:
-            obj = ~hand
-            second[obj] = self.object.centres[self._piece[obj]]
-            bound[obj] -= self.object.radii[self._piece[obj]]
-        return bound + np.linalg.norm(first - second, axis=1)
+        self._known(gdata)
+        if self._bounds is None:
+            bound = np.empty(len(self._pairs))
+            if self.object is not None:
+                bound[self.object_pairs] = self._hand_object_bounds(gdata)
+            bound[self._ff_pair] = self._finger_bounds(gdata)
+            self._bounds = bound
+        return self._bounds
 
     def distances(self, gdata: Any, within: float = math.inf) -> np.ndarray:
         """Signed distances [m] of the collision pairs at the last :meth:`update`, (n_pairs,).
@@ -478,26 +594,56 @@ class CollisionChecker:
         reports them, and a per-geometry nearest piece closer than ``within``
         is the exact one). Few pairs pass on a decomposed object (about 90 of
         1 494 within 2 mm in a grasp on a 64-piece mesh): they are measured one
-        by one, otherwise all at once by one ``pinocchio.computeDistances`` call.
+        by one, otherwise all at once by one ``pinocchio.computeDistances`` call
+        (and then every pair holds its exact distance).
         """
+        self._known(gdata)
         last = self._last
         if last is not None and last[0] is gdata and last[1] >= within:
             return last[2]
-        n_pairs = len(self._pairs)
-        if math.isfinite(within):
-            bound = self.lower_bounds(gdata)
-            near = np.flatnonzero(bound < within)
+        bound = self.lower_bounds(gdata) if math.isfinite(within) else None
+        near = None if bound is None else np.flatnonzero(bound < within)
+        if bound is not None and near is not None and len(near) <= BROAD_PHASE_SHARE * len(bound):
+            dist = bound.copy()
+            dist[near] = self._measure(gdata, near)
         else:
-            bound, near = None, np.arange(n_pairs)
-        if bound is not None and len(near) <= BROAD_PHASE_SHARE * n_pairs:
-            gm = self.geometry_model
-            dist = bound
-            dist[near] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in near]
-        else:
-            pin.computeDistances(self.geometry_model, gdata)
-            dist = np.fromiter((r.min_distance for r in gdata.distanceResults), float, n_pairs)
+            if not self._have.all():
+                self._measure_all(gdata)
+            dist = self._exact.copy()
         self._last = (gdata, within, dist)
         return dist
+
+    #: Slack [m] on the lower bounds when a query skips a piece because its bound
+    #: exceeds an exact distance already measured or the margin: coal's
+    #: GJK/EPA distances err on the safe side (a distance no less, a depth no
+    #: more than the true one) but the hull planes and coal's hull are rounded
+    #: separately, so a piece is skipped only when its bound is more than this
+    #: (1 um) above.
+    BOUND_SLACK = 1e-6
+    #: :meth:`hand_object` measures every pair within the sphere bound when there
+    #: are at most this many (measured one by one with coal they cost about as
+    #: much as the plane bounds on 64-piece decompositions at that count).
+    FEW_CANDIDATES = 256
+
+    def _plane_bounds(self, gdata: Any, geoms: np.ndarray) -> np.ndarray:
+        """Hull-plane lower bounds [m] of hand primitives ``geoms`` to every piece, (m, k).
+
+        A primitive lies within its bounding sphere (centre ``o``, radius
+        ``r``); for a face plane ``n . x + c = 0`` of a piece (outward ``n``),
+        ``n . o + c - r`` is a lower bound of their signed distance: apart, the
+        plane separates them by at least that; overlapping, moving the
+        primitive by minus that along ``n`` parts them, so the penetration
+        depth is at most that much. The bound is the largest over the piece's
+        faces (for a sphere whose centre is inside the piece, its exact signed
+        distance). One matrix product over every plane of the object.
+        """
+        omg = gdata.oMg
+        centres = np.array([omg[int(g)].translation for g in geoms])  # (m, 3)
+        offsets = self._plane_offsets
+        height = self._plane_normals.reshape(-1, 3) @ centres.T  # (k f, m)
+        height += offsets.reshape(-1, 1)
+        face = height.reshape(offsets.shape[0], offsets.shape[1], len(geoms)).max(axis=1)
+        return face.T - self.hand_radii[geoms, None]
 
     def hand_object(
         self,
@@ -510,17 +656,62 @@ class CollisionChecker:
 
         For each hand primitive only its nearest object piece is reported;
         the geometry ids in ``skip`` (e.g. :meth:`tips_of` some fingers) are left out.
+
+        The answer is that of measuring every pair whose bounding-sphere bound
+        is below ``margin`` (:meth:`distances`): per primitive the least exact
+        distance, the lowest piece index among equal ones. Only the pairs it
+        depends on are measured. Per primitive not skipped, each piece whose
+        sphere bound is below ``margin`` gets a tighter bound (the larger of
+        that and :meth:`_plane_bounds`); the piece of least bound is measured
+        first, then the others whose bound is below both its distance and
+        ``margin`` (plus :data:`BOUND_SLACK`): a piece farther by a lower bound
+        cannot be nearer, nor closer than ``margin``.
         """
         if self.object is None:
             return []
-        dist = self.distances(gdata, margin)[self.object_pairs]  # (n_hand, pieces)
-        piece = np.argmin(dist, axis=1)
-        best = dist[np.arange(self.n_hand), piece]
+        table = self._hand_object_bounds(gdata)
+        live = table.min(axis=1) < margin
+        for g in skip:
+            live[g] = False
+        geoms = np.flatnonzero(live)
+        if not len(geoms):
+            return []
+        slack = self.BOUND_SLACK
+        sphere = table[geoms]
+        near = sphere < margin
+        if int(near.sum()) <= self.FEW_CANDIDATES:
+            # Few pairs: measuring them all costs less than the plane bounds.
+            pairs = self.object_pairs[geoms]
+            exact = np.full(sphere.shape, np.inf)
+            exact[near] = self._measure(gdata, pairs[near])
+            return self._nearest_report(gdata, geoms, pairs, exact, margin)
+        bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
+        bound[~near] = np.inf  # never measured (nor by distances(margin))
+        first = np.argmin(bound, axis=1)
+        reach = bound[np.arange(len(geoms)), first] < margin + slack
+        geoms, bound, first = geoms[reach], bound[reach], first[reach]
+        if not len(geoms):
+            return []
+        pairs = self.object_pairs[geoms]
+        rows = np.arange(len(geoms))
+        exact = np.full(bound.shape, np.inf)
+        exact[rows, first] = self._measure(gdata, pairs[rows, first])
+        maybe = bound < np.minimum(margin, exact[rows, first])[:, None] + slack
+        maybe[rows, first] = False
+        if maybe.any():
+            exact[maybe] = self._measure(gdata, pairs[maybe])
+        return self._nearest_report(gdata, geoms, pairs, exact, margin)
+
+    def _nearest_report(
+        self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
+    ) -> list[Proximity]:
+        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece)."""
+        best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
+        best = exact[np.arange(len(geoms)), best_piece]
         out: list[Proximity] = []
-        for g in np.flatnonzero(best < margin):
-            if g in skip:
-                continue
-            d, p1, p2, direction = self._pair(gdata, self.object_pairs[g, piece[g]])
+        for row in np.flatnonzero(best < margin):
+            g = int(geoms[row])
+            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]])
             out.append(
                 Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
             )
@@ -530,9 +721,13 @@ class CollisionChecker:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
         if len(self.finger_pairs) == 0:
             return []
-        dist = self.distances(gdata, margin)[self.finger_pairs[:, 2]]
+        bound = self._finger_bounds(gdata)
+        near = np.flatnonzero(bound < margin)
+        if not len(near):
+            return []
+        dist = self._measure(gdata, self._ff_pair[near])
         out: list[Proximity] = []
-        for i in np.flatnonzero(dist < margin):
+        for i in near[dist < margin]:
             ga, gb, pair = self.finger_pairs[i]
             d, p1, p2, direction = self._pair(gdata, pair)
             name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
