@@ -43,12 +43,18 @@ def far_from(points: np.ndarray, contacts: np.ndarray, spacing: float) -> np.nda
     return gaps.min(axis=1) >= spacing
 
 
+#: body_planes of non-convex meshes by decomposition digest (a few meshes per process).
+_BODY_PLANES: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+_BODY_PLANES_KEPT = 16
+
+
 def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     """The object as convex pieces, each as its face planes (normals, offsets).
 
     A convex object is one piece, its own faces; a non-convex one is the
     convex decomposition the collision checks use (computed once per mesh),
-    each piece's hull planes from qhull.
+    each piece's hull planes from qhull, computed once per decomposition and
+    process (the same read-only arrays are returned every time).
     """
     from scipy.spatial import ConvexHull
 
@@ -57,10 +63,18 @@ def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     if polyhedron.mesh.is_convex:
         offsets = np.array([f.offset for f in polyhedron.faces])
         return [(np.asarray(polyhedron.normals, dtype=float), offsets)]
-    pieces = []
-    for points in object_geometry(polyhedron.mesh).vertices:
-        eq = ConvexHull(points).equations  # n . x + c <= 0 inside, n outward unit
-        pieces.append((eq[:, :3].copy(), -eq[:, 3].copy()))
+    geometry = object_geometry(polyhedron.mesh)
+    pieces = _BODY_PLANES.get(geometry.digest)
+    if pieces is None:
+        pieces = []
+        for points in geometry.vertices:
+            eq = ConvexHull(points).equations  # n . x + c <= 0 inside, n outward unit
+            normals, offsets = eq[:, :3].copy(), -eq[:, 3].copy()
+            normals.flags.writeable = offsets.flags.writeable = False
+            pieces.append((normals, offsets))
+        if len(_BODY_PLANES) >= _BODY_PLANES_KEPT:
+            _BODY_PLANES.pop(next(iter(_BODY_PLANES)))
+        _BODY_PLANES[geometry.digest] = pieces
     return pieces
 
 

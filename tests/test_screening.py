@@ -39,3 +39,20 @@ def test_body_planes_height_is_a_signed_distance_bound(name, scale):
     # Points well outside are seen as outside.
     far = dist > 3 * tol
     assert np.all(h[~inside & far] > 0)
+
+
+def test_body_planes_of_a_decomposition_are_computed_once_and_read_only():
+    from scipy.spatial import ConvexHull
+
+    from handgrasp.ik.collision import object_geometry
+
+    base = objects.get("l_block")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    again = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    pieces = body_planes(poly)
+    assert body_planes(again) is pieces  # the same mesh: kept, not recomputed
+    for (n, d), points in zip(pieces, object_geometry(poly.mesh).vertices, strict=True):
+        eq = ConvexHull(points).equations
+        np.testing.assert_array_equal(n, eq[:, :3])
+        np.testing.assert_array_equal(d, -eq[:, 3])
+        assert not n.flags.writeable and not d.flags.writeable
