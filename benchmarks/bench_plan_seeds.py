@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_plan import MESHES  # the generated meshes: scan, pieces, torus, capsule, mug
+from bench_plan import MESHES  # the generated and found meshes of bench_plan.py
 
 from handgrasp import load_hand, objects
 from handgrasp._fc3 import JIT_ENV
