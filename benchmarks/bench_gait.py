@@ -30,7 +30,7 @@ from handgrasp.planning import plan
 from handgrasp.polyhedron import Polyhedron
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_plan import MESHES  # the generated meshes: scan, pieces, torus, capsule, mug
+from bench_plan import MESHES  # the generated and found meshes of bench_plan.py
 
 MU = 0.36
 

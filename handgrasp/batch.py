@@ -625,6 +625,7 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
     gait: dict[str, Any] | None = None
     try:
         _warm_up(task)
+        t0 = time.perf_counter()  # the object's own time, without the worker's set-up
         with _time_limit(task.options.time_limit):
             doc = _plan_doc(task, info)
             if task.options.gait is not None:
