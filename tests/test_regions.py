@@ -387,21 +387,27 @@ def test_compiled_clipping_gives_the_geos_regions_and_geos_redoes_faces_it_rejec
     # sets may come as different rings: compare areas and membership of points
     # farther than rounding from either boundary.
     rng = np.random.default_rng(5)
-    fa = poly.face_arrays
     for got in (fast, redone):
         assert _region_keys(got) == _region_keys(geos)
-        for a, b in zip(got.regions, geos.regions, strict=True):
-            assert a.area == pytest.approx(b.area, rel=1e-9)
-            lo, hi = fa.bounds[a.face, :2], fa.bounds[a.face, 2:]
-            uv = lo + rng.random((300, 2)) * (hi - lo)
-            pts = shapely.points(uv)
-            clear = np.minimum(
-                shapely.distance(a.polygon.boundary, pts), shapely.distance(b.polygon.boundary, pts)
-            ) > (1e-9 * poly.size)
-            np.testing.assert_array_equal(
-                shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
-                shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
-            )
+        _assert_same_polygons(poly, got, geos, rng, 300)
+
+
+def _assert_same_polygons(poly, got, ref, rng, n: int) -> None:
+    """Equal areas, and the same membership of ``n`` random points per region that lie
+    farther than rounding from either boundary."""
+    fa = poly.face_arrays
+    for a, b in zip(got.regions, ref.regions, strict=True):
+        assert a.area == pytest.approx(b.area, rel=1e-9)
+        lo, hi = fa.bounds[a.face, :2], fa.bounds[a.face, 2:]
+        uv = lo + rng.random((n, 2)) * (hi - lo)
+        pts = shapely.points(uv)
+        clear = np.minimum(
+            shapely.distance(a.polygon.boundary, pts), shapely.distance(b.polygon.boundary, pts)
+        ) > (1e-9 * poly.size)
+        np.testing.assert_array_equal(
+            shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
+            shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
+        )
 
 
 @pytest.mark.parametrize("jit", ["1", "0"])
@@ -439,19 +445,6 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
             slow = contact_regions(poly, c, MU, completion=completion)
         assert _region_keys(fast) == _region_keys(slow)
         assert [r.patch for r in fast.regions] == [r.patch for r in slow.regions]
-        rng = np.random.default_rng(3)
-        fa = poly.face_arrays
-        for a, b in zip(fast.regions, slow.regions, strict=True):
-            assert a.area == pytest.approx(b.area, rel=1e-9)
-            lo, hi = fa.bounds[a.face, :2], fa.bounds[a.face, 2:]
-            uv = lo + rng.random((200, 2)) * (hi - lo)
-            pts = shapely.points(uv)
-            clear = np.minimum(
-                shapely.distance(a.polygon.boundary, pts), shapely.distance(b.polygon.boundary, pts)
-            ) > (1e-9 * poly.size)
-            np.testing.assert_array_equal(
-                shapely.contains_xy(a.polygon, uv[clear, 0], uv[clear, 1]),
-                shapely.contains_xy(b.polygon, uv[clear, 0], uv[clear, 1]),
-            )
+        _assert_same_polygons(poly, fast, slow, np.random.default_rng(3), 200)
     # The batch did take faces (on pentakis60 most crossed faces have two pieces).
     assert calls["pair"] >= 10
