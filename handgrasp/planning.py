@@ -64,12 +64,15 @@ the final sort is total, so the result does not depend on ``workers``
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
@@ -213,6 +216,37 @@ class PlanRequest:
             self.stage_progress(stage, done, total)
 
 
+#: Hands loaded by name or path for plan() and plan_gait(), with their files' stamps.
+_NAMED_HANDS: dict[tuple[str, str], tuple[Hand, tuple[int, int]]] = {}
+
+
+def _stamp(hand: Hand) -> tuple[int, int]:
+    return hand.source.stat().st_mtime_ns, hand.urdf.stat().st_mtime_ns
+
+
+def named_hand(spec: str | Path) -> Hand:
+    """:func:`~handgrasp.hands.load_hand`, kept per process while its files are unchanged.
+
+    A hand loaded anew builds its kinematic model, fingertip tables and
+    collision model again on first use (about a second); ``plan(poly,
+    "allegro_right", ...)`` called in a loop would pay that on every call.
+    The same hand object is returned while its ``hand.toml`` and URDF keep
+    their modification times (a relative path is taken in the current folder).
+    """
+    key = (str(spec), os.getcwd())
+    hit = _NAMED_HANDS.get(key)
+    if hit is not None:
+        with contextlib.suppress(OSError):
+            if _stamp(hit[0]) == hit[1]:
+                return hit[0]
+    hand = load_hand(spec)
+    try:
+        _NAMED_HANDS[key] = (hand, _stamp(hand))
+    except OSError:
+        _NAMED_HANDS.pop(key, None)
+    return hand
+
+
 def validate_request(
     polyhedron: Polyhedron,
     hand: Hand | str,
@@ -246,7 +280,7 @@ def validate_request(
     if backend not in BACKENDS:
         raise InvalidArgumentError("backend", backend, f"choose one of {list(BACKENDS)}")
     limit = None if time_budget is None else as_positive("time_budget", time_budget)
-    hand_model = hand if isinstance(hand, Hand) else load_hand(hand)
+    hand_model = hand if isinstance(hand, Hand) else named_hand(hand)
     snapped = None
     snapped_faces = None
     if contacts is not None:

@@ -343,3 +343,25 @@ def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
         for k in range(1, len(one)):  # a next grasp only while few are reached
             assert 2 * max(r for _, r in one[:k]) < top
     assert len(p.feasible) == max(r for one in passes for _, r in one) > 0
+
+
+def test_a_hand_named_again_is_the_same_object_while_its_files_are_unchanged(monkeypatch):
+    calls: list[object] = []
+    real = planning.load_hand
+    monkeypatch.setattr(planning, "_NAMED_HANDS", {})
+    monkeypatch.setattr(planning, "load_hand", lambda spec: calls.append(spec) or real(spec))
+    first = planning.named_hand("allegro_right")
+    assert planning.named_hand("allegro_right") is first
+    assert calls == ["allegro_right"]
+    assert planning.named_hand("allegro_left") is not first  # another name, another hand
+    # A changed hand.toml or URDF (another modification time) is read again.
+    monkeypatch.setattr(planning, "_stamp", lambda _hand: (0, 0))
+    again = planning.named_hand("allegro_right")
+    assert again is not first and calls == ["allegro_right", "allegro_left", "allegro_right"]
+    # plan() takes the kept hand for a name.
+    req = planning.validate_request(
+        _poly("box", 1.5), "allegro_right", MU, None, top=4, backend="pinocchio", workers=1,
+        initial_tries=2, max_assignments=None, max_starts=2, hand_first=False,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    assert req.hand is again
