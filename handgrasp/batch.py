@@ -459,7 +459,8 @@ _HANDS: dict[str, Hand] = {}
 
 
 def _hand(spec: str) -> Hand:
-    """The hand model, loaded once per worker process."""
+    """The hand model, loaded once per worker process: one hand for the whole batch, even
+    if its files change meanwhile (``planning.named_hand`` would reload it)."""
     from handgrasp.hands import load_hand
 
     if spec not in _HANDS:
@@ -490,7 +491,7 @@ def _worker_name() -> str:
 
 #: Once passed, the time limit is set again every this long [s] until the block is left
 #: (and waits this long while the thread is importing).
-_IMPORT_RETRY_S = 0.02
+_RETRY_S = 0.02
 
 
 def _importing(thread_id: int) -> bool:
@@ -514,7 +515,7 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     decomposition) finishes first. It is held back while the thread imports a
     module: an import cut in the middle leaves a broken module behind for every
     later object of the worker process. It is set again every
-    ``_IMPORT_RETRY_S`` until the block is left, as library code may catch and
+    ``_RETRY_S`` until the block is left, as library code may catch and
     drop it. A lock makes sure it cannot fire after the block is left, and one
     set just before is taken back.
     """
@@ -543,7 +544,7 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
             # Again until the block is left: code that catches BaseException
             # (trimesh's mesh loaders try one parser after another that way) can
             # swallow it, and the limit would then be lost.
-            start(_IMPORT_RETRY_S)
+            start(_RETRY_S)
 
     def set_exc(exc: Any) -> None:
         ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(target), exc)
