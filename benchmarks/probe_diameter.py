@@ -1,4 +1,4 @@
-"""Cost of ``planning.object_diameter`` (exact, ``pdist`` over hull vertices) as meshes grow.
+"""Cost of ``planning.object_diameter`` (exact, from pairs in sampled directions' bands) by size.
 
     python benchmarks/probe_diameter.py [--sizes 3,4,5,6]
 

@@ -19,24 +19,37 @@ direction:
 
 A test that declares an object hopeless only from these bounds never refuses
 an object that the exact widths would admit.
+
+The same directions also give the exact diameter (:func:`diameter`) without
+measuring every pair of points: a pair of points at distance at least a known
+lower bound ``L`` has its direction within ``delta`` of a sampled direction
+``d``, along which the two points are at least ``L cos(delta)`` apart, so one
+of them lies in the band ``x . d >= min(x . d) + L cos(delta)`` and the other
+in ``x . d <= max(x . d) - L cos(delta)``. Only pairs drawn from the two bands
+of some direction are measured; on round objects the bands are small caps.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["WidthBounds", "width_bounds"]
+__all__ = ["WidthBounds", "diameter", "width_bounds"]
 
 #: Subdivisions of the icosahedron whose vertices are the sampled directions
 #: (3: 642 directions, covering radius about 4.8 degrees).
 SUBDIVISIONS = 3
 #: Points projected at once.
 _CHUNK = 4096
+#: Point sets at most this large get their diameter from every pair at once (67 MB).
+_ALL_PAIRS = 4096
+#: Pairs measured at once (memory: 8 bytes each).
+_PAIR_BLOCK = 1 << 22
 
 
 class WidthBounds(NamedTuple):
@@ -97,3 +110,61 @@ def width_bounds(points: npt.ArrayLike) -> WidthBounds:
         float(widths.max() / math.cos(delta)),
         max(0.0, float(widths.min()) - 2.0 * radius * delta),
     )
+
+
+def _projections(local: np.ndarray, dirs: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """The points' projections on blocks of directions: (first direction, (block, n))."""
+    step = max(1, _PAIR_BLOCK // max(len(local), 1))
+    for start in range(0, len(dirs), step):  # memory: one block of directions x points
+        yield start, dirs[start : start + step] @ local.T
+
+
+def _farthest(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance between a point of ``a`` and a point of ``b``."""
+    import scipy.spatial
+
+    best = 0.0
+    step = max(1, _PAIR_BLOCK // max(len(b), 1))
+    for start in range(0, len(a), step):
+        best = max(best, float(scipy.spatial.distance.cdist(a[start : start + step], b).max()))
+    return best
+
+
+def diameter(points: npt.ArrayLike) -> float:
+    """The exact largest distance between two of ``points`` (0 for fewer than two).
+
+    Equal to the maximum of ``scipy.spatial.distance.pdist(points)``, but
+    measures only the pairs that the sampled directions cannot exclude (see the
+    module's note), in blocks of bounded size: on a sphere of 40 962 vertices
+    a few per cent of the pairs instead of 839 million at once.
+    """
+    import scipy.spatial
+
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) < 2:
+        return 0.0
+    if len(pts) <= _ALL_PAIRS:
+        return float(scipy.spatial.distance.pdist(pts).max())
+    dirs, delta = _directions(SUBDIVISIONS)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    local = pts - centre
+    high = np.empty(len(dirs))
+    low = np.empty(len(dirs))
+    for start, proj in _projections(local, dirs):
+        proj.max(axis=1, out=high[start : start + len(proj)])
+        proj.min(axis=1, out=low[start : start + len(proj)])
+    # A lower bound that is a real pair's distance: the extreme points of the widest direction.
+    proj = local @ dirs[int(np.argmax(high - low))]
+    best = float(np.linalg.norm(pts[np.argmax(proj)] - pts[np.argmin(proj)]))
+    if best == 0.0:  # no width along the widest direction: every point is the same
+        return 0.0
+    # Slack for rounding in the projections (relative to the object's size).
+    scale = float(np.abs(local).max())
+    apart = best * math.cos(delta) - 1e-9 * scale
+    wide = high - low >= apart
+    for start, proj in _projections(local, dirs):
+        for row in np.flatnonzero(wide[start : start + len(proj)]):
+            a = pts[proj[row] >= low[start + row] + apart]
+            b = pts[proj[row] <= high[start + row] - apart]
+            best = max(best, _farthest(a, b))
+    return best

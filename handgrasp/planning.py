@@ -78,7 +78,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.spatial
 import shapely
 import trimesh
 
@@ -1044,11 +1043,14 @@ def _triples(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> 
 
 
 def object_diameter(polyhedron: Polyhedron) -> float:
-    """Largest distance [m] between two points of the object (its hull's vertices)."""
-    points = np.asarray(polyhedron.mesh.convex_hull.vertices, dtype=float)
-    if len(points) < 2:
-        return 0.0
-    return float(scipy.spatial.distance.pdist(points).max())
+    """Largest distance [m] between two points of the object (its hull's vertices).
+
+    Exact (:func:`handgrasp._widths.diameter`), with memory bounded on meshes
+    of tens of thousands of hull vertices.
+    """
+    from handgrasp._widths import diameter
+
+    return diameter(polyhedron.mesh.convex_hull.vertices)
 
 
 def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:

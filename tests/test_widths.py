@@ -10,6 +10,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 from scipy.spatial.distance import pdist
 
+import handgrasp._widths as width_mod
 from handgrasp import objects
 from handgrasp._widths import _directions, width_bounds
 from handgrasp.hand_grasps import WIDE_SPAN_M
@@ -119,3 +120,40 @@ def test_a_box_wider_than_the_span_is_refused_with_its_bound():
     base = objects.get("box")
     p = plan(Polyhedron.from_trimesh(base.mesh, scale=5.0), hand(), 0.36, workers=1)
     assert "narrowest width is at least" in p.note
+
+
+def _diameter_clouds(seed: int) -> list[np.ndarray]:
+    """Point sets above the all-pairs size: round, flat, needle-like, clustered, repeated points."""
+    rng = np.random.default_rng(seed)
+    rot = _rotation(seed)
+    n = width_mod._ALL_PAIRS + 500
+    ball = rng.normal(size=(n, 3))
+    ball /= np.linalg.norm(ball, axis=1, keepdims=True)
+    ends = rng.normal(size=(n, 3)) * 0.01
+    ends[: n // 2, 0] += 1.0
+    return [
+        ball * 0.06,
+        (rng.normal(size=(n, 3)) * [0.1, 0.04, 0.002]) @ rot.T,
+        (rng.uniform(-1, 1, size=(n, 3)) * [0.2, 0.003, 0.003]) @ rot.T,
+        ends @ rot.T + rng.normal(size=3),
+        np.vstack([np.asarray(trimesh.creation.icosphere(subdivisions=4).vertices)] * 2) @ rot.T,
+    ]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_diameter_equals_the_largest_pair_distance(seed):
+    # Reference: scipy's every-pair distances; the banded search must find the same pair.
+    for points in _diameter_clouds(seed):
+        assert len(points) > width_mod._ALL_PAIRS
+        assert width_mod.diameter(points) == pytest.approx(pdist(points).max(), rel=1e-12, abs=0)
+
+
+def test_diameter_bands_on_small_sets_and_in_small_blocks(monkeypatch):
+    # The banded path on small sets, with blocks of a few pairs (the memory bound at work).
+    monkeypatch.setattr(width_mod, "_ALL_PAIRS", 1)
+    monkeypatch.setattr(width_mod, "_PAIR_BLOCK", 7)
+    rng = np.random.default_rng(5)
+    for points in (rng.normal(size=(40, 3)), _tetrahedron(0.1), rng.normal(size=(2, 3))):
+        assert width_mod.diameter(points) == pytest.approx(pdist(points).max(), rel=1e-12, abs=0)
+    assert width_mod.diameter(np.zeros((50, 3))) == 0.0
+    assert width_mod.diameter(np.ones((1, 3))) == 0.0
