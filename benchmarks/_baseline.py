@@ -6,6 +6,11 @@ script again as a server (``--serve``) with that directory first on
 ``PYTHONPATH``; :meth:`Baseline.call` runs one of the script's measurement
 functions there and returns its JSON result. The benchmark alternates its
 own measurements with the baseline's, so both see the same machine load.
+
+The server imports only the baseline's code: a module the revision lacks is
+an ``ImportError`` there (not the checkout's module, which an editable install
+would otherwise supply), and a measurement that fails in the server comes back
+as :class:`BaselineError` with the server still running.
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 #: The commit before issue 11's changes ("today's pipeline").
 DEFAULT_REV = "33c9ae0"
+
+
+class BaselineError(RuntimeError):
+    """A measurement failed in the baseline server (e.g. the revision lacks a module)."""
 
 
 class Baseline:
@@ -74,7 +83,10 @@ class Baseline:
         line = self._proc.stdout.readline()
         if not line:
             raise RuntimeError(f"baseline server ({self.rev}) ended while running {fn}")
-        return json.loads(line)
+        out = json.loads(line)
+        if isinstance(out, dict) and "__error__" in out:
+            raise BaselineError(f"{fn} failed on {self.rev}: {out['__error__']}")
+        return out
 
     def close(self) -> None:
         if self._proc.stdin is not None:
@@ -89,13 +101,26 @@ def _where() -> str:
     return str(Path(handgrasp.__file__).resolve())
 
 
+def _isolate() -> None:
+    """Drop import finders that map ``handgrasp`` to the checkout (editable installs).
+
+    They answer for any ``handgrasp.*`` name that the baseline's tree lacks,
+    which would mix the checkout's modules into the baseline's code.
+    """
+    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
+
+
 def serve(functions: dict[str, Callable[..., Any]]) -> None:
     """Answer :meth:`Baseline.call` requests on stdin/stdout until stdin closes."""
+    _isolate()
     table = {"_where": _where, **functions}
     out = sys.stdout
     for line in sys.stdin:
         request = json.loads(line)
         with contextlib.redirect_stdout(sys.stderr):
-            result = table[request["fn"]](**request["kwargs"])
+            try:
+                result = table[request["fn"]](**request["kwargs"])
+            except Exception as exc:  # reported to the caller; the server goes on
+                result = {"__error__": f"{type(exc).__name__}: {exc}"}
         out.write(json.dumps(result) + "\n")
         out.flush()

@@ -141,18 +141,21 @@ def _problems(count: int):
     cands = _candidate_grasps(mesh, max(20, count // 4), seed=99)
     one = [(p, n, {"assignment": enumerate_assignments(p, n)[0]}) for p, n in cands]
     ovoid, held_warm, held_cold = _held_problems(hand)
-    hip, hip_warm, hip_cold = _plan_problems(hand, _hip())
-    # Warm the per-hand caches (model loading is not part of a solve).
-    for m in (mesh, ovoid, hip):
-        solve_grasp_ik(hand, *reach[0][:2], 0.36, "pinocchio", assignment=IDENTITY, obstacle=m)
     sets = {
         "reachable": (reach, {}),
         "box2x": (one, {"obstacle": mesh}),
         "held": (held_warm, {"obstacle": ovoid, "max_starts": 4}),
         "held-cold": (held_cold, {"obstacle": ovoid, "max_starts": 4}),
-        "hip": (hip_warm, {"obstacle": hip}),
-        "hip-cold": (hip_cold, {"obstacle": hip}),
     }
+    try:  # the hip sets record plan(): a baseline from before planning.py has none
+        hip, hip_warm, hip_cold = _plan_problems(hand, _hip())
+        sets |= {"hip": (hip_warm, {"obstacle": hip}), "hip-cold": (hip_cold, {"obstacle": hip})}
+    except ImportError:
+        hip = None
+    # Warm the per-hand caches (model loading is not part of a solve).
+    for m in (mesh, ovoid, hip):
+        if m is not None:
+            solve_grasp_ik(hand, *reach[0][:2], 0.36, "pinocchio", assignment=IDENTITY, obstacle=m)
     _CACHE["sets"] = sets
     _CACHE["hand"] = hand
     return sets
@@ -162,7 +165,10 @@ def measure(name: str, backend: str, count: int) -> dict:
     """Solve one set; per-solve times [ms] and the feasible count."""
     from handgrasp.ik import solve_grasp_ik
 
-    problems, kwargs = _problems(count)[name]
+    sets = _problems(count)
+    if name not in sets:
+        raise LookupError(f"the set {name!r} records plan(), which this revision lacks")
+    problems, kwargs = sets[name]
     hand = _CACHE["hand"]
     if backend != "pinocchio":
         problems = [(p, n, {k: v for k, v in e.items() if k != "start"}) for p, n, e in problems]
@@ -192,7 +198,7 @@ def _row(name: str, backend: str, code: str, out: dict) -> tuple[float, float]:
 
 
 def main() -> None:
-    from _baseline import DEFAULT_REV, Baseline
+    from _baseline import DEFAULT_REV, Baseline, BaselineError
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=200)
@@ -216,7 +222,11 @@ def main() -> None:
                 for _ in range(args.repeat):
                     now = _row(name, backend, "this", measure(name, backend, args.count))
                     if base is not None:
-                        out = base.call("measure", name=name, backend=backend, count=args.count)
+                        try:
+                            out = base.call("measure", name=name, backend=backend, count=args.count)
+                        except BaselineError as exc:
+                            print(f"{backend:<10} {name:<10} baseline  not measured: {exc}")
+                            continue
                         old = _row(name, backend, "baseline", out)
                         print(
                             f"{'':<21} speed-up of the median: wall {old[0] / now[0]:.2f}x,"
