@@ -55,6 +55,10 @@ ADJACENT_M = 0.03
 PAD_FIT_M_PER_RAD = 0.04
 #: Hand-first search: largest mesh for the pad-aware contact choice.
 PAD_FIT_MAX_TRIANGLES = 2000
+#: Pad fit: triangles with the smallest bounds measured first (their best bounds the rest).
+_PAD_FIT_FIRST = 8
+#: Pad fit: at most this many (fingertip, triangle) pairs are all measured, without bounds.
+_PAD_FIT_ALL = 512
 #: Hand-first search: DLS iterations per sliding round, and of the final round.
 SLIDE_ITERATIONS = 8
 SLIDE_FINAL_ITERATIONS = 120
@@ -554,21 +558,46 @@ def _pad_fit_points(
     axis and the inward normal, so a contact may slide to a face that the pad
     faces. Meshes of more than ``PAD_FIT_MAX_TRIANGLES`` triangles use the
     closest point only.
+
+    Exact, without measuring every triangle: a triangle's term
+    is at least its distance bound (:attr:`Polyhedron.triangle_index`) plus
+    its angle term, so only triangles whose bound is within the best term of
+    the few with the smallest bounds are measured. The first of equal minima
+    in mesh order is taken, as a minimum over all triangles would.
     """
-    mesh = polyhedron.mesh
-    if len(mesh.faces) > PAD_FIT_MAX_TRIANGLES:
+    if len(polyhedron.mesh.faces) > PAD_FIT_MAX_TRIANGLES:
         closest, faces, _d = polyhedron.locate(centres)
         return closest, faces
-    tris = np.asarray(mesh.triangles)
-    m, k = len(tris), len(centres)
-    pts = trimesh.triangles.closest_point(
-        np.tile(tris, (k, 1, 1)), np.repeat(centres, m, axis=0)
-    ).reshape(k, m, 3)
-    dist = np.linalg.norm(pts - centres[:, None], axis=2)
+    tris, mid, radii, _tree = polyhedron.triangle_index
     tri_faces = polyhedron.triangle_faces
+    k, m = len(centres), len(tris)
     cos = np.clip(-(axes @ polyhedron.normals[tri_faces].T), -1.0, 1.0)
-    best = np.argmin(dist + PAD_FIT_M_PER_RAD * np.arccos(cos), axis=1)
-    return pts[np.arange(k), best], tri_faces[best]
+    angle = PAD_FIT_M_PER_RAD * np.arccos(cos)
+    if k * m <= _PAD_FIT_ALL:
+        rows, cols = np.divmod(np.arange(k * m), m)
+    else:
+        lower = np.linalg.norm(mid[None] - centres[:, None], axis=2) - radii
+        lower = np.maximum(lower, 0.0) + angle
+        first = min(_PAD_FIT_FIRST, m - 1)
+        few = np.argpartition(lower, first, axis=1)[:, : first + 1]
+        few_rows = np.repeat(np.arange(k), first + 1)
+        _closest, term = _pad_fit_terms(tris, centres, angle, few_rows, few.ravel())
+        best = term.reshape(k, first + 1).min(axis=1)
+        slack = 1e-12 * max(polyhedron.size, 1.0)
+        rows, cols = np.nonzero(lower <= best[:, None] + slack)  # row-major: mesh order per row
+    closest, term = _pad_fit_terms(tris, centres, angle, rows, cols)
+    # Per row, the first entry of the smallest term.
+    order = np.lexsort((cols, term, rows))
+    pick = order[np.searchsorted(rows[order], np.arange(k))]
+    return closest[pick], tri_faces[cols[pick]]
+
+
+def _pad_fit_terms(
+    tris: np.ndarray, centres: np.ndarray, angle: np.ndarray, rows: np.ndarray, cols: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of triangles ``cols`` to centres ``rows``, and their pad-fit terms."""
+    closest = trimesh.triangles.closest_point(tris[cols], centres[rows])
+    return closest, np.linalg.norm(closest - centres[rows], axis=1) + angle[rows, cols]
 
 
 def _slide_to_surface(

@@ -26,6 +26,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from shapely.geometry.base import BaseGeometry
 
+from handgrasp._nearest import TriangleIndex, closest_points
 from handgrasp._validate import as_points, as_positive, readonly
 from handgrasp.exceptions import (
     AmbiguousContactError,
@@ -379,6 +380,17 @@ class Polyhedron:
         """The faces as flat read-only arrays (built on first use, then kept)."""
         return _face_arrays(self)
 
+    @functools.cached_property
+    def triangle_index(self) -> TriangleIndex:
+        """The mesh triangles with a bounding ball each and a k-d tree of their centres.
+
+        Built on first use, then kept: the distance from a point to a triangle
+        is at least its distance to the ball's centre minus the radius, which
+        bounds nearest-triangle searches (:meth:`locate`) without measuring
+        every triangle.
+        """
+        return TriangleIndex.build(np.asarray(self.mesh.triangles))
+
     @property
     def contact_tolerance(self) -> float:
         """Largest distance [m] of an accepted contact from the surface."""
@@ -389,6 +401,10 @@ class Polyhedron:
     def locate(self, points: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface point, its face, and the distance, for each point.
 
+        Exact: the nearest of all triangles (the first in mesh order among
+        equal distances), found by measuring only the triangles that can be
+        nearest (:mod:`handgrasp._nearest`).
+
         Returns
         -------
         closest : ndarray, shape (n, 3)
@@ -396,8 +412,8 @@ class Polyhedron:
         distances : ndarray, shape (n,) [m]
         """
         pts = as_points("points", points)
-        closest, dist, tri = trimesh.proximity.closest_point(self.mesh, pts)
-        return np.asarray(closest), self.triangle_faces[np.asarray(tri)], np.asarray(dist)
+        closest, tri, dist = closest_points(self.triangle_index, pts)
+        return closest, self.triangle_faces[tri], dist
 
     def snap(self, points: npt.ArrayLike, *, tolerance: float | None = None) -> Contacts:
         """Snap contact points onto the surface and attach their faces' normals.

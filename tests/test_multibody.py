@@ -277,8 +277,10 @@ def test_ambiguous_snap_names_both_faces():
     assert e.index == 1
     normals = {tuple(np.round(box.faces[f].normal, 9)) for f in e.faces}
     assert normals == {(1.0, 0.0, 0.0), (0.0, 1.0, 0.0)}
-    a, b = e.faces
-    assert f"face {a} (normal (1, 0, 0))" in str(e) and f"face {b} (normal (0, 1, 0))" in str(e)
+    # Each face is named with its own normal (which of the two is nearest is a tie).
+    for f in e.faces:
+        x, y, z = (int(v) for v in np.round(box.faces[f].normal))
+        assert f"face {f} (normal ({x}, {y}, {z}))" in str(e)
     # Near the edge but clearly on one face: not ambiguous.
     c = box.snap([[0.04, 0.0299, 0.0]])
     np.testing.assert_allclose(c.normals[0], [1, 0, 0])

@@ -1,0 +1,85 @@
+"""Exact closest points on meshes (``Polyhedron.locate``) and the hand-first pad fit.
+
+Reference: every triangle measured (``trimesh.triangles.closest_point`` on all
+of them) and the smallest distance taken, first index among equals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import handgrasp._nearest as nearest
+from handgrasp import hand_grasps, objects
+from handgrasp.polyhedron import Polyhedron
+from tests.helpers import random_nonconvex_polyhedron
+
+
+def _all_triangles(poly: Polyhedron, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tris = np.asarray(poly.mesh.triangles)
+    closest = trimesh.triangles.closest_point(tris, np.broadcast_to(point, (len(tris), 3)))
+    return closest, np.linalg.norm(closest - point, axis=1)
+
+
+def _meshes(seed: int) -> list[Polyhedron]:
+    rng = np.random.default_rng(seed)
+    sphere = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=0.05))
+    return [objects.get("frame"), sphere, random_nonconvex_polyhedron(rng)]
+
+
+def _queries(poly: Polyhedron, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Points near the surface, inside, and far away (up to a few sizes off)."""
+    centre = poly.mesh.bounds.mean(axis=0)
+    near = poly.mesh.sample(n // 2, seed=int(rng.integers(1 << 30))) + rng.normal(
+        scale=0.02 * poly.size, size=(n // 2, 3)
+    )
+    far = centre + rng.normal(size=(n - n // 2, 3)) * poly.size * rng.uniform(0.1, 3.0)
+    return np.vstack([near, far])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_locate_is_the_nearest_of_all_triangles(seed):
+    rng = np.random.default_rng(seed)
+    for poly in _meshes(seed):
+        pts = _queries(poly, rng, 120)
+        closest, faces, dist = poly.locate(pts)
+        for i, p in enumerate(pts):
+            ref_pts, ref_dist = _all_triangles(poly, p)
+            j = int(np.argmin(ref_dist))
+            assert dist[i] == ref_dist[j]
+            assert np.array_equal(closest[i], ref_pts[j])
+            assert faces[i] == poly.triangle_faces[j]
+
+
+def test_locate_in_small_blocks_gives_the_same_answers(monkeypatch):
+    poly = _meshes(4)[1]
+    pts = _queries(poly, np.random.default_rng(4), 90)
+    want = poly.locate(pts)
+    monkeypatch.setattr(nearest, "_POINT_BLOCK", 7)
+    monkeypatch.setattr(nearest, "_PAIR_BLOCK", 5)
+    got = poly.locate(pts)
+    for a, b in zip(want, got, strict=True):
+        assert np.array_equal(a, b)
+    assert poly.locate(np.empty((0, 3)))[0].shape == (0, 3)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pad_fit_is_the_best_term_over_all_triangles(seed):
+    # The pad-fit term: distance plus PAD_FIT_M_PER_RAD x the pad axis's angle to the inward normal.
+    rng = np.random.default_rng(10 + seed)
+    for poly in [*_meshes(seed), objects.get("box")]:
+        assert len(poly.mesh.faces) <= hand_grasps.PAD_FIT_MAX_TRIANGLES
+        for _ in range(10):
+            centres = _queries(poly, rng, 4)
+            axes = rng.normal(size=(4, 3))
+            axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+            points, faces = hand_grasps._pad_fit_points(poly, centres, axes)
+            normals = poly.normals[poly.triangle_faces]
+            for i, c in enumerate(centres):
+                ref_pts, ref_dist = _all_triangles(poly, c)
+                cos = np.clip(-(normals @ axes[i]), -1.0, 1.0)
+                term = ref_dist + hand_grasps.PAD_FIT_M_PER_RAD * np.arccos(cos)
+                j = int(np.argmin(term))
+                assert np.array_equal(points[i], ref_pts[j])
+                assert faces[i] == poly.triangle_faces[j]
