@@ -636,7 +636,10 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
     except HandGraspError as exc:
         error = str(exc)
     except Exception as exc:  # an internal error on one object must not end the batch
-        error = f"internal error: {type(exc).__name__}: {exc}"
+        if _caused_by_time_limit(exc):
+            error = f"stopped at the time limit of {task.options.time_limit:g} s"
+        else:
+            error = f"internal error: {type(exc).__name__}: {exc}"
     seconds = time.perf_counter() - t0
     text = stats = gait_text = None
     if doc is not None and (gait is not None or task.options.gait is None):
@@ -663,6 +666,24 @@ def plan_object(task: ObjectTask) -> dict[str, Any]:
         "gait_text": gait_text,
         "stats": stats,
     }
+
+
+def _caused_by_time_limit(exc: BaseException) -> bool:
+    """Whether ``exc`` came from the time limit landing inside C code.
+
+    An asynchronous exception raised while C code calls back into Python (a
+    compiled kernel's dispatcher, say) can come out as another exception, e.g.
+    ``SystemError: ... returned a result with an exception set``, with the
+    :class:`TimeLimitExceeded` as its cause or context.
+    """
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, TimeLimitExceeded):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 def _plan_doc(task: ObjectTask, info: dict[str, Any]) -> dict[str, Any]:

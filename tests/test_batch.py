@@ -190,6 +190,31 @@ def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
     assert results["after"] == "clean"
 
 
+def test_a_time_limit_that_lands_inside_c_code_is_reported_as_the_limit(monkeypatch):
+    # Under load the limit can land while a compiled kernel's dispatcher calls back into
+    # Python; CPython then raises SystemError with the TimeLimitExceeded as its cause.
+    def landed_in_c(task, info):
+        try:
+            raise batch.TimeLimitExceeded
+        except batch.TimeLimitExceeded as exc:
+            raise SystemError(
+                "CPUDispatcher(triples) returned a result with an exception set"
+            ) from exc
+
+    monkeypatch.setattr(batch, "_warm_up", lambda task: None)
+    monkeypatch.setattr(batch, "_plan_doc", landed_in_c)
+    out = batch.plan_object(_task(BatchInput("box", "box", 1.5), time_limit=3.0))
+    assert out["status"] == "error"
+    assert out["error"] == "stopped at the time limit of 3 s"
+
+    def plain_bug(task, info):
+        raise SystemError("something else")
+
+    monkeypatch.setattr(batch, "_plan_doc", plain_bug)
+    out = batch.plan_object(_task(BatchInput("box", "box", 1.5), time_limit=3.0))
+    assert out["error"] == "internal error: SystemError: something else"
+
+
 def test_time_limit_is_not_lost_to_code_that_catches_base_exception():
     # trimesh's mesh loaders try one parser after another under `except BaseException`;
     # a limit that passes inside one of them must still stop the block.
