@@ -60,30 +60,110 @@ def _interval(
 
 
 @_jit
+def _in_chain(c: np.ndarray, px: float, py: float, pz: float, cos2: float) -> bool:
+    """Whether the point (px, py, pz) is in the chain set of row ``c``."""
+    width = c.shape[0]
+    lo = c[width - 2]
+    hi = c[width - 1]
+    for j in range(_CHAIN_CONES):
+        if not lo < hi:
+            break
+        b = 11 * j
+        s, g = c[b + 3], c[b + 7]
+        a, t = _interval(
+            c[b] + s * px, c[b + 1] + s * py, c[b + 2] + s * pz,
+            c[b + 4] + g * px, c[b + 5] + g * py, c[b + 6] + g * pz,
+            c[b + 8], c[b + 9], c[b + 10], cos2,
+        )  # fmt: skip
+        lo = max(lo, a)
+        hi = min(hi, t)
+    return lo < hi
+
+
+@_jit
+def _in_chain_uv(
+    c: np.ndarray, o: np.ndarray, a: np.ndarray, u: float, v: float, cos2: float
+) -> bool:
+    """:func:`_in_chain` of the point (u, v) of the face plane with origin o and frame a."""
+    return _in_chain(
+        c, o[0] + (u * a[0, 0] + v * a[1, 0]), o[1] + (u * a[0, 1] + v * a[1, 1]),
+        o[2] + (u * a[0, 2] + v * a[1, 2]), cos2,
+    )  # fmt: skip
+
+
+@_jit
 def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float) -> np.ndarray:
     """True where ``x[i]`` (n, 3) is in the set ``chain[rows[i]]`` (chain: (m, CHAIN_WIDTH))."""
     n = x.shape[0]
     out = np.zeros(n, dtype=np.bool_)
-    width = chain.shape[1]
     for i in range(n):
-        r = rows[i]
-        c = chain[r]
-        lo = c[width - 2]
-        hi = c[width - 1]
-        px, py, pz = x[i, 0], x[i, 1], x[i, 2]
-        for j in range(_CHAIN_CONES):
-            if not lo < hi:
+        out[i] = _in_chain(chain[rows[i]], x[i, 0], x[i, 1], x[i, 2], cos2)
+    return out
+
+
+@_jit
+def chain_radii(
+    chain: np.ndarray,
+    rows: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    faces: np.ndarray,
+    centre: np.ndarray,
+    ang: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    cos2: float,
+    tol: float,
+    split: int,
+    rounds: int,
+) -> np.ndarray:
+    """Ray ``i``'s reach inside the chain set ``chain[rows[i]]`` from its interior point.
+
+    The ray leaves ``centre[i]`` (uv on face ``faces[i]``, frame ``origins``,
+    ``axes``) at angle ``ang[i]`` and ends on the box ``[lo[i], hi[i]]``. The
+    search of the NumPy ``radius`` in :func:`handgrasp.region_sets._oracle_polygon_points`:
+    the box end if the oracle accepts it, else up to ``rounds`` rounds of
+    ``split - 1`` probes each, stopping once the bracket is ``tol / 4`` wide;
+    returns the last accepted radius (0 if none).
+    """
+    n = rows.shape[0]
+    out = np.zeros(n)
+    for i in range(n):
+        c = chain[rows[i]]
+        f = faces[i]
+        o, a = origins[f], axes[f]
+        cu, cv = centre[i, 0], centre[i, 1]
+        eu, ev = math.cos(ang[i]), math.sin(ang[i])
+        r_box = math.inf
+        if eu > 0:
+            r_box = min(r_box, (hi[i, 0] - cu) / eu)
+        elif eu < 0:
+            r_box = min(r_box, (lo[i, 0] - cu) / eu)
+        if ev > 0:
+            r_box = min(r_box, (hi[i, 1] - cv) / ev)
+        elif ev < 0:
+            r_box = min(r_box, (lo[i, 1] - cv) / ev)
+        r_box = max(r_box, 0.0)
+        u, v = cu + r_box * eu, cv + r_box * ev
+        if _in_chain_uv(c, o, a, u, v, cos2):
+            out[i] = r_box
+            continue
+        r_lo, r_hi = 0.0, r_box
+        for _ in range(rounds):
+            if not r_hi - r_lo > 0.25 * tol:
                 break
-            b = 11 * j
-            s, g = c[b + 3], c[b + 7]
-            a, t = _interval(
-                c[b] + s * px, c[b + 1] + s * py, c[b + 2] + s * pz,
-                c[b + 4] + g * px, c[b + 5] + g * py, c[b + 6] + g * pz,
-                c[b + 8], c[b + 9], c[b + 10], cos2,
-            )  # fmt: skip
-            lo = max(lo, a)
-            hi = min(hi, t)
-        out[i] = lo < hi
+            width = r_hi - r_lo
+            new_lo, new_hi = r_lo, r_hi
+            for k in range(1, split):
+                r = r_lo + width * (k / split)
+                u, v = cu + r * eu, cv + r * ev
+                if _in_chain_uv(c, o, a, u, v, cos2):
+                    new_lo = r
+                else:
+                    new_hi = r
+                    break
+            r_lo, r_hi = new_lo, new_hi
+        out[i] = r_lo
     return out
 
 
@@ -244,3 +324,91 @@ def convex_hulls(xy: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndar
         used += k
         out_start[r + 1] = used
     return out[:used].copy(), out_start
+
+
+@_jit
+def _line_cone(
+    px: float, py: float, pz: float, dx: float, dy: float, dz: float,
+    ax: float, ay: float, az: float, kx: float, ky: float, kz: float,
+    cos2: float, ray: bool,
+) -> bool:  # fmt: skip
+    """The line (or with ``ray`` the ray t > 0) ``p + t d`` meets the open cone (apex a, axis k).
+
+    The arithmetic of ``region_sets._cone_line_roots`` with ``ray_meets_cone`` /
+    ``line_meets_cone``.
+    """
+    nd = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300)
+    dx, dy, dz = dx / nd, dy / nd, dz / nd
+    wx, wy, wz = px - ax, py - ay, pz - az
+    du = dx * kx + dy * ky + dz * kz
+    wu = wx * kx + wy * ky + wz * kz
+    wd = wx * dx + wy * dy + wz * dz
+    ww = wx * wx + wy * wy + wz * wz
+    qa = du * du - cos2
+    qb = wu * du - cos2 * wd
+    qc = wu * wu - cos2 * ww
+    disc = qb * qb - qa * qc
+    if qc > 0.0 and wu > 0.0:
+        return True
+    sq = math.sqrt(max(disc, 0.0))
+    safe = qa if qa != 0.0 else 1.0
+    r1, r2 = (-qb - sq) / safe, (-qb + sq) / safe
+    t_lo, t_hi = min(r1, r2), max(r1, r2)
+    if ray:
+        if qa > 0.0 and (du > 0.0 or t_lo > 0.0):
+            return True
+        reach = t_hi > 0.0
+    else:
+        if qa > 0.0 and (du != 0.0 or t_lo > 0.0 or t_hi < 0.0):
+            return True
+        reach = t_hi > 0.0 or t_lo < 0.0
+    mid = 0.5 * (t_lo + t_hi)
+    return qa < 0.0 and disc > 0.0 and reach and wu + mid * du > 0.0
+
+
+@_jit
+def set_member(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    rows: np.ndarray,
+    x: np.ndarray,
+    cos_a: float,
+) -> np.ndarray:
+    """Exact membership of ``x[i]`` in the set ``rows[i]`` of a ``SetTable`` (its columns).
+
+    Kinds 0..3 are CONE, RAY, LINE, CHAIN (``region_sets``); the arithmetic of
+    ``SetTable.member``'s NumPy path.
+    """
+    n = rows.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    cos2 = cos_a * cos_a
+    for i in range(n):
+        r = rows[i]
+        k = kind[r]
+        px, py, pz = x[i, 0], x[i, 1], x[i, 2]
+        if k == 3:
+            out[i] = _in_chain(chain[chain_of[r]], px, py, pz, cos2)
+            continue
+        qx, qy, qz = apex[r, 0], apex[r, 1], apex[r, 2]
+        kx, ky, kz = axis[r, 0], axis[r, 1], axis[r, 2]
+        if k == 0:
+            dx, dy, dz = px - qx, py - qy, pz - qz
+            norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+            out[i] = (dx * kx + dy * ky + dz * kz > cos_a * norm) and norm > 0.0
+        elif k == 1:
+            s = sense[r]
+            out[i] = _line_cone(
+                qx, qy, qz, (px - qx) * s, (py - qy) * s, (pz - qz) * s,
+                other[r, 0], other[r, 1], other[r, 2], kx, ky, kz, cos2, True,
+            )  # fmt: skip
+        else:
+            out[i] = _line_cone(
+                qx, qy, qz, other[r, 0], other[r, 1], other[r, 2],
+                px, py, pz, kx, ky, kz, cos2, False,
+            )  # fmt: skip
+    return out

@@ -48,6 +48,9 @@ CONE, RAY, LINE, CHAIN = 0, 1, 2, 3
 _CHAIN_CONES = 3
 CHAIN_WIDTH = 11 * _CHAIN_CONES + 2
 
+#: The empty polygon, shared (geometries are immutable; building one parses WKT).
+EMPTY = shapely.Polygon()
+
 #: Status of a set on its face: no point of the face, some, or all of it.
 OUT, PART, FULL = 0, 1, 2
 
@@ -217,7 +220,7 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Polygons of the rings ``xy[start[k]:start[k + 1]]`` (not closed; rings of fewer
     than three vertices give no vertex at all), empty where a ring has zero area."""
     counts = np.diff(start)
-    res = np.full(len(counts), shapely.Polygon(), dtype=object)
+    res = np.full(len(counts), EMPTY, dtype=object)
     ok = np.flatnonzero(counts >= 3)
     if len(ok):
         polys = shapely.polygons(
@@ -357,6 +360,13 @@ class SetTable:
         out = np.zeros(len(rows), dtype=bool)
         if not len(rows):
             return out
+        kernel = _chain_kernel()
+        if kernel is not None:
+            return kernel.set_member(  # type: ignore[no-any-return]
+                self.kind, self.apex, self.axis, self.other, self.sense,
+                self.chain, self.chain_of, np.ascontiguousarray(rows, dtype=np.int64),
+                np.ascontiguousarray(x, dtype=float), math.cos(self.alpha),
+            )  # fmt: skip
         cos2 = math.cos(self.alpha) ** 2
         kind = self.kind[rows]
         kinds = np.unique(kind)
@@ -733,8 +743,23 @@ def _oracle_polygon_points(
     whole ray is inside).
     """
     faces = table.face[rows]
+    kernel = _chain_kernel()
+    if kernel is not None and not np.all(table.kind[rows] == CHAIN):
+        kernel = None
+    if kernel is not None:
+        crows = np.ascontiguousarray(table.chain_of[rows], dtype=np.int64)
+        chain = np.ascontiguousarray(table.chain, dtype=float)
+        cos2 = math.cos(table.alpha) ** 2
 
     def radius(sel: np.ndarray, ang: np.ndarray) -> np.ndarray:
+        if kernel is not None:
+            # The same search, every ray at once in compiled code.
+            return kernel.chain_radii(  # type: ignore[no-any-return]
+                chain, crows[sel], fa.origins, fa.axes, faces[sel],
+                np.ascontiguousarray(centre[sel]), np.ascontiguousarray(ang, dtype=float),
+                np.ascontiguousarray(lo[sel]), np.ascontiguousarray(hi[sel]),
+                cos2, tol, _SPLIT, _SEARCH_ROUNDS,
+            )  # fmt: skip
         e = np.column_stack([np.cos(ang), np.sin(ang)])
         c = centre[sel]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -815,7 +840,7 @@ def inner_polygons(
     nothing is left).
     """
     m = len(rows)
-    out = np.full(m, shapely.Polygon(), dtype=object)
+    out = np.full(m, EMPTY, dtype=object)
     if not m:
         return out
     faces = table.face[rows]

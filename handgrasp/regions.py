@@ -605,9 +605,22 @@ def _construct(
                     axis=-sx * fa.normals[all_faces],
                 )
                 certs.add(all_faces, 3 - a - b, -1, q)
+        # The concurrent certificates' disk test of every pair's points z in one batch.
+        zs = [
+            pts[a] + np.asarray(_CONCURRENT_T)[:, None] * (pts[b] - pts[a])
+            for a, b in ((1, 2), (0, 2), (0, 1))
+        ]
+        z_all = np.vstack(zs)
+        z_ok = disk_meets_faces(
+            fa, np.tile(all_faces, len(z_all)), np.repeat(z_all, len(all_faces), axis=0), 1.0, alpha
+        ).reshape(len(z_all), len(all_faces))
+        nt = len(_CONCURRENT_T)
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            for f, chain in _chain_rows(fa, pts[a], pts[b], u[a], u[b], alpha, allowed):
+            z_faces = [all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]]
+            for f, chain in _chain_rows(
+                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces
+            ):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
     table = rs_.build_table(rows.blocks, alpha)
     return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
@@ -621,6 +634,8 @@ def _chain_rows(
     ub: np.ndarray,
     alpha: float,
     allowed: np.ndarray | None = None,
+    zs: np.ndarray | None = None,
+    z_faces: list[np.ndarray] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Chain certificates that the triple (A, B, X) is FC, X on face f, for all faces.
 
@@ -636,42 +651,46 @@ def _chain_rows(
     X - z in the cone of X reversed (so y - X is in it) and the segment z-X
     meets C_A & C_B at y (for z outside the segment AB the force of the far
     contact points back through it: y meets the mirror image of its cone).
-    Each set is convex; z is sampled. Returns (faces, rows) blocks.
+    Each set is convex; z is sampled (``zs``, the points ``_CONCURRENT_T`` of
+    AB, and ``z_faces``, the faces whose disk test each passes, may be given
+    precomputed). Returns (faces, rows) blocks.
     """
     n = fa.normals
     n_faces = len(n)
-    ux = -n
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     out = []
+    ok0 = np.ones(n_faces, dtype=bool) if allowed is None else allowed
     # w(t) = X - A + t (A - B), t in (0, 1): X middle; w(k) = X - B + k (B - A),
-    # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle.
-    for base, step, axes, t0, t1 in (
-        (pa, pa - pb, (ua, ub, -ux), 0.0, 1.0),
-        (pb, pb - pa, (ub, ux, -ua), 1.0, np.inf),
-        (pa, pa - pb, (ua, ux, -ub), 1.0, np.inf),
+    # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle. Each has two
+    # fixed cone axes p, q and one per face, ``sx * u_X`` with u_X = -n.
+    for base, step, p, q, sx, at, t0, t1 in (
+        (pa, pa - pb, ua, ub, -1.0, 2, 0.0, 1.0),  # (ua, ub, -ux)
+        (pb, pb - pa, ub, -ua, 1.0, 1, 1.0, np.inf),  # (ub, ux, -ua)
+        (pa, pa - pb, ua, -ub, 1.0, 1, 1.0, np.inf),  # (ua, ux, -ub)
     ):
-        full = [np.broadcast_to(k, (n_faces, 3)) for k in axes]
         # Three cones of half-angle alpha share a direction only if every
         # two axes are closer than 2 alpha (a necessary test: it only prunes).
-        meet = np.ones(n_faces, dtype=bool) if allowed is None else allowed.copy()
-        for x, y in itertools.combinations(full, 2):
-            meet &= np.einsum("ij,ij->i", x, y) > cos_2a
+        if not float(p @ q) > cos_2a:
+            continue
+        kx = -sx * n  # the face's axis sx * u_X
+        meet = ok0 & (kx @ p > cos_2a) & (kx @ q > cos_2a)
         f = np.flatnonzero(meet)
         if not len(f):
             continue
         for sig in (1.0, -1.0):
-            cones = [(-base, 1.0, step, 0.0, sig * k[f]) for k in full]
+            axes: list[Any] = [sig * p, sig * q]
+            axes.insert(at, sig * kx[f])
+            cones = [(-base, 1.0, step, 0.0, k) for k in axes]
             out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
     zero = np.zeros(3)
     # X - z must be inside the cone about n on this face (all z in one batch).
-    zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
-    z_ok = disk_meets_faces(
-        fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
-    ).reshape(len(zs), n_faces)
-    for t, z, ok in zip(_CONCURRENT_T, zs, z_ok, strict=True):
-        f = np.flatnonzero(ok)
-        if allowed is not None:
-            f = f[allowed[f]]
+    if zs is None or z_faces is None:
+        zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
+        z_ok = disk_meets_faces(
+            fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
+        ).reshape(len(zs), n_faces)
+        z_faces = [np.flatnonzero(ok & ok0) for ok in z_ok]
+    for t, z, f in zip(_CONCURRENT_T, zs, z_faces, strict=True):
         if not len(f):
             continue
         # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
@@ -1328,10 +1347,10 @@ def _decompose(
 def _clean(g: BaseGeometry, min_area: float) -> BaseGeometry:
     """Keep the polygonal parts of ``g`` with area above ``min_area``."""
     if g.is_empty:
-        return shapely.Polygon()
+        return rs_.EMPTY
     parts = [p for p in getattr(g, "geoms", [g]) if p.geom_type == "Polygon" and p.area > min_area]
     if not parts:
-        return shapely.Polygon()
+        return rs_.EMPTY
     if len(parts) == 1:
         return parts[0]
     return shapely.MultiPolygon(parts)

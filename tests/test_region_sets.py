@@ -133,6 +133,70 @@ def test_compiled_chain_membership_equals_the_numpy_path():
     assert checked >= 9000 and 0.02 * checked < inside < 0.98 * checked, (checked, inside)
 
 
+def test_compiled_set_membership_equals_the_numpy_path(monkeypatch):
+    """The compiled oracle of every kind gives the NumPy oracle's answer, both on
+    uniform points of the padded face boxes and on points next to the set
+    boundaries (polygon vertices moved a relative 1e-9 off), where rounding matters."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(11)
+    counts = np.zeros((4, 2), dtype=int)  # (kind, inside)
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = rng.integers(0, table.n, 4000)
+        f = table.face[rows]
+        lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+        uv = lo + rng.random((len(rows), 2)) * (hi - lo)
+        exact = np.flatnonzero(table.kind != rs.CHAIN)[:300]
+        polys = rs.inner_polygons(table, fa, exact, tol)
+        xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(polys), return_index=True)
+        near = xy * (1.0 + 1e-9 * rng.standard_normal(xy.shape))
+        rows = np.r_[rows, exact[ring]]
+        uv = np.vstack([uv, near])
+        x = fa.from_plane(table.face[rows], uv)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = table.member(rows, x)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = table.member(rows, x)
+        np.testing.assert_array_equal(fast, slow)
+        np.add.at(counts, (table.kind[rows], slow.astype(int)), 1)
+    # Every kind is compared with both answers.
+    assert (counts >= 100).all(), counts
+
+
+def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
+    """The compiled ray search of the chain polygons finds the NumPy search's points."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(5)
+    compared = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero(table.kind == rs.CHAIN)
+        if not len(rows):
+            continue
+        # An interior point of each chain set: the first of 200 face samples it holds.
+        rows = rows[rng.permutation(len(rows))[:150]]
+        f = np.repeat(table.face[rows], 200)
+        uv = fa.bounds[f, :2] + rng.random((len(f), 2)) * (fa.bounds[f, 2:] - fa.bounds[f, :2])
+        ins = table.member(np.repeat(rows, 200), fa.from_plane(f, uv)).reshape(-1, 200)
+        has = ins.any(axis=1)
+        centre = uv.reshape(-1, 200, 2)[np.flatnonzero(has), np.argmax(ins[has], axis=1)]
+        rows = rows[has]
+        pad = 2.0 * tol
+        lo, hi = fa.bounds[table.face[rows], :2] - pad, fa.bounds[table.face[rows], 2:] + pad
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        np.testing.assert_array_equal(fr, sr)
+        np.testing.assert_allclose(fuv, suv, rtol=0, atol=1e-12 * poly.size)
+        compared += len(rows)
+    assert compared >= 100, compared
+
+
 def test_compiled_convex_clipping_equals_geos():
     """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
     if rs._chain_kernel() is None:
