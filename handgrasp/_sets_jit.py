@@ -412,3 +412,31 @@ def set_member(
                 px, py, pz, kx, ky, kz, cos2, False,
             )  # fmt: skip
     return out
+
+
+@_jit
+def points_in_rings(
+    xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, geom: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """Even-odd test of ``pts[i]`` against every ring of geometry ``geom[i]``.
+
+    Ring k is ``xy[ring_start[k]:ring_start[k + 1]]`` (closed: last vertex = first);
+    geometry g owns rings ``geom_ring[g]:geom_ring[g + 1]`` (the exteriors and
+    holes of its polygons). A point is inside when a ray from it crosses its
+    geometry's rings an odd number of times (the boundary itself may go either way).
+    """
+    n = geom.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        g = geom[i]
+        px, py = pts[i, 0], pts[i, 1]
+        odd = False
+        for k in range(geom_ring[g], geom_ring[g + 1]):
+            for v in range(ring_start[k], ring_start[k + 1] - 1):
+                x0, y0 = xy[v, 0], xy[v, 1]
+                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
+                if (y0 > py) != (y1 > py):
+                    if px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
+                        odd = not odd
+        out[i] = odd
+    return out

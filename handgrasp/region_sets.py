@@ -231,6 +231,29 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
     return res
 
 
+def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Whether ``xy[i]`` lies inside ``geoms[owner[i]]`` (shapely polygons or multipolygons).
+
+    Compiled even-odd crossing counts where numba is installed, else GEOS's
+    ``contains_xy``; the two may differ only for points on a boundary.
+    """
+    kernel = _chain_kernel()
+    if kernel is None or not len(owner):
+        used = np.zeros(len(geoms), dtype=bool)
+        used[owner] = True
+        shapely.prepare(geoms[used])
+        return shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])  # type: ignore[no-any-return]
+    parts, part_of = shapely.get_parts(geoms, return_index=True)
+    rings, ring_part = shapely.get_rings(parts, return_index=True)
+    coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
+    ring_start = np.searchsorted(coord_ring, np.arange(len(rings) + 1))
+    geom_ring = np.searchsorted(part_of[ring_part], np.arange(len(geoms) + 1))
+    return kernel.points_in_rings(  # type: ignore[no-any-return]
+        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
+        np.ascontiguousarray(xy, dtype=float),
+    )  # fmt: skip
+
+
 def convex_kernel_available() -> bool:
     """Whether :func:`intersect_convex` can run (numba installed and not switched off)."""
     return _chain_kernel() is not None
@@ -350,6 +373,8 @@ class SetTable:
     chain: np.ndarray  # (n_chain, CHAIN_WIDTH), rows of CHAIN sets in order
     chain_of: np.ndarray  # (n,) index into ``chain`` (-1 for other kinds)
     alpha: float
+    #: :func:`half_planes` of every row, once computed.
+    planes: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n(self) -> int:
@@ -464,7 +489,7 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
     sa = math.sin(alpha)
     ok = kpn > sa * (1.0 + 1e-12)
     e1 = kp / np.maximum(kpn, 1e-300)[:, None]
-    e2 = np.cross(d, e1)
+    e2 = _cross(d, e1)
     c = np.where(ok, sa / np.maximum(kpn, 1e-300), 1.0)
     s = np.sqrt(np.maximum(1.0 - c * c, 0.0))
     m1 = c[:, None] * e1 + s[:, None] * e2
@@ -475,6 +500,23 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
 
 
 def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_half_planes` of ``rows``, computed once per table for all its RAY and LINE rows."""
+    if table.planes is None:
+        table.planes = _half_planes(table, np.arange(table.n))
+    normals, active = table.planes
+    return normals[rows], active[rows]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (``np.cross`` without its overhead)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Half-spaces ``m . (X - apex) > 0`` of the polyhedral parts of RAY and LINE rows.
 
     Returns (normals (m, 3, 3), active (m, 3)): RAY rows have three (the two
@@ -492,7 +534,7 @@ def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
         r = rows[ray]
         d = table.other[r] - table.apex[r]
         m1, m2, g1, g2, ok = _tangent_planes(d, table.axis[r], table.alpha)
-        n3 = np.cross(g1, g2)
+        n3 = _cross(g1, g2)
         n3 *= np.sign(_dot(n3, d))[:, None]
         s = table.sense[r][:, None, None]
         normals[ray] = s * np.stack([m1, m2, n3], axis=1)

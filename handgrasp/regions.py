@@ -527,6 +527,7 @@ def _construct(
     if allowed is None:
         allowed = np.ones(n_faces, dtype=bool)
     all_faces = np.flatnonzero(allowed)
+    size = poly.size
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
     inside = {
@@ -547,7 +548,7 @@ def _construct(
     bases = [
         np.flatnonzero(
             (fa.normals @ u[a] > cos_2a)
-            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * poly.size)
+            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * size)
             & allowed
         )
         for a in range(3)
@@ -1018,12 +1019,7 @@ class _Assembly:
             inside_e = self.whole[live][e_own]
             test = np.flatnonzero(~inside_e)
             if len(test):
-                clipped = np.zeros(len(live), dtype=bool)
-                clipped[e_own[test]] = True
-                shapely.prepare(geoms[clipped])
-                inside_e[test] = shapely.contains_xy(
-                    geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
-                )
+                inside_e[test] = rs_.contains_points(geoms, e_own[test], suv[e_smp[test]])
             cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
             need &= ~cov[c_smp, tri_p]
         c_in = np.zeros(len(c_own), dtype=bool)
@@ -1144,13 +1140,15 @@ class _Assembly:
                 )
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
+            is_poly = (shapely.get_type_id(geoms) == 3).tolist()
             for f, lo, hi, quick in zip(
                 geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
             ):
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
+                polys = [g for g, p in zip(geoms[lo:hi], is_poly[lo:hi], strict=True) if p]
                 try:
                     found = _decompose(
-                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick, polys
                     )
                 except shapely.errors.GEOSException:
                     if not quick:
@@ -1189,8 +1187,7 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         src.append(a[both])
         dst.append(b[both])
     s, d = np.concatenate(src), np.concatenate(dst)
-    graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
+    label = _components(n, s, d)
     area = np.array([r.area for r in regions])
     total = np.bincount(label, weights=area)
     rank = np.empty(len(total), dtype=int)
@@ -1200,6 +1197,35 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         Region(r.face, r.lift, r.source, r.case, r.polygon, p)
         for r, p in zip(regions, patch, strict=True)
     )
+
+
+#: Graphs up to this many edges get their components by a union-find in Python
+#: (scipy's set-up costs more on the few regions of small objects).
+_SMALL_GRAPH = 2000
+
+
+def _components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Connected components of the undirected graph on n nodes with edges (s, d).
+
+    Labels are numbered by each component's lowest node (as scipy numbers them).
+    """
+    if len(s) > _SMALL_GRAPH:
+        graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
+        return connected_components(graph, directed=False)[1]  # type: ignore[no-any-return]
+    parent = list(range(n))
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b in zip(s.tolist(), d.tolist(), strict=True):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    seen: dict[int, int] = {}
+    return np.array([seen.setdefault(root(x), len(seen)) for x in range(n)], dtype=int)
 
 
 def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
@@ -1287,18 +1313,22 @@ def _decompose(
     tol: float,
     whole: BaseGeometry,
     convex_pieces: bool = False,
+    polygons: list[BaseGeometry] | None = None,
 ) -> list[Region]:
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
     ``whole`` is the face polygon; pieces that are that very object cover the
     face. With ``convex_pieces`` (a convex face, the compiled kernel present)
-    the pieces are convex polygons and their intersections skip GEOS.
+    the pieces are convex polygons and their intersections skip GEOS;
+    ``polygons``, when given, are the pieces that are Polygons (known to the caller).
     """
-    convex = (
-        [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
-        if convex_pieces
-        else []
-    )
+    convex: list[BaseGeometry] = []
+    if convex_pieces:
+        convex = (
+            [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
+            if polygons is None
+            else polygons
+        )
     alg = _FaceAlgebra(whole, tol * tol, convex)
     # Paper R_i: pair (i, X) used for both triples without j and without k.
     paper: dict[int, BaseGeometry | None] = {}

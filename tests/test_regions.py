@@ -448,3 +448,26 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
         _assert_same_polygons(poly, fast, slow, np.random.default_rng(3), 200)
     # The batch did take faces (on pentakis60 most crossed faces have two pieces).
     assert calls["pair"] >= 10
+
+
+def test_small_graph_components_number_like_scipy():
+    """The union-find used for the patches of few regions labels components as
+    scipy's connected_components does (numbered by their lowest node)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from handgrasp import regions as reg
+
+    rng = np.random.default_rng(4)
+    sizes = set()
+    for _ in range(200):
+        n = int(rng.integers(1, 60))
+        m = int(rng.integers(0, 2 * n))
+        s, d = rng.integers(0, n, m), rng.integers(0, n, m)
+        want = connected_components(coo_matrix((np.ones(m), (s, d)), shape=(n, n)), directed=False)[
+            1
+        ]
+        np.testing.assert_array_equal(reg._components(n, s, d), want)
+        sizes.add(int(want.max()) + 1 if n else 0)
+    # Graphs with one component, with many and in between were compared.
+    assert 1 in sizes and max(sizes) > 20 and len(sizes) > 20
