@@ -197,6 +197,41 @@ def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
     assert compared >= 100, compared
 
 
+def test_compiled_point_in_geometry_equals_geos(monkeypatch):
+    """The compiled even-odd test agrees with GEOS's contains_xy on polygons with
+    holes and on multipolygons, for points off their boundaries."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(9)
+    geoms = []
+    for k in range(60):
+        c = rng.random(2) * 10
+        outer = shapely.Point(c).buffer(1.0 + rng.random(), quad_segs=int(rng.integers(1, 9)))
+        hole = shapely.Point(c + 0.3 * rng.standard_normal(2)).buffer(0.4)
+        other = shapely.box(*(c + 3.0), *(c + 3.5 + rng.random(2)))
+        holed = outer.difference(hole)
+        geoms.append(shapely.union(holed, other) if k % 2 else holed)
+    geoms.append(shapely.Polygon())
+    geoms = np.array(geoms, dtype=object)
+    owner = rng.integers(0, len(geoms), 20000)
+    lo, hi = shapely.bounds(geoms[owner])[:, :2], shapely.bounds(geoms[owner])[:, 2:]
+    xy = np.where(np.isnan(lo), 0.0, lo) + rng.random((len(owner), 2)) * np.where(
+        np.isnan(hi), 1.0, hi - lo + 1e-3
+    )
+    far = shapely.distance(shapely.get_exterior_ring(geoms[owner]), shapely.points(xy)) > 1e-9
+    far &= shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
+    monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+    fast = rs.contains_points(geoms, owner, xy)
+    want = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
+    np.testing.assert_array_equal(fast[far], want[far])
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    np.testing.assert_array_equal(rs.contains_points(geoms, owner, xy), want)
+    kinds = shapely.get_type_id(geoms[owner[want]])
+    # Points inside and outside, in polygons with holes and in multipolygons.
+    assert 0.1 < want.mean() < 0.9 and {3, 6} <= set(kinds.tolist())
+    assert (shapely.get_num_interior_rings(shapely.get_parts(geoms)) > 0).sum() > 20
+
+
 def test_compiled_convex_clipping_equals_geos():
     """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
     if rs._chain_kernel() is None:
