@@ -1188,7 +1188,9 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         dst.append(b[both])
     s, d = np.concatenate(src), np.concatenate(dst)
     label = _components(n, s, d)
-    area = np.array([r.area for r in regions])
+    geoms = np.empty(n, dtype=object)
+    geoms[:] = [r.polygon for r in regions]
+    area = shapely.area(geoms)
     total = np.bincount(label, weights=area)
     rank = np.empty(len(total), dtype=int)
     rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
@@ -1376,6 +1378,8 @@ def _decompose(
 
 def _clean(g: BaseGeometry, min_area: float) -> BaseGeometry:
     """Keep the polygonal parts of ``g`` with area above ``min_area``."""
+    if isinstance(g, shapely.Polygon):  # the common case, without the parts
+        return g if not g.is_empty and g.area > min_area else rs_.EMPTY
     if g.is_empty:
         return rs_.EMPTY
     parts = [p for p in getattr(g, "geoms", [g]) if p.geom_type == "Polygon" and p.area > min_area]
