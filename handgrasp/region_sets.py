@@ -196,10 +196,13 @@ def clip_by_convex(
     sub = subjects[rows]
     cl = clips[rows]
     has = cl != None  # noqa: E711
-    uniq_geoms = list({id(g): g for g in cl[has]}.values())
-    pos = {id(g): k for k, g in enumerate(uniq_geoms)}
+    # Each distinct clip (by identity) once.
+    flat = cl[has]
+    ids = np.fromiter(map(id, flat), dtype=np.uint64, count=len(flat))
+    _, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    uniq_geoms = flat[first]
     clip_of = np.full(cl.shape, -1, dtype=np.int64)
-    clip_of[has] = [pos[id(g)] for g in cl[has]]
+    clip_of[has] = inverse.reshape(-1)
 
     def rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
@@ -208,7 +211,7 @@ def clip_by_convex(
         return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
 
     s_xy, s_start = rings(sub)
-    c_xy, c_start = rings(np.array(uniq_geoms, dtype=object))
+    c_xy, c_start = rings(uniq_geoms)
     xy, start = kernel.clip_convex(  # type: ignore[union-attr]
         s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
     )
