@@ -502,8 +502,16 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
     return m1, m2, g1, g2, ok
 
 
+#: Tables up to this many rows keep the half-planes of all their rows (computed
+#: once, shared by classification and polygons); larger ones compute them per call,
+#: so that memory stays bounded by the callers' batches.
+_PLANES_CACHE_ROWS = 20_000
+
+
 def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_half_planes` of ``rows``, computed once per table for all its RAY and LINE rows."""
+    """:func:`_half_planes` of ``rows``; computed once per (small) table for all its rows."""
+    if table.n > _PLANES_CACHE_ROWS:
+        return _half_planes(table, rows)
     if table.planes is None:
         table.planes = _half_planes(table, np.arange(table.n))
     normals, active = table.planes

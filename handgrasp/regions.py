@@ -424,6 +424,9 @@ class _Certs:
         return face, c, first, sets.reshape(-1, 3)
 
 
+#: Largest (point, face) batch of the concurrent certificates' disk tests done at once.
+_BATCH_DISKS = 50_000
+
 #: Points z = A + t (B - A) from which concurrent-force certificates are built
 #: (values outside (0, 1) would make the forces meet outside the triangle; on
 #: the built-in objects they certified nothing the others did not).
@@ -606,21 +609,25 @@ def _construct(
                     axis=-sx * fa.normals[all_faces],
                 )
                 certs.add(all_faces, 3 - a - b, -1, q)
-        # The concurrent certificates' disk test of every pair's points z in one batch.
+        # The concurrent certificates' disk test of every pair's points z in one
+        # batch on small objects (on large ones, one pair at a time bounds the memory).
         zs = [
             pts[a] + np.asarray(_CONCURRENT_T)[:, None] * (pts[b] - pts[a])
             for a, b in ((1, 2), (0, 2), (0, 1))
         ]
-        z_all = np.vstack(zs)
-        z_ok = disk_meets_faces(
-            fa, np.tile(all_faces, len(z_all)), np.repeat(z_all, len(all_faces), axis=0), 1.0, alpha
-        ).reshape(len(z_all), len(all_faces))
         nt = len(_CONCURRENT_T)
+        z_faces: list[list[np.ndarray] | None] = [None, None, None]
+        if 3 * nt * len(all_faces) <= _BATCH_DISKS:
+            z_all = np.vstack(zs)
+            z_ok = disk_meets_faces(
+                fa, np.tile(all_faces, len(z_all)), np.repeat(z_all, len(all_faces), axis=0),
+                1.0, alpha,
+            ).reshape(len(z_all), len(all_faces))  # fmt: skip
+            z_faces = [[all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]] for c in range(3)]
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            z_faces = [all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]]
             for f, chain in _chain_rows(
-                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces
+                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces[c]
             ):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
     table = rs_.build_table(rows.blocks, alpha)
