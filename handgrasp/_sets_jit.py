@@ -440,3 +440,53 @@ def points_in_rings(
                         odd = not odd
         out[i] = odd
     return out
+
+
+@_jit
+def half_plane_points(
+    lines: np.ndarray, use: np.ndarray, scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pairwise crossings of each row's used lines that satisfy all its used lines.
+
+    ``lines`` (m, k, 3) hold (a_u, a_v, b) for ``a . uv + b >= 0`` (the box
+    first), ``use`` (m, k) which of them count, ``scale`` (m,) the box size of
+    the slack ``1e-9 scale |a|``. The arithmetic and the order (row, then pair
+    (i, j), i < j) of ``region_sets._half_plane_points``. Returns (row, uv).
+    """
+    m, k = lines.shape[0], lines.shape[1]
+    cap = m * (k * (k - 1) // 2)
+    rows = np.empty(cap, dtype=np.int64)
+    uv = np.empty((cap, 2))
+    n = 0
+    for r in range(m):
+        for i in range(k):
+            if not use[r, i]:
+                continue
+            for j in range(i + 1, k):
+                if not use[r, j]:
+                    continue
+                a0, a1, a2 = lines[r, i, 0], lines[r, i, 1], lines[r, i, 2]
+                b0, b1, b2 = lines[r, j, 0], lines[r, j, 1], lines[r, j, 2]
+                det = a0 * b1 - a1 * b0
+                if not abs(det) > 1e-300:
+                    continue
+                u = (-a2 * b1 + b2 * a1) / det
+                v = (-a0 * b2 + b0 * a2) / det
+                if not (math.isfinite(u) and math.isfinite(v)):
+                    continue
+                ok = True
+                for q in range(k):
+                    if not use[r, q]:
+                        continue
+                    c0, c1 = lines[r, q, 0], lines[r, q, 1]
+                    val = (u * c0 + v * c1) + lines[r, q, 2]
+                    norm = max(math.sqrt(c0 * c0 + c1 * c1), 1e-300)
+                    if not val >= -1e-9 * scale[r] * norm:
+                        ok = False
+                        break
+                if ok:
+                    rows[n] = r
+                    uv[n, 0] = u
+                    uv[n, 1] = v
+                    n += 1
+    return rows[:n], uv[:n]

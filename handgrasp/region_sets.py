@@ -760,6 +760,11 @@ def _half_plane_points(
     box[:, 3, 2] = hi[:, 1]
     all_lines = np.concatenate([box, lines], axis=1)
     use = np.concatenate([np.ones((m, 4), dtype=bool), active], axis=1)
+    kernel = _chain_kernel()
+    if kernel is not None:
+        return kernel.half_plane_points(  # type: ignore[no-any-return]
+            all_lines, use, np.maximum(np.abs(hi - lo).max(axis=1), 1e-300)
+        )
     k = all_lines.shape[1]
     ii, jj = np.triu_indices(k, 1)
     la, lb = all_lines[:, ii], all_lines[:, jj]

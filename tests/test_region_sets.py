@@ -232,6 +232,32 @@ def test_compiled_point_in_geometry_equals_geos(monkeypatch):
     assert (shapely.get_num_interior_rings(shapely.get_parts(geoms)) > 0).sum() > 20
 
 
+def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
+    """The compiled polygon vertices of the RAY and LINE sets' half-planes are the
+    NumPy path's, in the same order."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero((table.kind == rs.RAY) | (table.kind == rs.LINE))
+        normals, active = rs.half_planes(table, rows)
+        f = table.face[rows]
+        a_uv = np.einsum("mkj,mij->mik", fa.axes[f], normals)
+        b = np.einsum("mij,mj->mi", normals, fa.origins[f] - table.apex[rows])
+        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._half_plane_points(lines, active, lo, hi)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._half_plane_points(lines, active, lo, hi)
+        np.testing.assert_array_equal(fr, sr)
+        np.testing.assert_array_equal(fuv, suv)
+        compared += len(sr)
+    assert compared > 1000, compared
+
+
 def test_compiled_convex_clipping_equals_geos():
     """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
     if rs._chain_kernel() is None:
