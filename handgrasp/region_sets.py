@@ -48,6 +48,9 @@ CONE, RAY, LINE, CHAIN = 0, 1, 2, 3
 _CHAIN_CONES = 3
 CHAIN_WIDTH = 11 * _CHAIN_CONES + 2
 
+#: The empty polygon, shared (geometries are immutable; building one parses WKT).
+EMPTY = shapely.Polygon()
+
 #: Status of a set on its face: no point of the face, some, or all of it.
 OUT, PART, FULL = 0, 1, 2
 
@@ -193,10 +196,13 @@ def clip_by_convex(
     sub = subjects[rows]
     cl = clips[rows]
     has = cl != None  # noqa: E711
-    uniq_geoms = list({id(g): g for g in cl[has]}.values())
-    pos = {id(g): k for k, g in enumerate(uniq_geoms)}
+    # Each distinct clip (by identity) once.
+    flat = cl[has]
+    ids = np.fromiter(map(id, flat), dtype=np.uint64, count=len(flat))
+    _, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    uniq_geoms = flat[first]
     clip_of = np.full(cl.shape, -1, dtype=np.int64)
-    clip_of[has] = [pos[id(g)] for g in cl[has]]
+    clip_of[has] = inverse.reshape(-1)
 
     def rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
@@ -205,7 +211,7 @@ def clip_by_convex(
         return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
 
     s_xy, s_start = rings(sub)
-    c_xy, c_start = rings(np.array(uniq_geoms, dtype=object))
+    c_xy, c_start = rings(uniq_geoms)
     xy, start = kernel.clip_convex(  # type: ignore[union-attr]
         s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
     )
@@ -217,7 +223,7 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Polygons of the rings ``xy[start[k]:start[k + 1]]`` (not closed; rings of fewer
     than three vertices give no vertex at all), empty where a ring has zero area."""
     counts = np.diff(start)
-    res = np.full(len(counts), shapely.Polygon(), dtype=object)
+    res = np.full(len(counts), EMPTY, dtype=object)
     ok = np.flatnonzero(counts >= 3)
     if len(ok):
         polys = shapely.polygons(
@@ -226,6 +232,29 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
         keep = shapely.area(polys) > 0.0
         res[ok[keep]] = polys[keep]
     return res
+
+
+def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Whether ``xy[i]`` lies inside ``geoms[owner[i]]`` (shapely polygons or multipolygons).
+
+    Compiled even-odd crossing counts where numba is installed, else GEOS's
+    ``contains_xy``; the two may differ only for points on a boundary.
+    """
+    kernel = _chain_kernel()
+    if kernel is None or not len(owner):
+        used = np.zeros(len(geoms), dtype=bool)
+        used[owner] = True
+        shapely.prepare(geoms[used])
+        return shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])  # type: ignore[no-any-return]
+    parts, part_of = shapely.get_parts(geoms, return_index=True)
+    rings, ring_part = shapely.get_rings(parts, return_index=True)
+    coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
+    ring_start = np.searchsorted(coord_ring, np.arange(len(rings) + 1))
+    geom_ring = np.searchsorted(part_of[ring_part], np.arange(len(geoms) + 1))
+    return kernel.points_in_rings(  # type: ignore[no-any-return]
+        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
+        np.ascontiguousarray(xy, dtype=float),
+    )  # fmt: skip
 
 
 def convex_kernel_available() -> bool:
@@ -347,6 +376,8 @@ class SetTable:
     chain: np.ndarray  # (n_chain, CHAIN_WIDTH), rows of CHAIN sets in order
     chain_of: np.ndarray  # (n,) index into ``chain`` (-1 for other kinds)
     alpha: float
+    #: :func:`half_planes` of every row, once computed.
+    planes: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n(self) -> int:
@@ -357,6 +388,13 @@ class SetTable:
         out = np.zeros(len(rows), dtype=bool)
         if not len(rows):
             return out
+        kernel = _chain_kernel()
+        if kernel is not None:
+            return kernel.set_member(  # type: ignore[no-any-return]
+                self.kind, self.apex, self.axis, self.other, self.sense,
+                self.chain, self.chain_of, np.ascontiguousarray(rows, dtype=np.int64),
+                np.ascontiguousarray(x, dtype=float), math.cos(self.alpha),
+            )  # fmt: skip
         cos2 = math.cos(self.alpha) ** 2
         kind = self.kind[rows]
         kinds = np.unique(kind)
@@ -454,7 +492,7 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
     sa = math.sin(alpha)
     ok = kpn > sa * (1.0 + 1e-12)
     e1 = kp / np.maximum(kpn, 1e-300)[:, None]
-    e2 = np.cross(d, e1)
+    e2 = _cross(d, e1)
     c = np.where(ok, sa / np.maximum(kpn, 1e-300), 1.0)
     s = np.sqrt(np.maximum(1.0 - c * c, 0.0))
     m1 = c[:, None] * e1 + s[:, None] * e2
@@ -464,7 +502,32 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
     return m1, m2, g1, g2, ok
 
 
+#: Tables up to this many rows keep the half-planes of all their rows (computed
+#: once, shared by classification and polygons); larger ones compute them per call,
+#: so that memory stays bounded by the callers' batches.
+_PLANES_CACHE_ROWS = 20_000
+
+
 def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_half_planes` of ``rows``; computed once per (small) table for all its rows."""
+    if table.n > _PLANES_CACHE_ROWS:
+        return _half_planes(table, rows)
+    if table.planes is None:
+        table.planes = _half_planes(table, np.arange(table.n))
+    normals, active = table.planes
+    return normals[rows], active[rows]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (``np.cross`` without its overhead)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Half-spaces ``m . (X - apex) > 0`` of the polyhedral parts of RAY and LINE rows.
 
     Returns (normals (m, 3, 3), active (m, 3)): RAY rows have three (the two
@@ -482,7 +545,7 @@ def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
         r = rows[ray]
         d = table.other[r] - table.apex[r]
         m1, m2, g1, g2, ok = _tangent_planes(d, table.axis[r], table.alpha)
-        n3 = np.cross(g1, g2)
+        n3 = _cross(g1, g2)
         n3 *= np.sign(_dot(n3, d))[:, None]
         s = table.sense[r][:, None, None]
         normals[ray] = s * np.stack([m1, m2, n3], axis=1)
@@ -697,6 +760,11 @@ def _half_plane_points(
     box[:, 3, 2] = hi[:, 1]
     all_lines = np.concatenate([box, lines], axis=1)
     use = np.concatenate([np.ones((m, 4), dtype=bool), active], axis=1)
+    kernel = _chain_kernel()
+    if kernel is not None:
+        return kernel.half_plane_points(  # type: ignore[no-any-return]
+            all_lines, use, np.maximum(np.abs(hi - lo).max(axis=1), 1e-300)
+        )
     k = all_lines.shape[1]
     ii, jj = np.triu_indices(k, 1)
     la, lb = all_lines[:, ii], all_lines[:, jj]
@@ -733,8 +801,23 @@ def _oracle_polygon_points(
     whole ray is inside).
     """
     faces = table.face[rows]
+    kernel = _chain_kernel()
+    if kernel is not None and not np.all(table.kind[rows] == CHAIN):
+        kernel = None
+    if kernel is not None:
+        crows = np.ascontiguousarray(table.chain_of[rows], dtype=np.int64)
+        chain = np.ascontiguousarray(table.chain, dtype=float)
+        cos2 = math.cos(table.alpha) ** 2
 
     def radius(sel: np.ndarray, ang: np.ndarray) -> np.ndarray:
+        if kernel is not None:
+            # The same search, every ray at once in compiled code.
+            return kernel.chain_radii(  # type: ignore[no-any-return]
+                chain, crows[sel], fa.origins, fa.axes, faces[sel],
+                np.ascontiguousarray(centre[sel]), np.ascontiguousarray(ang, dtype=float),
+                np.ascontiguousarray(lo[sel]), np.ascontiguousarray(hi[sel]),
+                cos2, tol, _SPLIT, _SEARCH_ROUNDS,
+            )  # fmt: skip
         e = np.column_stack([np.cos(ang), np.sin(ang)])
         c = centre[sel]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -815,7 +898,7 @@ def inner_polygons(
     nothing is left).
     """
     m = len(rows)
-    out = np.full(m, shapely.Polygon(), dtype=object)
+    out = np.full(m, EMPTY, dtype=object)
     if not m:
         return out
     faces = table.face[rows]

@@ -424,6 +424,9 @@ class _Certs:
         return face, c, first, sets.reshape(-1, 3)
 
 
+#: Largest (point, face) batch of the concurrent certificates' disk tests done at once.
+_BATCH_DISKS = 50_000
+
 #: Points z = A + t (B - A) from which concurrent-force certificates are built
 #: (values outside (0, 1) would make the forces meet outside the triangle; on
 #: the built-in objects they certified nothing the others did not).
@@ -527,6 +530,7 @@ def _construct(
     if allowed is None:
         allowed = np.ones(n_faces, dtype=bool)
     all_faces = np.flatnonzero(allowed)
+    size = poly.size
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
     inside = {
@@ -547,7 +551,7 @@ def _construct(
     bases = [
         np.flatnonzero(
             (fa.normals @ u[a] > cos_2a)
-            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * poly.size)
+            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * size)
             & allowed
         )
         for a in range(3)
@@ -605,9 +609,26 @@ def _construct(
                     axis=-sx * fa.normals[all_faces],
                 )
                 certs.add(all_faces, 3 - a - b, -1, q)
+        # The concurrent certificates' disk test of every pair's points z in one
+        # batch on small objects (on large ones, one pair at a time bounds the memory).
+        zs = [
+            pts[a] + np.asarray(_CONCURRENT_T)[:, None] * (pts[b] - pts[a])
+            for a, b in ((1, 2), (0, 2), (0, 1))
+        ]
+        nt = len(_CONCURRENT_T)
+        z_faces: list[list[np.ndarray] | None] = [None, None, None]
+        if 3 * nt * len(all_faces) <= _BATCH_DISKS:
+            z_all = np.vstack(zs)
+            z_ok = disk_meets_faces(
+                fa, np.tile(all_faces, len(z_all)), np.repeat(z_all, len(all_faces), axis=0),
+                1.0, alpha,
+            ).reshape(len(z_all), len(all_faces))  # fmt: skip
+            z_faces = [[all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]] for c in range(3)]
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            for f, chain in _chain_rows(fa, pts[a], pts[b], u[a], u[b], alpha, allowed):
+            for f, chain in _chain_rows(
+                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces[c]
+            ):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
     table = rs_.build_table(rows.blocks, alpha)
     return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
@@ -621,6 +642,8 @@ def _chain_rows(
     ub: np.ndarray,
     alpha: float,
     allowed: np.ndarray | None = None,
+    zs: np.ndarray | None = None,
+    z_faces: list[np.ndarray] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Chain certificates that the triple (A, B, X) is FC, X on face f, for all faces.
 
@@ -636,42 +659,46 @@ def _chain_rows(
     X - z in the cone of X reversed (so y - X is in it) and the segment z-X
     meets C_A & C_B at y (for z outside the segment AB the force of the far
     contact points back through it: y meets the mirror image of its cone).
-    Each set is convex; z is sampled. Returns (faces, rows) blocks.
+    Each set is convex; z is sampled (``zs``, the points ``_CONCURRENT_T`` of
+    AB, and ``z_faces``, the faces whose disk test each passes, may be given
+    precomputed). Returns (faces, rows) blocks.
     """
     n = fa.normals
     n_faces = len(n)
-    ux = -n
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     out = []
+    ok0 = np.ones(n_faces, dtype=bool) if allowed is None else allowed
     # w(t) = X - A + t (A - B), t in (0, 1): X middle; w(k) = X - B + k (B - A),
-    # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle.
-    for base, step, axes, t0, t1 in (
-        (pa, pa - pb, (ua, ub, -ux), 0.0, 1.0),
-        (pb, pb - pa, (ub, ux, -ua), 1.0, np.inf),
-        (pa, pa - pb, (ua, ux, -ub), 1.0, np.inf),
+    # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle. Each has two
+    # fixed cone axes p, q and one per face, ``sx * u_X`` with u_X = -n.
+    for base, step, p, q, sx, at, t0, t1 in (
+        (pa, pa - pb, ua, ub, -1.0, 2, 0.0, 1.0),  # (ua, ub, -ux)
+        (pb, pb - pa, ub, -ua, 1.0, 1, 1.0, np.inf),  # (ub, ux, -ua)
+        (pa, pa - pb, ua, -ub, 1.0, 1, 1.0, np.inf),  # (ua, ux, -ub)
     ):
-        full = [np.broadcast_to(k, (n_faces, 3)) for k in axes]
         # Three cones of half-angle alpha share a direction only if every
         # two axes are closer than 2 alpha (a necessary test: it only prunes).
-        meet = np.ones(n_faces, dtype=bool) if allowed is None else allowed.copy()
-        for x, y in itertools.combinations(full, 2):
-            meet &= np.einsum("ij,ij->i", x, y) > cos_2a
+        if not float(p @ q) > cos_2a:
+            continue
+        kx = -sx * n  # the face's axis sx * u_X
+        meet = ok0 & (kx @ p > cos_2a) & (kx @ q > cos_2a)
         f = np.flatnonzero(meet)
         if not len(f):
             continue
         for sig in (1.0, -1.0):
-            cones = [(-base, 1.0, step, 0.0, sig * k[f]) for k in full]
+            axes: list[Any] = [sig * p, sig * q]
+            axes.insert(at, sig * kx[f])
+            cones = [(-base, 1.0, step, 0.0, k) for k in axes]
             out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
     zero = np.zeros(3)
     # X - z must be inside the cone about n on this face (all z in one batch).
-    zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
-    z_ok = disk_meets_faces(
-        fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
-    ).reshape(len(zs), n_faces)
-    for t, z, ok in zip(_CONCURRENT_T, zs, z_ok, strict=True):
-        f = np.flatnonzero(ok)
-        if allowed is not None:
-            f = f[allowed[f]]
+    if zs is None or z_faces is None:
+        zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
+        z_ok = disk_meets_faces(
+            fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
+        ).reshape(len(zs), n_faces)
+        z_faces = [np.flatnonzero(ok & ok0) for ok in z_ok]
+    for t, z, f in zip(_CONCURRENT_T, zs, z_faces, strict=True):
         if not len(f):
             continue
         # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
@@ -999,12 +1026,7 @@ class _Assembly:
             inside_e = self.whole[live][e_own]
             test = np.flatnonzero(~inside_e)
             if len(test):
-                clipped = np.zeros(len(live), dtype=bool)
-                clipped[e_own[test]] = True
-                shapely.prepare(geoms[clipped])
-                inside_e[test] = shapely.contains_xy(
-                    geoms[e_own[test]], suv[e_smp[test], 0], suv[e_smp[test], 1]
-                )
+                inside_e[test] = rs_.contains_points(geoms, e_own[test], suv[e_smp[test]])
             cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
             need &= ~cov[c_smp, tri_p]
         c_in = np.zeros(len(c_own), dtype=bool)
@@ -1125,13 +1147,15 @@ class _Assembly:
                 )
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
+            is_poly = (shapely.get_type_id(geoms) == 3).tolist()
             for f, lo, hi, quick in zip(
                 geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
             ):
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
+                polys = [g for g, p in zip(geoms[lo:hi], is_poly[lo:hi], strict=True) if p]
                 try:
                     found = _decompose(
-                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick
+                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick, polys
                     )
                 except shapely.errors.GEOSException:
                     if not quick:
@@ -1170,9 +1194,10 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         src.append(a[both])
         dst.append(b[both])
     s, d = np.concatenate(src), np.concatenate(dst)
-    graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
-    area = np.array([r.area for r in regions])
+    label = _components(n, s, d)
+    geoms = np.empty(n, dtype=object)
+    geoms[:] = [r.polygon for r in regions]
+    area = shapely.area(geoms)
     total = np.bincount(label, weights=area)
     rank = np.empty(len(total), dtype=int)
     rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
@@ -1181,6 +1206,35 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         Region(r.face, r.lift, r.source, r.case, r.polygon, p)
         for r, p in zip(regions, patch, strict=True)
     )
+
+
+#: Graphs up to this many edges get their components by a union-find in Python
+#: (scipy's set-up costs more on the few regions of small objects).
+_SMALL_GRAPH = 2000
+
+
+def _components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Connected components of the undirected graph on n nodes with edges (s, d).
+
+    Labels are numbered by each component's lowest node (as scipy numbers them).
+    """
+    if len(s) > _SMALL_GRAPH:
+        graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
+        return connected_components(graph, directed=False)[1]  # type: ignore[no-any-return]
+    parent = list(range(n))
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b in zip(s.tolist(), d.tolist(), strict=True):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    seen: dict[int, int] = {}
+    return np.array([seen.setdefault(root(x), len(seen)) for x in range(n)], dtype=int)
 
 
 def _paper_case(i: int, inside: dict[tuple[int, int], bool]) -> str:
@@ -1268,18 +1322,22 @@ def _decompose(
     tol: float,
     whole: BaseGeometry,
     convex_pieces: bool = False,
+    polygons: list[BaseGeometry] | None = None,
 ) -> list[Region]:
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
     ``whole`` is the face polygon; pieces that are that very object cover the
     face. With ``convex_pieces`` (a convex face, the compiled kernel present)
-    the pieces are convex polygons and their intersections skip GEOS.
+    the pieces are convex polygons and their intersections skip GEOS;
+    ``polygons``, when given, are the pieces that are Polygons (known to the caller).
     """
-    convex = (
-        [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
-        if convex_pieces
-        else []
-    )
+    convex: list[BaseGeometry] = []
+    if convex_pieces:
+        convex = (
+            [g for v in pieces.values() for g, _ in v if g.geom_type == "Polygon"]
+            if polygons is None
+            else polygons
+        )
     alg = _FaceAlgebra(whole, tol * tol, convex)
     # Paper R_i: pair (i, X) used for both triples without j and without k.
     paper: dict[int, BaseGeometry | None] = {}
@@ -1327,11 +1385,13 @@ def _decompose(
 
 def _clean(g: BaseGeometry, min_area: float) -> BaseGeometry:
     """Keep the polygonal parts of ``g`` with area above ``min_area``."""
+    if isinstance(g, shapely.Polygon):  # the common case, without the parts
+        return g if not g.is_empty and g.area > min_area else rs_.EMPTY
     if g.is_empty:
-        return shapely.Polygon()
+        return rs_.EMPTY
     parts = [p for p in getattr(g, "geoms", [g]) if p.geom_type == "Polygon" and p.area > min_area]
     if not parts:
-        return shapely.Polygon()
+        return rs_.EMPTY
     if len(parts) == 1:
         return parts[0]
     return shapely.MultiPolygon(parts)

@@ -133,6 +133,131 @@ def test_compiled_chain_membership_equals_the_numpy_path():
     assert checked >= 9000 and 0.02 * checked < inside < 0.98 * checked, (checked, inside)
 
 
+def test_compiled_set_membership_equals_the_numpy_path(monkeypatch):
+    """The compiled oracle of every kind gives the NumPy oracle's answer, both on
+    uniform points of the padded face boxes and on points next to the set
+    boundaries (polygon vertices moved a relative 1e-9 off), where rounding matters."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(11)
+    counts = np.zeros((4, 2), dtype=int)  # (kind, inside)
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = rng.integers(0, table.n, 4000)
+        f = table.face[rows]
+        lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+        uv = lo + rng.random((len(rows), 2)) * (hi - lo)
+        exact = np.flatnonzero(table.kind != rs.CHAIN)[:300]
+        polys = rs.inner_polygons(table, fa, exact, tol)
+        xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(polys), return_index=True)
+        near = xy * (1.0 + 1e-9 * rng.standard_normal(xy.shape))
+        rows = np.r_[rows, exact[ring]]
+        uv = np.vstack([uv, near])
+        x = fa.from_plane(table.face[rows], uv)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = table.member(rows, x)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = table.member(rows, x)
+        np.testing.assert_array_equal(fast, slow)
+        np.add.at(counts, (table.kind[rows], slow.astype(int)), 1)
+    # Every kind is compared with both answers.
+    assert (counts >= 100).all(), counts
+
+
+def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
+    """The compiled ray search of the chain polygons finds the NumPy search's points."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(5)
+    compared = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero(table.kind == rs.CHAIN)
+        if not len(rows):
+            continue
+        # An interior point of each chain set: the first of 200 face samples it holds.
+        rows = rows[rng.permutation(len(rows))[:150]]
+        f = np.repeat(table.face[rows], 200)
+        uv = fa.bounds[f, :2] + rng.random((len(f), 2)) * (fa.bounds[f, 2:] - fa.bounds[f, :2])
+        ins = table.member(np.repeat(rows, 200), fa.from_plane(f, uv)).reshape(-1, 200)
+        has = ins.any(axis=1)
+        centre = uv.reshape(-1, 200, 2)[np.flatnonzero(has), np.argmax(ins[has], axis=1)]
+        rows = rows[has]
+        pad = 2.0 * tol
+        lo, hi = fa.bounds[table.face[rows], :2] - pad, fa.bounds[table.face[rows], 2:] + pad
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        np.testing.assert_array_equal(fr, sr)
+        np.testing.assert_allclose(fuv, suv, rtol=0, atol=1e-12 * poly.size)
+        compared += len(rows)
+    assert compared >= 100, compared
+
+
+def test_compiled_point_in_geometry_equals_geos(monkeypatch):
+    """The compiled even-odd test agrees with GEOS's contains_xy on polygons with
+    holes and on multipolygons, for points off their boundaries."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(9)
+    geoms = []
+    for k in range(60):
+        c = rng.random(2) * 10
+        outer = shapely.Point(c).buffer(1.0 + rng.random(), quad_segs=int(rng.integers(1, 9)))
+        hole = shapely.Point(c + 0.3 * rng.standard_normal(2)).buffer(0.4)
+        other = shapely.box(*(c + 3.0), *(c + 3.5 + rng.random(2)))
+        holed = outer.difference(hole)
+        geoms.append(shapely.union(holed, other) if k % 2 else holed)
+    geoms.append(shapely.Polygon())
+    geoms = np.array(geoms, dtype=object)
+    owner = rng.integers(0, len(geoms), 20000)
+    lo, hi = shapely.bounds(geoms[owner])[:, :2], shapely.bounds(geoms[owner])[:, 2:]
+    xy = np.where(np.isnan(lo), 0.0, lo) + rng.random((len(owner), 2)) * np.where(
+        np.isnan(hi), 1.0, hi - lo + 1e-3
+    )
+    far = shapely.distance(shapely.get_exterior_ring(geoms[owner]), shapely.points(xy)) > 1e-9
+    far &= shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
+    monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+    fast = rs.contains_points(geoms, owner, xy)
+    want = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
+    np.testing.assert_array_equal(fast[far], want[far])
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    np.testing.assert_array_equal(rs.contains_points(geoms, owner, xy), want)
+    kinds = shapely.get_type_id(geoms[owner[want]])
+    # Points inside and outside, in polygons with holes and in multipolygons.
+    assert 0.1 < want.mean() < 0.9 and {3, 6} <= set(kinds.tolist())
+    assert (shapely.get_num_interior_rings(shapely.get_parts(geoms)) > 0).sum() > 20
+
+
+def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
+    """The compiled polygon vertices of the RAY and LINE sets' half-planes are the
+    NumPy path's, in the same order."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero((table.kind == rs.RAY) | (table.kind == rs.LINE))
+        normals, active = rs.half_planes(table, rows)
+        f = table.face[rows]
+        a_uv = np.einsum("mkj,mij->mik", fa.axes[f], normals)
+        b = np.einsum("mij,mj->mi", normals, fa.origins[f] - table.apex[rows])
+        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._half_plane_points(lines, active, lo, hi)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._half_plane_points(lines, active, lo, hi)
+        np.testing.assert_array_equal(fr, sr)
+        np.testing.assert_array_equal(fuv, suv)
+        compared += len(sr)
+    assert compared > 1000, compared
+
+
 def test_compiled_convex_clipping_equals_geos():
     """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
     if rs._chain_kernel() is None:
