@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import math
 import os
 import tempfile
@@ -442,6 +443,7 @@ class CollisionChecker:
         self._object_bound: np.ndarray | None = None
         self._finger_bound: np.ndarray | None = None
         self._bounds: np.ndarray | None = None
+        self._centres: np.ndarray | None = None
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
 
@@ -486,7 +488,7 @@ class CollisionChecker:
         # coal's normal points from the first object to the second; moving the
         # first object against it increases the distance.
         direction = -np.array(res.normal)
-        norm = np.linalg.norm(direction)
+        norm = math.sqrt(float(direction @ direction))  # np.linalg.norm's value, without its checks
         if norm > 1e-12:
             direction = direction / norm
         return float(res.min_distance), p1, p2, direction
@@ -507,6 +509,7 @@ class CollisionChecker:
         self._state = gdata
         self._have.fill(False)
         self._object_bound = self._finger_bound = self._bounds = None
+        self._centres = None
 
     def _known(self, gdata: Any) -> None:
         """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
@@ -541,9 +544,18 @@ class CollisionChecker:
         self._have.fill(True)
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
-        """World centres of the hand primitives, shape (g, 3) [m]."""
-        omg = gdata.oMg
-        return np.array([omg[i].translation for i in range(self.n_hand)])
+        """World centres of the hand primitives at the last :meth:`update`, shape (g, 3) [m].
+
+        Read once per update (each placement read from Python costs about as
+        much as a coal distance) and shared by the bounds; read-only.
+        """
+        self._known(gdata)
+        if self._centres is None:
+            placements = itertools.islice(gdata.oMg, self.n_hand)
+            centres = np.array([m.translation for m in placements])
+            centres.flags.writeable = False
+            self._centres = centres
+        return self._centres
 
     def tips_of(self, roles: list[str]) -> frozenset[int]:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
@@ -637,8 +649,7 @@ class CollisionChecker:
         faces (for a sphere whose centre is inside the piece, its exact signed
         distance). One matrix product over every plane of the object.
         """
-        omg = gdata.oMg
-        centres = np.array([omg[int(g)].translation for g in geoms])  # (m, 3)
+        centres = self.hand_centres(gdata)[geoms]  # (m, 3)
         offsets = self._plane_offsets
         height = self._plane_normals.reshape(-1, 3) @ centres.T  # (k f, m)
         height += offsets.reshape(-1, 1)

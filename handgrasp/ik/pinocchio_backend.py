@@ -35,7 +35,7 @@ import trimesh
 from scipy.linalg.lapack import dposv as _dposv
 
 from handgrasp.hands import Hand
-from handgrasp.ik.collision import CollisionChecker
+from handgrasp.ik.collision import CollisionChecker, Proximity
 from handgrasp.ik.result import IKResult
 from handgrasp.ik.tolerances import IKTolerances
 
@@ -92,6 +92,38 @@ class PinocchioHandModel:
         self.finger_v = []
         for f in hand.fingers:
             self.finger_v.append([6 + names.index(j) for j in f.joints])
+        # Per joint id, 1.0 in the velocity columns of the joints that move it (its
+        # support), 0.0 elsewhere; row 0 (the universe) is all zeros. A world
+        # point p on joint j has the linear-velocity Jacobian
+        # support[j] * (J_lin - [p]x J_ang), J = data.J in the WORLD frame.
+        self.support = np.zeros((model.njoints, model.nv))
+        for jid in range(1, model.njoints):
+            for k in model.supports[jid]:
+                if k > 0:
+                    start = model.joints[k].idx_v
+                    self.support[jid, start : start + model.joints[k].nv] = 1.0
+        self.eye = np.eye(model.nv)
+        self.row_layouts: dict[tuple[bool, ...], Any] = {}
+        self._posture_points: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.tip_joints = np.array([model.frames[f].parentJoint for f in self.tip_frames])
+
+    def posture_points(self, reach: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per named posture (the hand's order), its q with the palm at the origin and the
+        points the warm starts fit: sphere centres, then points ``reach`` along the pad
+        axes, (8, 3). Computed once per ``reach`` (the model's data is used for it)."""
+        cached = self._posture_points.get(reach)
+        if cached is None:
+            cached = []
+            identity = pin.SE3.Identity()
+            for name in self.hand.postures:
+                q = self.q_from_joints(identity, self.hand.posture(name))
+                pos, axes = self.tip_poses(self.data, q)
+                q.flags.writeable = False
+                src = np.vstack([pos, pos + reach * axes])
+                src.flags.writeable = False
+                cached.append((q, src))
+            self._posture_points[reach] = cached
+        return cached
 
     @staticmethod
     def for_hand(hand: Hand) -> PinocchioHandModel:
@@ -315,22 +347,18 @@ def warm_starts(
     list of (residual [m], q)
         ``count`` starts sorted by rigid-fit RMS residual.
     """
-    data = pm.data
-    hand = pm.hand
     reach = 0.03
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
     on = np.asarray(targets.active, dtype=float)
     weights = np.r_[on, 0.5 * on]
     starts: list[tuple[float, np.ndarray]] = []
-    identity = pin.SE3.Identity()
-    for name in hand.postures:
-        q = pm.q_from_joints(identity, hand.posture(name))
-        pos, axes = pm.tip_poses(data, q)
-        src = np.vstack([pos, pos + reach * axes])
+    for q_posture, src in pm.posture_points(reach):
         rot, trans = _kabsch(src, dst, weights)
         fit = src @ rot.T + trans
         res = float(np.sqrt(np.mean(np.sum((fit - dst) ** 2, axis=1))))
-        starts.append((res, pm.q_from_joints(pin.SE3(rot, trans), hand.posture(name))))
+        q = q_posture.copy()
+        q[:7] = pin.SE3ToXYZQUAT(pin.SE3(rot, trans))
+        starts.append((res, q))
     starts.sort(key=lambda s: s[0])
     base = list(starts)
     active = np.asarray(targets.active, dtype=bool)
@@ -377,32 +405,63 @@ class _Settings:
     max_palm_step: float = 0.02  # [m]
 
 
+class _Rows:
+    """The tip and pad rows of one set of active fingers, as coefficients on ``data.J``.
+
+    Each iteration's rows are one product ``coef @ data.J`` (the WORLD-frame
+    joint Jacobian, (6, nv)) masked by the rows' supports (see
+    :class:`PinocchioHandModel` ``support``): 3 position rows ``[I, -[p]x]``
+    per active tip (p its sphere centre, filled in each iteration at
+    ``skew_*``), then up to one pad row ``[0, w u]`` per active finger. The
+    buffers are scratch space, shared by the solves of a process (one at a
+    time, like the model's data).
+    """
+
+    def __init__(self, pm: PinocchioHandModel, active: tuple[bool, ...]) -> None:
+        nv = pm.model.nv
+        act = np.asarray(active, dtype=bool)
+        self.frames = [f for f, on in zip(pm.tip_frames, act, strict=True) if on]
+        m = len(self.frames)
+        self.n_pos = 3 * m
+        self.tip_mask = pm.support[pm.tip_joints[act]]  # (m, nv)
+        self.coef = np.zeros((4 * m, 6))
+        self.mask = np.zeros((4 * m, nv))
+        self.mask[: 3 * m] = np.repeat(self.tip_mask, 3, axis=0)
+        for i in range(m):
+            self.coef[3 * i : 3 * i + 3, :3] = np.eye(3)
+        # -[p]x = [[0, p2, -p1], [-p2, 0, p0], [p1, -p0, 0]]: row 3i + a, column 3 + b
+        # holds sign * p[i, c] (p flattened from (m, 3)).
+        entries = [(0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0)]
+        entries += [(1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
+        self.skew_rows = np.array([3 * i + a for i in range(m) for a, _b, _c, _s in entries])
+        self.skew_cols = np.array([3 + b for _i in range(m) for _a, b, _c, _s in entries])
+        self.skew_src = np.array([3 * i + c for i in range(m) for _a, _b, c, _s in entries])
+        self.skew_sign = np.array([sg for _i in range(m) for _a, _b, _c, sg in entries])
+        self.rows = np.zeros((4 * m, nv))
+        self.rhs = np.zeros(4 * m)
+
+
 class _Workspace:
     """Pinocchio and coal data plus scratch arrays, reused by every start of a solve.
 
-    Creating a ``GeometryData`` costs about 0.6 ms, several DLS iterations, so
-    it is made once per solve rather than per start. It is not shared between
-    solves: coal keeps GJK warm-start state in it, and sharing it would make a
-    solve depend on the solves that ran before it in the same process.
+    The Pinocchio data is the model's and the geometry data the checker's (one
+    solve at a time per process); :meth:`rows` gives the row layout of a set
+    of active fingers (built once per model and set).
     """
 
     def __init__(self, pm: PinocchioHandModel, checker: CollisionChecker | None) -> None:
-        nv = pm.model.nv
+        self.pm = pm
         self.data = pm.data
         self.gdata = checker.create_data() if checker is not None else None
-        self.eye = np.eye(nv)
-        # 3 position rows and at most 1 pad row per finger.
-        self.rows = np.zeros((4 * len(pm.tip_frames), nv))
-        self.rhs = np.zeros(4 * len(pm.tip_frames))
+        self.eye = pm.eye
 
-
-def _point_jacobian(model: Any, data: Any, joint: int, point: np.ndarray) -> np.ndarray:
-    """Linear-velocity Jacobian (3, nv) of a world point rigidly attached to ``joint``."""
-    jac = pin.getJointJacobian(model, data, joint, _LWA)
-    r = point - data.oMi[joint].translation
-    # v_point = v_joint + w x r = v_joint - r x w
-    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-    return jac[:3] - skew @ jac[3:]
+    def rows(self, active: tuple[bool, ...]) -> _Rows:
+        """The row layout and buffers of the active fingers ``active``."""
+        layouts = self.pm.row_layouts
+        layout = layouts.get(active)
+        if layout is None:
+            layout = layouts[active] = _Rows(self.pm, active)
+        return layout
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -423,6 +482,29 @@ def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(x)
 
 
+def _collision_rows(pm: PinocchioHandModel, jac: np.ndarray, near: list[Proximity]) -> np.ndarray:
+    """Rows ``direction . (J(point) - J(other_point))`` (k, nv) of the near pairs.
+
+    ``jac`` is the WORLD-frame joint Jacobian ``data.J``; a point p on joint j
+    moves with ``support[j] * (J_lin - [p]x J_ang)``, so the row of direction d
+    is ``support[j] * ([d, p x d] . J)``; the other point's term is zero for
+    the object (joint 0, an all-zero support).
+    """
+    pts = np.array([p.point for p in near])
+    other = np.array([p.other_point for p in near])
+    dirs = np.array([p.direction for p in near])
+    u = np.empty((len(near), 6))
+    u[:, :3] = dirs
+    u[:, 3:] = pts[:, _YZX] * dirs[:, _ZXY] - pts[:, _ZXY] * dirs[:, _YZX]
+    w = np.empty((len(near), 6))
+    w[:, :3] = dirs
+    w[:, 3:] = other[:, _YZX] * dirs[:, _ZXY] - other[:, _ZXY] * dirs[:, _YZX]
+    support = pm.support
+    first = support[[p.joint for p in near]]
+    second = support[[p.other_joint for p in near]]
+    return (u @ jac) * first - (w @ jac) * second
+
+
 def _solve_from(
     pm: PinocchioHandModel,
     q: np.ndarray,
@@ -438,9 +520,11 @@ def _solve_from(
     grasps never need a collision row); from the first violation on, the
     near pairs are re-queried every iteration and each gets a row.
 
-    The step solves the normal equations of the stacked rows directly; the
-    posture term (a diagonal block) is added to them instead of being stacked.
-    ``work`` holds the Pinocchio and coal data reused by every start.
+    Every row comes from the one WORLD-frame joint Jacobian ``data.J`` of the
+    iteration (tip and pad rows by one product with the coefficients in
+    ``work``). The step solves the normal equations of the stacked rows
+    directly; the posture term (a diagonal block) is added to them instead of
+    being stacked. ``work`` holds the data and buffers reused by every start.
     """
     model = pm.model
     data = work.data
@@ -456,19 +540,28 @@ def _solve_from(
     w_post = s.posture_weight
     collision_mode = False
     eye = work.eye
-    centres = targets.centres
-    inward = targets.inward
-    pad_axes = pm.pad_axes
+    eye_f = eye[6:, 6:]
     lower, upper = pm.lower, pm.upper
-    jac_rows = work.rows
-    rhs = work.rhs
+    lower_in, upper_in = lower + 1e-9, upper - 1e-9
     active = targets.active
-    frames = [f for f, on in zip(pm.tip_frames, active, strict=True) if on]
+    layout = work.rows(tuple(active))
+    jac_rows = layout.rows
+    rhs = layout.rhs
+    coef = layout.coef
+    mask = layout.mask
+    tip_mask = layout.tip_mask
+    skew_rows, skew_cols = layout.skew_rows, layout.skew_cols
+    skew_src, skew_sign = layout.skew_src, layout.skew_sign
+    frames = layout.frames
+    n_pos = layout.n_pos
     o_m_f = data.oMf  # the placements vector, updated in place by Pinocchio
     act = np.asarray(active, dtype=bool)
-    centres_act = centres[act]
-    inward_act = inward[act]
-    pad_act = pad_axes[act]
+    centres_act = targets.centres[act]
+    inward_act = targets.inward[act]
+    pad_act = pm.pad_axes[act]
+    pad_weight = s.pad_weight
+    penetration_ok = -0.5 * tolerances.penetration_m
+    clearance_ok = tolerances.finger_clearance_m + 1e-4
     # Tips of active fingers touch the object by design: no collision rows for them.
     skip_tips = (
         checker.tips_of([r for r, on in zip(pm.roles, active, strict=True) if on])
@@ -478,8 +571,7 @@ def _solve_from(
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        # All active fingers at once: positions, pad axes, their Jacobian rows.
-        jac = np.array([pin.getFrameJacobian(model, data, f, _LWA) for f in frames])
+        jac = data.J  # (6, nv), WORLD frame: a view, valid until the next kinematics call
         placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
         pos = placements[:, :3, 3]
         pads = np.einsum("mij,mj->mi", placements[:, :3, :3], pad_act, optimize=False)
@@ -488,11 +580,9 @@ def _solve_from(
         sq_err = float(e2.sum())
         max_err = math.sqrt(float(e2.max()))
         theta = np.arccos(np.clip(np.einsum("mi,mi->m", pads, inward_act), -1.0, 1.0))
-        over = theta - theta_ok
-        pad_ok = not bool((over > 0.0).any())
-        pad_excess = float(over[over > 0.0].sum())
-        n_pos = 3 * len(frames)
-        jac_rows[:n_pos] = jac[:, :3].reshape(n_pos, -1)
+        pad_excess = float(np.maximum(theta - theta_ok, 0.0).sum())
+        pad_ok = pad_excess == 0.0
+        coef[skew_rows, skew_cols] = pos.take(skew_src) * skew_sign
         rhs[:n_pos] = e.reshape(-1)
         n_rows = n_pos
         turn = np.flatnonzero(theta > theta_goal)
@@ -504,14 +594,13 @@ def _solve_from(
                 a = pads[turn[j]]
                 c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
                 cn[j] = math.sqrt(float(c[j] @ c[j]))
-            rows = np.einsum("mk,mkv->mv", c, jac[turn, 3:], optimize=False)
-            jac_rows[n_rows : n_rows + len(turn)] = (s.pad_weight / cn)[:, None] * rows
-            rhs[n_rows : n_rows + len(turn)] = s.pad_weight * (theta[turn] - theta_goal)
-            n_rows += len(turn)
+            n_rows = n_pos + len(turn)
+            coef[n_pos:n_rows, 3:] = (pad_weight / cn)[:, None] * c
+            mask[n_pos:n_rows] = tip_mask[turn]
+            rhs[n_pos:n_rows] = pad_weight * (theta[turn] - theta_goal)
         violation = 0.0
         collision_ok = True
-        extra_rows: list[np.ndarray] = []
-        extra_rhs: list[float] = []
+        near: list[Proximity] = []
         if (
             gdata is not None
             and checker is not None
@@ -522,21 +611,14 @@ def _solve_from(
             near += checker.finger_finger(gdata, s.collision_active)
             for p in near:
                 if p.other_joint == 0:
-                    if p.distance < -0.5 * tolerances.penetration_m:
+                    if p.distance < penetration_ok:
                         collision_ok = False
-                    jac_p = _point_jacobian(model, data, p.joint, p.point)
-                else:
-                    if p.distance < tolerances.finger_clearance_m + 1e-4:
-                        collision_ok = False
-                    jac_p = _point_jacobian(model, data, p.joint, p.point) - _point_jacobian(
-                        model, data, p.other_joint, p.other_point
-                    )
+                elif p.distance < clearance_ok:
+                    collision_ok = False
                 violation += max(0.0, -p.distance)
-                extra_rows.append(p.direction @ jac_p)
-                extra_rhs.append(s.collision_safe - p.distance)
             if not collision_ok:
                 collision_mode = True
-        merit = sq_err + (s.pad_weight * pad_excess) ** 2 + violation**2
+        merit = sq_err + (pad_weight * pad_excess) ** 2 + violation**2
         if merit < best_merit - 1e-12:
             best_merit, best_q, stall = merit, q.copy(), 0
         else:
@@ -553,20 +635,19 @@ def _solve_from(
         ):
             break
         jac_all = jac_rows[:n_rows]
+        np.matmul(coef[:n_rows], jac, out=jac_all)
+        jac_all *= mask[:n_rows]
         e_all = rhs[:n_rows]
+        if near:
+            jac_all = np.vstack([jac_all, _collision_rows(pm, jac, near)])
+            e_all = np.concatenate([e_all, [s.collision_safe - p.distance for p in near]])
         e_sq = float(e_all @ e_all)
         jtj = jac_all.T @ jac_all
         jte = jac_all.T @ e_all
-        if extra_rows:
-            jac_c = np.array(extra_rows)
-            e_c = np.array(extra_rhs)
-            jtj += jac_c.T @ jac_c
-            jte += jac_c.T @ e_c
-            e_sq += float(e_c @ e_c)
         if w_post > 1e-5:
             w2 = w_post * w_post
             e_post = q0_fingers - q[7:]
-            jtj[6:, 6:] += w2 * eye[6:, 6:]
+            jtj[6:, 6:] += w2 * eye_f
             jte[6:] += w2 * e_post
             e_sq += w2 * float(e_post @ e_post)
             w_post *= s.posture_decay
@@ -575,7 +656,8 @@ def _solve_from(
         dq = _spd_solve(jtj, jte)
         # Freeze joints that would be pushed through a limit, and re-solve.
         qj = q[7:]
-        blocked = ((qj <= lower + 1e-9) & (dq[6:] < 0)) | ((qj >= upper - 1e-9) & (dq[6:] > 0))
+        dqj = dq[6:]
+        blocked = ((qj <= lower_in) & (dqj < 0)) | ((qj >= upper_in) & (dqj > 0))
         if blocked.any():
             idx = np.flatnonzero(blocked) + 6
             jtj[idx, :] = 0.0
