@@ -481,13 +481,20 @@ class CollisionChecker:
             self._data = gdata
         return self._data
 
-    def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        res = gdata.distanceResults[int(pair)]
-        p1 = np.array(res.getNearestPoint1())
-        p2 = np.array(res.getNearestPoint2())
+    def _pair(
+        self, gdata: Any, pair: int, results: Any = None
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Distance, witness points and unit direction of a measured pair.
+
+        ``results`` is ``gdata.distanceResults`` when the caller has it (reading
+        that attribute costs more than reading one result).
+        """
+        res = (gdata.distanceResults if results is None else results)[int(pair)]
+        p1 = res.getNearestPoint1()  # copies (eigenpy returns new arrays)
+        p2 = res.getNearestPoint2()
         # coal's normal points from the first object to the second; moving the
         # first object against it increases the distance.
-        direction = -np.array(res.normal)
+        direction = -res.normal  # a new array (the attribute is a view)
         norm = math.sqrt(float(direction @ direction))  # np.linalg.norm's value, without its checks
         if norm > 1e-12:
             direction = direction / norm
@@ -720,9 +727,10 @@ class CollisionChecker:
         best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
         best = exact[np.arange(len(geoms)), best_piece]
         out: list[Proximity] = []
+        results = gdata.distanceResults
         for row in np.flatnonzero(best < margin):
             g = int(geoms[row])
-            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]])
+            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]], results)
             out.append(
                 Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
             )
@@ -738,9 +746,10 @@ class CollisionChecker:
             return []
         dist = self._measure(gdata, self._ff_pair[near])
         out: list[Proximity] = []
+        results = gdata.distanceResults
         for i in near[dist < margin]:
             ga, gb, pair = self.finger_pairs[i]
-            d, p1, p2, direction = self._pair(gdata, pair)
+            d, p1, p2, direction = self._pair(gdata, pair, results)
             name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
             out.append(
                 Proximity(

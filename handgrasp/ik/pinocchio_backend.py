@@ -558,7 +558,8 @@ def _solve_from(
     act = np.asarray(active, dtype=bool)
     centres_act = targets.centres[act]
     inward_act = targets.inward[act]
-    pad_act = pm.pad_axes[act]
+    pad_act3 = pm.pad_axes[act][:, :, None]  # (m, 3, 1): pad axes for a batched product
+    add_reduce, max_reduce = np.add.reduce, np.maximum.reduce
     pad_weight = s.pad_weight
     penetration_ok = -0.5 * tolerances.penetration_m
     clearance_ok = tolerances.finger_clearance_m + 1e-4
@@ -574,23 +575,26 @@ def _solve_from(
         jac = data.J  # (6, nv), WORLD frame: a view, valid until the next kinematics call
         placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
         pos = placements[:, :3, 3]
-        pads = np.einsum("mij,mj->mi", placements[:, :3, :3], pad_act, optimize=False)
+        # Ufuncs and their reductions directly: their Python wrappers (einsum, clip,
+        # sum, max, flatnonzero) cost more than the work on these few numbers.
+        pads = np.matmul(placements[:, :3, :3], pad_act3)[:, :, 0]
         e = centres_act - pos
-        e2 = np.einsum("mi,mi->m", e, e)
-        sq_err = float(e2.sum())
-        max_err = math.sqrt(float(e2.max()))
-        theta = np.arccos(np.clip(np.einsum("mi,mi->m", pads, inward_act), -1.0, 1.0))
-        pad_excess = float(np.maximum(theta - theta_ok, 0.0).sum())
+        e2 = add_reduce(e * e, 1)
+        sq_err = float(add_reduce(e2))
+        max_err = math.sqrt(float(max_reduce(e2)))
+        cos = np.minimum(np.maximum(add_reduce(pads * inward_act, 1), -1.0), 1.0)
+        theta = np.arccos(cos)
+        pad_excess = float(add_reduce(np.maximum(theta - theta_ok, 0.0)))
         pad_ok = pad_excess == 0.0
         coef[skew_rows, skew_cols] = pos.take(skew_src) * skew_sign
         rhs[:n_pos] = e.reshape(-1)
         n_rows = n_pos
-        turn = np.flatnonzero(theta > theta_goal)
+        turn = (theta > theta_goal).nonzero()[0]
         if len(turn):
             pa, pb = pads[turn], inward_act[turn]
             c = pa[:, _YZX] * pb[:, _ZXY] - pa[:, _ZXY] * pb[:, _YZX]  # rows of pa x pb
-            cn = np.sqrt(np.einsum("mi,mi->m", c, c))
-            for j in np.flatnonzero(cn < 1e-9):  # pad exactly opposite: any orthogonal axis
+            cn = np.sqrt(add_reduce(c * c, 1))
+            for j in (cn < 1e-9).nonzero()[0]:  # pad exactly opposite: any orthogonal axis
                 a = pads[turn[j]]
                 c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
                 cn[j] = math.sqrt(float(c[j] @ c[j]))
@@ -659,7 +663,7 @@ def _solve_from(
         dqj = dq[6:]
         blocked = ((qj <= lower_in) & (dqj < 0)) | ((qj >= upper_in) & (dqj > 0))
         if blocked.any():
-            idx = np.flatnonzero(blocked) + 6
+            idx = blocked.nonzero()[0] + 6
             jtj[idx, :] = 0.0
             jtj[:, idx] = 0.0
             jtj[idx, idx] = 1.0
@@ -677,6 +681,38 @@ def _solve_from(
         qj = q[7:]
         np.minimum(np.maximum(qj, lower, out=qj), upper, out=qj)  # np.clip, without its overhead
     return best_q, it
+
+
+def _least_bad(
+    judged: list[tuple[float, int, np.ndarray, IKResult, bool]],
+    judge: Any,
+) -> IKResult:
+    """The result of least badness, the first start among equals, judging in full lazily.
+
+    ``judged`` holds (badness if exact, else a lower bound; start number; q;
+    result; exact). Starts are taken by increasing bound; one whose bound
+    exceeds the best exact badness (or equals it with a later start number)
+    cannot be chosen and is not judged in full.
+    """
+    if any(math.isnan(j[0]) for j in judged):  # no order to prune by: judge all, in turn
+        best = None
+        for _bound, k, q, res, exact in judged:
+            full = res if exact else judge(q, k)
+            if best is None or full.badness() < best.badness():
+                best = full
+        return best if best is not None else judged[0][3]
+    order = sorted(judged, key=lambda j: (j[0], j[1]))
+    _bound, k, q, res, exact = order[0]
+    best = res if exact else judge(q, k)
+    best_key = (best.badness(), k)
+    for bound, k, q, res, exact in order[1:]:
+        if (bound, k) > best_key:
+            break
+        full = res if exact else judge(q, k)
+        key = (full.badness(), k)
+        if key < best_key:
+            best, best_key = full, key
+    return best
 
 
 def solve_pinocchio(
@@ -736,15 +772,13 @@ def solve_pinocchio(
         if max_starts > 1:
             starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
-    for k, (_, q_start) in enumerate(starts, start=1):
-        tried = k
-        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
-        total_it += its
-        res = evaluate(
+
+    def judge(q: np.ndarray, k: int, collisions: bool) -> IKResult:
+        return evaluate(
             pm,
             q,
             targets,
-            checker,
+            checker if collisions else None,
             tolerances,
             backend="pinocchio",
             iterations=total_it,
@@ -752,12 +786,29 @@ def solve_pinocchio(
             starts=k,
             gdata=work.gdata,
         )
-        if best is None or res.badness() < best.badness():
-            best = res
+
+    # Per start: (badness or a lower bound of it, start number, q, result, exact).
+    # A start is judged without collisions first: if that already finds a reason
+    # it cannot be feasible, and its distances (the costly part) are measured
+    # only if it may be the least bad result (collision reasons only add to the
+    # badness). The answer is the one judging every start in full would give.
+    judged: list[tuple[float, int, np.ndarray, IKResult, bool]] = []
+    for k, (_, q_start) in enumerate(starts, start=1):
+        tried = k
+        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
+        total_it += its
+        res = judge(q, k, False)
+        exact = checker is None
+        if not res.reasons and not exact:
+            res, exact = judge(q, k, True), True
+        judged.append((res.badness(), k, q, res, exact))
         if res.feasible:
+            best = res
             break
-    if best is None:
+    if not judged:
         raise ValueError("max_starts must be >= 1")
+    if best is None:
+        best = _least_bad(judged, lambda q, k: judge(q, k, True))
     return replace(
         best, iterations=total_it, time_ms=(time.perf_counter() - t0) * 1e3, starts=tried
     )
