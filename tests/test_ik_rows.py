@@ -132,8 +132,8 @@ def test_least_bad_matches_judging_every_start_in_full():
         judged = []
         for k in range(n):
             shown = full[k] if exact[k] else full[k] - extra[k]
-            res = _Judged(full[k]) if exact[k] else _Judged(shown)
-            judged.append((shown, k + 1, np.zeros(1), res, exact[k]))
+            res = _Judged(full[k]) if exact[k] else None
+            judged.append((shown, k + 1, np.zeros(1), res))
         calls = []
 
         def judge(q, k, full=full, calls=calls):
@@ -153,14 +153,16 @@ def test_least_bad_matches_judging_every_start_in_full():
 
 def test_least_bad_keeps_the_first_of_equal_badness():
     judged = [
-        (2.0, 1, np.zeros(1), _Judged(2.0), True),
-        (1.0, 2, np.zeros(1), _Judged(1.0), False),
-        (2.0, 3, np.zeros(1), _Judged(2.0), True),
+        (2.0, 1, np.zeros(1), _Judged(2.0)),
+        (1.0, 2, np.zeros(1), None),
+        (2.0, 3, np.zeros(1), _Judged(2.0)),
     ]
     # start 2 judged in full is as bad as start 1: start 1 (the first) wins
     assert _least_bad(judged, lambda q, k: _Judged(2.0)) is judged[0][3]
-    inf = [(math.inf, 1, np.zeros(1), _Judged(math.inf), True)] * 2
+    inf = [(math.inf, 1, np.zeros(1), _Judged(math.inf))] * 2
     assert _least_bad(inf, lambda q, k: _Judged(0.0)) is inf[0][3]
+    nan = [(math.nan, 1, np.zeros(1), None), (1.0, 2, np.zeros(1), _Judged(1.0))]
+    assert _least_bad(nan, lambda q, k: _Judged(3.0)).badness() == 1.0
 
 
 def test_solve_equals_judging_every_start_in_full():

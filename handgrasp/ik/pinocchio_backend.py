@@ -247,32 +247,8 @@ def evaluate(
     """
     model = pm.model
     data = pm.data
-    pos, axes = pm.tip_poses(data, q)
     roles = pm.roles
-    active = np.asarray(targets.active, dtype=bool)
-    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
-    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
-    angle = np.where(active, np.arccos(cosang), 0.0)
-    reasons: list[str] = []
-    for role, e in zip(roles, err, strict=True):
-        if e > tolerances.tip_m:
-            reasons.append(f"tip_error: {role} {e * 1e3:.1f} mm > {tolerances.tip_m * 1e3:g} mm")
-    limit = targets.alpha - tolerances.pad_margin_rad
-    for role, a in zip(roles, angle, strict=True):
-        if a >= limit:
-            reasons.append(
-                f"pad_outside_cone: {role} {math.degrees(a):.1f} deg"
-                f" > {math.degrees(limit):.1f} deg"
-            )
-    qj = q[7:]
-    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
-    if margin < -tolerances.joint_limit_rad:
-        bad = [
-            n
-            for n, v, lo, hi in zip(pm.joint_names, qj, pm.lower, pm.upper, strict=True)
-            if v < lo - tolerances.joint_limit_rad or v > hi + tolerances.joint_limit_rad
-        ]
-        reasons.append("joint_limit: " + ", ".join(bad))
+    err, angle, reasons, margin = _kinematic_reasons(pm, q, targets, tolerances)
     min_distance = math.nan
     if checker is not None:
         if gdata is None:
@@ -311,6 +287,40 @@ def evaluate(
         assignment=MappingProxyType(dict(targets.assignment)),
         starts=starts,
     )
+
+
+def _kinematic_reasons(
+    pm: PinocchioHandModel, q: np.ndarray, targets: GraspTargets, tolerances: IKTolerances
+) -> tuple[np.ndarray, np.ndarray, list[str], float]:
+    """The collision-free part of :func:`evaluate`: tip errors [m], pad angles [rad],
+    the tip, pad and joint-limit reasons, and the joint margin [rad]."""
+    pos, axes = pm.tip_poses(pm.data, q)
+    roles = pm.roles
+    active = np.asarray(targets.active, dtype=bool)
+    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
+    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
+    angle = np.where(active, np.arccos(cosang), 0.0)
+    reasons: list[str] = []
+    for role, e in zip(roles, err, strict=True):
+        if e > tolerances.tip_m:
+            reasons.append(f"tip_error: {role} {e * 1e3:.1f} mm > {tolerances.tip_m * 1e3:g} mm")
+    limit = targets.alpha - tolerances.pad_margin_rad
+    for role, a in zip(roles, angle, strict=True):
+        if a >= limit:
+            reasons.append(
+                f"pad_outside_cone: {role} {math.degrees(a):.1f} deg"
+                f" > {math.degrees(limit):.1f} deg"
+            )
+    qj = q[7:]
+    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
+    if margin < -tolerances.joint_limit_rad:
+        bad = [
+            n
+            for n, v, lo, hi in zip(pm.joint_names, qj, pm.lower, pm.upper, strict=True)
+            if v < lo - tolerances.joint_limit_rad or v > hi + tolerances.joint_limit_rad
+        ]
+        reasons.append("joint_limit: " + ", ".join(bad))
+    return err, angle, reasons, margin
 
 
 def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -684,31 +694,34 @@ def _solve_from(
 
 
 def _least_bad(
-    judged: list[tuple[float, int, np.ndarray, IKResult, bool]],
+    judged: list[tuple[float, int, np.ndarray, IKResult | None]],
     judge: Any,
 ) -> IKResult:
     """The result of least badness, the first start among equals, judging in full lazily.
 
-    ``judged`` holds (badness if exact, else a lower bound; start number; q;
-    result; exact). Starts are taken by increasing bound; one whose bound
-    exceeds the best exact badness (or equals it with a later start number)
-    cannot be chosen and is not judged in full.
+    ``judged`` holds (badness, or a lower bound of it when the result is None;
+    start number; q; the result judged in full, or None). Starts are taken by
+    increasing bound; one whose bound exceeds the best badness found (or equals
+    it with a later start number) cannot be chosen and is not judged in full
+    (``judge(q, k)``).
     """
     if any(math.isnan(j[0]) for j in judged):  # no order to prune by: judge all, in turn
-        best = None
-        for _bound, k, q, res, exact in judged:
-            full = res if exact else judge(q, k)
-            if best is None or full.badness() < best.badness():
-                best = full
-        return best if best is not None else judged[0][3]
+        first: IKResult | None = None
+        for _bound, k, q, res in judged:
+            full = res if res is not None else judge(q, k)
+            if first is None or full.badness() < first.badness():
+                first = full
+        if first is None:
+            raise ValueError("no start to choose from")
+        return first
     order = sorted(judged, key=lambda j: (j[0], j[1]))
-    _bound, k, q, res, exact = order[0]
-    best = res if exact else judge(q, k)
+    _bound, k, q, res = order[0]
+    best = res if res is not None else judge(q, k)
     best_key = (best.badness(), k)
-    for bound, k, q, res, exact in order[1:]:
+    for bound, k, q, res in order[1:]:
         if (bound, k) > best_key:
             break
-        full = res if exact else judge(q, k)
+        full = res if res is not None else judge(q, k)
         key = (full.badness(), k)
         if key < best_key:
             best, best_key = full, key
@@ -773,12 +786,12 @@ def solve_pinocchio(
             starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
 
-    def judge(q: np.ndarray, k: int, collisions: bool) -> IKResult:
+    def judge(q: np.ndarray, k: int) -> IKResult:
         return evaluate(
             pm,
             q,
             targets,
-            checker if collisions else None,
+            checker,
             tolerances,
             backend="pinocchio",
             iterations=total_it,
@@ -787,28 +800,33 @@ def solve_pinocchio(
             gdata=work.gdata,
         )
 
-    # Per start: (badness or a lower bound of it, start number, q, result, exact).
-    # A start is judged without collisions first: if that already finds a reason
-    # it cannot be feasible, and its distances (the costly part) are measured
-    # only if it may be the least bad result (collision reasons only add to the
+    # Per start: (badness or a lower bound of it, start number, q, result or None).
+    # With several starts and collisions, a start is first judged without them
+    # (:func:`_kinematic_reasons`): if that finds a reason it cannot be feasible,
+    # and its distances (the costly part of :func:`evaluate`) are measured only
+    # if it may be the least bad result (collision reasons only add to the
     # badness). The answer is the one judging every start in full would give.
-    judged: list[tuple[float, int, np.ndarray, IKResult, bool]] = []
+    lazy = checker is not None and len(starts) > 1
+    judged: list[tuple[float, int, np.ndarray, IKResult | None]] = []
     for k, (_, q_start) in enumerate(starts, start=1):
         tried = k
         q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
         total_it += its
-        res = judge(q, k, False)
-        exact = checker is None
-        if not res.reasons and not exact:
-            res, exact = judge(q, k, True), True
-        judged.append((res.badness(), k, q, res, exact))
+        if lazy:
+            err, _angle, reasons, _margin = _kinematic_reasons(pm, q, targets, tolerances)
+            if reasons:
+                bound = float(len(reasons)) + max(float(e * 1e3) for e in err)
+                judged.append((bound, k, q, None))
+                continue
+        res = judge(q, k)
+        judged.append((res.badness(), k, q, res))
         if res.feasible:
             best = res
             break
     if not judged:
         raise ValueError("max_starts must be >= 1")
     if best is None:
-        best = _least_bad(judged, lambda q, k: judge(q, k, True))
+        best = _least_bad(judged, judge)
     return replace(
         best, iterations=total_it, time_ms=(time.perf_counter() - t0) * 1e3, starts=tried
     )
