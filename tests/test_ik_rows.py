@@ -109,7 +109,15 @@ def test_collision_rows_match_finite_differences():
         if other != 0:
             ref = ref - d @ _fd_jacobian(pm, q, other, lb)
         refs.append(ref)
-    rows = _collision_rows(pm, data.J, near)
+    rows = _collision_rows(
+        pm,
+        data.J,
+        np.array([p.point for p in near]),
+        np.array([p.other_point for p in near]),
+        np.array([p.direction for p in near]),
+        np.array([p.joint for p in near]),
+        np.array([p.other_joint for p in near]),
+    )
     np.testing.assert_allclose(rows, np.array(refs), atol=1e-6)
 
 
@@ -220,3 +228,38 @@ def test_hand_centres_follow_each_update():
         first = checker.hand_centres(gdata)
         np.testing.assert_array_equal(first, ref)
         assert checker.hand_centres(gdata) is first  # read once per update
+
+
+def test_near_arrays_are_the_proximity_lists():
+    """near_arrays gives, row for row, hand_object + finger_finger's fields (box, random q)."""
+    h = hand()
+    pm = PinocchioHandModel.for_hand(h)
+    mesh = box_mesh().apply_scale(2.0)
+    checker = CollisionChecker.for_hand(h, pm.model, mesh)
+    gdata = checker.create_data()
+    rng = np.random.default_rng(8)
+    skip = checker.tips_of(["thumb", "index"])
+    seen = 0
+    for _ in range(40):
+        q = _random_q(pm, rng)
+        q[:3] = rng.normal(scale=0.05, size=3)  # the palm about the box: many near pairs
+        pin.framesForwardKinematics(pm.model, pm.data, q)
+        for margin in (2e-3, 0.05):
+            checker.update(pm.model, pm.data, gdata)
+            got = checker.near_arrays(gdata, margin, skip=skip)
+            checker.update(pm.model, pm.data, gdata)
+            ref = checker.hand_object(gdata, margin, skip=skip)
+            ref += checker.finger_finger(gdata, margin)
+            if not ref:
+                assert got is None
+                continue
+            assert got is not None
+            dist, point, other, direction, joint, other_joint = got
+            np.testing.assert_array_equal(dist, [p.distance for p in ref])
+            np.testing.assert_array_equal(point, [p.point for p in ref])
+            np.testing.assert_array_equal(other, [p.other_point for p in ref])
+            np.testing.assert_array_equal(direction, [p.direction for p in ref])
+            np.testing.assert_array_equal(joint, [p.joint for p in ref])
+            np.testing.assert_array_equal(other_joint, [p.other_joint for p in ref])
+            seen += len(ref)
+    assert seen > 20

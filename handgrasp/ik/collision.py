@@ -685,15 +685,30 @@ class CollisionChecker:
         ``margin`` (plus :data:`BOUND_SLACK`): a piece farther by a lower bound
         cannot be nearer, nor closer than ``margin``.
         """
+        geoms, pairs = self._hand_object_near(gdata, margin, skip)
+        out: list[Proximity] = []
+        results = gdata.distanceResults
+        for g, pair in zip(geoms.tolist(), pairs.tolist(), strict=True):
+            d, p1, p2, direction = self._pair(gdata, pair, results)
+            out.append(
+                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+            )
+        return out
+
+    def _hand_object_near(
+        self, gdata: Any, margin: float, skip: frozenset[int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`hand_object`'s answer as (hand geometry ids, collision-pair ids), measured."""
+        none = (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
         if self.object is None:
-            return []
+            return none
         table = self._hand_object_bounds(gdata)
         live = table.min(axis=1) < margin
         for g in skip:
             live[g] = False
         geoms = np.flatnonzero(live)
         if not len(geoms):
-            return []
+            return none
         slack = self.BOUND_SLACK
         sphere = table[geoms]
         near = sphere < margin
@@ -702,14 +717,14 @@ class CollisionChecker:
             pairs = self.object_pairs[geoms]
             exact = np.full(sphere.shape, np.inf)
             exact[near] = self._measure(gdata, pairs[near])
-            return self._nearest_report(gdata, geoms, pairs, exact, margin)
+            return self._nearest(geoms, pairs, exact, margin)
         bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
         bound[~near] = np.inf  # never measured (nor by distances(margin))
         first = np.argmin(bound, axis=1)
         reach = bound[np.arange(len(geoms)), first] < margin + slack
         geoms, bound, first = geoms[reach], bound[reach], first[reach]
         if not len(geoms):
-            return []
+            return none
         pairs = self.object_pairs[geoms]
         rows = np.arange(len(geoms))
         exact = np.full(bound.shape, np.inf)
@@ -718,36 +733,24 @@ class CollisionChecker:
         maybe[rows, first] = False
         if maybe.any():
             exact[maybe] = self._measure(gdata, pairs[maybe])
-        return self._nearest_report(gdata, geoms, pairs, exact, margin)
+        return self._nearest(geoms, pairs, exact, margin)
 
-    def _nearest_report(
-        self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
-    ) -> list[Proximity]:
-        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece)."""
+    @staticmethod
+    def _nearest(
+        geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece):
+        the primitives kept and their pairs."""
         best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
-        best = exact[np.arange(len(geoms)), best_piece]
-        out: list[Proximity] = []
-        results = gdata.distanceResults
-        for row in np.flatnonzero(best < margin):
-            g = int(geoms[row])
-            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]], results)
-            out.append(
-                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
-            )
-        return out
+        rows = np.arange(len(geoms))
+        keep = exact[rows, best_piece] < margin
+        return geoms[keep], pairs[rows[keep], best_piece[keep]]
 
     def finger_finger(self, gdata: Any, margin: float) -> list[Proximity]:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
-        if len(self.finger_pairs) == 0:
-            return []
-        bound = self._finger_bounds(gdata)
-        near = np.flatnonzero(bound < margin)
-        if not len(near):
-            return []
-        dist = self._measure(gdata, self._ff_pair[near])
         out: list[Proximity] = []
         results = gdata.distanceResults
-        for i in near[dist < margin]:
+        for i in self._finger_near(gdata, margin).tolist():
             ga, gb, pair = self.finger_pairs[i]
             d, p1, p2, direction = self._pair(gdata, pair, results)
             name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
@@ -757,3 +760,49 @@ class CollisionChecker:
                 )
             )
         return out
+
+    def _finger_near(self, gdata: Any, margin: float) -> np.ndarray:
+        """Rows of ``finger_pairs`` closer than ``margin`` (measured), in order."""
+        if len(self.finger_pairs) == 0:
+            return np.zeros(0, dtype=int)
+        bound = self._finger_bounds(gdata)
+        near = np.flatnonzero(bound < margin)
+        if not len(near):
+            return near
+        dist = self._measure(gdata, self._ff_pair[near])
+        return near[dist < margin]
+
+    def near_arrays(
+        self, gdata: Any, margin: float, *, skip: frozenset[int] = frozenset()
+    ) -> tuple[np.ndarray, ...] | None:
+        """``hand_object(gdata, margin, skip=skip) + finger_finger(gdata, margin)`` as arrays.
+
+        Returns None when nothing is near, else (distance (k,), point (k, 3),
+        other_point (k, 3), direction (k, 3), joint (k,), other_joint (k,)),
+        row for row the fields of those :class:`Proximity` lists (the IK loop
+        needs only these, and builds no objects).
+        """
+        geoms, ho_pairs = self._hand_object_near(gdata, margin, skip)
+        ff = self._finger_near(gdata, margin)
+        count = len(ho_pairs) + len(ff)
+        if count == 0:
+            return None
+        pairs = np.concatenate([ho_pairs, self.finger_pairs[ff, 2]])
+        joint = np.concatenate([self.hand_joint[geoms], self.hand_joint[self.finger_pairs[ff, 0]]])
+        other = np.concatenate(
+            [np.zeros(len(ho_pairs), dtype=int), self.hand_joint[self.finger_pairs[ff, 1]]]
+        )
+        results = gdata.distanceResults
+        distance = np.empty(count)
+        point = np.empty((count, 3))
+        other_point = np.empty((count, 3))
+        direction = np.empty((count, 3))
+        for row, pair in enumerate(pairs.tolist()):
+            res = results[pair]
+            distance[row] = res.min_distance
+            point[row] = res.getNearestPoint1()
+            other_point[row] = res.getNearestPoint2()
+            d = -res.normal
+            norm = math.sqrt(float(d @ d))  # as in _pair
+            direction[row] = d / norm if norm > 1e-12 else d
+        return distance, point, other_point, direction, joint, other

@@ -35,7 +35,7 @@ import trimesh
 from scipy.linalg.lapack import dposv as _dposv
 
 from handgrasp.hands import Hand
-from handgrasp.ik.collision import CollisionChecker, Proximity
+from handgrasp.ik.collision import CollisionChecker
 from handgrasp.ik.result import IKResult
 from handgrasp.ik.tolerances import IKTolerances
 
@@ -102,7 +102,6 @@ class PinocchioHandModel:
                 if k > 0:
                     start = model.joints[k].idx_v
                     self.support[jid, start : start + model.joints[k].nv] = 1.0
-        self.eye = np.eye(model.nv)
         self.row_layouts: dict[tuple[bool, ...], Any] = {}
         self._posture_points: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
         self.tip_joints = np.array([model.frames[f].parentJoint for f in self.tip_frames])
@@ -463,7 +462,6 @@ class _Workspace:
         self.pm = pm
         self.data = pm.data
         self.gdata = checker.create_data() if checker is not None else None
-        self.eye = pm.eye
 
     def rows(self, active: tuple[bool, ...]) -> _Rows:
         """The row layout and buffers of the active fingers ``active``."""
@@ -492,26 +490,32 @@ def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(x)
 
 
-def _collision_rows(pm: PinocchioHandModel, jac: np.ndarray, near: list[Proximity]) -> np.ndarray:
-    """Rows ``direction . (J(point) - J(other_point))`` (k, nv) of the near pairs.
+def _collision_rows(
+    pm: PinocchioHandModel,
+    jac: np.ndarray,
+    pts: np.ndarray,
+    other: np.ndarray,
+    dirs: np.ndarray,
+    joint: np.ndarray,
+    other_joint: np.ndarray,
+) -> np.ndarray:
+    """Rows ``dirs . (J(pts) - J(other))`` (k, nv) of near pairs (points on joints ``joint``,
+    ``other_joint``; see :meth:`CollisionChecker.near_arrays`).
 
     ``jac`` is the WORLD-frame joint Jacobian ``data.J``; a point p on joint j
     moves with ``support[j] * (J_lin - [p]x J_ang)``, so the row of direction d
     is ``support[j] * ([d, p x d] . J)``; the other point's term is zero for
     the object (joint 0, an all-zero support).
     """
-    pts = np.array([p.point for p in near])
-    other = np.array([p.other_point for p in near])
-    dirs = np.array([p.direction for p in near])
-    u = np.empty((len(near), 6))
+    u = np.empty((len(pts), 6))
     u[:, :3] = dirs
     u[:, 3:] = pts[:, _YZX] * dirs[:, _ZXY] - pts[:, _ZXY] * dirs[:, _YZX]
-    w = np.empty((len(near), 6))
+    w = np.empty((len(pts), 6))
     w[:, :3] = dirs
     w[:, 3:] = other[:, _YZX] * dirs[:, _ZXY] - other[:, _ZXY] * dirs[:, _YZX]
     support = pm.support
-    first = support[[p.joint for p in near]]
-    second = support[[p.other_joint for p in near]]
+    first = support[joint]
+    second = support[other_joint]
     return (u @ jac) * first - (w @ jac) * second
 
 
@@ -549,8 +553,7 @@ def _solve_from(
     history: list[float] = []  # best merit after each iteration
     w_post = s.posture_weight
     collision_mode = False
-    eye = work.eye
-    eye_f = eye[6:, 6:]
+    nv = model.nv
     lower, upper = pm.lower, pm.upper
     lower_in, upper_in = lower + 1e-9, upper - 1e-9
     active = targets.active
@@ -614,22 +617,22 @@ def _solve_from(
             rhs[n_pos:n_rows] = pad_weight * (theta[turn] - theta_goal)
         violation = 0.0
         collision_ok = True
-        near: list[Proximity] = []
+        near = None
         if (
             gdata is not None
             and checker is not None
             and (collision_mode or (max_err < tip_ok and pad_ok))
         ):
             checker.update(model, data, gdata)
-            near = checker.hand_object(gdata, s.collision_active, skip=skip_tips)
-            near += checker.finger_finger(gdata, s.collision_active)
-            for p in near:
-                if p.other_joint == 0:
-                    if p.distance < penetration_ok:
-                        collision_ok = False
-                elif p.distance < clearance_ok:
-                    collision_ok = False
-                violation += max(0.0, -p.distance)
+            near = checker.near_arrays(gdata, s.collision_active, skip=skip_tips)
+            if near is not None:
+                dist, other_joint = near[0], near[5]
+                on_object = other_joint == 0
+                collision_ok = not bool(
+                    (np.where(on_object, penetration_ok, clearance_ok) > dist).any()
+                )
+                for d in dist.tolist():
+                    violation += max(0.0, -d)
             if not collision_ok:
                 collision_mode = True
         merit = sq_err + (pad_weight * pad_excess) ** 2 + violation**2
@@ -652,21 +655,22 @@ def _solve_from(
         np.matmul(coef[:n_rows], jac, out=jac_all)
         jac_all *= mask[:n_rows]
         e_all = rhs[:n_rows]
-        if near:
-            jac_all = np.vstack([jac_all, _collision_rows(pm, jac, near)])
-            e_all = np.concatenate([e_all, [s.collision_safe - p.distance for p in near]])
+        if near is not None:
+            jac_all = np.vstack([jac_all, _collision_rows(pm, jac, *near[1:])])
+            e_all = np.concatenate([e_all, s.collision_safe - near[0]])
         e_sq = float(e_all @ e_all)
         jtj = jac_all.T @ jac_all
         jte = jac_all.T @ e_all
+        diagonal = jtj.reshape(-1)[:: nv + 1]  # a view: adding to it adds lam * I
         if w_post > 1e-5:
             w2 = w_post * w_post
             e_post = q0_fingers - q[7:]
-            jtj[6:, 6:] += w2 * eye_f
+            diagonal[6:] += w2
             jte[6:] += w2 * e_post
             e_sq += w2 * float(e_post @ e_post)
             w_post *= s.posture_decay
         lam = s.damping + s.damping_error * e_sq
-        jtj += lam * eye
+        diagonal += lam
         dq = _spd_solve(jtj, jte)
         # Freeze joints that would be pushed through a limit, and re-solve.
         qj = q[7:]
@@ -681,7 +685,7 @@ def _solve_from(
             dq = _spd_solve(jtj, jte)
         scale = max(
             1.0,
-            float(np.abs(dq[6:]).max()) / s.max_joint_step,
+            float(max_reduce(np.abs(dq[6:]))) / s.max_joint_step,
             math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
             math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
         )
