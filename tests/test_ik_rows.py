@@ -72,9 +72,7 @@ def test_tip_and_pad_rows_match_finite_differences(active):
         pin.computeJointJacobians(pm.model, data, q)
         pin.updateFramePlacements(pm.model, data)
         pos = np.array([data.oMf[f].translation for f in layout.frames])
-        layout.coef[layout.skew_rows, layout.skew_cols] = pos.take(layout.skew_src) * (
-            layout.skew_sign
-        )
+        layout.coef.reshape(-1).put(layout.skew_flat, pos.take(layout.skew_src) * layout.skew_sign)
         n = layout.n_pos
         rows = (layout.coef[:n] @ data.J) * layout.mask[:n]
         for i, f in enumerate(layout.frames):

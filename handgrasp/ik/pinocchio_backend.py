@@ -48,7 +48,8 @@ __all__ = [
 ]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Index permutations for row-wise cross products (np.cross is slow on small arrays).
+#: Index permutations for row-wise cross products (np.cross is slow on small arrays;
+#: ``take(perm, axis=1)`` is cheaper than fancy indexing).
 _YZX = np.array([1, 2, 0])
 _ZXY = np.array([2, 0, 1])
 
@@ -442,8 +443,9 @@ class _Rows:
         # holds sign * p[i, c] (p flattened from (m, 3)).
         entries = [(0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0)]
         entries += [(1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
-        self.skew_rows = np.array([3 * i + a for i in range(m) for a, _b, _c, _s in entries])
-        self.skew_cols = np.array([3 + b for _i in range(m) for _a, b, _c, _s in entries])
+        skew_rows = np.array([3 * i + a for i in range(m) for a, _b, _c, _s in entries])
+        skew_cols = np.array([3 + b for _i in range(m) for _a, b, _c, _s in entries])
+        self.skew_flat = skew_rows * 6 + skew_cols  # into coef.reshape(-1)
         self.skew_src = np.array([3 * i + c for i in range(m) for _a, _b, c, _s in entries])
         self.skew_sign = np.array([sg for _i in range(m) for _a, _b, _c, sg in entries])
         self.rows = np.zeros((4 * m, nv))
@@ -509,13 +511,14 @@ def _collision_rows(
     """
     u = np.empty((len(pts), 6))
     u[:, :3] = dirs
-    u[:, 3:] = pts[:, _YZX] * dirs[:, _ZXY] - pts[:, _ZXY] * dirs[:, _YZX]
+    d_yzx, d_zxy = dirs.take(_YZX, axis=1), dirs.take(_ZXY, axis=1)
+    u[:, 3:] = pts.take(_YZX, axis=1) * d_zxy - pts.take(_ZXY, axis=1) * d_yzx
     w = np.empty((len(pts), 6))
     w[:, :3] = dirs
-    w[:, 3:] = other[:, _YZX] * dirs[:, _ZXY] - other[:, _ZXY] * dirs[:, _YZX]
+    w[:, 3:] = other.take(_YZX, axis=1) * d_zxy - other.take(_ZXY, axis=1) * d_yzx
     support = pm.support
-    first = support[joint]
-    second = support[other_joint]
+    first = support.take(joint, axis=0)
+    second = support.take(other_joint, axis=0)
     return (u @ jac) * first - (w @ jac) * second
 
 
@@ -563,7 +566,8 @@ def _solve_from(
     coef = layout.coef
     mask = layout.mask
     tip_mask = layout.tip_mask
-    skew_rows, skew_cols = layout.skew_rows, layout.skew_cols
+    coef_flat = coef.reshape(-1)  # a view
+    skew_flat = layout.skew_flat
     skew_src, skew_sign = layout.skew_src, layout.skew_sign
     frames = layout.frames
     n_pos = layout.n_pos
@@ -599,13 +603,14 @@ def _solve_from(
         theta = np.arccos(cos)
         pad_excess = float(add_reduce(np.maximum(theta - theta_ok, 0.0)))
         pad_ok = pad_excess == 0.0
-        coef[skew_rows, skew_cols] = pos.take(skew_src) * skew_sign
+        coef_flat.put(skew_flat, pos.take(skew_src) * skew_sign)  # put: cheaper than 2-D indexing
         rhs[:n_pos] = e.reshape(-1)
         n_rows = n_pos
         turn = (theta > theta_goal).nonzero()[0]
         if len(turn):
-            pa, pb = pads[turn], inward_act[turn]
-            c = pa[:, _YZX] * pb[:, _ZXY] - pa[:, _ZXY] * pb[:, _YZX]  # rows of pa x pb
+            pa, pb = pads.take(turn, axis=0), inward_act.take(turn, axis=0)
+            c = pa.take(_YZX, axis=1) * pb.take(_ZXY, axis=1)  # rows of pa x pb
+            c -= pa.take(_ZXY, axis=1) * pb.take(_YZX, axis=1)
             cn = np.sqrt(add_reduce(c * c, 1))
             for j in (cn < 1e-9).nonzero()[0]:  # pad exactly opposite: any orthogonal axis
                 a = pads[turn[j]]
@@ -613,8 +618,8 @@ def _solve_from(
                 cn[j] = math.sqrt(float(c[j] @ c[j]))
             n_rows = n_pos + len(turn)
             coef[n_pos:n_rows, 3:] = (pad_weight / cn)[:, None] * c
-            mask[n_pos:n_rows] = tip_mask[turn]
-            rhs[n_pos:n_rows] = pad_weight * (theta[turn] - theta_goal)
+            tip_mask.take(turn, axis=0, out=mask[n_pos:n_rows])
+            rhs[n_pos:n_rows] = pad_weight * (theta.take(turn) - theta_goal)
         violation = 0.0
         collision_ok = True
         near = None
