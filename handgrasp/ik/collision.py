@@ -429,6 +429,9 @@ class CollisionChecker:
             self._piece_centres = np.zeros((0, 3))
             self._piece_radii = np.zeros(0)
             self._plane_normals, self._plane_offsets = np.zeros((0, 1, 3)), np.zeros((0, 1))
+        # The bounds' constant terms: minus the two bounding radii of each pair.
+        self._object_radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
+        self._ff_radii = -self.hand_radii[self._ff_first] - self.hand_radii[self._ff_second]
         #: The geometry data of the last :meth:`distances`, the ``within`` it was
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
@@ -574,8 +577,8 @@ class CollisionChecker:
         if self._object_bound is None:
             centres = self.hand_centres(gdata)
             gap = centres[:, None, :] - self._piece_centres[None, :, :]
-            radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
-            self._object_bound = radii + np.linalg.norm(gap, axis=2)
+            # np.linalg.norm(gap, axis=2)'s values, without its Python checks
+            self._object_bound = self._object_radii + np.sqrt(np.add.reduce(gap * gap, axis=2))
         return self._object_bound
 
     def _finger_bounds(self, gdata: Any) -> np.ndarray:
@@ -583,9 +586,8 @@ class CollisionChecker:
         self._known(gdata)
         if self._finger_bound is None:
             centres = self.hand_centres(gdata)
-            a, b = self._ff_first, self._ff_second
-            radii = -self.hand_radii[a] - self.hand_radii[b]
-            self._finger_bound = radii + np.linalg.norm(centres[a] - centres[b], axis=1)
+            gap = centres.take(self._ff_first, axis=0) - centres.take(self._ff_second, axis=0)
+            self._finger_bound = self._ff_radii + np.sqrt(np.add.reduce(gap * gap, axis=1))
         return self._finger_bound
 
     def lower_bounds(self, gdata: Any) -> np.ndarray:
@@ -793,16 +795,20 @@ class CollisionChecker:
             [np.zeros(len(ho_pairs), dtype=int), self.hand_joint[self.finger_pairs[ff, 1]]]
         )
         results = gdata.distanceResults
-        distance = np.empty(count)
-        point = np.empty((count, 3))
-        other_point = np.empty((count, 3))
-        direction = np.empty((count, 3))
-        for row, pair in enumerate(pairs.tolist()):
+        distance, point, other_point, direction = [], [], [], []
+        for pair in pairs.tolist():
             res = results[pair]
-            distance[row] = res.min_distance
-            point[row] = res.getNearestPoint1()
-            other_point[row] = res.getNearestPoint2()
+            distance.append(res.min_distance)
+            point.append(res.getNearestPoint1())
+            other_point.append(res.getNearestPoint2())
             d = -res.normal
             norm = math.sqrt(float(d @ d))  # as in _pair
-            direction[row] = d / norm if norm > 1e-12 else d
-        return distance, point, other_point, direction, joint, other
+            direction.append(d / norm if norm > 1e-12 else d)
+        return (
+            np.array(distance),
+            np.array(point),
+            np.array(other_point),
+            np.array(direction),
+            joint,
+            other,
+        )
