@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import math
 import os
 import tempfile
@@ -428,6 +429,9 @@ class CollisionChecker:
             self._piece_centres = np.zeros((0, 3))
             self._piece_radii = np.zeros(0)
             self._plane_normals, self._plane_offsets = np.zeros((0, 1, 3)), np.zeros((0, 1))
+        # The bounds' constant terms: minus the two bounding radii of each pair.
+        self._object_radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
+        self._ff_radii = -self.hand_radii[self._ff_first] - self.hand_radii[self._ff_second]
         #: The geometry data of the last :meth:`distances`, the ``within`` it was
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
@@ -442,6 +446,7 @@ class CollisionChecker:
         self._object_bound: np.ndarray | None = None
         self._finger_bound: np.ndarray | None = None
         self._bounds: np.ndarray | None = None
+        self._centres: np.ndarray | None = None
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
 
@@ -479,14 +484,21 @@ class CollisionChecker:
             self._data = gdata
         return self._data
 
-    def _pair(self, gdata: Any, pair: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        res = gdata.distanceResults[int(pair)]
-        p1 = np.array(res.getNearestPoint1())
-        p2 = np.array(res.getNearestPoint2())
+    def _pair(
+        self, gdata: Any, pair: int, results: Any = None
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Distance, witness points and unit direction of a measured pair.
+
+        ``results`` is ``gdata.distanceResults`` when the caller has it (reading
+        that attribute costs more than reading one result).
+        """
+        res = (gdata.distanceResults if results is None else results)[int(pair)]
+        p1 = res.getNearestPoint1()  # copies (eigenpy returns new arrays)
+        p2 = res.getNearestPoint2()
         # coal's normal points from the first object to the second; moving the
         # first object against it increases the distance.
-        direction = -np.array(res.normal)
-        norm = np.linalg.norm(direction)
+        direction = -res.normal  # a new array (the attribute is a view)
+        norm = math.sqrt(float(direction @ direction))  # np.linalg.norm's value, without its checks
         if norm > 1e-12:
             direction = direction / norm
         return float(res.min_distance), p1, p2, direction
@@ -507,6 +519,7 @@ class CollisionChecker:
         self._state = gdata
         self._have.fill(False)
         self._object_bound = self._finger_bound = self._bounds = None
+        self._centres = None
 
     def _known(self, gdata: Any) -> None:
         """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
@@ -541,9 +554,18 @@ class CollisionChecker:
         self._have.fill(True)
 
     def hand_centres(self, gdata: Any) -> np.ndarray:
-        """World centres of the hand primitives, shape (g, 3) [m]."""
-        omg = gdata.oMg
-        return np.array([omg[i].translation for i in range(self.n_hand)])
+        """World centres of the hand primitives at the last :meth:`update`, shape (g, 3) [m].
+
+        Read once per update (each placement read from Python costs about as
+        much as a coal distance) and shared by the bounds; read-only.
+        """
+        self._known(gdata)
+        if self._centres is None:
+            placements = itertools.islice(gdata.oMg, self.n_hand)
+            centres = np.array([m.translation for m in placements])
+            centres.flags.writeable = False
+            self._centres = centres
+        return self._centres
 
     def tips_of(self, roles: list[str]) -> frozenset[int]:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
@@ -555,8 +577,8 @@ class CollisionChecker:
         if self._object_bound is None:
             centres = self.hand_centres(gdata)
             gap = centres[:, None, :] - self._piece_centres[None, :, :]
-            radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
-            self._object_bound = radii + np.linalg.norm(gap, axis=2)
+            # np.linalg.norm(gap, axis=2)'s values, without its Python checks
+            self._object_bound = self._object_radii + np.sqrt(np.add.reduce(gap * gap, axis=2))
         return self._object_bound
 
     def _finger_bounds(self, gdata: Any) -> np.ndarray:
@@ -564,9 +586,8 @@ class CollisionChecker:
         self._known(gdata)
         if self._finger_bound is None:
             centres = self.hand_centres(gdata)
-            a, b = self._ff_first, self._ff_second
-            radii = -self.hand_radii[a] - self.hand_radii[b]
-            self._finger_bound = radii + np.linalg.norm(centres[a] - centres[b], axis=1)
+            gap = centres.take(self._ff_first, axis=0) - centres.take(self._ff_second, axis=0)
+            self._finger_bound = self._ff_radii + np.sqrt(np.add.reduce(gap * gap, axis=1))
         return self._finger_bound
 
     def lower_bounds(self, gdata: Any) -> np.ndarray:
@@ -637,8 +658,7 @@ class CollisionChecker:
         faces (for a sphere whose centre is inside the piece, its exact signed
         distance). One matrix product over every plane of the object.
         """
-        omg = gdata.oMg
-        centres = np.array([omg[int(g)].translation for g in geoms])  # (m, 3)
+        centres = self.hand_centres(gdata)[geoms]  # (m, 3)
         offsets = self._plane_offsets
         height = self._plane_normals.reshape(-1, 3) @ centres.T  # (k f, m)
         height += offsets.reshape(-1, 1)
@@ -667,15 +687,30 @@ class CollisionChecker:
         ``margin`` (plus :data:`BOUND_SLACK`): a piece farther by a lower bound
         cannot be nearer, nor closer than ``margin``.
         """
+        geoms, pairs = self._hand_object_near(gdata, margin, skip)
+        out: list[Proximity] = []
+        results = gdata.distanceResults
+        for g, pair in zip(geoms.tolist(), pairs.tolist(), strict=True):
+            d, p1, p2, direction = self._pair(gdata, pair, results)
+            out.append(
+                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+            )
+        return out
+
+    def _hand_object_near(
+        self, gdata: Any, margin: float, skip: frozenset[int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`hand_object`'s answer as (hand geometry ids, collision-pair ids), measured."""
+        none = (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
         if self.object is None:
-            return []
+            return none
         table = self._hand_object_bounds(gdata)
         live = table.min(axis=1) < margin
         for g in skip:
             live[g] = False
         geoms = np.flatnonzero(live)
         if not len(geoms):
-            return []
+            return none
         slack = self.BOUND_SLACK
         sphere = table[geoms]
         near = sphere < margin
@@ -684,14 +719,14 @@ class CollisionChecker:
             pairs = self.object_pairs[geoms]
             exact = np.full(sphere.shape, np.inf)
             exact[near] = self._measure(gdata, pairs[near])
-            return self._nearest_report(gdata, geoms, pairs, exact, margin)
+            return self._nearest(geoms, pairs, exact, margin)
         bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
         bound[~near] = np.inf  # never measured (nor by distances(margin))
         first = np.argmin(bound, axis=1)
         reach = bound[np.arange(len(geoms)), first] < margin + slack
         geoms, bound, first = geoms[reach], bound[reach], first[reach]
         if not len(geoms):
-            return []
+            return none
         pairs = self.object_pairs[geoms]
         rows = np.arange(len(geoms))
         exact = np.full(bound.shape, np.inf)
@@ -700,36 +735,26 @@ class CollisionChecker:
         maybe[rows, first] = False
         if maybe.any():
             exact[maybe] = self._measure(gdata, pairs[maybe])
-        return self._nearest_report(gdata, geoms, pairs, exact, margin)
+        return self._nearest(geoms, pairs, exact, margin)
 
-    def _nearest_report(
-        self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
-    ) -> list[Proximity]:
-        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece)."""
+    @staticmethod
+    def _nearest(
+        geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per primitive ``geoms[i]``, its least ``exact[i]`` if below ``margin`` (lowest piece):
+        the primitives kept and their pairs."""
         best_piece = np.argmin(exact, axis=1)  # the lowest index among equal distances
-        best = exact[np.arange(len(geoms)), best_piece]
-        out: list[Proximity] = []
-        for row in np.flatnonzero(best < margin):
-            g = int(geoms[row])
-            d, p1, p2, direction = self._pair(gdata, pairs[row, best_piece[row]])
-            out.append(
-                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
-            )
-        return out
+        rows = np.arange(len(geoms))
+        keep = exact[rows, best_piece] < margin
+        return geoms[keep], pairs[rows[keep], best_piece[keep]]
 
     def finger_finger(self, gdata: Any, margin: float) -> list[Proximity]:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""
-        if len(self.finger_pairs) == 0:
-            return []
-        bound = self._finger_bounds(gdata)
-        near = np.flatnonzero(bound < margin)
-        if not len(near):
-            return []
-        dist = self._measure(gdata, self._ff_pair[near])
         out: list[Proximity] = []
-        for i in near[dist < margin]:
+        results = gdata.distanceResults
+        for i in self._finger_near(gdata, margin).tolist():
             ga, gb, pair = self.finger_pairs[i]
-            d, p1, p2, direction = self._pair(gdata, pair)
+            d, p1, p2, direction = self._pair(gdata, pair, results)
             name = f"{self.hand_finger[ga]}/{self.hand_finger[gb]}"
             out.append(
                 Proximity(
@@ -737,3 +762,53 @@ class CollisionChecker:
                 )
             )
         return out
+
+    def _finger_near(self, gdata: Any, margin: float) -> np.ndarray:
+        """Rows of ``finger_pairs`` closer than ``margin`` (measured), in order."""
+        if len(self.finger_pairs) == 0:
+            return np.zeros(0, dtype=int)
+        bound = self._finger_bounds(gdata)
+        near = np.flatnonzero(bound < margin)
+        if not len(near):
+            return near
+        dist = self._measure(gdata, self._ff_pair[near])
+        return near[dist < margin]
+
+    def near_arrays(
+        self, gdata: Any, margin: float, *, skip: frozenset[int] = frozenset()
+    ) -> tuple[np.ndarray, ...] | None:
+        """``hand_object(gdata, margin, skip=skip) + finger_finger(gdata, margin)`` as arrays.
+
+        Returns None when nothing is near, else (distance (k,), point (k, 3),
+        other_point (k, 3), direction (k, 3), joint (k,), other_joint (k,)),
+        row for row the fields of those :class:`Proximity` lists (the IK loop
+        needs only these, and builds no objects).
+        """
+        geoms, ho_pairs = self._hand_object_near(gdata, margin, skip)
+        ff = self._finger_near(gdata, margin)
+        count = len(ho_pairs) + len(ff)
+        if count == 0:
+            return None
+        pairs = np.concatenate([ho_pairs, self.finger_pairs[ff, 2]])
+        joint = np.concatenate([self.hand_joint[geoms], self.hand_joint[self.finger_pairs[ff, 0]]])
+        other = np.concatenate(
+            [np.zeros(len(ho_pairs), dtype=int), self.hand_joint[self.finger_pairs[ff, 1]]]
+        )
+        results = gdata.distanceResults
+        distance, point, other_point, direction = [], [], [], []
+        for pair in pairs.tolist():
+            res = results[pair]
+            distance.append(res.min_distance)
+            point.append(res.getNearestPoint1())
+            other_point.append(res.getNearestPoint2())
+            d = -res.normal
+            norm = math.sqrt(float(d @ d))  # as in _pair
+            direction.append(d / norm if norm > 1e-12 else d)
+        return (
+            np.array(distance),
+            np.array(point),
+            np.array(other_point),
+            np.array(direction),
+            joint,
+            other,
+        )

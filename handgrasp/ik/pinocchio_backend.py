@@ -48,7 +48,8 @@ __all__ = [
 ]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Index permutations for row-wise cross products (np.cross is slow on small arrays).
+#: Index permutations for row-wise cross products (np.cross is slow on small arrays;
+#: ``take(perm, axis=1)`` is cheaper than fancy indexing).
 _YZX = np.array([1, 2, 0])
 _ZXY = np.array([2, 0, 1])
 
@@ -92,6 +93,37 @@ class PinocchioHandModel:
         self.finger_v = []
         for f in hand.fingers:
             self.finger_v.append([6 + names.index(j) for j in f.joints])
+        # Per joint id, 1.0 in the velocity columns of the joints that move it (its
+        # support), 0.0 elsewhere; row 0 (the universe) is all zeros. A world
+        # point p on joint j has the linear-velocity Jacobian
+        # support[j] * (J_lin - [p]x J_ang), J = data.J in the WORLD frame.
+        self.support = np.zeros((model.njoints, model.nv))
+        for jid in range(1, model.njoints):
+            for k in model.supports[jid]:
+                if k > 0:
+                    start = model.joints[k].idx_v
+                    self.support[jid, start : start + model.joints[k].nv] = 1.0
+        self.row_layouts: dict[tuple[bool, ...], Any] = {}
+        self._posture_points: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.tip_joints = np.array([model.frames[f].parentJoint for f in self.tip_frames])
+
+    def posture_points(self, reach: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per named posture (the hand's order), its q with the palm at the origin and the
+        points the warm starts fit: sphere centres, then points ``reach`` along the pad
+        axes, (8, 3). Computed once per ``reach`` (the model's data is used for it)."""
+        cached = self._posture_points.get(reach)
+        if cached is None:
+            cached = []
+            identity = pin.SE3.Identity()
+            for name in self.hand.postures:
+                q = self.q_from_joints(identity, self.hand.posture(name))
+                pos, axes = self.tip_poses(self.data, q)
+                q.flags.writeable = False
+                src = np.vstack([pos, pos + reach * axes])
+                src.flags.writeable = False
+                cached.append((q, src))
+            self._posture_points[reach] = cached
+        return cached
 
     @staticmethod
     def for_hand(hand: Hand) -> PinocchioHandModel:
@@ -215,32 +247,8 @@ def evaluate(
     """
     model = pm.model
     data = pm.data
-    pos, axes = pm.tip_poses(data, q)
     roles = pm.roles
-    active = np.asarray(targets.active, dtype=bool)
-    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
-    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
-    angle = np.where(active, np.arccos(cosang), 0.0)
-    reasons: list[str] = []
-    for role, e in zip(roles, err, strict=True):
-        if e > tolerances.tip_m:
-            reasons.append(f"tip_error: {role} {e * 1e3:.1f} mm > {tolerances.tip_m * 1e3:g} mm")
-    limit = targets.alpha - tolerances.pad_margin_rad
-    for role, a in zip(roles, angle, strict=True):
-        if a >= limit:
-            reasons.append(
-                f"pad_outside_cone: {role} {math.degrees(a):.1f} deg"
-                f" > {math.degrees(limit):.1f} deg"
-            )
-    qj = q[7:]
-    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
-    if margin < -tolerances.joint_limit_rad:
-        bad = [
-            n
-            for n, v, lo, hi in zip(pm.joint_names, qj, pm.lower, pm.upper, strict=True)
-            if v < lo - tolerances.joint_limit_rad or v > hi + tolerances.joint_limit_rad
-        ]
-        reasons.append("joint_limit: " + ", ".join(bad))
+    err, angle, reasons, margin = _kinematic_reasons(pm, q, targets, tolerances)
     min_distance = math.nan
     if checker is not None:
         if gdata is None:
@@ -281,6 +289,40 @@ def evaluate(
     )
 
 
+def _kinematic_reasons(
+    pm: PinocchioHandModel, q: np.ndarray, targets: GraspTargets, tolerances: IKTolerances
+) -> tuple[np.ndarray, np.ndarray, list[str], float]:
+    """The collision-free part of :func:`evaluate`: tip errors [m], pad angles [rad],
+    the tip, pad and joint-limit reasons, and the joint margin [rad]."""
+    pos, axes = pm.tip_poses(pm.data, q)
+    roles = pm.roles
+    active = np.asarray(targets.active, dtype=bool)
+    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
+    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
+    angle = np.where(active, np.arccos(cosang), 0.0)
+    reasons: list[str] = []
+    for role, e in zip(roles, err, strict=True):
+        if e > tolerances.tip_m:
+            reasons.append(f"tip_error: {role} {e * 1e3:.1f} mm > {tolerances.tip_m * 1e3:g} mm")
+    limit = targets.alpha - tolerances.pad_margin_rad
+    for role, a in zip(roles, angle, strict=True):
+        if a >= limit:
+            reasons.append(
+                f"pad_outside_cone: {role} {math.degrees(a):.1f} deg"
+                f" > {math.degrees(limit):.1f} deg"
+            )
+    qj = q[7:]
+    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
+    if margin < -tolerances.joint_limit_rad:
+        bad = [
+            n
+            for n, v, lo, hi in zip(pm.joint_names, qj, pm.lower, pm.upper, strict=True)
+            if v < lo - tolerances.joint_limit_rad or v > hi + tolerances.joint_limit_rad
+        ]
+        reasons.append("joint_limit: " + ", ".join(bad))
+    return err, angle, reasons, margin
+
+
 def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R and translation t minimising sum w |R src + t - dst|^2."""
     w = w / w.sum()
@@ -315,22 +357,18 @@ def warm_starts(
     list of (residual [m], q)
         ``count`` starts sorted by rigid-fit RMS residual.
     """
-    data = pm.data
-    hand = pm.hand
     reach = 0.03
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
     on = np.asarray(targets.active, dtype=float)
     weights = np.r_[on, 0.5 * on]
     starts: list[tuple[float, np.ndarray]] = []
-    identity = pin.SE3.Identity()
-    for name in hand.postures:
-        q = pm.q_from_joints(identity, hand.posture(name))
-        pos, axes = pm.tip_poses(data, q)
-        src = np.vstack([pos, pos + reach * axes])
+    for q_posture, src in pm.posture_points(reach):
         rot, trans = _kabsch(src, dst, weights)
         fit = src @ rot.T + trans
         res = float(np.sqrt(np.mean(np.sum((fit - dst) ** 2, axis=1))))
-        starts.append((res, pm.q_from_joints(pin.SE3(rot, trans), hand.posture(name))))
+        q = q_posture.copy()
+        q[:7] = pin.SE3ToXYZQUAT(pin.SE3(rot, trans))
+        starts.append((res, q))
     starts.sort(key=lambda s: s[0])
     base = list(starts)
     active = np.asarray(targets.active, dtype=bool)
@@ -377,32 +415,63 @@ class _Settings:
     max_palm_step: float = 0.02  # [m]
 
 
+class _Rows:
+    """The tip and pad rows of one set of active fingers, as coefficients on ``data.J``.
+
+    Each iteration's rows are one product ``coef @ data.J`` (the WORLD-frame
+    joint Jacobian, (6, nv)) masked by the rows' supports (see
+    :class:`PinocchioHandModel` ``support``): 3 position rows ``[I, -[p]x]``
+    per active tip (p its sphere centre, filled in each iteration at
+    ``skew_*``), then up to one pad row ``[0, w u]`` per active finger. The
+    buffers are scratch space, shared by the solves of a process (one at a
+    time, like the model's data).
+    """
+
+    def __init__(self, pm: PinocchioHandModel, active: tuple[bool, ...]) -> None:
+        nv = pm.model.nv
+        act = np.asarray(active, dtype=bool)
+        self.frames = [f for f, on in zip(pm.tip_frames, act, strict=True) if on]
+        m = len(self.frames)
+        self.n_pos = 3 * m
+        self.tip_mask = pm.support[pm.tip_joints[act]]  # (m, nv)
+        self.coef = np.zeros((4 * m, 6))
+        self.mask = np.zeros((4 * m, nv))
+        self.mask[: 3 * m] = np.repeat(self.tip_mask, 3, axis=0)
+        for i in range(m):
+            self.coef[3 * i : 3 * i + 3, :3] = np.eye(3)
+        # -[p]x = [[0, p2, -p1], [-p2, 0, p0], [p1, -p0, 0]]: row 3i + a, column 3 + b
+        # holds sign * p[i, c] (p flattened from (m, 3)).
+        entries = [(0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0)]
+        entries += [(1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
+        skew_rows = np.array([3 * i + a for i in range(m) for a, _b, _c, _s in entries])
+        skew_cols = np.array([3 + b for _i in range(m) for _a, b, _c, _s in entries])
+        self.skew_flat = skew_rows * 6 + skew_cols  # into coef.reshape(-1)
+        self.skew_src = np.array([3 * i + c for i in range(m) for _a, _b, c, _s in entries])
+        self.skew_sign = np.array([sg for _i in range(m) for _a, _b, _c, sg in entries])
+        self.rows = np.zeros((4 * m, nv))
+        self.rhs = np.zeros(4 * m)
+
+
 class _Workspace:
     """Pinocchio and coal data plus scratch arrays, reused by every start of a solve.
 
-    Creating a ``GeometryData`` costs about 0.6 ms, several DLS iterations, so
-    it is made once per solve rather than per start. It is not shared between
-    solves: coal keeps GJK warm-start state in it, and sharing it would make a
-    solve depend on the solves that ran before it in the same process.
+    The Pinocchio data is the model's and the geometry data the checker's (one
+    solve at a time per process); :meth:`rows` gives the row layout of a set
+    of active fingers (built once per model and set).
     """
 
     def __init__(self, pm: PinocchioHandModel, checker: CollisionChecker | None) -> None:
-        nv = pm.model.nv
+        self.pm = pm
         self.data = pm.data
         self.gdata = checker.create_data() if checker is not None else None
-        self.eye = np.eye(nv)
-        # 3 position rows and at most 1 pad row per finger.
-        self.rows = np.zeros((4 * len(pm.tip_frames), nv))
-        self.rhs = np.zeros(4 * len(pm.tip_frames))
 
-
-def _point_jacobian(model: Any, data: Any, joint: int, point: np.ndarray) -> np.ndarray:
-    """Linear-velocity Jacobian (3, nv) of a world point rigidly attached to ``joint``."""
-    jac = pin.getJointJacobian(model, data, joint, _LWA)
-    r = point - data.oMi[joint].translation
-    # v_point = v_joint + w x r = v_joint - r x w
-    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-    return jac[:3] - skew @ jac[3:]
+    def rows(self, active: tuple[bool, ...]) -> _Rows:
+        """The row layout and buffers of the active fingers ``active``."""
+        layouts = self.pm.row_layouts
+        layout = layouts.get(active)
+        if layout is None:
+            layout = layouts[active] = _Rows(self.pm, active)
+        return layout
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -423,6 +492,36 @@ def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(x)
 
 
+def _collision_rows(
+    pm: PinocchioHandModel,
+    jac: np.ndarray,
+    pts: np.ndarray,
+    other: np.ndarray,
+    dirs: np.ndarray,
+    joint: np.ndarray,
+    other_joint: np.ndarray,
+) -> np.ndarray:
+    """Rows ``dirs . (J(pts) - J(other))`` (k, nv) of near pairs (points on joints ``joint``,
+    ``other_joint``; see :meth:`CollisionChecker.near_arrays`).
+
+    ``jac`` is the WORLD-frame joint Jacobian ``data.J``; a point p on joint j
+    moves with ``support[j] * (J_lin - [p]x J_ang)``, so the row of direction d
+    is ``support[j] * ([d, p x d] . J)``; the other point's term is zero for
+    the object (joint 0, an all-zero support).
+    """
+    u = np.empty((len(pts), 6))
+    u[:, :3] = dirs
+    d_yzx, d_zxy = dirs.take(_YZX, axis=1), dirs.take(_ZXY, axis=1)
+    u[:, 3:] = pts.take(_YZX, axis=1) * d_zxy - pts.take(_ZXY, axis=1) * d_yzx
+    w = np.empty((len(pts), 6))
+    w[:, :3] = dirs
+    w[:, 3:] = other.take(_YZX, axis=1) * d_zxy - other.take(_ZXY, axis=1) * d_yzx
+    support = pm.support
+    first = support.take(joint, axis=0)
+    second = support.take(other_joint, axis=0)
+    return (u @ jac) * first - (w @ jac) * second
+
+
 def _solve_from(
     pm: PinocchioHandModel,
     q: np.ndarray,
@@ -438,9 +537,11 @@ def _solve_from(
     grasps never need a collision row); from the first violation on, the
     near pairs are re-queried every iteration and each gets a row.
 
-    The step solves the normal equations of the stacked rows directly; the
-    posture term (a diagonal block) is added to them instead of being stacked.
-    ``work`` holds the Pinocchio and coal data reused by every start.
+    Every row comes from the one WORLD-frame joint Jacobian ``data.J`` of the
+    iteration (tip and pad rows by one product with the coefficients in
+    ``work``). The step solves the normal equations of the stacked rows
+    directly; the posture term (a diagonal block) is added to them instead of
+    being stacked. ``work`` holds the data and buffers reused by every start.
     """
     model = pm.model
     data = work.data
@@ -455,20 +556,30 @@ def _solve_from(
     history: list[float] = []  # best merit after each iteration
     w_post = s.posture_weight
     collision_mode = False
-    eye = work.eye
-    centres = targets.centres
-    inward = targets.inward
-    pad_axes = pm.pad_axes
+    nv = model.nv
     lower, upper = pm.lower, pm.upper
-    jac_rows = work.rows
-    rhs = work.rhs
+    lower_in, upper_in = lower + 1e-9, upper - 1e-9
     active = targets.active
-    frames = [f for f, on in zip(pm.tip_frames, active, strict=True) if on]
+    layout = work.rows(tuple(active))
+    jac_rows = layout.rows
+    rhs = layout.rhs
+    coef = layout.coef
+    mask = layout.mask
+    tip_mask = layout.tip_mask
+    coef_flat = coef.reshape(-1)  # a view
+    skew_flat = layout.skew_flat
+    skew_src, skew_sign = layout.skew_src, layout.skew_sign
+    frames = layout.frames
+    n_pos = layout.n_pos
     o_m_f = data.oMf  # the placements vector, updated in place by Pinocchio
     act = np.asarray(active, dtype=bool)
-    centres_act = centres[act]
-    inward_act = inward[act]
-    pad_act = pad_axes[act]
+    centres_act = targets.centres[act]
+    inward_act = targets.inward[act]
+    pad_act3 = pm.pad_axes[act][:, :, None]  # (m, 3, 1): pad axes for a batched product
+    add_reduce, max_reduce = np.add.reduce, np.maximum.reduce
+    pad_weight = s.pad_weight
+    penetration_ok = -0.5 * tolerances.penetration_m
+    clearance_ok = tolerances.finger_clearance_m + 1e-4
     # Tips of active fingers touch the object by design: no collision rows for them.
     skip_tips = (
         checker.tips_of([r for r, on in zip(pm.roles, active, strict=True) if on])
@@ -478,65 +589,58 @@ def _solve_from(
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        # All active fingers at once: positions, pad axes, their Jacobian rows.
-        jac = np.array([pin.getFrameJacobian(model, data, f, _LWA) for f in frames])
+        jac = data.J  # (6, nv), WORLD frame: a view, valid until the next kinematics call
         placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
         pos = placements[:, :3, 3]
-        pads = np.einsum("mij,mj->mi", placements[:, :3, :3], pad_act, optimize=False)
+        # Ufuncs and their reductions directly: their Python wrappers (einsum, clip,
+        # sum, max, flatnonzero) cost more than the work on these few numbers.
+        pads = np.matmul(placements[:, :3, :3], pad_act3)[:, :, 0]
         e = centres_act - pos
-        e2 = np.einsum("mi,mi->m", e, e)
-        sq_err = float(e2.sum())
-        max_err = math.sqrt(float(e2.max()))
-        theta = np.arccos(np.clip(np.einsum("mi,mi->m", pads, inward_act), -1.0, 1.0))
-        over = theta - theta_ok
-        pad_ok = not bool((over > 0.0).any())
-        pad_excess = float(over[over > 0.0].sum())
-        n_pos = 3 * len(frames)
-        jac_rows[:n_pos] = jac[:, :3].reshape(n_pos, -1)
+        e2 = add_reduce(e * e, 1)
+        sq_err = float(add_reduce(e2))
+        max_err = math.sqrt(float(max_reduce(e2)))
+        cos = np.minimum(np.maximum(add_reduce(pads * inward_act, 1), -1.0), 1.0)
+        theta = np.arccos(cos)
+        pad_excess = float(add_reduce(np.maximum(theta - theta_ok, 0.0)))
+        pad_ok = pad_excess == 0.0
+        coef_flat.put(skew_flat, pos.take(skew_src) * skew_sign)  # put: cheaper than 2-D indexing
         rhs[:n_pos] = e.reshape(-1)
         n_rows = n_pos
-        turn = np.flatnonzero(theta > theta_goal)
+        turn = (theta > theta_goal).nonzero()[0]
         if len(turn):
-            pa, pb = pads[turn], inward_act[turn]
-            c = pa[:, _YZX] * pb[:, _ZXY] - pa[:, _ZXY] * pb[:, _YZX]  # rows of pa x pb
-            cn = np.sqrt(np.einsum("mi,mi->m", c, c))
-            for j in np.flatnonzero(cn < 1e-9):  # pad exactly opposite: any orthogonal axis
+            pa, pb = pads.take(turn, axis=0), inward_act.take(turn, axis=0)
+            c = pa.take(_YZX, axis=1) * pb.take(_ZXY, axis=1)  # rows of pa x pb
+            c -= pa.take(_ZXY, axis=1) * pb.take(_YZX, axis=1)
+            cn = np.sqrt(add_reduce(c * c, 1))
+            for j in (cn < 1e-9).nonzero()[0]:  # pad exactly opposite: any orthogonal axis
                 a = pads[turn[j]]
                 c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
                 cn[j] = math.sqrt(float(c[j] @ c[j]))
-            rows = np.einsum("mk,mkv->mv", c, jac[turn, 3:], optimize=False)
-            jac_rows[n_rows : n_rows + len(turn)] = (s.pad_weight / cn)[:, None] * rows
-            rhs[n_rows : n_rows + len(turn)] = s.pad_weight * (theta[turn] - theta_goal)
-            n_rows += len(turn)
+            n_rows = n_pos + len(turn)
+            coef[n_pos:n_rows, 3:] = (pad_weight / cn)[:, None] * c
+            tip_mask.take(turn, axis=0, out=mask[n_pos:n_rows])
+            rhs[n_pos:n_rows] = pad_weight * (theta.take(turn) - theta_goal)
         violation = 0.0
         collision_ok = True
-        extra_rows: list[np.ndarray] = []
-        extra_rhs: list[float] = []
+        near = None
         if (
             gdata is not None
             and checker is not None
             and (collision_mode or (max_err < tip_ok and pad_ok))
         ):
             checker.update(model, data, gdata)
-            near = checker.hand_object(gdata, s.collision_active, skip=skip_tips)
-            near += checker.finger_finger(gdata, s.collision_active)
-            for p in near:
-                if p.other_joint == 0:
-                    if p.distance < -0.5 * tolerances.penetration_m:
-                        collision_ok = False
-                    jac_p = _point_jacobian(model, data, p.joint, p.point)
-                else:
-                    if p.distance < tolerances.finger_clearance_m + 1e-4:
-                        collision_ok = False
-                    jac_p = _point_jacobian(model, data, p.joint, p.point) - _point_jacobian(
-                        model, data, p.other_joint, p.other_point
-                    )
-                violation += max(0.0, -p.distance)
-                extra_rows.append(p.direction @ jac_p)
-                extra_rhs.append(s.collision_safe - p.distance)
+            near = checker.near_arrays(gdata, s.collision_active, skip=skip_tips)
+            if near is not None:
+                dist, other_joint = near[0], near[5]
+                on_object = other_joint == 0
+                collision_ok = not bool(
+                    (np.where(on_object, penetration_ok, clearance_ok) > dist).any()
+                )
+                for d in dist.tolist():
+                    violation += max(0.0, -d)
             if not collision_ok:
                 collision_mode = True
-        merit = sq_err + (s.pad_weight * pad_excess) ** 2 + violation**2
+        merit = sq_err + (pad_weight * pad_excess) ** 2 + violation**2
         if merit < best_merit - 1e-12:
             best_merit, best_q, stall = merit, q.copy(), 0
         else:
@@ -553,31 +657,32 @@ def _solve_from(
         ):
             break
         jac_all = jac_rows[:n_rows]
+        np.matmul(coef[:n_rows], jac, out=jac_all)
+        jac_all *= mask[:n_rows]
         e_all = rhs[:n_rows]
+        if near is not None:
+            jac_all = np.vstack([jac_all, _collision_rows(pm, jac, *near[1:])])
+            e_all = np.concatenate([e_all, s.collision_safe - near[0]])
         e_sq = float(e_all @ e_all)
         jtj = jac_all.T @ jac_all
         jte = jac_all.T @ e_all
-        if extra_rows:
-            jac_c = np.array(extra_rows)
-            e_c = np.array(extra_rhs)
-            jtj += jac_c.T @ jac_c
-            jte += jac_c.T @ e_c
-            e_sq += float(e_c @ e_c)
+        diagonal = jtj.reshape(-1)[:: nv + 1]  # a view: adding to it adds lam * I
         if w_post > 1e-5:
             w2 = w_post * w_post
             e_post = q0_fingers - q[7:]
-            jtj[6:, 6:] += w2 * eye[6:, 6:]
+            diagonal[6:] += w2
             jte[6:] += w2 * e_post
             e_sq += w2 * float(e_post @ e_post)
             w_post *= s.posture_decay
         lam = s.damping + s.damping_error * e_sq
-        jtj += lam * eye
+        diagonal += lam
         dq = _spd_solve(jtj, jte)
         # Freeze joints that would be pushed through a limit, and re-solve.
         qj = q[7:]
-        blocked = ((qj <= lower + 1e-9) & (dq[6:] < 0)) | ((qj >= upper - 1e-9) & (dq[6:] > 0))
+        dqj = dq[6:]
+        blocked = ((qj <= lower_in) & (dqj < 0)) | ((qj >= upper_in) & (dqj > 0))
         if blocked.any():
-            idx = np.flatnonzero(blocked) + 6
+            idx = blocked.nonzero()[0] + 6
             jtj[idx, :] = 0.0
             jtj[:, idx] = 0.0
             jtj[idx, idx] = 1.0
@@ -585,7 +690,7 @@ def _solve_from(
             dq = _spd_solve(jtj, jte)
         scale = max(
             1.0,
-            float(np.abs(dq[6:]).max()) / s.max_joint_step,
+            float(max_reduce(np.abs(dq[6:]))) / s.max_joint_step,
             math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
             math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
         )
@@ -595,6 +700,41 @@ def _solve_from(
         qj = q[7:]
         np.minimum(np.maximum(qj, lower, out=qj), upper, out=qj)  # np.clip, without its overhead
     return best_q, it
+
+
+def _least_bad(
+    judged: list[tuple[float, int, np.ndarray, IKResult | None]],
+    judge: Any,
+) -> IKResult:
+    """The result of least badness, the first start among equals, judging in full lazily.
+
+    ``judged`` holds (badness, or a lower bound of it when the result is None;
+    start number; q; the result judged in full, or None). Starts are taken by
+    increasing bound; one whose bound exceeds the best badness found (or equals
+    it with a later start number) cannot be chosen and is not judged in full
+    (``judge(q, k)``).
+    """
+    if any(math.isnan(j[0]) for j in judged):  # no order to prune by: judge all, in turn
+        first: IKResult | None = None
+        for _bound, k, q, res in judged:
+            full = res if res is not None else judge(q, k)
+            if first is None or full.badness() < first.badness():
+                first = full
+        if first is None:
+            raise ValueError("no start to choose from")
+        return first
+    order = sorted(judged, key=lambda j: (j[0], j[1]))
+    _bound, k, q, res = order[0]
+    best = res if res is not None else judge(q, k)
+    best_key = (best.badness(), k)
+    for bound, k, q, res in order[1:]:
+        if (bound, k) > best_key:
+            break
+        full = res if res is not None else judge(q, k)
+        key = (full.badness(), k)
+        if key < best_key:
+            best, best_key = full, key
+    return best
 
 
 def solve_pinocchio(
@@ -654,11 +794,9 @@ def solve_pinocchio(
         if max_starts > 1:
             starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
-    for k, (_, q_start) in enumerate(starts, start=1):
-        tried = k
-        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
-        total_it += its
-        res = evaluate(
+
+    def judge(q: np.ndarray, k: int) -> IKResult:
+        return evaluate(
             pm,
             q,
             targets,
@@ -670,12 +808,34 @@ def solve_pinocchio(
             starts=k,
             gdata=work.gdata,
         )
-        if best is None or res.badness() < best.badness():
-            best = res
+
+    # Per start: (badness or a lower bound of it, start number, q, result or None).
+    # With several starts and collisions, a start is first judged without them
+    # (:func:`_kinematic_reasons`): if that finds a reason it cannot be feasible,
+    # and its distances (the costly part of :func:`evaluate`) are measured only
+    # if it may be the least bad result (collision reasons only add to the
+    # badness). The answer is the one judging every start in full would give.
+    lazy = checker is not None and len(starts) > 1
+    judged: list[tuple[float, int, np.ndarray, IKResult | None]] = []
+    for k, (_, q_start) in enumerate(starts, start=1):
+        tried = k
+        q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
+        total_it += its
+        if lazy:
+            err, _angle, reasons, _margin = _kinematic_reasons(pm, q, targets, tolerances)
+            if reasons:
+                bound = float(len(reasons)) + max(float(e * 1e3) for e in err)
+                judged.append((bound, k, q, None))
+                continue
+        res = judge(q, k)
+        judged.append((res.badness(), k, q, res))
         if res.feasible:
+            best = res
             break
-    if best is None:
+    if not judged:
         raise ValueError("max_starts must be >= 1")
+    if best is None:
+        best = _least_bad(judged, judge)
     return replace(
         best, iterations=total_it, time_ms=(time.perf_counter() - t0) * 1e3, starts=tried
     )
