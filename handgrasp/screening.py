@@ -262,11 +262,18 @@ class PalmScreens:
     def _add(
         self, free: FreeFingerScreen, points: np.ndarray, normals: np.ndarray, ok: np.ndarray
     ) -> None:
-        """Screen with ``free``; remember it (and the joints) for points it accepts first."""
-        got, joints = free.screen(points, normals)
-        for k in np.flatnonzero(got & ~ok):
-            self.memo[points[k].tobytes()] = (free, joints[k])
-        ok |= got
+        """Screen with ``free``; remember it (and the joints) for points it accepts first.
+
+        Only the points no earlier screen accepted are screened (the others
+        keep the earlier screen, so screening them again would change nothing).
+        """
+        todo = np.flatnonzero(~ok)
+        if not len(todo):
+            return
+        got, joints = free.screen(points[todo], normals[todo])
+        for i in np.flatnonzero(got):
+            self.memo[points[todo[i]].tobytes()] = (free, joints[i])
+        ok[todo[got]] = True
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         ok = np.zeros(len(points), dtype=bool)

@@ -56,3 +56,55 @@ def test_body_planes_of_a_decomposition_are_computed_once_and_read_only():
         np.testing.assert_array_equal(n, eq[:, :3])
         np.testing.assert_array_equal(d, -eq[:, 3])
         assert not n.flags.writeable and not d.flags.writeable
+
+
+def test_palm_screens_screen_each_point_until_one_screen_accepts_it():
+    # PalmScreens screens with each screen only the points no earlier screen
+    # accepted: the result is that of screening every point with every screen
+    # (in order), the first accepting screen remembered with its joints. The hold's
+    # first configuration is given twice: its second screen accepts the same points.
+    from handgrasp import planning
+    from handgrasp.screening import PalmScreens
+    from handgrasp.selection import select_candidates
+    from tests.ik_fixtures import hand
+
+    base = objects.get("box")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    req = planning.validate_request(
+        poly, hand(), 0.36, None, top=8, backend="pinocchio", workers=1, initial_tries=3,
+        max_assignments=2, max_starts=4, hand_first=True, hold_initial=True,
+        time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    gen = np.random.default_rng(0)
+    held = next(
+        h
+        for t in planning.initial_triples(req, gen)
+        if (h := planning.held_grasp(req, t, gen)) is not None
+    )
+    regions = planning.regions_of(req, held)
+    screens = PalmScreens(
+        poly, req.hand, req.mu, held.hints[0], (held.hints[0], *held.hints[1:]), req.spacing, 8,
+        np.random.default_rng(2),
+    )  # fmt: skip
+    seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def accept(points, normals):
+        ok = screens.accept(points, normals)
+        seen.append((points, normals, ok.copy()))
+        return ok
+
+    select_candidates(regions, 16, rng=np.random.default_rng(1), accept=accept)
+    ((points, normals, ok),) = seen
+    assert len(screens.frees) >= 2  # the hold's configurations (and any settled one)
+    first = np.full(len(points), -1)
+    joints = {}
+    for s, free in enumerate(screens.frees):
+        got, js = free.screen(points, normals)
+        for k in np.flatnonzero(got & (first < 0)):
+            first[k], joints[k] = s, js[k]
+    np.testing.assert_array_equal(ok, first >= 0)
+    assert ok.any() and not ok.all()
+    for k in np.flatnonzero(ok):
+        screen, js = screens.memo[points[k].tobytes()]
+        assert screen is screens.frees[first[k]]
+        np.testing.assert_array_equal(js, joints[k])
