@@ -53,7 +53,9 @@ and a note. ``time_budget`` [s] bounds the whole search: stages and
 strategies are not started once it is spent, the hand-first search and the
 IK stop dispatching work, and the note says what ran. The IK runs in
 chunks of :data:`IK_CHUNK` candidates and starts no chunk once ``top``
-grasps are reached (the ranking keeps ``top``).
+grasps are reached (the ranking keeps ``top``); the near-duplicate
+candidates come after the distinct ones, and only those near a reached
+candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -156,6 +158,10 @@ FILL_IN_STARTS = 1
 #: :data:`ENOUGH_DISTINCT` distinct): they are held and screened already; only those
 #: with candidates the free finger screened (the failure paths cost no more).
 NEXT_HELD = 2
+
+#: Near-duplicate candidates are verified only when a distinct candidate within the
+#: duplicate distance of them was reached (:func:`solve_candidates`).
+SKIP_NEAR_FAILED = True
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -733,6 +739,15 @@ def solve_candidates(
     geometric and given strategies), the first :data:`PROBE_CANDIDATES`
     (nearest the free finger; best §II-C score without one) are verified
     first, and the others only when one of those is reached.
+
+    Near-duplicates (:data:`SKIP_NEAR_FAILED`): the candidates closer than
+    :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` to a distinct one (moved
+    last by :func:`_spread`) are verified after all the distinct ones, and
+    only those near a distinct candidate the hand reached: near a reached
+    one they fill the ranking with its near-copies (cheap, most are reached);
+    near candidates the hand does not reach, their IK mostly fails as theirs
+    did, each failure costing every start. The price: a near-duplicate of an
+    unreached candidate that the IK would have reached is not found.
     """
     regions = cands.regions
     seeds = gen.integers(2**63, size=len(cands.chosen))
@@ -756,16 +771,59 @@ def solve_candidates(
         lp = tuple(int(v) for v in cand.lp)
         jobs.append((k, pts4, nrm4, lp, int(seeds[k]), req.mu, req.backend, options))
     deadline = req.budget.deadline
+    anchors = duplicate_anchors([c.point for c in cands.chosen])
+    distinct = [job for job, near in zip(jobs, anchors, strict=True) if near is None]
     if cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
-        return fours, _run_jobs(req, jobs, deadline, req.top)
-    # No candidate passed a free-finger screen (or there was no hand configuration
-    # to screen with): probe the first candidates and verify the rest only when
-    # the probe reaches one.
-    results = _run_jobs(req, jobs[:PROBE_CANDIDATES], deadline)
-    if any(r.feasible for r in results.values()):
-        found = sum(r.feasible for r in results.values())
-        results.update(_run_jobs(req, jobs[PROBE_CANDIDATES:], deadline, req.top - found))
+        results = _run_jobs(req, distinct, deadline, req.top)
+    else:
+        # No candidate passed a free-finger screen (or there was no hand configuration
+        # to screen with): probe the first candidates and verify the rest only when
+        # the probe reaches one.
+        results = _run_jobs(req, distinct[:PROBE_CANDIDATES], deadline)
+        if any(r.feasible for r in results.values()):
+            found = sum(r.feasible for r in results.values())
+            rest = distinct[PROBE_CANDIDATES:]
+            results.update(_run_jobs(req, rest, deadline, req.top - found))
+    # Near-duplicates (moved last, :func:`_spread`): only those near a reached candidate
+    # (SKIP_NEAR_FAILED).
+    found = sum(r.feasible for r in results.values())
+    near_reached = [
+        job
+        for job, near in zip(jobs, anchors, strict=True)
+        if near is not None
+        and (not SKIP_NEAR_FAILED or any(results[a].feasible for a in near if a in results))
+    ]
+    if near_reached and found < req.top:
+        results.update(_run_jobs(req, near_reached, deadline, req.top - found))
     return fours, results
+
+
+def duplicate_anchors(points: Sequence[np.ndarray]) -> list[tuple[int, ...] | None]:
+    """Per candidate point, None when it is distinct, else the distinct ones it is near.
+
+    Walks the points in order as :func:`_spread` does: a point closer than
+    :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` to an earlier distinct point
+    is a near-duplicate, and its entry lists (the indices of) every distinct point
+    that near it, earlier or later in the list.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    kept: list[int] = []
+    for k in range(len(pts)):
+        if not kept or float(np.linalg.norm(pts[kept] - pts[k], axis=1).min()) >= (
+            DUPLICATE_DISTANCE_M
+        ):
+            kept.append(k)
+    out: list[tuple[int, ...] | None] = [None] * len(pts)
+    if not kept:
+        return out
+    ref = pts[kept]
+    distinct = set(kept)
+    for k in range(len(pts)):
+        if k in distinct:
+            continue
+        gap = np.linalg.norm(ref - pts[k], axis=1)
+        out[k] = tuple(kept[i] for i in np.flatnonzero(gap < DUPLICATE_DISTANCE_M))
+    return out
 
 
 def _grasps_of(
@@ -947,9 +1005,17 @@ def _verified(
     if not any(g.feasible for g in ranked):
         reasons = sorted({r.split(":")[0] for g in ranked for r in g.ik.reasons})
         unverified = len(state.chosen) - len(results)
+        anchors = duplicate_anchors([c.point for c in state.chosen])
+        near = sum(1 for k, a in enumerate(anchors) if a is not None and k not in results)
+        why = f"none of the first {len(results)} was reached"
+        if near:
+            why += (
+                f"; {near} of them lie within {DUPLICATE_DISTANCE_M * 1e3:g} mm of a candidate "
+                "the hand does not reach, and such near-duplicates are verified only near "
+                "reached ones"
+            )
         rest = (
-            f", the other {unverified} were not verified (none of the first "
-            f"{len(results)} was reached)"
+            f", the other {unverified} were not verified ({why})"
             if unverified > 0 and not req.budget.spent()
             else ""
         )

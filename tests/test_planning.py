@@ -365,3 +365,86 @@ def test_a_hand_named_again_is_the_same_object_while_its_files_are_unchanged(mon
         hold_initial=True, time_budget=None, progress=None, stage_progress=None,
     )  # fmt: skip
     assert req.hand is again
+
+
+def test_duplicate_anchors_agree_with_brute_force_and_the_spread_order():
+    from handgrasp.selection import Candidate
+
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-0.03, 0.03, (6, 3))
+    pts = centres[rng.integers(0, 6, 40)] + rng.normal(
+        scale=0.6 * DUPLICATE_DISTANCE_M, size=(40, 3)
+    )
+    anchors = planning.duplicate_anchors(list(pts))
+    distinct = [k for k, a in enumerate(anchors) if a is None]
+    gap = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    # Distinct points are pairwise at least the distance apart.
+    assert all(gap[i, j] >= DUPLICATE_DISTANCE_M for i in distinct for j in distinct if i < j)
+    for k, a in enumerate(anchors):
+        if a is None:
+            continue
+        # Exactly the distinct points nearer than the distance, one of them earlier.
+        assert set(a) == {j for j in distinct if gap[j, k] < DUPLICATE_DISTANCE_M}
+        assert min(a) < k
+    assert 6 <= len(distinct) < 40  # both kinds occur
+    cands = [Candidate(p, 0, (0,), 1.0, 0, (0, 1)) for p in pts]
+    kept, later = planning._spread_parts(cands)
+    assert [id(c) for c in kept] == [id(cands[k]) for k in distinct]
+    assert len(later) == 40 - len(distinct)
+
+
+def _candidate_set(top: int):
+    """A request on the box, five candidates (3 and 4 copy 0 and 1), a fake IK."""
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=top, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    gen = np.random.default_rng(0)
+    triple = planning.initial_triples(req, gen)[0]
+    initial = planning.InitialGrasp(triple.points, faces=tuple(int(f) for f in triple.faces))
+    regions = planning.regions_of(req, initial)
+    from handgrasp.selection import select_candidates
+
+    base = select_candidates(regions, 3, rng=np.random.default_rng(1), min_spacing=0.02)
+    assert len(base) == 3
+    near = [replace(c, point=c.point + 0.2 * DUPLICATE_DISTANCE_M) for c in base[:2]]
+    chosen = (*base, *near)
+    cands = planning.CandidateSet(regions, chosen, None, None, {}, len(chosen))
+    return req, cands
+
+
+def test_near_duplicates_are_verified_only_near_reached_candidates(monkeypatch):
+    # Candidates 0, 1, 2 are distinct; 3 copies 0 (reached), 4 copies 1 (not
+    # reached). The fake IK would reach 4, but it is not verified; with the
+    # rule off every candidate is, the distinct ones first.
+    calls: list[int] = []
+
+    def fake(job):
+        calls.append(job[0])
+        return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] in (0, 2, 3, 4)))
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    req, cands = _candidate_set(8)
+    assert planning.duplicate_anchors([c.point for c in cands.chosen]) == [
+        None, None, None, (0,), (1,)
+    ]  # fmt: skip
+    _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == [0, 1, 2, 3] and sorted(results) == [0, 1, 2, 3]
+    calls.clear()
+    monkeypatch.setattr(planning, "SKIP_NEAR_FAILED", False)
+    _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == [0, 1, 2, 3, 4] and results[4].feasible
+
+
+def test_note_names_the_near_duplicates_not_verified(monkeypatch):
+    # The IK reaches none: the distinct candidates are verified, their copies not,
+    # and the note says why.
+    monkeypatch.setattr(
+        planning, "_solve_job", lambda job: (job[0], planning._pack(_ik({"thumb": 0}, False)))
+    )
+    req, cands = _candidate_set(8)
+    got = planning._verified(req, cands, np.random.default_rng(0), {}, None)
+    assert len(got.grasps) == 3 and not got.feasible
+    assert "the other 2 were not verified" in got.note
+    assert "2 of them lie within 5 mm of a candidate the hand does not reach" in got.note
