@@ -1130,7 +1130,9 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
     "Few reached" means fewer than ``top / 2`` reached grasps *and* fewer than
     :data:`ENOUGH_DISTINCT` distinct ones: a first pass with that many distinct
     reached grasps is kept as it is (the wide pass would cost as much again for
-    more near-copies, e.g. on the scan-like mesh).
+    more near-copies, e.g. on the scan-like mesh). Of the two passes, the plan
+    kept is the one with more distinct reached grasps, counted up to
+    :data:`ENOUGH_DISTINCT`, then more reached grasps (:func:`_pass_key`).
     """
     best: Plan | None = None
     stats: dict[str, int] = {}
@@ -1178,7 +1180,7 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         )
         state.add({"initial": hold_time})
         if held_plan.regions is not None and (
-            best is None or len(held_plan.feasible) > len(best.feasible)
+            best is None or _pass_key(req, held_plan) > _pass_key(req, best)
         ):
             best, stats = held_plan, got
         if best is not None and _enough(req, best.feasible):
@@ -1194,6 +1196,13 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             )
         state.notes.append(note)
     return best
+
+
+def _pass_key(req: PlanRequest, plan_: Plan) -> tuple[int, int]:
+    """How the held passes are compared: distinct reached grasps up to
+    :data:`ENOUGH_DISTINCT` first (alternatives are the aim), then reached grasps."""
+    reached = plan_.feasible
+    return min(distinct_reached(reached), ENOUGH_DISTINCT, req.top), len(reached)
 
 
 def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
@@ -1386,7 +1395,8 @@ def plan(
         planned until one gives a grasp the hand reaches.
     top : int
         Length of the ranking (the number of P4 candidates verified by IK, plus one
-        per unscreened candidate among them).
+        per unscreened candidate among them); shorter when candidates are left
+        unverified (:data:`PROBE_CANDIDATES`, :data:`SKIP_NEAR_FAILED`).
     rng : numpy.random.Generator, optional
         Randomness (initial grasp search, P4 sampling, per-candidate IK seeds);
         default ``np.random.default_rng(0)``.

@@ -448,3 +448,30 @@ def test_note_names_the_near_duplicates_not_verified(monkeypatch):
     assert len(got.grasps) == 3 and not got.feasible
     assert "the other 2 were not verified" in got.note
     assert "2 of them lie within 5 mm of a candidate the hand does not reach" in got.note
+
+
+def test_held_passes_are_compared_by_distinct_grasps_up_to_enough_then_reached():
+    from handgrasp.ranking import Plan
+
+    a = {"thumb": 0, "index": 1, "middle": 2, "ring": 3}
+    near = 0.2 * DUPLICATE_DISTANCE_M
+
+    def plan_of(points: list[list[float]]) -> Plan:
+        grasps = tuple(_grasp(k, p, 0.9, a) for k, p in enumerate(points))
+        return Plan(_poly("box", 1.5), hand(), MU, None, (), grasps, "pinocchio")
+
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=32, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    # Seven reached, two distinct (copies of two grasps) against five, three distinct.
+    copies = plan_of([[k * near, 0.02, z] for z in (0.0, 0.01) for k in range(4)][:7])
+    spread = plan_of([[0.0, 0.02, z] for z in (-0.01, 0.0, 0.01)] + [[near, 0.02, 0.0]] * 2)
+    assert (len(copies.feasible), distinct_reached(copies.feasible)) == (7, 2)
+    assert (len(spread.feasible), distinct_reached(spread.feasible)) == (5, 3)
+    assert planning._pass_key(req, spread) > planning._pass_key(req, copies)
+    # Beyond ENOUGH_DISTINCT, more reached grasps win.
+    four = plan_of([[0.0, 0.02, z] for z in (-0.015, -0.005, 0.005, 0.015)])
+    assert distinct_reached(four.feasible) == 4 > planning.ENOUGH_DISTINCT
+    assert planning._pass_key(req, spread) > planning._pass_key(req, four)
