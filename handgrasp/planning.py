@@ -55,7 +55,9 @@ IK stop dispatching work, and the note says what ran. The IK runs in
 chunks of :data:`IK_CHUNK` candidates and starts no chunk once ``top``
 grasps are reached (the ranking keeps ``top``); the near-duplicate
 candidates come after the distinct ones, and only those near a reached
-candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`).
+candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`);
+when no screened candidate is reached, the fill-ins are probed first
+(:data:`PROBE_FILL_INS`).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -162,6 +164,9 @@ NEXT_HELD = 2
 #: Near-duplicate candidates are verified only when a distinct candidate within the
 #: duplicate distance of them was reached (:func:`solve_candidates`).
 SKIP_NEAR_FAILED = True
+#: When none of a held grasp's screened candidates is reached, its fill-ins are probed
+#: (the first :data:`PROBE_CANDIDATES`, the rest only when one is reached).
+PROBE_FILL_INS = True
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -740,6 +745,12 @@ def solve_candidates(
     (nearest the free finger; best §II-C score without one) are verified
     first, and the others only when one of those is reached.
 
+    Fill-ins (:data:`PROBE_FILL_INS`): with screened candidates, those are
+    verified first; when none of them is reached, the fill-ins (which the
+    free finger did not screen, and which the IK reaches rarely) are probed
+    the same way, the first :data:`PROBE_CANDIDATES` and the others only when
+    one of those is reached.
+
     Near-duplicates (:data:`SKIP_NEAR_FAILED`): the candidates closer than
     :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` to a distinct one (moved
     last by :func:`_spread`) are verified after all the distinct ones, and
@@ -773,7 +784,21 @@ def solve_candidates(
     deadline = req.budget.deadline
     anchors = duplicate_anchors([c.point for c in cands.chosen])
     distinct = [job for job, near in zip(jobs, anchors, strict=True) if near is None]
-    if cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
+    if cands.screened > 0 and PROBE_FILL_INS:
+        # The screened candidates first; the fill-ins after them, probed first when
+        # none of the screened ones was reached.
+        def screened(job: tuple[Any, ...]) -> bool:
+            return job[0] == 0 or id(cands.chosen[job[0]]) in cands.free_of
+
+        fill = [job for job in distinct if not screened(job)]
+        results = _run_jobs(req, [job for job in distinct if screened(job)], deadline, req.top)
+        if fill and not any(r.feasible for r in results.values()):
+            results.update(_run_jobs(req, fill[:PROBE_CANDIDATES], deadline))
+            fill = fill[PROBE_CANDIDATES:] if any(r.feasible for r in results.values()) else []
+        found = sum(r.feasible for r in results.values())
+        if fill and found < req.top:
+            results.update(_run_jobs(req, fill, deadline, req.top - found))
+    elif cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
         results = _run_jobs(req, distinct, deadline, req.top)
     else:
         # No candidate passed a free-finger screen (or there was no hand configuration
@@ -1221,9 +1246,16 @@ def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
             f"palm pose tried, and the IK reaches none of the {verified} candidates nearest "
             f"to it{failures}{rest}"
         )
+    rest = (
+        f"; the other {total - verified} were not verified (fill-ins are probed when no "
+        f"screened candidate is reached: the first {PROBE_CANDIDATES}, the rest only when one "
+        "is reached; near-duplicates only near reached candidates)"
+        if verified < total
+        else ""
+    )
     return head + (
         f"the IK reaches none of the {verified} candidates ({screened} of them within the "
-        f"free finger's sampled reach){failures}"
+        f"free finger's sampled reach){failures}{rest}"
     )
 
 

@@ -475,3 +475,36 @@ def test_held_passes_are_compared_by_distinct_grasps_up_to_enough_then_reached()
     four = plan_of([[0.0, 0.02, z] for z in (-0.015, -0.005, 0.005, 0.015)])
     assert distinct_reached(four.feasible) == 4 > planning.ENOUGH_DISTINCT
     assert planning._pass_key(req, spread) > planning._pass_key(req, four)
+
+
+def test_fill_ins_are_probed_when_no_screened_candidate_is_reached(monkeypatch):
+    # Seven distinct candidates: 0 screened, 1-6 fill-ins. Screened 0 fails: the
+    # first PROBE_CANDIDATES fill-ins are verified, the rest only when one is reached.
+    req, cands = _candidate_set(8)
+    from handgrasp.selection import select_candidates
+
+    chosen = tuple(
+        select_candidates(cands.regions, 7, rng=np.random.default_rng(1), min_spacing=0.006)
+    )
+    assert len(chosen) == 7
+    assert all(a is None for a in planning.duplicate_anchors([c.point for c in chosen]))
+    cands = planning.CandidateSet(cands.regions, chosen, None, None, {id(chosen[0]): None}, 1)
+    calls: list[int] = []
+    reach: set[int] = set()
+
+    def fake(job):
+        calls.append(job[0])
+        return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] in reach))
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    probe = planning.PROBE_CANDIDATES
+    for reached, verified in (({6}, 1 + probe), ({2, 6}, 7), ({0, 6}, 7)):
+        calls.clear()
+        reach = reached
+        _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+        assert calls == list(range(verified)) and sorted(results) == calls
+    calls.clear()
+    reach = {6}
+    monkeypatch.setattr(planning, "PROBE_FILL_INS", False)
+    planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == list(range(7))
