@@ -365,3 +365,146 @@ def test_a_hand_named_again_is_the_same_object_while_its_files_are_unchanged(mon
         hold_initial=True, time_budget=None, progress=None, stage_progress=None,
     )  # fmt: skip
     assert req.hand is again
+
+
+def test_duplicate_anchors_agree_with_brute_force_and_the_spread_order():
+    from handgrasp.selection import Candidate
+
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-0.03, 0.03, (6, 3))
+    pts = centres[rng.integers(0, 6, 40)] + rng.normal(
+        scale=0.6 * DUPLICATE_DISTANCE_M, size=(40, 3)
+    )
+    anchors = planning.duplicate_anchors(list(pts))
+    distinct = [k for k, a in enumerate(anchors) if a is None]
+    gap = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    # Distinct points are pairwise at least the distance apart.
+    assert all(gap[i, j] >= DUPLICATE_DISTANCE_M for i in distinct for j in distinct if i < j)
+    for k, a in enumerate(anchors):
+        if a is None:
+            continue
+        # Exactly the distinct points nearer than the distance, one of them earlier.
+        assert set(a) == {j for j in distinct if gap[j, k] < DUPLICATE_DISTANCE_M}
+        assert min(a) < k
+    assert 6 <= len(distinct) < 40  # both kinds occur
+    cands = [Candidate(p, 0, (0,), 1.0, 0, (0, 1)) for p in pts]
+    kept, later = planning._spread_parts(cands)
+    assert [id(c) for c in kept] == [id(cands[k]) for k in distinct]
+    assert len(later) == 40 - len(distinct)
+
+
+def _candidate_set(top: int):
+    """A request on the box, five candidates (3 and 4 copy 0 and 1), a fake IK."""
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=top, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    gen = np.random.default_rng(0)
+    triple = planning.initial_triples(req, gen)[0]
+    initial = planning.InitialGrasp(triple.points, faces=tuple(int(f) for f in triple.faces))
+    regions = planning.regions_of(req, initial)
+    from handgrasp.selection import select_candidates
+
+    base = select_candidates(regions, 3, rng=np.random.default_rng(1), min_spacing=0.02)
+    assert len(base) == 3
+    near = [replace(c, point=c.point + 0.2 * DUPLICATE_DISTANCE_M) for c in base[:2]]
+    chosen = (*base, *near)
+    cands = planning.CandidateSet(regions, chosen, None, None, {}, len(chosen))
+    return req, cands
+
+
+def test_near_duplicates_are_verified_only_near_reached_candidates(monkeypatch):
+    # Candidates 0, 1, 2 are distinct; 3 copies 0 (reached), 4 copies 1 (not
+    # reached). The fake IK would reach 4, but it is not verified; with the
+    # rule off every candidate is, the distinct ones first.
+    calls: list[int] = []
+
+    def fake(job):
+        calls.append(job[0])
+        return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] in (0, 2, 3, 4)))
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    req, cands = _candidate_set(8)
+    assert planning.duplicate_anchors([c.point for c in cands.chosen]) == [
+        None, None, None, (0,), (1,)
+    ]  # fmt: skip
+    _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == [0, 1, 2, 3] and sorted(results) == [0, 1, 2, 3]
+    calls.clear()
+    monkeypatch.setattr(planning, "SKIP_NEAR_FAILED", False)
+    _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == [0, 1, 2, 3, 4] and results[4].feasible
+
+
+def test_note_names_the_near_duplicates_not_verified(monkeypatch):
+    # The IK reaches none: the distinct candidates are verified, their copies not,
+    # and the note says why.
+    monkeypatch.setattr(
+        planning, "_solve_job", lambda job: (job[0], planning._pack(_ik({"thumb": 0}, False)))
+    )
+    req, cands = _candidate_set(8)
+    got = planning._verified(req, cands, np.random.default_rng(0), {}, None)
+    assert len(got.grasps) == 3 and not got.feasible
+    assert "the other 2 were not verified" in got.note
+    assert "2 of them lie within 5 mm of a candidate the hand does not reach" in got.note
+
+
+def test_held_passes_are_compared_by_distinct_grasps_up_to_enough_then_reached():
+    from handgrasp.ranking import Plan
+
+    a = {"thumb": 0, "index": 1, "middle": 2, "ring": 3}
+    near = 0.2 * DUPLICATE_DISTANCE_M
+
+    def plan_of(points: list[list[float]]) -> Plan:
+        grasps = tuple(_grasp(k, p, 0.9, a) for k, p in enumerate(points))
+        return Plan(_poly("box", 1.5), hand(), MU, None, (), grasps, "pinocchio")
+
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=32, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    # Seven reached, two distinct (copies of two grasps) against five, three distinct.
+    copies = plan_of([[k * near, 0.02, z] for z in (0.0, 0.01) for k in range(4)][:7])
+    spread = plan_of([[0.0, 0.02, z] for z in (-0.01, 0.0, 0.01)] + [[near, 0.02, 0.0]] * 2)
+    assert (len(copies.feasible), distinct_reached(copies.feasible)) == (7, 2)
+    assert (len(spread.feasible), distinct_reached(spread.feasible)) == (5, 3)
+    assert planning._pass_key(req, spread) > planning._pass_key(req, copies)
+    # Beyond ENOUGH_DISTINCT, more reached grasps win.
+    four = plan_of([[0.0, 0.02, z] for z in (-0.015, -0.005, 0.005, 0.015)])
+    assert distinct_reached(four.feasible) == 4 > planning.ENOUGH_DISTINCT
+    assert planning._pass_key(req, spread) > planning._pass_key(req, four)
+
+
+def test_fill_ins_are_probed_when_no_screened_candidate_is_reached(monkeypatch):
+    # Seven distinct candidates: 0 screened, 1-6 fill-ins. Screened 0 fails: the
+    # first PROBE_CANDIDATES fill-ins are verified, the rest only when one is reached.
+    req, cands = _candidate_set(8)
+    from handgrasp.selection import select_candidates
+
+    chosen = tuple(
+        select_candidates(cands.regions, 7, rng=np.random.default_rng(1), min_spacing=0.006)
+    )
+    assert len(chosen) == 7
+    assert all(a is None for a in planning.duplicate_anchors([c.point for c in chosen]))
+    cands = planning.CandidateSet(cands.regions, chosen, None, None, {id(chosen[0]): None}, 1)
+    calls: list[int] = []
+    reach: set[int] = set()
+
+    def fake(job):
+        calls.append(job[0])
+        return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] in reach))
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    probe = planning.PROBE_CANDIDATES
+    for reached, verified in (({6}, 1 + probe), ({2, 6}, 7), ({0, 6}, 7)):
+        calls.clear()
+        reach = reached
+        _fours, results = planning.solve_candidates(req, cands, np.random.default_rng(0))
+        assert calls == list(range(verified)) and sorted(results) == calls
+    calls.clear()
+    reach = {6}
+    monkeypatch.setattr(planning, "PROBE_FILL_INS", False)
+    planning.solve_candidates(req, cands, np.random.default_rng(0))
+    assert calls == list(range(7))
