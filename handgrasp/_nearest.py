@@ -21,7 +21,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-__all__ = ["TriangleIndex", "closest_points"]
+__all__ = ["TriangleIndex", "closest_points", "first_minimum", "measure_pairs"]
 
 #: (point, triangle) pairs measured at once (memory: a few hundred bytes each).
 _PAIR_BLOCK = 1 << 18
@@ -47,14 +47,21 @@ class TriangleIndex(NamedTuple):
         return cls(tris, mid, radii, cKDTree(mid))
 
 
-def _measure(
-    index: TriangleIndex, points: np.ndarray, rows: np.ndarray, cols: np.ndarray
+def measure_pairs(
+    triangles: np.ndarray, points: np.ndarray, rows: np.ndarray, cols: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of triangles ``cols`` to points ``rows``, and their distances."""
     closest = np.empty((len(rows), 3))
     for start in range(0, len(rows), _PAIR_BLOCK):
         sl = slice(start, start + _PAIR_BLOCK)
-        closest[sl] = trimesh.triangles.closest_point(index.triangles[cols[sl]], points[rows[sl]])
+        closest[sl] = trimesh.triangles.closest_point(triangles[cols[sl]], points[rows[sl]])
     return closest, np.linalg.norm(closest - points[rows], axis=1)
+
+
+def first_minimum(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Per row ``0..n-1`` (each present): the entry of least value, lowest ``cols`` on ties."""
+    order = np.lexsort((cols, values, rows))
+    return order[np.searchsorted(rows[order], np.arange(n))]
 
 
 def closest_points(
@@ -79,7 +86,8 @@ def _closest_block(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = len(pts)
     _d, first = index.tree.query(pts)
-    _c, upper = _measure(index, pts, np.arange(n), np.asarray(first, dtype=np.intp))
+    first = np.asarray(first, dtype=np.intp)
+    _c, upper = measure_pairs(index.triangles, pts, np.arange(n), first)
     near = index.tree.query_ball_point(pts, upper + float(index.radii.max()) + slack)
     sizes = np.fromiter((len(c) for c in near), dtype=np.intp, count=n)
     rows = np.repeat(np.arange(n), sizes)
@@ -87,8 +95,6 @@ def _closest_block(
     lower = np.linalg.norm(index.centres[cols] - pts[rows], axis=1) - index.radii[cols]
     keep = lower <= upper[rows] + slack  # the nearest centre's triangle is always kept
     rows, cols = rows[keep], cols[keep]
-    closest, dist = _measure(index, pts, rows, cols)
-    # Per point, the smallest distance, the lowest triangle index among equals.
-    order = np.lexsort((cols, dist, rows))
-    pick = order[np.searchsorted(rows[order], np.arange(n))]
+    closest, dist = measure_pairs(index.triangles, pts, rows, cols)
+    pick = first_minimum(rows, cols, dist, n)
     return closest[pick], cols[pick], dist[pick]

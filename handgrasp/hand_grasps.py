@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import trimesh
 
+from handgrasp._nearest import first_minimum, measure_pairs
 from handgrasp._validate import as_mu
 from handgrasp.closure import force_closure_triples, proposition1
 from handgrasp.exceptions import InvalidArgumentError
@@ -581,23 +582,13 @@ def _pad_fit_points(
         first = min(_PAD_FIT_FIRST, m - 1)
         few = np.argpartition(lower, first, axis=1)[:, : first + 1]
         few_rows = np.repeat(np.arange(k), first + 1)
-        _closest, term = _pad_fit_terms(tris, centres, angle, few_rows, few.ravel())
-        best = term.reshape(k, first + 1).min(axis=1)
+        _closest, dist = measure_pairs(tris, centres, few_rows, few.ravel())
+        best = (dist + angle[few_rows, few.ravel()]).reshape(k, first + 1).min(axis=1)
         slack = 1e-12 * max(polyhedron.size, 1.0)
         rows, cols = np.nonzero(lower <= best[:, None] + slack)  # row-major: mesh order per row
-    closest, term = _pad_fit_terms(tris, centres, angle, rows, cols)
-    # Per row, the first entry of the smallest term.
-    order = np.lexsort((cols, term, rows))
-    pick = order[np.searchsorted(rows[order], np.arange(k))]
+    closest, dist = measure_pairs(tris, centres, rows, cols)
+    pick = first_minimum(rows, cols, dist + angle[rows, cols], k)
     return closest[pick], tri_faces[cols[pick]]
-
-
-def _pad_fit_terms(
-    tris: np.ndarray, centres: np.ndarray, angle: np.ndarray, rows: np.ndarray, cols: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closest points of triangles ``cols`` to centres ``rows``, and their pad-fit terms."""
-    closest = trimesh.triangles.closest_point(tris[cols], centres[rows])
-    return closest, np.linalg.norm(closest - centres[rows], axis=1) + angle[rows, cols]
 
 
 def _slide_to_surface(
