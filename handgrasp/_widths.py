@@ -44,11 +44,9 @@ __all__ = ["WidthBounds", "diameter", "width_bounds"]
 #: Subdivisions of the icosahedron whose vertices are the sampled directions
 #: (3: 642 directions, covering radius about 4.8 degrees).
 SUBDIVISIONS = 3
-#: Points projected at once.
-_CHUNK = 4096
 #: Point sets at most this large get their diameter from every pair at once (67 MB).
 _ALL_PAIRS = 4096
-#: Pairs measured at once (memory: 8 bytes each).
+#: Pairs measured, or projections computed, at once (memory: 8 bytes each).
 _PAIR_BLOCK = 1 << 22
 
 
@@ -99,12 +97,7 @@ def width_bounds(points: npt.ArrayLike) -> WidthBounds:
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     local = pts - centre
     radius = float(np.linalg.norm(local, axis=1).max())
-    high = np.full(len(dirs), -np.inf)
-    low = np.full(len(dirs), np.inf)
-    for start in range(0, len(local), _CHUNK):  # memory: one chunk x directions
-        proj = local[start : start + _CHUNK] @ dirs.T
-        np.maximum(high, proj.max(axis=0), out=high)
-        np.minimum(low, proj.min(axis=0), out=low)
+    high, low = _extents(local, dirs)
     widths = high - low
     return WidthBounds(
         float(widths.max() / math.cos(delta)),
@@ -117,6 +110,16 @@ def _projections(local: np.ndarray, dirs: np.ndarray) -> Iterator[tuple[int, np.
     step = max(1, _PAIR_BLOCK // max(len(local), 1))
     for start in range(0, len(dirs), step):  # memory: one block of directions x points
         yield start, dirs[start : start + step] @ local.T
+
+
+def _extents(local: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The largest and the smallest projection of the points on each direction."""
+    high = np.empty(len(dirs))
+    low = np.empty(len(dirs))
+    for start, proj in _projections(local, dirs):
+        proj.max(axis=1, out=high[start : start + len(proj)])
+        proj.min(axis=1, out=low[start : start + len(proj)])
+    return high, low
 
 
 def _farthest(a: np.ndarray, b: np.ndarray) -> float:
@@ -148,11 +151,7 @@ def diameter(points: npt.ArrayLike) -> float:
     dirs, delta = _directions(SUBDIVISIONS)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     local = pts - centre
-    high = np.empty(len(dirs))
-    low = np.empty(len(dirs))
-    for start, proj in _projections(local, dirs):
-        proj.max(axis=1, out=high[start : start + len(proj)])
-        proj.min(axis=1, out=low[start : start + len(proj)])
+    high, low = _extents(local, dirs)
     # A lower bound that is a real pair's distance: the extreme points of the widest direction.
     proj = local @ dirs[int(np.argmax(high - low))]
     best = float(np.linalg.norm(pts[np.argmax(proj)] - pts[np.argmin(proj)]))

@@ -90,7 +90,7 @@ def test_bounds_hold_for_random_point_clouds(seed):
 
 
 def test_chunks_give_the_same_bounds_as_one_pass():
-    # More points than one chunk (_widths._CHUNK) of projections.
+    # Enough points that the projections come in more than one block (_widths._PAIR_BLOCK).
     points = np.random.default_rng(7).normal(size=(10_000, 3))
     dirs = _directions(SUBDIVISIONS)[0]
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
