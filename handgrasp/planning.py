@@ -598,12 +598,11 @@ def _spread(pool: list[Candidate]) -> list[Candidate]:
 
 
 def _spread_parts(pool: list[Candidate]) -> tuple[list[Candidate], list[Candidate]]:
-    """:func:`_spread` as its two parts: the distinct candidates, the near-duplicates."""
-    kept: list[Candidate] = []
-    later: list[Candidate] = []
-    for c in pool:
-        near = any(float(np.linalg.norm(c.point - k.point)) < DUPLICATE_DISTANCE_M for k in kept)
-        (later if near else kept).append(c)
+    """:func:`_spread` as its two parts: the distinct candidates, the near-duplicates
+    (as :func:`duplicate_anchors` tells them apart)."""
+    anchors = duplicate_anchors([c.point for c in pool])
+    kept = [c for c, near in zip(pool, anchors, strict=True) if near is None]
+    later = [c for c, near in zip(pool, anchors, strict=True) if near is not None]
     return kept, later
 
 
