@@ -34,6 +34,7 @@ import pinocchio as pin
 import trimesh
 from scipy.linalg.lapack import dposv as _dposv
 
+from handgrasp._fc3 import compiled
 from handgrasp.hands import Hand
 from handgrasp.ik.collision import CollisionChecker
 from handgrasp.ik.result import IKResult
@@ -522,6 +523,93 @@ def _collision_rows(
     return (u @ jac) * first - (w @ jac) * second
 
 
+def _step_numpy(
+    layout: _Rows,
+    jac: np.ndarray,
+    pos: np.ndarray,
+    pads: np.ndarray,
+    e: np.ndarray,
+    theta: np.ndarray,
+    inward_act: np.ndarray,
+    near: tuple[np.ndarray, ...] | None,
+    pm: PinocchioHandModel,
+    q: np.ndarray,
+    q0_fingers: np.ndarray,
+    w_post: float,
+    s: _Settings,
+    limits: tuple[float, np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """The step ``dq`` of one iteration with NumPy (what ``_step_jit.lm_step`` computes).
+
+    ``limits`` is (theta_goal, lower_in, upper_in). The rows are ``layout``'s
+    coefficients times ``data.J`` (its buffers are overwritten), then the
+    collision rows of ``near``.
+    """
+    theta_goal, lower_in, upper_in = limits
+    nv = jac.shape[1]
+    coef, rhs, mask = layout.coef, layout.rhs, layout.mask
+    n_pos = layout.n_pos
+    pad_weight = s.pad_weight
+    add_reduce, max_reduce = np.add.reduce, np.maximum.reduce
+    coef.reshape(-1).put(layout.skew_flat, pos.take(layout.skew_src) * layout.skew_sign)
+    rhs[:n_pos] = e.reshape(-1)
+    n_rows = n_pos
+    turn = (theta > theta_goal).nonzero()[0]
+    if len(turn):
+        pa, pb = pads.take(turn, axis=0), inward_act.take(turn, axis=0)
+        c = pa.take(_YZX, axis=1) * pb.take(_ZXY, axis=1)  # rows of pa x pb
+        c -= pa.take(_ZXY, axis=1) * pb.take(_YZX, axis=1)
+        cn = np.sqrt(add_reduce(c * c, 1))
+        for j in (cn < 1e-9).nonzero()[0]:  # pad exactly opposite: any orthogonal axis
+            a = pads[turn[j]]
+            c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+            cn[j] = math.sqrt(float(c[j] @ c[j]))
+        n_rows = n_pos + len(turn)
+        coef[n_pos:n_rows, 3:] = (pad_weight / cn)[:, None] * c
+        layout.tip_mask.take(turn, axis=0, out=mask[n_pos:n_rows])
+        rhs[n_pos:n_rows] = pad_weight * (theta.take(turn) - theta_goal)
+    jac_all = layout.rows[:n_rows]
+    np.matmul(coef[:n_rows], jac, out=jac_all)
+    jac_all *= mask[:n_rows]
+    e_all = rhs[:n_rows]
+    if near is not None:
+        jac_all = np.vstack([jac_all, _collision_rows(pm, jac, *near[1:])])
+        e_all = np.concatenate([e_all, s.collision_safe - near[0]])
+    e_sq = float(e_all @ e_all)
+    jtj = jac_all.T @ jac_all
+    jte = jac_all.T @ e_all
+    diagonal = jtj.reshape(-1)[:: nv + 1]  # a view: adding to it adds lam * I
+    if w_post > 1e-5:
+        w2 = w_post * w_post
+        e_post = q0_fingers - q[7:]
+        diagonal[6:] += w2
+        jte[6:] += w2 * e_post
+        e_sq += w2 * float(e_post @ e_post)
+    lam = s.damping + s.damping_error * e_sq
+    diagonal += lam
+    dq = _spd_solve(jtj, jte)
+    # Freeze joints that would be pushed through a limit, and re-solve.
+    qj = q[7:]
+    dqj = dq[6:]
+    blocked = ((qj <= lower_in) & (dqj < 0)) | ((qj >= upper_in) & (dqj > 0))
+    if blocked.any():
+        idx = blocked.nonzero()[0] + 6
+        jtj[idx, :] = 0.0
+        jtj[:, idx] = 0.0
+        jtj[idx, idx] = 1.0
+        jte[idx] = 0.0
+        dq = _spd_solve(jtj, jte)
+    scale = max(
+        1.0,
+        float(max_reduce(np.abs(dq[6:]))) / s.max_joint_step,
+        math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
+        math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
+    )
+    if scale > 1.0:
+        dq /= scale
+    return dq
+
+
 def _solve_from(
     pm: PinocchioHandModel,
     q: np.ndarray,
@@ -561,16 +649,8 @@ def _solve_from(
     lower_in, upper_in = lower + 1e-9, upper - 1e-9
     active = targets.active
     layout = work.rows(tuple(active))
-    jac_rows = layout.rows
-    rhs = layout.rhs
-    coef = layout.coef
-    mask = layout.mask
     tip_mask = layout.tip_mask
-    coef_flat = coef.reshape(-1)  # a view
-    skew_flat = layout.skew_flat
-    skew_src, skew_sign = layout.skew_src, layout.skew_sign
     frames = layout.frames
-    n_pos = layout.n_pos
     o_m_f = data.oMf  # the placements vector, updated in place by Pinocchio
     act = np.asarray(active, dtype=bool)
     centres_act = targets.centres[act]
@@ -586,40 +666,42 @@ def _solve_from(
         if checker is not None
         else frozenset()
     )
+    kernels = compiled("ik._step_jit")
+    if kernels is not None:
+        m = len(frames)
+        pos, pads, e, theta = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
+        pad_axes_act = np.ascontiguousarray(pad_act3[:, :, 0])
+        params = np.array(
+            [
+                *(theta_goal, pad_weight, s.collision_safe, w_post),
+                *(s.damping, s.damping_error, s.max_joint_step, s.max_palm_step),
+            ]
+        )
+        dq = np.empty(nv)
+        empty, empty3, no_joint = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        no_near: tuple[np.ndarray, ...] = (empty, empty3, empty3, empty3, no_joint, no_joint)
     for it in range(1, s.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         jac = data.J  # (6, nv), WORLD frame: a view, valid until the next kinematics call
         placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
-        pos = placements[:, :3, 3]
-        # Ufuncs and their reductions directly: their Python wrappers (einsum, clip,
-        # sum, max, flatnonzero) cost more than the work on these few numbers.
-        pads = np.matmul(placements[:, :3, :3], pad_act3)[:, :, 0]
-        e = centres_act - pos
-        e2 = add_reduce(e * e, 1)
-        sq_err = float(add_reduce(e2))
-        max_err = math.sqrt(float(max_reduce(e2)))
-        cos = np.minimum(np.maximum(add_reduce(pads * inward_act, 1), -1.0), 1.0)
-        theta = np.arccos(cos)
-        pad_excess = float(add_reduce(np.maximum(theta - theta_ok, 0.0)))
+        if kernels is not None:
+            sq_err, max_err, pad_excess = kernels.tip_terms(
+                placements, centres_act, inward_act, pad_axes_act, theta_ok, pos, pads, e, theta
+            )
+        else:
+            pos = placements[:, :3, 3]
+            # Ufuncs and their reductions directly: their Python wrappers (einsum, clip,
+            # sum, max, flatnonzero) cost more than the work on these few numbers.
+            pads = np.matmul(placements[:, :3, :3], pad_act3)[:, :, 0]
+            e = centres_act - pos
+            e2 = add_reduce(e * e, 1)
+            sq_err = float(add_reduce(e2))
+            max_err = math.sqrt(float(max_reduce(e2)))
+            cos = np.minimum(np.maximum(add_reduce(pads * inward_act, 1), -1.0), 1.0)
+            theta = np.arccos(cos)
+            pad_excess = float(add_reduce(np.maximum(theta - theta_ok, 0.0)))
         pad_ok = pad_excess == 0.0
-        coef_flat.put(skew_flat, pos.take(skew_src) * skew_sign)  # put: cheaper than 2-D indexing
-        rhs[:n_pos] = e.reshape(-1)
-        n_rows = n_pos
-        turn = (theta > theta_goal).nonzero()[0]
-        if len(turn):
-            pa, pb = pads.take(turn, axis=0), inward_act.take(turn, axis=0)
-            c = pa.take(_YZX, axis=1) * pb.take(_ZXY, axis=1)  # rows of pa x pb
-            c -= pa.take(_ZXY, axis=1) * pb.take(_YZX, axis=1)
-            cn = np.sqrt(add_reduce(c * c, 1))
-            for j in (cn < 1e-9).nonzero()[0]:  # pad exactly opposite: any orthogonal axis
-                a = pads[turn[j]]
-                c[j] = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
-                cn[j] = math.sqrt(float(c[j] @ c[j]))
-            n_rows = n_pos + len(turn)
-            coef[n_pos:n_rows, 3:] = (pad_weight / cn)[:, None] * c
-            tip_mask.take(turn, axis=0, out=mask[n_pos:n_rows])
-            rhs[n_pos:n_rows] = pad_weight * (theta.take(turn) - theta_goal)
         violation = 0.0
         collision_ok = True
         near = None
@@ -656,46 +738,32 @@ def _solve_from(
             and best_merit > s.slow_ratio * history[it - 1 - s.slow_window]
         ):
             break
-        jac_all = jac_rows[:n_rows]
-        np.matmul(coef[:n_rows], jac, out=jac_all)
-        jac_all *= mask[:n_rows]
-        e_all = rhs[:n_rows]
-        if near is not None:
-            jac_all = np.vstack([jac_all, _collision_rows(pm, jac, *near[1:])])
-            e_all = np.concatenate([e_all, s.collision_safe - near[0]])
-        e_sq = float(e_all @ e_all)
-        jtj = jac_all.T @ jac_all
-        jte = jac_all.T @ e_all
-        diagonal = jtj.reshape(-1)[:: nv + 1]  # a view: adding to it adds lam * I
+        if kernels is not None:
+            params[3] = w_post
+            rows_near = no_near if near is None else near
+            kernels.lm_step(
+                *(jac, pos, pads, e, theta, inward_act, tip_mask, *rows_near),
+                *(pm.support, q, q0_fingers, lower_in, upper_in, params, dq),
+            )
+        else:
+            dq = _step_numpy(
+                layout,
+                jac,
+                pos,
+                pads,
+                e,
+                theta,
+                inward_act,
+                near,
+                pm,
+                q,
+                q0_fingers,
+                w_post,
+                s,
+                (theta_goal, lower_in, upper_in),
+            )
         if w_post > 1e-5:
-            w2 = w_post * w_post
-            e_post = q0_fingers - q[7:]
-            diagonal[6:] += w2
-            jte[6:] += w2 * e_post
-            e_sq += w2 * float(e_post @ e_post)
             w_post *= s.posture_decay
-        lam = s.damping + s.damping_error * e_sq
-        diagonal += lam
-        dq = _spd_solve(jtj, jte)
-        # Freeze joints that would be pushed through a limit, and re-solve.
-        qj = q[7:]
-        dqj = dq[6:]
-        blocked = ((qj <= lower_in) & (dqj < 0)) | ((qj >= upper_in) & (dqj > 0))
-        if blocked.any():
-            idx = blocked.nonzero()[0] + 6
-            jtj[idx, :] = 0.0
-            jtj[:, idx] = 0.0
-            jtj[idx, idx] = 1.0
-            jte[idx] = 0.0
-            dq = _spd_solve(jtj, jte)
-        scale = max(
-            1.0,
-            float(max_reduce(np.abs(dq[6:]))) / s.max_joint_step,
-            math.sqrt(float(dq[:3] @ dq[:3])) / s.max_palm_step,
-            math.sqrt(float(dq[3:6] @ dq[3:6])) / s.max_joint_step,
-        )
-        if scale > 1.0:
-            dq /= scale
         q = pin.integrate(model, q, dq)
         qj = q[7:]
         np.minimum(np.maximum(qj, lower, out=qj), upper, out=qj)  # np.clip, without its overhead
