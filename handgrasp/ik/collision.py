@@ -786,29 +786,29 @@ class CollisionChecker:
         """
         geoms, ho_pairs = self._hand_object_near(gdata, margin, skip)
         ff = self._finger_near(gdata, margin)
-        count = len(ho_pairs) + len(ff)
-        if count == 0:
+        n_ho = len(ho_pairs)
+        if n_ho + len(ff) == 0:
             return None
-        pairs = np.concatenate([ho_pairs, self.finger_pairs[ff, 2]])
-        joint = np.concatenate([self.hand_joint[geoms], self.hand_joint[self.finger_pairs[ff, 0]]])
-        other = np.concatenate(
-            [np.zeros(len(ho_pairs), dtype=int), self.hand_joint[self.finger_pairs[ff, 1]]]
-        )
+        joint = self.hand_joint[geoms]
+        other = np.zeros(n_ho, dtype=int)
+        pairs = ho_pairs
+        if len(ff):
+            fp = self.finger_pairs[ff]
+            pairs = np.concatenate([ho_pairs, fp[:, 2]])
+            joint = np.concatenate([joint, self.hand_joint[fp[:, 0]]])
+            other = np.concatenate([other, self.hand_joint[fp[:, 1]]])
         results = gdata.distanceResults
-        distance, point, other_point, direction = [], [], [], []
-        for pair in pairs.tolist():
-            res = results[pair]
-            distance.append(res.min_distance)
-            point.append(res.getNearestPoint1())
-            other_point.append(res.getNearestPoint2())
-            d = -res.normal
-            norm = math.sqrt(float(d @ d))  # as in _pair
-            direction.append(d / norm if norm > 1e-12 else d)
+        picked = [results[pair] for pair in pairs.tolist()]
+        # Each field for all pairs at once; the direction as in _pair (the unit -normal).
+        direction = -np.array([res.normal for res in picked])
+        norm = np.sqrt(np.add.reduce(direction * direction, 1))
+        unit = norm > 1e-12
+        direction[unit] /= norm[unit, None]
         return (
-            np.array(distance),
-            np.array(point),
-            np.array(other_point),
-            np.array(direction),
+            np.array([res.min_distance for res in picked]),
+            np.array([res.getNearestPoint1() for res in picked]),
+            np.array([res.getNearestPoint2() for res in picked]),
+            direction,
             joint,
             other,
         )
