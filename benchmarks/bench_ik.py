@@ -27,14 +27,25 @@ solves/s, the median CPU time of a solve (``time.process_time``: less sensitive
 to other processes on a shared machine) and its solves/s, the feasible share,
 and the speed-up of the medians.
 
+This checkout runs the compiled descent (numba, the default of Python callers
+and batch workers) and, in a row of its own, the NumPy path that the command
+line runs (``HANDGRASP_JIT=0``; ``--no-numpy`` skips it). Last, the numba
+first-solve cost in fresh processes (import, hand model, one solve with
+collisions): with an empty cache folder, with it filled, and on the NumPy path
+(``--no-compile`` skips it).
+
 Usage: python benchmarks/bench_ik.py [--count N] [--backends pinocchio,mink]
-       [--baseline REV | --no-baseline] [--repeat 1]
+       [--baseline REV | --no-baseline] [--repeat 1] [--no-numpy] [--no-compile]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -197,6 +208,54 @@ def _row(name: str, backend: str, code: str, out: dict) -> tuple[float, float]:
     return med, cpu
 
 
+FIRST_SOLVE = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from handgrasp.hands import load_hand
+from handgrasp.ik import solve_grasp_ik
+from tests.ik_fixtures import IDENTITY, box_mesh, reachable_grasps
+hand = load_hand("allegro_right")
+g = reachable_grasps(hand, 1, seed=123)[0]
+solve_grasp_ik(hand, g.contacts, g.normals, 0.36, "pinocchio", assignment=IDENTITY,
+               obstacle=box_mesh())
+print(time.perf_counter() - t0)
+"""
+
+
+def first_solve_s(cache_dir: str, jit: bool = True) -> float:
+    """Seconds from the first import to the end of the first solve, in a fresh process."""
+    from handgrasp._fc3 import JIT_ENV
+
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(
+        os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=root, **{JIT_ENV: "1" if jit else "0"}
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", FIRST_SOLVE],
+        env=env,
+        cwd=root,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def _numpy_row(name: str, backend: str, count: int) -> None:
+    from handgrasp._fc3 import JIT_ENV
+
+    before = os.environ.get(JIT_ENV)
+    os.environ[JIT_ENV] = "0"
+    try:
+        _row(name, backend, "numpy", measure(name, backend, count))
+    finally:
+        if before is None:
+            del os.environ[JIT_ENV]
+        else:
+            os.environ[JIT_ENV] = before
+
+
 def main() -> None:
     from _baseline import DEFAULT_REV, Baseline, BaselineError
 
@@ -207,6 +266,8 @@ def main() -> None:
     parser.add_argument("--baseline", default=DEFAULT_REV)
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--no-numpy", action="store_true", help="skip the NumPy-path rows")
+    parser.add_argument("--no-compile", action="store_true", help="skip the first-solve timings")
     args = parser.parse_args()
     base = None if args.no_baseline else Baseline(__file__, args.baseline)
     print(
@@ -221,6 +282,8 @@ def main() -> None:
                     continue
                 for _ in range(args.repeat):
                     now = _row(name, backend, "this", measure(name, backend, args.count))
+                    if not args.no_numpy and backend == "pinocchio":
+                        _numpy_row(name, backend, args.count)
                     if base is not None:
                         try:
                             out = base.call("measure", name=name, backend=backend, count=args.count)
@@ -236,6 +299,16 @@ def main() -> None:
     finally:
         if base is not None:
             base.close()
+    if not args.no_compile:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = first_solve_s(cache)
+            warm = statistics.median(first_solve_s(cache) for _ in range(3))
+            numpy_only = statistics.median(first_solve_s(cache, jit=False) for _ in range(3))
+        print(
+            f"first solve in a fresh process (imports, hand model, one solve with collisions):"
+            f" {cold:.2f} s compiling into an empty numba cache, {warm:.2f} s loading it,"
+            f" {numpy_only:.2f} s on the NumPy path (HANDGRASP_JIT=0)"
+        )
 
 
 if __name__ == "__main__":
