@@ -266,6 +266,34 @@ class _Problem:
         return np.einsum("ik,ikj->ij", lam, self.e)
 
 
+def _checked(
+    points: npt.ArrayLike,
+    normals: npt.ArrayLike,
+    mu: float,
+    jacobians: Sequence[npt.ArrayLike],
+    torque_limits: Sequence[npt.ArrayLike],
+    center_of_mass: npt.ArrayLike,
+    edges: int,
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """:func:`load_capacity`'s inputs checked: points, normals, mu, centre of mass."""
+    pts = as_points("points", points)
+    nrm = as_unit_vectors("normals", normals, len(pts))
+    mu = as_mu(mu)
+    com = as_points("center_of_mass", np.reshape(center_of_mass, (1, 3)), 1)[0]
+    if len(jacobians) != len(pts) or len(torque_limits) != len(pts):
+        raise InvalidArgumentError(
+            "jacobians",
+            len(jacobians),
+            f"one Jacobian and one limit vector per contact ({len(pts)})",
+        )
+    if edges < 3:
+        raise InvalidArgumentError("edges", edges, "at least 3 pyramid edges")
+    for i, lim in enumerate(torque_limits):
+        if np.any(np.asarray(lim, dtype=float) < 0):
+            raise InvalidArgumentError(f"torque_limits[{i}]", lim, "non-negative [N m]")
+    return pts, nrm, mu, com
+
+
 def load_capacity(
     points: npt.ArrayLike,
     normals: npt.ArrayLike,
@@ -307,26 +335,19 @@ def load_capacity(
     InvalidArgumentError
         Mismatched lengths, ``edges < 3``, negative torque limits.
     """
-    pts = as_points("points", points)
-    nrm = as_unit_vectors("normals", normals, len(pts))
-    mu = as_mu(mu)
-    com = as_points("center_of_mass", np.reshape(center_of_mass, (1, 3)), 1)[0]
+    pts, nrm, mu, com = _checked(
+        points, normals, mu, jacobians, torque_limits, center_of_mass, edges
+    )
     dirs = GRAVITY_DIRECTIONS if directions is None else as_unit_vectors("directions", directions)
-    if len(jacobians) != len(pts) or len(torque_limits) != len(pts):
-        raise InvalidArgumentError(
-            "jacobians",
-            len(jacobians),
-            f"one Jacobian and one limit vector per contact ({len(pts)})",
-        )
-    if edges < 3:
-        raise InvalidArgumentError("edges", edges, "at least 3 pyramid edges")
-    for i, lim in enumerate(torque_limits):
-        if np.any(np.asarray(lim, dtype=float) < 0):
-            raise InvalidArgumentError(f"torque_limits[{i}]", lim, "non-negative [N m]")
     prob = _Problem(pts, nrm, mu, jacobians, torque_limits, edges)
-    nvar = prob.n * prob.m
+    d = np.array(dirs, dtype=float)
+    return _capacity(prob, _solve_directions([prob], com, d)[0], d)
+
+
+def _capacity(prob: _Problem, solutions: list[np.ndarray | None], dirs: np.ndarray) -> Capacity:
+    """The :class:`Capacity` of ``prob`` from its LP solutions, one per direction."""
     weights, forces, loads = [], [], []
-    for res_x in _solve_directions(prob, com, np.asarray(dirs, dtype=float), nvar):
+    for res_x in solutions:
         if res_x is None:  # pragma: no cover - W = 0, lam = 0 is always feasible
             weights.append(0.0)
             forces.append(np.zeros((prob.n, 3)))
@@ -344,42 +365,73 @@ def load_capacity(
     d.flags.writeable = False
     jl = np.array(loads)
     jl.flags.writeable = False
-    return Capacity(d, w, f, edges, jl)
+    return Capacity(d, w, f, prob.m, jl)
 
 
 def _solve_directions(
-    prob: _Problem, com: np.ndarray, dirs: np.ndarray, nvar: int
-) -> list[np.ndarray | None]:
-    """The capacity LP of every gravity direction, solved as one block-diagonal LP.
+    probs: Sequence[_Problem], com: np.ndarray, dirs: np.ndarray
+) -> list[list[np.ndarray | None]]:
+    """The capacity LP of every problem and gravity direction, solved as one LP.
 
-    The directions' LPs share no variable, so maximising the sum of their
-    weights maximises each (the feasible set is their product): one HiGHS call
-    instead of one per direction, whose set-up dominated the solve. Returns,
-    per direction, its variables (pyramid tensions, then W), or None.
+    The LPs share no variable, so maximising the sum of their weights
+    maximises each (the feasible set is their product): one HiGHS call for
+    all of them instead of one per problem and direction, whose set-up
+    dominated the solves. The block-diagonal constraint matrices are built as
+    coordinate lists directly. Returns, per problem and direction, its
+    variables (pyramid tensions, then W), or None.
     """
     from scipy import sparse
 
     k = len(dirs)
-    a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
-    b_ub = np.concatenate([prob.tau_max, prob.tau_max, np.full(prob.n, FORCE_CAP_N)])
-    a_ub = np.hstack([a_ub, np.zeros((len(a_ub), 1))])
-    blocks_eq = []
-    for d in dirs:
-        load = np.concatenate([d, np.cross(com, d)])
-        blocks_eq.append(np.hstack([prob.wrench, load[:, None]]))
-    cost = np.tile(np.r_[np.zeros(nvar), -1.0], k)
+    moments = np.cross(com, dirs)  # (k, 3)
+    eq_r, eq_c, eq_v, ub_r, ub_c, ub_v, b_ub, cost = [], [], [], [], [], [], [], []
+    row_eq = row_ub = col = 0
+    sizes = []
+    for prob in probs:
+        nvar = prob.n * prob.m
+        a_ub = np.vstack([prob.torque, -prob.torque, prob.cap])
+        ub_nz = np.nonzero(a_ub)
+        ub_vals = a_ub[ub_nz]
+        w_nz = np.nonzero(prob.wrench)
+        w_vals = prob.wrench[w_nz]
+        bound = np.concatenate([prob.tau_max, prob.tau_max, np.full(prob.n, FORCE_CAP_N)])
+        for j in range(k):
+            eq_r += [w_nz[0] + row_eq, np.arange(6) + row_eq]
+            eq_c += [w_nz[1] + col, np.full(6, col + nvar)]
+            eq_v += [w_vals, np.concatenate([dirs[j], moments[j]])]
+            ub_r.append(ub_nz[0] + row_ub)
+            ub_c.append(ub_nz[1] + col)
+            ub_v.append(ub_vals)
+            b_ub.append(bound)
+            cost.append(np.r_[np.zeros(nvar), -1.0])
+            row_eq += 6
+            row_ub += len(a_ub)
+            col += nvar + 1
+        sizes.append(nvar + 1)
+    a_eq = sparse.csr_array(
+        (np.concatenate(eq_v), (np.concatenate(eq_r), np.concatenate(eq_c))), shape=(row_eq, col)
+    )
+    a_ub_all = sparse.csr_array(
+        (np.concatenate(ub_v), (np.concatenate(ub_r), np.concatenate(ub_c))), shape=(row_ub, col)
+    )
     res = linprog(
-        cost,
-        A_ub=sparse.block_diag([a_ub] * k, format="csr"),
-        b_ub=np.tile(b_ub, k),
-        A_eq=sparse.block_diag(blocks_eq, format="csr"),
-        b_eq=np.zeros(6 * k),
+        np.concatenate(cost),
+        A_ub=a_ub_all,
+        b_ub=np.concatenate(b_ub),
+        A_eq=a_eq,
+        b_eq=np.zeros(row_eq),
         bounds=(0, None),
         method="highs",
     )
     if res.status != 0:  # pragma: no cover - all zeros is always feasible
-        return [None] * k
-    return list(np.asarray(res.x).reshape(k, nvar + 1))
+        return [[None] * k for _ in probs]
+    x = np.asarray(res.x)
+    out: list[list[np.ndarray | None]] = []
+    start = 0
+    for size in sizes:
+        out.append([x[start + j * size : start + (j + 1) * size] for j in range(k)])
+        start += k * size
+    return out
 
 
 def plan_contact_forces(
@@ -597,30 +649,25 @@ def held_capacity(
     ``contacts`` (n, 3) [m] and outward ``normals`` (n, 3) in the object frame,
     ``roles[i]`` the finger at contact ``i``; the palm pose of the root link and the
     joint angles [rad] by URDF name. With four contacts, ``lifts`` holds the capacity
-    of the three left by each lift; otherwise it is empty.
+    of the three left by each lift; otherwise it is empty. The four-finger and the
+    lifts' LPs (:func:`load_capacity` each) are solved as one.
     """
     pts = np.asarray(contacts, dtype=float)
-    nrm = np.asarray(normals, dtype=float)
     roles = list(roles)
     jac = contact_jacobians(hand, palm_position, palm_quaternion_wxyz, joints, pts, roles)
     limits_by_joint = torque_limits(hand)
     lims = [np.array([limits_by_joint[j] for j in hand.finger(r).joints]) for r in roles]
-    full = load_capacity(pts, nrm, mu, jac, lims, center_of_mass, edges=edges)
+    pts, nrm, mu, com = _checked(pts, normals, mu, jac, lims, center_of_mass, edges)
     n = len(pts)
-    lifts = []
-    for lifted in range(n if n == 4 else 0):
-        keep = [k for k in range(n) if k != lifted]
-        lifts.append(
-            load_capacity(
-                pts[keep],
-                nrm[keep],
-                mu,
-                [jac[k] for k in keep],
-                [lims[k] for k in keep],
-                center_of_mass,
-                edges=edges,
-            )
-        )
+    subsets = [list(range(n))]
+    subsets += [[k for k in range(n) if k != lifted] for lifted in range(n if n == 4 else 0)]
+    probs = [
+        _Problem(pts[keep], nrm[keep], mu, [jac[k] for k in keep], [lims[k] for k in keep], edges)
+        for keep in subsets
+    ]
+    dirs = np.array(GRAVITY_DIRECTIONS, dtype=float)
+    solved = _solve_directions(probs, com, dirs)
+    full, *lifts = (_capacity(p, x, dirs) for p, x in zip(probs, solved, strict=True))
     return GraspCapacity(
         full,
         tuple(lifts),

@@ -257,3 +257,40 @@ def test_annotate_capacity(box_plan: hg.Plan) -> None:
     assert "capacity_kg" in doc["ranking"][0]["quality"]
     with pytest.raises(InvalidArgumentError, match="mass"):
         annotate_capacity(box_plan, -1.0)
+
+
+def test_held_capacity_equals_each_lp_alone(box_plan: hg.Plan, hand: hg.Hand) -> None:
+    """held_capacity solves the four-finger LP and the lifts' as one: each as if alone.
+
+    Reference: load_capacity per contact subset and per gravity direction (one
+    HiGHS problem each), on the plan's reached grasps.
+    """
+    from handgrasp.capacity import _roles_by_contact, grasp_capacity
+
+    com = np.asarray(box_plan.polyhedron.mesh.center_mass, dtype=float)
+    lims_by_joint = torque_limits(hand)
+    checked = 0
+    for g in box_plan.grasps:
+        if not g.feasible:
+            continue
+        got = grasp_capacity(hand, g, 0.36, com)
+        roles = _roles_by_contact(g.ik.assignment)
+        jac = contact_jacobians(
+            hand, g.ik.palm_position, g.ik.palm_quaternion_wxyz, g.ik.joints, g.contacts, roles
+        )
+        lims = [np.array([lims_by_joint[j] for j in hand.finger(r).joints]) for r in roles]
+        subsets = [list(range(4))] + [[k for k in range(4) if k != lifted] for lifted in range(4)]
+        for keep, cap in zip(subsets, (got.full, *got.lifts), strict=True):
+            for d, weight in zip(GRAVITY_DIRECTIONS, cap.weight_n, strict=True):
+                alone = load_capacity(
+                    g.contacts[keep],
+                    g.normals[keep],
+                    0.36,
+                    [jac[k] for k in keep],
+                    [lims[k] for k in keep],
+                    com,
+                    directions=[d],
+                )
+                assert weight == pytest.approx(alone.weight_n[0], rel=1e-7, abs=1e-9)
+        checked += 1
+    assert checked >= 2
