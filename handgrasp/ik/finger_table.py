@@ -50,8 +50,14 @@ def _axis_of(joint: Any) -> np.ndarray:
 
 
 def _times(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
-    """``rot[i] @ mat`` for a stack (n, 3, 3) and one (3, 3) matrix (one BLAS call)."""
-    return (rot.reshape(-1, 3) @ mat).reshape(rot.shape)
+    """``rot[i] @ mat`` for a stack (n, 3, 3) and one (3, 3) matrix.
+
+    NumPy's stacked product, not one BLAS product of the (3 n, 3) rows: with its
+    default threads OpenBLAS took 20x longer on that skinny product on a busy
+    2-core machine (31 ms against 1.4 ms single-threaded for n = 20 736), while the
+    stacked loop takes 4-8 ms either way. The same values.
+    """
+    return np.matmul(rot, mat)
 
 
 def _turn(rot: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
