@@ -63,6 +63,11 @@ _PAD_FIT_ALL = 512
 #: Hand-first search: DLS iterations per sliding round, and of the final round.
 SLIDE_ITERATIONS = 8
 SLIDE_FINAL_ITERATIONS = 120
+#: Hand-first search: a sliding round that leaves the configuration exactly as it
+#: was (a fixed point of fit-then-descend: the fit depends only on the configuration
+#: and the descent is deterministic) ends the free rounds; the final round runs next.
+#: The result is the same as running every round (tested), at a fraction of the cost.
+SLIDE_FIXED_POINT = True
 #: Hand-first search: back-off step [m] and largest number of steps.
 BACKOFF_STEP_M = 0.005
 BACKOFF_STEPS = 40
@@ -605,7 +610,9 @@ def _slide_to_surface(
     Each round takes, for every finger, the surface point that best fits it
     (:func:`_pad_fit_points`) and runs a short damped least-squares descent
     of the Pinocchio backend towards the targets ``P + r n``; the last round
-    runs a full descent with collision rows. The final configuration is
+    runs a full descent with collision rows. A free round that returns the
+    configuration unchanged ends the free rounds (:data:`SLIDE_FIXED_POINT`:
+    the later ones would repeat it exactly). The final configuration is
     judged by the IK's own :func:`~handgrasp.ik.pinocchio_backend.evaluate`
     (default tolerances, hand-object and finger-finger collisions against the
     object mesh), so returned contacts are ones the hand reaches with ``q``.
@@ -636,16 +643,23 @@ def _slide_to_surface(
     identity = {r: i for i, r in enumerate(hand.roles)}
     q = pm.q_from_joints(pin.SE3(rot, trans), dict(zip(pm.joint_names, joints, strict=True)))
     rounds = max(1, int(rounds))
-    for step in range(rounds):
+
+    def fit(q: np.ndarray) -> Any:
         pos, axes = pm.tip_poses(pm.data, q)
         closest, faces = _pad_fit_points(polyhedron, pos, axes)
-        targets = GraspTargets.build(hand, closest, polyhedron.normals[faces], mu, identity)
-        if step < rounds - 1:
-            settings = _Settings(max_iterations=SLIDE_ITERATIONS)
-            q, _its = _solve_from(pm, q, targets, None, tol, settings, free)
-        else:
-            settings = _Settings(max_iterations=SLIDE_FINAL_ITERATIONS)
-            q, _its = _solve_from(pm, q, targets, checker, tol, settings, final)
+        return GraspTargets.build(hand, closest, polyhedron.normals[faces], mu, identity), faces
+
+    fitted = None
+    for _ in range(rounds - 1):
+        fitted = fit(q)
+        settings = _Settings(max_iterations=SLIDE_ITERATIONS)
+        moved, _its = _solve_from(pm, q, fitted[0], None, tol, settings, free)
+        if SLIDE_FIXED_POINT and np.array_equal(moved, q):
+            break  # the next rounds would fit the same targets and return q again
+        q, fitted = moved, None
+    targets, faces = fit(q) if fitted is None else fitted
+    settings = _Settings(max_iterations=SLIDE_FINAL_ITERATIONS)
+    q, _its = _solve_from(pm, q, targets, checker, tol, settings, final)
     res = evaluate(
         pm,
         q,

@@ -508,3 +508,43 @@ def test_fill_ins_are_probed_when_no_screened_candidate_is_reached(monkeypatch):
     monkeypatch.setattr(planning, "PROBE_FILL_INS", False)
     planning.solve_candidates(req, cands, np.random.default_rng(0))
     assert calls == list(range(7))
+
+
+def test_slide_fixed_point_gives_what_every_round_gives(monkeypatch):
+    # SLIDE_FIXED_POINT ends the free sliding rounds at a configuration a round left
+    # unchanged; the reference runs every round. Each slid placement must end in
+    # exactly the same contacts, faces and configuration (or fail in both), and
+    # the shortcut must have skipped some rounds (fewer pad fits).
+    from handgrasp import hand_grasps
+
+    poly = _poly("pentakis60", 2.5)
+    real_slide, real_fit = hand_grasps._slide_to_surface, hand_grasps._pad_fit_points
+    runs: dict[bool, tuple[list, list]] = {}
+    for flag in (False, True):
+        slid: list = []
+        fits: list[int] = []
+
+        def slide(*args, _slid=slid, **kw):
+            out = real_slide(*args, **kw)
+            _slid.append(out)
+            return out
+
+        def fit(*args, _fits=fits):
+            _fits.append(1)
+            return real_fit(*args)
+
+        monkeypatch.setattr(hand_grasps, "SLIDE_FIXED_POINT", flag)
+        monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
+        monkeypatch.setattr(hand_grasps, "_pad_fit_points", fit)
+        hand_grasps.sample_hand_grasps(
+            poly, MU, hand(), np.random.default_rng(0), count=50, refine=6
+        )
+        runs[flag] = (slid, fits)
+    full, short = runs[False][0], runs[True][0]
+    assert len(full) == len(short) == 6
+    assert any(out is not None for out in full)
+    for a, b in zip(full, short, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert len(runs[True][1]) < len(runs[False][1])
