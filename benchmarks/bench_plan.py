@@ -38,9 +38,14 @@ the default top) and through the CLI (``handgrasp plan MESH --scale S --auto
 --quiet``, a fresh process each time, as a user runs it), for this code and the
 baseline, and prints the medians and the ratio failure / box.
 
+``--holds`` probes whether the hand can hold an object at all (why a plan finds
+few or no held grasps there): many more triples and every finger pair, and the
+hand-first search's configurations (:func:`holds_probe`).
+
 Usage: python benchmarks/bench_plan.py [--runs 3] [--top 32] [--workers 2]
        [--objects box:1.5,pentakis60:1.5,scan,torus] [--baseline REV | --no-baseline]
        python benchmarks/bench_plan.py --failure [--runs 5]
+       python benchmarks/bench_plan.py --holds pieces,scan [--seed 0]
 """
 
 from __future__ import annotations
@@ -279,6 +284,100 @@ def failure_path(runs: int, top: int, workers: int, base: Baseline | None) -> No
     print(f"note (this code): {notes[specs[1]]}")
 
 
+#: ``--holds``: surface triples sampled (10x what the planner samples) and the most tried.
+HOLD_SAMPLES = 40000
+HOLD_TRIPLES = 48
+#: ``--holds``: IK starts per finger pair (the planner uses 2, and stops a triple early).
+HOLD_STARTS = 6
+
+
+def holds_probe(spec: str, seed: int) -> None:
+    """Whether the hand can hold ``spec`` at all: every finger pair on many triples.
+
+    The planner's three-finger hold tries the ``TRIPLE_POOL`` best triples of
+    4 000 sampled ones, at most 4 finger pairs each with 2 IK starts, and drops
+    a triple whose 2 best-fitting pairs fail. This probe samples 10x as many
+    triples and solves the first ``HOLD_TRIPLES`` of them with every finger
+    pair of ``TRIPLE_FINGER_PAIRS`` and ``HOLD_STARTS`` starts, with the IK's
+    default tolerances and collisions. It prints per triple whether each
+    contact leaves room for a fingertip sphere (the surface's distance from
+    the sphere centre ``P + r n``, negative when the centre is inside; less than
+    ``r`` means the sphere on that contact enters the object), the pairs that hold
+    it, and the deepest hand-object penetration of the pairs that fail. Then
+    the hand-first search with its defaults: palm placements slid, four-finger
+    configurations the IK accepts, initial grasps found.
+    """
+    from collections import Counter
+
+    from handgrasp import hand_grasps as hg
+    from handgrasp.hands import load_hand
+    from handgrasp.ik.pinocchio_backend import GraspTargets, solve_pinocchio
+    from handgrasp.ik.tolerances import IKTolerances
+    from handgrasp.regions import initial_contacts
+
+    hand = load_hand("allegro_right")
+    poly = _object(spec)
+    gen = np.random.default_rng(seed)
+    r = hand.tip_radius
+    triples = hg.find_hand_initial_grasps(
+        poly, 0.36, hand, gen, count=10 * HOLD_TRIPLES, samples=HOLD_SAMPLES, with_faces=True
+    )
+    ext = np.ptp(poly.mesh.vertices, axis=0) * 1e3
+    print(f"{spec}: {poly.n_faces} faces, {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm; "
+          f"{len(triples)} triples of {HOLD_SAMPLES} samples, the first {HOLD_TRIPLES} solved "
+          f"with {len(hg.TRIPLE_FINGER_PAIRS)} finger pairs x {HOLD_STARTS} starts")  # fmt: skip
+    held = clear = 0
+    links: Counter[str] = Counter()
+    for t in triples[:HOLD_TRIPLES]:
+        snapped = initial_contacts(poly, t)
+        order = hg._thumb_first(snapped.normals)
+        pts, nrm = snapped.points[order], snapped.normals[order]
+        centres = pts + r * nrm  # negative room: the sphere's centre is inside the object
+        inside = np.where(poly.mesh.contains(centres), -1.0, 1.0)
+        room = inside * np.asarray(poly.locate(centres)[2]) * 1e3
+        clear += bool(room.min() >= r * 1e3 - 1e-6)
+        ok, deepest = [], 0.0
+        for a, b in hg.TRIPLE_FINGER_PAIRS:
+            targets = GraspTargets.build(hand, pts, nrm, 0.36, {"thumb": 0, a: 1, b: 2})
+            res = solve_pinocchio(
+                hand, targets, obstacle=poly.mesh, tolerances=IKTolerances(), rng=gen,
+                max_starts=HOLD_STARTS,
+            )  # fmt: skip
+            if res.feasible:
+                ok.append(f"{a}/{b}")
+                continue
+            depth = -float(res.min_distance_mm) if np.isfinite(res.min_distance_mm) else 0.0
+            deepest = max(deepest, depth)
+            pen = [x.split()[1] for x in res.reasons if x.startswith("penetration:")]
+            links.update({"tip" if p.endswith("_tip") else "palm" if "palm" in p else "link"
+                          for p in pen})  # fmt: skip
+        held += bool(ok)
+        print(
+            f"  margin {t.margin:.3f}  room for the tips [mm] {np.round(room, 1)}  "
+            f"held by {ok or 'no pair'}" + ("" if ok else f", deepest {deepest:.1f} mm")
+        )
+    print(f"  held {held} of {min(len(triples), HOLD_TRIPLES)}; every tip clear on {clear}; "
+          f"failed pairs penetrating with (tip sphere / finger link / palm): "
+          f"{links['tip']} / {links['link']} / {links['palm']}")  # fmt: skip
+    slid: list[bool] = []
+    real = hg._slide_to_surface
+
+    def counted(*args: Any, **kw: Any) -> Any:
+        out = real(*args, **kw)
+        slid.append(out is not None)
+        return out
+
+    hg._slide_to_surface = counted  # type: ignore[assignment]
+    try:
+        found = hg.sample_hand_grasps(poly, 0.36, hand, np.random.default_rng(seed), count=3)
+    finally:
+        hg._slide_to_surface = real  # type: ignore[assignment]
+    print(
+        f"  hand-first: {len(slid)} placements slid, {sum(slid)} configurations accepted "
+        f"(at {[i for i, x in enumerate(slid) if x]}), {len(found)} initial grasps"
+    )
+
+
 def main() -> None:
     from _baseline import DEFAULT_REV, Baseline
 
@@ -293,7 +392,13 @@ def main() -> None:
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--notes", action="store_true", help="print this code's plan notes")
     parser.add_argument("--failure", action="store_true", help="the failure path only")
+    parser.add_argument("--holds", help="objects: can the hand hold them at all (a probe)")
+    parser.add_argument("--seed", type=int, default=0, help="--holds: the probe's seed")
     args = parser.parse_args()
+    if args.holds:
+        for spec in args.holds.split(","):
+            holds_probe(spec, args.seed)
+        return
     base = None if args.no_baseline else Baseline(__file__, args.baseline)
     if args.failure:
         try:

@@ -49,7 +49,10 @@ Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
 the finger spacing apart, and the thumb must span the object's narrowest
 width within the hand's span); a plan that fails it has an empty ranking
-and a note. ``time_budget`` [s] bounds the whole search: stages and
+and a note. The held stage does not hold a triple one of whose contacts
+leaves a fingertip no room (:data:`TIP_ROOM`, :func:`tip_room`: the sphere
+would enter the object deeper than the IK accepts). ``time_budget`` [s]
+bounds the whole search: stages and
 strategies are not started once it is spent, the hand-first search and the
 IK stop dispatching work, and the note says what ran. The IK runs in
 chunks of :data:`IK_CHUNK` candidates and starts no chunk once ``top``
@@ -136,6 +139,7 @@ __all__ = [
     "regions_of",
     "screen_candidates",
     "solve_candidates",
+    "tip_room",
     "validate_request",
 ]
 
@@ -166,6 +170,15 @@ SKIP_NEAR_FAILED = True
 #: When none of a held grasp's screened candidates is reached, its fill-ins are probed
 #: (the first :data:`PROBE_CANDIDATES`, the rest only when one is reached).
 PROBE_FILL_INS = True
+
+#: Held stage (no contacts given): a triple is not held when one of its contacts leaves
+#: a fingertip no room (:func:`tip_room`): the surface is closer than
+#: ``r - tip_m - penetration_m`` (the IK's default tolerances) to the fingertip sphere's
+#: target centre ``P + r n``, or that centre is inside the object. The IK accepts a
+#: sphere centre only within ``tip_m`` of that target, so the sphere would enter the
+#: object deeper than ``penetration_m`` with any hand configuration (up to the convex
+#: decomposition's error on non-convex meshes): such a hold is bound to fail.
+TIP_ROOM = True
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -393,6 +406,30 @@ def reach_test(req: PlanRequest) -> str:
             "cannot oppose its thumb to the other fingers across it (try --scale)"
         )
     return ""
+
+
+def tip_room(req: PlanRequest, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Per contact (points and unit outward normals, (n, 3)), whether a fingertip fits.
+
+    True when, for some finger of the hand (radius ``r``), the fingertip
+    sphere's target centre ``P + r n`` lies outside the object and at least
+    ``r - tip_m - penetration_m`` from its surface (default
+    :class:`~handgrasp.ik.tolerances.IKTolerances`); see :data:`TIP_ROOM`.
+    """
+    from handgrasp.ik.tolerances import IKTolerances
+
+    tol = IKTolerances()
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    fits = np.zeros(len(pts), dtype=bool)
+    for r in sorted({float(f.tip_radius) for f in req.hand.fingers}):
+        centres = pts + r * nrm
+        _closest, _faces, gap = req.polyhedron.locate(centres)
+        room = np.asarray(gap) >= r - tol.tip_m - tol.penetration_m
+        if room.any():
+            room[room] &= ~np.asarray(req.polyhedron.mesh.contains(centres[room]), dtype=bool)
+        fits |= room
+    return fits
 
 
 def initial_triples(
@@ -1070,6 +1107,11 @@ class SearchState:
     #: The held stage skipped its wide-span pass (the object is no wider than the
     #: default span and the first pass tried its whole pool).
     span_skipped: bool = False
+    #: Triples of the held stage not held: a contact leaves a fingertip no room
+    #: (:data:`TIP_ROOM`).
+    no_room: int = 0
+    #: Triples the held stage tried (held, failed to hold, or not held for want of room).
+    hold_tried: int = 0
 
     def add(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -1176,6 +1218,11 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             start[0] += 1
             req.report("holds", start[0], len(pool))
             t = time.perf_counter()
+            state.hold_tried += 1
+            if TIP_ROOM and not tip_room(req, triple.points, triple.normals).all():
+                state.no_room += 1
+                hold_time += time.perf_counter() - t
+                continue
             held = held_grasp(req, triple, gen)
             hold_time += time.perf_counter() - t
             if held is not None:
@@ -1221,7 +1268,26 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
                 f"{len(state.triples)} sampled"
             )
         state.notes.append(note)
+    if state.no_room and (best is None or not best.feasible):
+        state.notes.append(_no_room_note(req, state))
     return best
+
+
+def _no_room_note(req: PlanRequest, state: SearchState) -> str:
+    """Why some triples of the held stage were not held (:data:`TIP_ROOM`)."""
+    r = min(f.tip_radius for f in req.hand.fingers)
+    head = (
+        f"the hand holds none of the {state.hold_tried} initial grasps tried with thumb and "
+        "two fingers; "
+        if state.held == 0
+        else ""
+    )
+    return head + (
+        f"{state.no_room} of the {state.hold_tried} initial grasps tried were not held: one of "
+        f"their contacts leaves a {r * 1e3:g} mm fingertip no room (the sphere would enter "
+        "the object deeper than the IK accepts, e.g. in a crease between convex parts; "
+        "TIP_ROOM)"
+    )
 
 
 def _pass_key(req: PlanRequest, plan_: Plan) -> tuple[int, int]:

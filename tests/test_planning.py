@@ -548,3 +548,85 @@ def test_slide_fixed_point_gives_what_every_round_gives(monkeypatch):
         if a is not None:
             assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert len(runs[True][1]) < len(runs[False][1])
+
+
+def _request(poly: Polyhedron) -> planning.PlanRequest:
+    return planning.validate_request(
+        poly, hand(), MU, None, top=32, backend="pinocchio", workers=1, initial_tries=3,
+        max_assignments=2, max_starts=4, hand_first=True, hold_initial=True,
+        time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+
+
+def test_tip_room_against_trimesh_closest_points():
+    # The frame x1.5 (non-convex): random surface points, and contacts in its inner
+    # corners. Oracle: trimesh's own closest point and containment of P + r n.
+    import trimesh
+
+    from handgrasp.ik.tolerances import IKTolerances
+
+    poly = _poly("frame", 1.5)
+    req = _request(poly)
+    pts, tri = trimesh.sample.sample_surface(poly.mesh, 400, seed=5)
+    nrm = poly.normals[poly.triangle_faces[np.asarray(tri)]]
+    got = planning.tip_room(req, pts, nrm)
+    r = hand().fingers[0].tip_radius
+    tol = IKTolerances()
+    centres = np.asarray(pts) + r * nrm
+    _c, dist, _t = trimesh.proximity.closest_point(poly.mesh, centres)
+    want = (dist >= r - tol.tip_m - tol.penetration_m) & ~poly.mesh.contains(centres)
+    assert got.tolist() == want.tolist()
+    assert 0 < int(got.sum()) < len(got)  # both kinds occur on this mesh
+
+
+def test_triples_without_tip_room_are_not_held(monkeypatch):
+    # The frame x1.5: the held stage holds only the triples with room for every
+    # fingertip; the others are counted and named in the note (TIP_ROOM).
+    poly = _poly("frame", 1.5)
+    req = _request(poly)
+    state = planning.SearchState()
+    planning._triples(req, state, np.random.default_rng(0))
+    roomy = [bool(planning.tip_room(req, t.points, t.normals).all()) for t in state.triples]
+    assert 0 < sum(roomy) < len(roomy)
+    asked: list = []
+
+    def no_hold(_req, triple, _gen, faces=None):
+        asked.append(triple)
+        return None
+
+    monkeypatch.setattr(planning, "held_grasp", no_hold)
+    planning._held_auto(req, state, np.random.default_rng(1))
+    # The first pass's pool is state.triples (a wide-span pass samples its own).
+    first = [i for i, t in enumerate(state.triples) if any(t is a for a in asked)]
+    assert first == [i for i, ok in enumerate(roomy) if ok]
+    assert all(planning.tip_room(req, t.points, t.normals).all() for t in asked)
+    assert state.no_room >= roomy.count(False)
+    assert state.hold_tried == len(asked) + state.no_room
+    assert any("TIP_ROOM" in n and f"{state.no_room} of the" in n for n in state.notes)
+
+
+def test_triples_without_tip_room_are_not_held_by_any_finger_pair():
+    # The rule is a necessary test: on the frame x1.5, no finger pair holds a triple
+    # it skips (every pair of TRIPLE_FINGER_PAIRS, 3 IK starts each).
+    from handgrasp import hand_grasps as hg
+    from handgrasp.ik.pinocchio_backend import GraspTargets, solve_pinocchio
+    from handgrasp.ik.tolerances import IKTolerances
+    from handgrasp.regions import initial_contacts
+
+    poly = _poly("frame", 1.5)
+    req = _request(poly)
+    gen = np.random.default_rng(2)
+    triples = planning.initial_triples(req, np.random.default_rng(0))
+    skipped = [t for t in triples if not planning.tip_room(req, t.points, t.normals).all()]
+    assert skipped
+    for t in skipped[:3]:
+        snapped = initial_contacts(poly, t)
+        order = hg._thumb_first(snapped.normals)
+        pts, nrm = snapped.points[order], snapped.normals[order]
+        for a, b in hg.TRIPLE_FINGER_PAIRS:
+            targets = GraspTargets.build(hand(), pts, nrm, MU, {"thumb": 0, a: 1, b: 2})
+            res = solve_pinocchio(
+                hand(), targets, obstacle=poly.mesh, tolerances=IKTolerances(), rng=gen,
+                max_starts=3,
+            )  # fmt: skip
+            assert not res.feasible
