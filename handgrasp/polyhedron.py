@@ -503,7 +503,7 @@ def _face_arrays(poly: Polyhedron) -> FaceArrays:
     centres = origins + np.einsum("nk,nkj->nj", c2, axes)
     adj = poly.triangle_faces[np.asarray(poly.mesh.face_adjacency, dtype=int).reshape(-1, 2)]
     adj = np.sort(adj[adj[:, 0] != adj[:, 1]], axis=1)
-    adj = np.unique(adj, axis=0) if len(adj) else np.zeros((0, 2), dtype=int)
+    adj = _unique_pairs(adj, n)[0] if len(adj) else np.zeros((0, 2), dtype=int)
     return FaceArrays(
         normals=readonly(np.array([f.normal for f in faces]).reshape(n, 3)),
         offsets=readonly(np.array([f.offset for f in faces], dtype=float)),
@@ -615,8 +615,20 @@ def _split_caps(faces_in: np.ndarray, verts: np.ndarray, tiny: np.ndarray) -> np
 
 def _edge_counts(m: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges, shape (k, 2), and how many triangles use each."""
-    edges, counts = np.unique(np.sort(m.edges, axis=1), axis=0, return_counts=True)
-    return edges, counts
+    return _unique_pairs(np.sort(np.asarray(m.edges), axis=1), len(m.vertices))
+
+
+def _unique_pairs(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(pairs, axis=0, return_counts=True)`` for integer pairs in ``[0, n)``.
+
+    Each row becomes one integer ``a * n + b`` (same order as the rows sorted
+    lexicographically), which a one-dimensional unique sorts several times faster.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if n <= 0 or n > 2**31:  # keys would overflow int64: the generic path
+        return np.unique(pairs, axis=0, return_counts=True)  # type: ignore[no-any-return]
+    keys, counts = np.unique(pairs[:, 0] * n + pairs[:, 1], return_counts=True)
+    return np.column_stack([keys // n, keys % n]), counts
 
 
 def _repair(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> list[str]:
@@ -1012,38 +1024,42 @@ def _merge_planar_faces(
         _, labels = connected_components(graph, directed=False)
     else:
         labels = np.arange(n_tri)
-    order = np.argsort(labels, kind="stable")
-    splits = np.flatnonzero(np.diff(labels[order])) + 1
-    comps = np.split(order, splits)
-    sizes = np.diff(np.r_[0, splits, n_tri])
-    # Lone triangles are flat by definition and get their faces in one batch.
-    single = np.flatnonzero(np.bincount(labels)[labels] == 1)
-    groups: list[np.ndarray] = [single[k : k + 1] for k in range(len(single))]
-    for comp, sz in zip(comps, sizes, strict=True):
-        if sz > 1:
-            groups.extend(
-                _split_until_flat(
-                    comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol
-                )
-            )
-    # Deterministic order: by descending area, ties by lowest triangle index.
+    # Lone triangles are flat by definition and get their faces in one batch; only
+    # the components of several triangles are split into groups one by one.
+    counts = np.bincount(labels)
+    lone_tri = np.flatnonzero(counts[labels] == 1)
+    many = np.flatnonzero(counts[labels] > 1)
+    order = many[np.argsort(labels[many], kind="stable")]
+    comps = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1) if len(order) else []
+    multi: list[np.ndarray] = []
+    for comp in comps:
+        multi.extend(
+            _split_until_flat(comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol)
+        )
+    # A split can leave single triangles: lone faces too.
+    lone_tri = np.concatenate([lone_tri, [int(g[0]) for g in multi if len(g) == 1]]).astype(int)
+    multi = [g for g in multi if len(g) > 1]
+    # Deterministic order: by descending area, ties by lowest triangle index
+    # (groups numbered lone triangles first, then the others).
     areas = np.asarray(m.area_faces)
-    g_area = np.array([float(areas[g].sum()) if len(g) > 1 else areas[g[0]] for g in groups])
-    g_min = np.array([int(g.min()) if len(g) > 1 else int(g[0]) for g in groups])
+    n_lone = len(lone_tri)
+    g_area = np.concatenate([areas[lone_tri], [float(areas[g].sum()) for g in multi]])
+    g_min = np.concatenate([lone_tri, [int(g.min()) for g in multi]]).astype(int)
     rank = np.lexsort((g_min, -g_area))
-    groups = [groups[k] for k in rank]
+    position = np.empty(len(rank), dtype=int)
+    position[rank] = np.arange(len(rank))
     tri_faces = np.empty(n_tri, dtype=int)
-    for idx, g in enumerate(groups):
-        tri_faces[g] = idx
-    is_single = np.array([len(g) == 1 for g in groups], dtype=bool)
-    faces: list[Face | None] = [None] * len(groups)
-    lone = np.flatnonzero(is_single)
+    tri_faces[lone_tri] = position[:n_lone]
+    for k, g in enumerate(multi):
+        tri_faces[g] = position[n_lone + k]
+    faces: list[Face | None] = [None] * len(rank)
+    lone = np.flatnonzero(rank < n_lone)
     if len(lone):
-        tri_idx = np.array([groups[k][0] for k in lone], dtype=int)
+        tri_idx = lone_tri[rank[lone]]
         for k, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
             faces[k] = face
-    for k in np.flatnonzero(~is_single):
-        faces[k] = _make_face(int(k), groups[k], m, normals, areas)
+    for k in np.flatnonzero(rank >= n_lone):
+        faces[k] = _make_face(int(k), multi[rank[k] - n_lone], m, normals, areas)
     return tuple(f for f in faces if f is not None), tri_faces
 
 
@@ -1073,18 +1089,20 @@ def _lone_faces(
     # Shared read-only blocks; each face holds views of its rows.
     n, origin, axes = readonly(n.copy()), readonly(origin), readonly(axes)
     tri_col = readonly(tri_idx.reshape(-1, 1).copy())
+    # Positional arguments from lists: a tenth of a second less on 80 000 faces.
     return [
-        Face(
-            index=int(index[i]),
-            normal=n[i],
-            offset=float(offset[i]),
-            area=float(areas[tri_idx[i]]),
-            origin=origin[i],
-            axes=axes[i],
-            polygon=polys[i],
-            triangles=tri_col[i],
+        Face(*row)
+        for row in zip(
+            index.tolist(),
+            list(n),
+            offset.tolist(),
+            areas[tri_idx].tolist(),
+            list(origin),
+            list(axes),
+            polys.tolist(),
+            list(tri_col),
+            strict=True,
         )
-        for i in range(k)
     ]
 
 
