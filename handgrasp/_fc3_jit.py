@@ -264,3 +264,72 @@ def triples(
             m = alpha - _alpha_star(f, alpha, fc, f_at, resolution, g, theta, brk)
             margins[t] = max(m, 0.0) if fc else min(m, 0.0)
     return verdict, margins
+
+
+#: :func:`single` status: the triple was decided here.
+SINGLE_OK = 0
+#: :func:`single` status: not decided here (a non-finite value, a normal near zero,
+#: contacts near coincident or collinear): the caller's full validation decides.
+SINGLE_CHECK = 1
+
+
+@_jit
+def single(both: np.ndarray, alpha: float, resolution: float) -> tuple[int, bool, float]:
+    """Verdict and margin of ONE triple, with the input checks done in the same pass.
+
+    ``both`` is (6, 3): the three points, then the three outward normals (not
+    yet normalised; they are normalised in place). Returns ``(status, verdict,
+    margin)``; with ``status == SINGLE_CHECK`` nothing is decided: some value is
+    not finite, a normal is (nearly) zero, or the contacts are (nearly)
+    coincident or collinear -- the thresholds of ``handgrasp.closure``'s checks
+    are met within a factor of two, so that whenever this returns a result those
+    checks (exactly rounded there) pass. The arithmetic after the checks is the
+    batched kernel's (:func:`triples`): the same verdict and margin.
+    """
+    for r in range(6):
+        for d in range(3):
+            if not math.isfinite(both[r, d]):
+                return SINGLE_CHECK, False, math.nan
+    for r in range(3, 6):
+        x, y, z = both[r, 0], both[r, 1], both[r, 2]
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm < 2e-12:
+            return SINGLE_CHECK, False, math.nan
+        both[r, 0] = x / norm
+        both[r, 1] = y / norm
+        both[r, 2] = z / norm
+    points = both[:3]
+    # Coincident or collinear contacts (handgrasp.closure._check_degenerate_three).
+    sq = np.zeros(3)
+    for d in range(3):
+        c = (points[0, d] + points[1, d] + points[2, d]) / 3.0
+        for i in range(3):
+            sq[i] += (points[i, d] - c) ** 2
+    size = math.sqrt(max(max(sq[0], sq[1]), sq[2]))
+    reach = 2.0 * COLLINEAR_TOL * max(size, 1e-300)
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        dx = points[a, 0] - points[b, 0]
+        dy = points[a, 1] - points[b, 1]
+        dz = points[a, 2] - points[b, 2]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) <= reach:
+            return SINGLE_CHECK, False, math.nan
+    e1 = points[1] - points[0]
+    e2 = points[2] - points[0]
+    cx = e1[1] * e2[2] - e1[2] * e2[1]
+    cy = e1[2] * e2[0] - e1[0] * e2[2]
+    cz = e1[0] * e2[1] - e1[1] * e2[0]
+    frob = sq[0] + sq[1] + sq[2]
+    prod = (cx * cx + cy * cy + cz * cz) / 3.0
+    s0_sq = 0.5 * (frob + math.sqrt(max(frob * frob - 4.0 * prod, 0.0)))
+    s1_sq = prod / s0_sq if s0_sq > 0.0 else 0.0
+    if s1_sq <= 4.0 * COLLINEAR_TOL * COLLINEAR_TOL * s0_sq:
+        return SINGLE_CHECK, False, math.nan
+    f = np.empty(_FRAME)
+    g = np.empty((12, 2))
+    theta = np.empty(12)
+    brk = np.empty(3)
+    _frame(points, both[3:], f)
+    f_at = _slack(f, alpha, g, theta)
+    fc = f_at > 0.0
+    m = alpha - _alpha_star(f, alpha, fc, f_at, resolution, g, theta, brk)
+    return SINGLE_OK, fc, max(m, 0.0) if fc else min(m, 0.0)

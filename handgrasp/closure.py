@@ -256,6 +256,9 @@ def force_closure(points: npt.ArrayLike, normals: npt.ArrayLike, mu: float) -> F
             are all collinear.
     """
     alpha = math.atan(as_mu(mu))
+    fast = _single_triple(points, normals, alpha)
+    if fast is not None:
+        return fast
     pts = as_points("points", points)
     nrm = as_unit_vectors("normals", normals)
     if pts.shape != nrm.shape:
@@ -272,6 +275,38 @@ def force_closure(points: npt.ArrayLike, normals: npt.ArrayLike, mu: float) -> F
         verdict, margins = _triples(pts[None], nrm[None], alpha, True, MARGIN_RESOLUTION)
         return _result_from_margin(bool(verdict[0]), float(margins[0]), alpha)
     return _force_closure_many(pts, nrm, alpha)
+
+
+def _single_triple(
+    points: npt.ArrayLike, normals: npt.ArrayLike, alpha: float
+) -> ForceClosureResult | None:
+    """:func:`force_closure` of three contacts in one compiled call, or None.
+
+    The fast path of one triple: the input checks and the test run in the
+    compiled kernel's :func:`~handgrasp._fc3_jit.single` (a few microseconds
+    instead of the hundred of the validation and batch machinery). None --
+    the caller's full path then decides and raises the usual errors -- when the
+    kernel is unavailable (numba missing or ``JIT_ENV=0``), the input is not two
+    (3, 3) arrays of numbers, or the kernel leaves the triple to the full checks.
+    Verdict and margin are those of the batched path.
+    """
+    kernel = _jit_kernel()
+    if kernel is None:
+        return None
+    try:
+        pts = np.asarray(points, dtype=float)
+        nrm = np.asarray(normals, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if pts.shape != (3, 3) or nrm.shape != (3, 3):
+        return None
+    # A fresh writable C-contiguous (6, 3) block: one compiled signature for every input.
+    status, verdict, margin = kernel.single(  # type: ignore[attr-defined]
+        np.concatenate((pts, nrm)), alpha, MARGIN_RESOLUTION
+    )
+    if status != 0:
+        return None
+    return _result_from_margin(bool(verdict), float(margin), alpha)
 
 
 def _check_degenerate(pts: np.ndarray) -> None:

@@ -1056,10 +1056,10 @@ def _merge_planar_faces(
     lone = np.flatnonzero(rank < n_lone)
     if len(lone):
         tri_idx = lone_tri[rank[lone]]
-        for k, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
-            faces[k] = face
-    for k in np.flatnonzero(rank >= n_lone):
-        faces[k] = _make_face(int(k), multi[rank[k] - n_lone], m, normals, areas)
+        for at, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
+            faces[at] = face
+    for at in np.flatnonzero(rank >= n_lone):
+        faces[at] = _make_face(int(at), multi[rank[at] - n_lone], m, normals, areas)
     return tuple(f for f in faces if f is not None), tri_faces
 
 
