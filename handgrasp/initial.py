@@ -146,8 +146,56 @@ def _sample_points(
     pts = pts - (np.einsum("ij,ij->i", pts, normals) - fa.offsets[faces])[:, None] * normals
     # Samples lie on their faces; keep those at least the clearance from the face boundary.
     uv = fa.to_plane(faces, pts)
-    uniq, inv = np.unique(faces, return_inverse=True)
-    edge = shapely.distance(shapely.boundary(fa.polygons[uniq])[inv], shapely.points(uv))
-    keep = edge >= clearance * np.sqrt(fa.areas[faces])
+    need = clearance * np.sqrt(fa.areas[faces])
+    keep, unsure = _clear_of_triangle_edges(poly, faces, uv, need)
+    if unsure.any():
+        uniq, inv = np.unique(faces[unsure], return_inverse=True)
+        edge = shapely.distance(
+            shapely.boundary(fa.polygons[uniq])[inv], shapely.points(uv[unsure])
+        )
+        keep[unsure] = edge >= need[unsure]
     pts, faces = pts[keep][:n], faces[keep][:n]
     return pts, faces
+
+
+#: Below this fraction of the face's size (sqrt of area) a closed-form distance to
+#: the boundary is too close to the clearance (or to zero) to decide: shapely decides.
+_UNSURE = 1e-9
+
+
+def _clear_of_triangle_edges(
+    poly: Polyhedron, faces: np.ndarray, uv: np.ndarray, need: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which points are at least ``need`` from their face's boundary: (keep, unsure).
+
+    On a face that is one triangle the distance from a point inside it to the
+    boundary is its smallest distance to the three edge lines, which needs no
+    geometry objects. ``unsure`` marks the points this leaves to shapely: those on
+    other faces, and those within ``_UNSURE`` of the face size of the clearance,
+    of the boundary, or outside it (rounding), so that the result is shapely's.
+    """
+    import shapely
+
+    fa = poly.face_arrays
+    keep = np.zeros(len(faces), dtype=bool)
+    simple = (fa.ring_counts == 3) & (shapely.get_type_id(fa.polygons) == 3)
+    simple &= shapely.get_num_interior_rings(fa.polygons) == 0
+    tri = simple[faces]
+    if not tri.any():
+        return keep, np.ones(len(faces), dtype=bool)
+    rows = np.flatnonzero(tri)
+    f = faces[rows]
+    corners = fa.ring_start[f][:, None] + np.arange(3)  # (k, 3) vertex indices
+    flat_faces = np.repeat(f, 3)
+    v = fa.to_plane(flat_faces, fa.ring_points[corners.reshape(-1)]).reshape(-1, 3, 2)
+    e = np.roll(v, -1, axis=1) - v  # edge k runs from vertex k to k + 1
+    rel = uv[rows, None, :] - v
+    cross = e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0]
+    orient = np.sign(e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0])  # +1 counter-clockwise
+    dist = (orient[:, None] * cross / np.linalg.norm(e, axis=2)).min(axis=1)
+    slack = _UNSURE * np.sqrt(fa.areas[f])
+    sure = (dist >= slack) & (np.abs(dist - need[rows]) > slack)
+    keep[rows[sure]] = dist[sure] >= need[rows[sure]]
+    unsure = np.ones(len(faces), dtype=bool)
+    unsure[rows[sure]] = False
+    return keep, unsure
