@@ -486,12 +486,20 @@ def _face_arrays(poly: Polyhedron) -> FaceArrays:
     polygons[:] = [f.polygon for f in faces]
     origins = np.array([f.origin for f in faces]).reshape(n, 3)
     axes = np.array([f.axes for f in faces]).reshape(n, 2, 3)
-    parts, part_face = shapely.get_parts(polygons, return_index=True)
-    rings = shapely.get_exterior_ring(parts)
-    coords, ring_idx = shapely.get_coordinates(rings, return_index=True)
+    # The outer rings' vertices. A polygon without holes gives them directly (no
+    # new geometry objects); multi-polygons and holed ones go through their parts.
+    simple = (shapely.get_type_id(polygons) == 3) & (shapely.get_num_interior_rings(polygons) == 0)
+    plain = np.flatnonzero(simple)
+    coords_a, face_a = shapely.get_coordinates(polygons[plain], return_index=True)
+    face_a = plain[face_a]
+    parts, part_face = shapely.get_parts(polygons[~simple], return_index=True)
+    coords_b, ring_b = shapely.get_coordinates(shapely.get_exterior_ring(parts), return_index=True)
+    face_b = np.flatnonzero(~simple)[part_face[ring_b]]
     # Drop each ring's closing point (a repeat of its first).
-    last = np.r_[ring_idx[1:] != ring_idx[:-1], True]
-    coords, vface = coords[~last], part_face[ring_idx[~last]]
+    last_a = np.r_[face_a[1:] != face_a[:-1], True] if len(face_a) else np.zeros(0, dtype=bool)
+    last_b = np.r_[ring_b[1:] != ring_b[:-1], True] if len(ring_b) else np.zeros(0, dtype=bool)
+    coords = np.concatenate([coords_a[~last_a], coords_b[~last_b]]).reshape(-1, 2)
+    vface = np.concatenate([face_a[~last_a], face_b[~last_b]]).astype(int)
     order = np.argsort(vface, kind="stable")
     coords, vface = coords[order], vface[order]
     ring_start = np.searchsorted(vface, np.arange(n + 1))
