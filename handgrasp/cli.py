@@ -202,12 +202,16 @@ def cmd_regions(args: argparse.Namespace) -> int:
     import numpy as np
 
     from handgrasp._io import check_output_paths, json_text, write_all
-    from handgrasp.plan_command import ProgressBar
     from handgrasp.regions import contact_regions
     from handgrasp.selection import select_candidates
 
     outs = check_output_paths({"--json": args.json, "--html": args.html}, force=args.force)
-    bar = ProgressBar(sys.stderr, "regions") if ProgressBar.wanted(sys.stderr, False) else None
+    bar = None
+    isatty = getattr(sys.stderr, "isatty", None)
+    if isatty is not None and isatty():  # plan_command (the bar) only on a terminal
+        from handgrasp.plan_command import ProgressBar
+
+        bar = ProgressBar(sys.stderr, "regions")
     done = 0
 
     def stages(name: str) -> None:
@@ -406,8 +410,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- #
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``handgrasp`` command."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser of the ``handgrasp`` command.
+
+    With ``command`` (the subcommand about to run), the options of the
+    subcommands whose modules would have to be imported for them (``ik``,
+    ``plan``, ``gait``, ``batch``, ``simulate``) are added for that one only --
+    the others keep their names and help -- so that a command does not import
+    the others' modules. None builds every subcommand in full.
+    """
+
+    def wanted(name: str) -> bool:
+        return command is None or command == name
+
     from handgrasp import __version__
 
     parser = OneLineParser(
@@ -424,10 +439,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("hands", help="list the bundled hand models")
     p.set_defaults(func=cmd_hands)
 
-    from handgrasp.ik.command import add_ik_arguments
-
     p = sub.add_parser("ik", help="precision-grasp IK feasibility of four contacts")
-    add_ik_arguments(p)
+    if wanted("ik"):
+        from handgrasp.ik.command import add_ik_arguments
+
+        add_ik_arguments(p)
     p.set_defaults(func=cmd_ik)
 
     p = sub.add_parser("regions", help="regions where a fourth finger keeps three FC grasps")
@@ -470,35 +486,39 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output(p)
     p.set_defaults(func=cmd_closure)
 
-    from handgrasp.plan_command import add_plan_arguments
-
     p = sub.add_parser("plan", help="ranked four-finger gaiting grasps a hand reaches")
-    _add_mesh_args(p)
-    _add_mu(p)
-    add_plan_arguments(p)
-    _add_output(p, html=True)
+    if wanted("plan"):
+        from handgrasp.plan_command import add_plan_arguments
+
+        _add_mesh_args(p)
+        _add_mu(p)
+        add_plan_arguments(p)
+        _add_output(p, html=True)
     p.set_defaults(func=cmd_plan)
 
-    from handgrasp.gait_command import add_gait_arguments
-
     p = sub.add_parser("gait", help="a finger gait: one finger moved at a time, palm fixed")
-    _add_mesh_args(p)
-    _add_mu(p)
-    add_gait_arguments(p)
-    _add_output(p, html=True)
+    if wanted("gait"):
+        from handgrasp.gait_command import add_gait_arguments
+
+        _add_mesh_args(p)
+        _add_mu(p)
+        add_gait_arguments(p)
+        _add_output(p, html=True)
     p.set_defaults(func=cmd_gait)
 
-    from handgrasp.batch_command import add_batch_arguments, cmd_batch
-
     p = sub.add_parser("batch", help="plan many objects as Dask tasks, with a summary table")
-    add_batch_arguments(p)
-    p.set_defaults(func=cmd_batch)
+    if wanted("batch"):
+        from handgrasp.batch_command import add_batch_arguments, cmd_batch
 
-    from handgrasp.sim_command import add_sim_arguments
+        add_batch_arguments(p)
+        p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("simulate", help="MuJoCo hold and lift tests of a plan's grasps")
-    add_sim_arguments(p)
-    _add_output(p, html=True)
+    if wanted("simulate"):
+        from handgrasp.sim_command import add_sim_arguments
+
+        add_sim_arguments(p)
+        _add_output(p, html=True)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("demo", help="plan on a bundled object with the Allegro hand")
@@ -543,8 +563,11 @@ JIT_ENV = "HANDGRASP_JIT"
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # The subcommand, when it comes first (options before it are only --help/--version).
+    command = argv[0] if argv and not argv[0].startswith("-") else None
+    parser = build_parser(command)
+    args = parser.parse_args(_join_negative_values(argv))
     switched = args.command != "batch" and JIT_ENV not in os.environ
     if switched:
         # One object per process: importing numba and loading its cached kernels costs
