@@ -6,8 +6,9 @@ For each icosphere (radius 6 cm, subdivisions 3..6: 1 280, 5 120, 20 480 and
 81 920 faces, written as STL files to a temporary folder) it runs the command a
 user types, ``handgrasp regions MESH --auto --seed 0``, as a child process and
 reports its wall time (median of N runs, Python start-up and imports
-included) and its peak resident memory (from the child's rusage), then the
-cost per face as it grows. In the same run, one child per size also reports
+included), its CPU time (user + system, median; steadier than the wall time on
+a shared machine) and its peak resident memory (from the child's rusage), then
+the cost per face as it grows. In the same run, one child per size also reports
 the in-process split: load, initial grasp, regions. The baseline is the same
 command on the smallest mesh: the ratio column says how the cost grows
 against the face count.
@@ -43,7 +44,7 @@ print(json.dumps({"import": t1 - t0, "load": t2 - t1, "initial": t3 - t2, "regio
 """
 
 
-def run_measured(argv: list[str]) -> tuple[float, float, str]:
+def run_measured(argv: list[str]) -> tuple[float, float, str, float]:
     t0 = time.perf_counter()
     r, w = os.pipe()
     pid = os.fork()
@@ -65,7 +66,8 @@ def run_measured(argv: list[str]) -> tuple[float, float, str]:
     wall = time.perf_counter() - t0
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"{' '.join(argv)} failed with status {status}")
-    return wall, usage.ru_maxrss / 1024.0, b"".join(chunks).decode()
+    cpu = usage.ru_utime + usage.ru_stime
+    return wall, usage.ru_maxrss / 1024.0, b"".join(chunks).decode(), cpu
 
 
 def main() -> None:
@@ -80,26 +82,30 @@ def main() -> None:
             mesh = trimesh.creation.icosphere(subdivisions=sub, radius=0.06)
             path = Path(tmp) / f"icosphere{sub}.stl"
             mesh.export(path)
-            walls, peaks = [], []
+            walls, peaks, cpus = [], [], []
             for _ in range(args.runs):
-                wall, peak, _ = run_measured([exe, "regions", str(path), "--auto", "--seed", "0"])
+                wall, peak, _, cpu = run_measured(
+                    [exe, "regions", str(path), "--auto", "--seed", "0"]
+                )
                 walls.append(wall)
                 peaks.append(peak)
-            _, _, out = run_measured([sys.executable, "-c", SPLIT, str(path)])
+                cpus.append(cpu)
+            _, _, out, _ = run_measured([sys.executable, "-c", SPLIT, str(path)])
             split = json.loads(out.strip().splitlines()[-1])
-            rows.append((len(mesh.faces), statistics.median(walls), max(peaks), split))
+            cpu = statistics.median(cpus)
+            rows.append((len(mesh.faces), statistics.median(walls), max(peaks), split, cpu))
     base_faces, base_wall = rows[0][0], rows[0][1]
     print(
         "handgrasp regions ICOSPHERE.stl --auto --seed 0 (child process, median of "
         f"{args.runs}; peak RSS over the runs)"
     )
     print(
-        f"{'faces':>7} {'wall':>8} {'peak':>9} {'ms/face':>8} {'x smallest':>11} | "
+        f"{'faces':>7} {'wall':>8} {'cpu':>7} {'peak':>9} {'ms/face':>8} {'x smallest':>11} | "
         f"{'import':>7} {'load':>6} {'initial':>8} {'regions':>8} {'regions#':>9} {'patches':>8}"
     )
-    for faces, wall, peak, sp in rows:
+    for faces, wall, peak, sp, cpu in rows:
         print(
-            f"{faces:>7} {wall:7.2f}s {peak:6.0f} MiB {wall / faces * 1e3:8.3f} "
+            f"{faces:>7} {wall:7.2f}s {cpu:6.2f}s {peak:6.0f} MiB {wall / faces * 1e3:8.3f} "
             f"{wall / base_wall:6.1f} (faces x{faces / base_faces:g}) | "
             f"{sp['import']:6.2f}s {sp['load']:5.2f}s {sp['initial']:7.2f}s {sp['regions']:7.2f}s "
             f"{sp['n_regions']:>9} {sp['n_patches']:>8}"
