@@ -277,7 +277,7 @@ SINGLE_CHECK = 1
 def single(both: np.ndarray, alpha: float, resolution: float) -> tuple[int, bool, float]:
     """Verdict and margin of ONE triple, with the input checks done in the same pass.
 
-    ``both`` is (6, 3): the three points, then the three outward normals (not
+    ``both`` is (2, 3, 3): the three points, then the three outward normals (not
     yet normalised; they are normalised in place). Returns ``(status, verdict,
     margin)``; with ``status == SINGLE_CHECK`` nothing is decided: some value is
     not finite, a normal is (nearly) zero, or the contacts are (nearly)
@@ -286,39 +286,49 @@ def single(both: np.ndarray, alpha: float, resolution: float) -> tuple[int, bool
     checks (exactly rounded there) pass. The arithmetic after the checks is the
     batched kernel's (:func:`triples`): the same verdict and margin.
     """
-    for r in range(6):
+    points = both[0]
+    normals = both[1]
+    for r in range(3):
         for d in range(3):
-            if not math.isfinite(both[r, d]):
+            if not (math.isfinite(points[r, d]) and math.isfinite(normals[r, d])):
                 return SINGLE_CHECK, False, math.nan
-    for r in range(3, 6):
-        x, y, z = both[r, 0], both[r, 1], both[r, 2]
+    for r in range(3):
+        x, y, z = normals[r, 0], normals[r, 1], normals[r, 2]
         norm = math.sqrt(x * x + y * y + z * z)
         if norm < 2e-12:
             return SINGLE_CHECK, False, math.nan
-        both[r, 0] = x / norm
-        both[r, 1] = y / norm
-        both[r, 2] = z / norm
-    points = both[:3]
+        normals[r, 0] = x / norm
+        normals[r, 1] = y / norm
+        normals[r, 2] = z / norm
     # Coincident or collinear contacts (handgrasp.closure._check_degenerate_three).
-    sq = np.zeros(3)
+    sq0 = sq1 = sq2 = 0.0
     for d in range(3):
         c = (points[0, d] + points[1, d] + points[2, d]) / 3.0
-        for i in range(3):
-            sq[i] += (points[i, d] - c) ** 2
-    size = math.sqrt(max(max(sq[0], sq[1]), sq[2]))
-    reach = 2.0 * COLLINEAR_TOL * max(size, 1e-300)
-    for a, b in ((0, 1), (0, 2), (1, 2)):
-        dx = points[a, 0] - points[b, 0]
-        dy = points[a, 1] - points[b, 1]
-        dz = points[a, 2] - points[b, 2]
-        if math.sqrt(dx * dx + dy * dy + dz * dz) <= reach:
-            return SINGLE_CHECK, False, math.nan
-    e1 = points[1] - points[0]
-    e2 = points[2] - points[0]
-    cx = e1[1] * e2[2] - e1[2] * e2[1]
-    cy = e1[2] * e2[0] - e1[0] * e2[2]
-    cz = e1[0] * e2[1] - e1[1] * e2[0]
-    frob = sq[0] + sq[1] + sq[2]
+        sq0 += (points[0, d] - c) ** 2
+        sq1 += (points[1, d] - c) ** 2
+        sq2 += (points[2, d] - c) ** 2
+    reach = 2.0 * COLLINEAR_TOL * max(math.sqrt(max(max(sq0, sq1), sq2)), 1e-300)
+    for a in range(2):
+        for b in range(a + 1, 3):
+            dx = points[a, 0] - points[b, 0]
+            dy = points[a, 1] - points[b, 1]
+            dz = points[a, 2] - points[b, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) <= reach:
+                return SINGLE_CHECK, False, math.nan
+    e1x, e1y, e1z = (
+        points[1, 0] - points[0, 0],
+        points[1, 1] - points[0, 1],
+        points[1, 2] - points[0, 2],
+    )
+    e2x, e2y, e2z = (
+        points[2, 0] - points[0, 0],
+        points[2, 1] - points[0, 1],
+        points[2, 2] - points[0, 2],
+    )
+    cx = e1y * e2z - e1z * e2y
+    cy = e1z * e2x - e1x * e2z
+    cz = e1x * e2y - e1y * e2x
+    frob = sq0 + sq1 + sq2
     prod = (cx * cx + cy * cy + cz * cz) / 3.0
     s0_sq = 0.5 * (frob + math.sqrt(max(frob * frob - 4.0 * prod, 0.0)))
     s1_sq = prod / s0_sq if s0_sq > 0.0 else 0.0
@@ -328,7 +338,7 @@ def single(both: np.ndarray, alpha: float, resolution: float) -> tuple[int, bool
     g = np.empty((12, 2))
     theta = np.empty(12)
     brk = np.empty(3)
-    _frame(points, both[3:], f)
+    _frame(points, normals, f)
     f_at = _slack(f, alpha, g, theta)
     fc = f_at > 0.0
     m = alpha - _alpha_star(f, alpha, fc, f_at, resolution, g, theta, brk)

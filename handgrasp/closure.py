@@ -300,9 +300,9 @@ def _single_triple(
         return None
     if pts.shape != (3, 3) or nrm.shape != (3, 3):
         return None
-    # A fresh writable C-contiguous (6, 3) block: one compiled signature for every input.
+    # A fresh writable C-contiguous (2, 3, 3) block: one compiled signature for every input.
     status, verdict, margin = kernel.single(  # type: ignore[attr-defined]
-        np.concatenate((pts, nrm)), alpha, MARGIN_RESOLUTION
+        np.stack((pts, nrm)), alpha, MARGIN_RESOLUTION
     )
     if status != 0:
         return None
