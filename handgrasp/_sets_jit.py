@@ -490,3 +490,209 @@ def half_plane_points(
                     uv[n, 1] = v
                     n += 1
     return rows[:n], uv[:n]
+
+
+@_jit
+def _div(a: float, b: float) -> float:
+    """``a / b`` as NumPy gives it (inf or nan for b == 0, no exception)."""
+    if b != 0.0:
+        return a / b
+    if a == 0.0 or a != a:
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+@_jit
+def _conic_at(
+    th: float,
+    ca: float,
+    sa: float,
+    h: float,
+    nk: float,
+    nb1: float,
+    nb2: float,
+    geo: np.ndarray,
+    lo0: float,
+    lo1: float,
+    hi0: float,
+    hi1: float,
+    uv: np.ndarray,
+) -> bool:
+    """The conic point of generator angle ``th`` into ``uv`` (2,); whether it is valid.
+
+    ``geo`` rows: a2, k2, b12, b22 (the apex and the directions in the face frame).
+    """
+    c, s = math.cos(th), math.sin(th)
+    ng = ca * nk + sa * (c * nb1 + s * nb2)
+    t = _div(h, ng)
+    for k in range(2):
+        g2 = ca * geo[1, k] + sa * (c * geo[2, k] + s * geo[3, k])
+        uv[k] = geo[0, k] + t * g2
+    ok = t > 0.0 and math.isfinite(t)
+    return ok and lo0 <= uv[0] <= hi0 and lo1 <= uv[1] <= hi1
+
+
+@_jit
+def conic_points(
+    apex: np.ndarray,
+    axis: np.ndarray,
+    b1: np.ndarray,
+    b2: np.ndarray,
+    origin: np.ndarray,
+    frame: np.ndarray,
+    normal: np.ndarray,
+    offset: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    alpha: float,
+    tol: float,
+    theta0: int,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``region_sets._conic_points`` row by row: the same initial generators, box
+    crossings and refinement rounds, each row's points in the order the NumPy
+    path leaves them (sorted by angle, then any points of an unfinished last
+    round). Returns (row, uv), rows ascending."""
+    m = apex.shape[0]
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cos2 = ca * ca
+    two_pi = 2.0 * math.pi
+    cap_out = max(m * (theta0 + 8), 16)
+    out_row = np.empty(cap_out, dtype=np.int64)
+    out_uv = np.empty((cap_out, 2))
+    n_out = 0
+    geo = np.empty((4, 2))
+    p = np.empty(2)
+    cap = 4 * (theta0 + 8)
+    th = np.empty(cap)
+    pts = np.empty((cap, 2))
+    corners = np.empty((4, 2))
+    w0, e = np.empty(3), np.empty(3)
+    for r in range(m):
+        h = offset[r] - (
+            normal[r, 0] * apex[r, 0] + normal[r, 1] * apex[r, 1] + normal[r, 2] * apex[r, 2]
+        )
+        nk = normal[r, 0] * axis[r, 0] + normal[r, 1] * axis[r, 1] + normal[r, 2] * axis[r, 2]
+        nb1 = normal[r, 0] * b1[r, 0] + normal[r, 1] * b1[r, 1] + normal[r, 2] * b1[r, 2]
+        nb2 = normal[r, 0] * b2[r, 0] + normal[r, 1] * b2[r, 1] + normal[r, 2] * b2[r, 2]
+        for k in range(2):
+            geo[0, k] = (
+                (apex[r, 0] - origin[r, 0]) * frame[r, k, 0]
+                + (apex[r, 1] - origin[r, 1]) * frame[r, k, 1]
+                + (apex[r, 2] - origin[r, 2]) * frame[r, k, 2]
+            )
+            geo[1, k] = (
+                axis[r, 0] * frame[r, k, 0]
+                + axis[r, 1] * frame[r, k, 1]
+                + axis[r, 2] * frame[r, k, 2]
+            )
+            geo[2, k] = (
+                b1[r, 0] * frame[r, k, 0] + b1[r, 1] * frame[r, k, 1] + b1[r, 2] * frame[r, k, 2]
+            )
+            geo[3, k] = (
+                b2[r, 0] * frame[r, k, 0] + b2[r, 1] * frame[r, k, 1] + b2[r, 2] * frame[r, k, 2]
+            )
+        lo0, lo1, hi0, hi1 = lo[r, 0], lo[r, 1], hi[r, 0], hi[r, 1]
+        n = 0
+        for i in range(theta0):
+            t0 = i * (two_pi / theta0)  # np.linspace's arithmetic
+            if _conic_at(t0, ca, sa, h, nk, nb1, nb2, geo, lo0, lo1, hi0, hi1, p):
+                th[n] = t0
+                pts[n, 0], pts[n, 1] = p[0], p[1]
+                n += 1
+        # Box edges p0 -> p1: where the edge meets the cone surface on its nappe;
+        # these are kept as they are (on the box up to rounding).
+        corners[0, 0], corners[0, 1] = lo0, lo1
+        corners[1, 0], corners[1, 1] = hi0, lo1
+        corners[2, 0], corners[2, 1] = hi0, hi1
+        corners[3, 0], corners[3, 1] = lo0, hi1
+        for ed in range(4):
+            q0, q1 = corners[ed], corners[(ed + 1) % 4]
+            for j in range(3):
+                w0[j] = (origin[r, j] + (q0[0] * frame[r, 0, j] + q0[1] * frame[r, 1, j])) - apex[
+                    r, j
+                ]
+                e[j] = (q1[0] - q0[0]) * frame[r, 0, j] + (q1[1] - q0[1]) * frame[r, 1, j]
+            ke = axis[r, 0] * e[0] + axis[r, 1] * e[1] + axis[r, 2] * e[2]
+            kw = axis[r, 0] * w0[0] + axis[r, 1] * w0[1] + axis[r, 2] * w0[2]
+            ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+            we = w0[0] * e[0] + w0[1] * e[1] + w0[2] * e[2]
+            ww = w0[0] * w0[0] + w0[1] * w0[1] + w0[2] * w0[2]
+            qa = ke**2 - cos2 * ee
+            qb = 2.0 * (kw * ke - cos2 * we)
+            qc = kw**2 - cos2 * ww
+            disc = qb * qb - 4.0 * qa * qc
+            sq = math.sqrt(max(disc, 0.0))
+            lin = _div(-qc, qb) if qa == 0.0 else math.nan
+            roots = (math.nan, math.nan)
+            if qa != 0.0 and disc >= 0.0:
+                roots = ((-qb - sq) / (2.0 * qa), (-qb + sq) / (2.0 * qa))
+            if roots[0] != roots[0]:
+                roots = (lin, roots[1])
+            for root in roots:
+                if not (root >= 0.0 and root <= 1.0):
+                    continue
+                wx, wy, wz = w0[0] + root * e[0], w0[1] + root * e[1], w0[2] + root * e[2]
+                if not (wx * axis[r, 0] + wy * axis[r, 1] + wz * axis[r, 2] > 0.0):
+                    continue
+                nw = max(math.sqrt(wx * wx + wy * wy + wz * wz), 1e-300)
+                wx, wy, wz = wx / nw, wy / nw, wz / nw
+                y = wx * b2[r, 0] + wy * b2[r, 1] + wz * b2[r, 2]
+                x = wx * b1[r, 0] + wy * b1[r, 1] + wz * b1[r, 2]
+                tc = math.atan2(y, x) % two_pi
+                _conic_at(tc, ca, sa, h, nk, nb1, nb2, geo, lo0, lo1, hi0, hi1, p)
+                th[n] = tc
+                pts[n, 0], pts[n, 1] = p[0], p[1]
+                n += 1
+        n_sorted = n
+        for _ in range(rounds):
+            if n == 0:
+                break
+            # Stable insertion sort by angle (the NumPy path's lexsort).
+            for i in range(1, n):
+                ti, ui, vi = th[i], pts[i, 0], pts[i, 1]
+                j = i - 1
+                while j >= 0 and th[j] > ti:
+                    th[j + 1] = th[j]
+                    pts[j + 1, 0], pts[j + 1, 1] = pts[j, 0], pts[j, 1]
+                    j -= 1
+                th[j + 1] = ti
+                pts[j + 1, 0], pts[j + 1, 1] = ui, vi
+            n_sorted = n
+            if 2 * n > th.shape[0]:
+                grown_th = np.empty(4 * n)
+                grown_th[:n] = th[:n]
+                grown_pts = np.empty((4 * n, 2))
+                grown_pts[:n] = pts[:n]
+                th, pts = grown_th, grown_pts
+            for i in range(n_sorted):
+                last = i == n_sorted - 1
+                nxt = 0 if last else i + 1
+                th1 = th[nxt] + (two_pi if last else 0.0)
+                mid = 0.5 * (th[i] + th1)
+                mok = _conic_at(mid, ca, sa, h, nk, nb1, nb2, geo, lo0, lo1, hi0, hi1, p)
+                c0, c1 = pts[nxt, 0] - pts[i, 0], pts[nxt, 1] - pts[i, 1]
+                length = math.sqrt(c0 * c0 + c1 * c1)
+                o0, o1 = p[0] - pts[i, 0], p[1] - pts[i, 1]
+                dev = abs(c0 * o1 - c1 * o0) / max(length, 1e-300)
+                if mok and dev > 0.5 * tol and nxt != i:
+                    th[n] = mid % two_pi
+                    pts[n, 0], pts[n, 1] = p[0], p[1]
+                    n += 1
+            if n == n_sorted:
+                break
+        if n_out + n > cap_out:
+            cap_out = 2 * (n_out + n)
+            grown_row = np.empty(cap_out, dtype=np.int64)
+            grown_row[:n_out] = out_row[:n_out]
+            grown_uv = np.empty((cap_out, 2))
+            grown_uv[:n_out] = out_uv[:n_out]
+            out_row, out_uv = grown_row, grown_uv
+        for i in range(n):
+            out_row[n_out] = r
+            out_uv[n_out, 0], out_uv[n_out, 1] = pts[i, 0], pts[i, 1]
+            n_out += 1
+        if th.shape[0] > cap:
+            th = np.empty(cap)
+            pts = np.empty((cap, 2))
+    return out_row[:n_out], out_uv[:n_out]
