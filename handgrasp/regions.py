@@ -898,11 +898,12 @@ class _Assembly:
     def _pair_faces(
         self, idx: np.ndarray, geoms: np.ndarray, starts: np.ndarray, ends: np.ndarray
     ) -> np.ndarray:
-        """Faces whose pieces are two polygons, neither the whole face, of two triples.
+        """Faces whose pieces are two polygons of two triples.
 
-        There the only region is their intersection (one convex clip), with
-        the one lift set of the two triples: :meth:`_pair_regions` does them
-        all at once instead of one :func:`_decompose` each.
+        There the only region is their intersection (one convex clip, or the
+        other piece where one is the whole face), with the one lift set of the
+        two triples: :meth:`_pair_regions` does them all at once instead of
+        one :func:`_decompose` each.
         """
         two = np.flatnonzero(ends - starts == 2)
         ok = np.zeros(len(starts), dtype=bool)
@@ -911,8 +912,6 @@ class _Assembly:
         a, b = starts[two], starts[two] + 1
         ok[two] = (
             (self.tri[idx[a]] != self.tri[idx[b]])
-            & ~self.whole[idx[a]]
-            & ~self.whole[idx[b]]
             & (shapely.get_type_id(geoms[a]) == 3)
             & (shapely.get_type_id(geoms[b]) == 3)
         )
@@ -935,7 +934,9 @@ class _Assembly:
         of triples j < k and none of the third, i, the face's only lift set is
         (j, k), on ``ga & gb``; it is the paper's R_i when both certificates
         are the pair (i, X) (the first certificate of both triples with i),
-        else completion (dropped without it). Pieces smaller than tol^2 go.
+        else completion (dropped without it). Where a piece is the whole face
+        the region is the other piece itself (as :func:`_decompose` takes it);
+        else the convex clip. Pieces smaller than tol^2 go.
         """
         if not len(faces):
             return []
@@ -950,7 +951,11 @@ class _Assembly:
         faces, i, paper, quick = faces[keep], i[keep], paper[keep], quick[keep]
         lo_g, hi_g = lo_g[keep], hi_g[keep]
         j, k = np.minimum(ta, tb)[keep], np.maximum(ta, tb)[keep]
-        got = rs_.clip_by_convex(lo_g, hi_g[:, None], quick)
+        wa, wb = self.whole[ca][keep], self.whole[cb][keep]
+        got = np.where(wa, gb[keep], ga[keep])  # a whole face: b (the face too if b is)
+        clip = ~wa & ~wb
+        if clip.any():
+            got[clip] = rs_.clip_by_convex(lo_g[clip], hi_g[clip][:, None], quick[clip])
         min_area = self.tol * self.tol
         cases = [_paper_case(x, inside) for x in range(3)]
         out = []

@@ -424,12 +424,14 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
     labels = ("pentakis60#0", "pentakis60#1", "prism#0", "random0", "random1")
     fa_cases = [(p, c) for label, p, c in CASES if label in labels]
     assert len(fa_cases) == len(labels)
-    calls = {"pair": 0}
+    calls = {"pair": 0, "whole": 0}
     real_pairs = reg._Assembly._pair_faces
 
-    def counted(self, *args):
-        got = real_pairs(self, *args)
+    def counted(self, idx, geoms, starts, ends):
+        got = real_pairs(self, idx, geoms, starts, ends)
         calls["pair"] += int(got.sum())
+        first = idx[starts[got]]
+        calls["whole"] += int((self.whole[first] | self.whole[idx[starts[got] + 1]]).sum())
         return got
 
     for poly, c in fa_cases:
@@ -446,8 +448,12 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
         assert _region_keys(fast) == _region_keys(slow)
         assert [r.patch for r in fast.regions] == [r.patch for r in slow.regions]
         _assert_same_polygons(poly, fast, slow, np.random.default_rng(3), 200)
-    # The batch did take faces (on pentakis60 most crossed faces have two pieces).
+    # The batch did take faces (on pentakis60 most crossed faces have two pieces),
+    # with the completion some with one piece the whole face (the region is then
+    # the other piece; those pieces are completion certificates).
     assert calls["pair"] >= 10
+    if completion:
+        assert calls["whole"] >= 5, calls
 
 
 def test_small_graph_components_number_like_scipy():
