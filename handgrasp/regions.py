@@ -1204,8 +1204,14 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     geoms[:] = [r.polygon for r in regions]
     area = shapely.area(geoms)
     total = np.bincount(label, weights=area)
+    # Largest first; areas equal up to rounding (1e-9 relative: symmetric faces)
+    # in the order of their first regions, so that rounding (the compiled and
+    # NumPy paths differ there) cannot swap their numbers.
+    desc = np.lexsort((np.arange(len(total)), -total))
+    t = total[desc]
+    tie_group = np.cumsum(np.r_[True, t[:-1] - t[1:] > 1e-9 * np.abs(t[:-1])])
     rank = np.empty(len(total), dtype=int)
-    rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
+    rank[desc[np.lexsort((desc, tie_group))]] = np.arange(len(total))
     patch = rank[label].tolist()
     return tuple(
         Region(r.face, r.lift, r.source, r.case, r.polygon, p)

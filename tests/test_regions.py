@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 import shapely.errors
 import trimesh
 from helpers import (
@@ -252,8 +253,9 @@ def test_patches_join_regions_of_adjacent_faces_with_one_lift_set():
     patches = rs.patches()
     assert len(rs.regions) > 100 and len(patches) < len(rs.regions) / 10
     adjacent = {tuple(e) for e in sphere.face_arrays.adjacency.tolist()}
-    areas = [p.area for p in patches]
-    assert areas == sorted(areas, reverse=True)
+    areas = np.array([p.area for p in patches])
+    # Largest first (areas equal up to rounding keep the order of their first regions).
+    assert np.all(areas[1:] <= areas[:-1] * (1 + 1e-9))
     for p in patches:
         assert {rs.regions[k].lift for k in p.regions} == {p.lift}
         # The patch's faces are connected through shared edges.
@@ -268,6 +270,35 @@ def test_patches_join_regions_of_adjacent_faces_with_one_lift_set():
         assert seen == faces
     doc = rs.to_json()
     assert {r["patch"] for r in doc["regions"]} == {p.id for p in patches}
+
+
+def test_patches_of_equal_area_are_numbered_by_their_first_region_not_by_rounding():
+    """Patches are numbered largest first; two whose areas differ by rounding only
+    (here a relative 1e-13, as the compiled and NumPy paths can) keep the order of
+    their first regions whichever is the larger, while a real difference ranks."""
+    from handgrasp import regions as reg
+
+    poly = objects.get("box")
+    fa = poly.face_arrays
+    adjacent = {tuple(e) for e in fa.adjacency.tolist()}
+    a, b = next(
+        (i, j) for i in range(poly.n_faces) for j in range(i + 1, poly.n_faces)
+        if (i, j) not in adjacent and abs(fa.areas[i] - fa.areas[j]) < 1e-12 * fa.areas[i]
+    )  # fmt: skip
+    c = next(k for k in range(poly.n_faces) if k not in (a, b) and fa.areas[k] < 0.9 * fa.areas[a])
+
+    def region(face, scale, lift=(0, 1)):
+        g = shapely.affinity.scale(fa.polygons[face], scale, scale)
+        return reg.Region(face, lift, "completion", None, g)
+
+    for s_a, s_b in ((1.0 + 1e-13, 1.0), (1.0, 1.0 + 1e-13)):
+        got = reg._with_patches(fa, [region(a, s_a), region(b, s_b)])
+        assert [r.patch for r in got] == [0, 1]
+    # A real difference in area ranks the larger first.
+    got = reg._with_patches(fa, [region(a, 0.5), region(b, 1.0)])
+    assert [r.patch for r in got] == [1, 0]
+    got = reg._with_patches(fa, [region(c, 1.0), region(a, 1.0, (0, 2))])
+    assert [r.patch for r in got] == [1, 0]
 
 
 def test_json_polygons_batch_matches_per_region_including_holes(region_sets):
