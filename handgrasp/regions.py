@@ -984,10 +984,10 @@ class _Assembly:
         table, fa = self.table, self.fa
         n_faces = len(fa.normals)
         cstat = self.cert_status()
-        exact_full = np.zeros((n_faces, 3), dtype=bool)
-        sel = ~self.is_chain & (cstat == FULL)
-        exact_full[self.face[sel], self.tri[sel]] = True
-        ch = np.flatnonzero(self.is_chain & ~exact_full[self.face, self.tri])
+        exact_full = np.zeros(3 * n_faces, dtype=bool)  # (face, triple), flat
+        at = 3 * self.face + self.tri
+        exact_full[at[~self.is_chain & (cstat == FULL)]] = True
+        ch = np.flatnonzero(self.is_chain & ~exact_full[at])
         if not len(ch):
             return
         rows, faces, tris = self.sets[ch, 0], self.face[ch], self.tri[ch]
@@ -1009,16 +1009,19 @@ class _Assembly:
         c_own, c_smp = pairs(f_of)
         # Coverage of each sample per triple by the exact certificates first:
         # a chain is tested only on the samples its triple's exact ones miss.
-        cov = np.zeros((len(suv), 3), dtype=bool)
+        # (The (sample, triple) tables are indexed flat, 3 * sample + triple:
+        # NumPy's 2-D fancy indexing costs several times more on these sizes.)
+        cov = np.zeros(3 * len(suv), dtype=bool)
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
         if len(live):
             # Certificates of whole faces cover every sample without a geometry.
             whole = cstat[live] == FULL
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
-            cov[e_smp, self.tri[live[whole]][e_own]] = True
+            cov[3 * e_smp + self.tri[live[whole]][e_own]] = True
             live = live[~whole]
         tri_p = tris[c_own]
-        need = ~cov[c_smp, tri_p]
+        at_p = 3 * c_smp + tri_p  # each pair's (sample, triple)
+        need = ~cov[at_p]
         if len(live):
             # Only faces where some chain sample is still open need the clipped geometries.
             open_face = np.zeros(len(uface), dtype=bool)
@@ -1032,8 +1035,8 @@ class _Assembly:
             test = np.flatnonzero(~inside_e)
             if len(test):
                 inside_e[test] = rs_.contains_points(geoms, e_own[test], suv[e_smp[test]])
-            cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
-            need &= ~cov[c_smp, tri_p]
+            cov[3 * e_smp[inside_e] + self.tri[live][e_own[inside_e]]] = True
+            need &= ~cov[at_p]
         c_in = np.zeros(len(c_own), dtype=bool)
         t = np.flatnonzero(need)
         c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
@@ -1042,9 +1045,10 @@ class _Assembly:
         # Samples whose triple an exact certificate covers are not tested: the
         # chain coverage matters only where ``cov`` is False, as before.
         chain_cov = np.zeros_like(cov)
-        chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
+        chain_cov[at_p[c_in]] = True
         other = cov | chain_cov
-        others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
+        base = 3 * c_smp
+        others = other[base + (tri_p + 1) % 3] | other[base + (tri_p + 2) % 3]
         useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
