@@ -696,3 +696,36 @@ def conic_points(
             th = np.empty(cap)
             pts = np.empty((cap, 2))
     return out_row[:n_out], out_uv[:n_out]
+
+
+@_jit
+def distances_to_rings(
+    xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, geom: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """Distance from ``pts[i]`` to geometry ``geom[i]`` (0 inside), rings as in
+    :func:`points_in_rings`: the least distance to a ring edge, or 0 where the
+    even-odd count puts the point inside (as GEOS's distance to a polygon)."""
+    n = geom.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        g = geom[i]
+        px, py = pts[i, 0], pts[i, 1]
+        odd = False
+        best = math.inf
+        for k in range(geom_ring[g], geom_ring[g + 1]):
+            for v in range(ring_start[k], ring_start[k + 1] - 1):
+                x0, y0 = xy[v, 0], xy[v, 1]
+                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
+                if (y0 > py) != (y1 > py):
+                    if px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
+                        odd = not odd
+                ex, ey = x1 - x0, y1 - y0
+                dx, dy = px - x0, py - y0
+                ee = ex * ex + ey * ey
+                t = 0.0
+                if ee > 0.0:
+                    t = min(max((dx * ex + dy * ey) / ee, 0.0), 1.0)
+                qx, qy = dx - t * ex, dy - t * ey
+                best = min(best, qx * qx + qy * qy)
+        out[i] = 0.0 if odd else math.sqrt(best)
+    return out

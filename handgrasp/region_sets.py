@@ -246,12 +246,40 @@ def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.
         used[owner] = True
         shapely.prepare(geoms[used])
         return shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])  # type: ignore[no-any-return]
+    coords, ring_start, geom_ring = ring_arrays(geoms)
+    return kernel.points_in_rings(  # type: ignore[no-any-return]
+        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
+        np.ascontiguousarray(xy, dtype=float),
+    )  # fmt: skip
+
+
+def ring_arrays(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rings of polygons / multipolygons as flat arrays for the compiled tests:
+    (closed ring vertices (v, 2), ring starts (r + 1,), each geometry's first ring (g + 1,))."""
     parts, part_of = shapely.get_parts(geoms, return_index=True)
     rings, ring_part = shapely.get_rings(parts, return_index=True)
     coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
     ring_start = np.searchsorted(coord_ring, np.arange(len(rings) + 1))
     geom_ring = np.searchsorted(part_of[ring_part], np.arange(len(geoms) + 1))
-    return kernel.points_in_rings(  # type: ignore[no-any-return]
+    return coords, ring_start, geom_ring
+
+
+def distances(
+    geoms: np.ndarray,
+    owner: np.ndarray,
+    xy: np.ndarray,
+    rings: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Distance from ``xy[i]`` to ``geoms[owner[i]]`` (0 inside), like GEOS's.
+
+    Compiled over the rings (``rings``: :func:`ring_arrays` of ``geoms``, if
+    already known) where numba is installed; else GEOS. The two differ by rounding.
+    """
+    kernel = _chain_kernel()
+    if kernel is None or not len(owner):
+        return shapely.distance(geoms[owner], shapely.points(xy))  # type: ignore[no-any-return]
+    coords, ring_start, geom_ring = ring_arrays(geoms) if rings is None else rings
+    return kernel.distances_to_rings(  # type: ignore[no-any-return]
         coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
         np.ascontiguousarray(xy, dtype=float),
     )  # fmt: skip

@@ -379,9 +379,28 @@ def disk_meets_faces(
     out &= gap - fa.radii[faces] < radius
     sel = np.flatnonzero(out & ~sure_in)
     if len(sel):
-        d = shapely.distance(fa.polygons[faces[sel]], shapely.points(foot[sel]))
+        rings = _face_rings(fa) if rs_.convex_kernel_available() else None
+        d = rs_.distances(fa.polygons, faces[sel], foot[sel], rings)
         out[sel] = d < radius[sel]
     return out
+
+
+#: The face polygons' rings (:func:`region_sets.ring_arrays`) per FaceArrays, by
+#: id with a weak reference that drops the entry with the arrays.
+_RINGS: dict[int, tuple[weakref.ref[FaceArrays], tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+
+def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ring arrays of every face polygon of ``fa``, built once."""
+    key = id(fa)
+    hit = _RINGS.get(key)
+    if hit is None or hit[0]() is not fa:
+
+        def drop(_ref: weakref.ref[FaceArrays]) -> None:
+            _RINGS.pop(key, None)
+
+        hit = _RINGS[key] = (weakref.ref(fa, drop), rs_.ring_arrays(fa.polygons))
+    return hit[1]
 
 
 # --------------------------------------------------------------------------- #

@@ -232,6 +232,41 @@ def test_compiled_point_in_geometry_equals_geos(monkeypatch):
     assert (shapely.get_num_interior_rings(shapely.get_parts(geoms)) > 0).sum() > 20
 
 
+def test_compiled_distances_equal_geos(monkeypatch):
+    """The compiled point-to-geometry distance is GEOS's (0 inside) up to rounding,
+    on polygons with holes, multipolygons and the face polygons of the built-ins;
+    the NumPy path is GEOS's itself."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(11)
+    geoms = []
+    for k in range(40):
+        c = rng.random(2) * 10
+        outer = shapely.Point(c).buffer(1.0 + rng.random(), quad_segs=int(rng.integers(1, 9)))
+        hole = shapely.Point(c + 0.3 * rng.standard_normal(2)).buffer(0.4)
+        other = shapely.box(*(c + 3.0), *(c + 3.5 + rng.random(2)))
+        holed = outer.difference(hole)
+        geoms.append(shapely.union(holed, other) if k % 2 else holed)
+    for name in ("frame", "l_block", "pentakis60"):
+        geoms.extend(objects.get(name).face_arrays.polygons)
+    geoms = np.array(geoms, dtype=object)
+    owner = rng.integers(0, len(geoms), 20000)
+    lo, hi = shapely.bounds(geoms[owner])[:, :2], shapely.bounds(geoms[owner])[:, 2:]
+    span = hi - lo
+    xy = lo - 0.5 * span + rng.random((len(owner), 2)) * 2.0 * span
+    want = shapely.distance(geoms[owner], shapely.points(xy))
+    monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+    got = rs.distances(geoms, owner, xy)
+    scale = np.abs(span).max(axis=1)
+    assert np.all(np.abs(got - want) <= 1e-12 * scale)
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    np.testing.assert_array_equal(rs.distances(geoms, owner, xy), want)
+    # Points inside and outside, in geometries with holes and in multipolygons.
+    assert 0.1 < (want == 0).mean() < 0.9
+    kinds = shapely.get_type_id(geoms[owner[want == 0]])
+    assert {3, 6} <= set(kinds.tolist())
+
+
 def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
     """The compiled polygon vertices of the RAY and LINE sets' half-planes are the
     NumPy path's, in the same order."""
