@@ -172,7 +172,12 @@ def _chain_kernel() -> Any:
 
 
 def clip_by_convex(
-    subjects: np.ndarray, clips: np.ndarray, convex: np.ndarray, *, jit: bool | None = None
+    subjects: np.ndarray,
+    clips: np.ndarray,
+    convex: np.ndarray,
+    *,
+    jit: bool | None = None,
+    subject_rings: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """``subjects[i]`` intersected with the convex polygons ``clips[i, :]`` (None: no clip).
 
@@ -181,7 +186,9 @@ def clip_by_convex(
     subject without holes) are clipped by the compiled Sutherland-Hodgman
     kernel where numba is installed (``jit=None``); the others, and every row
     with ``jit=False``, by GEOS. Both give the same set up to rounding; results
-    of zero area come back empty.
+    of zero area come back empty. ``subject_rings`` (vertices, ring starts as
+    :func:`exterior_rings` gives them, and each subject's ring) spares reading
+    the subjects' vertices when they are known already.
     """
     out = subjects.copy()
     kernel = _chain_kernel() if jit is not False else None
@@ -204,19 +211,26 @@ def clip_by_convex(
     clip_of = np.full(cl.shape, -1, dtype=np.int64)
     clip_of[has] = inverse.reshape(-1)
 
-    def rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
-        last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
-        xy, ring = xy[~last], ring[~last]
-        return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
-
-    s_xy, s_start = rings(sub)
-    c_xy, c_start = rings(uniq_geoms)
+    if subject_rings is None:
+        s_xy, s_start = exterior_rings(sub)
+        s_of = np.arange(len(rows), dtype=np.int64)
+    else:
+        s_xy, s_start, ring_of = subject_rings
+        s_of = np.ascontiguousarray(ring_of[rows], dtype=np.int64)
+    c_xy, c_start = exterior_rings(uniq_geoms)
     xy, start = kernel.clip_convex(  # type: ignore[union-attr]
-        s_xy, s_start, np.arange(len(rows), dtype=np.int64), c_xy, c_start, clip_of
+        s_xy, s_start, s_of, c_xy, c_start, clip_of
     )
     out[rows] = _ring_polygons(xy, start)
     return out
+
+
+def exterior_rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The polygons' exterior rings, not closed: (vertices (v, 2), starts (n + 1,))."""
+    xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+    last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
+    xy, ring = xy[~last], ring[~last]
+    return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
 
 
 def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:

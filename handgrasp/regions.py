@@ -385,13 +385,13 @@ def disk_meets_faces(
     return out
 
 
-#: The face polygons' rings (:func:`region_sets.ring_arrays`) per FaceArrays, by
-#: id with a weak reference that drops the entry with the arrays.
-_RINGS: dict[int, tuple[weakref.ref[FaceArrays], tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+#: Ring arrays of the face polygons per FaceArrays (by id, with a weak reference
+#: that drops the entry with the arrays): every ring (:func:`region_sets.ring_arrays`)
+#: and the open exterior rings (:func:`region_sets.exterior_rings`).
+_RINGS: dict[int, tuple[weakref.ref[FaceArrays], dict[str, Any]]] = {}
 
 
-def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ring arrays of every face polygon of ``fa``, built once."""
+def _face_ring_cache(fa: FaceArrays) -> dict[str, Any]:
     key = id(fa)
     hit = _RINGS.get(key)
     if hit is None or hit[0]() is not fa:
@@ -399,8 +399,24 @@ def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         def drop(_ref: weakref.ref[FaceArrays]) -> None:
             _RINGS.pop(key, None)
 
-        hit = _RINGS[key] = (weakref.ref(fa, drop), rs_.ring_arrays(fa.polygons))
+        hit = _RINGS[key] = (weakref.ref(fa, drop), {})
     return hit[1]
+
+
+def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ring arrays of every face polygon of ``fa``, built once."""
+    cache = _face_ring_cache(fa)
+    if "all" not in cache:
+        cache["all"] = rs_.ring_arrays(fa.polygons)
+    return cache["all"]  # type: ignore[no-any-return]
+
+
+def _face_exteriors(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray]:
+    """Open exterior rings of every face polygon of ``fa``, built once."""
+    cache = _face_ring_cache(fa)
+    if "exterior" not in cache:
+        cache["exterior"] = rs_.exterior_rings(fa.polygons)
+    return cache["exterior"]  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------- #
@@ -890,9 +906,11 @@ class _Assembly:
             clips[m, level] = self.polys[s[m]]
         whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
         f = self.face[certs]
-        geoms = rs_.clip_by_convex(
-            self.fa.polygons[f], clips, _convex_faces(self.poly, f) & ~whole, jit=jit
-        )
+        convex = _convex_faces(self.poly, f) & ~whole
+        rings = None
+        if convex.any() and jit is not False and rs_.convex_kernel_available():
+            rings = (*_face_exteriors(self.fa), f)  # the subjects are the face polygons
+        geoms = rs_.clip_by_convex(self.fa.polygons[f], clips, convex, jit=jit, subject_rings=rings)
         return geoms, whole
 
     def _geometries(self, certs: np.ndarray) -> np.ndarray:

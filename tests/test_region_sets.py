@@ -329,6 +329,13 @@ def test_compiled_convex_clipping_equals_geos():
     assert shapely.is_valid(fast).all()
     assert ((shapely.area(slow) > 1e-12) == ~shapely.is_empty(fast)).all()
     assert 0.2 * n < (~shapely.is_empty(fast)).sum() < 0.9 * n
+    # Subjects given by their rings (a shuffled table, as the face polygons'):
+    # the same results exactly.
+    perm = rng.permutation(n)
+    table = rs.exterior_rings(subjects[perm])
+    ring_of = np.argsort(perm)
+    given = rs.clip_by_convex(subjects, clips, convex, jit=True, subject_rings=(*table, ring_of))
+    assert all(a.equals_exact(b, 0.0) for a, b in zip(given, fast, strict=True))
     # The scalar form used by the face decomposition: one convex pair at a time.
     met = 0
     for a, b in zip(subjects[3:100], clips[3:100, 0], strict=True):
