@@ -442,21 +442,27 @@ class _Certs:
     """Certificates: (face, triple c, pair contact or -1, up to three set rows)."""
 
     def __init__(self) -> None:
-        self.parts: list[tuple[np.ndarray, ...]] = []
+        # Blocks as given; the arrays are built once, in :meth:`arrays`.
+        self.parts: list[tuple[np.ndarray, int, int, tuple[np.ndarray | int, ...]]] = []
 
     def add(self, face: np.ndarray, c: int, first: int, *sets: np.ndarray | int) -> None:
-        m = len(face)
-        cols = np.full((m, 3), -1)
-        for j, s in enumerate(sets):
-            cols[:, j] = s
-        self.parts.append((face, np.full(m, c), np.full(m, first), cols))
+        self.parts.append((face, c, first, sets))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not self.parts:
             z = np.zeros(0, dtype=int)
             return z, z, z, np.zeros((0, 3), dtype=int)
-        face, c, first, sets = (np.concatenate(x) for x in zip(*self.parts, strict=True))
-        return face, c, first, sets.reshape(-1, 3)
+        sizes = [len(p[0]) for p in self.parts]
+        face = np.concatenate([p[0] for p in self.parts])
+        c = np.repeat(np.array([p[1] for p in self.parts], dtype=int), sizes)
+        first = np.repeat(np.array([p[2] for p in self.parts], dtype=int), sizes)
+        sets = np.full((len(face), 3), -1)
+        lo = 0
+        for (_, _, _, cols), m in zip(self.parts, sizes, strict=True):
+            for j, col in enumerate(cols):
+                sets[lo : lo + m, j] = col
+            lo += m
+        return face, c, first, sets
 
 
 #: Largest (point, face) batch of the concurrent certificates' disk tests done at once.
