@@ -913,10 +913,11 @@ class _Assembly:
         whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
         f = self.face[certs]
         convex = _convex_faces(self.poly, f) & ~whole
-        rings = None
+        extra: dict[str, Any] = {}
         if convex.any() and jit is not False and rs_.convex_kernel_available():
-            rings = (*_face_exteriors(self.fa), f)  # the subjects are the face polygons
-        geoms = rs_.clip_by_convex(self.fa.polygons[f], clips, convex, jit=jit, subject_rings=rings)
+            # The subjects are the face polygons: their rings from the table.
+            extra["subject_rings"] = (*_face_exteriors(self.fa), f)
+        geoms = rs_.clip_by_convex(self.fa.polygons[f], clips, convex, jit=jit, **extra)
         return geoms, whole
 
     def _geometries(self, certs: np.ndarray) -> np.ndarray:
