@@ -697,20 +697,11 @@ def _conic_points(
     ``t = h / (n . g)``, ``h = offset - n . apex``; valid where t > 0. Box
     crossings of the conic are added exactly (roots along the box edges), and
     samples are refined until the middle of every arc between neighbours is
-    within ``tol`` of their chord. Compiled (row by row, the same points up to
-    rounding) where numba is installed. Returns (row of each point, uv (p, 2)).
+    within ``tol`` of their chord. Returns (row of each point, uv (p, 2)).
     """
     m = len(apex)
-    b1, b2 = tangent_basis(axis)
-    kernel = _chain_kernel()
-    if kernel is not None:
-        # The same points row by row in compiled code (no temporaries per round).
-        return kernel.conic_points(  # type: ignore[no-any-return]
-            *(np.ascontiguousarray(x, dtype=float)
-              for x in (apex, axis, b1, b2, origin, frame, normal, offset, lo, hi)),
-            alpha, tol, _THETA0, _REFINE_ROUNDS,
-        )  # fmt: skip
     ca, sa = math.cos(alpha), math.sin(alpha)
+    b1, b2 = tangent_basis(axis)
     h = offset - _dot(normal, apex)
     nk, nb1, nb2 = _dot(normal, axis), _dot(normal, b1), _dot(normal, b2)
     a2 = np.einsum("mj,mkj->mk", apex - origin, frame)

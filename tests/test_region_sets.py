@@ -384,45 +384,8 @@ def test_compiled_convex_hulls_equal_geos():
         )
 
 
-def test_compiled_conic_points_equal_the_numpy_path(monkeypatch):
-    """The compiled conic sampling gives the NumPy path's points: the same number
-    per row, in the same order, equal up to rounding. The kernel evaluates the
-    same formulas with scalar libm trigonometry and sums in its own order, where
-    NumPy uses its vectorised sin/cos and einsum: the points differ by a few
-    units in the last place (~1e-17 m here), so 1e-12 of the object size is a
-    bound with a wide margin that a wrong arc, root or refinement step (off by
-    at least the tolerance, 1e-3 of the size) cannot meet."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the NumPy path exists")
-    compared = 0
-    for _, poly, table in TABLES:
-        fa = poly.face_arrays
-        tol = reg.DEFAULT_TOLERANCE * poly.size
-        r = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
-        f = table.face[r]
-        axis = table.axis[r] * np.where(table.kind[r] == rs.RAY, table.sense[r], 1.0)[:, None]
-        args = (
-            table.apex[r], axis, fa.origins[f], fa.axes[f], fa.normals[f], fa.offsets[f],
-            fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol, table.alpha, tol,
-        )  # fmt: skip
-        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fr, fuv = rs._conic_points(*args)
-        monkeypatch.setenv("HANDGRASP_JIT", "0")
-        sr, suv = rs._conic_points(*args)
-        # The NumPy path keeps its rows sorted (but for an unfinished last
-        # round); each row's own order is what the kernel keeps.
-        order = np.argsort(sr, kind="stable")
-        np.testing.assert_array_equal(fr, sr[order])
-        assert np.abs(fuv - suv[order]).max() <= 1e-12 * poly.size
-        compared += len(fr)
-    assert compared > 3000, compared
-
-
-def test_inner_polygons_of_the_compiled_kernels_are_the_numpy_paths(monkeypatch):
-    """Inner polygons with the compiled kernels (conic points, hull) and with the
-    NumPy path and GEOS's hull are the same polygons up to rounding: the conic
-    points differ by a few ulps (see the test above; the hulls alone are
-    compared exactly in test_compiled_convex_hulls_equal_geos)."""
+def test_inner_polygons_of_the_compiled_hull_are_the_numpy_paths(monkeypatch):
+    """Inner polygons with the compiled hull and with GEOS's are the same polygons."""
     if rs._chain_kernel() is None:
         pytest.skip("numba is not installed: only the GEOS path exists")
     compared = 0
@@ -436,7 +399,7 @@ def test_inner_polygons_of_the_compiled_kernels_are_the_numpy_paths(monkeypatch)
         slow = rs.inner_polygons(table, fa, rows, tol)
         np.testing.assert_array_equal(shapely.is_empty(fast), shapely.is_empty(slow))
         both = ~shapely.is_empty(slow)
-        assert (shapely.hausdorff_distance(fast[both], slow[both]) <= 1e-12 * poly.size).all()
+        assert shapely.equals(fast[both], slow[both]).all()
         np.testing.assert_allclose(shapely.area(fast), shapely.area(slow), rtol=1e-12)
         compared += int(both.sum())
     assert compared >= 300
