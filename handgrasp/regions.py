@@ -379,9 +379,44 @@ def disk_meets_faces(
     out &= gap - fa.radii[faces] < radius
     sel = np.flatnonzero(out & ~sure_in)
     if len(sel):
-        d = shapely.distance(fa.polygons[faces[sel]], shapely.points(foot[sel]))
+        rings = _face_rings(fa) if rs_.convex_kernel_available() else None
+        d = rs_.distances(fa.polygons, faces[sel], foot[sel], rings)
         out[sel] = d < radius[sel]
     return out
+
+
+#: Ring arrays of the face polygons per FaceArrays (by id, with a weak reference
+#: that drops the entry with the arrays): every ring (:func:`region_sets.ring_arrays`)
+#: and the open exterior rings (:func:`region_sets.exterior_rings`).
+_RINGS: dict[int, tuple[weakref.ref[FaceArrays], dict[str, Any]]] = {}
+
+
+def _face_ring_cache(fa: FaceArrays) -> dict[str, Any]:
+    key = id(fa)
+    hit = _RINGS.get(key)
+    if hit is None or hit[0]() is not fa:
+
+        def drop(_ref: weakref.ref[FaceArrays]) -> None:
+            _RINGS.pop(key, None)
+
+        hit = _RINGS[key] = (weakref.ref(fa, drop), {})
+    return hit[1]
+
+
+def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ring arrays of every face polygon of ``fa``, built once."""
+    cache = _face_ring_cache(fa)
+    if "all" not in cache:
+        cache["all"] = rs_.ring_arrays(fa.polygons)
+    return cache["all"]  # type: ignore[no-any-return]
+
+
+def _face_exteriors(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray]:
+    """Open exterior rings of every face polygon of ``fa``, built once."""
+    cache = _face_ring_cache(fa)
+    if "exterior" not in cache:
+        cache["exterior"] = rs_.exterior_rings(fa.polygons)
+    return cache["exterior"]  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------- #
@@ -407,21 +442,27 @@ class _Certs:
     """Certificates: (face, triple c, pair contact or -1, up to three set rows)."""
 
     def __init__(self) -> None:
-        self.parts: list[tuple[np.ndarray, ...]] = []
+        # Blocks as given; the arrays are built once, in :meth:`arrays`.
+        self.parts: list[tuple[np.ndarray, int, int, tuple[np.ndarray | int, ...]]] = []
 
     def add(self, face: np.ndarray, c: int, first: int, *sets: np.ndarray | int) -> None:
-        m = len(face)
-        cols = np.full((m, 3), -1)
-        for j, s in enumerate(sets):
-            cols[:, j] = s
-        self.parts.append((face, np.full(m, c), np.full(m, first), cols))
+        self.parts.append((face, c, first, sets))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not self.parts:
             z = np.zeros(0, dtype=int)
             return z, z, z, np.zeros((0, 3), dtype=int)
-        face, c, first, sets = (np.concatenate(x) for x in zip(*self.parts, strict=True))
-        return face, c, first, sets.reshape(-1, 3)
+        sizes = [len(p[0]) for p in self.parts]
+        face = np.concatenate([p[0] for p in self.parts])
+        c = np.repeat(np.array([p[1] for p in self.parts], dtype=int), sizes)
+        first = np.repeat(np.array([p[2] for p in self.parts], dtype=int), sizes)
+        sets = np.full((len(face), 3), -1)
+        lo = 0
+        for (_, _, _, cols), m in zip(self.parts, sizes, strict=True):
+            for j, col in enumerate(cols):
+                sets[lo : lo + m, j] = col
+            lo += m
+        return face, c, first, sets
 
 
 #: Largest (point, face) batch of the concurrent certificates' disk tests done at once.
@@ -871,9 +912,12 @@ class _Assembly:
             clips[m, level] = self.polys[s[m]]
         whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
         f = self.face[certs]
-        geoms = rs_.clip_by_convex(
-            self.fa.polygons[f], clips, _convex_faces(self.poly, f) & ~whole, jit=jit
-        )
+        convex = _convex_faces(self.poly, f) & ~whole
+        extra: dict[str, Any] = {}
+        if convex.any() and jit is not False and rs_.convex_kernel_available():
+            # The subjects are the face polygons: their rings from the table.
+            extra["subject_rings"] = (*_face_exteriors(self.fa), f)
+        geoms = rs_.clip_by_convex(self.fa.polygons[f], clips, convex, jit=jit, **extra)
         return geoms, whole
 
     def _geometries(self, certs: np.ndarray) -> np.ndarray:
@@ -898,11 +942,12 @@ class _Assembly:
     def _pair_faces(
         self, idx: np.ndarray, geoms: np.ndarray, starts: np.ndarray, ends: np.ndarray
     ) -> np.ndarray:
-        """Faces whose pieces are two polygons, neither the whole face, of two triples.
+        """Faces whose pieces are two polygons of two triples.
 
-        There the only region is their intersection (one convex clip), with
-        the one lift set of the two triples: :meth:`_pair_regions` does them
-        all at once instead of one :func:`_decompose` each.
+        There the only region is their intersection (one convex clip, or the
+        other piece where one is the whole face), with the one lift set of the
+        two triples: :meth:`_pair_regions` does them all at once instead of
+        one :func:`_decompose` each.
         """
         two = np.flatnonzero(ends - starts == 2)
         ok = np.zeros(len(starts), dtype=bool)
@@ -911,8 +956,6 @@ class _Assembly:
         a, b = starts[two], starts[two] + 1
         ok[two] = (
             (self.tri[idx[a]] != self.tri[idx[b]])
-            & ~self.whole[idx[a]]
-            & ~self.whole[idx[b]]
             & (shapely.get_type_id(geoms[a]) == 3)
             & (shapely.get_type_id(geoms[b]) == 3)
         )
@@ -935,7 +978,9 @@ class _Assembly:
         of triples j < k and none of the third, i, the face's only lift set is
         (j, k), on ``ga & gb``; it is the paper's R_i when both certificates
         are the pair (i, X) (the first certificate of both triples with i),
-        else completion (dropped without it). Pieces smaller than tol^2 go.
+        else completion (dropped without it). Where a piece is the whole face
+        the region is the other piece itself (as :func:`_decompose` takes it);
+        else the convex clip. Pieces smaller than tol^2 go.
         """
         if not len(faces):
             return []
@@ -950,7 +995,11 @@ class _Assembly:
         faces, i, paper, quick = faces[keep], i[keep], paper[keep], quick[keep]
         lo_g, hi_g = lo_g[keep], hi_g[keep]
         j, k = np.minimum(ta, tb)[keep], np.maximum(ta, tb)[keep]
-        got = rs_.clip_by_convex(lo_g, hi_g[:, None], quick)
+        wa, wb = self.whole[ca][keep], self.whole[cb][keep]
+        got = np.where(wa, gb[keep], ga[keep])  # a whole face: b (the face too if b is)
+        clip = ~wa & ~wb
+        if clip.any():
+            got[clip] = rs_.clip_by_convex(lo_g[clip], hi_g[clip][:, None], quick[clip])
         min_area = self.tol * self.tol
         cases = [_paper_case(x, inside) for x in range(3)]
         out = []
@@ -979,10 +1028,10 @@ class _Assembly:
         table, fa = self.table, self.fa
         n_faces = len(fa.normals)
         cstat = self.cert_status()
-        exact_full = np.zeros((n_faces, 3), dtype=bool)
-        sel = ~self.is_chain & (cstat == FULL)
-        exact_full[self.face[sel], self.tri[sel]] = True
-        ch = np.flatnonzero(self.is_chain & ~exact_full[self.face, self.tri])
+        exact_full = np.zeros(3 * n_faces, dtype=bool)  # (face, triple), flat
+        at = 3 * self.face + self.tri
+        exact_full[at[~self.is_chain & (cstat == FULL)]] = True
+        ch = np.flatnonzero(self.is_chain & ~exact_full[at])
         if not len(ch):
             return
         rows, faces, tris = self.sets[ch, 0], self.face[ch], self.tri[ch]
@@ -1004,16 +1053,19 @@ class _Assembly:
         c_own, c_smp = pairs(f_of)
         # Coverage of each sample per triple by the exact certificates first:
         # a chain is tested only on the samples its triple's exact ones miss.
-        cov = np.zeros((len(suv), 3), dtype=bool)
+        # (The (sample, triple) tables are indexed flat, 3 * sample + triple:
+        # NumPy's 2-D fancy indexing costs several times more on these sizes.)
+        cov = np.zeros(3 * len(suv), dtype=bool)
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
         if len(live):
             # Certificates of whole faces cover every sample without a geometry.
             whole = cstat[live] == FULL
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
-            cov[e_smp, self.tri[live[whole]][e_own]] = True
+            cov[3 * e_smp + self.tri[live[whole]][e_own]] = True
             live = live[~whole]
         tri_p = tris[c_own]
-        need = ~cov[c_smp, tri_p]
+        at_p = 3 * c_smp + tri_p  # each pair's (sample, triple)
+        need = ~cov[at_p]
         if len(live):
             # Only faces where some chain sample is still open need the clipped geometries.
             open_face = np.zeros(len(uface), dtype=bool)
@@ -1027,8 +1079,8 @@ class _Assembly:
             test = np.flatnonzero(~inside_e)
             if len(test):
                 inside_e[test] = rs_.contains_points(geoms, e_own[test], suv[e_smp[test]])
-            cov[e_smp[inside_e], self.tri[live][e_own[inside_e]]] = True
-            need &= ~cov[c_smp, tri_p]
+            cov[3 * e_smp[inside_e] + self.tri[live][e_own[inside_e]]] = True
+            need &= ~cov[at_p]
         c_in = np.zeros(len(c_own), dtype=bool)
         t = np.flatnonzero(need)
         c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
@@ -1037,9 +1089,10 @@ class _Assembly:
         # Samples whose triple an exact certificate covers are not tested: the
         # chain coverage matters only where ``cov`` is False, as before.
         chain_cov = np.zeros_like(cov)
-        chain_cov[c_smp[c_in], tris[c_own[c_in]]] = True
+        chain_cov[at_p[c_in]] = True
         other = cov | chain_cov
-        others = other[c_smp, (tri_p + 1) % 3] | other[c_smp, (tri_p + 2) % 3]
+        base = 3 * c_smp
+        others = other[base + (tri_p + 1) % 3] | other[base + (tri_p + 2) % 3]
         useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
@@ -1199,8 +1252,14 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     geoms[:] = [r.polygon for r in regions]
     area = shapely.area(geoms)
     total = np.bincount(label, weights=area)
+    # Largest first; areas equal up to rounding (1e-9 relative: symmetric faces)
+    # in the order of their first regions, so that rounding (the compiled and
+    # NumPy paths differ there) cannot swap their numbers.
+    desc = np.lexsort((np.arange(len(total)), -total))
+    t = total[desc]
+    tie_group = np.cumsum(np.r_[True, t[:-1] - t[1:] > 1e-9 * np.abs(t[:-1])])
     rank = np.empty(len(total), dtype=int)
-    rank[np.lexsort((np.arange(len(total)), -total))] = np.arange(len(total))
+    rank[desc[np.lexsort((desc, tie_group))]] = np.arange(len(total))
     patch = rank[label].tolist()
     return tuple(
         Region(r.face, r.lift, r.source, r.case, r.polygon, p)
