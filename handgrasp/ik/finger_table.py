@@ -49,15 +49,23 @@ def _axis_of(joint: Any) -> np.ndarray:
     raise ValueError(f"finger joint of type {name} is not revolute")
 
 
+#: Rows of one BLAS product in :func:`_times`: small enough that OpenBLAS runs each
+#: product on one thread (its threads made one (3 n, 3) x (3, 3) product about 20x
+#: slower on a busy 2-core machine; n = 20 736 rows per finger grid).
+_BLAS_ROWS = 8192
+
+
 def _times(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
     """``rot[i] @ mat`` for a stack (n, 3, 3) and one (3, 3) matrix.
 
-    NumPy's stacked product, not one BLAS product of the (3 n, 3) rows: with its
-    default threads OpenBLAS took 20x longer on that skinny product on a busy
-    2-core machine (31 ms against 1.4 ms single-threaded for n = 20 736), while the
-    stacked loop takes 4-8 ms either way. The same values.
+    BLAS products of the stacked rows, :data:`_BLAS_ROWS` at a time (each row's
+    result is the same as in one product of all rows).
     """
-    return np.matmul(rot, mat)
+    flat = rot.reshape(-1, 3)
+    out = np.empty_like(flat)
+    for a in range(0, len(flat), _BLAS_ROWS):
+        np.matmul(flat[a : a + _BLAS_ROWS], mat, out=out[a : a + _BLAS_ROWS])
+    return out.reshape(rot.shape)
 
 
 def _turn(rot: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
