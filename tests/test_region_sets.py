@@ -197,20 +197,27 @@ def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
     assert compared >= 100, compared
 
 
-def test_compiled_point_in_geometry_equals_geos(monkeypatch):
-    """The compiled even-odd test agrees with GEOS's contains_xy on polygons with
-    holes and on multipolygons, for points off their boundaries."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the GEOS path exists")
-    rng = np.random.default_rng(9)
+def _holed_geometries(rng: np.random.Generator, count: int) -> list:
+    """``count`` random disks with a hole each; every second one also owns a box
+    (a multipolygon)."""
     geoms = []
-    for k in range(60):
+    for k in range(count):
         c = rng.random(2) * 10
         outer = shapely.Point(c).buffer(1.0 + rng.random(), quad_segs=int(rng.integers(1, 9)))
         hole = shapely.Point(c + 0.3 * rng.standard_normal(2)).buffer(0.4)
         other = shapely.box(*(c + 3.0), *(c + 3.5 + rng.random(2)))
         holed = outer.difference(hole)
         geoms.append(shapely.union(holed, other) if k % 2 else holed)
+    return geoms
+
+
+def test_compiled_point_in_geometry_equals_geos(monkeypatch):
+    """The compiled even-odd test agrees with GEOS's contains_xy on polygons with
+    holes and on multipolygons, for points off their boundaries."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(9)
+    geoms = _holed_geometries(rng, 60)
     geoms.append(shapely.Polygon())
     geoms = np.array(geoms, dtype=object)
     owner = rng.integers(0, len(geoms), 20000)
@@ -239,14 +246,7 @@ def test_compiled_distances_equal_geos(monkeypatch):
     if rs._chain_kernel() is None:
         pytest.skip("numba is not installed: only the GEOS path exists")
     rng = np.random.default_rng(11)
-    geoms = []
-    for k in range(40):
-        c = rng.random(2) * 10
-        outer = shapely.Point(c).buffer(1.0 + rng.random(), quad_segs=int(rng.integers(1, 9)))
-        hole = shapely.Point(c + 0.3 * rng.standard_normal(2)).buffer(0.4)
-        other = shapely.box(*(c + 3.0), *(c + 3.5 + rng.random(2)))
-        holed = outer.difference(hole)
-        geoms.append(shapely.union(holed, other) if k % 2 else holed)
+    geoms = _holed_geometries(rng, 40)
     for name in ("frame", "l_block", "pentakis60"):
         geoms.extend(objects.get(name).face_arrays.polygons)
     geoms = np.array(geoms, dtype=object)
