@@ -415,6 +415,15 @@ def set_member(
 
 
 @_jit
+def _crosses(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> bool:
+    """Whether the ray from (px, py) along +x crosses the edge (x0, y0)-(x1, y1), counted
+    once per edge that straddles the ray's line (the even-odd rule's step)."""
+    if (y0 > py) != (y1 > py):
+        return px < x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+    return False
+
+
+@_jit
 def points_in_rings(
     xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, geom: np.ndarray, pts: np.ndarray
 ) -> np.ndarray:
@@ -435,9 +444,8 @@ def points_in_rings(
             for v in range(ring_start[k], ring_start[k + 1] - 1):
                 x0, y0 = xy[v, 0], xy[v, 1]
                 x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if (y0 > py) != (y1 > py):
-                    if px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
-                        odd = not odd
+                if _crosses(px, py, x0, y0, x1, y1):
+                    odd = not odd
         out[i] = odd
     return out
 
@@ -510,9 +518,8 @@ def distances_to_rings(
             for v in range(ring_start[k], ring_start[k + 1] - 1):
                 x0, y0 = xy[v, 0], xy[v, 1]
                 x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if (y0 > py) != (y1 > py):
-                    if px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
-                        odd = not odd
+                if _crosses(px, py, x0, y0, x1, y1):
+                    odd = not odd
                 ex, ey = x1 - x0, y1 - y0
                 dx, dy = px - x0, py - y0
                 ee = ex * ex + ey * ey
