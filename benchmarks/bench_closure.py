@@ -16,19 +16,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
 import trimesh
+from _first_call import first_call_costs
 from scipy.optimize import linprog
 
 from handgrasp import force_closure, force_closure_triples, objects
-from handgrasp.closure import JIT_ENV, MARGIN_RESOLUTION, _triples
+from handgrasp.closure import MARGIN_RESOLUTION, _triples
 
 MU = 0.36
 
@@ -90,15 +87,6 @@ _FIRST_CALL = (
 )
 
 
-def first_call_s(cache_dir: str, jit: bool = True) -> float:
-    """Seconds from ``import handgrasp`` to the end of the first force-closure call."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, **{JIT_ENV: "1" if jit else "0"})
-    out = subprocess.run(
-        [sys.executable, "-c", _FIRST_CALL], env=env, check=True, capture_output=True, text=True
-    )
-    return float(out.stdout.split()[-1])
-
-
 def run(
     n_triples: int = 20000, n_lp: int = 300, repeats: int = 5, compile_cost: bool = True
 ) -> list[tuple[str, float, float]]:
@@ -139,10 +127,7 @@ def run(
         f"(the LP baseline: {1e6 / lp_rate:.0f} us)"
     )
     if compile_cost:
-        with tempfile.TemporaryDirectory() as cache:
-            cold = first_call_s(cache)
-            warm = statistics.median(first_call_s(cache) for _ in range(3))
-            numpy_only = statistics.median(first_call_s(cache, jit=False) for _ in range(3))
+        cold, warm, numpy_only = first_call_costs(_FIRST_CALL)
         print(
             f"first call in a fresh process (import + one force_closure): "
             f"{cold:.2f} s compiling into an empty numba cache, {warm:.2f} s loading it, "

@@ -42,10 +42,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -223,25 +220,6 @@ print(time.perf_counter() - t0)
 """
 
 
-def first_solve_s(cache_dir: str, jit: bool = True) -> float:
-    """Seconds from the first import to the end of the first solve, in a fresh process."""
-    from handgrasp._fc3 import JIT_ENV
-
-    root = str(Path(__file__).resolve().parent.parent)
-    env = dict(
-        os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=root, **{JIT_ENV: "1" if jit else "0"}
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", FIRST_SOLVE],
-        env=env,
-        cwd=root,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return float(out.stdout.strip().splitlines()[-1])
-
-
 def _numpy_row(name: str, backend: str, count: int) -> None:
     from handgrasp._fc3 import JIT_ENV
 
@@ -300,10 +278,10 @@ def main() -> None:
         if base is not None:
             base.close()
     if not args.no_compile:
-        with tempfile.TemporaryDirectory() as cache:
-            cold = first_solve_s(cache)
-            warm = statistics.median(first_solve_s(cache) for _ in range(3))
-            numpy_only = statistics.median(first_solve_s(cache, jit=False) for _ in range(3))
+        from _first_call import first_call_costs
+
+        root = str(Path(__file__).resolve().parent.parent)  # the script imports tests/
+        cold, warm, numpy_only = first_call_costs(FIRST_SOLVE, root=root)
         print(
             f"first solve in a fresh process (imports, hand model, one solve with collisions):"
             f" {cold:.2f} s compiling into an empty numba cache, {warm:.2f} s loading it,"
