@@ -14,6 +14,7 @@ import functools
 import math
 import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -1066,8 +1067,10 @@ def _merge_planar_faces(
         tri_idx = lone_tri[rank[lone]]
         for at, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
             faces[at] = face
-    for at in np.flatnonzero(rank >= n_lone):
-        faces[at] = _make_face(int(at), multi[rank[at] - n_lone], m, normals, areas)
+    rest = np.flatnonzero(rank >= n_lone)
+    groups = [multi[r - n_lone] for r in rank[rest].tolist()]
+    for at, face in zip(rest, _multi_faces(rest, groups, m, normals, areas), strict=True):
+        faces[at] = face
     return tuple(f for f in faces if f is not None), tri_faces
 
 
@@ -1129,11 +1132,13 @@ def _split_until_flat(
     face must be flat as a whole, so such a component is regrown against the
     plane of its seed triangle.
     """
-    verts = np.asarray(m.vertices)[np.unique(np.asarray(m.faces)[comp])]
-    n0 = normals[comp].mean(axis=0)
-    n0 /= np.linalg.norm(n0)
-    spread = np.ptp(verts @ n0) if len(verts) else 0.0
-    if spread <= 2.0 * dist_tol and np.all(normals[comp] @ n0 > cos_tol):
+    # np.unique, mean, norm and ptp by cheaper calls with the same arithmetic.
+    verts = np.asarray(m.vertices)[sorted(set(np.asarray(m.faces)[comp].ravel().tolist()))]
+    n0 = normals[comp].sum(axis=0) / len(comp)
+    n0 /= math.sqrt(float(n0.dot(n0)))
+    heights = verts @ n0
+    spread = float(heights.max() - heights.min()) if len(verts) else 0.0
+    if spread <= 2.0 * dist_tol and bool((normals[comp] @ n0 > cos_tol).all()):
         return [comp]
     members = set(comp.tolist())
     neighbours: dict[int, list[int]] = {t: [] for t in members}
@@ -1166,39 +1171,80 @@ def _split_until_flat(
     return out
 
 
-def _make_face(
-    index: int, tri_idx: np.ndarray, m: trimesh.Trimesh, normals: np.ndarray, areas: np.ndarray
-) -> Face:
-    w = areas[tri_idx]
-    n = (normals[tri_idx] * w[:, None]).sum(axis=0)
-    n /= np.linalg.norm(n)
-    tris = np.asarray(m.triangles)[tri_idx]  # (k, 3, 3)
-    vertex_ids = np.unique(np.asarray(m.faces)[tri_idx])
-    verts = np.asarray(m.vertices)[vertex_ids]
-    offset = float(np.mean(verts @ n))
-    # In-plane frame: u along the longest edge of the largest triangle (stable
-    # under rigid motions of the mesh), v = n x u.
-    big = tris[int(np.argmax(w))]
-    edges = np.roll(big, -1, axis=0) - big
-    e = edges[int(np.argmax(np.linalg.norm(edges, axis=1)))]
-    u = e - (e @ n) * n
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    centre = verts.mean(axis=0)
-    origin = centre - (centre @ n - offset) * n
-    axes = np.vstack([u, v])
-    uv = (tris - origin) @ axes.T  # (k, 3, 2)
-    polys = shapely.polygons(uv)
-    poly = shapely.union_all(polys, grid_size=None)
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly)
-    return Face(
-        index=index,
-        normal=readonly(n),
-        offset=offset,
-        area=float(w.sum()),
-        origin=readonly(origin),
-        axes=readonly(axes),
-        polygon=poly,
-        triangles=readonly(np.asarray(tri_idx)),
-    )
+def _multi_faces(
+    index: np.ndarray,
+    groups: Sequence[np.ndarray],
+    m: trimesh.Trimesh,
+    normals: np.ndarray,
+    areas: np.ndarray,
+) -> list[Face]:
+    """Faces of several triangles each (``groups[i]`` the triangles of face ``index[i]``).
+
+    Per face: the area-weighted mean of the triangle normals, the offset as
+    the mean of ``n . x`` over the face's vertices, the in-plane frame with
+    ``u`` along the longest edge of the largest triangle (stable under rigid
+    motions of the mesh) and ``v = n x u``, the origin at the vertices'
+    centroid projected onto the plane, and the polygon as the union of the
+    triangles in that frame. The arithmetic runs face by face on small arrays
+    with the same operations in the same order as a one-face construction
+    (tests/test_polyhedron_faces.py compares them bit for bit); the polygons
+    are built and united in one shapely call per triangle count.
+    """
+    tris_all = np.asarray(m.triangles)
+    faces_all = np.asarray(m.faces)
+    verts_all = np.asarray(m.vertices)
+    frames: list[tuple[np.ndarray, float, float, np.ndarray, np.ndarray]] = []
+    uv_of: list[np.ndarray] = []
+    for tri_idx in groups:
+        w = areas[tri_idx]
+        n = (normals[tri_idx] * w[:, None]).sum(axis=0)
+        n /= math.sqrt(float(n.dot(n)))  # np.linalg.norm's value (it takes sqrt(x.dot(x)))
+        tris = tris_all[tri_idx]  # (k, 3, 3)
+        vertex_ids = sorted(set(faces_all[tri_idx].ravel().tolist()))
+        verts = verts_all[vertex_ids]
+        heights = verts @ n
+        offset = float(heights.sum()) / len(heights)  # np.mean: the sum over the count
+        big = tris[int(np.argmax(w))]
+        edges = big[[1, 2, 0]] - big  # np.roll(big, -1, axis=0) - big
+        lengths = np.sqrt(np.add.reduce(edges * edges, axis=1))  # np.linalg.norm(axis=1)
+        e = edges[int(np.argmax(lengths))]
+        u = e - float(e.dot(n)) * n
+        u /= math.sqrt(float(u.dot(u)))
+        v = _cross(n, u)
+        centre = verts.sum(axis=0) / len(verts)  # verts.mean(axis=0)
+        origin = centre - (float(centre.dot(n)) - offset) * n
+        axes = np.stack([u, v])
+        uv_of.append((tris - origin) @ axes.T)  # (k, 3, 2)
+        frames.append((n, offset, float(w.sum()), origin, axes))
+    polygons: list[Any] = [None] * len(groups)
+    by_size: dict[int, list[int]] = {}
+    for i, uv in enumerate(uv_of):
+        by_size.setdefault(len(uv), []).append(i)
+    for members in by_size.values():
+        united = shapely.union_all(
+            shapely.polygons(np.stack([uv_of[i] for i in members])), grid_size=None, axis=1
+        )
+        for i, poly in zip(members, united.tolist(), strict=True):
+            polygons[i] = poly if poly.is_valid else shapely.make_valid(poly)
+    return [
+        Face(
+            index=int(at),
+            normal=readonly(n),
+            offset=offset,
+            area=area,
+            origin=readonly(origin),
+            axes=readonly(axes),
+            polygon=poly,
+            triangles=readonly(np.asarray(tri_idx)),
+        )
+        for at, tri_idx, (n, offset, area, origin, axes), poly in zip(
+            index.tolist(), groups, frames, polygons, strict=True
+        )
+    ]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same products and differences, without its overhead."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
