@@ -1041,9 +1041,19 @@ def _merge_planar_faces(
     order = many[np.argsort(labels[many], kind="stable")]
     comps = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1) if len(order) else []
     multi: list[np.ndarray] = []
+    vertices, triangles = np.asarray(m.vertices), np.asarray(m.faces)
     for comp in comps:
         multi.extend(
-            _split_until_flat(comp, m, normals, adj_pairs=adj, cos_tol=cos_tol, dist_tol=dist_tol)
+            _split_until_flat(
+                comp,
+                m,
+                normals,
+                adj_pairs=adj,
+                cos_tol=cos_tol,
+                dist_tol=dist_tol,
+                vertices=vertices,
+                triangles=triangles,
+            )
         )
     # A split can leave single triangles: lone faces too.
     lone_tri = np.concatenate([lone_tri, [int(g[0]) for g in multi if len(g) == 1]]).astype(int)
@@ -1125,15 +1135,18 @@ def _split_until_flat(
     adj_pairs: np.ndarray,
     cos_tol: float,
     dist_tol: float,
+    vertices: np.ndarray,
+    triangles: np.ndarray,
 ) -> list[np.ndarray]:
     """Return ``comp`` if it is flat, else split it by region growing from seeds.
 
     Pairwise merging can drift along a finely tessellated curved surface; a
     face must be flat as a whole, so such a component is regrown against the
-    plane of its seed triangle.
+    plane of its seed triangle. ``vertices`` and ``triangles`` are ``m``'s
+    arrays (read once by the caller: trimesh's accessors cost more than this test).
     """
     # np.unique, mean, norm and ptp by cheaper calls with the same arithmetic.
-    verts = np.asarray(m.vertices)[sorted(set(np.asarray(m.faces)[comp].ravel().tolist()))]
+    verts = vertices[sorted(set(triangles[comp].ravel().tolist()))]
     n0 = normals[comp].sum(axis=0) / len(comp)
     n0 /= math.sqrt(float(n0.dot(n0)))
     heights = verts @ n0
@@ -1142,10 +1155,11 @@ def _split_until_flat(
         return [comp]
     members = set(comp.tolist())
     neighbours: dict[int, list[int]] = {t: [] for t in members}
-    for a, b in adj_pairs:
-        if a in members and b in members:
-            neighbours[int(a)].append(int(b))
-            neighbours[int(b)].append(int(a))
+    # The adjacent pairs within the component, in their order in ``adj_pairs``.
+    inside = np.isin(adj_pairs[:, 0], comp) & np.isin(adj_pairs[:, 1], comp)
+    for a, b in adj_pairs[inside].tolist():
+        neighbours[a].append(b)
+        neighbours[b].append(a)
     areas = np.asarray(m.area_faces)
     tris = np.asarray(m.triangles)
     unassigned = set(members)
@@ -1185,46 +1199,35 @@ def _multi_faces(
     ``u`` along the longest edge of the largest triangle (stable under rigid
     motions of the mesh) and ``v = n x u``, the origin at the vertices'
     centroid projected onto the plane, and the polygon as the union of the
-    triangles in that frame. The arithmetic runs face by face on small arrays
-    with the same operations in the same order as a one-face construction
-    (tests/test_polyhedron_faces.py compares them bit for bit); the polygons
-    are built and united in one shapely call per triangle count.
+    triangles in that frame (one shapely call per triangle count). Faces of
+    two triangles, most of those of a tessellated CAD surface, are computed
+    all at once (:func:`_pair_frames`), the others one by one
+    (:func:`_group_frame`); tests/test_polyhedron_faces.py checks both against
+    a one-face construction with NumPy's own functions, bit for bit.
     """
     tris_all = np.asarray(m.triangles)
     faces_all = np.asarray(m.faces)
     verts_all = np.asarray(m.vertices)
-    frames: list[tuple[np.ndarray, float, float, np.ndarray, np.ndarray]] = []
-    uv_of: list[np.ndarray] = []
-    for tri_idx in groups:
-        w = areas[tri_idx]
-        n = (normals[tri_idx] * w[:, None]).sum(axis=0)
-        n /= math.sqrt(float(n.dot(n)))  # np.linalg.norm's value (it takes sqrt(x.dot(x)))
-        tris = tris_all[tri_idx]  # (k, 3, 3)
-        vertex_ids = sorted(set(faces_all[tri_idx].ravel().tolist()))
-        verts = verts_all[vertex_ids]
-        heights = verts @ n
-        offset = float(heights.sum()) / len(heights)  # np.mean: the sum over the count
-        big = tris[int(np.argmax(w))]
-        edges = big[[1, 2, 0]] - big  # np.roll(big, -1, axis=0) - big
-        lengths = np.sqrt(np.add.reduce(edges * edges, axis=1))  # np.linalg.norm(axis=1)
-        e = edges[int(np.argmax(lengths))]
-        u = e - float(e.dot(n)) * n
-        u /= math.sqrt(float(u.dot(u)))
-        v = _cross(n, u)
-        centre = verts.sum(axis=0) / len(verts)  # verts.mean(axis=0)
-        origin = centre - (float(centre.dot(n)) - offset) * n
-        axes = np.stack([u, v])
-        uv_of.append((tris - origin) @ axes.T)  # (k, 3, 2)
-        frames.append((n, offset, float(w.sum()), origin, axes))
+    frames: list[tuple[np.ndarray, float, float, np.ndarray, np.ndarray]] = [None] * len(groups)  # type: ignore[list-item]
     polygons: list[Any] = [None] * len(groups)
     by_size: dict[int, list[int]] = {}
-    for i, uv in enumerate(uv_of):
-        by_size.setdefault(len(uv), []).append(i)
-    for members in by_size.values():
-        united = shapely.union_all(
-            shapely.polygons(np.stack([uv_of[i] for i in members])), grid_size=None, axis=1
-        )
-        for i, poly in zip(members, united.tolist(), strict=True):
+    for i, tri_idx in enumerate(groups):
+        by_size.setdefault(len(tri_idx), []).append(i)
+    for size, members in by_size.items():
+        tri = np.stack([groups[i] for i in members])  # (g, size)
+        pairs = None
+        if size == 2:
+            pairs = _pair_frames(tri, tris_all, faces_all, verts_all, normals, areas)
+        if pairs is not None:
+            n, offset, area, origin, axes, uv = pairs
+            rows = list(zip(n, offset.tolist(), area.tolist(), origin, axes, strict=True))
+        else:
+            got = [_group_frame(t, tris_all, faces_all, verts_all, normals, areas) for t in tri]
+            rows = [g[:5] for g in got]
+            uv = np.stack([g[5] for g in got])
+        united = shapely.union_all(shapely.polygons(uv), grid_size=None, axis=1)
+        for i, row, poly in zip(members, rows, united.tolist(), strict=True):
+            frames[i] = row
             polygons[i] = poly if poly.is_valid else shapely.make_valid(poly)
     return [
         Face(
@@ -1241,6 +1244,89 @@ def _multi_faces(
             index.tolist(), groups, frames, polygons, strict=True
         )
     ]
+
+
+def _group_frame(
+    tri_idx: np.ndarray,
+    tris_all: np.ndarray,
+    faces_all: np.ndarray,
+    verts_all: np.ndarray,
+    normals: np.ndarray,
+    areas: np.ndarray,
+) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """Normal, offset, area, origin, axes and triangles in the frame (k, 3, 2) of one face."""
+    w = areas[tri_idx]
+    n = (normals[tri_idx] * w[:, None]).sum(axis=0)
+    n /= math.sqrt(float(n.dot(n)))  # np.linalg.norm's value (it takes sqrt(x.dot(x)))
+    tris = tris_all[tri_idx]  # (k, 3, 3)
+    verts = verts_all[sorted(set(faces_all[tri_idx].ravel().tolist()))]
+    heights = verts @ n
+    offset = float(heights.sum()) / len(heights)  # np.mean: the sum over the count
+    big = tris[int(np.argmax(w))]
+    edges = big[[1, 2, 0]] - big  # np.roll(big, -1, axis=0) - big
+    lengths = np.sqrt(np.add.reduce(edges * edges, axis=1))  # np.linalg.norm(axis=1)
+    e = edges[int(np.argmax(lengths))]
+    u = e - float(e.dot(n)) * n
+    u /= math.sqrt(float(u.dot(u)))
+    v = _cross(n, u)
+    centre = verts.sum(axis=0) / len(verts)  # verts.mean(axis=0)
+    origin = centre - (float(centre.dot(n)) - offset) * n
+    axes = np.stack([u, v])
+    return n, offset, float(w.sum()), origin, axes, (tris - origin) @ axes.T
+
+
+def _pair_frames(
+    tri: np.ndarray,
+    tris_all: np.ndarray,
+    faces_all: np.ndarray,
+    verts_all: np.ndarray,
+    normals: np.ndarray,
+    areas: np.ndarray,
+) -> tuple[np.ndarray, ...] | None:
+    """:func:`_group_frame` of many faces of two triangles each (``tri`` (g, 2)).
+
+    The same operations in the same order, on arrays of all the faces: only
+    the dot products stay one call per face, since BLAS may round them
+    otherwise than an elementwise sum would. None if a face does not have
+    four vertices (two triangles sharing an edge).
+    """
+    g = len(tri)
+    rows = np.arange(g)
+    w = areas[tri]  # (g, 2)
+    n = (normals[tri] * w[..., None]).sum(axis=1)
+    tris = tris_all[tri]  # (g, 2, 3, 3)
+    ids = np.sort(faces_all[tri].reshape(g, 6), axis=1)
+    first = np.ones(ids.shape, dtype=bool)
+    first[:, 1:] = ids[:, 1:] != ids[:, :-1]
+    if not bool((first.sum(axis=1) == 4).all()):
+        return None
+    verts = verts_all[ids[first].reshape(g, 4)]  # (g, 4, 3), ascending vertex ids
+    big = tris[rows, np.argmax(w, axis=1)]  # (g, 3, 3)
+    edges = big[:, [1, 2, 0]] - big
+    lengths = np.sqrt(np.add.reduce(edges * edges, axis=2))
+    e = edges[rows, np.argmax(lengths, axis=1)]
+    heights = np.empty((g, 4))
+    along = np.empty(g)
+    for k in range(g):
+        nk = n[k]
+        nk /= math.sqrt(float(nk.dot(nk)))
+        heights[k] = verts[k] @ nk
+        along[k] = e[k].dot(nk)
+    offset = heights.sum(axis=1) / 4
+    u = e - along[:, None] * n
+    centre = verts.sum(axis=1) / 4
+    height = np.empty(g)
+    for k in range(g):
+        uk = u[k]
+        uk /= math.sqrt(float(uk.dot(uk)))
+        height[k] = centre[k].dot(n[k])
+    v = np.cross(n, u)
+    origin = centre - (height - offset)[:, None] * n
+    axes = np.stack([u, v], axis=1)  # (g, 2, 3)
+    uv = np.empty((g, 2, 3, 2))
+    for k in range(g):
+        uv[k] = (tris[k] - origin[k]) @ axes[k].T
+    return n, offset, w.sum(axis=1), origin, axes, uv
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
