@@ -1042,7 +1042,16 @@ def _merge_planar_faces(
     comps = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1) if len(order) else []
     multi: list[np.ndarray] = []
     vertices, triangles = np.asarray(m.vertices), np.asarray(m.faces)
-    for comp in comps:
+    pairs = [i for i, comp in enumerate(comps) if len(comp) == 2]
+    flat = np.zeros(len(comps), dtype=bool)
+    if pairs:
+        flat[pairs] = _flat_pairs(
+            np.stack([comps[i] for i in pairs]), vertices, triangles, normals, cos_tol, dist_tol
+        )
+    for comp, known_flat in zip(comps, flat.tolist(), strict=True):
+        if known_flat:
+            multi.append(comp)
+            continue
         multi.extend(
             _split_until_flat(
                 comp,
@@ -1062,15 +1071,25 @@ def _merge_planar_faces(
     # (groups numbered lone triangles first, then the others).
     areas = np.asarray(m.area_faces)
     n_lone = len(lone_tri)
-    g_area = np.concatenate([areas[lone_tri], [float(areas[g].sum()) for g in multi]])
-    g_min = np.concatenate([lone_tri, [int(g.min()) for g in multi]]).astype(int)
+    # Per group its area and lowest triangle, one NumPy call per group size (a row's
+    # sum is that of the group's own 1-D sum).
+    sizes = np.array([len(g) for g in multi], dtype=int)
+    multi_area = np.empty(len(multi))
+    multi_min = np.empty(len(multi), dtype=int)
+    for size in np.unique(sizes).tolist():
+        sel = np.flatnonzero(sizes == size)
+        stack = np.stack([multi[i] for i in sel.tolist()])
+        multi_area[sel] = areas[stack].sum(axis=1)
+        multi_min[sel] = stack.min(axis=1)
+    g_area = np.concatenate([areas[lone_tri], multi_area])
+    g_min = np.concatenate([lone_tri, multi_min]).astype(int)
     rank = np.lexsort((g_min, -g_area))
     position = np.empty(len(rank), dtype=int)
     position[rank] = np.arange(len(rank))
     tri_faces = np.empty(n_tri, dtype=int)
     tri_faces[lone_tri] = position[:n_lone]
-    for k, g in enumerate(multi):
-        tri_faces[g] = position[n_lone + k]
+    if multi:
+        tri_faces[np.concatenate(multi)] = np.repeat(position[n_lone:], sizes)
     faces: list[Face | None] = [None] * len(rank)
     lone = np.flatnonzero(rank < n_lone)
     if len(lone):
@@ -1125,6 +1144,43 @@ def _lone_faces(
             strict=True,
         )
     ]
+
+
+def _flat_pairs(
+    pairs: np.ndarray,
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    normals: np.ndarray,
+    cos_tol: float,
+    dist_tol: float,
+) -> np.ndarray:
+    """:func:`_split_until_flat`'s flat test of many components of two triangles (``pairs``).
+
+    The same arithmetic, its dot products one BLAS call per pair; False for a
+    pair that does not have four vertices (the caller tests those one by one).
+    """
+    g = len(pairs)
+    ids = np.sort(triangles[pairs].reshape(g, 6), axis=1)
+    first = np.ones(ids.shape, dtype=bool)
+    first[:, 1:] = ids[:, 1:] != ids[:, :-1]
+    four = first.sum(axis=1) == 4
+    out = np.zeros(g, dtype=bool)
+    if not four.any():
+        return out
+    rows = np.flatnonzero(four)
+    verts = vertices[ids[rows][first[rows]].reshape(len(rows), 4)]  # (r, 4, 3)
+    tri_n = normals[pairs[rows]]  # (r, 2, 3)
+    n0 = tri_n.sum(axis=1) / 2
+    heights = np.empty((len(rows), 4))
+    cosines = np.empty((len(rows), 2))
+    for k in range(len(rows)):
+        nk = n0[k]
+        nk /= math.sqrt(float(nk.dot(nk)))
+        heights[k] = verts[k] @ nk
+        cosines[k] = tri_n[k] @ nk
+    spread = heights.max(axis=1) - heights.min(axis=1)
+    out[rows] = (spread <= 2.0 * dist_tol) & (cosines > cos_tol).all(axis=1)
+    return out
 
 
 def _split_until_flat(
@@ -1208,8 +1264,7 @@ def _multi_faces(
     tris_all = np.asarray(m.triangles)
     faces_all = np.asarray(m.faces)
     verts_all = np.asarray(m.vertices)
-    frames: list[tuple[np.ndarray, float, float, np.ndarray, np.ndarray]] = [None] * len(groups)  # type: ignore[list-item]
-    polygons: list[Any] = [None] * len(groups)
+    faces: list[Face | None] = [None] * len(groups)
     by_size: dict[int, list[int]] = {}
     for i, tri_idx in enumerate(groups):
         by_size.setdefault(len(tri_idx), []).append(i)
@@ -1219,31 +1274,36 @@ def _multi_faces(
         if size == 2:
             pairs = _pair_frames(tri, tris_all, faces_all, verts_all, normals, areas)
         if pairs is not None:
+            # Shared read-only blocks; each face holds views of its rows.
             n, offset, area, origin, axes, uv = pairs
-            rows = list(zip(n, offset.tolist(), area.tolist(), origin, axes, strict=True))
+            cols = [list(readonly(x)) for x in (n, origin, axes, tri)]
+            normal_of, origin_of, axes_of, tri_of = cols
+            offset_of, area_of = offset.tolist(), area.tolist()
         else:
             got = [_group_frame(t, tris_all, faces_all, verts_all, normals, areas) for t in tri]
-            rows = [g[:5] for g in got]
+            normal_of = [readonly(g[0]) for g in got]
+            offset_of = [g[1] for g in got]
+            area_of = [g[2] for g in got]
+            origin_of = [readonly(g[3]) for g in got]
+            axes_of = [readonly(g[4]) for g in got]
+            tri_of = [readonly(np.asarray(groups[i])) for i in members]
             uv = np.stack([g[5] for g in got])
-        united = shapely.union_all(shapely.polygons(uv), grid_size=None, axis=1)
-        for i, row, poly in zip(members, rows, united.tolist(), strict=True):
-            frames[i] = row
-            polygons[i] = poly if poly.is_valid else shapely.make_valid(poly)
-    return [
-        Face(
-            index=int(at),
-            normal=readonly(n),
-            offset=offset,
-            area=area,
-            origin=readonly(origin),
-            axes=readonly(axes),
-            polygon=poly,
-            triangles=readonly(np.asarray(tri_idx)),
+        united = shapely.union_all(shapely.polygons(uv), grid_size=None, axis=1).tolist()
+        polys = [p if p.is_valid else shapely.make_valid(p) for p in united]
+        rows = zip(
+            index[members].tolist(),
+            normal_of,
+            offset_of,
+            area_of,
+            origin_of,
+            axes_of,
+            polys,
+            tri_of,
+            strict=True,
         )
-        for at, tri_idx, (n, offset, area, origin, axes), poly in zip(
-            index.tolist(), groups, frames, polygons, strict=True
-        )
-    ]
+        for i, row in zip(members, rows, strict=True):
+            faces[i] = Face(*row)
+    return cast(list[Face], faces)
 
 
 def _group_frame(
@@ -1323,9 +1383,8 @@ def _pair_frames(
     v = np.cross(n, u)
     origin = centre - (height - offset)[:, None] * n
     axes = np.stack([u, v], axis=1)  # (g, 2, 3)
-    uv = np.empty((g, 2, 3, 2))
-    for k in range(g):
-        uv[k] = (tris[k] - origin[k]) @ axes[k].T
+    # One stacked product: each face's (2, 3, 3) x (3, 2) product as on its own.
+    uv = (tris - origin[:, None, None, :]) @ np.swapaxes(axes, 1, 2)[:, None]
     return n, offset, w.sum(axis=1), origin, axes, uv
 
 

@@ -74,3 +74,29 @@ def test_faces_of_several_triangles_equal_the_one_face_construction(poly):
         assert np.array_equal(f.normal, n) and f.offset == offset and f.area == area
         assert np.array_equal(f.origin, origin) and np.array_equal(f.axes, axes)
         assert shapely.to_wkb(f.polygon) == shapely.to_wkb(polygon)
+
+
+def test_two_triangles_without_a_shared_edge_take_the_one_face_path():
+    # Two coplanar triangles of a subdivided box face that share one vertex only:
+    # the batched two-triangle path needs four vertices and hands them on.
+    from handgrasp.polyhedron import _multi_faces, _pair_frames
+
+    poly = Polyhedron.from_trimesh(trimesh.creation.box((0.04, 0.03, 0.02)).subdivide())
+    m = poly.mesh
+    tris = np.asarray(poly.faces[0].triangles)
+    verts = np.asarray(m.faces)[tris]
+    a, b = next(
+        (i, j)
+        for i in range(len(tris))
+        for j in range(i + 1, len(tris))
+        if len(set(verts[i]) & set(verts[j])) == 1
+    )
+    group = np.array([tris[a], tris[b]])
+    normals, areas = np.asarray(m.face_normals), np.asarray(m.area_faces)
+    args = (np.asarray(m.triangles), np.asarray(m.faces), np.asarray(m.vertices), normals, areas)
+    assert _pair_frames(group[None], *args) is None
+    (face,) = _multi_faces(np.array([0]), [group], m, normals, areas)
+    n, offset, area, origin, axes, polygon = _one_face(group, m)
+    assert np.array_equal(face.normal, n) and face.offset == offset and face.area == area
+    assert np.array_equal(face.origin, origin) and np.array_equal(face.axes, axes)
+    assert shapely.to_wkb(face.polygon) == shapely.to_wkb(polygon)
