@@ -992,16 +992,21 @@ def _restore_vertices(
         normals = np.asarray(soup.face_normals)
         tris = np.asarray(soup.triangles)
         offsets = np.einsum("ij,ij->i", normals, tris[:, 0])
-        tree = soup.triangles_tree
-        for v in new:
+        # Every new vertex's candidate triangles in one bulk query (each vertex's in
+        # the order of its own query), their closest points in one call.
+        x = verts[new]
+        cand, counts = soup.triangles_tree.intersection_v(x - reach, x + reach)
+        cand, counts = np.asarray(cand, dtype=int), np.asarray(counts, dtype=int)
+        owner = np.repeat(np.arange(len(new)), counts)
+        q = trimesh.triangles.closest_point(tris[cand], x[owner])
+        close = np.linalg.norm(q - x[owner], axis=1) <= reach
+        ends = np.cumsum(counts)
+        for k, v in enumerate(new.tolist()):
+            rows = slice(int(ends[k] - counts[k]), int(ends[k]))
+            near = cand[rows][close[rows]]
+            if not len(near):
+                continue
             x0 = verts[v]
-            near = np.fromiter(tree.intersection(np.concatenate([x0 - reach, x0 + reach])), int)
-            if not len(near):
-                continue
-            q = trimesh.triangles.closest_point(tris[near], np.repeat(x0[None], len(near), 0))
-            near = near[np.linalg.norm(q - x0, axis=1) <= reach]
-            if not len(near):
-                continue
             a, b = normals[near], offsets[near]
             # Least-norm correction onto the planes' intersection (rank-aware).
             step = np.linalg.lstsq(a, b - a @ x0, rcond=1e-6)[0]
