@@ -375,3 +375,59 @@ def test_one_body_touching_itself_is_an_error_not_a_silent_double_normal(slit, o
             Polyhedron.from_trimesh(mesh)
     else:
         assert Polyhedron.from_trimesh(mesh).n_faces == outcome
+
+
+def _restored_one_by_one(m, bodies, size):
+    """The union's vertices restored one vertex at a time (the construction the bulk
+    query replaced: an rtree query and a closest-point call per new vertex)."""
+    from scipy.spatial import cKDTree
+
+    from handgrasp.polyhedron import UNION_RESTORE
+
+    reach = UNION_RESTORE * size
+    original = np.vstack([b.vertices for b in bodies])
+    verts = np.array(m.vertices, dtype=float)
+    dist, idx = cKDTree(original).query(verts)
+    kept = dist <= reach
+    verts[kept] = original[idx[kept]]
+    starts = np.cumsum([0] + [len(b.vertices) for b in bodies[:-1]])
+    faces = np.vstack([b.faces + k for b, k in zip(bodies, starts, strict=True)])
+    soup = trimesh.Trimesh(vertices=original, faces=faces, process=False)
+    normals, tris = np.asarray(soup.face_normals), np.asarray(soup.triangles)
+    offsets = np.einsum("ij,ij->i", normals, tris[:, 0])
+    for v in np.flatnonzero(~kept):
+        x0 = verts[v]
+        near = np.fromiter(
+            soup.triangles_tree.intersection(np.concatenate([x0 - reach, x0 + reach])), int
+        )
+        if not len(near):
+            continue
+        q = trimesh.triangles.closest_point(tris[near], np.repeat(x0[None], len(near), 0))
+        near = near[np.linalg.norm(q - x0, axis=1) <= reach]
+        if not len(near):
+            continue
+        a, b = normals[near], offsets[near]
+        step = np.linalg.lstsq(a, b - a @ x0, rcond=1e-6)[0]
+        if np.linalg.norm(step) <= reach:
+            verts[v] = x0 + step
+    return verts
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_union_vertices_restored_in_bulk_equal_one_by_one(seed):
+    from handgrasp.polyhedron import _restore_vertices
+
+    rng = np.random.default_rng(seed)
+    bodies = []
+    for _ in range(4):
+        b = trimesh.creation.box(rng.uniform(0.02, 0.06, 3))
+        b.apply_transform(trimesh.transformations.random_rotation_matrix(rng.random(3)))
+        b.apply_translation(rng.normal(size=3) * 0.015)
+        bodies.append(b)
+    bodies.append(trimesh.creation.icosphere(2, 0.02))
+    merged = trimesh.boolean.union(bodies, engine="manifold")
+    size = float(np.linalg.norm(np.ptp(np.vstack([b.vertices for b in bodies]), axis=0)))
+    restored = np.asarray(_restore_vertices(merged, bodies, size).vertices)
+    reference = _restored_one_by_one(merged, bodies, size)
+    assert not np.array_equal(reference, np.asarray(merged.vertices))  # some vertices moved
+    assert np.array_equal(restored, reference)
