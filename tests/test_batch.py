@@ -666,30 +666,59 @@ def test_worker_killed_mid_task_fails_that_object_and_the_batch_goes_on(
 
 def test_time_limit_on_a_cluster_worker_fails_that_object_only(dask_cluster, tmp_path):
     _, client = dask_cluster
-    # A 1 152-face torus the hand cannot hold: it loads in about 1 s (so the row still
-    # has its face count) and its plan searches for several seconds more. The other
-    # object is a 1.5 x 1 x 0.75 cm box, which the size test ends in milliseconds with
-    # an empty plan (status ok), so that a loaded machine cannot push it over the
-    # limit too. Each worker's one-off set-up is paid before the limit starts
-    # (batch._warm_up).
+
+    # The slow object is a 1 152-face torus whose plan, in the worker processes,
+    # never ends (patched through client.run): how long a real plan takes depends
+    # on the machine, and a real plan of it fits in the limit on a quiet one. The
+    # mesh still loads for real, so its row has its face count. The other object
+    # is a 1.5 x 1 x 0.75 cm box, which the size test ends in milliseconds with
+    # an empty plan (status ok). Each worker's one-off set-up is paid before the
+    # limit starts (batch._warm_up).
+    def endless_plans_of(name: str) -> None:
+        import time
+
+        import handgrasp.ranking as ranking
+
+        real = getattr(ranking.plan, "real", ranking.plan)
+
+        def plan(poly, *args, **kwargs):
+            # Until the time limit stops it; after a minute, a real plan (so that a
+            # limit that never fires fails the test instead of hanging it).
+            give_up = time.monotonic() + 60.0
+            while name in poly.source and time.monotonic() < give_up:
+                time.sleep(0.01)
+            return real(poly, *args, **kwargs)
+
+        plan.real = real  # type: ignore[attr-defined]
+        ranking.plan = plan
+
+    def real_plans() -> None:
+        import handgrasp.ranking as ranking
+
+        ranking.plan = getattr(ranking.plan, "real", ranking.plan)
+
     torus = tmp_path / "torus.obj"
     trimesh.creation.torus(
         major_radius=0.045, minor_radius=0.018, major_sections=48, minor_sections=24
     ).export(torus)
     listing = tmp_path / "objects.txt"
     listing.write_text(f"{torus} 1.0 slow\nbox 0.1 tiny\n")
-    table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
-    rows = {r["object"]: r for r in table.to_pylist()}
-    assert rows["slow"]["status"] == "error"
-    assert rows["slow"]["error"] == "stopped at the time limit of 3 s"
-    assert rows["slow"]["n_faces"] == 1152
-    assert rows["tiny"]["status"] == "ok", rows["tiny"]["error"]
-    assert rows["tiny"]["n_feasible"] == 0
-    # A failed object is tried again by the next run; the object that was ok is kept.
-    again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
-    rows = {r["object"]: r for r in again.to_pylist()}
-    assert (rows["slow"]["resumed"], rows["slow"]["status"]) == (False, "error")
-    assert (rows["tiny"]["resumed"], rows["tiny"]["status"]) == (True, "ok")
+    client.run(endless_plans_of, "torus.obj")
+    try:
+        table = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
+        rows = {r["object"]: r for r in table.to_pylist()}
+        assert rows["slow"]["status"] == "error"
+        assert rows["slow"]["error"] == "stopped at the time limit of 3 s"
+        assert rows["slow"]["n_faces"] == 1152
+        assert rows["tiny"]["status"] == "ok", rows["tiny"]["error"]
+        assert rows["tiny"]["n_feasible"] == 0
+        # A failed object is tried again by the next run; the object that was ok is kept.
+        again = batch.run(listing, tmp_path / "out", client, top=TOP, seed=SEED, time_limit=3.0)
+        rows = {r["object"]: r for r in again.to_pylist()}
+        assert (rows["slow"]["resumed"], rows["slow"]["status"]) == (False, "error")
+        assert (rows["tiny"]["resumed"], rows["tiny"]["status"]) == (True, "ok")
+    finally:
+        client.run(real_plans)
 
 
 def test_simulate_puts_capacity_and_the_sim_document_in_the_plan():
