@@ -969,9 +969,8 @@ class _Assembly:
         ga: np.ndarray,
         gb: np.ndarray,
         quick: np.ndarray,
-        inside: dict[tuple[int, int], bool],
         completion: bool,
-    ) -> list[Region]:
+    ) -> _Block:
         """The regions of :meth:`_pair_faces` (certificates ``ca``, ``cb``, pieces ``ga``, ``gb``).
 
         The same sets as :func:`_decompose` gives them: with one certificate
@@ -983,7 +982,7 @@ class _Assembly:
         else the convex clip. Pieces smaller than tol^2 go.
         """
         if not len(faces):
-            return []
+            return _NO_BLOCK
         ta, tb = self.tri[ca], self.tri[cb]
         swap = ta > tb  # subject: the lower triple's piece, as _decompose clips
         lo_g, hi_g = np.where(swap, gb, ga), np.where(swap, ga, gb)
@@ -991,7 +990,7 @@ class _Assembly:
         paper = (self.first[ca] == i) & (self.first[cb] == i)
         keep = paper | completion
         if not keep.any():
-            return []
+            return _NO_BLOCK
         faces, i, paper, quick = faces[keep], i[keep], paper[keep], quick[keep]
         lo_g, hi_g = lo_g[keep], hi_g[keep]
         j, k = np.minimum(ta, tb)[keep], np.maximum(ta, tb)[keep]
@@ -1000,20 +999,42 @@ class _Assembly:
         clip = ~wa & ~wb
         if clip.any():
             got[clip] = rs_.clip_by_convex(lo_g[clip], hi_g[clip][:, None], quick[clip])
-        min_area = self.tol * self.tol
-        cases = [_paper_case(x, inside) for x in range(3)]
-        out = []
-        for f, g, jj, kk, ii, pp in zip(
-            faces.tolist(), got, j.tolist(), k.tolist(), i.tolist(), paper.tolist(), strict=True
-        ):
-            part = _clean(g, min_area)
-            if part.is_empty:
-                continue
-            if pp:
-                out.append(Region(f, (jj, kk), "paper", cases[ii], part))
-            else:
-                out.append(Region(f, (jj, kk), "completion", None, part))
-        return out
+        got = _clean_all(got, self.tol * self.tol)
+        ok = ~shapely.is_empty(got)
+        lift = np.array([LIFT_SETS.index((a, b)) for a, b in zip(j, k, strict=True)], dtype=int)
+        return (faces[ok], lift[ok], (~paper[ok]).astype(int), np.where(paper, i, -1)[ok], got[ok])
+
+    def _batch_regions(
+        self,
+        geo_faces: np.ndarray,
+        rest: np.ndarray,
+        starts: np.ndarray,
+        ends: np.ndarray,
+        idx: np.ndarray,
+        geoms: np.ndarray,
+        convex: np.ndarray,
+        is_poly: np.ndarray,
+        completion: bool,
+    ) -> _Block:
+        """:func:`_decompose` of the faces ``geo_faces[rest]`` (pieces
+        ``idx[starts:ends]``, ``geoms``) in one :func:`_decompose_batch`."""
+        if not len(rest):
+            return _NO_BLOCK
+        pos, k = expand_ranges(starts[rest], ends[rest] - starts[rest])
+        certs = idx[k]
+        faces = geo_faces[rest]
+        blocks = _decompose_batch(
+            self.fa.polygons[faces], pos, self.tri[certs], self.first[certs], geoms[k],
+            convex[rest][pos] & is_poly[k], completion, self.tol,
+        )  # fmt: skip
+        if not blocks:
+            return _NO_BLOCK
+        at = np.concatenate([b[0] for b in blocks])
+        sizes = [len(b[0]) for b in blocks]
+        li, src, i = (np.repeat([b[n] for b in blocks], sizes) for n in (1, 2, 3))
+        polys = np.concatenate([b[4] for b in blocks])
+        order = np.lexsort((i, src, li, at))
+        return faces[at[order]], li[order], src[order], i[order], polys[order]
 
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
@@ -1151,7 +1172,7 @@ class _Assembly:
         n_pieces = np.bincount(face, minlength=n_faces)
         candidate = (n_pieces >= 2) & ((full_stat > OUT).sum(axis=1) >= 2)
         decided = ~(full_stat == PART).any(axis=1) & ~(paper_stat == PART).any(axis=1)
-        out: list[Region] = []
+        out = _Found(inside)
         min_area = tol * tol
         # Faces whose statuses are all decided: the whole face, one lift set.
         fast = np.flatnonzero(candidate & decided & (fa.areas > min_area))
@@ -1167,13 +1188,12 @@ class _Assembly:
         )
         i_paper = np.where(paper_ok.any(axis=1), np.argmax(paper_ok, axis=1), -1)
         code = lifted @ np.array([1, 2, 4])
-        lift_of = {int(sum(1 << c for c in lift)): lift for lift in LIFT_SETS}
-        cases = [_paper_case(i, inside) for i in range(3)]
-        for f, k, i in zip(fast.tolist(), code.tolist(), i_paper.tolist(), strict=True):
-            if i >= 0:
-                out.append(Region(f, lift_of[k], "paper", cases[i], fa.polygons[f]))
-            elif completion:
-                out.append(Region(f, lift_of[k], "completion", None, fa.polygons[f]))
+        index_of_code = np.zeros(8, dtype=int)
+        for k, lift in enumerate(LIFT_SETS):
+            index_of_code[sum(1 << c for c in lift)] = k
+        keep = (i_paper >= 0) | completion
+        fast, code, i_paper = fast[keep], code[keep], i_paper[keep]
+        out.add(fast, index_of_code[code], (i_paper < 0).astype(int), i_paper, fa.polygons[fast])
         # The rest: clip the certificates' sets to the face.
         geo_faces = np.flatnonzero(candidate & ~decided)
         if len(geo_faces):
@@ -1187,25 +1207,33 @@ class _Assembly:
             ends = np.r_[starts[1:], len(idx)]
             convex = _convex_faces(self.poly, geo_faces)
             pair = self._pair_faces(idx, geoms, starts, ends)
-            out.extend(
-                self._pair_regions(
+            out.add(
+                *self._pair_regions(
                     geo_faces[pair],
                     idx[starts[pair]],
                     idx[starts[pair] + 1],
                     geoms[starts[pair]],
                     geoms[starts[pair] + 1],
                     convex[pair],
-                    inside,
                     completion,
                 )
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
-            is_poly = (shapely.get_type_id(geoms) == 3).tolist()
+            is_poly = shapely.get_type_id(geoms) == 3
+            try:
+                out.add(
+                    *self._batch_regions(
+                        geo_faces, rest, starts, ends, idx, geoms, convex, is_poly, completion
+                    )
+                )
+                rest = rest[:0]
+            except shapely.errors.GEOSException:
+                pass  # some face's overlay failed: every face on its own, as below
             for f, lo, hi, quick in zip(
                 geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
             ):
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
-                polys = [g for g, p in zip(geoms[lo:hi], is_poly[lo:hi], strict=True) if p]
+                polys = list(geoms[lo:hi][is_poly[lo:hi]])
                 try:
                     found = _decompose(
                         int(f), pieces, inside, completion, tol, fa.polygons[f], quick, polys
@@ -1220,21 +1248,133 @@ class _Assembly:
                     found = _decompose(
                         int(f), pieces, inside, completion, tol, fa.polygons[f], False
                     )
-                out.extend(found)
-        # Deterministic order: face, then lift set, then source.
-        out.sort(key=lambda r: (r.face, len(r.lift), r.lift, r.source != "paper"))
-        return _with_patches(fa, out)
+                out.add_regions(found)
+        return out.regions(fa)
+
+
+#: Regions found by one path, as arrays: (faces, lift index into LIFT_SETS,
+#: 0 paper / 1 completion, paper contact i or -1, polygons).
+_Block = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+_NO_BLOCK: _Block = (
+    np.zeros(0, dtype=int),
+    np.zeros(0, dtype=int),
+    np.zeros(0, dtype=int),
+    np.zeros(0, dtype=int),
+    np.zeros(0, dtype=object),
+)
+_SOURCES = ("paper", "completion")
+
+
+class _Found:
+    """The regions of one construction as they are found, in array blocks (face,
+    lift index, 0 paper / 1 completion, case, polygon); the :class:`Region`
+    objects are made once, sorted and with their patches."""
+
+    def __init__(self, inside: dict[tuple[int, int], bool]) -> None:
+        # The case of each paper contact i (index -1: none, completion regions).
+        self.cases = np.array([*(_paper_case(x, inside) for x in range(3)), None], dtype=object)
+        self.blocks: list[_Block] = []
+
+    def add(
+        self, face: np.ndarray, lift: np.ndarray, src: np.ndarray, i: np.ndarray, polys: Any
+    ) -> None:
+        """Regions by arrays; ``i`` the paper contact (-1 for completion regions)."""
+        self._add(face, lift, src, self.cases[i], polys)
+
+    def add_regions(self, regions: list[Region]) -> None:
+        """Regions made by :func:`_decompose`."""
+        self._add(
+            np.array([r.face for r in regions], dtype=int),
+            np.array([LIFT_SETS.index(r.lift) for r in regions], dtype=int),
+            np.array([_SOURCES.index(r.source) for r in regions], dtype=int),
+            [r.case for r in regions],
+            [r.polygon for r in regions],
+        )
+
+    def _add(
+        self, face: np.ndarray, lift: np.ndarray, src: np.ndarray, case: Any, polys: Any
+    ) -> None:
+        if len(face):
+            g, c = np.empty(len(face), dtype=object), np.empty(len(face), dtype=object)
+            g[:], c[:] = list(polys), list(case)
+            self.blocks.append((face, lift, src, c, g))
+
+    def regions(self, fa: FaceArrays) -> tuple[Region, ...]:
+        """Deterministic order (face, then lift set, then source; stable within), patches."""
+        if not self.blocks:
+            return ()
+        face, lift, src, case, polys = (
+            np.concatenate(col) for col in zip(*self.blocks, strict=True)
+        )
+        order = np.lexsort((src, lift, face))
+        face, lift, src, case, polys = (x[order] for x in (face, lift, src, case, polys))
+        patch = _patch_ids(fa, face, lift, shapely.area(polys))
+        return tuple(
+            _make_region(f, LIFT_SETS[k], _SOURCES[s], c, g, p)
+            for f, k, s, c, g, p in zip(
+                face.tolist(), lift.tolist(), src.tolist(), case, polys, patch.tolist(), strict=True
+            )
+        )
+
+
+_new = object.__new__
+
+
+def _make_region(
+    face: int, lift: tuple[int, ...], source: str, case: str | None, polygon: Any, patch: int
+) -> Region:
+    """A :class:`Region`, filled in directly (the frozen dataclass's ``__init__`` sets
+    each field through ``object.__setattr__``: on fine meshes tens of thousands of them)."""
+    r: Region = _new(Region)
+    r.__dict__.update(face=face, lift=lift, source=source, case=case, polygon=polygon, patch=patch)
+    return r
+
+
+def _clean_all(geoms: np.ndarray, min_area: float) -> np.ndarray:
+    """:func:`_clean` of each geometry (none None), vectorised: Polygons are kept as
+    they are or dropped; of the others the Polygon parts above ``min_area`` are kept
+    (one part as itself, more as a MultiPolygon)."""
+    out = geoms.copy()
+    poly = shapely.get_type_id(geoms) == 3
+    out[poly & ~(shapely.area(geoms) > min_area)] = rs_.EMPTY
+    multi = np.flatnonzero(~poly)
+    if len(multi):
+        parts, of = shapely.get_parts(geoms[multi], return_index=True)
+        keep = (shapely.get_type_id(parts) == 3) & (shapely.area(parts) > min_area)
+        parts, of = parts[keep], of[keep]
+        count = np.bincount(of, minlength=len(multi))
+        got = np.full(len(multi), rs_.EMPTY, dtype=object)
+        one = count[of] == 1
+        got[of[one]] = parts[one]
+        many = np.flatnonzero(count >= 2)
+        if len(many):
+            sel = count[of] >= 2
+            got[many] = shapely.multipolygons(parts[sel], indices=np.searchsorted(many, of[sel]))
+        out[multi] = got
+    return out
 
 
 def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     """Number the patches: same lift set on the same or adjacent faces, largest first."""
-    n = len(regions)
-    if not n:
+    if not regions:
         return ()
-    n_faces = len(fa.normals)
-    index_of = {lift: k for k, lift in enumerate(LIFT_SETS)}
-    lift_id = np.array([index_of[r.lift] for r in regions])
     face = np.array([r.face for r in regions])
+    lift_id = np.array([LIFT_SETS.index(r.lift) for r in regions])
+    area = shapely.area(np.array([r.polygon for r in regions], dtype=object))
+    patch = _patch_ids(fa, face, lift_id, area).tolist()
+    return tuple(
+        Region(r.face, r.lift, r.source, r.case, r.polygon, p)
+        for r, p in zip(regions, patch, strict=True)
+    )
+
+
+def _patch_ids(
+    fa: FaceArrays, face: np.ndarray, lift_id: np.ndarray, area: np.ndarray
+) -> np.ndarray:
+    """Patch id of each region (its face, lift index and area): same lift set on the
+    same or adjacent faces, numbered largest first."""
+    n = len(face)
+    n_faces = len(fa.normals)
     first = np.full((n_faces, len(LIFT_SETS)), -1)
     # The first region of each (face, lift) stands for the others there.
     ks = np.arange(n)[::-1]
@@ -1248,9 +1388,6 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
         dst.append(b[both])
     s, d = np.concatenate(src), np.concatenate(dst)
     label = _components(n, s, d)
-    geoms = np.empty(n, dtype=object)
-    geoms[:] = [r.polygon for r in regions]
-    area = shapely.area(geoms)
     total = np.bincount(label, weights=area)
     # Largest first; areas equal up to rounding (1e-9 relative: symmetric faces)
     # in the order of their first regions, so that rounding (the compiled and
@@ -1260,11 +1397,7 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     tie_group = np.cumsum(np.r_[True, t[:-1] - t[1:] > 1e-9 * np.abs(t[:-1])])
     rank = np.empty(len(total), dtype=int)
     rank[desc[np.lexsort((desc, tie_group))]] = np.arange(len(total))
-    patch = rank[label].tolist()
-    return tuple(
-        Region(r.face, r.lift, r.source, r.case, r.polygon, p)
-        for r, p in zip(regions, patch, strict=True)
-    )
+    return rank[label]  # type: ignore[no-any-return]
 
 
 #: Graphs up to this many edges get their components by a union-find in Python
@@ -1439,6 +1572,216 @@ def _decompose(
         rest = alg.clean(alg.minus(g, covered))
         if rest is not None:
             out.append(Region(face, lift, "completion", None, rest))
+    return out
+
+
+#: States of a set in :class:`_FaceSets`: empty, the whole face (its polygon), a geometry.
+_NONE, _WHOLE, _GEOM = 0, 1, 2
+
+
+@dataclass
+class _FaceSets:
+    """One set per face of a batch (the batch form of :class:`_FaceAlgebra`'s values).
+
+    ``st`` is the state per face; ``g`` the geometry where ``st`` is ``_GEOM``
+    and the face polygon where it is ``_WHOLE``; ``cv`` marks convex polygons
+    whose intersections go to the compiled clip.
+    """
+
+    st: np.ndarray
+    g: np.ndarray
+    cv: np.ndarray
+
+
+class _BatchAlgebra:
+    """:class:`_FaceAlgebra` over many faces at once: each operation is one
+    vectorised shapely (or compiled clip) call over the faces that need it, with
+    the same shortcuts (empty, whole face) and the same GEOS operations in the
+    same order per face, so each face gets the very geometries :func:`_decompose`
+    gives it."""
+
+    def __init__(self, wholes: np.ndarray, min_area: float) -> None:
+        self.wholes, self.min_area, self.n = wholes, min_area, len(wholes)
+        self.whole_area = shapely.area(wholes)
+
+    def empty(self) -> _FaceSets:
+        n = self.n
+        return _FaceSets(
+            np.zeros(n, dtype=np.int8), np.full(n, None, dtype=object), np.zeros(n, dtype=bool)
+        )
+
+    def _set_whole(self, out: _FaceSets, m: np.ndarray) -> None:
+        out.st[m], out.g[m], out.cv[m] = _WHOLE, self.wholes[m], False
+
+    def _set_geoms(self, out: _FaceSets, rows: np.ndarray, geoms: np.ndarray, cv: bool) -> None:
+        """Results of an overlay at ``rows``: empty ones are the empty set."""
+        ok = ~shapely.is_empty(geoms)
+        out.st[rows] = np.where(ok, _GEOM, _NONE)
+        g = geoms.copy()
+        g[~ok] = None
+        out.g[rows] = g
+        out.cv[rows] = ok & cv
+
+    def _union_rows(self, out: _FaceSets, rows: np.ndarray, table: np.ndarray) -> None:
+        """``out`` at ``rows`` the union of each row of ``table`` (None entries ignored)."""
+        if len(rows):
+            self._set_geoms(out, rows, shapely.union_all(table, axis=1), False)
+
+    def pieces_union(
+        self, pos: np.ndarray, geoms: np.ndarray, whole: np.ndarray, cv: np.ndarray
+    ) -> _FaceSets:
+        """The union per face of pieces (``pos`` ascending: the face of each, in order)."""
+        n = self.n
+        out = self.empty()
+        n_real = np.bincount(pos, minlength=n)
+        has_whole = np.bincount(pos[whole], minlength=n) > 0
+        self._set_whole(out, has_whole)
+        first = np.searchsorted(pos, np.arange(n))
+        one = np.flatnonzero((n_real == 1) & ~has_whole)
+        out.st[one], out.g[one], out.cv[one] = _GEOM, geoms[first[one]], cv[first[one]]
+        many = (n_real >= 2) & ~has_whole
+        if many.any():
+            rows = np.flatnonzero(many)
+            row_of = np.cumsum(many) - 1
+            sel = many[pos]
+            p = pos[sel]
+            table = np.full((len(rows), int(n_real[rows].max())), None, dtype=object)
+            table[row_of[p], np.flatnonzero(sel) - first[p]] = geoms[sel]
+            self._union_rows(out, rows, table)
+        return out
+
+    def union(self, sets: list[_FaceSets]) -> _FaceSets:
+        """The union per face of ``sets`` (in this order)."""
+        out = self.empty()
+        st = np.stack([s.st for s in sets])
+        has_whole = (st == _WHOLE).any(axis=0)
+        self._set_whole(out, has_whole)
+        n_geom = (st == _GEOM).sum(axis=0)
+        for s in sets:
+            one = (n_geom == 1) & ~has_whole & (s.st == _GEOM)
+            out.st[one], out.g[one], out.cv[one] = _GEOM, s.g[one], s.cv[one]
+        rows = np.flatnonzero((n_geom >= 2) & ~has_whole)
+        if len(rows):
+            # No row here has a WHOLE set, and empty sets hold None (union_all skips it).
+            table = np.column_stack([s.g[rows] for s in sets])
+            self._union_rows(out, rows, table)
+        return out
+
+    def inter(self, a: _FaceSets, b: _FaceSets) -> _FaceSets:
+        out = self.empty()
+        a_w, b_w = a.st == _WHOLE, b.st == _WHOLE
+        take_b = a_w & (b.st != _NONE)
+        take_a = b_w & (a.st == _GEOM)
+        for m, s in ((take_b, b), (take_a, a)):
+            out.st[m], out.g[m], out.cv[m] = s.st[m], s.g[m], s.cv[m]
+        both = (a.st == _GEOM) & (b.st == _GEOM)
+        fast = np.flatnonzero(both & a.cv & b.cv)
+        if len(fast):
+            got = rs_.clip_by_convex(a.g[fast], b.g[fast][:, None], np.ones(len(fast), bool))
+            self._set_geoms(out, fast, got, True)
+        slow = np.flatnonzero(both & ~(a.cv & b.cv))
+        if len(slow):
+            self._set_geoms(out, slow, shapely.intersection(a.g[slow], b.g[slow]), False)
+        return out
+
+    def minus(self, a: _FaceSets, b: _FaceSets) -> _FaceSets:
+        out = _FaceSets(a.st.copy(), a.g.copy(), a.cv.copy())
+        out.st[b.st == _WHOLE] = _NONE
+        out.g[b.st == _WHOLE] = None
+        rows = np.flatnonzero((a.st != _NONE) & (b.st == _GEOM))
+        if len(rows):
+            self._set_geoms(out, rows, shapely.difference(a.g[rows], b.g[rows]), False)
+        return out
+
+    def clean(self, a: _FaceSets) -> _FaceSets:
+        """:func:`_clean` per face: polygonal parts above ``min_area``."""
+        out = _FaceSets(a.st.copy(), a.g.copy(), a.cv.copy())
+        drop = (a.st == _WHOLE) & (self.whole_area <= self.min_area)
+        geom = np.flatnonzero(a.st == _GEOM)
+        if len(geom):
+            g = _clean_all(a.g[geom], self.min_area)
+            drop[geom[shapely.is_empty(g)]] = True
+            # Polygons stay themselves; the others are made anew (no convex piece).
+            out.g[geom], out.cv[geom[shapely.get_type_id(a.g[geom]) != 3]] = g, False
+        out.st[drop], out.g[drop], out.cv[drop] = _NONE, None, False
+        return out
+
+    def area(self, a: _FaceSets) -> np.ndarray:
+        out = np.zeros(self.n)
+        m = a.st != _NONE
+        out[m] = shapely.area(a.g[m])
+        return out
+
+
+def _decompose_batch(
+    wholes: np.ndarray,
+    pos: np.ndarray,
+    tri: np.ndarray,
+    first: np.ndarray,
+    geoms: np.ndarray,
+    convex: np.ndarray,
+    completion: bool,
+    tol: float,
+) -> list[tuple[np.ndarray, int, int, int, np.ndarray]]:
+    """:func:`_decompose` of many faces at once.
+
+    ``wholes`` are the face polygons; each piece has its face's position ``pos``
+    (ascending), triple ``tri``, pair contact ``first`` (-1: none), geometry
+    and whether the compiled clip may take it (``convex``: a Polygon on a convex
+    face). Returns blocks (positions, lift index into LIFT_SETS, 0 paper / 1
+    completion, paper contact i (-1), polygons), in :func:`_decompose`'s order
+    per face once sorted by (position, lift, source, i).
+    """
+    alg = _BatchAlgebra(wholes, tol * tol)
+    is_whole = np.fromiter(
+        (g is w for g, w in zip(geoms, wholes[pos], strict=True)), dtype=bool, count=len(pos)
+    )
+
+    def pieces(sel: np.ndarray) -> _FaceSets:
+        return alg.pieces_union(pos[sel], geoms[sel], is_whole[sel], convex[sel])
+
+    paper = {}
+    for i in range(3):
+        j, k = (x for x in range(3) if x != i)
+        gk = pieces((tri == k) & (first == i))  # triple (i, j, X)
+        gj = pieces((tri == j) & (first == i))  # triple (i, k, X)
+        paper[i] = alg.inter(gk, gj)
+    if completion:
+        full = {c: pieces(tri == c) for c in range(3)}
+    else:
+        full = {c: alg.union([paper[i] for i in range(3) if i != c]) for c in range(3)}
+    out: list[tuple[np.ndarray, int, int, int, np.ndarray]] = []
+
+    def emit(s: _FaceSets, li: int, src: int, i: int) -> None:
+        m = np.flatnonzero(s.st != _NONE)
+        if len(m):
+            out.append((m, li, src, i, s.g[m]))
+
+    g01 = alg.inter(full[0], full[1])
+    for li, lift in enumerate(LIFT_SETS):
+        g = g01 if lift[:2] == (0, 1) else alg.inter(full[lift[0]], full[lift[1]])
+        for c in lift[2:]:
+            g = alg.inter(g, full[c])
+        for c in range(3):
+            if c not in lift:
+                g = alg.minus(g, full[c])
+        g = alg.clean(g)
+        if not (g.st != _NONE).any():
+            continue
+        covered = alg.empty()
+        for i in range(3):
+            j, k = (x for x in range(3) if x != i)
+            if not {j, k} <= set(lift):
+                continue
+            part = alg.clean(alg.minus(alg.inter(g, paper[i]), covered))
+            emit(part, li, 0, i)
+            covered = alg.union([covered, part])
+        if not completion:
+            continue
+        # As _decompose: no rest where the paper parts leave at most min_area of g.
+        skip = (covered.st != _NONE) & (alg.area(g) - alg.area(covered) <= alg.min_area)
+        g.st[skip], g.g[skip] = _NONE, None
+        emit(alg.clean(alg.minus(g, covered)), li, 1, -1)
     return out
 
 
