@@ -225,9 +225,20 @@ def clip_by_convex(
     return out
 
 
+def _simple_polygons(geoms: np.ndarray) -> bool:
+    """Whether every geometry is a non-empty Polygon without holes (then its
+    coordinates are those of its exterior ring, and no ring objects are needed)."""
+    return bool(
+        np.all(shapely.get_type_id(geoms) == 3)
+        and not np.any(shapely.is_empty(geoms))
+        and not np.any(shapely.get_num_interior_rings(geoms))
+    )
+
+
 def exterior_rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The polygons' exterior rings, not closed: (vertices (v, 2), starts (n + 1,))."""
-    xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+    rings = geoms if _simple_polygons(geoms) else shapely.get_exterior_ring(geoms)
+    xy, ring = shapely.get_coordinates(rings, return_index=True)
     last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
     xy, ring = xy[~last], ring[~last]
     return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
@@ -270,6 +281,10 @@ def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.
 def ring_arrays(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rings of polygons / multipolygons as flat arrays for the compiled tests:
     (closed ring vertices (v, 2), ring starts (r + 1,), each geometry's first ring (g + 1,))."""
+    if _simple_polygons(geoms):  # one ring each: no part or ring objects
+        coords, coord_of = shapely.get_coordinates(geoms, return_index=True)
+        geom_ring = np.arange(len(geoms) + 1)
+        return coords, np.searchsorted(coord_of, geom_ring), geom_ring
     parts, part_of = shapely.get_parts(geoms, return_index=True)
     rings, ring_part = shapely.get_rings(parts, return_index=True)
     coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
@@ -636,6 +651,43 @@ def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
     return status
 
 
+def _all_vertices_reject(
+    fa: FaceArrays,
+    faces: np.ndarray,
+    apex: np.ndarray,
+    normals: np.ndarray,
+    active: np.ndarray,
+    *,
+    uniform: bool | None = None,
+) -> np.ndarray:
+    """Whether the half-space ``normals[r, i] . (X - apex[r]) > 0`` (active ones) rejects
+    every outer-ring vertex of ``faces[r]``, shape (m, 3).
+
+    Faces of one vertex count (``uniform``, by default decided from the faces: a
+    triangle mesh) are done as (row, vertex) blocks without per-vertex copies of
+    the planes; otherwise vertex by vertex. Both do the same arithmetic.
+    """
+    counts = fa.ring_counts[faces]
+    if uniform is None:
+        uniform = bool(len(counts)) and bool(np.all(counts == counts[0]))
+    if uniform:
+        vidx = fa.ring_start[faces][:, None] + np.arange(int(counts[0]))
+        d = fa.ring_points[vidx] - apex[:, None, :]
+        out = np.ones((len(faces), 3), dtype=bool)
+        for i in range(3):
+            n_i = normals[:, None, i, :]
+            vals = d[..., 0] * n_i[..., 0] + d[..., 1] * n_i[..., 1] + d[..., 2] * n_i[..., 2]
+            out[:, i] = (vals <= 0.0).all(axis=1)
+        return out & active
+    vrow, vidx = fa.ring_rows(faces)
+    vals = np.einsum("vij,vj->vi", normals[vrow], fa.ring_points[vidx] - apex[vrow])
+    rejects = (vals <= 0.0) & active[vrow]
+    # Rows are runs of vrow (every face has vertices).
+    return np.logical_and.reduceat(  # type: ignore[no-any-return]
+        rejects, np.searchsorted(vrow, np.arange(len(faces))), axis=0
+    )
+
+
 def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
     """Rows whose set a bound proves to miss the face."""
     faces = table.face[rows]
@@ -653,15 +705,7 @@ def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarra
     flat = np.flatnonzero((kind == LINE) | ((kind == RAY) & cone_out))
     if len(flat):
         normals, active = half_planes(table, rows[flat])
-        vrow, vidx = fa.ring_rows(faces[flat])
-        vals = np.einsum(
-            "vij,vj->vi", normals[vrow], fa.ring_points[vidx] - table.apex[rows[flat]][vrow]
-        )
-        rejects = (vals <= 0.0) & active[vrow]
-        # Rows are runs of vrow (every face has vertices).
-        all_reject = np.logical_and.reduceat(
-            rejects, np.searchsorted(vrow, np.arange(len(flat))), axis=0
-        )
+        all_reject = _all_vertices_reject(fa, faces[flat], table.apex[rows[flat]], normals, active)
         one_plane_out = (all_reject & active).any(axis=1)
         ray_empty = (kind[flat] == RAY) & ~active.any(axis=1)
         poly_out[flat] = one_plane_out | ray_empty

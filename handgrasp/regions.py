@@ -53,6 +53,7 @@ form one *patch* (``Region.patch``, ``RegionSet.patches()``).
 
 from __future__ import annotations
 
+import gc
 import itertools
 import math
 import time
@@ -373,7 +374,7 @@ def disk_meets_faces(
     dy = np.maximum.reduce([b[:, 1] - foot[:, 1], np.zeros(len(faces)), foot[:, 1] - b[:, 3]])
     out = (h > 0.0) & (dx * dx + dy * dy < radius * radius)
     # The face's enclosing circle decides most faces: inside the disk, or clear of it.
-    centre = fa.to_plane(faces, fa.centres[faces])
+    centre = _face_centres_uv(fa)[faces]
     gap = np.linalg.norm(foot - centre, axis=1)
     sure_in = out & (gap + fa.radii[faces] < radius)
     out &= gap - fa.radii[faces] < radius
@@ -386,8 +387,9 @@ def disk_meets_faces(
 
 
 #: Ring arrays of the face polygons per FaceArrays (by id, with a weak reference
-#: that drops the entry with the arrays): every ring (:func:`region_sets.ring_arrays`)
-#: and the open exterior rings (:func:`region_sets.exterior_rings`).
+#: that drops the entry with the arrays): every ring (:func:`region_sets.ring_arrays`),
+#: the open exterior rings (:func:`region_sets.exterior_rings`) and the centres'
+#: plane coordinates.
 _RINGS: dict[int, tuple[weakref.ref[FaceArrays], dict[str, Any]]] = {}
 
 
@@ -409,6 +411,14 @@ def _face_rings(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if "all" not in cache:
         cache["all"] = rs_.ring_arrays(fa.polygons)
     return cache["all"]  # type: ignore[no-any-return]
+
+
+def _face_centres_uv(fa: FaceArrays) -> np.ndarray:
+    """The centres of the faces' enclosing circles in their frames (F, 2), built once."""
+    cache = _face_ring_cache(fa)
+    if "centre_uv" not in cache:
+        cache["centre_uv"] = fa.to_plane(np.arange(len(fa.centres)), fa.centres)
+    return cache["centre_uv"]  # type: ignore[no-any-return]
 
 
 def _face_exteriors(fa: FaceArrays) -> tuple[np.ndarray, np.ndarray]:
@@ -467,6 +477,10 @@ class _Certs:
 
 #: Largest (point, face) batch of the concurrent certificates' disk tests done at once.
 _BATCH_DISKS = 50_000
+
+#: Fewest faces to decompose in one batch (:func:`_decompose_batch`); fewer go one
+#: by one (:func:`_decompose`), which then costs less than the batch's fixed overhead.
+_BATCH_FACES = 24
 
 #: Points z = A + t (B - A) from which concurrent-force certificates are built
 #: (values outside (0, 1) would make the forces meet outside the triangle; on
@@ -1220,15 +1234,16 @@ class _Assembly:
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
             is_poly = shapely.get_type_id(geoms) == 3
-            try:
-                out.add(
-                    *self._batch_regions(
-                        geo_faces, rest, starts, ends, idx, geoms, convex, is_poly, completion
+            if len(rest) >= _BATCH_FACES:
+                try:
+                    out.add(
+                        *self._batch_regions(
+                            geo_faces, rest, starts, ends, idx, geoms, convex, is_poly, completion
+                        )
                     )
-                )
-                rest = rest[:0]
-            except shapely.errors.GEOSException:
-                pass  # some face's overlay failed: every face on its own, as below
+                    rest = rest[:0]
+                except shapely.errors.GEOSException:
+                    pass  # some face's overlay failed: every face on its own, as below
             for f, lo, hi, quick in zip(
                 geo_faces[rest], starts[rest], ends[rest], convex[rest].tolist(), strict=True
             ):
@@ -1309,12 +1324,21 @@ class _Found:
         order = np.lexsort((src, lift, face))
         face, lift, src, case, polys = (x[order] for x in (face, lift, src, case, polys))
         patch = _patch_ids(fa, face, lift, shapely.area(polys))
-        return tuple(
-            _make_region(f, LIFT_SETS[k], _SOURCES[s], c, g, p)
-            for f, k, s, c, g, p in zip(
+        # Tens of thousands of small objects without cycles: the cyclic collector,
+        # which the allocations would trigger over every live object (numba's
+        # too), is held off while they are made.
+        collect = gc.isenabled()
+        gc.disable()
+        try:
+            made = zip(
                 face.tolist(), lift.tolist(), src.tolist(), case, polys, patch.tolist(), strict=True
             )
-        )
+            return tuple(
+                _make_region(f, LIFT_SETS[k], _SOURCES[s], c, g, p) for f, k, s, c, g, p in made
+            )
+        finally:
+            if collect:
+                gc.enable()
 
 
 _new = object.__new__
