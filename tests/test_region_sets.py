@@ -403,3 +403,57 @@ def test_inner_polygons_of_the_compiled_hull_are_the_numpy_paths(monkeypatch):
         np.testing.assert_allclose(shapely.area(fast), shapely.area(slow), rtol=1e-12)
         compared += int(both.sum())
     assert compared >= 300
+
+
+def test_half_plane_rejection_by_vertex_blocks_equals_the_vertex_path():
+    """The (row, vertex) blocks of faces with one vertex count reject exactly where the
+    vertex-by-vertex path does, and both agree with a direct loop over the vertices."""
+    checked = direct = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero((table.kind == rs.LINE) | (table.kind == rs.RAY))
+        if not len(rows):
+            continue
+        normals, active = rs.half_planes(table, rows)
+        faces, apex = table.face[rows], table.apex[rows]
+        general = rs._all_vertices_reject(fa, faces, apex, normals, active, uniform=False)
+        counts = fa.ring_counts[faces]
+        for k in np.unique(counts):
+            sel = counts == k
+            blocks = rs._all_vertices_reject(
+                fa, faces[sel], apex[sel], normals[sel], active[sel], uniform=True
+            )
+            np.testing.assert_array_equal(blocks, general[sel])
+            checked += int(sel.sum())
+        for r in range(0, len(rows), 7):
+            ring = fa.ring_points[fa.ring_start[faces[r]] : fa.ring_start[faces[r] + 1]]
+            for i in range(3):
+                values = [float(np.dot(normals[r, i], v - apex[r])) for v in ring]
+                assert general[r, i] == (bool(active[r, i]) and max(values) <= 0.0)
+                direct += 1
+    assert checked > 500 and direct > 200
+    # Both answers occur (the test is not vacuous).
+    assert general.any() and not general.all()
+
+
+def test_ring_tables_of_hole_free_polygons_equal_the_general_path(monkeypatch):
+    """Polygons without holes have their ring tables read from their coordinates: the
+    same arrays as through their parts and rings; others take the general path."""
+    rng = np.random.default_rng(12)
+    hulls = [shapely.MultiPoint(rng.random((int(rng.integers(3, 12)), 2))).convex_hull]
+    hulls += [shapely.MultiPoint(rng.random((8, 2))).convex_hull for _ in range(40)]
+    geoms = np.concatenate(
+        [objects.get(n).face_arrays.polygons for n in ("pentakis60", "frustum14", "l_block")]
+        + [np.array(hulls, dtype=object)]
+    )
+    assert rs._simple_polygons(geoms)
+    holed = shapely.box(0, 0, 3, 3).difference(shapely.box(1, 1, 2, 2))
+    two = shapely.MultiPolygon([shapely.box(0, 0, 1, 1), shapely.box(2, 2, 3, 3)])
+    for other in (holed, two, rs.EMPTY):
+        assert not rs._simple_polygons(np.append(geoms[:3], other))
+    fast = (rs.ring_arrays(geoms), rs.exterior_rings(geoms))
+    monkeypatch.setattr(rs, "_simple_polygons", lambda g: False)
+    slow = (rs.ring_arrays(geoms), rs.exterior_rings(geoms))
+    for got, want in zip(fast, slow, strict=True):
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)

@@ -508,3 +508,93 @@ def test_small_graph_components_number_like_scipy():
         sizes.add(int(want.max()) + 1 if n else 0)
     # Graphs with one component, with many and in between were compared.
     assert 1 in sizes and max(sizes) > 20 and len(sizes) > 20
+
+
+def _same_regions(got, want) -> None:
+    """The same regions: keys, patches and the very polygons (coordinates and order)."""
+    assert _region_keys(got) == _region_keys(want)
+    assert [r.patch for r in got.regions] == [r.patch for r in want.regions]
+    for a, b in zip(got.regions, want.regions, strict=True):
+        assert a.polygon.geom_type == b.polygon.geom_type
+        assert a.polygon.equals_exact(b.polygon, 0.0)
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+@pytest.mark.parametrize("completion", [True, False])
+def test_batched_decomposition_gives_the_per_face_regions(monkeypatch, jit, completion):
+    """Crossed faces decomposed in one batch (``_decompose_batch``) get the very regions
+    the per-face ``_decompose`` gives them, convex and non-convex objects."""
+    from handgrasp import regions as reg
+
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
+    labels = ("pentakis60#0", "pentakis60#1", "frustum14#0", "l_block#1", "random1", "random2")
+    cases = [(p, c) for label, p, c in CASES if label in labels]
+    assert len(cases) == len(labels)
+    real = reg._decompose_batch
+    batched = {"faces": 0}
+
+    def counted(wholes, *args):
+        batched["faces"] += len(wholes)
+        return real(wholes, *args)
+
+    for poly, c in cases:
+        with monkeypatch.context() as m:
+            m.setattr(reg, "_BATCH_FACES", 1)
+            m.setattr(reg, "_decompose_batch", counted)
+            batch = contact_regions(poly, c, MU, completion=completion)
+        with monkeypatch.context() as m:
+            m.setattr(reg, "_BATCH_FACES", 10**9)
+            one_by_one = contact_regions(poly, c, MU, completion=completion)
+        _same_regions(batch, one_by_one)
+    assert batched["faces"] >= 10
+
+
+def test_a_batch_geos_rejects_is_redone_face_by_face(monkeypatch):
+    """When an overlay of the batch fails in GEOS, every face of it is decomposed on its
+    own (with its own GEOS fallback): the same regions."""
+    from handgrasp import regions as reg
+
+    poly, c = next((p, c) for label, p, c in CASES if label == "pentakis60#0")
+    monkeypatch.setattr(reg, "_BATCH_FACES", 1)
+    want = contact_regions(poly, c, MU)
+    calls = {"batch": 0}
+
+    def fails(*args):
+        calls["batch"] += 1
+        raise shapely.errors.GEOSException("TopologyException: found non-noded intersection")
+
+    monkeypatch.setattr(reg, "_decompose_batch", fails)
+    got = contact_regions(poly, c, MU)
+    assert calls["batch"] == 1
+    _same_regions(got, want)
+
+
+def test_vectorised_cleaning_equals_the_per_geometry_one():
+    """``_clean_all`` keeps what ``_clean`` keeps of each geometry: Polygons above the
+    area, the Polygon parts above it of multi-part results, nothing of lines or points."""
+    from handgrasp import regions as reg
+
+    rng = np.random.default_rng(11)
+    geoms = [shapely.Polygon(), shapely.LineString([(0, 0), (1, 1)]), shapely.Point(0, 0)]
+    for _ in range(150):
+        x0, y0 = rng.random(2)
+        a = shapely.box(x0, y0, x0 + rng.random(), y0 + rng.random())
+        x1, y1 = rng.random(2)
+        b = shapely.box(x1, y1, x1 + 0.3 * rng.random(), y1 + 0.3 * rng.random())
+        edge = shapely.box(a.bounds[2], y0, a.bounds[2] + 0.2, y0 + 0.2)  # touches a
+        geoms += [a.difference(b), a.intersection(b), a.intersection(edge)]
+        geoms.append(shapely.GeometryCollection([b, shapely.LineString([(0, 0), (x1, y1)])]))
+        geoms.append(a.difference(shapely.box(x0 + 0.1, y0 - 1, x0 + 0.1 + 1e-3, y0 + 3)))
+    arr = np.array(geoms, dtype=object)
+    min_area = float(np.median(shapely.area(arr[shapely.area(arr) > 0]))) / 20
+    got = reg._clean_all(arr, min_area)
+    kinds = set()
+    for g, x in zip(geoms, got, strict=True):
+        want = reg._clean(g, min_area)
+        assert x.is_empty == want.is_empty
+        if not want.is_empty:
+            assert x.geom_type == want.geom_type and x.equals_exact(want, 0.0)
+            kinds.add(want.geom_type)
+    # Kept single Polygons and MultiPolygons, dropped some: every branch ran.
+    assert kinds == {"Polygon", "MultiPolygon"}
+    assert sum(x.is_empty for x in got) > 20
