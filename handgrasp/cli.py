@@ -76,6 +76,7 @@ def load_object(spec: str, scale: float = 1.0, *, repair: bool = False) -> Polyh
 
     if spec not in objects.names() and not Path(spec).suffix and not Path(spec).exists():
         raise UnknownObjectError(spec, objects.names())
+    _settle_heap()  # the modules imported so far (NumPy, trimesh, shapely) stay
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeshScaleWarning)
         if spec in objects.names():
@@ -85,6 +86,7 @@ def load_object(spec: str, scale: float = 1.0, *, repair: bool = False) -> Polyh
             poly = Polyhedron.from_trimesh(base.mesh, scale=scale, source=base.source)
         else:
             poly = Polyhedron.from_file(spec, scale=scale, repair=repair)
+    _settle_heap()  # and so does the object, until the command ends
     for note in poly.notes:
         print(f"object: {note}", file=sys.stderr)
     for w in caught:
@@ -582,7 +584,43 @@ def main(argv: Sequence[str] | None = None) -> int:
             os.environ.pop(JIT_ENV, None)
 
 
+#: True while ``main`` runs a command and may freeze the collector's long-lived heap
+#: (see :func:`_settle_heap`).
+_FREEZE_HEAP = False
+
+
+def _settle_heap() -> None:
+    """Exempt everything allocated so far from the cyclic garbage collector's scans.
+
+    Within a command of :func:`main` the imported modules and the loaded object
+    live until the command ends, yet every full collection walks them again (on a
+    20 480-face mesh about 0.1 s of collections that free nothing). ``gc.freeze``
+    moves them to the permanent generation; reference counting still frees them,
+    and :func:`_run` unfreezes them when the command ends, so that a caller of
+    ``main()`` in a longer process gets its collector back as it was. Outside
+    ``main`` (or when the caller froze objects itself) this does nothing.
+    """
+    if _FREEZE_HEAP:
+        import gc
+
+        gc.freeze()
+
+
 def _run(args: argparse.Namespace) -> int:
+    import gc
+
+    global _FREEZE_HEAP
+    # Only when the caller has frozen nothing, so that unfreezing restores its state.
+    _FREEZE_HEAP = gc.isenabled() and gc.get_freeze_count() == 0
+    try:
+        return _run_command(args)
+    finally:
+        if _FREEZE_HEAP:
+            _FREEZE_HEAP = False
+            gc.unfreeze()
+
+
+def _run_command(args: argparse.Namespace) -> int:
     try:
         code = int(args.func(args))
         sys.stdout.flush()  # a closed stdout shows up here, not at interpreter exit

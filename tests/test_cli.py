@@ -331,3 +331,41 @@ def test_cli_switches_the_compiled_kernels_off_for_its_command_only(monkeypatch)
     monkeypatch.setenv(cli.JIT_ENV, "1")  # the user's own choice wins, and stays
     assert cli.main(["objects"]) == 0
     assert seen == ["0", "1"] and os.environ[cli.JIT_ENV] == "1"
+
+
+def test_cli_freezes_the_loaded_heap_for_its_command_only(monkeypatch, capsys):
+    import gc
+
+    from handgrasp import cli
+
+    seen: list[int] = []
+    real = cli.initial_contacts
+
+    def spy(args, poly):  # runs after the object is loaded
+        seen.append(gc.get_freeze_count())
+        return real(args, poly)
+
+    monkeypatch.setattr(cli, "initial_contacts", spy)
+    assert gc.get_freeze_count() == 0
+    assert cli.main(["regions", "box", "--contacts", BOX_GRASP]) == 0
+    assert seen and seen[0] > 0  # the imports and the object were frozen
+    assert gc.get_freeze_count() == 0  # and given back to the collector afterwards
+    assert not cli._FREEZE_HEAP
+    assert cli.main(["regions", "nonesuch", "--contacts", BOX_GRASP]) == 2  # also on errors
+    assert gc.get_freeze_count() == 0 and not cli._FREEZE_HEAP
+
+
+def test_cli_leaves_a_callers_frozen_heap_alone(monkeypatch, capsys):
+    import gc
+
+    from handgrasp import cli
+
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        assert frozen > 0
+        assert cli.main(["regions", "box", "--contacts", BOX_GRASP]) == 0
+        # Neither unfrozen nor grown (objects freed since may leave it a little smaller).
+        assert 0 < gc.get_freeze_count() <= frozen
+    finally:
+        gc.unfreeze()
