@@ -12,6 +12,9 @@ the cost per face as it grows. In the same run, one child per size also reports
 the in-process split: load, initial grasp, regions. The baseline is the same
 command on the smallest mesh: the ratio column says how the cost grows
 against the face count.
+
+handgrasp's bytecode is written first, as an installed package has it (see
+``_bytecode.py``); ``--source-compile`` leaves it out.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import time
 from pathlib import Path
 
 import trimesh
+from _bytecode import compile_package
 
 SPLIT = """
 import json, sys, time
@@ -74,7 +78,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--sizes", default="3,4,5,6", help="icosphere subdivisions")
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument(
+        "--source-compile",
+        action="store_true",
+        help="do not write handgrasp's bytecode first (see _bytecode.py)",
+    )
     args = parser.parse_args()
+    if not args.source_compile:
+        compile_package()
     exe = str(Path(sys.executable).with_name("handgrasp"))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

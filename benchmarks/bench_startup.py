@@ -9,6 +9,9 @@ The baseline, measured alternately in the same process, is a bare
 the whole package as it was before imports were made lazy (``import
 handgrasp.polyhedron, handgrasp.objects, handgrasp.closure,
 handgrasp.regions``). The aim is at most 0.3 s for both commands.
+
+handgrasp's bytecode is written first, as an installed package has it (see
+``_bytecode.py``); ``--source-compile`` leaves it out.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import statistics
 import subprocess
 import sys
 import time
+
+from _bytecode import compile_package
 
 COMMANDS = {
     "python -c pass (baseline)": [sys.executable, "-c", "pass"],
@@ -35,7 +40,14 @@ COMMANDS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=21)
+    parser.add_argument(
+        "--source-compile",
+        action="store_true",
+        help="do not write handgrasp's bytecode first (see _bytecode.py)",
+    )
     args = parser.parse_args()
+    if not args.source_compile:
+        compile_package()
     times: dict[str, list[float]] = {k: [] for k in COMMANDS}
     for _ in range(args.runs):
         for name, cmd in COMMANDS.items():  # alternately, so that load changes hit all
