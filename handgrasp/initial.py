@@ -185,9 +185,12 @@ def _clear_of_triangle_edges(
         return keep, np.ones(len(faces), dtype=bool)
     rows = np.flatnonzero(tri)
     f = faces[rows]
-    corners = fa.ring_start[f][:, None] + np.arange(3)  # (k, 3) vertex indices
-    flat_faces = np.repeat(f, 3)
+    # The corners in each face's frame, once per face (several samples share a face).
+    once, at = np.unique(f, return_inverse=True)
+    corners = fa.ring_start[once][:, None] + np.arange(3)  # (u, 3) vertex indices
+    flat_faces = np.repeat(once, 3)
     v = fa.to_plane(flat_faces, fa.ring_points[corners.reshape(-1)]).reshape(-1, 3, 2)
+    v = v[at.reshape(-1)]
     e = np.roll(v, -1, axis=1) - v  # edge k runs from vertex k to k + 1
     rel = uv[rows, None, :] - v
     cross = e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0]

@@ -575,13 +575,15 @@ def _drop_zero_area(m: trimesh.Trimesh, tol: MeshTolerances, size: float) -> int
     A split can leave a new sliver (chains of slivers), so this repeats a few
     rounds. Returns the number of degenerate triangles found at first.
     """
-    found = int(np.sum(_degenerate(m, tol, size)))
+    bad = _degenerate(m, tol, size)
+    found = int(np.sum(bad))
     for _ in range(8):
-        tiny = np.flatnonzero(_degenerate(m, tol, size))
+        tiny = np.flatnonzero(bad)
         if not len(tiny):
             break
         m.faces = _split_caps(np.asarray(m.faces), np.asarray(m.vertices), tiny)
         _drop_collapsed(m)
+        bad = _degenerate(m, tol, size)
     m.remove_unreferenced_vertices()
     return found
 
@@ -1064,11 +1066,17 @@ def _merge_planar_faces(
     lone = np.flatnonzero(rank < n_lone)
     if len(lone):
         tri_idx = lone_tri[rank[lone]]
-        for at, face in zip(lone, _lone_faces(lone, tri_idx, m, normals, areas), strict=True):
-            faces[at] = face
-    for at in np.flatnonzero(rank >= n_lone):
-        faces[at] = _make_face(int(at), multi[rank[at] - n_lone], m, normals, areas)
-    return tuple(f for f in faces if f is not None), tri_faces
+        made = _lone_faces(lone, tri_idx, m, normals, areas)
+        if len(lone) == len(rank):  # every face one triangle (a curved mesh): in order
+            faces = list(made)
+        else:
+            for at, face in zip(lone.tolist(), made, strict=True):
+                faces[at] = face
+    for at in np.flatnonzero(rank >= n_lone).tolist():
+        faces[at] = _make_face(at, multi[rank[at] - n_lone], m, normals, areas)
+    if faces.count(None):  # every group got its face above
+        raise AssertionError("a planar group without a face")
+    return cast(tuple[Face, ...], tuple(faces)), tri_faces
 
 
 def _lone_faces(
