@@ -124,7 +124,7 @@ def find_initial_grasps(
                 without.append(g)
                 continue
             regions = contact_regions(polyhedron, g, mu)
-            area = float(sum(r.area for r in regions.regions))
+            area = float(sum(regions.areas))
             scored = InitialGrasp(g.points, g.faces, g.normals, g.margin, area, regions)
             (with_regions if area > 0.0 else without).append(scored)
         grasps = with_regions + without

@@ -53,6 +53,7 @@ form one *patch* (``Region.patch``, ``RegionSet.patches()``).
 
 from __future__ import annotations
 
+import functools
 import gc
 import itertools
 import math
@@ -152,11 +153,19 @@ class RegionSet:
         """True when no face admits a fourth contact with a lift promise."""
         return not self.regions
 
+    @functools.cached_property
+    def areas(self) -> list[float]:
+        """``[r.area for r in regions]`` [m^2], from one shapely call."""
+        polygons = np.empty(len(self.regions), dtype=object)
+        polygons[:] = [r.polygon for r in self.regions]
+        return [float(a) for a in shapely.area(polygons).tolist()]
+
     def patches(self) -> list[Patch]:
         """The patches, largest first."""
         groups: dict[int, list[int]] = {}
         for k, r in enumerate(self.regions):
             groups.setdefault(r.patch, []).append(k)
+        areas = self.areas
         out = []
         for pid, idx in groups.items():
             regs = [self.regions[k] for k in idx]
@@ -166,7 +175,7 @@ class RegionSet:
                     regs[0].lift,
                     tuple(sorted({r.face for r in regs})),
                     tuple(idx),
-                    float(sum(r.area for r in regs)),
+                    float(sum(areas[k] for k in idx)),
                     tuple(sorted({r.source for r in regs}, key=lambda s: s != "paper")),
                 )
             )

@@ -13,6 +13,7 @@ import shapely
 import trimesh
 from helpers import exact_lifts, sample_on_faces
 
+from handgrasp import objects
 from handgrasp.initial import find_initial_grasps
 from handgrasp.polyhedron import Polyhedron
 from handgrasp.regions import contact_regions
@@ -102,3 +103,13 @@ def test_patches_summarise_the_regions(case):
     assert sum(len(p.regions) for p in patches) == len(rs.regions)
     assert len(patches) <= len(rs.regions) / 5
     assert abs(sum(p.area for p in patches) - sum(r.area for r in rs.regions)) < 1e-12
+
+
+def test_region_set_areas_are_the_regions_own():
+    poly = objects.get("pentakis60")
+    grasp = find_initial_grasps(poly, 0.36, np.random.default_rng(1), count=1)[0]
+    rs = contact_regions(poly, grasp, 0.36)
+    assert len(rs.areas) == len(rs.regions) > 0
+    assert rs.areas == [r.polygon.area for r in rs.regions]
+    for p in rs.patches():
+        assert p.area == sum(rs.regions[k].polygon.area for k in p.regions)
