@@ -272,3 +272,38 @@ def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound(monkeypatch)
         tighter += int(np.sum(plane > sphere))
     assert 0 < measured < near
     assert tighter > 0
+
+
+def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query():
+    # hand_object_least must give what evaluate read off hand_object: the least
+    # distance of its entries (margin without any) and its entries deeper than
+    # ``below``, bit for bit, in its order; the oracle is hand_object on a fresh
+    # GeometryData (itself checked against measuring every pair above). It
+    # measures fewer pairs than hand_object does.
+    import pinocchio as pin
+
+    poly, pm, checker = _frame_checker()
+    data = pm.model.createData()
+    fewer = deep_seen = 0
+    for q in _random_configurations(pm, poly.mesh.centroid, 5, 16):
+        pin.forwardKinematics(pm.model, data, q)
+        for margin, below in ((0.05, -1e-3), (0.05, 0.0), (2e-3, -5e-4), (0.01, 0.05)):
+            ref = checker.geometry_model.createData()
+            checker.update(pm.model, data, ref)
+            want = checker.hand_object(ref, margin)
+            want_measured = int(checker._have.sum())
+            fresh = checker.geometry_model.createData()
+            checker.update(pm.model, data, fresh)
+            least, deep = checker.hand_object_least(fresh, margin, below)
+            got_measured = int(checker._have.sum())
+            assert least == (min(p.distance for p in want) if want else margin)
+            cut = min(below, margin)
+            want_deep = [p for p in want if p.distance < cut]
+            assert [(p.name, p.distance) for p in deep] == [(p.name, p.distance) for p in want_deep]
+            for p, w in zip(deep, want_deep, strict=True):
+                np.testing.assert_array_equal(p.point, w.point)
+                np.testing.assert_array_equal(p.direction, w.direction)
+            deep_seen += len(deep)
+            fewer += want_measured - got_measured
+    assert deep_seen > 0  # some configurations penetrate
+    assert fewer > 0  # and the pairs measured were fewer in all

@@ -737,6 +737,79 @@ class CollisionChecker:
             exact[maybe] = self._measure(gdata, pairs[maybe])
         return self._nearest(geoms, pairs, exact, margin)
 
+    #: :meth:`hand_object_least` measures the pairs of least bound this many at a time.
+    LEAST_CHUNK = 4
+
+    def hand_object_least(
+        self, gdata: Any, margin: float, below: float
+    ) -> tuple[float, list[Proximity]]:
+        """What a verdict reads of ``hand_object(gdata, margin)``, measuring fewer pairs.
+
+        Returns the least distance [m] of its entries (``margin`` when it has
+        none) and its entries whose distance is below ``below`` (taken no more
+        than ``margin``), in its order: the same values, bit for bit, as
+        reading them off :meth:`hand_object`. That query measures, per
+        primitive, every piece that could be its nearest; here, with the same
+        bounds (the larger of the sphere and :meth:`_plane_bounds`, slack
+        :data:`BOUND_SLACK`), per primitive the pairs :meth:`hand_object` would
+        measure with margin ``below`` (its entries below ``below``), then the others in
+        increasing bound, :data:`LEAST_CHUNK` at a time, while a bound is below
+        the least distance measured so far and ``margin``: a pair farther by a
+        lower bound cannot be the least.
+        """
+        below = min(below, margin)
+        if self.object is None:
+            return margin, []
+        table = self._hand_object_bounds(gdata)
+        geoms = np.flatnonzero(table.min(axis=1) < margin)
+        if not len(geoms):
+            return margin, []
+        slack = self.BOUND_SLACK
+        sphere = table[geoms]
+        bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
+        bound[sphere >= margin] = np.inf  # not among hand_object's pairs
+        pairs = self.object_pairs[geoms]
+        exact = np.full(bound.shape, np.inf)
+        # Per primitive, as hand_object with margin ``below``: the piece of least bound,
+        # then the others whose bound is below both its distance and ``below``.
+        rows = np.arange(len(geoms))
+        first = np.argmin(bound, axis=1)
+        take = rows[bound[rows, first] < below + slack]
+        if len(take):
+            exact[take, first[take]] = self._measure(gdata, pairs[take, first[take]])
+        deep = bound < np.minimum(below, exact[rows, first])[:, None] + slack
+        deep[take, first[take]] = False
+        if deep.any():
+            exact[deep] = self._measure(gdata, pairs[deep])
+        best = float(exact.min())
+        flat_bound, flat_exact, flat_pairs = bound.reshape(-1), exact.reshape(-1), pairs.reshape(-1)
+        done = np.isfinite(flat_exact)
+        rest = np.flatnonzero(~done & (flat_bound < min(best, margin) + slack))
+        order = rest[np.argsort(flat_bound[rest], kind="stable")]
+        i = 0
+        while i < len(order):
+            limit = min(best, margin) + slack
+            chunk = order[i : i + self.LEAST_CHUNK]
+            chunk = chunk[flat_bound[chunk] < limit]
+            if not len(chunk):
+                break
+            measured = self._measure(gdata, flat_pairs[chunk])
+            flat_exact[chunk] = measured
+            best = min(best, float(measured.min()))
+            i += len(chunk)
+        least = best if best < margin else margin
+        # A primitive closer than ``below``: every piece nearer than its least-bound one was
+        # measured (its bound is lower), so its nearest measured piece is its nearest.
+        kept, kept_pairs = self._nearest(geoms, pairs, exact, below)
+        results = gdata.distanceResults
+        out = []
+        for g, pair in zip(kept.tolist(), kept_pairs.tolist(), strict=True):
+            d, p1, p2, direction = self._pair(gdata, pair, results)
+            out.append(
+                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+            )
+        return least, out
+
     @staticmethod
     def _nearest(
         geoms: np.ndarray, pairs: np.ndarray, exact: np.ndarray, margin: float

@@ -256,14 +256,11 @@ def evaluate(
             gdata = checker.create_data()
         checker.update(model, data, gdata)
         if checker.object is not None:
-            near = checker.hand_object(gdata, 0.05)
-            if near:
-                min_distance = min(p.distance for p in near)
-            else:
-                min_distance = 0.05
-            for p in sorted(near, key=lambda p: p.distance):
-                if p.distance < -tolerances.penetration_m:
-                    reasons.append(f"penetration: {p.name} {-p.distance * 1e3:.1f} mm")
+            # The least distance of hand_object(gdata, 0.05) (0.05 without any) and its
+            # entries deeper than the tolerance, measuring only the pairs they depend on.
+            min_distance, deep = checker.hand_object_least(gdata, 0.05, -tolerances.penetration_m)
+            for p in sorted(deep, key=lambda p: p.distance):
+                reasons.append(f"penetration: {p.name} {-p.distance * 1e3:.1f} mm")
         seen: set[str] = set()
         for p in checker.finger_finger(gdata, tolerances.finger_clearance_m):
             if p.distance < tolerances.finger_clearance_m and p.name not in seen:
