@@ -377,3 +377,60 @@ def test_stacked_plane_heights_match_a_loop_over_pieces_and_faces():
     np.testing.assert_allclose(_lowest_heights(points, pn, off), want, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="planes"):
         table._stacked([(np.zeros((2, 3)), np.zeros(3))])
+
+
+@pytest.mark.parametrize("role", ["thumb", "index", "middle", "ring"])
+def test_cube_pre_test_marks_only_points_with_no_centre_within_radius(role):
+    """_no_centre_within against the brute-force nearest centre, on points spread
+    over and beyond the workspace: every point it marks has none within the radius
+    (and it marks most of the points farther than radius plus a cube diagonal)."""
+    from handgrasp.ik import finger_table as ft
+
+    table = _table()
+    f = table._finger(role)
+    rng = np.random.default_rng(5 + SEEDS[role])
+    pts = f.ball_centre + rng.uniform(-1.0, 1.0, (600, 3)) * (f.ball_radius + 0.03)
+    nearest = np.concatenate(
+        [np.sqrt(((p[:, None] - f.centres[None]) ** 2).sum(axis=2)).min(axis=1)
+         for p in np.array_split(pts, 12)]
+    )  # fmt: skip
+    for radius in (0.004, 0.016):
+        marked = ft._no_centre_within(f, pts, radius)
+        assert not np.any(marked & (nearest <= radius))
+        clear = nearest > radius + math.sqrt(3.0) * ft.CELL_M
+        inside = np.all(np.abs(pts - f.ball_centre) < f.ball_radius + ft.CELL_MARGIN_M, axis=1)
+        assert np.all(marked[clear & inside])
+        assert 0 < marked.sum() < len(pts)
+
+
+def test_screen_answers_the_same_with_and_without_the_cube_pre_test(monkeypatch):
+    """Many contacts near and far from the workspaces, with avoid points and body
+    planes: the screen's three outputs are equal bit for bit with PRE_TEST off."""
+    from handgrasp.ik import finger_table as ft
+
+    table = _table()
+    rng = np.random.default_rng(21)
+    box = (np.vstack([np.eye(3), -np.eye(3)]), np.full(6, 0.02))
+    planes = [box, (box[0], box[1] + np.tile([0.03, 0.0, 0.0], 2) * np.r_[1, 1, 1, -1, -1, -1])]
+    dropped = 0
+    for role in table.roles:
+        joints, centres, axes = table.samples(role)
+        r = table.radii[table.roles.index(role)]
+        rot, pos = _palm_pose(rng)
+        rows = rng.choice(len(joints), 400)
+        pts, nrm = _contact_from_sample(rot, pos, centres[rows], axes[rows], r)
+        pts = pts + rng.normal(0.0, 0.015, pts.shape)
+        tilt = nrm + rng.normal(0.0, 0.2, nrm.shape)
+        nrm = tilt / np.linalg.norm(tilt, axis=1, keepdims=True)
+        avoid = table.skeleton(role, joints[rows[0]]) + 0.02
+        args = (role, rot, pos, pts, nrm, ALPHA)
+        monkeypatch.setattr(ft, "PRE_TEST", True)
+        got = table.screen(*args, avoid=avoid, planes=planes)
+        monkeypatch.setattr(ft, "PRE_TEST", False)
+        want = table.screen(*args, avoid=avoid, planes=planes)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert 0 < got[0].sum() < len(pts)
+        local = (pts + r * nrm - pos) @ rot
+        dropped += int(ft._no_centre_within(table._finger(role), local, 0.016).sum())
+    assert dropped > 0  # the pre-test did skip contacts

@@ -34,6 +34,9 @@ __all__ = ["FingerTable"]
 
 #: Grid values per joint.
 DEFAULT_STEPS = 12
+#: :meth:`FingerTable.screen` skips the k-nearest query of the contacts that have no
+#: sphere centre within ``radius`` (:func:`_no_centre_within`; the same answer).
+PRE_TEST = True
 
 
 def _axis_of(joint: Any) -> np.ndarray:
@@ -86,6 +89,52 @@ class _Finger:
     ball_centre: np.ndarray  # (3,) centre of a ball holding every grid centre
     ball_radius: float
     tip_node: int  # index of the tip centre among the skeleton points
+    # Pre-test of :meth:`FingerTable.screen`: a grid of cubes of side CELL_M over the
+    # bounding cube of the ball (plus CELL_MARGIN_M), with the distance from each cube's
+    # centre to the nearest sphere centre, filled on first use (NaN until then).
+    cell_origin: np.ndarray  # (3,) corner of the cube grid
+    cell_shape: tuple[int, int, int]
+    cell_gap: np.ndarray  # (cells,) nearest-centre distance of each cube's centre, or NaN
+
+
+#: Side [m] of the cubes of the screen's pre-test (:func:`_no_centre_within`).
+CELL_M = 0.004
+#: The pre-test's cubes cover the grid's bounding ball plus this [m] on every side.
+CELL_MARGIN_M = 0.02
+
+
+def _cells(mid: np.ndarray, reach: float) -> tuple[np.ndarray, tuple[int, int, int], np.ndarray]:
+    """The pre-test's cube grid about a ball (centre ``mid``, radius ``reach``), unfilled."""
+    half = reach + CELL_MARGIN_M
+    n = math.ceil(2.0 * half / CELL_M)
+    gap = np.full(n**3, np.nan)
+    return np.asarray(mid, dtype=float) - half, (n, n, n), gap
+
+
+def _no_centre_within(f: _Finger, local_c: np.ndarray, radius: float) -> np.ndarray:
+    """Mask of the points (m, 3) that certainly have no sphere centre within ``radius``.
+
+    A point in a cube whose centre is ``gap`` from the nearest sphere centre is at
+    least ``gap - CELL_M sqrt(3) / 2`` from every sphere centre (the triangle
+    inequality); the points outside the cube grid are never in the mask. The
+    cubes' distances are computed once per finger, for the cubes points fall in.
+    """
+    cell = np.floor((local_c - f.cell_origin) / CELL_M).astype(np.int64)
+    inside = np.all((cell >= 0) & (cell < np.array(f.cell_shape)), axis=1)
+    out = np.zeros(len(local_c), dtype=bool)
+    if not inside.any():
+        return out
+    flat = np.ravel_multi_index(tuple(cell[inside].T), f.cell_shape)
+    unknown = np.unique(flat[np.isnan(f.cell_gap[flat])])
+    if len(unknown):
+        centres = (
+            f.cell_origin
+            + (np.column_stack(np.unravel_index(unknown, f.cell_shape)) + 0.5) * CELL_M
+        )
+        f.cell_gap[unknown] = f.tree.query(centres, k=1)[0]
+    # 1e-9 m of slack for rounding: a point passed on is screened as before.
+    out[inside] = f.cell_gap[flat] - 0.5 * math.sqrt(3.0) * CELL_M > radius + 1e-9
+    return out
 
 
 def _grid_test(
@@ -182,9 +231,11 @@ class FingerTable:
         mid = 0.5 * (centres.min(axis=0) + centres.max(axis=0))
         reach = float(np.linalg.norm(centres - mid, axis=1).max())
         tip_node = len(q_index) - 1  # joint origins after the first, then the tip centre
+        origin, shape, gap = _cells(mid, reach)
         return _Finger(
-            values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach, tip_node
-        )
+            values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach, tip_node,
+            origin, shape, gap,
+        )  # fmt: skip
 
     def skeleton(self, role: str, joints: np.ndarray) -> np.ndarray:
         """Skeleton points (s, 3) of finger ``role`` at chain joints ``joints``, palm frame."""
@@ -278,10 +329,13 @@ class FingerTable:
         ok = np.zeros(len(pts), dtype=bool)
         miss = np.full(len(pts), np.inf)
         joints = np.full((len(pts), f.joints.shape[1]), np.nan)
-        # Contacts outside the grid's bounding ball (plus radius) cannot qualify.
+        # Contacts outside the grid's bounding ball (plus radius) cannot qualify, nor
+        # those with no sphere centre within radius (the cube pre-test).
         live = np.flatnonzero(
             np.linalg.norm(local_c - f.ball_centre, axis=1) <= f.ball_radius + radius
         )
+        if PRE_TEST and len(live):
+            live = live[~_no_centre_within(f, local_c[live], radius)]
         if not len(live):
             return ok, miss, joints
         sub_ok, sub_miss, sub_joints = self._query(
@@ -343,8 +397,10 @@ class FingerTable:
         dist, idx = dist.reshape(len(local_c), k), idx.reshape(len(local_c), k)
         valid = idx < len(f.centres)
         safe = np.where(valid, idx, 0)
-        cos = np.einsum("mkd,md->mk", f.axes[safe], local_d)
-        good = valid & (cos > math.cos(alpha))
+        # The pad axes' cosines only for the neighbours found (about 40 % of the k).
+        at = np.nonzero(valid)
+        good = np.zeros_like(valid)
+        good[at] = np.einsum("nd,nd->n", f.axes[idx[at]], local_d[at[0]]) > math.cos(alpha)
         if avoid is not None and len(avoid):
             tree = cKDTree(np.asarray(avoid, dtype=float))
 
