@@ -28,6 +28,7 @@ import numpy as np
 import shapely
 
 from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.region_sets import contains_points
 from handgrasp.regions import RegionSet
 
 
@@ -198,7 +199,10 @@ _MANY_REGIONS = 128
 def _sample_many(
     regions: RegionSet, total: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``total`` uniform points over the union of the regions: (points, normals, region)."""
+    """``total`` uniform points over the union of the regions: (points, normals, region).
+
+    The inside test as in :func:`_sample_polygon`.
+    """
     geoms = np.array([r.polygon for r in regions.regions], dtype=object)
     area = shapely.area(geoms)
     faces = np.array([r.face for r in regions.regions])
@@ -214,7 +218,7 @@ def _sample_many(
         k = math.ceil(2 * need / max(accept, 1e-3))
         r = rng.choice(len(geoms), size=k, p=area / area.sum())
         uv = bounds[r, :2] + rng.random((k, 2)) * (bounds[r, 2:] - bounds[r, :2])
-        inside = shapely.contains_xy(geoms[r], uv[:, 0], uv[:, 1])
+        inside = contains_points(geoms, r, uv)
         reg_l.append(r[inside])
         uv_l.append(uv[inside])
         need -= int(inside.sum())
@@ -227,16 +231,22 @@ def _sample_many(
 
 
 def _sample_polygon(polygon: Any, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Up to ``n`` uniform points strictly inside a polygon (rejection sampling)."""
+    """Up to ``n`` uniform points inside a polygon (rejection sampling).
+
+    The inside test is :func:`~handgrasp.region_sets.contains_points` (compiled
+    even-odd counts where numba is installed, else GEOS): the two differ only on
+    the boundary, which uniform draws miss.
+    """
     if polygon.is_empty or polygon.area <= 0.0:
         return np.zeros((0, 2))
     minx, miny, maxx, maxy = polygon.bounds
     fill = polygon.area / max((maxx - minx) * (maxy - miny), 1e-300)
+    one = np.array([polygon], dtype=object)
     out = np.zeros((0, 2))
     for _ in range(8):
         k = math.ceil(2 * n / max(fill, 1e-3))
         cand = np.column_stack([rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)])
-        inside = shapely.contains_xy(polygon, cand[:, 0], cand[:, 1])
+        inside = contains_points(one, np.zeros(k, dtype=np.int64), cand)
         out = np.vstack([out, cand[inside]])
         if len(out) >= n:
             break
