@@ -38,9 +38,17 @@ __all__ = [
 
 
 def far_from(points: np.ndarray, contacts: np.ndarray, spacing: float) -> np.ndarray:
-    """Mask of the points (m, 3) at least ``spacing`` from every contact (k, 3)."""
-    gaps = np.linalg.norm(np.asarray(points)[:, None] - np.asarray(contacts)[None], axis=2)
-    return gaps.min(axis=1) >= spacing
+    """Mask of the points (m, 3) at least ``spacing`` from every contact (k, 3).
+
+    One contact at a time (no (m, k, 3) temporary); the squared distances summed as
+    ``np.linalg.norm`` sums them, so the mask is the same.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    least = np.full(len(pts), np.inf)
+    for c in np.asarray(contacts, dtype=float).reshape(-1, 3):
+        d = pts - c
+        np.minimum(least, np.add.reduce(d * d, axis=1), out=least)
+    return np.sqrt(least) >= spacing
 
 
 #: body_planes of non-convex meshes by decomposition digest (a few meshes per process).

@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 import shapely
 
+from handgrasp._fc3 import compiled
 from handgrasp.exceptions import InvalidArgumentError
-from handgrasp.region_sets import contains_points
+from handgrasp.region_sets import ring_arrays
 from handgrasp.regions import RegionSet
 
 
@@ -137,8 +138,9 @@ def select_candidates(
     contacts, normals = regions.contacts.points, regions.contacts.normals
     if len(regions.regions) <= _MANY_REGIONS:
         pts_l, nrm_l, reg_l = [], [], []
+        inside = _Inside(np.array([r.polygon for r in regions.regions], dtype=object))
         for r_idx, region in enumerate(regions.regions):
-            uv = _sample_polygon(region.polygon, int(samples_per_region), rng)
+            uv = _sample_polygon(region.polygon, int(samples_per_region), rng, (inside, r_idx))
             if not len(uv):
                 continue
             face = poly.faces[region.face]
@@ -201,9 +203,10 @@ def _sample_many(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``total`` uniform points over the union of the regions: (points, normals, region).
 
-    The inside test as in :func:`_sample_polygon`.
+    The inside test is an :class:`_Inside` of the regions' polygons.
     """
     geoms = np.array([r.polygon for r in regions.regions], dtype=object)
+    within = _Inside(geoms)
     area = shapely.area(geoms)
     faces = np.array([r.face for r in regions.regions])
     fa = regions.polyhedron.face_arrays
@@ -218,7 +221,7 @@ def _sample_many(
         k = math.ceil(2 * need / max(accept, 1e-3))
         r = rng.choice(len(geoms), size=k, p=area / area.sum())
         uv = bounds[r, :2] + rng.random((k, 2)) * (bounds[r, 2:] - bounds[r, :2])
-        inside = contains_points(geoms, r, uv)
+        inside = within(r, uv)
         reg_l.append(r[inside])
         uv_l.append(uv[inside])
         need -= int(inside.sum())
@@ -230,24 +233,50 @@ def _sample_many(
     return pts, fa.normals[faces[reg]], reg
 
 
-def _sample_polygon(polygon: Any, n: int, rng: np.random.Generator) -> np.ndarray:
+class _Inside:
+    """Whether points lie inside polygons of an array ``geoms`` (shapely polygons).
+
+    The compiled even-odd counts of :mod:`handgrasp._sets_jit` over the rings of
+    every polygon, read once (:func:`~handgrasp.region_sets.ring_arrays`), where
+    numba is installed; else GEOS's ``contains_xy``. The two differ only on the
+    boundary, which uniform draws miss.
+    """
+
+    def __init__(self, geoms: np.ndarray) -> None:
+        self.geoms = geoms
+        self.kernel = compiled("_sets_jit")
+        self.rings = ring_arrays(geoms) if self.kernel is not None and len(geoms) else None
+
+    def __call__(self, owner: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Mask (m,): ``xy[i]`` (m, 2) inside ``geoms[owner[i]]``."""
+        if self.rings is None or self.kernel is None or not len(owner):
+            return shapely.contains_xy(self.geoms[owner], xy[:, 0], xy[:, 1])  # type: ignore[no-any-return]
+        coords, ring_start, geom_ring = self.rings
+        return self.kernel.points_in_rings(  # type: ignore[no-any-return]
+            coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(xy, dtype=float),
+        )  # fmt: skip
+
+
+def _sample_polygon(
+    polygon: Any, n: int, rng: np.random.Generator, inside: tuple[_Inside, int] | None = None
+) -> np.ndarray:
     """Up to ``n`` uniform points inside a polygon (rejection sampling).
 
-    The inside test is :func:`~handgrasp.region_sets.contains_points` (compiled
-    even-odd counts where numba is installed, else GEOS): the two differ only on
-    the boundary, which uniform draws miss.
+    ``inside`` (optional): an :class:`_Inside` of polygons that holds this one,
+    and its index there (default: one made for this polygon).
     """
     if polygon.is_empty or polygon.area <= 0.0:
         return np.zeros((0, 2))
     minx, miny, maxx, maxy = polygon.bounds
     fill = polygon.area / max((maxx - minx) * (maxy - miny), 1e-300)
-    one = np.array([polygon], dtype=object)
+    test, index = (_Inside(np.array([polygon], dtype=object)), 0) if inside is None else inside
     out = np.zeros((0, 2))
     for _ in range(8):
         k = math.ceil(2 * n / max(fill, 1e-3))
         cand = np.column_stack([rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)])
-        inside = contains_points(one, np.zeros(k, dtype=np.int64), cand)
-        out = np.vstack([out, cand[inside]])
+        hit = test(np.full(k, index, dtype=np.int64), cand)
+        out = np.vstack([out, cand[hit]])
         if len(out) >= n:
             break
     return out[:n]

@@ -108,3 +108,18 @@ def test_palm_screens_screen_each_point_until_one_screen_accepts_it():
         screen, js = screens.memo[points[k].tobytes()]
         assert screen is screens.frees[first[k]]
         np.testing.assert_array_equal(js, joints[k])
+
+
+def test_far_from_is_the_least_distance_test():
+    """far_from against the least Euclidean distance to the contacts (brute force)."""
+    from handgrasp.screening import far_from
+
+    rng = np.random.default_rng(12)
+    for k in (1, 3, 4):
+        pts = rng.normal(size=(2000, 3)) * 0.05
+        contacts = rng.normal(size=(k, 3)) * 0.05
+        spacing = float(rng.uniform(0.01, 0.05))
+        least = np.array([min(float(np.linalg.norm(p - c)) for c in contacts) for p in pts])
+        got = far_from(pts, contacts, spacing)
+        np.testing.assert_array_equal(got, least >= spacing)
+        assert 0 < got.sum() < len(pts)

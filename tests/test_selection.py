@@ -251,3 +251,39 @@ def test_candidates_on_a_fine_mesh_lie_in_their_regions():
     # Reproducible with the same generator.
     again = select_candidates(rs, 12, rng=np.random.default_rng(5))
     assert [c.point.tolist() for c in again] == [c.point.tolist() for c in cands]
+
+
+def test_inside_test_agrees_with_geos_on_holed_polygons_and_both_paths(monkeypatch):
+    """selection._Inside (compiled even-odd counts) against GEOS contains_xy on
+    polygons with holes and multipolygons, random points off the boundaries; with
+    HANDGRASP_JIT=0 it is GEOS itself; and the candidates drawn on both paths agree."""
+    from handgrasp.selection import _Inside
+
+    rng = np.random.default_rng(8)
+    geoms = []
+    for _ in range(12):
+        c = rng.uniform(-1.0, 1.0, 2)
+        outer = shapely.Point(c).buffer(rng.uniform(0.3, 0.6), quad_segs=rng.integers(1, 6))
+        hole = shapely.Point(c + rng.uniform(-0.1, 0.1, 2)).buffer(0.15, quad_segs=2)
+        geom = outer.difference(hole)
+        if rng.random() < 0.4:
+            geom = shapely.union(geom, shapely.box(*(c + 0.8), *(c + 1.0)))
+        geoms.append(geom)
+    geoms = np.array(geoms, dtype=object)
+    owner = rng.integers(0, len(geoms), 4000)
+    box = shapely.bounds(geoms)[owner]
+    xy = box[:, :2] + rng.uniform(-0.1, 1.1, (4000, 2)) * (box[:, 2:] - box[:, :2])
+    off = shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
+    want = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
+    assert 200 < want.sum() < 3800  # both answers are exercised
+    got = _Inside(geoms)(owner, xy)
+    np.testing.assert_array_equal(got[off], want[off])
+    poly = objects.get("box")
+    grasp = find_initial_grasps(poly, MU, np.random.default_rng(3), count=1)[0]
+    rs = contact_regions(poly, grasp.points, MU)
+    compiled_path = select_candidates(rs, 16, rng=np.random.default_rng(4))
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    assert _Inside(geoms).rings is None
+    np.testing.assert_array_equal(_Inside(geoms)(owner, xy), want)
+    numpy_path = select_candidates(rs, 16, rng=np.random.default_rng(4))
+    assert [c.point.tolist() for c in numpy_path] == [c.point.tolist() for c in compiled_path]
