@@ -688,6 +688,12 @@ class CollisionChecker:
         cannot be nearer, nor closer than ``margin``.
         """
         geoms, pairs = self._hand_object_near(gdata, margin, skip)
+        return self._hand_object_proximities(gdata, geoms, pairs)
+
+    def _hand_object_proximities(
+        self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray
+    ) -> list[Proximity]:
+        """The measured hand-object pairs (hand geometry ids, collision-pair ids) as entries."""
         out: list[Proximity] = []
         results = gdata.distanceResults
         for g, pair in zip(geoms.tolist(), pairs.tolist(), strict=True):
@@ -801,14 +807,7 @@ class CollisionChecker:
         # A primitive closer than ``below``: every piece nearer than its least-bound one was
         # measured (its bound is lower), so its nearest measured piece is its nearest.
         kept, kept_pairs = self._nearest(geoms, pairs, exact, below)
-        results = gdata.distanceResults
-        out = []
-        for g, pair in zip(kept.tolist(), kept_pairs.tolist(), strict=True):
-            d, p1, p2, direction = self._pair(gdata, pair, results)
-            out.append(
-                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
-            )
-        return least, out
+        return least, self._hand_object_proximities(gdata, kept, kept_pairs)
 
     @staticmethod
     def _nearest(
