@@ -26,7 +26,7 @@ import trimesh
 from handgrasp._nearest import first_minimum, measure_pairs
 from handgrasp._validate import as_mu
 from handgrasp.closure import force_closure_triples, proposition1
-from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.exceptions import DegenerateContactsError, InvalidArgumentError
 from handgrasp.hands import Hand
 from handgrasp.ik.result import IKResult
 from handgrasp.polyhedron import Polyhedron
@@ -42,6 +42,7 @@ __all__ = [
     "hold_initial_grasp",
     "reach_initial_grasp",
     "sample_hand_grasps",
+    "touchable_triangles",
 ]
 
 #: Largest pairwise distance [m] of the initial contacts chosen for a hand
@@ -60,6 +61,15 @@ PAD_FIT_MAX_TRIANGLES = 2000
 _PAD_FIT_FIRST = 8
 #: Pad fit: at most this many (fingertip, triangle) pairs are all measured, without bounds.
 _PAD_FIT_ALL = 512
+#: Touchability: the sample points of a triangle, barycentric (the centroid and the
+#: points halfway from it to each corner).
+_TOUCH_SAMPLES = np.array(
+    [[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]]
+)
+#: Hand-first search: the contacts a slide ends on are judged (force-closure triple,
+#: a new face triple) before its final descent, which runs only when they would be
+#: kept; the grasps found are the same as judging them after it (tested).
+SLIDE_PRECHECK = True
 #: Hand-first search: DLS iterations per sliding round, and of the final round.
 SLIDE_ITERATIONS = 8
 SLIDE_FINAL_ITERATIONS = 120
@@ -281,7 +291,10 @@ def sample_hand_grasps(
        onto the surface (:func:`_slide_to_surface`: short IK descents whose
        contacts move to the surface point that best fits each fingertip),
        and kept when the IK's feasibility test (default tolerances,
-       hand-object and finger-finger collisions) passes for the final contacts;
+       hand-object and finger-finger collisions) passes for the final contacts
+       (a slide whose contacts step 3 would discard, or whose triple's faces
+       were found already, ends before its final collision descent:
+       :data:`SLIDE_PRECHECK`, the same grasps at a fraction of the cost);
     3. of each kept configuration, the thumb with the two other fingers
        whose contacts are exactly force closure with the largest margin is the
        initial grasp, the last finger's contact the P4 hint.
@@ -345,6 +358,15 @@ def sample_hand_grasps(
     trip_roles = [(thumb, others[a], others[b]) for a, b in ((0, 1), (1, 2), (0, 2))]
     out: list[HandInitial] = []
     seen: set[tuple[int, ...]] = set()
+    chosen: list[Any] = [None]
+
+    def accept(pts: np.ndarray, nrm: np.ndarray, faces: np.ndarray) -> bool:
+        # What the loop keeps of a slide's contacts, decided before its final descent
+        # (the contacts do not change in it): without a triple, or with one already
+        # found, the descent is not run.
+        chosen[0] = _choose_triple(polyhedron, mu, pts, nrm, faces, trip_roles, spacing)
+        return chosen[0] is not None and chosen[0][3] not in seen
+
     for done, k in enumerate(order[: int(refine)], start=1):
         if time.perf_counter() >= deadline:
             break
@@ -352,46 +374,29 @@ def sample_hand_grasps(
             break
         if progress is not None:
             progress(done, int(refine))
-        found = _slide_to_surface(polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds)
+        found = _slide_to_surface(
+            polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds,
+            accept=accept if SLIDE_PRECHECK else None,
+        )  # fmt: skip
         if found is None:
             continue
-        pts4, nrm4, faces4, q = found
-        # Move each contact 0.2 mm into its face, so that the closest face (the
-        # one the regions snap to) is the face whose normal the IK used.
-        for i, f in enumerate(faces4):
-            towards = polyhedron.faces[int(f)].centroid() - pts4[i]
-            pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
-        if np.any(polyhedron.locate(pts4)[1] != faces4):
+        slid, nrm4, faces4, q = found
+        choice = (
+            chosen[0]
+            if SLIDE_PRECHECK
+            else _choose_triple(polyhedron, mu, slid, nrm4, faces4, trip_roles, spacing)
+        )
+        if choice is None or choice[3] in seen:
             continue
-        tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
-        tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
-        d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
-        ok = d.min(axis=1) >= spacing
-        ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
-        if not ok.any():
-            continue
-        margins = np.full(len(trip_roles), -math.inf)
-        margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin
-        # Prefer the triple whose four-contact grasp promises the most lifts of
-        # initial contacts (a P4 there lies in the regions), then the margin.
-        lifts = [0] * len(trip_roles)
-        for t in np.flatnonzero(ok):
-            order4 = [*trip_roles[t], next(i for i in range(4) if i not in trip_roles[t])]
-            liftable = proposition1(pts4[order4], nrm4[order4], mu).liftable
-            lifts[t] = sum(1 for i in liftable if i < 3)
-        j = max(np.flatnonzero(ok), key=lambda t: (lifts[t], margins[t]))
-        if lifts[j] < MIN_INITIAL_LIFTS:
-            continue
-        tri = trip_roles[j]
-        key = tuple(sorted(int(faces4[i]) for i in tri))
-        if key in seen:
-            continue
+        pts4, j, margins, key = choice
         seen.add(key)
+        tri = trip_roles[j]
+        tri_pts = pts4[list(tri)]
         fourth = next(i for i in range(4) if i not in tri)
         out.append(
             HandInitial(
-                contacts=tri_pts[j].copy(),
-                normals=tri_nrm[j].copy(),
+                contacts=tri_pts.copy(),
+                normals=nrm4[list(tri)].copy(),
                 faces=tuple(int(faces4[i]) for i in tri),  # type: ignore[arg-type]
                 fourth=pts4[fourth].copy(),
                 fourth_face=int(faces4[fourth]),
@@ -404,6 +409,59 @@ def sample_hand_grasps(
             break
     out.sort(key=lambda h: -h.margin)
     return out
+
+
+def _choose_triple(
+    polyhedron: Polyhedron,
+    mu: float,
+    pts4: np.ndarray,
+    nrm4: np.ndarray,
+    faces4: np.ndarray,
+    trip_roles: list[tuple[int, int, int]],
+    spacing: float,
+) -> tuple[np.ndarray, int, np.ndarray, tuple[int, ...]] | None:
+    """The initial triple :func:`sample_hand_grasps` takes of four slid contacts, or None.
+
+    Returns the contacts moved :data:`CONTACT_INSET_M` into their faces, the
+    index of the chosen triple in ``trip_roles``, the triples' margins and
+    the chosen triple's sorted faces (None when a moved contact leaves its
+    face, no triple is force closure with contacts ``spacing`` apart, or the
+    chosen one lets fewer than :data:`MIN_INITIAL_LIFTS` initial contacts lift).
+    """
+    pts4 = np.array(pts4, dtype=float)
+    # Move each contact 0.2 mm into its face, so that the closest face (the
+    # one the regions snap to) is the face whose normal the IK used.
+    for i, f in enumerate(faces4):
+        towards = polyhedron.faces[int(f)].centroid() - pts4[i]
+        pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
+    if np.any(polyhedron.locate(pts4)[1] != faces4):
+        return None
+    tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
+    tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
+    d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
+    ok = d.min(axis=1) >= spacing
+    ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
+    if not ok.any():
+        return None
+    margins = np.full(len(trip_roles), -math.inf)
+    margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin
+    # Prefer the triple whose four-contact grasp promises the most lifts of
+    # initial contacts (a P4 there lies in the regions), then the margin.
+    lifts = [0] * len(trip_roles)
+    for t in np.flatnonzero(ok):
+        order4 = [*trip_roles[t], next(i for i in range(4) if i not in trip_roles[t])]
+        try:
+            liftable = proposition1(pts4[order4], nrm4[order4], mu).liftable
+        except DegenerateContactsError:
+            # Two fingers on one point (before a final descent): their spheres
+            # would overlap, so the IK's finger-collision test rejects them anyway.
+            return None
+        lifts[t] = sum(1 for i in liftable if i < 3)
+    j = int(max(np.flatnonzero(ok), key=lambda t: (lifts[t], margins[t])))
+    if lifts[j] < MIN_INITIAL_LIFTS:
+        return None
+    key = tuple(sorted(int(faces4[i]) for i in trip_roles[j]))
+    return pts4, j, margins, key
 
 
 #: Three-finger stage: finger pairs (facing the thumb) tried for an initial triple.
@@ -554,8 +612,92 @@ def hold_initial_grasp(
     return out
 
 
+#: :func:`touchable_triangles` per (mesh digest, radius, tolerance), the last few meshes.
+_TOUCHABLE: dict[tuple[str, float, float], np.ndarray] = {}
+_TOUCHABLE_KEEP = 16
+
+
+def touchable_triangles(polyhedron: Polyhedron, radius: float, tolerance: float) -> np.ndarray:
+    """Per mesh triangle, whether a fingertip sphere can rest on it, shape (m,) bool.
+
+    A sample point ``P`` of a triangle (:data:`_TOUCH_SAMPLES`) is touchable
+    when the sphere of ``radius`` centred at ``P + radius n`` (``n`` the
+    face's outward normal: a fingertip exactly on its target) enters no
+    convex piece of the IK's collision model of the object
+    (:func:`~handgrasp.ik.collision.object_geometry`, what the feasibility
+    test measures) by ``tolerance`` or more: its signed distance to every
+    piece is above ``-tolerance``. A triangle is touchable when one of its
+    sample points is. In a concave crease, or where the decomposition bulges
+    out of the surface (V-HACD pieces may lie mm outside it), a fingertip on
+    its target penetrates, and the IK's test rejects it. Every triangle of a
+    convex mesh (one exact piece) is touchable.
+
+    A diagnostic (``benchmarks/bench_plan.py --holds``), not used by the
+    search. Computed once per mesh, radius and tolerance (kept for the last
+    few); read-only.
+    """
+    import coal
+
+    from handgrasp.exceptions import MeshError
+    from handgrasp.ik.collision import object_geometry
+
+    try:
+        geo = object_geometry(polyhedron.mesh)
+    except MeshError:
+        geo = None
+    key = (
+        geo.digest if geo is not None else f"id:{id(polyhedron)}",
+        float(radius),
+        float(tolerance),
+    )
+    got = _TOUCHABLE.get(key)
+    if got is not None:
+        return got
+    tris = polyhedron.triangle_index.triangles
+    m = len(tris)
+    s = len(_TOUCH_SAMPLES)
+    points = np.einsum("sc,mcd->msd", _TOUCH_SAMPLES, tris).reshape(-1, 3)
+    normals = np.repeat(polyhedron.normals[polyhedron.triangle_faces], s, axis=0)
+    centres = points + radius * normals
+    reach = radius - tolerance
+    clear = np.ones(len(centres), dtype=bool)
+    if geo is not None and not geo.convex:
+        c = centres
+        # Lower bounds of a centre's distance to a piece: the bounding spheres, then
+        # (for the pairs those leave) the hull planes; a pair neither clears is
+        # measured (coal, sphere against the convex piece).
+        gap = np.linalg.norm(c[:, None] - geo.centres[None], axis=2) - geo.radii[None]
+        if geo.planes is not None:
+            plane_n, plane_c = geo.planes
+            for k in range(len(geo.pieces)):
+                near = np.flatnonzero(gap[:, k] <= reach)
+                if len(near):
+                    height = c[near] @ plane_n[k].T + plane_c[k]
+                    gap[near, k] = np.maximum(gap[near, k], height.max(axis=1))
+        rows, cols = np.nonzero(gap <= reach)
+        sphere = coal.Sphere(float(radius))
+        request = coal.DistanceRequest()
+        identity = coal.Transform3s()
+        for i, k in zip(rows.tolist(), cols.tolist(), strict=True):
+            if not clear[i]:
+                continue
+            place = coal.Transform3s(np.eye(3), c[i])
+            d = coal.distance(
+                sphere, place, geo.pieces[k], identity, request, coal.DistanceResult()
+            )
+            clear[i] = d > -tolerance
+    out: np.ndarray = np.asarray(clear.reshape(m, s).any(axis=1))
+    out.flags.writeable = False
+    if len(_TOUCHABLE) >= _TOUCHABLE_KEEP:
+        _TOUCHABLE.pop(next(iter(_TOUCHABLE)))
+    _TOUCHABLE[key] = out
+    return out
+
+
 def _pad_fit_points(
-    polyhedron: Polyhedron, centres: np.ndarray, axes: np.ndarray
+    polyhedron: Polyhedron,
+    centres: np.ndarray,
+    axes: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per fingertip, the surface point that best fits it, and its face.
 
@@ -604,6 +746,8 @@ def _slide_to_surface(
     trans: np.ndarray,
     joints: np.ndarray,
     rounds: int,
+    *,
+    accept: Callable[[np.ndarray, np.ndarray, np.ndarray], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """IK with contacts that slide: four fingertips onto the surface, or None.
 
@@ -616,6 +760,9 @@ def _slide_to_surface(
     judged by the IK's own :func:`~handgrasp.ik.pinocchio_backend.evaluate`
     (default tolerances, hand-object and finger-finger collisions against the
     object mesh), so returned contacts are ones the hand reaches with ``q``.
+    ``accept(points, normals, faces)`` (optional) is asked about the final
+    round's contacts before its descent (which leaves them unchanged); when
+    it says no, None is returned without the descent.
 
     Returns
     -------
@@ -658,6 +805,8 @@ def _slide_to_surface(
             break  # the next rounds would fit the same targets and return q again
         q, fitted = moved, None
     targets, faces = fit(q) if fitted is None else fitted
+    if accept is not None and not accept(targets.contacts, -targets.inward, faces):
+        return None  # the caller would discard these contacts: no final descent
     settings = _Settings(max_iterations=SLIDE_FINAL_ITERATIONS)
     q, _its = _solve_from(pm, q, targets, checker, tol, settings, final)
     res = evaluate(
