@@ -291,6 +291,37 @@ HOLD_TRIPLES = 48
 HOLD_STARTS = 6
 
 
+#: ``--holds``: points sampled on each convex piece of the collision model.
+PIECE_SAMPLES = 400
+
+
+def _touch_line(poly: Any, radius: float) -> None:
+    """Where a fingertip can rest on the IK's collision model, and how far the
+    decomposition bulges out of the surface (what the IK measures instead of the mesh)."""
+    import trimesh
+
+    from handgrasp.hand_grasps import touchable_triangles
+    from handgrasp.ik.collision import object_geometry
+    from handgrasp.ik.tolerances import IKTolerances
+
+    depth = IKTolerances().penetration_m
+    touch = touchable_triangles(poly, radius, depth)
+    area = np.asarray(poly.mesh.area_faces)
+    share = float(area[touch].sum() / area.sum())
+    geo = object_geometry(poly.mesh)
+    out = []
+    for k, points in enumerate(geo.vertices):
+        hull = trimesh.convex.convex_hull(points)
+        pts, _ = trimesh.sample.sample_surface(hull, PIECE_SAMPLES, seed=k)
+        out.append(-float(np.min(trimesh.proximity.signed_distance(poly.mesh, pts))))
+    bulge = np.maximum(np.array(out), 0.0) * 1e3
+    print(f"  touchable by a {radius * 1e3:.0f} mm fingertip (deeper than {depth * 1e3:g} mm into "
+          f"no piece of the collision model): {int(touch.sum())} of {len(touch)} triangles, "
+          f"{100 * share:.0f} % of the area; {len(geo.pieces)} pieces, lying up to "
+          f"{bulge.max():.1f} mm (median piece {np.median(bulge):.1f} mm) outside the "
+          "surface")  # fmt: skip
+
+
 def holds_probe(spec: str, seed: int) -> None:
     """Whether the hand can hold ``spec`` at all: every finger pair on many triples.
 
@@ -303,7 +334,10 @@ def holds_probe(spec: str, seed: int) -> None:
     contact leaves room for a fingertip sphere (the surface's distance from
     the sphere centre ``P + r n``, negative when the centre is inside; less than
     ``r`` means the sphere on that contact enters the object), the pairs that hold
-    it, and the deepest hand-object penetration of the pairs that fail. Then
+    it, and the deepest hand-object penetration of the pairs that fail. Before
+    them, the share of the surface a fingertip can rest on in the IK's
+    collision model (:func:`~handgrasp.hand_grasps.touchable_triangles`) and
+    how far that model's convex pieces lie outside the mesh. Then
     the hand-first search with its defaults: palm placements slid, four-finger
     configurations the IK accepts, initial grasps found.
     """
@@ -326,6 +360,7 @@ def holds_probe(spec: str, seed: int) -> None:
     print(f"{spec}: {poly.n_faces} faces, {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm; "
           f"{len(triples)} triples of {HOLD_SAMPLES} samples, the first {HOLD_TRIPLES} solved "
           f"with {len(hg.TRIPLE_FINGER_PAIRS)} finger pairs x {HOLD_STARTS} starts")  # fmt: skip
+    _touch_line(poly, r)
     held = clear = 0
     links: Counter[str] = Counter()
     for t in triples[:HOLD_TRIPLES]:
