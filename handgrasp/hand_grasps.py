@@ -434,14 +434,13 @@ def _choose_triple(
     for i, f in enumerate(faces4):
         towards = polyhedron.faces[int(f)].centroid() - pts4[i]
         pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
-    if np.any(polyhedron.locate(pts4)[1] != faces4):
-        return None
     tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
     tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
     d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
     ok = d.min(axis=1) >= spacing
     ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
-    if not ok.any():
+    # (Both tests reject; the cheaper one, most often failing, first.)
+    if not ok.any() or np.any(polyhedron.locate(pts4)[1] != faces4):
         return None
     margins = np.full(len(trip_roles), -math.inf)
     margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin

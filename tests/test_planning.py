@@ -534,6 +534,8 @@ def test_slide_fixed_point_gives_what_every_round_gives(monkeypatch):
             return real_fit(*args)
 
         monkeypatch.setattr(hand_grasps, "SLIDE_FIXED_POINT", flag)
+        # Every slide descends to its end (no precheck), so each one's outcome is compared.
+        monkeypatch.setattr(hand_grasps, "SLIDE_PRECHECK", False)
         monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
         monkeypatch.setattr(hand_grasps, "_pad_fit_points", fit)
         hand_grasps.sample_hand_grasps(
