@@ -530,3 +530,191 @@ def distances_to_rings(
                 best = min(best, qx * qx + qy * qy)
         out[i] = 0.0 if odd else math.sqrt(best)
     return out
+
+
+@_jit
+def _conic_at(
+    r: int,
+    th: float,
+    ca: float,
+    sa: float,
+    h: np.ndarray,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    a2: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[float, float, bool]:
+    c, s = math.cos(th), math.sin(th)
+    ng = ca * nk[r] + sa * (c * nb1[r] + s * nb2[r])
+    t = h[r] / ng if ng != 0.0 else (math.inf if h[r] > 0.0 else -math.inf)
+    u = a2[r, 0] + t * (ca * k2[r, 0] + sa * (c * b12[r, 0] + s * b22[r, 0]))
+    v = a2[r, 1] + t * (ca * k2[r, 1] + sa * (c * b12[r, 1] + s * b22[r, 1]))
+    ok = t > 0.0 and math.isfinite(t)
+    ok = ok and lo[r, 0] <= u <= hi[r, 0] and lo[r, 1] <= v <= hi[r, 1]
+    return u, v, ok
+
+
+@_jit
+def conic_points(
+    apex: np.ndarray,
+    axis: np.ndarray,
+    b1: np.ndarray,
+    b2: np.ndarray,
+    origin: np.ndarray,
+    frame: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    h: np.ndarray,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    a2: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    ca: float,
+    sa: float,
+    tol: float,
+    theta0: np.ndarray,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`handgrasp.region_sets._conic_points` row by row, the same steps.
+
+    Per row: the samples ``theta0`` kept where valid, the box-edge crossings of
+    the conic (kept as they are), then rounds that split every arc whose middle
+    is farther than ``tol / 2`` from its chord. Output in the NumPy version's
+    order: each row's points by angle (rows ascending), then, when the last
+    round still split arcs, the points that round added.
+    """
+    m = apex.shape[0]
+    two_pi = 2.0 * math.pi
+    cos2 = ca * ca
+    n0 = theta0.shape[0]
+    cap = 4 * (n0 + 8)
+    out_r = np.empty(m * (n0 + 8), dtype=np.int64)
+    out_uv = np.empty((m * (n0 + 8), 2))
+    n_out = 0
+    tail_r = np.empty(0, dtype=np.int64)
+    tail_uv = np.empty((0, 2))
+    n_tail = 0
+    any_split_last = False
+    th = np.empty(cap)
+    pu = np.empty(cap)
+    pv = np.empty(cap)
+    for r in range(m):
+        n = 0
+        for q in range(n0):
+            u, v, ok = _conic_at(r, theta0[q], ca, sa, h, nk, nb1, nb2, a2, k2, b12, b22, lo, hi)
+            if ok:
+                th[n], pu[n], pv[n] = theta0[q], u, v
+                n += 1
+        # Box edges p0 -> p1 against the cone surface (k . w)^2 = cos^2 |w|^2, k . w > 0.
+        for e in range(4):
+            # Corners in order (lo, lo), (hi, lo), (hi, hi), (lo, hi); edge e from e to e + 1.
+            c1 = (e + 1) % 4
+            x0 = lo[r, 0] if e == 0 or e == 3 else hi[r, 0]
+            y0 = lo[r, 1] if e == 0 or e == 1 else hi[r, 1]
+            x1 = lo[r, 0] if c1 == 0 or c1 == 3 else hi[r, 0]
+            y1 = lo[r, 1] if c1 == 0 or c1 == 1 else hi[r, 1]
+            w0 = np.empty(3)
+            ed = np.empty(3)
+            for j in range(3):
+                w0[j] = origin[r, j] + (x0 * frame[r, 0, j] + y0 * frame[r, 1, j]) - apex[r, j]
+                ed[j] = (x1 - x0) * frame[r, 0, j] + (y1 - y0) * frame[r, 1, j]
+            ke = axis[r, 0] * ed[0] + axis[r, 1] * ed[1] + axis[r, 2] * ed[2]
+            kw = axis[r, 0] * w0[0] + axis[r, 1] * w0[1] + axis[r, 2] * w0[2]
+            ee = ed[0] * ed[0] + ed[1] * ed[1] + ed[2] * ed[2]
+            we = w0[0] * ed[0] + w0[1] * ed[1] + w0[2] * ed[2]
+            ww = w0[0] * w0[0] + w0[1] * w0[1] + w0[2] * w0[2]
+            qa = ke * ke - cos2 * ee
+            qb = 2.0 * (kw * ke - cos2 * we)
+            qc = kw * kw - cos2 * ww
+            disc = qb * qb - 4.0 * qa * qc
+            roots = np.empty(2)
+            if qa != 0.0 and disc >= 0.0:
+                sq = math.sqrt(max(disc, 0.0))
+                roots[0] = (-qb - sq) / (2.0 * qa)
+                roots[1] = (-qb + sq) / (2.0 * qa)
+            else:
+                roots[0] = -qc / qb if qa == 0.0 and qb != 0.0 else math.nan
+                roots[1] = math.nan
+            for k in range(2):
+                s = roots[k]
+                if not (s >= 0.0 and s <= 1.0):
+                    continue
+                wx, wy, wz = w0[0] + s * ed[0], w0[1] + s * ed[1], w0[2] + s * ed[2]
+                if axis[r, 0] * wx + axis[r, 1] * wy + axis[r, 2] * wz <= 0.0:
+                    continue
+                nw = max(math.sqrt(wx * wx + wy * wy + wz * wz), 1e-300)
+                wx, wy, wz = wx / nw, wy / nw, wz / nw
+                ang = (
+                    math.atan2(
+                        wx * b2[r, 0] + wy * b2[r, 1] + wz * b2[r, 2],
+                        wx * b1[r, 0] + wy * b1[r, 1] + wz * b1[r, 2],
+                    )
+                    % two_pi
+                )
+                u, v, _ = _conic_at(r, ang, ca, sa, h, nk, nb1, nb2, a2, k2, b12, b22, lo, hi)
+                th[n], pu[n], pv[n] = ang, u, v
+                n += 1
+        # Refinement: sort by angle (stable), split the arcs too far from their chords.
+        split_last = False
+        for rnd in range(rounds):
+            if n == 0:
+                break
+            order = np.argsort(th[:n], kind="mergesort")
+            th[:n], pu[:n], pv[:n] = th[:n][order], pu[:n][order], pv[:n][order]
+            added = 0
+            for q in range(n):
+                nx = q + 1 if q < n - 1 else 0
+                th1 = th[nx] + (two_pi if q == n - 1 else 0.0)
+                mid = 0.5 * (th[q] + th1)
+                mu, mv, mok = _conic_at(r, mid, ca, sa, h, nk, nb1, nb2, a2, k2, b12, b22, lo, hi)
+                cx, cy = pu[nx] - pu[q], pv[nx] - pv[q]
+                length = math.sqrt(cx * cx + cy * cy)
+                dev = abs(cx * (mv - pv[q]) - cy * (mu - pu[q])) / max(length, 1e-300)
+                if mok and dev > 0.5 * tol and nx != q:
+                    if n + added >= cap:
+                        cap *= 2
+                        th2, pu2, pv2 = np.empty(cap), np.empty(cap), np.empty(cap)
+                        th2[: n + added], pu2[: n + added] = th[: n + added], pu[: n + added]
+                        pv2[: n + added] = pv[: n + added]
+                        th, pu, pv = th2, pu2, pv2
+                    th[n + added], pu[n + added], pv[n + added] = mid % two_pi, mu, mv
+                    added += 1
+            if added == 0:
+                break
+            if rnd == rounds - 1:
+                split_last = True
+                # The NumPy version leaves the last round's points unsorted, at the end.
+                if n_tail + added > tail_r.shape[0]:
+                    t_r = np.empty(2 * (n_tail + added), dtype=np.int64)
+                    t_uv = np.empty((2 * (n_tail + added), 2))
+                    t_r[:n_tail], t_uv[:n_tail] = tail_r[:n_tail], tail_uv[:n_tail]
+                    tail_r, tail_uv = t_r, t_uv
+                for q in range(added):
+                    tail_r[n_tail] = r
+                    tail_uv[n_tail, 0], tail_uv[n_tail, 1] = pu[n + q], pv[n + q]
+                    n_tail += 1
+            else:
+                n += added
+        any_split_last = any_split_last or split_last
+        if n_out + n > out_r.shape[0]:
+            size = 2 * (n_out + n)
+            o_r, o_uv = np.empty(size, dtype=np.int64), np.empty((size, 2))
+            o_r[:n_out], o_uv[:n_out] = out_r[:n_out], out_uv[:n_out]
+            out_r, out_uv = o_r, o_uv
+        for q in range(n):
+            out_r[n_out] = r
+            out_uv[n_out, 0], out_uv[n_out, 1] = pu[q], pv[q]
+            n_out += 1
+    if any_split_last:
+        rows = np.concatenate((out_r[:n_out], tail_r[:n_tail]))
+        uv = np.concatenate((out_uv[:n_out], tail_uv[:n_tail]))
+        return rows, uv
+    return out_r[:n_out].copy(), out_uv[:n_out].copy()
