@@ -1,0 +1,100 @@
+"""Regions of this tree against a git revision's, in one process, calls alternating.
+
+    python benchmarks/bench_regions_ab.py [--baseline REV] [--runs N] [--wall] [OBJECT ...]
+
+The revision's ``handgrasp/regions.py`` and ``handgrasp/region_sets.py`` are read
+from git (default ``f54b2f5``) and imported beside the current package (the
+rest of handgrasp, the compiled kernels included, is shared). For each object
+(built-in names, or mesh files) and with and without the completion, the two
+constructions run on the same initial grasp in turns, N times each after a
+warm-up, and the medians are compared. Alternating in one process keeps the two
+under the same load: on a shared machine the ratio is steadier than two runs of
+``bench_regions.py``. CPU time by default (``--wall``: wall time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from handgrasp import objects
+from handgrasp import regions as current
+from handgrasp.initial import find_initial_grasps
+from handgrasp.polyhedron import Polyhedron
+
+MU = 0.36
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _git_show(rev: str, path: str) -> str:
+    return subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, check=True, capture_output=True, text=True
+    ).stdout
+
+
+def baseline_regions(rev: str) -> ModuleType:
+    """The revision's regions module, using the revision's region_sets."""
+    sets_name = "handgrasp._baseline_region_sets"
+    spec = importlib.util.spec_from_loader(sets_name, loader=None)
+    sets = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    sys.modules[sets_name] = sets
+    exec(
+        compile(_git_show(rev, "handgrasp/region_sets.py"), "region_sets@" + rev, "exec"),
+        vars(sets),
+    )
+    src = _git_show(rev, "handgrasp/regions.py")
+    src = src.replace("from handgrasp import region_sets as rs_", f"import {sets_name} as rs_")
+    src = src.replace("from handgrasp.region_sets import", f"from {sets_name} import")
+    name = "handgrasp._baseline_regions"
+    module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))  # type: ignore[arg-type]
+    sys.modules[name] = module
+    exec(compile(src, "regions@" + rev, "exec"), vars(module))
+    return module
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("objects", nargs="*", default=["pentakis60", "box", "frame"])
+    parser.add_argument("--baseline", default="f54b2f5")
+    parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument("--wall", action="store_true")
+    args = parser.parse_args()
+    clock = time.perf_counter if args.wall else time.process_time
+    base = baseline_regions(args.baseline)
+    print(
+        f"regions: this tree against {args.baseline}, median of {args.runs} alternating calls "
+        f"({'wall' if args.wall else 'CPU'} time)"
+    )
+    print(f"{'object':<12} {'construction':<19} {'baseline':>10} {'this tree':>10} {'ratio':>6}")
+    for name in args.objects:
+        if Path(name).suffix:
+            poly = Polyhedron.from_file(name)
+            grasp = find_initial_grasps(poly, MU, np.random.default_rng(0), count=1)[0]
+        else:
+            poly = objects.get(name)
+            grasp = find_initial_grasps(
+                poly, MU, np.random.default_rng(1), count=1, check_regions=False
+            )[0]
+        for completion in (True, False):
+            times: dict[int, list[float]] = {0: [], 1: []}
+            for k in range(2 * args.runs + 4):
+                module = (base, current)[k % 2]
+                t0 = clock()
+                module.contact_regions(poly, grasp, MU, completion=completion)
+                if k >= 4:
+                    times[k % 2].append(clock() - t0)
+            a, b = (1e3 * statistics.median(times[i]) for i in (0, 1))
+            label = "paper + completion" if completion else "paper only"
+            print(f"{Path(name).stem:<12} {label:<19} {a:8.2f} ms {b:7.2f} ms {b / a:6.2f}")
+
+
+if __name__ == "__main__":
+    main()
