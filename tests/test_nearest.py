@@ -39,7 +39,11 @@ def _queries(poly: Polyhedron, rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_locate_is_the_nearest_of_all_triangles(seed):
+@pytest.mark.parametrize("dense", [True, False], ids=["all-pairs-bounds", "tree-candidates"])
+def test_locate_is_the_nearest_of_all_triangles(seed, dense, monkeypatch):
+    # Both candidate searches: every pair bounded at once (small meshes) and the tree's.
+    monkeypatch.setattr(nearest, "_DENSE_TRIANGLES", 1 << 30 if dense else 0)
+    monkeypatch.setattr(nearest, "_DENSE_POINTS", 1)
     rng = np.random.default_rng(seed)
     for poly in _meshes(seed):
         pts = _queries(poly, rng, 120)
@@ -58,6 +62,12 @@ def test_locate_in_small_blocks_gives_the_same_answers(monkeypatch):
     want = poly.locate(pts)
     monkeypatch.setattr(nearest, "_POINT_BLOCK", 7)
     monkeypatch.setattr(nearest, "_PAIR_BLOCK", 5)
+    monkeypatch.setattr(nearest, "_DENSE_PAIRS", 3000)  # a few points per dense block
+    got = poly.locate(pts)
+    for a, b in zip(want, got, strict=True):
+        assert np.array_equal(a, b)
+    monkeypatch.setattr(nearest, "_DENSE_TRIANGLES", 0)  # the tree's candidates
+    monkeypatch.setattr(nearest, "_UPPER_NEIGHBOURS", 3)  # a tighter first bound
     got = poly.locate(pts)
     for a, b in zip(want, got, strict=True):
         assert np.array_equal(a, b)
@@ -83,3 +93,22 @@ def test_pad_fit_is_the_best_term_over_all_triangles(seed):
                 j = int(np.argmin(term))
                 assert np.array_equal(points[i], ref_pts[j])
                 assert faces[i] == poly.triangle_faces[j]
+
+
+@pytest.mark.parametrize("dense", [True, False], ids=["all-pairs-bounds", "tree-candidates"])
+def test_locate_ties_go_to_the_first_triangle(dense, monkeypatch):
+    # Points at vertices and off them along the corner diagonals are equally near
+    # several triangles: the answer is the first of them in mesh order.
+    monkeypatch.setattr(nearest, "_DENSE_TRIANGLES", 1 << 30 if dense else 0)
+    monkeypatch.setattr(nearest, "_DENSE_POINTS", 1)
+    for poly in (objects.get("box"), objects.get("frame")):
+        verts = np.asarray(poly.mesh.vertices)
+        centre = verts.mean(axis=0)
+        pts = np.vstack([verts, verts + 0.5 * (verts - centre)])
+        closest, faces, dist = poly.locate(pts)
+        for i, p in enumerate(pts):
+            ref_pts, ref_dist = _all_triangles(poly, p)
+            j = int(np.argmin(ref_dist))
+            assert dist[i] == ref_dist[j]
+            assert np.array_equal(closest[i], ref_pts[j])
+            assert faces[i] == poly.triangle_faces[j]
