@@ -559,17 +559,27 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+#: Commands that import neither numpy nor scipy (see :mod:`handgrasp._startup`).
+_LIGHT_COMMANDS = frozenset({"objects", "hands", None})
+
 #: The environment switch of the compiled kernels (``handgrasp._fc3.JIT_ENV``).
 JIT_ENV = "HANDGRASP_JIT"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
+    program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     # The subcommand, when it comes first (options before it are only --help/--version).
     command = argv[0] if argv and not argv[0].startswith("-") else None
     parser = build_parser(command)
     args = parser.parse_args(_join_negative_values(argv))
+    if program and args.command not in _LIGHT_COMMANDS:
+        # A command that loads an object, started as a program: modules that its
+        # imports pull in but no command uses load only if something reads them.
+        from handgrasp._startup import prepare
+
+        prepare()
     switched = args.command != "batch" and JIT_ENV not in os.environ
     if switched:
         # One object per process: importing numba and loading its cached kernels costs
