@@ -51,7 +51,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linprog
 
 from handgrasp import _fc3
 from handgrasp._validate import as_mu, as_points, as_unit_vectors, readonly
@@ -438,6 +437,10 @@ class _PyramidLP:
         c = np.zeros(nvar)
         c[-1] = -1.0
         bounds = [(None, None)] * (3 * k) + [(None, 1.0)]
+        # Imported here: only four or more contacts need an LP, and scipy.optimize
+        # costs ``import handgrasp.closure`` a third of a second otherwise.
+        from scipy.optimize import linprog
+
         res = linprog(c, A_ub=a_ub, b_ub=np.zeros(k * m), A_eq=a_eq, b_eq=b_eq, bounds=bounds)
         if res.status != 0:
             return -1.0
