@@ -19,6 +19,13 @@ does use them gets the whole module, only later. The command line calls it
 when it starts as a program (``main()`` without arguments) for a command
 that loads an object (:func:`prepare`), not when a caller runs ``main(argv)``
 in its own process.
+
+Not :class:`importlib.util.LazyLoader`: its modules load on the first read
+of any attribute, ``__spec__`` included, and an ``import`` statement naming
+a module already in ``sys.modules`` reads ``__spec__``, so trimesh's own
+import statements would load them at start-up (tried: no module stayed
+deferred). The placeholder here answers ``__spec__`` and its other module
+attributes without loading.
 """
 
 from __future__ import annotations
