@@ -1310,8 +1310,9 @@ def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
         rest = f"; the other {total - verified} were not verified" if verified < total else ""
         return head + (
             "its free finger touches none of their fourth-finger region points from any "
-            f"palm pose tried, and the IK reaches none of the {verified} candidates nearest "
-            f"to it{failures}{rest}"
+            "palm pose tried (settling it on a region point stops at the first spot where "
+            f"it does not settle: SETTLE_GIVE_UP), and the IK reaches none of the {verified} "
+            f"candidates nearest to it{failures}{rest}"
         )
     rest = (
         f"; the other {total - verified} were not verified (fill-ins are probed when no "

@@ -167,6 +167,12 @@ SETTLE_ITERATIONS = 40
 #: initial grasp, and the smallest distance [m] between the points settled on.
 SETTLE_SPOTS = 3
 SETTLE_SPREAD_M = 0.02
+#: Settling the free finger gives up on a held grasp at the first spot where no
+#: round converged (the later spots are not settled). On the benchmark meshes
+#: about one settle in thirty converges, and each converged one at the first
+#: spot or right after another converged one; a failed spot costs
+#: ``SETTLE_ROUNDS`` IK solves.
+SETTLE_GIVE_UP = True
 
 
 def settle_free_finger(
@@ -241,7 +247,8 @@ class PalmScreens:
     spacing, the free finger is settled (:func:`settle_free_finger`, from the
     last settled configuration) on a drawn point at least ``SETTLE_SPREAD_M``
     from the points tried before, and that configuration adds a screen; at
-    most ``SETTLE_SPOTS`` times. A point is accepted when one screen accepts
+    most ``SETTLE_SPOTS`` times, and no more after a spot where the finger
+    did not settle (:data:`SETTLE_GIVE_UP`). A point is accepted when one screen accepts
     it; :meth:`free_for` tells which.
     """
 
@@ -305,6 +312,8 @@ class PalmScreens:
             )
             spots.extend(tried)
             if settled is None:
+                if SETTLE_GIVE_UP:
+                    break
                 continue
             screen = FreeFingerScreen(self.hand, settled, self.mu, self.spacing, self.planes)
             self.settled.append(screen)

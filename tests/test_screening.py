@@ -123,3 +123,59 @@ def test_far_from_is_the_least_distance_test():
         got = far_from(pts, contacts, spacing)
         np.testing.assert_array_equal(got, least >= spacing)
         assert 0 < got.sum() < len(pts)
+
+
+@pytest.mark.parametrize(
+    ("script", "give_up", "calls"),
+    [
+        ((False, True, True), True, 1),  # the first spot does not settle: no more
+        ((True, False, True), True, 2),  # settled, then one that does not: stop there
+        ((True, True, True), True, 3),  # every spot settles: SETTLE_SPOTS of them
+        ((False, False, False), False, 3),  # without the rule every spot is tried
+    ],
+)
+def test_settling_gives_up_at_the_first_spot_that_does_not_settle(
+    monkeypatch, script, give_up, calls
+):
+    # PalmScreens.accept settles the free finger on up to SETTLE_SPOTS spots while few
+    # points are accepted; with SETTLE_GIVE_UP it stops after the first spot where the
+    # finger does not settle. settle_free_finger is replaced by a script of outcomes
+    # (settled: the hint itself, whose screen adds no new point, so accept goes on).
+    from handgrasp import planning, screening
+    from handgrasp.screening import PalmScreens
+    from handgrasp.selection import select_candidates
+    from tests.ik_fixtures import hand
+
+    assert screening.SETTLE_SPOTS == 3
+    base = objects.get("box")
+    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
+    req = planning.validate_request(
+        poly, hand(), 0.36, None, top=8, backend="pinocchio", workers=1, initial_tries=3,
+        max_assignments=2, max_starts=4, hand_first=True, hold_initial=True,
+        time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    gen = np.random.default_rng(0)
+    held = next(
+        h
+        for t in planning.initial_triples(req, gen)
+        if (h := planning.held_grasp(req, t, gen)) is not None
+    )
+    regions = planning.regions_of(req, held)
+    seen: list[int] = []
+
+    def scripted(polyhedron, hand_, mu, hint, points, normals, rng):
+        seen.append(len(points))
+        settled = script[len(seen) - 1]
+        return (hint if settled else None), [points[0].copy()]
+
+    monkeypatch.setattr(screening, "settle_free_finger", scripted)
+    monkeypatch.setattr(screening, "SETTLE_GIVE_UP", give_up)
+    # A large top: the accepted points never cover 2 top cells, so only the rule stops.
+    screens = PalmScreens(
+        poly, req.hand, req.mu, held.hints[0], held.hints[1:], req.spacing, 10_000,
+        np.random.default_rng(2),
+    )  # fmt: skip
+    select_candidates(regions, 16, rng=np.random.default_rng(1), accept=screens.accept)
+    assert len(seen) == calls
+    assert all(n > 0 for n in seen)
+    assert len(screens.settled) == sum(script[:calls])
