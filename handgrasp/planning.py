@@ -60,7 +60,8 @@ grasps are reached (the ranking keeps ``top``); the near-duplicate
 candidates come after the distinct ones, and only those near a reached
 candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`);
 when no screened candidate is reached, the fill-ins are probed first
-(:data:`PROBE_FILL_INS`).
+(:data:`PROBE_FILL_INS`), and after a reached one they are given up once
+:data:`FILL_IN_GIVE_UP` in a row are not reached.
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -164,6 +165,11 @@ FILL_IN_STARTS = 1
 #: with candidates the free finger screened (the failure paths cost no more).
 NEXT_HELD = 2
 
+#: Fill-ins verified after screened candidates were reached: no chunk of them starts once
+#: this many in a row (the last ones verified, in their order) were all not reached. The
+#: IK rarely reaches a fill-in the free finger did not screen (on the benchmark meshes at
+#: seed 0: 1 of 170, the 13th of its list); each failure costs a full descent.
+FILL_IN_GIVE_UP = 16
 #: Near-duplicate candidates are verified only when a distinct candidate within the
 #: duplicate distance of them was reached (:func:`solve_candidates`).
 SKIP_NEAR_FAILED = True
@@ -687,13 +693,19 @@ def _solve_job(job: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
 
 
 def _run_jobs(
-    req: PlanRequest, jobs: list[tuple[Any, ...]], deadline: float, enough: int | None = None
+    req: PlanRequest,
+    jobs: list[tuple[Any, ...]],
+    deadline: float,
+    enough: int | None = None,
+    give_up: int | None = None,
 ) -> dict[int, IKResult]:
     """Solve the jobs in-process or in a pool; no job starts after ``deadline``.
 
     ``enough`` (optional): the jobs are dispatched in chunks of :data:`IK_CHUNK`
     in their order, and no chunk starts once the finished ones reached
-    ``enough`` grasps. The chunks do not depend on ``workers``, so neither
+    ``enough`` grasps. ``give_up`` (optional, with ``enough``): nor once the
+    last ``give_up`` jobs (in their order, every chunk so far finished) were
+    all not reached. The chunks do not depend on ``workers``, so neither
     does the result.
     """
     results: dict[int, IKResult] = {}
@@ -709,7 +721,14 @@ def _run_jobs(
         req.report("IK", len(results), total)
 
     def satisfied() -> bool:
-        return enough is not None and sum(r.feasible for r in results.values()) >= enough
+        if enough is None:
+            return False
+        if sum(r.feasible for r in results.values()) >= enough:
+            return True
+        if give_up is None or len(results) < give_up:
+            return False
+        finished = [job[0] for job in jobs if job[0] in results]
+        return not any(results[k].feasible for k in finished[-give_up:])
 
     # A handful of jobs (the fail-fast probe) costs less in-process than a pool's start.
     if req.workers <= 1 or total <= PROBE_CANDIDATES:
@@ -786,6 +805,10 @@ def solve_candidates(
     the same way, the first :data:`PROBE_CANDIDATES` and the others only when
     one of those is reached.
 
+    Giving up on fill-ins (:data:`FILL_IN_GIVE_UP`): after screened
+    candidates, the fill-ins are verified in chunks until that many in a row
+    were not reached.
+
     Near-duplicates (:data:`SKIP_NEAR_FAILED`): the candidates closer than
     :data:`~handgrasp.ranking.DUPLICATE_DISTANCE_M` to a distinct one (moved
     last by :func:`_spread`) are verified after all the distinct ones, and
@@ -832,7 +855,9 @@ def solve_candidates(
             fill = fill[PROBE_CANDIDATES:] if any(r.feasible for r in results.values()) else []
         found = sum(r.feasible for r in results.values())
         if fill and found < req.top:
-            results.update(_run_jobs(req, fill, deadline, req.top - found))
+            # Some candidate was reached (screened, or a probed fill-in): the other
+            # fill-ins until FILL_IN_GIVE_UP of them in a row are not reached.
+            results.update(_run_jobs(req, fill, deadline, req.top - found, FILL_IN_GIVE_UP))
     elif cands.screened > 0 or len(jobs) <= PROBE_CANDIDATES:
         results = _run_jobs(req, distinct, deadline, req.top)
     else:

@@ -223,6 +223,39 @@ def test_ik_stops_dispatching_chunks_once_enough_are_reached(monkeypatch):
     assert sorted(planning._run_jobs(req, jobs, math.inf)) == list(range(30))
 
 
+def test_ik_gives_up_after_give_up_jobs_in_a_row_not_reached(monkeypatch):
+    # Fake jobs, reached as ``hits`` says. Chunks of IK_CHUNK; no chunk starts once the
+    # last ``give_up`` jobs (in order) were all not reached, nor once ``enough`` are.
+    chunk = planning.IK_CHUNK
+    hits = {3, chunk + 5}  # one reached job in each of the first two chunks
+    ik_hits = {k: _ik({"thumb": 0}, feasible=k in hits) for k in range(10 * chunk)}
+
+    def fake(job):
+        return job[0], planning._pack(ik_hits[job[0]])
+
+    monkeypatch.setattr(planning, "_solve_job", fake)
+    req = planning.validate_request(
+        _poly("box", 1.5), hand(), MU, None, top=4, backend="pinocchio", workers=1,
+        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
+        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
+    )  # fmt: skip
+    jobs = [(k,) for k in range(10 * chunk)]
+    got = planning._run_jobs(req, jobs, math.inf, enough=100, give_up=2 * chunk)
+    # Reference: walk the chunks, stopping where the rule says.
+    expected: list[int] = []
+    for a in range(0, len(jobs), chunk):
+        if len(expected) >= 2 * chunk and not hits & set(expected[-2 * chunk :]):
+            break
+        expected.extend(range(a, a + chunk))
+    assert sorted(got) == expected == list(range(4 * chunk))  # chunks 3 and 4 all fail
+    # Without give_up every job runs (enough is never met).
+    assert sorted(planning._run_jobs(req, jobs, math.inf, enough=100)) == list(range(10 * chunk))
+    # give_up larger than the jobs run so far never stops early.
+    assert len(planning._run_jobs(req, jobs[:chunk], math.inf, enough=100, give_up=chunk + 1)) == (
+        chunk
+    )
+
+
 def test_hand_first_gives_up_after_placements_without_a_grasp():
     # pentakis60 x1.5: the hand-first search finds no grasp there; with
     # give_up=3 it slides 3 placements and stops.
