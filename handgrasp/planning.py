@@ -1335,8 +1335,8 @@ def _held_note(held: int, best: Plan, stats: Mapping[str, int]) -> str:
         rest = f"; the other {total - verified} were not verified" if verified < total else ""
         return head + (
             "its free finger touches none of their fourth-finger region points from any "
-            "palm pose tried (settling it on a region point stops at the first spot where "
-            f"it does not settle: SETTLE_GIVE_UP), and the IK reaches none of the {verified} "
+            "palm pose tried (settling it on a region point stops when it does not settle "
+            f"on the first spot: SETTLE_GIVE_UP), and the IK reaches none of the {verified} "
             f"candidates nearest to it{failures}{rest}"
         )
     rest = (

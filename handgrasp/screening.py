@@ -167,11 +167,12 @@ SETTLE_ITERATIONS = 40
 #: initial grasp, and the smallest distance [m] between the points settled on.
 SETTLE_SPOTS = 3
 SETTLE_SPREAD_M = 0.02
-#: Settling the free finger gives up on a held grasp at the first spot where no
-#: round converged (the later spots are not settled). On the benchmark meshes
-#: about one settle in thirty converges, and each converged one at the first
-#: spot or right after another converged one; a failed spot costs
-#: ``SETTLE_ROUNDS`` IK solves.
+#: Settling the free finger gives up on a held grasp whose first spot did not
+#: settle (no round converged): no other spot is tried. On the benchmark meshes
+#: about one settle in thirty converges, and a held grasp whose first spot fails
+#: had none of its other spots converge; a failed spot costs ``SETTLE_ROUNDS``
+#: IK solves. (After a settled spot the others are tried as before: on prism x2.0
+#: a third spot settles after a second one failed.)
 SETTLE_GIVE_UP = True
 
 
@@ -247,8 +248,8 @@ class PalmScreens:
     spacing, the free finger is settled (:func:`settle_free_finger`, from the
     last settled configuration) on a drawn point at least ``SETTLE_SPREAD_M``
     from the points tried before, and that configuration adds a screen; at
-    most ``SETTLE_SPOTS`` times, and no more after a spot where the finger
-    did not settle (:data:`SETTLE_GIVE_UP`). A point is accepted when one screen accepts
+    most ``SETTLE_SPOTS`` times, and no more when the finger did not settle
+    on the first spot (:data:`SETTLE_GIVE_UP`). A point is accepted when one screen accepts
     it; :meth:`free_for` tells which.
     """
 
@@ -312,7 +313,7 @@ class PalmScreens:
             )
             spots.extend(tried)
             if settled is None:
-                if SETTLE_GIVE_UP:
+                if SETTLE_GIVE_UP and not self.settled:
                     break
                 continue
             screen = FreeFingerScreen(self.hand, settled, self.mu, self.spacing, self.planes)

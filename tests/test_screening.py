@@ -129,17 +129,16 @@ def test_far_from_is_the_least_distance_test():
     ("script", "give_up", "calls"),
     [
         ((False, True, True), True, 1),  # the first spot does not settle: no more
-        ((True, False, True), True, 2),  # settled, then one that does not: stop there
+        ((True, False, True), True, 3),  # settled first: every spot is tried
         ((True, True, True), True, 3),  # every spot settles: SETTLE_SPOTS of them
         ((False, False, False), False, 3),  # without the rule every spot is tried
+        ((False, True, False), False, 3),
     ],
 )
-def test_settling_gives_up_at_the_first_spot_that_does_not_settle(
-    monkeypatch, script, give_up, calls
-):
+def test_settling_gives_up_when_the_first_spot_does_not_settle(monkeypatch, script, give_up, calls):
     # PalmScreens.accept settles the free finger on up to SETTLE_SPOTS spots while few
-    # points are accepted; with SETTLE_GIVE_UP it stops after the first spot where the
-    # finger does not settle. settle_free_finger is replaced by a script of outcomes
+    # points are accepted; with SETTLE_GIVE_UP it stops when the finger does not settle
+    # on the first spot. settle_free_finger is replaced by a script of outcomes
     # (settled: the hint itself, whose screen adds no new point, so accept goes on).
     from handgrasp import planning, screening
     from handgrasp.screening import PalmScreens
