@@ -742,8 +742,6 @@ def _conic_points(
     crossings of the conic are added exactly (roots along the box edges), and
     samples are refined until the middle of every arc between neighbours is
     within ``tol`` of their chord. Returns (row of each point, uv (p, 2)).
-    Compiled (``_sets_jit.conic_points``, the same steps row by row) where numba
-    is installed.
     """
     m = len(apex)
     ca, sa = math.cos(alpha), math.sin(alpha)
@@ -754,14 +752,6 @@ def _conic_points(
     k2 = np.einsum("mj,mkj->mk", axis, frame)
     b12 = np.einsum("mj,mkj->mk", b1, frame)
     b22 = np.einsum("mj,mkj->mk", b2, frame)
-    kernel = _chain_kernel()
-    if kernel is not None:
-        return kernel.conic_points(  # type: ignore[no-any-return]
-            *(np.ascontiguousarray(x, dtype=float) for x in (apex, axis, b1, b2, origin, frame)),
-            *(np.ascontiguousarray(x, dtype=float) for x in (lo, hi, h, nk, nb1, nb2)),
-            *(np.ascontiguousarray(x, dtype=float) for x in (a2, k2, b12, b22)),
-            ca, sa, tol, np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False), _REFINE_ROUNDS,
-        )  # fmt: skip
 
     def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c, s = np.cos(th), np.sin(th)

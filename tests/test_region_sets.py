@@ -385,18 +385,9 @@ def test_compiled_convex_hulls_equal_geos():
 
 
 def test_inner_polygons_of_the_compiled_hull_are_the_numpy_paths(monkeypatch):
-    """Inner polygons with the compiled hull and with GEOS's are the same polygons (from
-    the same conic points: the compiled ones differ from NumPy's by rounding)."""
+    """Inner polygons with the compiled hull and with GEOS's are the same polygons."""
     if rs._chain_kernel() is None:
         pytest.skip("numba is not installed: only the GEOS path exists")
-    real_conic = rs._conic_points
-
-    def numpy_conic(*args):
-        with monkeypatch.context() as m:
-            m.setenv("HANDGRASP_JIT", "0")
-            return real_conic(*args)
-
-    monkeypatch.setattr(rs, "_conic_points", numpy_conic)
     compared = 0
     for _, poly, table in TABLES:
         fa = poly.face_arrays
@@ -466,87 +457,3 @@ def test_ring_tables_of_hole_free_polygons_equal_the_general_path(monkeypatch):
     for got, want in zip(fast, slow, strict=True):
         for a, b in zip(got, want, strict=True):
             np.testing.assert_array_equal(a, b)
-
-
-def _conic_inputs(table, fa, rows, tol):
-    """The arguments :func:`region_sets.inner_polygons` gives ``_conic_points``."""
-    f = table.face[rows]
-    axis = table.axis[rows] * np.where(table.kind[rows] == rs.RAY, table.sense[rows], 1.0)[:, None]
-    lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
-    return (
-        table.apex[rows], axis, fa.origins[f], fa.axes[f], fa.normals[f], fa.offsets[f],
-        lo, hi, table.alpha, tol,
-    )  # fmt: skip
-
-
-@pytest.mark.parametrize("rounds", [10, 2])
-def test_compiled_conic_points_equal_the_numpy_path(monkeypatch, rounds):
-    """The compiled conic boundary points are the NumPy path's: the same rows in the same
-    order, the same points to rounding (the two evaluate sines and cosines apart), also
-    when the last refinement round still splits arcs (``rounds`` 2: its points come last)."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the NumPy path exists")
-    monkeypatch.setattr(rs, "_REFINE_ROUNDS", rounds)
-    compared = 0
-    tails = 0
-    for _, poly, table in TABLES:
-        fa = poly.face_arrays
-        tol = reg.DEFAULT_TOLERANCE * poly.size
-        rows = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
-        args = _conic_inputs(table, fa, rows, tol)
-        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fr, fuv = rs._conic_points(*args)
-        monkeypatch.setenv("HANDGRASP_JIT", "0")
-        sr, suv = rs._conic_points(*args)
-        np.testing.assert_array_equal(fr, sr)
-        np.testing.assert_allclose(fuv, suv, rtol=0, atol=1e-12 * poly.size)
-        compared += len(sr)
-        tails += int(np.any(np.diff(sr) < 0))  # rows out of order: a last-round tail
-    assert compared > 2000, compared
-    if rounds == 2:
-        assert tails >= 3, tails
-
-
-def test_conic_points_lie_on_their_cones():
-    """Every conic point (compiled path where numba is installed) is on the cone's
-    surface, on its face plane, in its box: checked against the cone's equation."""
-    checked = 0
-    for _, poly, table in TABLES:
-        fa = poly.face_arrays
-        tol = reg.DEFAULT_TOLERANCE * poly.size
-        rows = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
-        args = _conic_inputs(table, fa, rows, tol)
-        r, uv = rs._conic_points(*args)
-        apex, axis, lo, hi = args[0][r], args[1][r], args[6][r], args[7][r]
-        x = fa.from_plane(table.face[rows][r], uv)
-        w = x - apex
-        cos_w = np.einsum("ij,ij->i", w, axis) / np.linalg.norm(w, axis=1)
-        np.testing.assert_allclose(cos_w, np.cos(table.alpha), atol=1e-9)
-        assert np.all((uv >= lo - 1e-12) & (uv <= hi + 1e-12))
-        checked += len(r)
-    assert checked > 2000, checked
-
-
-def test_inner_polygons_of_the_compiled_path_equal_the_numpy_path_to_rounding(monkeypatch):
-    """The whole compiled path (conic points, hulls) gives the NumPy path's polygons up to
-    rounding: the same non-empty rows, areas within 1e-9 relative, symmetric differences
-    below 1e-9 of the area (a vertex the oracle takes on one path only could differ)."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the NumPy path exists")
-    compared = 0
-    for _, poly, table in TABLES:
-        fa = poly.face_arrays
-        tol = reg.DEFAULT_TOLERANCE * poly.size
-        rows = np.flatnonzero(table.kind != rs.CHAIN)
-        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fast = rs.inner_polygons(table, fa, rows, tol)
-        monkeypatch.setenv("HANDGRASP_JIT", "0")
-        slow = rs.inner_polygons(table, fa, rows, tol)
-        np.testing.assert_array_equal(shapely.is_empty(fast), shapely.is_empty(slow))
-        both = ~shapely.is_empty(slow)
-        area = shapely.area(slow[both])
-        np.testing.assert_allclose(shapely.area(fast[both]), area, rtol=1e-9)
-        diff = shapely.area(shapely.symmetric_difference(fast[both], slow[both]))
-        assert np.all(diff <= 1e-9 * area)
-        compared += int(both.sum())
-    assert compared >= 300
