@@ -31,6 +31,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str]]] = {
     "bench_scale.py": ([], ["--sizes", "3,4", "--runs", "1"]),
     "bench_load.py": ([], ["--runs", "1", "--objects", "hip,elbow", "--no-baseline"]),
     "bench_regions_baseline.py": ([], ["--samples", "2000"]),
+    "bench_regions_ab.py": ([], ["--runs", "3", "box"]),
     "bench_sim.py": (["--top", "8"], ["--top", "1", "--objects", "box:1.5", "--rounds", "1"]),
     "bench_batch.py": ([], ["--objects", "2", "--runs", "1", "--top", "4"]),
     "bench_gait.py": (["--seeds", "8"], ["--seeds", "2", "--objects", "box:1.5"]),
