@@ -38,6 +38,17 @@ def _queries(poly: Polyhedron, rng: np.random.Generator, n: int) -> np.ndarray:
     return np.vstack([near, far])
 
 
+def _assert_nearest_of_all(poly, pts):
+    """``poly.locate(pts)`` is the first nearest of all triangles, for every point."""
+    closest, faces, dist = poly.locate(pts)
+    for i, p in enumerate(pts):
+        ref_pts, ref_dist = _all_triangles(poly, p)
+        j = int(np.argmin(ref_dist))
+        assert dist[i] == ref_dist[j]
+        assert np.array_equal(closest[i], ref_pts[j])
+        assert faces[i] == poly.triangle_faces[j]
+
+
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("dense", [True, False], ids=["all-pairs-bounds", "tree-candidates"])
 def test_locate_is_the_nearest_of_all_triangles(seed, dense, monkeypatch):
@@ -47,13 +58,7 @@ def test_locate_is_the_nearest_of_all_triangles(seed, dense, monkeypatch):
     rng = np.random.default_rng(seed)
     for poly in _meshes(seed):
         pts = _queries(poly, rng, 120)
-        closest, faces, dist = poly.locate(pts)
-        for i, p in enumerate(pts):
-            ref_pts, ref_dist = _all_triangles(poly, p)
-            j = int(np.argmin(ref_dist))
-            assert dist[i] == ref_dist[j]
-            assert np.array_equal(closest[i], ref_pts[j])
-            assert faces[i] == poly.triangle_faces[j]
+        _assert_nearest_of_all(poly, pts)
 
 
 def test_locate_in_small_blocks_gives_the_same_answers(monkeypatch):
@@ -105,10 +110,4 @@ def test_locate_ties_go_to_the_first_triangle(dense, monkeypatch):
         verts = np.asarray(poly.mesh.vertices)
         centre = verts.mean(axis=0)
         pts = np.vstack([verts, verts + 0.5 * (verts - centre)])
-        closest, faces, dist = poly.locate(pts)
-        for i, p in enumerate(pts):
-            ref_pts, ref_dist = _all_triangles(poly, p)
-            j = int(np.argmin(ref_dist))
-            assert dist[i] == ref_dist[j]
-            assert np.array_equal(closest[i], ref_pts[j])
-            assert faces[i] == poly.triangle_faces[j]
+        _assert_nearest_of_all(poly, pts)

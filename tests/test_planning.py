@@ -211,11 +211,7 @@ def test_ik_stops_dispatching_chunks_once_enough_are_reached(monkeypatch):
         return job[0], planning._pack(_ik({"thumb": 0}, feasible=job[0] >= 10))
 
     monkeypatch.setattr(planning, "_solve_job", fake)
-    req = planning.validate_request(
-        _poly("box", 1.5), hand(), MU, None, top=4, backend="pinocchio", workers=1,
-        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
-        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
-    )  # fmt: skip
+    req = _request(_poly("box", 1.5), top=4)
     jobs = [(k,) for k in range(30)]
     got = planning._run_jobs(req, jobs, math.inf, enough=2)
     assert sorted(got) == list(range(2 * planning.IK_CHUNK))
@@ -234,11 +230,7 @@ def test_ik_gives_up_after_give_up_jobs_in_a_row_not_reached(monkeypatch):
         return job[0], planning._pack(ik_hits[job[0]])
 
     monkeypatch.setattr(planning, "_solve_job", fake)
-    req = planning.validate_request(
-        _poly("box", 1.5), hand(), MU, None, top=4, backend="pinocchio", workers=1,
-        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
-        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
-    )  # fmt: skip
+    req = _request(_poly("box", 1.5), top=4)
     jobs = [(k,) for k in range(10 * chunk)]
     got = planning._run_jobs(req, jobs, math.inf, enough=100, give_up=2 * chunk)
     # Reference: walk the chunks, stopping where the rule says.
@@ -428,11 +420,7 @@ def test_duplicate_anchors_agree_with_brute_force_and_the_spread_order():
 
 def _candidate_set(top: int):
     """A request on the box, five candidates (3 and 4 copy 0 and 1), a fake IK."""
-    req = planning.validate_request(
-        _poly("box", 1.5), hand(), MU, None, top=top, backend="pinocchio", workers=1,
-        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
-        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
-    )  # fmt: skip
+    req = _request(_poly("box", 1.5), top=top)
     gen = np.random.default_rng(0)
     triple = planning.initial_triples(req, gen)[0]
     initial = planning.InitialGrasp(triple.points, faces=tuple(int(f) for f in triple.faces))
@@ -493,11 +481,7 @@ def test_held_passes_are_compared_by_distinct_grasps_up_to_enough_then_reached()
         grasps = tuple(_grasp(k, p, 0.9, a) for k, p in enumerate(points))
         return Plan(_poly("box", 1.5), hand(), MU, None, (), grasps, "pinocchio")
 
-    req = planning.validate_request(
-        _poly("box", 1.5), hand(), MU, None, top=32, backend="pinocchio", workers=1,
-        initial_tries=3, max_assignments=2, max_starts=4, hand_first=True,
-        hold_initial=True, time_budget=None, progress=None, stage_progress=None,
-    )  # fmt: skip
+    req = _request(_poly("box", 1.5))
     # Seven reached, two distinct (copies of two grasps) against five, three distinct.
     copies = plan_of([[k * near, 0.02, z] for z in (0.0, 0.01) for k in range(4)][:7])
     spread = plan_of([[0.0, 0.02, z] for z in (-0.01, 0.0, 0.01)] + [[near, 0.02, 0.0]] * 2)
@@ -585,9 +569,9 @@ def test_slide_fixed_point_gives_what_every_round_gives(monkeypatch):
     assert len(runs[True][1]) < len(runs[False][1])
 
 
-def _request(poly: Polyhedron) -> planning.PlanRequest:
+def _request(poly: Polyhedron, top: int = 32) -> planning.PlanRequest:
     return planning.validate_request(
-        poly, hand(), MU, None, top=32, backend="pinocchio", workers=1, initial_tries=3,
+        poly, hand(), MU, None, top=top, backend="pinocchio", workers=1, initial_tries=3,
         max_assignments=2, max_starts=4, hand_first=True, hold_initial=True,
         time_budget=None, progress=None, stage_progress=None,
     )  # fmt: skip

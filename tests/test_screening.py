@@ -58,14 +58,9 @@ def test_body_planes_of_a_decomposition_are_computed_once_and_read_only():
         assert not n.flags.writeable and not d.flags.writeable
 
 
-def test_palm_screens_screen_each_point_until_one_screen_accepts_it():
-    # PalmScreens screens with each screen only the points no earlier screen
-    # accepted: the result is that of screening every point with every screen
-    # (in order), the first accepting screen remembered with its joints. The hold's
-    # first configuration is given twice: its second screen accepts the same points.
+def _box_held():
+    """The box x1.5, a plan request on it, its first held grasp (seed 0) and its regions."""
     from handgrasp import planning
-    from handgrasp.screening import PalmScreens
-    from handgrasp.selection import select_candidates
     from tests.ik_fixtures import hand
 
     base = objects.get("box")
@@ -81,7 +76,18 @@ def test_palm_screens_screen_each_point_until_one_screen_accepts_it():
         for t in planning.initial_triples(req, gen)
         if (h := planning.held_grasp(req, t, gen)) is not None
     )
-    regions = planning.regions_of(req, held)
+    return poly, req, held, planning.regions_of(req, held)
+
+
+def test_palm_screens_screen_each_point_until_one_screen_accepts_it():
+    # PalmScreens screens with each screen only the points no earlier screen
+    # accepted: the result is that of screening every point with every screen
+    # (in order), the first accepting screen remembered with its joints. The hold's
+    # first configuration is given twice: its second screen accepts the same points.
+    from handgrasp.screening import PalmScreens
+    from handgrasp.selection import select_candidates
+
+    poly, req, held, regions = _box_held()
     screens = PalmScreens(
         poly, req.hand, req.mu, held.hints[0], (held.hints[0], *held.hints[1:]), req.spacing, 8,
         np.random.default_rng(2),
@@ -140,26 +146,12 @@ def test_settling_gives_up_when_the_first_spot_does_not_settle(monkeypatch, scri
     # points are accepted; with SETTLE_GIVE_UP it stops when the finger does not settle
     # on the first spot. settle_free_finger is replaced by a script of outcomes
     # (settled: the hint itself, whose screen adds no new point, so accept goes on).
-    from handgrasp import planning, screening
+    from handgrasp import screening
     from handgrasp.screening import PalmScreens
     from handgrasp.selection import select_candidates
-    from tests.ik_fixtures import hand
 
     assert screening.SETTLE_SPOTS == 3
-    base = objects.get("box")
-    poly = Polyhedron.from_trimesh(base.mesh, scale=1.5, source=base.source)
-    req = planning.validate_request(
-        poly, hand(), 0.36, None, top=8, backend="pinocchio", workers=1, initial_tries=3,
-        max_assignments=2, max_starts=4, hand_first=True, hold_initial=True,
-        time_budget=None, progress=None, stage_progress=None,
-    )  # fmt: skip
-    gen = np.random.default_rng(0)
-    held = next(
-        h
-        for t in planning.initial_triples(req, gen)
-        if (h := planning.held_grasp(req, t, gen)) is not None
-    )
-    regions = planning.regions_of(req, held)
+    poly, req, held, regions = _box_held()
     seen: list[int] = []
 
     def scripted(polyhedron, hand_, mu, hint, points, normals, rng):
