@@ -58,6 +58,13 @@ def _axis_of(joint: Any) -> np.ndarray:
 _BLAS_ROWS = 8192
 
 
+#: Largest ``m n k`` of an (m, k) x (k, n) product that OpenBLAS runs on one thread
+#: (its dgemm threshold, 65 536 x 4). Above it, on a busy 2-core machine, its threads
+#: made an (80, 3) x (3, 3 072) product of :func:`_lowest_heights` about 20x slower
+#: (48 ms against 2.6 ms) for the same values.
+_BLAS_SINGLE = 262_144
+
+
 def _times(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
     """``rot[i] @ mat`` for a stack (n, 3, 3) and one (3, 3) matrix.
 
@@ -156,10 +163,11 @@ def _lowest_heights(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray
     """Per point (n, 3), the least over pieces of the largest ``n_f . x - d_f`` over its planes.
 
     ``normals`` (k, f, 3) and ``offsets`` (k, f) as from :meth:`FingerTable._stacked`;
-    at most about 2**22 heights are held at a time.
+    the points go through in blocks whose product stays on one OpenBLAS thread
+    (:data:`_BLAS_SINGLE`; each height is the same as in one product of all points).
     """
     flat_n, flat_off = normals.reshape(-1, 3).T, offsets.reshape(-1)
-    block = max(1, (1 << 22) // max(1, flat_off.size))
+    block = max(1, min(1 << 22, _BLAS_SINGLE) // (3 * max(1, flat_off.size)))
     low = np.empty(len(points))
     for a in range(0, len(points), block):
         h = (points[a : a + block] @ flat_n - flat_off).reshape(-1, *offsets.shape)
@@ -397,10 +405,13 @@ class FingerTable:
         dist, idx = dist.reshape(len(local_c), k), idx.reshape(len(local_c), k)
         valid = idx < len(f.centres)
         safe = np.where(valid, idx, 0)
-        # The pad axes' cosines only for the neighbours found (about 40 % of the k).
-        at = np.nonzero(valid)
-        good = np.zeros_like(valid)
-        good[at] = np.einsum("nd,nd->n", f.axes[idx[at]], local_d[at[0]]) > math.cos(alpha)
+        # The pad axes' cosines only for the neighbours found (about 40 % of the k),
+        # gathered by flat index with take (about half the time of the 2-D fancy index).
+        at = np.flatnonzero(valid)
+        good = np.zeros(valid.shape, dtype=bool)
+        axes = f.axes.take(idx.reshape(-1)[at], axis=0)
+        cos = np.einsum("nd,nd->n", axes, local_d.take(at // k, axis=0))
+        good.reshape(-1)[at] = cos > math.cos(alpha)
         if avoid is not None and len(avoid):
             tree = cKDTree(np.asarray(avoid, dtype=float))
 
