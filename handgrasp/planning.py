@@ -136,6 +136,7 @@ __all__ = [
     "object_diameter",
     "plan",
     "plan_initials",
+    "pool_room",
     "reach_test",
     "regions_of",
     "screen_candidates",
@@ -436,6 +437,22 @@ def tip_room(req: PlanRequest, points: np.ndarray, normals: np.ndarray) -> np.nd
             room[room] &= ~np.asarray(req.polyhedron.mesh.contains(centres[room]), dtype=bool)
         fits |= room
     return fits
+
+
+def pool_room(req: PlanRequest, triples: Sequence[Any]) -> np.ndarray:
+    """Per triple (``points`` and ``normals`` (3, 3) each), whether every contact has
+    room for a fingertip: :func:`tip_room` of all their contacts in one call.
+
+    The held stage asks it once per pool instead of once per triple tried (one
+    closest-point query and one containment test for the pool); the answer
+    for each triple is :func:`tip_room`'s for its own three contacts (a
+    per-point test), shape (len(triples),).
+    """
+    if not len(triples):
+        return np.zeros(0, dtype=bool)
+    pts = np.concatenate([np.asarray(t.points, dtype=float).reshape(-1, 3) for t in triples])
+    nrm = np.concatenate([np.asarray(t.normals, dtype=float).reshape(-1, 3) for t in triples])
+    return np.asarray(tip_room(req, pts, nrm).reshape(len(triples), 3).all(axis=1))
 
 
 def initial_triples(
@@ -1236,6 +1253,8 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         # ``start[0]``: the next untried triple of ``pool`` (advanced as triples are tried).
         nonlocal hold_time
         count = 0
+        first = start[0]
+        room: np.ndarray | None = None  # TIP_ROOM of pool[first:], on first use
         while start[0] < len(pool):
             if req.budget.spent():
                 return
@@ -1244,7 +1263,9 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             req.report("holds", start[0], len(pool))
             t = time.perf_counter()
             state.hold_tried += 1
-            if TIP_ROOM and not tip_room(req, triple.points, triple.normals).all():
+            if TIP_ROOM and room is None:
+                room = pool_room(req, pool[first:])
+            if TIP_ROOM and room is not None and not room[start[0] - 1 - first]:
                 state.no_room += 1
                 hold_time += time.perf_counter() - t
                 continue

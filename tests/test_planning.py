@@ -598,6 +598,26 @@ def test_tip_room_against_trimesh_closest_points():
     assert 0 < int(got.sum()) < len(got)  # both kinds occur on this mesh
 
 
+def test_pool_room_is_tip_room_of_each_triple():
+    # One call for a pool gives, per triple, what tip_room of its own three contacts
+    # gives (the held stage asks once per pool). Meshes where both answers occur
+    # (frame x1.5, l_block x2.0) and one where every triple has room (box x1.5).
+    seen: set[bool] = set()
+    for name, scale in (("frame", 1.5), ("l_block", 2.0), ("box", 1.5)):
+        poly = _poly(name, scale)
+        req = _request(poly)
+        pool = planning.initial_triples(req, np.random.default_rng(3))
+        assert pool
+        each = [bool(planning.tip_room(req, t.points, t.normals).all()) for t in pool]
+        got = planning.pool_room(req, pool)
+        assert got.shape == (len(pool),)
+        assert got.tolist() == each
+        assert got[1:].tolist() == planning.pool_room(req, pool[1:]).tolist()
+        seen.update(each)
+    assert seen == {True, False}
+    assert planning.pool_room(req, []).shape == (0,)
+
+
 def test_triples_without_tip_room_are_not_held(monkeypatch):
     # The frame x1.5: the held stage holds only the triples with room for every
     # fingertip; the others are counted and named in the note (TIP_ROOM).
