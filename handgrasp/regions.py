@@ -84,6 +84,10 @@ DEFAULT_TOLERANCE = 1e-3
 
 #: The four lift sets a region can have, and their index in per-face tables.
 LIFT_SETS = ((0, 1), (0, 2), (1, 2), (0, 1, 2))
+#: The two contacts other than each i.
+_OTHERS = ((1, 2), (0, 2), (0, 1))
+#: Per lift set, the contacts i whose paper R_i (which lifts the two others) it holds.
+_PAPER_IN = tuple(tuple(i for i in range(3) if set(_OTHERS[i]) <= set(lift)) for lift in LIFT_SETS)
 #: Largest side of the grid of face samples that look for interior points of chain sets.
 _GRID = 12
 
@@ -1272,7 +1276,7 @@ class _Assembly:
                     found = _decompose(
                         int(f), pieces, inside, completion, tol, fa.polygons[f], False
                     )
-                out.add_regions(found)
+                out.add_regions(int(f), found)
         return out.regions(fa)
 
 
@@ -1287,6 +1291,9 @@ _NO_BLOCK: _Block = (
     np.zeros(0, dtype=object),
 )
 _SOURCES = ("paper", "completion")
+#: A region of one face as :func:`_decompose` finds it: (lift index into LIFT_SETS,
+#: 0 paper / 1 completion, paper contact i or -1, polygon).
+_FoundRow = tuple[int, int, int, BaseGeometry]
 
 
 class _Found:
@@ -1305,15 +1312,11 @@ class _Found:
         """Regions by arrays; ``i`` the paper contact (-1 for completion regions)."""
         self._add(face, lift, src, self.cases[i], polys)
 
-    def add_regions(self, regions: list[Region]) -> None:
-        """Regions made by :func:`_decompose`."""
-        self._add(
-            np.array([r.face for r in regions], dtype=int),
-            np.array([LIFT_SETS.index(r.lift) for r in regions], dtype=int),
-            np.array([_SOURCES.index(r.source) for r in regions], dtype=int),
-            [r.case for r in regions],
-            [r.polygon for r in regions],
-        )
+    def add_regions(self, face: int, found: list[_FoundRow]) -> None:
+        """Regions of one face made by :func:`_decompose`."""
+        if found:
+            lift, src, i, polys = zip(*found, strict=True)
+            self.add(np.full(len(found), face), np.array(lift), np.array(src), np.array(i), polys)
 
     def _add(
         self, face: np.ndarray, lift: np.ndarray, src: np.ndarray, case: Any, polys: Any
@@ -1548,9 +1551,11 @@ def _decompose(
     whole: BaseGeometry,
     convex_pieces: bool = False,
     polygons: list[BaseGeometry] | None = None,
-) -> list[Region]:
+) -> list[_FoundRow]:
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
+    Returns them in order as (lift index into LIFT_SETS, 0 paper / 1 completion,
+    paper contact i or -1, polygon) (the cases, from ``inside``, are :class:`_Found`'s).
     ``whole`` is the face polygon; pieces that are that very object cover the
     face. With ``convex_pieces`` (a convex face, the compiled kernel present)
     the pieces are convex polygons and their intersections skip GEOS;
@@ -1567,7 +1572,7 @@ def _decompose(
     # Paper R_i: pair (i, X) used for both triples without j and without k.
     paper: dict[int, BaseGeometry | None] = {}
     for i in range(3):
-        j, k = (x for x in range(3) if x != i)
+        j, k = _OTHERS[i]
         gk = alg.union([g for g, first in pieces[k] if first == i])  # triple (i, j, X)
         gj = alg.union([g for g, first in pieces[j] if first == i])  # triple (i, k, X)
         paper[i] = alg.inter(gk, gj)
@@ -1576,8 +1581,8 @@ def _decompose(
     else:
         # Paper only: lift c is promised inside every R_i with i != c.
         full = {c: alg.union([paper[i] for i in range(3) if i != c]) for c in range(3)}
-    out: list[Region] = []
-    for lift in LIFT_SETS:
+    out: list[_FoundRow] = []
+    for li, lift in enumerate(LIFT_SETS):
         g = full[lift[0]]
         for c in lift[1:]:
             g = alg.inter(g, full[c])
@@ -1588,14 +1593,11 @@ def _decompose(
         if g is None:
             continue
         covered: BaseGeometry | None = None
-        for i in range(3):
-            j, k = (x for x in range(3) if x != i)
-            if not {j, k} <= set(lift):
-                continue
+        for i in _PAPER_IN[li]:
             part = alg.clean(alg.minus(alg.inter(g, paper[i]), covered))
             if part is None:
                 continue
-            out.append(Region(face, lift, "paper", _paper_case(i, inside), part))
+            out.append((li, 0, i, part))
             covered = part if covered is None else alg.union([covered, part])
         # The rest is completion. The parts lie inside g: when their area leaves
         # at most min_area of it, every piece of the rest is below min_area and
@@ -1604,7 +1606,7 @@ def _decompose(
             continue
         rest = alg.clean(alg.minus(g, covered))
         if rest is not None:
-            out.append(Region(face, lift, "completion", None, rest))
+            out.append((li, 1, -1, rest))
     return out
 
 
