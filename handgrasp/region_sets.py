@@ -34,6 +34,7 @@ unit axis ``k``):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -942,10 +943,35 @@ def _oracle_polygon_points(
     rs = np.repeat(np.arange(len(rows)), n_rays)
     k = np.arange(len(rs)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
     ang = 2.0 * math.pi * k / n_rays[rs]
-    rad = radius(rs, ang)
-    for _ in range(4):
+    rs, ang, rad = _refine_rays(rs, ang, radius(rs, ang), centre, tol, radius)
+    uv = centre[rs] + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    return rs, uv
+
+
+def _refine_rays(
+    rs: np.ndarray,
+    ang: np.ndarray,
+    rad: np.ndarray,
+    centre: np.ndarray,
+    tol: float,
+    radius: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    rounds: int = 4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split the chords between neighbouring ray ends of each row (``rs``, angles
+    ``ang``, reaches ``rad`` from ``centre[rs]``) whose middle the ray ``radius(rows,
+    angles)`` passes by more than ``tol``, for up to ``rounds`` rounds.
+
+    Returns the points (row, angle, reach), sorted by (row, angle) unless the last
+    round added some.
+    """
+    # Each point's id, and per id the arc (next point's id, wrap-around) from it that
+    # the oracle found within the tolerance: the same two points give the same
+    # middle and the same verdict, so only arcs new in a round go to the oracle.
+    pid = np.arange(len(rs))
+    good_arc = np.full(len(rs), -1)
+    for _ in range(rounds):
         order = np.lexsort((ang, rs))
-        rs, ang, rad = rs[order], ang[order], rad[order]
+        rs, ang, rad, pid = rs[order], ang[order], rad[order], pid[order]
         last = np.r_[rs[1:] != rs[:-1], True]
         first = np.searchsorted(rs, rs, side="left")
         nxt = np.where(last, first, np.arange(1, len(rs) + 1))
@@ -956,15 +982,19 @@ def _oracle_polygon_points(
         d = 0.5 * (v0 + v1) - c
         mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
         mid_r = np.linalg.norm(d, axis=1)
-        todo = np.flatnonzero(np.abs(a1 - ang) > 1e-6)
+        arc = 2 * pid[nxt] + last
+        todo = np.flatnonzero((np.abs(a1 - ang) > 1e-6) & (good_arc[pid] != arc))
         b_r = radius(rs[todo], mid_ang[todo])
         bad = b_r - mid_r[todo] > tol
+        fine = todo[~bad]
+        good_arc[pid[fine]] = arc[fine]
         if not bad.any():
             break
         t = todo[bad]
         rs, ang, rad = np.r_[rs, rs[t]], np.r_[ang, mid_ang[t]], np.r_[rad, b_r[bad]]
-    uv = centre[rs] + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
-    return rs, uv
+        pid = np.r_[pid, np.arange(len(good_arc), len(good_arc) + len(t))]
+        good_arc = np.r_[good_arc, np.full(len(t), -1)]
+    return rs, ang, rad
 
 
 def inner_polygons(

@@ -457,3 +457,82 @@ def test_ring_tables_of_hole_free_polygons_equal_the_general_path(monkeypatch):
     for got, want in zip(fast, slow, strict=True):
         for a, b in zip(got, want, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def _refine_rays_every_arc(rs_, ang, rad, centre, tol, radius, rounds=4):
+    """Reference for ``_refine_rays``: every arc of every round goes to ``radius``."""
+    for _ in range(rounds):
+        order = np.lexsort((ang, rs_))
+        rs_, ang, rad = rs_[order], ang[order], rad[order]
+        last = np.r_[rs_[1:] != rs_[:-1], True]
+        first = np.searchsorted(rs_, rs_, side="left")
+        nxt = np.where(last, first, np.arange(1, len(rs_) + 1))
+        a1 = ang[nxt] + np.where(last, 2.0 * np.pi, 0.0)
+        c = centre[rs_]
+        v0 = c + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+        v1 = c + rad[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
+        d = 0.5 * (v0 + v1) - c
+        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * np.pi)
+        mid_r = np.linalg.norm(d, axis=1)
+        todo = np.flatnonzero(np.abs(a1 - ang) > 1e-6)
+        b_r = radius(rs_[todo], mid_ang[todo])
+        bad = b_r - mid_r[todo] > tol
+        if not bad.any():
+            break
+        t = todo[bad]
+        rs_, ang, rad = np.r_[rs_, rs_[t]], np.r_[ang, mid_ang[t]], np.r_[rad, b_r[bad]]
+    return rs_, ang, rad
+
+
+@pytest.mark.parametrize("rounds", [1, 2, 4, 8])
+def test_ray_refinement_asks_only_new_arcs_and_finds_every_arcs_points(rounds):
+    """The chain polygons' ray refinement sends an arc to the oracle only once (an arc
+    between the same two points gets the same verdict), and returns the very points
+    (bit for bit, in order) of sending every arc in every round. The sets: ellipses
+    about random interior points, some rays clipped at a box, and rows whose
+    reach is zero in some directions (a corner of the set at the centre)."""
+    rng = np.random.default_rng(3)
+    n = 40
+    axes_ab = rng.uniform(0.2, 3.0, (n, 2))
+    turn = rng.uniform(0.0, np.pi, n)
+    off = rng.uniform(-0.6, 0.6, (n, 2)) * axes_ab  # the centre's place in the ellipse
+    box = rng.uniform(0.5, 4.0, n)
+    flat = rng.random(n) < 0.2  # rays into the lower half-plane reach 0 there
+
+    def radius(rows, a):
+        # Reach from the centre along angle a inside the ellipse (and the box |u|,|v| <= box).
+        e = np.column_stack([np.cos(a - turn[rows]), np.sin(a - turn[rows])]) / axes_ab[rows]
+        p = off[rows] / axes_ab[rows]
+        qa, qb, qc = (e * e).sum(1), 2 * (e * p).sum(1), (p * p).sum(1) - 1.0
+        r = (-qb + np.sqrt(qb * qb - 4 * qa * qc)) / (2 * qa)
+        d = np.abs(np.column_stack([np.cos(a), np.sin(a)]))
+        with np.errstate(divide="ignore"):
+            r = np.minimum(r, (box[rows, None] / d).min(axis=1))
+        return np.where(flat[rows] & (np.sin(a) < -0.3), 0.0, r)
+
+    calls = {"new": 0, "every": 0}
+
+    def counted(key):
+        def f(rows, a):
+            calls[key] += len(rows)
+            return radius(rows, a)
+
+        return f
+
+    n_rays = rng.integers(6, 20, n)
+    rows = np.repeat(np.arange(n), n_rays)
+    k = np.arange(len(rows)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
+    ang = 2.0 * np.pi * k / n_rays[rows]
+    rad = radius(rows, ang)
+    centre = rng.uniform(-1.0, 1.0, (n, 2))
+    tol = 0.01
+    got = rs._refine_rays(rows, ang, rad, centre, tol, counted("new"), rounds)
+    want = _refine_rays_every_arc(rows, ang, rad, centre, tol, counted("every"), rounds)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    # The rounds did split arcs, and the later rounds asked for fewer rays.
+    assert len(got[0]) > len(rows)
+    if rounds > 1:
+        assert calls["new"] < calls["every"], calls
+    else:
+        assert calls["new"] == calls["every"], calls
