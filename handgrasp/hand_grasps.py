@@ -621,24 +621,21 @@ def touchable_triangles(polyhedron: Polyhedron, radius: float, tolerance: float)
 
     A sample point ``P`` of a triangle (:data:`_TOUCH_SAMPLES`) is touchable
     when the sphere of ``radius`` centred at ``P + radius n`` (``n`` the
-    face's outward normal: a fingertip exactly on its target) enters no
-    convex piece of the IK's collision model of the object
-    (:func:`~handgrasp.ik.collision.object_geometry`, what the feasibility
-    test measures) by ``tolerance`` or more: its signed distance to every
-    piece is above ``-tolerance``. A triangle is touchable when one of its
-    sample points is. In a concave crease, or where the decomposition bulges
-    out of the surface (V-HACD pieces may lie mm outside it), a fingertip on
-    its target penetrates, and the IK's test rejects it. Every triangle of a
-    convex mesh (one exact piece) is touchable.
+    face's outward normal: a fingertip exactly on its target) enters the
+    object by less than ``tolerance``, measured as the IK's feasibility test
+    measures a fingertip (:func:`~handgrasp.ik.collision.tip_distances`: against
+    the mesh itself on a non-convex object, against its one exact piece on a
+    convex one): its signed distance is above ``-tolerance``. A triangle is
+    touchable when one of its sample points is. In a concave crease narrower
+    than the fingertip, a fingertip on its target penetrates, and the IK's
+    test rejects it. Every triangle of a convex mesh is touchable.
 
     A diagnostic (``benchmarks/bench_plan.py --holds``), not used by the
     search. Computed once per mesh, radius and tolerance (kept for the last
     few); read-only.
     """
-    import coal
-
     from handgrasp.exceptions import MeshError
-    from handgrasp.ik.collision import object_geometry
+    from handgrasp.ik.collision import object_geometry, tip_distances
 
     try:
         geo = object_geometry(polyhedron.mesh)
@@ -655,36 +652,11 @@ def touchable_triangles(polyhedron: Polyhedron, radius: float, tolerance: float)
     tris = polyhedron.triangle_index.triangles
     m = len(tris)
     s = len(_TOUCH_SAMPLES)
-    points = np.einsum("sc,mcd->msd", _TOUCH_SAMPLES, tris).reshape(-1, 3)
-    normals = np.repeat(polyhedron.normals[polyhedron.triangle_faces], s, axis=0)
-    centres = points + radius * normals
-    reach = radius - tolerance
-    clear = np.ones(len(centres), dtype=bool)
+    clear = np.ones(m * s, dtype=bool)
     if geo is not None and not geo.convex:
-        c = centres
-        # Lower bounds of a centre's distance to a piece: the bounding spheres, then
-        # (for the pairs those leave) the hull planes; a pair neither clears is
-        # measured (coal, sphere against the convex piece).
-        gap = np.linalg.norm(c[:, None] - geo.centres[None], axis=2) - geo.radii[None]
-        if geo.planes is not None:
-            plane_n, plane_c = geo.planes
-            for k in range(len(geo.pieces)):
-                near = np.flatnonzero(gap[:, k] <= reach)
-                if len(near):
-                    height = c[near] @ plane_n[k].T + plane_c[k]
-                    gap[near, k] = np.maximum(gap[near, k], height.max(axis=1))
-        rows, cols = np.nonzero(gap <= reach)
-        sphere = coal.Sphere(float(radius))
-        request = coal.DistanceRequest()
-        identity = coal.Transform3s()
-        for i, k in zip(rows.tolist(), cols.tolist(), strict=True):
-            if not clear[i]:
-                continue
-            place = coal.Transform3s(np.eye(3), c[i])
-            d = coal.distance(
-                sphere, place, geo.pieces[k], identity, request, coal.DistanceResult()
-            )
-            clear[i] = d > -tolerance
+        points = np.einsum("sc,mcd->msd", _TOUCH_SAMPLES, tris).reshape(-1, 3)
+        normals = np.repeat(polyhedron.normals[polyhedron.triangle_faces], s, axis=0)
+        clear = tip_distances(geo, points + radius * normals, radius) > -tolerance
     out: np.ndarray = np.asarray(clear.reshape(m, s).any(axis=1))
     out.flags.writeable = False
     if len(_TOUCHABLE) >= _TOUCHABLE_KEEP:

@@ -200,36 +200,64 @@ def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(few, monkeyp
     # np.argmin over all pieces. The queries (which measure only the pairs
     # their answer depends on) must report the same pairs, distances, witness
     # points and directions, bit for bit, with and without skipped primitives;
-    # with the plane bounds always (few=0), as by default, and never.
+    # with the plane bounds always (few=0), as by default, and never. The
+    # fingertip spheres are measured against the mesh instead: their oracle is
+    # the brute-force signed distance of the centre (tests.mesh_oracle) less the radius.
     import pinocchio as pin
 
     from handgrasp.ik.collision import CollisionChecker
+    from tests import mesh_oracle
 
     if few is not None:
         monkeypatch.setattr(CollisionChecker, "FEW_CANDIDATES", few)
     poly, pm, checker = _frame_checker()
+    assert checker.mesh_tips == checker.tip_geoms and len(checker.mesh_tips) == 4
     data = pm.model.createData()
     shared = checker.create_data()
     tips = checker.tips_of(["index", "thumb"])
-    reported = 0
+    reported = tips_reported = 0
     for q in _random_configurations(pm, poly.mesh.centroid, 11, 16):
         pin.forwardKinematics(pm.model, data, q)
         oracle = checker.geometry_model.createData()
         pin.updateGeometryPlacements(pm.model, data, checker.geometry_model, oracle)
         pin.computeDistances(checker.geometry_model, oracle)
         exact = np.array([r.min_distance for r in oracle.distanceResults])
+        centres = {g: np.array(oracle.oMg[g].translation) for g in checker.mesh_tips}
+        radius = {g: checker.geometry_model.geometryObjects[g].geometry.radius for g in centres}
+        sds = mesh_oracle.signed_distances(poly.mesh, np.array(list(centres.values())))
+        tip_sd = dict(zip(centres, sds.tolist(), strict=True))
         checker.update(pm.model, data, shared)
         for margin in (-1e-3, 0.0, 2e-3, 0.05):
             for skip in (frozenset(), tips):
                 want = []
                 for g in range(checker.n_hand):
+                    if g in skip:
+                        continue
+                    if g in checker.mesh_tips:
+                        d = tip_sd[g] - radius[g]
+                        if d < margin:
+                            want.append((checker.hand_names[g], None, d, g))
+                        continue
                     row = exact[checker.object_pairs[g]]
                     k = int(np.argmin(row))
-                    if row[k] < margin and g not in skip:
-                        want.append((checker.hand_names[g], int(checker.object_pairs[g, k])))
+                    if row[k] < margin:
+                        pair = int(checker.object_pairs[g, k])
+                        want.append((checker.hand_names[g], pair, row[k], g))
                 got = checker.hand_object(shared, margin, skip=skip)
-                assert [p.name for p in got] == [name for name, _ in want]
-                for p, (_, pair) in zip(got, want, strict=True):
+                assert [p.name for p in got] == [w[0] for w in want]
+                for p, (_, pair, d, g) in zip(got, want, strict=True):
+                    if pair is None:  # a fingertip against the mesh
+                        assert p.distance == pytest.approx(d, abs=1e-12)
+                        c = centres[g]
+                        assert np.linalg.norm(p.point - c) == pytest.approx(radius[g], abs=1e-12)
+                        assert np.linalg.norm(p.other_point - c) == pytest.approx(
+                            abs(tip_sd[g]), abs=1e-12
+                        )
+                        np.testing.assert_allclose(
+                            p.direction, np.sign(tip_sd[g]) * (c - p.other_point) / abs(tip_sd[g])
+                        )
+                        tips_reported += 1
+                        continue
                     res = oracle.distanceResults[pair]
                     assert p.distance == res.min_distance
                     np.testing.assert_array_equal(p.point, np.array(res.getNearestPoint1()))
@@ -241,7 +269,7 @@ def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(few, monkeyp
             want_ff = [int(pair) for pair in pairs if exact[pair] < margin]
             got_ff = checker.finger_finger(shared, margin)
             assert [p.distance for p in got_ff] == [exact[pair] for pair in want_ff]
-    assert reported > 0  # some primitives came within the margins
+    assert reported > tips_reported > 0  # some primitives and some tips came within the margins
 
 
 def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound(monkeypatch):

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 
-import coal
 import numpy as np
 import pytest
 
 from handgrasp import hand_grasps, objects
 from handgrasp.ik import pinocchio_backend
-from handgrasp.ik.collision import object_geometry
 from handgrasp.polyhedron import Polyhedron
+from tests import mesh_oracle
 from tests.ik_fixtures import hand
 from tests.test_ranking import _recheck_configuration
 
@@ -66,41 +65,22 @@ def test_slide_precheck_finds_what_judging_after_the_descent_finds(monkeypatch):
 
 
 def _touchable_oracle(poly: Polyhedron, radius: float, tolerance: float) -> np.ndarray:
-    """Every sample centre against every piece with coal, no bounds."""
-    geo = object_geometry(poly.mesh)
+    """Every sample centre's brute-force signed distance to the mesh (tests.mesh_oracle)."""
     tris = np.asarray(poly.mesh.triangles)
     normals = poly.normals[poly.triangle_faces]
     bary = hand_grasps._TOUCH_SAMPLES
-    sphere = coal.Sphere(radius)
-    out = np.zeros(len(tris), dtype=bool)
-    for t, (tri, n) in enumerate(zip(tris, normals, strict=True)):
-        for w in bary:
-            centre = w @ tri + radius * n
-            place = coal.Transform3s(np.eye(3), centre)
-            least = min(
-                coal.distance(
-                    sphere,
-                    place,
-                    piece,
-                    coal.Transform3s(),
-                    coal.DistanceRequest(),
-                    coal.DistanceResult(),
-                )
-                for piece in geo.pieces
-            )
-            if least > -tolerance:
-                out[t] = True
-                break
-    return out
+    centres = np.einsum("sc,mcd->msd", bary, tris) + radius * normals[:, None]
+    sd = mesh_oracle.signed_distances(poly.mesh, centres.reshape(-1, 3))
+    return np.asarray((sd - radius > -tolerance).reshape(len(tris), -1).any(axis=1))
 
 
 @pytest.mark.parametrize(
     ("name", "scale", "mixed"), [("frame", 1.0, True), ("l_block", 2.0, False)]
 )
-def test_touchable_triangles_against_every_piece_measured(name, scale, mixed):
-    # Non-convex objects (decomposed): the bounds only skip pieces, the answer is
-    # that of measuring every sample centre against every piece. On the frame x1
-    # the inner corners are creases a 12 mm fingertip does not fit in.
+def test_touchable_triangles_against_the_mesh_measured_by_brute_force(name, scale, mixed):
+    # Non-convex objects: a fingertip is measured against the mesh itself (as the
+    # IK's test does), the answer that of the brute-force signed distance of every
+    # sample centre. On the frame x1 the hole is narrower than a 12 mm fingertip.
     poly = _poly(name, scale)
     radius, tolerance = hand().tip_radius, 1e-3
     got = hand_grasps.touchable_triangles(poly, radius, tolerance)

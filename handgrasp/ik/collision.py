@@ -8,6 +8,17 @@ vhacdx) so that a hand primitive lying *inside* the object is reported with a
 negative distance (penetration depth from GJK/EPA) instead of the positive
 distance to the nearest surface a plain mesh-to-primitive distance would give.
 
+The pieces may lie millimetres outside the surface (V-HACD: up to 5.8 mm on a
+12-hull union), so a fingertip resting on a true contact point would be
+"inside" a piece. The fingertip spheres are therefore measured against the
+mesh itself in the nearest-piece queries (:meth:`CollisionChecker.hand_object`,
+:meth:`~CollisionChecker.hand_object_least`, :meth:`~CollisionChecker.near_arrays`;
+:attr:`CollisionChecker.mesh_tips`): the exact signed distance of the sphere's
+centre to the surface less its radius (:mod:`handgrasp.ik._surface`), which is
+negative exactly when the sphere enters the solid. The other hand primitives
+stay checked against the pieces; :meth:`CollisionChecker.distances` keeps
+every pair's coal distance (tips against pieces included).
+
 Signed distances are in metres: positive is clearance, negative penetration.
 A query measures only the pairs whose bounding spheres come within its margin
 (a broad phase): one by one when they are few (a grasp on a 64-piece
@@ -42,6 +53,7 @@ import trimesh
 
 from handgrasp.exceptions import MeshError
 from handgrasp.hands import Hand
+from handgrasp.ik._surface import Surface, sphere_distances, surface_of
 
 __all__ = [
     "BROAD_PHASE_SHARE",
@@ -49,6 +61,7 @@ __all__ = [
     "ObjectGeometry",
     "Proximity",
     "object_geometry",
+    "tip_distances",
 ]
 
 #: :meth:`CollisionChecker.distances` measures the pairs its broad phase keeps one
@@ -112,6 +125,11 @@ class ObjectGeometry:
         The pieces' hull planes, normals (k, f, 3) and offsets (k, f), padded
         to one size (see ``_piece_planes``); computed from ``vertices`` when
         not given.
+    surface : Surface, optional
+        The mesh itself (:mod:`handgrasp.ik._surface`), against which the
+        fingertip spheres are measured (:func:`tip_distances`); None for a
+        convex mesh (its one piece is exact) or one whose winding is
+        inconsistent (the tips are then measured against the pieces).
     """
 
     pieces: tuple[Any, ...]
@@ -121,6 +139,7 @@ class ObjectGeometry:
     convex: bool
     digest: str
     planes: tuple[np.ndarray, np.ndarray] | None = None
+    surface: Surface | None = None
 
 
 def _mesh_digest(mesh: trimesh.Trimesh) -> str:
@@ -291,7 +310,34 @@ def _object_geometry_cached(key: _MeshKey) -> ObjectGeometry:
     planes = _piece_planes(tuple(parts))
     for array in planes:
         array.flags.writeable = False
-    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest, planes)
+    surface = None if convex else surface_of(mesh)
+    return ObjectGeometry(pieces, tuple(parts), centres, radii, convex, key.digest, planes, surface)
+
+
+def tip_distances(geometry: ObjectGeometry, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Signed distances [m] of fingertip spheres to the object, as the checker measures them.
+
+    Against the mesh itself (``s(centre) - radius``,
+    :func:`~handgrasp.ik._surface.sphere_distances`) when ``geometry`` has a
+    surface, else the least over the convex pieces (coal, sphere against
+    piece; exact for a convex mesh). Negative: the
+    sphere is that deep inside. The one definition of a fingertip's distance
+    shared by :class:`CollisionChecker` and the diagnostics
+    (:func:`~handgrasp.hand_grasps.touchable_triangles`).
+    """
+    c = np.asarray(centres, dtype=float).reshape(-1, 3)
+    if geometry.surface is not None:
+        return sphere_distances(geometry.surface, c, float(radius))[0]
+    sphere = coal.Sphere(float(radius))
+    request = coal.DistanceRequest()
+    identity = coal.Transform3s()
+    out = np.full(len(c), math.inf)
+    for i, centre in enumerate(c):
+        place = coal.Transform3s(np.eye(3), centre)
+        for piece in geometry.pieces:
+            d = coal.distance(sphere, place, piece, identity, request, coal.DistanceResult())
+            out[i] = min(out[i], d)
+    return out
 
 
 def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -432,6 +478,46 @@ class CollisionChecker:
         # The bounds' constant terms: minus the two bounding radii of each pair.
         self._object_radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
         self._ff_radii = -self.hand_radii[self._ff_first] - self.hand_radii[self._ff_second]
+        # Fingertip spheres measured against the mesh itself (tip_distances) instead
+        # of the pieces, whose bulge would put a tip resting on the surface "inside".
+        surface = None if obstacle is None else obstacle.surface
+        self._surface = surface
+        mesh_tips = []
+        if surface is not None:
+            spheres = (
+                g for g in sorted(tips) if isinstance(gm.geometryObjects[g].geometry, coal.Sphere)
+            )
+            mesh_tips = list(spheres)
+        #: Geometry ids of the fingertip spheres the nearest-piece queries measure
+        #: against the mesh (every tip sphere of a non-convex object with a surface).
+        self.mesh_tips = frozenset(mesh_tips)
+        self._tip_ids = np.array(mesh_tips, dtype=int)
+        self._tip_radius = np.array(
+            [float(gm.geometryObjects[g].geometry.radius) for g in mesh_tips]
+        )
+        if surface is not None:
+            corners = surface.triangles.reshape(-1, 3)
+            ball = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+            reach = float(np.sqrt(np.add.reduce((corners - ball) ** 2, axis=1)).max())
+            self._ball_centre, self._ball_radius = ball, reach * (1.0 + 1e-12) + 1e-12
+        else:
+            self._ball_centre, self._ball_radius = np.zeros(3), math.inf
+        n_tips = len(mesh_tips)
+        #: Per mesh tip at the last update: measured yet, signed distance [m], witness
+        #: point on the sphere, closest surface point, unit direction.
+        self._tip_have = np.zeros(n_tips, dtype=bool)
+        self._tip_d = np.zeros(n_tips)
+        self._tip_p = np.zeros((n_tips, 3))
+        self._tip_q = np.zeros((n_tips, 3))
+        self._tip_u = np.zeros((n_tips, 3))
+        #: Per mesh tip, the centre and signed distance of its last measurement (any
+        #: update): the distance is 1-Lipschitz in the centre, so ``s - |c - c0| - r``
+        #: bounds it from below at a new centre ``c`` (kept across updates; it decides
+        #: only what is measured, never an answer).
+        self._anchor_c = np.full((n_tips, 3), np.inf)
+        self._anchor_s = np.zeros(n_tips)
+        self._skip_key: frozenset[int] | None = None
+        self._skip_pieces: frozenset[int] = self.mesh_tips
         #: The geometry data of the last :meth:`distances`, the ``within`` it was
         #: measured for and its distances (one solve at a time per process uses a
         #: checker; :meth:`update` clears it).
@@ -518,6 +604,7 @@ class CollisionChecker:
         self._last = None
         self._state = gdata
         self._have.fill(False)
+        self._tip_have.fill(False)
         self._object_bound = self._finger_bound = self._bounds = None
         self._centres = None
 
@@ -566,6 +653,63 @@ class CollisionChecker:
             centres.flags.writeable = False
             self._centres = centres
         return self._centres
+
+    def _tips_near(self, gdata: Any, margin: float, skip: frozenset[int]) -> np.ndarray:
+        """Indices into the mesh tips (``_tip_ids``) not in ``skip`` closer than ``margin``.
+
+        A tip is measured (:func:`~handgrasp.ik._surface.sphere_distances`, once
+        per update) unless the object's bounding ball already puts it at least
+        ``margin`` away: ``|c - C| - R - r`` is a lower bound of its signed
+        distance (outside the ball the mesh is at least ``|c - C| - R`` away;
+        inside it, a ray from ``c`` away from ``C`` leaves the solid within
+        ``R - |c - C|``), or its last measurement does: ``s0 - |c - c0| - r``
+        (``s0`` the centre's signed distance at ``c0``, a 1-Lipschitz function).
+        """
+        ids = self._tip_ids
+        if not len(ids):
+            return ids
+        centres = self.hand_centres(gdata)[ids]
+        gap = centres - self._ball_centre
+        ball = np.sqrt(np.add.reduce(gap * gap, axis=1)) - self._ball_radius
+        moved = centres - self._anchor_c
+        last = self._anchor_s - np.sqrt(np.add.reduce(moved * moved, axis=1))
+        bound = np.maximum(ball, last) - self._tip_radius
+        live = bound < margin + self.BOUND_SLACK  # rounding in the bounds
+        if skip:
+            live &= np.array([g not in skip for g in ids.tolist()])
+        idx = np.flatnonzero(live)
+        need = idx[~self._tip_have[idx]]
+        if len(need):
+            d, p, q, u = sphere_distances(self._surface, centres[need], self._tip_radius[need])  # type: ignore[arg-type]
+            self._tip_d[need], self._tip_p[need], self._tip_q[need], self._tip_u[need] = d, p, q, u
+            self._tip_have[need] = True
+            self._anchor_c[need], self._anchor_s[need] = centres[need], d + self._tip_radius[need]
+        return idx[self._tip_d[idx] < margin]
+
+    def _piece_skip(self, skip: frozenset[int]) -> frozenset[int]:
+        """``skip`` and the mesh tips: the primitives the piece queries leave out."""
+        if not self.mesh_tips:
+            return skip
+        if skip is not self._skip_key:
+            self._skip_key, self._skip_pieces = skip, skip | self.mesh_tips
+        return self._skip_pieces
+
+    def _tip_proximities(self, tips: np.ndarray) -> list[tuple[int, Proximity]]:
+        """The mesh tips ``tips`` (indices, measured) as (geometry id, entry)."""
+        out = []
+        for i in tips.tolist():
+            g = int(self._tip_ids[i])
+            entry = Proximity(
+                self.hand_names[g],
+                float(self._tip_d[i]),
+                self._tip_p[i].copy(),
+                self._tip_q[i].copy(),
+                self._tip_u[i].copy(),
+                int(self.hand_joint[g]),
+                0,
+            )
+            out.append((g, entry))
+        return out
 
     def tips_of(self, roles: list[str]) -> frozenset[int]:
         """Geometry ids of the fingertip spheres of the fingers ``roles``."""
@@ -686,20 +830,35 @@ class CollisionChecker:
         first, then the others whose bound is below both its distance and
         ``margin`` (plus :data:`BOUND_SLACK`): a piece farther by a lower bound
         cannot be nearer, nor closer than ``margin``.
+
+        The fingertip spheres of :attr:`mesh_tips` are measured against the
+        mesh itself instead (:func:`tip_distances`): their entry is the sphere's
+        signed distance to the solid, the witness points on the sphere and the
+        surface, the unit direction that increases it. Entries are in
+        increasing hand geometry id.
         """
-        geoms, pairs = self._hand_object_near(gdata, margin, skip)
-        return self._hand_object_proximities(gdata, geoms, pairs)
+        geoms, pairs = self._hand_object_near(gdata, margin, self._piece_skip(skip))
+        tips = self._tips_near(gdata, margin, skip)
+        return self._merged(self._hand_object_proximities(gdata, geoms, pairs), tips)
+
+    def _merged(self, pieces: list[tuple[int, Proximity]], tips: np.ndarray) -> list[Proximity]:
+        """Piece entries and mesh-tip entries, in increasing hand geometry id."""
+        both = pieces + self._tip_proximities(tips) if len(tips) else pieces
+        if len(tips) and pieces:
+            both.sort(key=lambda entry: entry[0])
+        return [entry for _g, entry in both]
 
     def _hand_object_proximities(
         self, gdata: Any, geoms: np.ndarray, pairs: np.ndarray
-    ) -> list[Proximity]:
-        """The measured hand-object pairs (hand geometry ids, collision-pair ids) as entries."""
-        out: list[Proximity] = []
+    ) -> list[tuple[int, Proximity]]:
+        """The measured hand-object pairs (hand geometry ids, collision-pair ids) as
+        (geometry id, entry)."""
+        out: list[tuple[int, Proximity]] = []
         results = gdata.distanceResults
         for g, pair in zip(geoms.tolist(), pairs.tolist(), strict=True):
             d, p1, p2, direction = self._pair(gdata, pair, results)
             out.append(
-                Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0)
+                (g, Proximity(self.hand_names[g], d, p1, p2, direction, int(self.hand_joint[g]), 0))
             )
         return out
 
@@ -761,15 +920,24 @@ class CollisionChecker:
         measure with margin ``below`` (its entries below ``below``), then the others in
         increasing bound, :data:`LEAST_CHUNK` at a time, while a bound is below
         the least distance measured so far and ``margin``: a pair farther by a
-        lower bound cannot be the least.
+        lower bound cannot be the least. The :attr:`mesh_tips` are measured
+        against the mesh first (as in :meth:`hand_object`); their least distance
+        bounds the pieces' search too.
         """
         below = min(below, margin)
         if self.object is None:
             return margin, []
+        tips = self._tips_near(gdata, margin, frozenset())
+        tip_least = float(self._tip_d[tips].min()) if len(tips) else math.inf
+        tips_kept = tips[self._tip_d[tips] < below]
         table = self._hand_object_bounds(gdata)
-        geoms = np.flatnonzero(table.min(axis=1) < margin)
+        live = table.min(axis=1) < margin
+        if len(self._tip_ids):
+            live[self._tip_ids] = False
+        geoms = np.flatnonzero(live)
         if not len(geoms):
-            return margin, []
+            least = tip_least if tip_least < margin else margin
+            return least, self._merged([], tips_kept)
         slack = self.BOUND_SLACK
         sphere = table[geoms]
         bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
@@ -787,7 +955,7 @@ class CollisionChecker:
         deep[take, first[take]] = False
         if deep.any():
             exact[deep] = self._measure(gdata, pairs[deep])
-        best = float(exact.min())
+        best = min(float(exact.min()), tip_least)
         flat_bound, flat_exact, flat_pairs = bound.reshape(-1), exact.reshape(-1), pairs.reshape(-1)
         done = np.isfinite(flat_exact)
         rest = np.flatnonzero(~done & (flat_bound < min(best, margin) + slack))
@@ -807,7 +975,9 @@ class CollisionChecker:
         # A primitive closer than ``below``: every piece nearer than its least-bound one was
         # measured (its bound is lower), so its nearest measured piece is its nearest.
         kept, kept_pairs = self._nearest(geoms, pairs, exact, below)
-        return least, self._hand_object_proximities(gdata, kept, kept_pairs)
+        return least, self._merged(
+            self._hand_object_proximities(gdata, kept, kept_pairs), tips_kept
+        )
 
     @staticmethod
     def _nearest(
@@ -856,10 +1026,11 @@ class CollisionChecker:
         row for row the fields of those :class:`Proximity` lists (the IK loop
         needs only these, and builds no objects).
         """
-        geoms, ho_pairs = self._hand_object_near(gdata, margin, skip)
+        geoms, ho_pairs = self._hand_object_near(gdata, margin, self._piece_skip(skip))
+        tips = self._tips_near(gdata, margin, skip) if len(self._tip_ids) else self._tip_ids
         ff = self._finger_near(gdata, margin)
         n_ho = len(ho_pairs)
-        if n_ho + len(ff) == 0:
+        if n_ho + len(tips) + len(ff) == 0:
             return None
         joint = self.hand_joint[geoms]
         other = np.zeros(n_ho, dtype=int)
@@ -872,15 +1043,32 @@ class CollisionChecker:
         results = gdata.distanceResults
         picked = [results[pair] for pair in pairs.tolist()]
         # Each field for all pairs at once; the direction as in _pair (the unit -normal).
-        direction = -np.array([res.normal for res in picked])
+        direction = -np.array([res.normal for res in picked]).reshape(-1, 3)
         norm = np.sqrt(np.add.reduce(direction * direction, 1))
         unit = norm > 1e-12
         direction[unit] /= norm[unit, None]
-        return (
-            np.array([res.min_distance for res in picked]),
-            np.array([res.getNearestPoint1() for res in picked]),
-            np.array([res.getNearestPoint2() for res in picked]),
+        fields = (
+            np.array([res.min_distance for res in picked]).reshape(-1),
+            np.array([res.getNearestPoint1() for res in picked]).reshape(-1, 3),
+            np.array([res.getNearestPoint2() for res in picked]).reshape(-1, 3),
             direction,
             joint,
             other,
+        )
+        if not len(tips):
+            return fields
+        # The mesh tips' rows among the hand-object rows, in increasing geometry id.
+        tip_geoms = self._tip_ids[tips]
+        tip_fields = (
+            self._tip_d[tips],
+            self._tip_p[tips],
+            self._tip_q[tips],
+            self._tip_u[tips],
+            self.hand_joint[tip_geoms],
+            np.zeros(len(tips), dtype=int),
+        )
+        order = np.argsort(np.concatenate([geoms, tip_geoms]), kind="stable")
+        return tuple(
+            np.concatenate([np.concatenate([f[:n_ho], t])[order], f[n_ho:]])
+            for f, t in zip(fields, tip_fields, strict=True)
         )
