@@ -296,8 +296,9 @@ PIECE_SAMPLES = 400
 
 
 def _touch_line(poly: Any, radius: float) -> None:
-    """Where a fingertip can rest on the IK's collision model, and how far the
-    decomposition bulges out of the surface (what the IK measures instead of the mesh)."""
+    """Where a fingertip can rest on the surface (the IK measures fingertips against the
+    mesh), and how far the decomposition (what the IK measures the other links against)
+    bulges out of the surface."""
     import trimesh
 
     from handgrasp.hand_grasps import touchable_triangles
@@ -315,8 +316,8 @@ def _touch_line(poly: Any, radius: float) -> None:
         pts, _ = trimesh.sample.sample_surface(hull, PIECE_SAMPLES, seed=k)
         out.append(-float(np.min(trimesh.proximity.signed_distance(poly.mesh, pts))))
     bulge = np.maximum(np.array(out), 0.0) * 1e3
-    print(f"  touchable by a {radius * 1e3:.0f} mm fingertip (deeper than {depth * 1e3:g} mm into "
-          f"no piece of the collision model): {int(touch.sum())} of {len(touch)} triangles, "
+    print(f"  touchable by a {radius * 1e3:.0f} mm fingertip (no deeper than {depth * 1e3:g} mm "
+          f"into the mesh, as the IK measures tips): {int(touch.sum())} of {len(touch)} triangles, "
           f"{100 * share:.0f} % of the area; {len(geo.pieces)} pieces, lying up to "
           f"{bulge.max():.1f} mm (median piece {np.median(bulge):.1f} mm) outside the "
           "surface")  # fmt: skip
@@ -335,9 +336,10 @@ def holds_probe(spec: str, seed: int) -> None:
     the sphere centre ``P + r n``, negative when the centre is inside; less than
     ``r`` means the sphere on that contact enters the object), the pairs that hold
     it, and the deepest hand-object penetration of the pairs that fail. Before
-    them, the share of the surface a fingertip can rest on in the IK's
-    collision model (:func:`~handgrasp.hand_grasps.touchable_triangles`) and
-    how far that model's convex pieces lie outside the mesh. Then
+    them, the share of the surface a fingertip can rest on as the IK measures
+    it (:func:`~handgrasp.hand_grasps.touchable_triangles`: tips against the
+    mesh) and how far the convex pieces the other links are measured against
+    lie outside the mesh. Then
     the hand-first search with its defaults: palm placements slid, four-finger
     configurations the IK accepts, initial grasps found.
     """
