@@ -204,3 +204,37 @@ def test_answers_do_not_depend_on_the_tips_measured_before():
                     np.testing.assert_array_equal(a, b)
         measured += int(warm._tip_have.sum())
     assert 0 < measured < 4 * 30  # some tips measured, some skipped by the bound
+
+
+def test_the_gait_finger_clearance_reads_the_tip_against_the_mesh():
+    # FingerMover.clearance (the gait's path checks) must judge a fingertip as the IK
+    # does: on a non-convex object against the mesh itself. Its tip clearance is the
+    # brute-force signed distance of the yourdfpy sphere centre less the radius.
+    from handgrasp.ik.finger import FingerMover
+
+    h = hand()
+    mesh = _mesh("frame")
+    mover = FingerMover(h, mesh, IKTolerances())
+    pm = mover.pm
+    rng = np.random.default_rng(12)
+    pts, tri = trimesh.sample.sample_surface(mesh, 4, seed=12)
+    targets = GraspTargets.build(
+        h, pts, mesh.face_normals[tri], MU, {r: i for i, r in enumerate(h.roles)}
+    )
+    checker = CollisionChecker.for_hand(h, pm.model, mesh)
+    inside = outside = 0
+    for _ in range(12):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(mesh.centroid) + rng.uniform(-0.07, 0.07, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        res = evaluate(pm, q, targets, checker, IKTolerances(), backend="t", iterations=0, time_ms=0)
+        spheres = _tip_spheres(res)
+        for f in h.fingers:
+            centre, radius = spheres[f.tip_frame]
+            want = float(mesh_oracle.signed_distances(mesh, centre[None])[0]) - radius
+            got = mover.clearance(q, f.role).tip
+            assert got == pytest.approx(want, abs=1e-7), (f.role, got, want)
+            inside += want < 0
+            outside += want >= 0
+    assert inside > 0 and outside > 0  # both kinds occur at this seed

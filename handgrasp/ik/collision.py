@@ -686,6 +686,21 @@ class CollisionChecker:
             self._anchor_c[need], self._anchor_s[need] = centres[need], d + self._tip_radius[need]
         return idx[self._tip_d[idx] < margin]
 
+    def mesh_tip_distances(self, gdata: Any) -> dict[int, float]:
+        """Exact signed distances [m] of the :attr:`mesh_tips` to the mesh at the last update.
+
+        Keyed by geometry id; empty on a convex object (its tips are measured
+        against the one piece, as every other primitive). The distances the
+        nearest-piece queries use, for callers that read :meth:`distances`
+        (whose tip pairs stay measured against the pieces).
+        """
+        self._known(gdata)
+        self._tips_near(gdata, math.inf, frozenset())
+        return {
+            int(g): float(d)
+            for g, d in zip(self._tip_ids.tolist(), self._tip_d.tolist(), strict=True)
+        }
+
     def _piece_skip(self, skip: frozenset[int]) -> frozenset[int]:
         """``skip`` and the mesh tips: the primitives the piece queries leave out."""
         if not self.mesh_tips:

@@ -86,6 +86,8 @@ class FingerMover:
         self._body_pairs: dict[str, np.ndarray] = {}
         self._tip_pairs: dict[str, np.ndarray] = {}
         self._finger_pairs: dict[str, np.ndarray] = {}
+        self._mesh_tips: dict[str, list[int]] = {}
+        self._piece_tip_pairs: dict[str, np.ndarray] = {}
         for i, role in enumerate(self.pm.roles):
             self._cols[role] = np.asarray(self.pm.finger_v[i], dtype=int)
             geoms = [g for g in range(ck.n_hand) if ck.hand_finger[g] == role]
@@ -93,6 +95,12 @@ class FingerMover:
             body = [g for g in geoms if g not in tips]
             self._body_pairs[role] = ck.object_pairs[body].reshape(-1)
             self._tip_pairs[role] = ck.object_pairs[sorted(tips)].reshape(-1)
+            # The clearance of a tip measured against the mesh itself (a non-convex
+            # object) is that distance, as in the IK's test; the others' their pairs
+            # with the pieces. (reach() pushes every tip off the pieces: conservative.)
+            self._mesh_tips[role] = [g for g in sorted(tips) if g in ck.mesh_tips]
+            piece_tips = [g for g in sorted(tips) if g not in ck.mesh_tips]
+            self._piece_tip_pairs[role] = ck.object_pairs[piece_tips].reshape(-1)
             fp = ck.finger_pairs
             mine = np.isin(fp[:, 0], geoms) | np.isin(fp[:, 1], geoms)
             self._finger_pairs[role] = fp[mine, 2]
@@ -132,10 +140,18 @@ class FingerMover:
         pin.forwardKinematics(self.model, self.data, q)
         self.checker.update(self.model, self.data, self.gdata)
         dist = self.checker.distances(self.gdata, CLEARANCE_WITHIN_M)
-        body, tip, fingers = self._body_pairs[role], self._tip_pairs[role], self._finger_pairs[role]
+        body, tip, fingers = (
+            self._body_pairs[role],
+            self._piece_tip_pairs[role],
+            self._finger_pairs[role],
+        )
+        tip_d = float(dist[tip].min()) if len(tip) else math.inf
+        if self._mesh_tips[role]:
+            on_mesh = self.checker.mesh_tip_distances(self.gdata)
+            tip_d = min(tip_d, *(on_mesh[g] for g in self._mesh_tips[role]))
         return Clearance(
             float(dist[body].min()) if len(body) else math.inf,
-            float(dist[tip].min()) if len(tip) else math.inf,
+            tip_d,
             float(dist[fingers].min()) if len(fingers) else math.inf,
         )
 
