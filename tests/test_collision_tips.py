@@ -228,7 +228,9 @@ def test_the_gait_finger_clearance_reads_the_tip_against_the_mesh():
         q[:3] = np.asarray(mesh.centroid) + rng.uniform(-0.07, 0.07, 3)
         q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
         q[7:] = rng.uniform(pm.lower, pm.upper)
-        res = evaluate(pm, q, targets, checker, IKTolerances(), backend="t", iterations=0, time_ms=0)
+        res = evaluate(
+            pm, q, targets, checker, IKTolerances(), backend="t", iterations=0, time_ms=0
+        )
         spheres = _tip_spheres(res)
         for f in h.fingers:
             centre, radius = spheres[f.tip_frame]
