@@ -26,7 +26,7 @@ import trimesh
 from handgrasp._nearest import first_minimum, measure_pairs
 from handgrasp._validate import as_mu
 from handgrasp.closure import force_closure_triples, proposition1
-from handgrasp.exceptions import DegenerateContactsError, InvalidArgumentError
+from handgrasp.exceptions import DegenerateContactsError, InvalidArgumentError, MeshError
 from handgrasp.hands import Hand
 from handgrasp.ik.result import IKResult
 from handgrasp.polyhedron import Polyhedron
@@ -634,7 +634,6 @@ def touchable_triangles(polyhedron: Polyhedron, radius: float, tolerance: float)
     search. Computed once per mesh, radius and tolerance (kept for the last
     few); read-only.
     """
-    from handgrasp.exceptions import MeshError
     from handgrasp.ik.collision import object_geometry, tip_distances
 
     try:

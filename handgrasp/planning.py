@@ -1263,12 +1263,13 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             req.report("holds", start[0], len(pool))
             t = time.perf_counter()
             state.hold_tried += 1
-            if TIP_ROOM and room is None:
-                room = pool_room(req, pool[first:])
-            if TIP_ROOM and room is not None and not room[start[0] - 1 - first]:
-                state.no_room += 1
-                hold_time += time.perf_counter() - t
-                continue
+            if TIP_ROOM:
+                if room is None:
+                    room = pool_room(req, pool[first:])
+                if not room[start[0] - 1 - first]:
+                    state.no_room += 1
+                    hold_time += time.perf_counter() - t
+                    continue
             held = held_grasp(req, triple, gen)
             hold_time += time.perf_counter() - t
             if held is not None:

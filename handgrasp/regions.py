@@ -1263,9 +1263,7 @@ class _Assembly:
                 pieces = self._pieces(idx[lo:hi], geoms[lo:hi])
                 polys = list(geoms[lo:hi][is_poly[lo:hi]])
                 try:
-                    found = _decompose(
-                        int(f), pieces, inside, completion, tol, fa.polygons[f], quick, polys
-                    )
+                    found = _decompose(pieces, completion, tol, fa.polygons[f], quick, polys)
                 except shapely.errors.GEOSException:
                     if not quick:
                         raise
@@ -1273,9 +1271,7 @@ class _Assembly:
                     redo = self._clip(idx[lo:hi], jit=False)[0]
                     keep = ~shapely.is_empty(redo)
                     pieces = self._pieces(idx[lo:hi][keep], redo[keep])
-                    found = _decompose(
-                        int(f), pieces, inside, completion, tol, fa.polygons[f], False
-                    )
+                    found = _decompose(pieces, completion, tol, fa.polygons[f], False)
                 out.add_regions(int(f), found)
         return out.regions(fa)
 
@@ -1543,9 +1539,7 @@ class _FaceAlgebra:
 
 
 def _decompose(
-    face: int,
     pieces: dict[int, list[tuple[BaseGeometry, int | None]]],
-    inside: dict[tuple[int, int], bool],
     completion: bool,
     tol: float,
     whole: BaseGeometry,
@@ -1555,7 +1549,7 @@ def _decompose(
     """Regions of one face: exact lift sets, split into paper and completion parts.
 
     Returns them in order as (lift index into LIFT_SETS, 0 paper / 1 completion,
-    paper contact i or -1, polygon) (the cases, from ``inside``, are :class:`_Found`'s).
+    paper contact i or -1, polygon) (the face and the cases are :class:`_Found`'s).
     ``whole`` is the face polygon; pieces that are that very object cover the
     face. With ``convex_pieces`` (a convex face, the compiled kernel present)
     the pieces are convex polygons and their intersections skip GEOS;

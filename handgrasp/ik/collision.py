@@ -41,6 +41,7 @@ import math
 import os
 import tempfile
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -686,20 +687,17 @@ class CollisionChecker:
             self._anchor_c[need], self._anchor_s[need] = centres[need], d + self._tip_radius[need]
         return idx[self._tip_d[idx] < margin]
 
-    def mesh_tip_distances(self, gdata: Any) -> dict[int, float]:
-        """Exact signed distances [m] of the :attr:`mesh_tips` to the mesh at the last update.
+    def mesh_tip_distances(self, gdata: Any, tips: Iterable[int]) -> dict[int, float]:
+        """Exact signed distances [m] of the mesh tips ``tips`` (geometry ids in
+        :attr:`mesh_tips`) to the mesh at the last update, keyed by geometry id.
 
-        Keyed by geometry id; empty on a convex object (its tips are measured
-        against the one piece, as every other primitive). The distances the
-        nearest-piece queries use, for callers that read :meth:`distances`
-        (whose tip pairs stay measured against the pieces).
+        The distances the nearest-piece queries use, for callers that read
+        :meth:`distances` (whose tip pairs stay measured against the pieces);
+        only those tips are measured.
         """
         self._known(gdata)
-        self._tips_near(gdata, math.inf, frozenset())
-        return {
-            int(g): float(d)
-            for g, d in zip(self._tip_ids.tolist(), self._tip_d.tolist(), strict=True)
-        }
+        measured = self._tips_near(gdata, math.inf, self.mesh_tips - frozenset(tips))
+        return {int(self._tip_ids[i]): float(self._tip_d[i]) for i in measured.tolist()}
 
     def _piece_skip(self, skip: frozenset[int]) -> frozenset[int]:
         """``skip`` and the mesh tips: the primitives the piece queries leave out."""

@@ -147,7 +147,7 @@ class FingerMover:
         )
         tip_d = float(dist[tip].min()) if len(tip) else math.inf
         if self._mesh_tips[role]:
-            on_mesh = self.checker.mesh_tip_distances(self.gdata)
+            on_mesh = self.checker.mesh_tip_distances(self.gdata, self._mesh_tips[role])
             tip_d = min(tip_d, *(on_mesh[g] for g in self._mesh_tips[role]))
         return Clearance(
             float(dist[body].min()) if len(body) else math.inf,

@@ -167,7 +167,7 @@ def _lowest_heights(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray
     (:data:`_BLAS_SINGLE`; each height is the same as in one product of all points).
     """
     flat_n, flat_off = normals.reshape(-1, 3).T, offsets.reshape(-1)
-    block = max(1, min(1 << 22, _BLAS_SINGLE) // (3 * max(1, flat_off.size)))
+    block = max(1, _BLAS_SINGLE // (3 * max(1, flat_off.size)))
     low = np.empty(len(points))
     for a in range(0, len(points), block):
         h = (points[a : a + block] @ flat_n - flat_off).reshape(-1, *offsets.shape)
