@@ -451,6 +451,40 @@ def points_in_rings(
 
 
 @_jit
+def first_in_rings(
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+    g: int,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    limit: int,
+) -> np.ndarray:
+    """The even-odd test of :func:`points_in_rings` of the points (``xs[i]``, ``ys[i]``)
+    against geometry ``g``, in order, up to the ``limit``-th point inside: the
+    points after it are not tested (False). A rejection sampler that keeps the
+    first ``limit`` points inside gets the same points as from the full test."""
+    n = xs.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    found = 0
+    for i in range(n):
+        if found >= limit:
+            break
+        px, py = xs[i], ys[i]
+        odd = False
+        for k in range(geom_ring[g], geom_ring[g + 1]):
+            for v in range(ring_start[k], ring_start[k + 1] - 1):
+                x0, y0 = xy[v, 0], xy[v, 1]
+                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
+                if _crosses(px, py, x0, y0, x1, y1):
+                    odd = not odd
+        if odd:
+            out[i] = True
+            found += 1
+    return out
+
+
+@_jit
 def half_plane_points(
     lines: np.ndarray, use: np.ndarray, scale: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

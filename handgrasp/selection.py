@@ -138,9 +138,20 @@ def select_candidates(
     contacts, normals = regions.contacts.points, regions.contacts.normals
     if len(regions.regions) <= _MANY_REGIONS:
         pts_l, nrm_l, reg_l = [], [], []
-        inside = _Inside(np.array([r.polygon for r in regions.regions], dtype=object))
+        geoms = np.array([r.polygon for r in regions.regions], dtype=object)
+        inside = _Inside(geoms)
+        # Each region's emptiness, area and box from one shapely call each (the
+        # values _sample_polygon reads off the polygon one by one).
+        usable = ~shapely.is_empty(geoms)
+        area = shapely.area(geoms)
+        usable[usable] = area[usable] > 0.0
+        boxes = shapely.bounds(geoms).tolist()
         for r_idx, region in enumerate(regions.regions):
-            uv = _sample_polygon(region.polygon, int(samples_per_region), rng, (inside, r_idx))
+            if not usable[r_idx]:
+                continue
+            uv = _draw(
+                boxes[r_idx], float(area[r_idx]), int(samples_per_region), rng, inside, r_idx
+            )
             if not len(uv):
                 continue
             face = poly.faces[region.face]
@@ -247,6 +258,17 @@ class _Inside:
         self.kernel = compiled("_sets_jit")
         self.rings = ring_arrays(geoms) if self.kernel is not None and len(geoms) else None
 
+    def first(self, index: int, xs: np.ndarray, ys: np.ndarray, limit: int) -> np.ndarray:
+        """Mask (m,) of the points (``xs[i]``, ``ys[i]``) inside ``geoms[index]``, the
+        first ``limit`` of them at least: compiled, the test stops at the
+        ``limit``-th point inside (the rest False); GEOS tests them all."""
+        if self.rings is None or self.kernel is None:
+            return shapely.contains_xy(self.geoms[index], xs, ys)  # type: ignore[no-any-return]
+        coords, ring_start, geom_ring = self.rings
+        return self.kernel.first_in_rings(  # type: ignore[no-any-return]
+            coords, ring_start, geom_ring, int(index), xs, ys, int(limit)
+        )
+
     def __call__(self, owner: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Mask (m,): ``xy[i]`` (m, 2) inside ``geoms[owner[i]]``."""
         if self.rings is None or self.kernel is None or not len(owner):
@@ -268,15 +290,32 @@ def _sample_polygon(
     """
     if polygon.is_empty or polygon.area <= 0.0:
         return np.zeros((0, 2))
-    minx, miny, maxx, maxy = polygon.bounds
-    fill = polygon.area / max((maxx - minx) * (maxy - miny), 1e-300)
     test, index = (_Inside(np.array([polygon], dtype=object)), 0) if inside is None else inside
-    out = np.zeros((0, 2))
+    return _draw(polygon.bounds, polygon.area, n, rng, test, index)
+
+
+def _draw(
+    box: Any, area: float, n: int, rng: np.random.Generator, test: _Inside, index: int
+) -> np.ndarray:
+    """:func:`_sample_polygon` of ``test.geoms[index]`` (area > 0, bounds ``box``).
+
+    Rounds of ``k`` uniform points in the box (x then y from ``rng``), the
+    points inside kept in order, until ``n``; only the first ``n`` inside
+    are needed, so the inside test of a round may stop there (:meth:`_Inside.first`).
+    """
+    minx, miny, maxx, maxy = box
+    fill = area / max((maxx - minx) * (maxy - miny), 1e-300)
+    k = math.ceil(2 * n / max(fill, 1e-3))
+    parts: list[np.ndarray] = []
+    got = 0
     for _ in range(8):
-        k = math.ceil(2 * n / max(fill, 1e-3))
-        cand = np.column_stack([rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)])
-        hit = test(np.full(k, index, dtype=np.int64), cand)
-        out = np.vstack([out, cand[hit]])
-        if len(out) >= n:
+        xs, ys = rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)
+        hit = test.first(index, xs, ys, n - got)
+        if hit.any():
+            parts.append(np.column_stack([xs[hit], ys[hit]]))
+            got += len(parts[-1])
+        if got >= n:
             break
-    return out[:n]
+    if not parts:
+        return np.zeros((0, 2))
+    return np.vstack(parts)[:n]

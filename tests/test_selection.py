@@ -287,3 +287,71 @@ def test_inside_test_agrees_with_geos_on_holed_polygons_and_both_paths(monkeypat
     np.testing.assert_array_equal(_Inside(geoms)(owner, xy), want)
     numpy_path = select_candidates(rs, 16, rng=np.random.default_rng(4))
     assert [c.point.tolist() for c in numpy_path] == [c.point.tolist() for c in compiled_path]
+
+
+def _reference_sample(polygon, n, rng):
+    """The rejection sampler written out plainly: rounds of k box points (x then y
+    from ``rng``), every point tested by GEOS, the points inside kept in order."""
+    minx, miny, maxx, maxy = polygon.bounds
+    fill = polygon.area / max((maxx - minx) * (maxy - miny), 1e-300)
+    k = int(np.ceil(2 * n / max(fill, 1e-3)))
+    kept = []
+    for _ in range(8):
+        xs, ys = rng.uniform(minx, maxx, k), rng.uniform(miny, maxy, k)
+        inside = shapely.contains_xy(polygon, xs, ys)
+        kept.extend(zip(xs[inside], ys[inside], strict=True))
+        if len(kept) >= n:
+            break
+    return np.array(kept[:n], dtype=float).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_sample_polygon_matches_plain_rejection_sampler(monkeypatch, jit):
+    """_sample_polygon (its compiled inside test stops at the n-th point inside) draws
+    the very points of the plain sampler with the same generator, on both paths:
+    thin shapes that need several rounds, holes, multipolygons, n = 1."""
+    from handgrasp.selection import _sample_polygon
+
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
+    rng = np.random.default_rng(21)
+    shapes = [
+        shapely.box(0.0, 0.0, 1.0, 1.0),
+        shapely.Polygon([(0, 0), (1, 0), (1, 1e-3), (0, 0)]),  # fill 1/2 but thin
+        shapely.Polygon([(0, 0), (1, 1), (1, 1.0005), (0, 0)]),  # a sliver: several rounds
+        shapely.Point(0.3, 0.2).buffer(0.5).difference(shapely.Point(0.3, 0.2).buffer(0.3)),
+        shapely.MultiPolygon([shapely.box(0, 0, 0.1, 0.1), shapely.box(0.9, 0.9, 1.0, 1.0)]),
+    ]
+    for geom, n in itertools.product(shapes, (1, 7, 64)):
+        seed = int(rng.integers(2**32))
+        got = _sample_polygon(geom, n, np.random.default_rng(seed))
+        want = _reference_sample(geom, n, np.random.default_rng(seed))
+        assert got.shape == want.shape and len(got) > 0
+        np.testing.assert_array_equal(got, want)
+        assert shapely.contains_xy(geom, got[:, 0], got[:, 1]).all()
+    assert len(_sample_polygon(shapely.Polygon(), 5, rng)) == 0
+
+
+def test_first_in_rings_stops_at_the_limit_and_agrees_before_it():
+    """The compiled early-stopping test: the same answers as points_in_rings up to
+    the limit-th point inside, False after it, every point without a limit."""
+    from handgrasp import _sets_jit as kernel
+    from handgrasp.region_sets import ring_arrays
+
+    rng = np.random.default_rng(5)
+    geoms = np.array(
+        [shapely.Point(0, 0).buffer(1.0).difference(shapely.Point(0.2, 0).buffer(0.4)),
+         shapely.MultiPolygon([shapely.box(0, 0, 1, 1), shapely.box(2, 0, 3, 1)])],
+        dtype=object,
+    )  # fmt: skip
+    coords, ring_start, geom_ring = ring_arrays(geoms)
+    for g in range(len(geoms)):
+        xy = rng.uniform(-1.2, 3.2, (500, 2))
+        full = kernel.points_in_rings(coords, ring_start, geom_ring, np.full(500, g), xy)
+        assert 20 < full.sum() < 480
+        xs, ys = xy[:, 0].copy(), xy[:, 1].copy()
+        for limit in (1, 10, int(full.sum()), 10**6):
+            got = kernel.first_in_rings(coords, ring_start, geom_ring, g, xs, ys, limit)
+            stop = np.flatnonzero(full)[min(limit, int(full.sum())) - 1] + 1
+            np.testing.assert_array_equal(got[:stop], full[:stop])
+            assert not got[stop:].any()
+            assert got.sum() == min(limit, int(full.sum()))
