@@ -451,6 +451,36 @@ def points_in_rings(
 
 
 @_jit
+def cover_in_rings(
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+    geom: np.ndarray,
+    pts: np.ndarray,
+    key: np.ndarray,
+    covered: np.ndarray,
+) -> None:
+    """``covered[key[i]] |= pts[i] inside geometry geom[i]`` (the even-odd test of
+    :func:`points_in_rings`), in place; a point whose key is already covered is
+    not tested (the OR cannot change)."""
+    n = geom.shape[0]
+    for i in range(n):
+        if covered[key[i]]:
+            continue
+        g = geom[i]
+        px, py = pts[i, 0], pts[i, 1]
+        odd = False
+        for k in range(geom_ring[g], geom_ring[g + 1]):
+            for v in range(ring_start[k], ring_start[k + 1] - 1):
+                x0, y0 = xy[v, 0], xy[v, 1]
+                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
+                if _crosses(px, py, x0, y0, x1, y1):
+                    odd = not odd
+        if odd:
+            covered[key[i]] = True
+
+
+@_jit
 def first_in_rings(
     xy: np.ndarray,
     ring_start: np.ndarray,

@@ -279,6 +279,26 @@ def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.
     )  # fmt: skip
 
 
+def cover_points(
+    geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray, key: np.ndarray, covered: np.ndarray
+) -> None:
+    """``covered[key[i]] = True`` where ``xy[i]`` lies inside ``geoms[owner[i]]`` (in place).
+
+    :func:`contains_points` OR-ed into ``covered``; compiled, a point whose key
+    is covered already (before the call or by an earlier point) is not tested.
+    """
+    kernel = _chain_kernel()
+    if kernel is None or not len(owner):
+        covered[key[contains_points(geoms, owner, xy)]] = True
+        return
+    coords, ring_start, geom_ring = ring_arrays(geoms)
+    kernel.cover_in_rings(
+        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
+        np.ascontiguousarray(xy, dtype=float), np.ascontiguousarray(key, dtype=np.int64),
+        covered,
+    )  # fmt: skip
+
+
 def ring_arrays(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rings of polygons / multipolygons as flat arrays for the compiled tests:
     (closed ring vertices (v, 2), ring starts (r + 1,), each geometry's first ring (g + 1,))."""

@@ -907,15 +907,40 @@ class _Assembly:
         self.centre = np.zeros((n, 2))
         exact = np.flatnonzero(table.kind != CHAIN)
         self.status[exact] = rs_.classify(table, self.fa, exact)
-        self._polygonise(exact[self.status[exact] == PART])
         valid = self.sets >= 0
         kinds = np.where(valid, table.kind[np.maximum(self.sets, 0)], -1)
         self.is_chain = (kinds == CHAIN).any(axis=1)
+        # Only faces that can still hold a region need polygons and chains.
+        self.open = self._open_faces()
+        part = exact[self.status[exact] == PART]
+        self._polygonise(part[self.open[table.face[part]]])
         self.geoms = np.full(len(self.face), None, dtype=object)
         self.has_geom = np.zeros(len(self.face), dtype=bool)
         # Certificates whose geometry is the face polygon itself (no PART set).
         self.whole = np.zeros(len(self.face), dtype=bool)
         self._chains()
+
+    def _open_faces(self) -> np.ndarray:
+        """Faces that may hold a region: :meth:`regions`' ``candidate`` test (two live
+        certificates, two triples above OUT) with every chain set counted PART.
+
+        Statuses only go down from here (a polygon found empty makes its set
+        OUT; chain sets start OUT and become FULL or PART at most), and the
+        test is monotone in them, so a face failing it now fails it in
+        :meth:`regions` whatever its sets' polygons and its chains are: they
+        are neither built nor sampled there. (The paper-only statuses lie below
+        these: a region needs it too.) Rows and certificates are per face, so
+        every other face gets the very polygons and chains it got before.
+        """
+        n_faces = len(self.fa.normals)
+        st = np.where(self.table.kind == CHAIN, PART, self.status)
+        valid = self.sets >= 0
+        cstat = np.where(valid, st[np.maximum(self.sets, 0)], FULL).min(axis=1)
+        live = cstat > OUT
+        f_stat = np.zeros((n_faces, 3), dtype=int)
+        np.maximum.at(f_stat, (self.face[live], self.tri[live]), cstat[live])
+        n_pieces = np.bincount(self.face[live], minlength=n_faces)
+        return (n_pieces >= 2) & ((f_stat > OUT).sum(axis=1) >= 2)  # type: ignore[no-any-return]
 
     def _polygonise(self, rows: np.ndarray) -> None:
         if not len(rows):
@@ -1079,7 +1104,7 @@ class _Assembly:
         exact_full = np.zeros(3 * n_faces, dtype=bool)  # (face, triple), flat
         at = 3 * self.face + self.tri
         exact_full[at[~self.is_chain & (cstat == FULL)]] = True
-        ch = np.flatnonzero(self.is_chain & ~exact_full[at])
+        ch = np.flatnonzero(self.is_chain & ~exact_full[at] & self.open[self.face])
         if not len(ch):
             return
         rows, faces, tris = self.sets[ch, 0], self.face[ch], self.tri[ch]
@@ -1124,13 +1149,26 @@ class _Assembly:
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
             # Samples are inside their face: only clipped geometries need the test.
             inside_e = self.whole[live][e_own]
+            key = 3 * e_smp + self.tri[live][e_own]
+            cov[key[inside_e]] = True
             test = np.flatnonzero(~inside_e)
             if len(test):
-                inside_e[test] = rs_.contains_points(geoms, e_own[test], suv[e_smp[test]])
-            cov[3 * e_smp[inside_e] + self.tri[live][e_own[inside_e]]] = True
+                # A (sample, triple) one certificate covers needs no other's test.
+                rs_.cover_points(geoms, e_own[test], suv[e_smp[test]], key[test], cov)
             need &= ~cov[at_p]
+        # A chain's sample is useful only where another triple covers it too: by an
+        # exact certificate (``cov``) or by some chain of that triple on the face.
+        # Where neither can, its membership is not needed (``useful`` is False
+        # there whatever it is, and no other chain's ``others`` reads it).
+        has_chain = np.zeros(3 * len(uface), dtype=bool)
+        has_chain[3 * f_of + tris] = True
+        base = 3 * c_smp
+        f3 = 3 * f_of[c_own]
+        t1, t2 = (tri_p + 1) % 3, (tri_p + 2) % 3
+        can = cov[base + t1] | cov[base + t2] | has_chain[f3 + t1] | has_chain[f3 + t2]
+        tested = need & can
         c_in = np.zeros(len(c_own), dtype=bool)
-        t = np.flatnonzero(need)
+        t = np.flatnonzero(tested)
         c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
         if not c_in.any():
             return
@@ -1139,8 +1177,7 @@ class _Assembly:
         chain_cov = np.zeros_like(cov)
         chain_cov[at_p[c_in]] = True
         other = cov | chain_cov
-        base = 3 * c_smp
-        others = other[base + (tri_p + 1) % 3] | other[base + (tri_p + 2) % 3]
+        others = other[base + t1] | other[base + t2]
         useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
@@ -1162,7 +1199,7 @@ class _Assembly:
         # Centres: the mean of every sample inside a kept chain (the untested too).
         at_kr = np.zeros(len(rows), dtype=bool)
         at_kr[kr] = True
-        t = np.flatnonzero(at_kr[c_own] & ~need)
+        t = np.flatnonzero(at_kr[c_own] & ~tested)
         c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
         in_own, in_uv = c_own[c_in], suv[c_smp[c_in]]
         sums = np.column_stack(

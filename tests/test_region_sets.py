@@ -536,3 +536,30 @@ def test_ray_refinement_asks_only_new_arcs_and_finds_every_arcs_points(rounds):
         assert calls["new"] < calls["every"], calls
     else:
         assert calls["new"] == calls["every"], calls
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_cover_points_is_contains_points_or_ed_into_the_keys(monkeypatch, jit):
+    """cover_points sets ``covered[key]`` exactly where some point of that key is
+    inside its geometry (the OR of contains_points), keeps keys covered before
+    the call, and touches no other key; both paths, holes and multipolygons."""
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
+    rng = np.random.default_rng(17)
+    geoms = np.array(_holed_geometries(rng, 30), dtype=object)
+    owner = rng.integers(0, len(geoms), 6000)
+    lo, hi = shapely.bounds(geoms[owner])[:, :2], shapely.bounds(geoms[owner])[:, 2:]
+    xy = lo + rng.uniform(-0.05, 1.05, (len(owner), 2)) * (hi - lo)
+    far = shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
+    owner, xy = owner[far], xy[far]
+    n_keys = 4000
+    key = rng.integers(0, n_keys, len(owner))
+    before = rng.random(n_keys) < 0.2
+    inside = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
+    want = before.copy()
+    for k, ins in zip(key.tolist(), inside.tolist(), strict=True):
+        want[k] |= ins
+    covered = before.copy()
+    rs.cover_points(geoms, owner, xy, key, covered)
+    np.testing.assert_array_equal(covered, want)
+    # Both outcomes occur among the keys not covered before.
+    assert 0.1 < want[~before].mean() < 0.9

@@ -598,3 +598,41 @@ def test_vectorised_cleaning_equals_the_per_geometry_one():
     # Kept single Polygons and MultiPolygons, dropped some: every branch ran.
     assert kinds == {"Polygon", "MultiPolygon"}
     assert sum(x.is_empty for x in got) > 20
+
+
+def _region_rows(rs):
+    return [(r.face, r.lift, r.source, r.case, r.patch, shapely.to_wkb(r.polygon)) for r in rs]
+
+
+@pytest.mark.parametrize("completion", [True, False])
+def test_faces_that_cannot_hold_a_region_are_skipped_without_changing_any(monkeypatch, completion):
+    """The construction skips the polygons and chains of faces its optimistic test
+    (_Assembly._open_faces) rules out; with every face kept open the regions are
+    the same polygon for polygon (WKB), on a fine curved mesh and built-ins."""
+    from handgrasp import regions as reg
+
+    cases = [
+        Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05)),
+        Polyhedron.from_trimesh(trimesh.creation.capsule(height=0.08, radius=0.02, count=[8, 8])),
+        objects.get("pentakis60"),
+        objects.get("frame"),
+    ]
+    skipped = 0
+    for poly in cases:
+        for g in find_initial_grasps(
+            poly, MU, np.random.default_rng(2), count=2, check_regions=False
+        ):
+            got = contact_regions(poly, g, MU, completion=completion)
+            real = reg._Assembly._open_faces
+            with monkeypatch.context() as m:
+
+                def every_face(self, real=real):
+                    nonlocal skipped
+                    skipped += int((~real(self)).sum())
+                    return np.ones(len(self.fa.normals), dtype=bool)
+
+                m.setattr(reg._Assembly, "_open_faces", every_face)
+                want = contact_regions(poly, g, MU, completion=completion)
+            assert _region_rows(got.regions) == _region_rows(want.regions)
+            assert got.initial_margin == want.initial_margin
+    assert skipped > 0  # the test rules faces out on these cases
