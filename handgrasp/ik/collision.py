@@ -30,6 +30,15 @@ still: per hand primitive, only the pieces whose lower bound (bounding spheres,
 then the piece's hull planes against the primitive's bounding sphere) is below
 the nearest distance found so far; every pair is measured at most once per
 placement update, whichever queries ask.
+
+With numba (``HANDGRASP_JIT`` not ``0``) the nearest-piece queries and the
+finger-finger pairs are bounded by compiled kernels
+(:mod:`handgrasp.ik._collide_jit`) against each primitive's own shape: a box
+by its faces and axes instead of its bounding sphere, against the piece's
+hull planes and points, or another finger's box. Those bounds are sound lower
+bounds of coal's distances, so they change only which pairs are measured,
+never a distance, witness point or pair reported (8 times fewer pairs
+measured in the plans on the hip, mug, capsule, scan and pieces objects).
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
+from handgrasp._fc3 import compiled
 from handgrasp.exceptions import MeshError
 from handgrasp.hands import Hand
 from handgrasp.ik._surface import Surface, sphere_distances, surface_of
@@ -367,6 +377,37 @@ def _piece_planes(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray
     return normals, offsets
 
 
+def _distinct_planes(
+    normals: np.ndarray, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces' planes without repeats (the padding, coplanar hull triangles), first each.
+
+    Returns normals (k, f', 3), offsets (k, f') and the count of each piece's
+    distinct planes (k,), which come first in its rows; the maximum over a
+    piece's planes, hence any bound taken from them, is unchanged.
+    """
+    kept = []
+    for n, c in zip(normals, offsets, strict=True):
+        rows = np.column_stack([n, c])
+        _values, first = np.unique(rows, axis=0, return_index=True)
+        kept.append(rows[np.sort(first)])
+    size = max((len(r) for r in kept), default=1)
+    out_n = np.zeros((len(kept), size, 3))
+    out_c = np.zeros((len(kept), size))
+    for k, rows in enumerate(kept):
+        out_n[k, : len(rows)], out_c[k, : len(rows)] = rows[:, :3], rows[:, 3]
+    return out_n, out_c, np.array([len(r) for r in kept], dtype=np.int64)
+
+
+def _padded_points(parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The pieces' points padded to one size, (k, v, 3), and each piece's count (k,)."""
+    size = max((len(p) for p in parts), default=1)
+    out = np.zeros((len(parts), size, 3))
+    for k, p in enumerate(parts):
+        out[k, : len(p)] = p
+    return out, np.array([len(p) for p in parts], dtype=np.int64)
+
+
 def _bounding_radius(geometry: Any) -> float:
     if isinstance(geometry, coal.Sphere):
         return float(geometry.radius)
@@ -419,6 +460,14 @@ class CollisionChecker:
                 tips_by_role[self.hand_finger[gid]].add(gid)
             radii[gid] = _bounding_radius(go.geometry)
         self.tip_geoms = frozenset(tips)
+        # Each primitive's shape for the compiled bounds (handgrasp.ik._collide_jit): a
+        # box's half extents, a sphere's radius, else the bounding radius.
+        self._shape_half = np.zeros((n_hand, 3))
+        self._shape_rho = radii.copy()
+        for gid, go in enumerate(gm.geometryObjects):
+            if isinstance(go.geometry, coal.Box):
+                self._shape_half[gid] = np.asarray(go.geometry.halfSide, dtype=float)
+                self._shape_rho[gid] = 0.0
         self._tips_by_role = {r: frozenset(g) for r, g in tips_by_role.items()}
         self.hand_radii = radii
         self.hand_names = [go.name.rsplit("_", 1)[0] for go in gm.geometryObjects]
@@ -472,10 +521,14 @@ class CollisionChecker:
             self._piece_radii = np.asarray(obstacle.radii, dtype=float)
             planes = obstacle.planes or _piece_planes(obstacle.vertices)
             self._plane_normals, self._plane_offsets = planes
+            self._faces = _distinct_planes(*planes)
+            self._points = _padded_points(obstacle.vertices)
         else:
             self._piece_centres = np.zeros((0, 3))
             self._piece_radii = np.zeros(0)
             self._plane_normals, self._plane_offsets = np.zeros((0, 1, 3)), np.zeros((0, 1))
+            self._faces = (self._plane_normals, self._plane_offsets, np.zeros(0, dtype=np.int64))
+            self._points = (np.zeros((0, 1, 3)), np.zeros(0, dtype=np.int64))
         # The bounds' constant terms: minus the two bounding radii of each pair.
         self._object_radii = -self.hand_radii[:, None] - self._piece_radii[None, :]
         self._ff_radii = -self.hand_radii[self._ff_first] - self.hand_radii[self._ff_second]
@@ -534,6 +587,13 @@ class CollisionChecker:
         self._finger_bound: np.ndarray | None = None
         self._bounds: np.ndarray | None = None
         self._centres: np.ndarray | None = None
+        self._frames: np.ndarray | None = None
+        #: Per ``skip`` set: the primitives the compiled piece bounds use.
+        self._use: dict[frozenset[int], np.ndarray] = {}
+        #: Per ``skip`` set last asked: which mesh tips it leaves.
+        self._tips_key: frozenset[int] | None = None
+        self._tips_left = np.ones(len(mesh_tips), dtype=bool)
+        self._no_tips = np.zeros(0, dtype=int)
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
 
@@ -607,7 +667,7 @@ class CollisionChecker:
         self._have.fill(False)
         self._tip_have.fill(False)
         self._object_bound = self._finger_bound = self._bounds = None
-        self._centres = None
+        self._centres = self._frames = None
 
     def _known(self, gdata: Any) -> None:
         """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
@@ -655,6 +715,22 @@ class CollisionChecker:
             self._centres = centres
         return self._centres
 
+    def hand_frames(self, gdata: Any) -> np.ndarray:
+        """World placements of the hand primitives at the last :meth:`update`, (g, 4, 4).
+
+        Read once per update, like :meth:`hand_centres` (which then reads its
+        centres from them, the same numbers); read-only.
+        """
+        self._known(gdata)
+        if self._frames is None:
+            placements = itertools.islice(gdata.oMg, self.n_hand)
+            frames = np.array([m.homogeneous for m in placements])
+            frames.flags.writeable = False
+            self._frames = frames
+            if self._centres is None:
+                self._centres = frames[:, :3, 3]
+        return self._frames
+
     def _tips_near(self, gdata: Any, margin: float, skip: frozenset[int]) -> np.ndarray:
         """Indices into the mesh tips (``_tip_ids``) not in ``skip`` closer than ``margin``.
 
@@ -669,6 +745,12 @@ class CollisionChecker:
         ids = self._tip_ids
         if not len(ids):
             return ids
+        if skip is not self._tips_key:
+            self._tips_key = skip
+            self._tips_left = np.array([g not in skip for g in ids.tolist()])
+        left = self._tips_left
+        if not left.any():
+            return self._no_tips  # every tip skipped: nothing to bound or measure
         centres = self.hand_centres(gdata)[ids]
         gap = centres - self._ball_centre
         ball = np.sqrt(np.add.reduce(gap * gap, axis=1)) - self._ball_radius
@@ -676,8 +758,7 @@ class CollisionChecker:
         last = self._anchor_s - np.sqrt(np.add.reduce(moved * moved, axis=1))
         bound = np.maximum(ball, last) - self._tip_radius
         live = bound < margin + self.BOUND_SLACK  # rounding in the bounds
-        if skip:
-            live &= np.array([g not in skip for g in ids.tolist()])
+        live &= left
         idx = np.flatnonzero(live)
         need = idx[~self._tip_have[idx]]
         if len(need):
@@ -822,6 +903,41 @@ class CollisionChecker:
         face = height.reshape(offsets.shape[0], offsets.shape[1], len(geoms)).max(axis=1)
         return face.T - self.hand_radii[geoms, None]
 
+    def _tight_bounds(
+        self, kernels: Any, gdata: Any, margin: float, skip: frozenset[int]
+    ) -> np.ndarray:
+        """The compiled lower bounds of every hand-object pair, (n_hand, pieces) [m].
+
+        For the primitives not in ``skip`` and the pieces whose bounding-sphere
+        bound (:meth:`_hand_object_bounds`' numbers) is below ``margin``: the
+        largest of that, the hull planes against the primitive's own shape (a
+        box by its faces, not its bounding sphere) and a box's axes against the
+        piece's points (:func:`handgrasp.ik._collide_jit.object_bounds`), each a
+        lower bound of coal's distance; the computation stops once the bound
+        reaches ``margin`` plus :data:`BOUND_SLACK` (no query measures such a
+        pair). Infinite elsewhere.
+        """
+        use = self._use.get(skip)
+        if use is None:
+            if len(self._use) > 64:
+                self._use.clear()
+            use = self._use[skip] = np.array([g not in skip for g in range(self.n_hand)])
+        bound = np.empty(self._object_radii.shape)
+        kernels.object_bounds(
+            self.hand_frames(gdata),
+            self._shape_half,
+            self._shape_rho,
+            self._object_radii,
+            self._piece_centres,
+            *self._faces,
+            *self._points,
+            use,
+            margin,
+            margin + self.BOUND_SLACK,
+            bound,
+        )
+        return bound
+
     def hand_object(
         self,
         gdata: Any,
@@ -882,6 +998,18 @@ class CollisionChecker:
         none = (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
         if self.object is None:
             return none
+        slack = self.BOUND_SLACK
+        kernels = compiled("ik._collide_jit")
+        if kernels is not None:
+            # The plane bounds against each primitive's own shape, compiled: cheap and
+            # tight enough that they pay at any count (see _tight_bounds).
+            bound = self._tight_bounds(kernels, gdata, margin, skip)
+            first = bound.argmin(axis=1)
+            reach = bound[self.hand_geoms, first] < margin + slack
+            geoms = reach.nonzero()[0]
+            if not len(geoms):
+                return none
+            return self._nearest_by_bounds(gdata, geoms, bound[geoms], first[geoms], margin)
         table = self._hand_object_bounds(gdata)
         live = table.min(axis=1) < margin
         for g in skip:
@@ -889,7 +1017,6 @@ class CollisionChecker:
         geoms = np.flatnonzero(live)
         if not len(geoms):
             return none
-        slack = self.BOUND_SLACK
         sphere = table[geoms]
         near = sphere < margin
         if int(near.sum()) <= self.FEW_CANDIDATES:
@@ -905,6 +1032,17 @@ class CollisionChecker:
         geoms, bound, first = geoms[reach], bound[reach], first[reach]
         if not len(geoms):
             return none
+        return self._nearest_by_bounds(gdata, geoms, bound, first, margin)
+
+    def _nearest_by_bounds(
+        self, gdata: Any, geoms: np.ndarray, bound: np.ndarray, first: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per primitive ``geoms[i]`` (lower bounds ``bound[i]`` of its pieces, infinite for
+        those never measured, ``first[i]`` the least, below ``margin`` plus the slack), its
+        nearest piece closer than ``margin``: the piece of least bound is measured, then
+        those whose bound is below both its distance and ``margin`` (plus
+        :data:`BOUND_SLACK`); the others cannot be nearer, nor closer than ``margin``."""
+        slack = self.BOUND_SLACK
         pairs = self.object_pairs[geoms]
         rows = np.arange(len(geoms))
         exact = np.full(bound.shape, np.inf)
@@ -943,18 +1081,26 @@ class CollisionChecker:
         tips = self._tips_near(gdata, margin, frozenset())
         tip_least = float(self._tip_d[tips].min()) if len(tips) else math.inf
         tips_kept = tips[self._tip_d[tips] < below]
-        table = self._hand_object_bounds(gdata)
-        live = table.min(axis=1) < margin
-        if len(self._tip_ids):
-            live[self._tip_ids] = False
-        geoms = np.flatnonzero(live)
+        kernels = compiled("ik._collide_jit")
+        if kernels is not None:
+            tight = self._tight_bounds(kernels, gdata, margin, self.mesh_tips)
+            geoms = (tight.min(axis=1) < math.inf).nonzero()[0]
+        else:
+            table = self._hand_object_bounds(gdata)
+            live = table.min(axis=1) < margin
+            if len(self._tip_ids):
+                live[self._tip_ids] = False
+            geoms = np.flatnonzero(live)
         if not len(geoms):
             least = tip_least if tip_least < margin else margin
             return least, self._merged([], tips_kept)
         slack = self.BOUND_SLACK
-        sphere = table[geoms]
-        bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
-        bound[sphere >= margin] = np.inf  # not among hand_object's pairs
+        if kernels is not None:
+            bound = tight[geoms]
+        else:
+            sphere = table[geoms]
+            bound = np.maximum(sphere, self._plane_bounds(gdata, geoms))
+            bound[sphere >= margin] = np.inf  # not among hand_object's pairs
         pairs = self.object_pairs[geoms]
         exact = np.full(bound.shape, np.inf)
         # Per primitive, as hand_object with margin ``below``: the piece of least bound,
@@ -1022,8 +1168,17 @@ class CollisionChecker:
         """Rows of ``finger_pairs`` closer than ``margin`` (measured), in order."""
         if len(self.finger_pairs) == 0:
             return np.zeros(0, dtype=int)
-        bound = self._finger_bounds(gdata)
-        near = np.flatnonzero(bound < margin)
+        kernels = compiled("ik._collide_jit")
+        if kernels is not None:
+            # Sphere bound below margin (as below), then the box-axis bound (compiled).
+            bound = np.empty(len(self._ff_pair))
+            kernels.finger_bounds(
+                *(self.hand_frames(gdata), self._shape_half, self._shape_rho),
+                *(self._ff_first, self._ff_second, self._ff_radii, margin, bound),
+            )
+            near = (bound < margin + self.BOUND_SLACK).nonzero()[0]
+        else:
+            near = np.flatnonzero(self._finger_bounds(gdata) < margin)
         if not len(near):
             return near
         dist = self._measure(gdata, self._ff_pair[near])
