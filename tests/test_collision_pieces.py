@@ -193,14 +193,15 @@ def _random_configurations(pm, centre, seed, count):
         yield q
 
 
-@pytest.mark.parametrize("few", [0, None, 10**9])
-def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(few, monkeypatch):
+@pytest.mark.parametrize(("jit", "few"), [("1", None), ("0", 0), ("0", None), ("0", 10**9)])
+def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(jit, few, monkeypatch):
     # The oracle: pinocchio.computeDistances on every pair of a new GeometryData
     # (no broad phase, no bounds), nearest piece per hand primitive by
     # np.argmin over all pieces. The queries (which measure only the pairs
     # their answer depends on) must report the same pairs, distances, witness
     # points and directions, bit for bit, with and without skipped primitives;
-    # with the plane bounds always (few=0), as by default, and never. The
+    # with the plane bounds always (few=0), as by default, and never, on the
+    # NumPy path; with the compiled bounds (jit=1, handgrasp.ik._collide_jit). The
     # fingertip spheres are measured against the mesh instead: their oracle is
     # the brute-force signed distance of the centre (tests.mesh_oracle) less the radius.
     import pinocchio as pin
@@ -208,6 +209,7 @@ def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(few, monkeyp
     from handgrasp.ik.collision import CollisionChecker
     from tests import mesh_oracle
 
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
     if few is not None:
         monkeypatch.setattr(CollisionChecker, "FEW_CANDIDATES", few)
     poly, pm, checker = _frame_checker()
@@ -302,7 +304,8 @@ def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound(monkeypatch)
     assert tighter > 0
 
 
-def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query():
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query(jit, monkeypatch):
     # hand_object_least must give what evaluate read off hand_object: the least
     # distance of its entries (margin without any) and its entries deeper than
     # ``below``, bit for bit, in its order; the oracle is hand_object on a fresh
@@ -310,6 +313,7 @@ def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query():
     # measures fewer pairs than hand_object does.
     import pinocchio as pin
 
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
     poly, pm, checker = _frame_checker()
     data = pm.model.createData()
     fewer = deep_seen = 0
@@ -335,3 +339,102 @@ def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query():
             fewer += want_measured - got_measured
     assert deep_seen > 0  # some configurations penetrate
     assert fewer > 0  # and the pairs measured were fewer in all
+
+
+def _checkers_with_boxes():
+    """Checkers on a non-convex object (pieces, mesh tips) and a convex one (one piece)."""
+    from handgrasp.ik.collision import CollisionChecker
+    from tests.ik_fixtures import box_mesh, hand
+
+    poly, pm, frame = _frame_checker()
+    box = box_mesh().apply_scale(2.0)
+    return pm, [
+        (poly.mesh.centroid, frame),
+        (box.centroid, CollisionChecker.for_hand(hand(), pm.model, box)),
+    ]
+
+
+@pytest.mark.parametrize("margin", [2e-3, 0.05])
+def test_compiled_bounds_are_lower_bounds_of_every_pair_and_prune_more(margin):
+    # handgrasp.ik._collide_jit against coal on a new GeometryData measuring every
+    # pair: each finite bound is at most the exact distance (1e-9 for rounding);
+    # a hand-object entry is infinite exactly where the primitive is skipped or the
+    # NumPy path's sphere bound is not below the margin, a finger pair's exactly
+    # where its sphere bound is not; and the bounds are tighter than the NumPy
+    # path's (sphere, hull planes against the bounding sphere) on many pairs.
+    import pinocchio as pin
+
+    from handgrasp.ik import _collide_jit as kernels
+
+    pm, cases = _checkers_with_boxes()
+    data = pm.model.createData()
+    tighter = finger_tighter = checked = 0
+    for centre, checker in cases:
+        gdata = checker.create_data()
+        assert (
+            checker._shape_half.any() and not checker._shape_half[sorted(checker.tip_geoms)].any()
+        )
+        skip = checker.tips_of(["thumb"])
+        for q in _random_configurations(pm, centre, 21, 12):
+            pin.forwardKinematics(pm.model, data, q)
+            oracle = checker.geometry_model.createData()
+            pin.updateGeometryPlacements(pm.model, data, checker.geometry_model, oracle)
+            pin.computeDistances(checker.geometry_model, oracle)
+            exact = np.array([r.min_distance for r in oracle.distanceResults])
+            checker.update(pm.model, data, gdata)
+            sphere = checker._hand_object_bounds(gdata)
+            bound = checker._tight_bounds(kernels, gdata, margin, skip)
+            used = np.array([g not in skip for g in range(checker.n_hand)])
+            finite = np.isfinite(bound)
+            np.testing.assert_array_equal(finite, used[:, None] & (sphere < margin))
+            want = exact[checker.object_pairs]
+            assert np.all(bound[finite] <= want[finite] + 1e-9)
+            numpy_bound = np.maximum(sphere, checker._plane_bounds(gdata, checker.hand_geoms))
+            tighter += int(np.sum(bound[finite] > numpy_bound[finite] + 1e-6))
+            ff = np.empty(len(checker.finger_pairs))
+            kernels.finger_bounds(
+                *(checker.hand_frames(gdata), checker._shape_half, checker._shape_rho),
+                *(checker._ff_first, checker._ff_second, checker._ff_radii, margin, ff),
+            )
+            ff_sphere = checker._finger_bounds(gdata)
+            np.testing.assert_array_equal(np.isfinite(ff), ff_sphere < margin)
+            near = np.isfinite(ff)
+            assert np.all(ff[near] <= exact[checker._ff_pair][near] + 1e-9)
+            assert np.all(ff[near] >= ff_sphere[near])
+            finger_tighter += int(np.sum(ff[near] > ff_sphere[near] + 1e-6))
+            checked += int(finite.sum())
+    assert checked > 100
+    assert tighter > checked // 10
+    assert finger_tighter > 0
+
+
+def test_compiled_bounds_measure_fewer_pairs_for_the_same_answers(monkeypatch):
+    # The IK's query and the verdict's, on both paths at the same configurations:
+    # the same arrays and entries bit for bit, fewer pairs measured with the
+    # compiled bounds (the NumPy path measures what main measured).
+    import pinocchio as pin
+
+    pm, cases = _checkers_with_boxes()
+    data = pm.model.createData()
+    counts = {"1": 0, "0": 0}
+    for centre, checker in cases:
+        gdata = checker.create_data()
+        skip = checker.tips_of(["index", "middle"])
+        for q in _random_configurations(pm, centre, 8, 16):
+            pin.forwardKinematics(pm.model, data, q)
+            got = {}
+            for flag in ("1", "0"):
+                monkeypatch.setenv("HANDGRASP_JIT", flag)
+                checker.update(pm.model, data, gdata)
+                near = checker.near_arrays(gdata, 2e-3, skip=skip)
+                least, deep = checker.hand_object_least(gdata, 0.05, -1e-3)
+                ff = checker.finger_finger(gdata, 5e-4)
+                counts[flag] += int(checker._have.sum())
+                got[flag] = (near, least, [(p.name, p.distance) for p in deep + ff])
+            if got["1"][0] is None:
+                assert got["0"][0] is None
+            else:
+                for a, b in zip(got["1"][0], got["0"][0], strict=True):
+                    np.testing.assert_array_equal(a, b)
+            assert got["1"][1:] == got["0"][1:]
+    assert 0 < counts["1"] < counts["0"]
