@@ -170,3 +170,107 @@ def finger_bounds(
             bound[i] = best
         else:
             bound[i] = math.inf
+
+
+@_jit
+def first_pieces(
+    bound: np.ndarray, pairs: np.ndarray, have: np.ndarray, cut: float, first: np.ndarray
+) -> np.ndarray:
+    """Per primitive its piece of least bound (the lowest index among equal), or -1 when
+    that bound is not below ``cut``; fills ``first`` (g,). Returns the collision-pair ids
+    ``pairs[g, first[g]]`` of those pieces not yet measured (``have`` false)."""
+    n_geoms, n_pieces = bound.shape
+    todo = np.empty(n_geoms, dtype=np.int64)
+    count = 0
+    for g in range(n_geoms):
+        best = 0
+        for j in range(1, n_pieces):
+            if bound[g, j] < bound[g, best]:
+                best = j
+        if bound[g, best] < cut:
+            first[g] = best
+            pair = pairs[g, best]
+            if not have[pair]:
+                todo[count] = pair
+                count += 1
+        else:
+            first[g] = -1
+    return todo[:count]
+
+
+@_jit
+def _limit(exact: np.ndarray, pairs: np.ndarray, g: int, j: int, margin: float) -> float:
+    """``min(margin, exact of the first piece)`` as NumPy's ``minimum`` gives it."""
+    e = exact[pairs[g, j]]
+    if math.isnan(e):
+        return e
+    return e if e < margin else margin
+
+
+@_jit
+def other_pieces(
+    bound: np.ndarray,
+    pairs: np.ndarray,
+    first: np.ndarray,
+    exact: np.ndarray,
+    have: np.ndarray,
+    margin: float,
+    slack: float,
+) -> np.ndarray:
+    """The pieces besides ``first[g]`` whose bound is below ``min(margin, its distance)``
+    plus ``slack`` (``exact`` per collision pair, the first pieces measured): their
+    collision-pair ids not yet measured."""
+    n_geoms, n_pieces = bound.shape
+    todo = np.empty(n_geoms * n_pieces, dtype=np.int64)
+    count = 0
+    for g in range(n_geoms):
+        f = first[g]
+        if f < 0:
+            continue
+        lim = _limit(exact, pairs, g, f, margin) + slack
+        for j in range(n_pieces):
+            if j != f and bound[g, j] < lim:
+                pair = pairs[g, j]
+                if not have[pair]:
+                    todo[count] = pair
+                    count += 1
+    return todo[:count]
+
+
+@_jit
+def nearest_pieces(
+    bound: np.ndarray,
+    pairs: np.ndarray,
+    first: np.ndarray,
+    exact: np.ndarray,
+    margin: float,
+    slack: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per primitive with a first piece, the least distance among the pieces measured for it
+    (the first and :func:`other_pieces`' ones; the lowest index among equal, a NaN first as
+    ``numpy.argmin`` takes it) when below ``margin``: (geometry ids, collision-pair ids)."""
+    n_geoms, n_pieces = bound.shape
+    geoms = np.empty(n_geoms, dtype=np.int64)
+    kept = np.empty(n_geoms, dtype=np.int64)
+    count = 0
+    for g in range(n_geoms):
+        f = first[g]
+        if f < 0:
+            continue
+        lim = _limit(exact, pairs, g, f, margin) + slack
+        best = -1
+        best_e = math.inf
+        for j in range(n_pieces):
+            if j != f and not bound[g, j] < lim:
+                continue
+            e = exact[pairs[g, j]]
+            if math.isnan(e):
+                best, best_e = j, e
+                break
+            if best < 0 or e < best_e:
+                best, best_e = j, e
+        if best_e < margin:
+            geoms[count] = g
+            kept[count] = pairs[g, best]
+            count += 1
+    return geoms[:count], kept[:count]

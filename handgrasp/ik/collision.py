@@ -588,6 +588,8 @@ class CollisionChecker:
         self._bounds: np.ndarray | None = None
         self._centres: np.ndarray | None = None
         self._frames: np.ndarray | None = None
+        #: The compiled nearest-piece query's first piece per primitive (scratch).
+        self._first = np.zeros(n_hand, dtype=np.int64)
         #: Per ``skip`` set: the primitives the compiled piece bounds use.
         self._use: dict[frozenset[int], np.ndarray] = {}
         #: Per ``skip`` set last asked: which mesh tips it leaves.
@@ -690,6 +692,15 @@ class CollisionChecker:
             self._exact[need] = [pin.computeDistance(gm, gdata, int(i)).min_distance for i in need]
             self._have[need] = True
         return self._exact[pairs]
+
+    def _fill(self, gdata: Any, need: np.ndarray) -> None:
+        """Measure the pairs ``need`` (none measured yet since the update) into ``_exact``."""
+        if len(need):
+            gm = self.geometry_model
+            self._exact[need] = [
+                pin.computeDistance(gm, gdata, i).min_distance for i in need.tolist()
+            ]
+            self._have[need] = True
 
     def _measure_all(self, gdata: Any) -> None:
         """Every pair at once (one C++ call)."""
@@ -1003,13 +1014,18 @@ class CollisionChecker:
         if kernels is not None:
             # The plane bounds against each primitive's own shape, compiled: cheap and
             # tight enough that they pay at any count (see _tight_bounds).
+            # The rounds of _nearest_by_bounds, in kernels over the whole table.
             bound = self._tight_bounds(kernels, gdata, margin, skip)
-            first = bound.argmin(axis=1)
-            reach = bound[self.hand_geoms, first] < margin + slack
-            geoms = reach.nonzero()[0]
-            if not len(geoms):
-                return none
-            return self._nearest_by_bounds(gdata, geoms, bound[geoms], first[geoms], margin)
+            first = self._first
+            todo = kernels.first_pieces(bound, self.object_pairs, self._have, margin + slack, first)
+            self._fill(gdata, todo)
+            todo = kernels.other_pieces(
+                bound, self.object_pairs, first, self._exact, self._have, margin, slack
+            )
+            self._fill(gdata, todo)
+            return kernels.nearest_pieces(  # type: ignore[no-any-return]
+                bound, self.object_pairs, first, self._exact, margin, slack
+            )
         table = self._hand_object_bounds(gdata)
         live = table.min(axis=1) < margin
         for g in skip:
