@@ -275,6 +275,7 @@ def sample_hand_grasps(
     deadline: float = math.inf,
     progress: Callable[[int, int], None] | None = None,
     give_up: int | None = None,
+    more: int | None = None,
 ) -> list[HandInitial]:
     """Initial FCGs taken from four-finger configurations the hand reaches, best first.
 
@@ -302,8 +303,9 @@ def sample_hand_grasps(
     Stops after ``count`` grasps on distinct face triples, when
     ``time.perf_counter()`` passes ``deadline``, or (``give_up``, optional)
     when the ``give_up`` best-fitting placements slid gave no grasp at all
-    (the placements are tried best fit first, so the rest fit worse);
-    ordered by margin.
+    (the placements are tried best fit first, so the rest fit worse), or
+    (``more``, optional) when the ``more`` placements slid after the last
+    grasp found gave no other; ordered by margin.
     ``progress(done, refine)`` is called after each slid placement.
 
     Returns
@@ -321,6 +323,8 @@ def sample_hand_grasps(
         )
     if give_up is not None and int(give_up) < 1:
         raise InvalidArgumentError("give_up", give_up, "a positive integer or None")
+    if more is not None and int(more) < 1:
+        raise InvalidArgumentError("more", more, "a positive integer or None")
     rng = np.random.default_rng(0) if rng is None else rng
     n = int(samples)
     radii = np.array([f.tip_radius for f in hand.fingers])
@@ -359,6 +363,7 @@ def sample_hand_grasps(
     out: list[HandInitial] = []
     seen: set[tuple[int, ...]] = set()
     chosen: list[Any] = [None]
+    last_found = 0  # the slid placement (1-based) that gave the last grasp
 
     def accept(pts: np.ndarray, nrm: np.ndarray, faces: np.ndarray) -> bool:
         # What the loop keeps of a slide's contacts, decided before its final descent
@@ -371,6 +376,8 @@ def sample_hand_grasps(
         if time.perf_counter() >= deadline:
             break
         if give_up is not None and done > give_up and not out:
+            break
+        if more is not None and out and done > last_found + more:
             break
         if progress is not None:
             progress(done, int(refine))
@@ -390,6 +397,7 @@ def sample_hand_grasps(
             continue
         pts4, j, margins, key = choice
         seen.add(key)
+        last_found = done
         tri = trip_roles[j]
         tri_pts = pts4[list(tri)]
         fourth = next(i for i in range(4) if i not in tri)

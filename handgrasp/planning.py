@@ -156,6 +156,13 @@ ENOUGH_DISTINCT = 3
 #: Hand-first search: slid placements (best fit first, of 150) after which it gives
 #: up when none gave an initial grasp.
 HAND_FIRST_GIVE_UP = 50
+#: Hand-first search: slid placements after its last find after which it stops (the
+#: finds are sorted by margin and planned only once the search ends, so the
+#: placements that fit worse and give nothing only delay them; on ``pieces`` over
+#: the seeds of ``benchmarks/bench_plan_seeds.py`` no second find came, the first at
+#: the 13th and 37th placement of 150). None: the search runs to ``initial_tries``
+#: finds or its 150 placements.
+HAND_FIRST_MORE: int | None = 50
 #: IK jobs dispatched together; no chunk starts once ``top`` grasps are reached.
 IK_CHUNK = 8
 #: IK starts of a fill-in candidate (not screened) started from a hand configuration.
@@ -1401,6 +1408,7 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         deadline=req.budget.deadline,
         progress=(lambda done, total: req.report("hand-first", done, total)),
         give_up=HAND_FIRST_GIVE_UP,
+        more=HAND_FIRST_MORE,
     )
     t_initial = time.perf_counter() - t0
     for hand_initial in found:
@@ -1419,7 +1427,14 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
     state.add({"initial": t_initial})
     state.notes.append(
         f"the hand-first search tried {len(found)} initial grasps from configurations the "
-        "hand reaches, and the hand reaches no candidate of those either"
+        "hand reaches"
+        + (
+            f" (it stops when the {HAND_FIRST_MORE} placements after its last find give no "
+            "other: HAND_FIRST_MORE)"
+            if HAND_FIRST_MORE is not None and len(found) < req.initial_tries
+            else ""
+        )
+        + ", and the hand reaches no candidate of those either"
         if found
         else "the hand-first search found no four-finger configuration touching the object "
         f"(it gives up when the {HAND_FIRST_GIVE_UP} best-fitting palm placements give none)"

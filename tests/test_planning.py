@@ -669,3 +669,40 @@ def test_triples_without_tip_room_are_not_held_by_any_finger_pair():
                 max_starts=3,
             )  # fmt: skip
             assert not res.feasible
+
+
+@pytest.mark.parametrize(("more", "slides"), [(None, 20), (3, 8), (15, 20), (1, 3)])
+def test_hand_first_stops_more_placements_after_its_last_find(monkeypatch, more, slides):
+    # sample_hand_grasps with ``more``: once it has a grasp, it stops when the
+    # ``more`` placements slid after its last find gave no other (HAND_FIRST_MORE);
+    # None slides every placement (main's behaviour). The slides are scripted:
+    # placements 2 and 5 give a grasp (on faces of their own), the others none. The
+    # grasps found are the same either way (none comes after the stop).
+    from handgrasp import hand_grasps
+
+    calls: list[int] = []
+
+    def slide(polyhedron, hand_, mu, rot, trans, joints, rounds, accept=None):
+        calls.append(1)
+        if len(calls) not in (2, 5):
+            return None
+        pts = np.eye(4, 3) * 0.01 * len(calls)
+        nrm = np.tile([0.0, 0.0, 1.0], (4, 1))
+        faces = np.arange(4) + 10 * len(calls)
+        if accept is not None and not accept(pts, nrm, faces):
+            return None
+        return pts, nrm, faces, np.zeros(23)
+
+    def choose(polyhedron, mu, pts4, nrm4, faces4, trip_roles, spacing):
+        return pts4, 0, np.full(3, 0.01 * len(calls)), tuple(int(f) for f in faces4[:3])
+
+    monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
+    monkeypatch.setattr(hand_grasps, "_choose_triple", choose)
+    found = hand_grasps.sample_hand_grasps(
+        _poly("box", 1.5), MU, hand(), np.random.default_rng(0), count=3, refine=20, more=more
+    )
+    assert len(calls) == slides
+    # Ordered by margin: the 5th placement's grasp (margin 0.05) before the 2nd's.
+    assert [round(h.margin, 6) for h in found] == ([0.05, 0.02] if more != 1 else [0.02])
+    with pytest.raises(InvalidArgumentError, match="more"):
+        hand_grasps.sample_hand_grasps(_poly("box", 1.5), MU, hand(), more=0)
