@@ -706,3 +706,29 @@ def test_hand_first_stops_more_placements_after_its_last_find(monkeypatch, more,
     assert [round(h.margin, 6) for h in found] == ([0.05, 0.02] if more != 1 else [0.02])
     with pytest.raises(InvalidArgumentError, match="more"):
         hand_grasps.sample_hand_grasps(_poly("box", 1.5), MU, hand(), more=0)
+
+
+@pytest.mark.parametrize("more", [50, None])
+def test_hand_first_stage_passes_hand_first_more_and_names_it(monkeypatch, more):
+    # _hand_first hands HAND_FIRST_MORE to the search (None: every placement, main's
+    # behaviour) and names the rule in its note when fewer than initial_tries were
+    # found and none was reached; the search and the planning of its finds are stubs.
+    from types import SimpleNamespace
+
+    got: dict = {}
+    find = SimpleNamespace(contacts=np.zeros((3, 3)), faces=(0, 1, 2))
+
+    def search(*args, **kw):
+        got.update(kw)
+        return [find]
+
+    monkeypatch.setattr(planning, "HAND_FIRST_MORE", more)
+    monkeypatch.setattr(planning, "sample_hand_grasps", search)
+    monkeypatch.setattr(planning, "_attempt", lambda *a, **k: SimpleNamespace(feasible=()))
+    req = _request(_poly("box", 1.5))
+    state = planning.SearchState()
+    assert planning._hand_first(req, state, np.random.default_rng(0)) is None
+    assert got["more"] == more and got["give_up"] == planning.HAND_FIRST_GIVE_UP
+    (note,) = state.notes
+    assert note.startswith("the hand-first search tried 1 initial grasps")
+    assert ("HAND_FIRST_MORE" in note) == (more is not None)
