@@ -133,6 +133,7 @@ __all__ = [
     "fill_candidates",
     "held_grasp",
     "initial_triples",
+    "near_contacts_only",
     "object_diameter",
     "plan",
     "plan_initials",
@@ -193,6 +194,14 @@ PROBE_FILL_INS = True
 #: object deeper than ``penetration_m`` with any hand configuration (up to the convex
 #: decomposition's error on non-convex meshes): such a hold is bound to fail.
 TIP_ROOM = True
+
+#: Fill-in candidates are not drawn for an initial grasp whose every region lies within
+#: the finger spacing of one initial contact (:func:`near_contacts_only`): every point
+#: of such a region is that close to the contact, so :func:`fill_candidates` would drop
+#: every candidate it drew (the plan is the same; on the torus the held grasps kept
+#: are such, and the fill-in draw of 4 ``top`` candidates was most of their selection
+#: time). False: drawn as before.
+NEAR_CONTACTS_TEST = True
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -609,12 +618,41 @@ def _chosen(
     return kept + later, screened_ids, len(kept)
 
 
+def near_contacts_only(regions: RegionSet, spacing: float) -> bool:
+    """Whether every region lies closer than ``spacing`` to one of the initial contacts.
+
+    A region (a planar polygon, possibly with holes) is inside the convex hull of
+    its boundary's vertices, so it lies inside an open ball when all those
+    vertices do (1e-9 m of slack for the rounding of the points drawn in it):
+    each region is tested against each contact's ball of radius ``spacing``.
+    Then no point of the regions is ``spacing`` from every contact, and
+    :func:`~handgrasp.screening.far_from` keeps none of them
+    (:data:`NEAR_CONTACTS_TEST`). False when there are no regions.
+    """
+    if not regions.regions:
+        return False
+    contacts = np.asarray(regions.contacts.points, dtype=float).reshape(-1, 3)
+    faces = regions.polyhedron.faces
+    for region in regions.regions:
+        uv = shapely.get_coordinates(region.polygon)
+        if not len(uv):
+            continue
+        pts = faces[region.face].from_plane(uv)
+        gap = np.linalg.norm(pts[:, None, :] - contacts[None], axis=2)  # (vertices, contacts)
+        if not (gap < spacing - 1e-9).all(axis=0).any():
+            return False
+    return True
+
+
 def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
     """The screened candidates filled up with the others (see :func:`candidates_of`)."""
     top = req.top
     regions, hint = part.regions, part.hint
     if not regions.regions:
         return CandidateSet(regions, (), hint, None, {}, 0)
+    if NEAR_CONTACTS_TEST and near_contacts_only(regions, req.spacing):
+        # Every candidate, screened or drawn, would be dropped as too near a contact.
+        return CandidateSet(regions, (), hint, part.free_finger, part.free_of, 0)
     # The unscreened candidates are only needed to fill the list.
     filled = len(part.near) + (part.first is not None and part.settled) >= top
     pool = (

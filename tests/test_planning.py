@@ -732,3 +732,59 @@ def test_hand_first_stage_passes_hand_first_more_and_names_it(monkeypatch, more)
     (note,) = state.notes
     assert note.startswith("the hand-first search tried 1 initial grasps")
     assert ("HAND_FIRST_MORE" in note) == (more is not None)
+
+
+def _box_held_regions(seed: int = 0):
+    """The box x1.5, a request on it, its first held grasp and that grasp's regions."""
+    req = _request(_poly("box", 1.5))
+    gen = np.random.default_rng(seed)
+    held = next(
+        h
+        for t in planning.initial_triples(req, gen)
+        if (h := planning.held_grasp(req, t, gen)) is not None
+    )
+    return req, held, planning.regions_of(req, held), gen
+
+
+def test_near_contacts_only_against_points_drawn_in_the_regions():
+    # near_contacts_only(regions, spacing) against brute force: points drawn in every
+    # region (the selection's own sampler, many per region) and their distances to
+    # the contacts. True must mean every drawn point is closer than spacing to a
+    # contact; at the hand's spacing the box's regions have far points (False); at a
+    # spacing past the box's diameter every region is near each contact (True); at the
+    # largest vertex distance the test answers as the vertices do.
+    from handgrasp.selection import select_candidates
+
+    req, _held, regions, _gen = _box_held_regions()
+    pts = np.array(
+        [c.point for c in select_candidates(regions, 4000, rng=np.random.default_rng(3))]
+    )
+    contacts = regions.contacts.points
+    least = np.linalg.norm(pts[:, None] - contacts[None], axis=2).min(axis=1)
+    assert not planning.near_contacts_only(regions, req.spacing)
+    assert (least >= req.spacing).any()
+    diameter = planning.object_diameter(regions.polyhedron)
+    assert planning.near_contacts_only(regions, diameter + 1e-3)
+    for spacing in np.linspace(0.005, diameter, 25):
+        if planning.near_contacts_only(regions, float(spacing)):
+            assert (least < spacing).all(), spacing
+
+
+@pytest.mark.parametrize("spacing", [None, 0.5])
+def test_fill_candidates_same_with_and_without_the_near_contacts_test(monkeypatch, spacing):
+    # NEAR_CONTACTS_TEST skips the fill-in draw only where it would keep nothing: the
+    # candidate set is the same with the test off (main's behaviour). At the hand's
+    # spacing the test does not apply (candidates are chosen); at 0.5 m every region
+    # is near a contact and both give no candidate.
+    req, held, regions, gen = _box_held_regions()
+    if spacing is not None:
+        req = replace(req, spacing=spacing)
+    part = planning.screen_candidates(req, regions, held, gen)
+    got = {}
+    for flag in (False, True):
+        monkeypatch.setattr(planning, "NEAR_CONTACTS_TEST", flag)
+        got[flag] = planning.fill_candidates(req, part)
+    a, b = got[False], got[True]
+    assert [c.point.tolist() for c in a.chosen] == [c.point.tolist() for c in b.chosen]
+    assert a.screened == b.screened and a.hint is b.hint
+    assert bool(a.chosen) == (spacing is None)
