@@ -39,7 +39,8 @@ no contacts
     the geometric and given strategies), the IK probes the first
     :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
     The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
-    palm placements without an initial grasp. Within a pass, the held grasp
+    palm placements without an initial grasp, and stops
+    :data:`HAND_FIRST_MORE` placements after its last one. Within a pass, the held grasp
     with the most screened candidates is verified first; while fewer than
     ``top / 2`` (and fewer than :data:`ENOUGH_DISTINCT` distinct) grasps are
     reached, the next ones that have screened candidates (at most
@@ -61,7 +62,8 @@ candidates come after the distinct ones, and only those near a reached
 candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`);
 when no screened candidate is reached, the fill-ins are probed first
 (:data:`PROBE_FILL_INS`), and after a reached one they are given up once
-:data:`FILL_IN_GIVE_UP` in a row are not reached.
+:data:`FILL_IN_GIVE_UP` in a row are not reached. No fill-ins are drawn for
+a grasp whose regions all lie near one contact (:data:`NEAR_CONTACTS_TEST`).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
