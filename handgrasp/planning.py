@@ -39,7 +39,8 @@ no contacts
     the geometric and given strategies), the IK probes the first
     :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
     The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
-    palm placements without an initial grasp. Within a pass, the held grasp
+    palm placements without an initial grasp, and stops
+    :data:`HAND_FIRST_MORE` placements after its last one. Within a pass, the held grasp
     with the most screened candidates is verified first; while fewer than
     ``top / 2`` (and fewer than :data:`ENOUGH_DISTINCT` distinct) grasps are
     reached, the next ones that have screened candidates (at most
@@ -61,7 +62,8 @@ candidates come after the distinct ones, and only those near a reached
 candidate are verified (:data:`SKIP_NEAR_FAILED`, :func:`solve_candidates`);
 when no screened candidate is reached, the fill-ins are probed first
 (:data:`PROBE_FILL_INS`), and after a reached one they are given up once
-:data:`FILL_IN_GIVE_UP` in a row are not reached.
+:data:`FILL_IN_GIVE_UP` in a row are not reached. No fill-ins are drawn for
+a grasp whose regions all lie near one contact (:data:`NEAR_CONTACTS_TEST`).
 
 Parallelism. The IK of the candidates runs in a process pool of ``workers``
 processes (``workers=1`` runs in-process). Each candidate has its own seed,
@@ -133,6 +135,7 @@ __all__ = [
     "fill_candidates",
     "held_grasp",
     "initial_triples",
+    "near_contacts_only",
     "object_diameter",
     "plan",
     "plan_initials",
@@ -156,6 +159,13 @@ ENOUGH_DISTINCT = 3
 #: Hand-first search: slid placements (best fit first, of 150) after which it gives
 #: up when none gave an initial grasp.
 HAND_FIRST_GIVE_UP = 50
+#: Hand-first search: slid placements after its last find after which it stops (the
+#: finds are sorted by margin and planned only once the search ends, so the
+#: placements that fit worse and give nothing only delay them; on ``pieces`` over
+#: the seeds of ``benchmarks/bench_plan_seeds.py`` no second find came, the first at
+#: the 13th and 37th placement of 150). None: the search runs to ``initial_tries``
+#: finds or its 150 placements.
+HAND_FIRST_MORE: int | None = 50
 #: IK jobs dispatched together; no chunk starts once ``top`` grasps are reached.
 IK_CHUNK = 8
 #: IK starts of a fill-in candidate (not screened) started from a hand configuration.
@@ -186,6 +196,14 @@ PROBE_FILL_INS = True
 #: object deeper than ``penetration_m`` with any hand configuration (up to the convex
 #: decomposition's error on non-convex meshes): such a hold is bound to fail.
 TIP_ROOM = True
+
+#: Fill-in candidates are not drawn for an initial grasp whose every region lies within
+#: the finger spacing of one initial contact (:func:`near_contacts_only`): every point
+#: of such a region is that close to the contact, so :func:`fill_candidates` would drop
+#: every candidate it drew (the plan is the same; on the torus the held grasps kept
+#: are such, and the fill-in draw of 4 ``top`` candidates was most of their selection
+#: time). False: drawn as before.
+NEAR_CONTACTS_TEST = True
 
 #: Stage progress callback: ``stage_progress(stage, done, total)``.
 StageProgress = Callable[[str, int, int], None]
@@ -602,12 +620,41 @@ def _chosen(
     return kept + later, screened_ids, len(kept)
 
 
+def near_contacts_only(regions: RegionSet, spacing: float) -> bool:
+    """Whether every region lies closer than ``spacing`` to one of the initial contacts.
+
+    A region (a planar polygon, possibly with holes) is inside the convex hull of
+    its boundary's vertices, so it lies inside an open ball when all those
+    vertices do (1e-9 m of slack for the rounding of the points drawn in it):
+    each region is tested against each contact's ball of radius ``spacing``.
+    Then no point of the regions is ``spacing`` from every contact, and
+    :func:`~handgrasp.screening.far_from` keeps none of them
+    (:data:`NEAR_CONTACTS_TEST`). False when there are no regions.
+    """
+    if not regions.regions:
+        return False
+    contacts = np.asarray(regions.contacts.points, dtype=float).reshape(-1, 3)
+    faces = regions.polyhedron.faces
+    for region in regions.regions:
+        uv = shapely.get_coordinates(region.polygon)
+        if not len(uv):
+            continue
+        pts = faces[region.face].from_plane(uv)
+        gap = np.linalg.norm(pts[:, None, :] - contacts[None], axis=2)  # (vertices, contacts)
+        if not (gap < spacing - 1e-9).all(axis=0).any():
+            return False
+    return True
+
+
 def fill_candidates(req: PlanRequest, part: ScreenedSet) -> CandidateSet:
     """The screened candidates filled up with the others (see :func:`candidates_of`)."""
     top = req.top
     regions, hint = part.regions, part.hint
     if not regions.regions:
         return CandidateSet(regions, (), hint, None, {}, 0)
+    if NEAR_CONTACTS_TEST and near_contacts_only(regions, req.spacing):
+        # Every candidate, screened or drawn, would be dropped as too near a contact.
+        return CandidateSet(regions, (), hint, part.free_finger, part.free_of, 0)
     # The unscreened candidates are only needed to fill the list.
     filled = len(part.near) + (part.first is not None and part.settled) >= top
     pool = (
@@ -1401,6 +1448,7 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         deadline=req.budget.deadline,
         progress=(lambda done, total: req.report("hand-first", done, total)),
         give_up=HAND_FIRST_GIVE_UP,
+        more=HAND_FIRST_MORE,
     )
     t_initial = time.perf_counter() - t0
     for hand_initial in found:
@@ -1419,7 +1467,14 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
     state.add({"initial": t_initial})
     state.notes.append(
         f"the hand-first search tried {len(found)} initial grasps from configurations the "
-        "hand reaches, and the hand reaches no candidate of those either"
+        "hand reaches"
+        + (
+            f" (it stops when the {HAND_FIRST_MORE} placements after its last find give no "
+            "other: HAND_FIRST_MORE)"
+            if HAND_FIRST_MORE is not None and len(found) < req.initial_tries
+            else ""
+        )
+        + ", and the hand reaches no candidate of those either"
         if found
         else "the hand-first search found no four-finger configuration touching the object "
         f"(it gives up when the {HAND_FIRST_GIVE_UP} best-fitting palm placements give none)"

@@ -669,3 +669,122 @@ def test_triples_without_tip_room_are_not_held_by_any_finger_pair():
                 max_starts=3,
             )  # fmt: skip
             assert not res.feasible
+
+
+@pytest.mark.parametrize(("more", "slides"), [(None, 20), (3, 8), (15, 20), (1, 3)])
+def test_hand_first_stops_more_placements_after_its_last_find(monkeypatch, more, slides):
+    # sample_hand_grasps with ``more``: once it has a grasp, it stops when the
+    # ``more`` placements slid after its last find gave no other (HAND_FIRST_MORE);
+    # None slides every placement (main's behaviour). The slides are scripted:
+    # placements 2 and 5 give a grasp (on faces of their own), the others none. The
+    # grasps found are the same either way (none comes after the stop).
+    from handgrasp import hand_grasps
+
+    calls: list[int] = []
+
+    def slide(polyhedron, hand_, mu, rot, trans, joints, rounds, accept=None):
+        calls.append(1)
+        if len(calls) not in (2, 5):
+            return None
+        pts = np.eye(4, 3) * 0.01 * len(calls)
+        nrm = np.tile([0.0, 0.0, 1.0], (4, 1))
+        faces = np.arange(4) + 10 * len(calls)
+        if accept is not None and not accept(pts, nrm, faces):
+            return None
+        return pts, nrm, faces, np.zeros(23)
+
+    def choose(polyhedron, mu, pts4, nrm4, faces4, trip_roles, spacing):
+        return pts4, 0, np.full(3, 0.01 * len(calls)), tuple(int(f) for f in faces4[:3])
+
+    monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
+    monkeypatch.setattr(hand_grasps, "_choose_triple", choose)
+    found = hand_grasps.sample_hand_grasps(
+        _poly("box", 1.5), MU, hand(), np.random.default_rng(0), count=3, refine=20, more=more
+    )
+    assert len(calls) == slides
+    # Ordered by margin: the 5th placement's grasp (margin 0.05) before the 2nd's.
+    assert [round(h.margin, 6) for h in found] == ([0.05, 0.02] if more != 1 else [0.02])
+    with pytest.raises(InvalidArgumentError, match="more"):
+        hand_grasps.sample_hand_grasps(_poly("box", 1.5), MU, hand(), more=0)
+
+
+@pytest.mark.parametrize("more", [50, None])
+def test_hand_first_stage_passes_hand_first_more_and_names_it(monkeypatch, more):
+    # _hand_first hands HAND_FIRST_MORE to the search (None: every placement, main's
+    # behaviour) and names the rule in its note when fewer than initial_tries were
+    # found and none was reached; the search and the planning of its finds are stubs.
+    from types import SimpleNamespace
+
+    got: dict = {}
+    find = SimpleNamespace(contacts=np.zeros((3, 3)), faces=(0, 1, 2))
+
+    def search(*args, **kw):
+        got.update(kw)
+        return [find]
+
+    monkeypatch.setattr(planning, "HAND_FIRST_MORE", more)
+    monkeypatch.setattr(planning, "sample_hand_grasps", search)
+    monkeypatch.setattr(planning, "_attempt", lambda *a, **k: SimpleNamespace(feasible=()))
+    req = _request(_poly("box", 1.5))
+    state = planning.SearchState()
+    assert planning._hand_first(req, state, np.random.default_rng(0)) is None
+    assert got["more"] == more and got["give_up"] == planning.HAND_FIRST_GIVE_UP
+    (note,) = state.notes
+    assert note.startswith("the hand-first search tried 1 initial grasps")
+    assert ("HAND_FIRST_MORE" in note) == (more is not None)
+
+
+def _box_held_regions(seed: int = 0):
+    """The box x1.5, a request on it, its first held grasp and that grasp's regions."""
+    req = _request(_poly("box", 1.5))
+    gen = np.random.default_rng(seed)
+    held = next(
+        h
+        for t in planning.initial_triples(req, gen)
+        if (h := planning.held_grasp(req, t, gen)) is not None
+    )
+    return req, held, planning.regions_of(req, held), gen
+
+
+def test_near_contacts_only_against_points_drawn_in_the_regions():
+    # near_contacts_only(regions, spacing) against brute force: points drawn in every
+    # region (the selection's own sampler, many per region) and their distances to
+    # the contacts. True must mean every drawn point is closer than spacing to a
+    # contact; at the hand's spacing the box's regions have far points (False); at a
+    # spacing past the box's diameter every region is near each contact (True); at the
+    # largest vertex distance the test answers as the vertices do.
+    from handgrasp.selection import select_candidates
+
+    req, _held, regions, _gen = _box_held_regions()
+    pts = np.array(
+        [c.point for c in select_candidates(regions, 4000, rng=np.random.default_rng(3))]
+    )
+    contacts = regions.contacts.points
+    least = np.linalg.norm(pts[:, None] - contacts[None], axis=2).min(axis=1)
+    assert not planning.near_contacts_only(regions, req.spacing)
+    assert (least >= req.spacing).any()
+    diameter = planning.object_diameter(regions.polyhedron)
+    assert planning.near_contacts_only(regions, diameter + 1e-3)
+    for spacing in np.linspace(0.005, diameter, 25):
+        if planning.near_contacts_only(regions, float(spacing)):
+            assert (least < spacing).all(), spacing
+
+
+@pytest.mark.parametrize("spacing", [None, 0.5])
+def test_fill_candidates_same_with_and_without_the_near_contacts_test(monkeypatch, spacing):
+    # NEAR_CONTACTS_TEST skips the fill-in draw only where it would keep nothing: the
+    # candidate set is the same with the test off (main's behaviour). At the hand's
+    # spacing the test does not apply (candidates are chosen); at 0.5 m every region
+    # is near a contact and both give no candidate.
+    req, held, regions, gen = _box_held_regions()
+    if spacing is not None:
+        req = replace(req, spacing=spacing)
+    part = planning.screen_candidates(req, regions, held, gen)
+    got = {}
+    for flag in (False, True):
+        monkeypatch.setattr(planning, "NEAR_CONTACTS_TEST", flag)
+        got[flag] = planning.fill_candidates(req, part)
+    a, b = got[False], got[True]
+    assert [c.point.tolist() for c in a.chosen] == [c.point.tolist() for c in b.chosen]
+    assert a.screened == b.screened and a.hint is b.hint
+    assert bool(a.chosen) == (spacing is None)
