@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from handgrasp._fc3 import compiled
 from handgrasp.hands import Hand
 
 __all__ = ["FingerTable"]
@@ -102,6 +103,132 @@ class _Finger:
     cell_origin: np.ndarray  # (3,) corner of the cube grid
     cell_shape: tuple[int, int, int]
     cell_gap: np.ndarray  # (cells,) nearest-centre distance of each cube's centre, or NaN
+    # The compiled screen's bins of the sphere centres, per radius (:func:`_bins`),
+    # made on first use.
+    bins: dict[float, _Bins]
+    # Largest |x| + |y| + |z| of a skeleton point [m] (bounds the plane heights' rounding).
+    skeleton_l1: float
+
+
+@dataclass(frozen=True)
+class _Bins:
+    """The sphere centres binned into cubes of side ``radius / CELLS_PER_RADIUS``
+    (times :data:`BIN_SLACK`), their pad axes into :data:`PAD_BINS` direction bins,
+    and the cube offsets a screen visits."""
+
+    binned: np.ndarray  # (n, 3) sphere centres, in cube order
+    binned_axes: np.ndarray  # (n, 3) their pad axes
+    binned_bin: np.ndarray  # (n,) their pad-axis bins
+    order: np.ndarray  # (n,) their grid indices
+    cell_start: np.ndarray  # (cells + 1,) where each cube's run of ``binned`` begins
+    cell_mask: np.ndarray  # (cells,) bit mask of the pad-axis bins in each cube
+    near_mask: np.ndarray  # (cells,) the same of the cubes a screen visits from each cube
+    bin_start: np.ndarray  # (cells, PAD_BINS + 1) where each bin's run begins in a cube's
+    origin: np.ndarray  # (3,) corner of cube (0, 0, 0)
+    inv_side: float
+    side2: float  # squared side [m^2]
+    dims: np.ndarray  # (3,) cubes per axis
+    visit: np.ndarray  # (v, 3) offsets of the cubes within the radius of a cube
+    visit_lb: np.ndarray  # (v,) least squared distance [side^2] between two such cubes
+    present: np.ndarray  # (b,) the pad-axis bins that hold axes
+    bin_centres: np.ndarray  # (PAD_BINS, 3) unit centre of each pad-axis bin
+    rho: np.ndarray  # (PAD_BINS,) the angle within which a bin's axes lie about its centre
+    axis_max: float  # largest pad-axis norm
+
+
+#: The compiled screen's cubes per screen radius along an axis.
+CELLS_PER_RADIUS = 1
+#: Its cubes are this much larger, so that two points less than the radius apart
+#: are at most ``CELLS_PER_RADIUS`` cubes apart along each axis despite rounding.
+BIN_SLACK = 1.0001
+#: Largest number of cubes along an axis of the grid's bounding box.
+MAX_CUBES = 64
+#: Radii whose bins a finger keeps (the plan screens at one or two).
+BINS_KEPT = 4
+#: Pad-axis bins per face of the cube map (the compiled screen's direction bins:
+#: 6 faces of ``PAD_SPLIT`` x ``PAD_SPLIT``, at most 62 for an int64 mask).
+PAD_SPLIT = 3
+PAD_BINS = 6 * PAD_SPLIT * PAD_SPLIT
+
+
+def _pad_bin(axes: np.ndarray) -> np.ndarray:
+    """Cube-map bin (n,) of directions (n, 3): the face of the largest component, then a
+    ``PAD_SPLIT`` x ``PAD_SPLIT`` grid of the other two over it."""
+    big = np.argmax(np.abs(axes), axis=1)
+    rows = np.arange(len(axes))
+    top = axes[rows, big]
+    face = 2 * big + (top < 0)
+    other = np.stack([axes[rows, (big + 1) % 3], axes[rows, (big + 2) % 3]], axis=1)
+    uv = other / np.abs(top)[:, None]
+    cell = np.clip(np.floor((uv + 1.0) * 0.5 * PAD_SPLIT), 0, PAD_SPLIT - 1).astype(np.int64)
+    return (face * PAD_SPLIT + cell[:, 0]) * PAD_SPLIT + cell[:, 1]
+
+
+def _bins(centres: np.ndarray, axes: np.ndarray, radius: float) -> _Bins:
+    """Bin ``centres`` (n, 3) into cubes of a fraction of ``radius`` [m], ``axes`` by direction."""
+    # No finer than MAX_CUBES along the longest side (a tiny radius needs no more).
+    extent = float((centres.max(axis=0) - centres.min(axis=0)).max())
+    side = max(float(radius) * BIN_SLACK / CELLS_PER_RADIUS, extent / MAX_CUBES, 1e-12)
+    inv_side = 1.0 / side
+    origin = centres.min(axis=0) - side
+    cell = np.floor((centres - origin) * inv_side).astype(np.int64)
+    dims = cell.max(axis=0) + 2
+    flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    pad = _pad_bin(axes)
+    # By cube, then pad-axis bin within a cube (then grid index).
+    order = np.lexsort((pad, flat))
+    cells = int(np.prod(dims))
+    start = np.searchsorted(flat[order], np.arange(cells + 1))
+    key = flat[order] * (PAD_BINS + 1) + pad[order]
+    bin_start = np.searchsorted(key, np.arange(cells * (PAD_BINS + 1) + 1))
+    bin_start = bin_start[:-1].reshape(cells, PAD_BINS + 1)
+    span = range(-CELLS_PER_RADIUS, CELLS_PER_RADIUS + 1)
+    visit = np.array(list(itertools.product(span, span, span)), dtype=np.int64)
+    lb = (np.maximum(np.abs(visit) - 1, 0) ** 2).sum(axis=1).astype(float)
+    by = np.lexsort((np.abs(visit).sum(axis=1), lb))
+    mask = np.zeros(cells, dtype=np.int64)
+    np.bitwise_or.at(mask, flat, np.left_shift(1, pad))
+    cube = mask.reshape(*dims)
+    grown = np.zeros_like(cube)
+    reach = CELLS_PER_RADIUS
+    wide = np.pad(cube, reach)
+    for ox, oy, oz in visit:
+        grown |= wide[
+            reach + ox : reach + ox + dims[0],
+            reach + oy : reach + oy + dims[1],
+            reach + oz : reach + oz + dims[2],
+        ]
+    # Each bin's centre: its axes' mean direction; its angle: the largest to one of them
+    # (plus 1e-6 rad for rounding).
+    unit = axes / np.linalg.norm(axes, axis=1)[:, None]
+    mid = np.zeros((PAD_BINS, 3))
+    np.add.at(mid, pad, unit)
+    size = np.linalg.norm(mid, axis=1)
+    mid = np.where(size[:, None] > 0, mid / np.where(size > 0, size, 1.0)[:, None], [1, 0, 0])
+    rho = np.zeros(PAD_BINS)
+    np.maximum.at(rho, pad, np.arccos(np.clip(np.sum(unit * mid[pad], axis=1), -1.0, 1.0)))
+    rho = np.minimum(rho + 1e-6, math.pi)
+    return _Bins(
+        np.ascontiguousarray(centres[order]), np.ascontiguousarray(axes[order]),
+        pad[order].astype(np.int64), order.astype(np.int64), start.astype(np.int64), mask,
+        grown.reshape(-1), np.ascontiguousarray(bin_start.astype(np.int64)),
+        origin, inv_side, side * side, dims.astype(np.int64),
+        np.ascontiguousarray(visit[by]), lb[by], np.unique(pad).astype(np.int64),
+        np.ascontiguousarray(mid), rho, float(np.linalg.norm(axes, axis=1).max()),
+    )  # fmt: skip
+
+
+#: Palm poses whose planes :meth:`FingerTable.screen` keeps in the palm frame.
+_POSE_MEMO = 16
+_EPS = float(np.finfo(float).eps)
+_NO_POINTS = np.empty((0, 3))
+_NO_NORMALS = np.empty((0, 1, 3))
+_NO_OFFSETS = np.empty((0, 1))
+
+#: Relative width [of the squared radius or clearance] within which the compiled
+#: screen leaves a contact to the k-d tree (two candidates' squared distances, or
+#: one and the bound, too close for the tree's order to be certain).
+TIE_REL = 1e-9
 
 
 #: Side [m] of the cubes of the screen's pre-test (:func:`_no_centre_within`).
@@ -187,6 +314,8 @@ class FingerTable:
         self._fingers: dict[str, _Finger] = {}
         #: The last ``planes`` given to :meth:`screen` and their stacked arrays.
         self._planes_memo: tuple[object, np.ndarray, np.ndarray] | None = None
+        #: (id(planes), palm pose) -> (planes, its planes in the palm frame, their scales).
+        self._pose_memo: dict[tuple[int, bytes, bytes], tuple[object, Any, Any]] = {}
 
     def _finger(self, role: str) -> _Finger:
         if role not in self._fingers:
@@ -240,9 +369,10 @@ class FingerTable:
         reach = float(np.linalg.norm(centres - mid, axis=1).max())
         tip_node = len(q_index) - 1  # joint origins after the first, then the tip centre
         origin, shape, gap = _cells(mid, reach)
+        l1 = float(np.abs(skeleton).sum(axis=2).max())
         return _Finger(
             values, q_index, centres, axes, skeleton, cKDTree(centres), mid, reach, tip_node,
-            origin, shape, gap,
+            origin, shape, gap, {}, l1,
         )  # fmt: skip
 
     def skeleton(self, role: str, joints: np.ndarray) -> np.ndarray:
@@ -327,16 +457,60 @@ class FingerTable:
         rot_t = np.asarray(palm_rotation, dtype=float).T
         local_c = (pts + r * nrm - palm_position) @ rot_t.T
         local_d = -nrm @ rot_t.T
-        local_planes = None
+        local_planes, scale = None, (0.0, 0.0)
         if planes is not None:
-            pn, off = self._stacked(planes)
-            flat = pn.reshape(-1, 3)
-            shift = off - (flat @ np.asarray(palm_position, dtype=float)).reshape(off.shape)
-            local_planes = ((flat @ rot_t.T).reshape(pn.shape), shift)
+            local_planes, scale = self._palm_planes(planes, rot_t, palm_position)
         k = min(int(neighbours), len(f.centres))
-        ok = np.zeros(len(pts), dtype=bool)
-        miss = np.full(len(pts), np.inf)
-        joints = np.full((len(pts), f.joints.shape[1]), np.nan)
+        args = (alpha, radius, k, avoid, clearance, local_planes, body_clearance)
+        kernels = compiled("ik._finger_jit")
+        if kernels is None or not len(pts):
+            return self._screen_numpy(f, local_c, local_d, *args)
+        return self._screen_compiled(kernels, f, local_c, local_d, *args, scale)
+
+    def _palm_planes(
+        self,
+        planes: Sequence[tuple[np.ndarray, np.ndarray]],
+        rot_t: np.ndarray,
+        palm_position: np.ndarray,
+    ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[float, float]]:
+        """The stacked planes in the palm frame, and their largest |normal component| and
+        |offset| (for the compiled screen's rounding margin).
+
+        Kept for the last :data:`_POSE_MEMO` palm poses of the same ``planes`` object
+        (a palm pose is screened many times; the same arrays, computed once).
+        """
+        pos = np.asarray(palm_position, dtype=float)
+        key = (id(planes), rot_t.tobytes(), pos.tobytes())
+        hit = self._pose_memo.get(key)
+        if hit is not None and hit[0] is planes:
+            return hit[1], hit[2]
+        pn, off = self._stacked(planes)
+        flat = pn.reshape(-1, 3)
+        shift = off - (flat @ pos).reshape(off.shape)
+        local = ((flat @ rot_t.T).reshape(pn.shape), shift)
+        scale = (float(np.abs(local[0]).max()), float(np.abs(shift).max()))
+        if len(self._pose_memo) >= _POSE_MEMO:
+            self._pose_memo.pop(next(iter(self._pose_memo)))
+        self._pose_memo[key] = (planes, local, scale)
+        return local, scale
+
+    @staticmethod
+    def _screen_numpy(
+        f: _Finger,
+        local_c: np.ndarray,
+        local_d: np.ndarray,
+        alpha: float,
+        radius: float,
+        k: int,
+        avoid: np.ndarray | None,
+        clearance: float,
+        planes: tuple[np.ndarray, np.ndarray] | None,
+        body_clearance: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`screen` of contacts already in the palm frame, with the k-d tree."""
+        ok = np.zeros(len(local_c), dtype=bool)
+        miss = np.full(len(local_c), np.inf)
+        joints = np.full((len(local_c), f.joints.shape[1]), np.nan)
         # Contacts outside the grid's bounding ball (plus radius) cannot qualify, nor
         # those with no sphere centre within radius (the cube pre-test).
         live = np.flatnonzero(
@@ -346,19 +520,72 @@ class FingerTable:
             live = live[~_no_centre_within(f, local_c[live], radius)]
         if not len(live):
             return ok, miss, joints
-        sub_ok, sub_miss, sub_joints = self._query(
-            f,
-            local_c[live],
-            local_d[live],
-            alpha,
-            radius,
-            k,
-            avoid,
-            clearance,
-            local_planes,
+        sub_ok, sub_miss, sub_joints = FingerTable._query(
+            f, local_c[live], local_d[live], alpha, radius, k, avoid, clearance, planes,
             body_clearance,
-        )
+        )  # fmt: skip
         ok[live], miss[live], joints[live] = sub_ok, sub_miss, sub_joints
+        return ok, miss, joints
+
+    @staticmethod
+    def _screen_compiled(
+        kernels: Any,
+        f: _Finger,
+        local_c: np.ndarray,
+        local_d: np.ndarray,
+        alpha: float,
+        radius: float,
+        k: int,
+        avoid: np.ndarray | None,
+        clearance: float,
+        planes: tuple[np.ndarray, np.ndarray] | None,
+        body_clearance: float,
+        scale: tuple[float, float] = (0.0, 0.0),
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`screen` of contacts in the palm frame, compiled (:mod:`._finger_jit`).
+
+        The same answers as :meth:`_screen_numpy`; the contacts the kernel leaves
+        undecided (a comparison within rounding of its threshold) are screened by it.
+        """
+        key = float(radius)
+        bins = f.bins.get(key)
+        if bins is None:
+            if len(f.bins) >= BINS_KEPT:
+                f.bins.pop(next(iter(f.bins)))
+            bins = f.bins[key] = _bins(f.centres, f.axes, key)
+        m = len(local_c)
+        far = _NO_POINTS
+        if avoid is not None and len(avoid):
+            far = np.ascontiguousarray(avoid, dtype=float).reshape(-1, 3)
+        normals, offsets, margin = _NO_NORMALS, _NO_OFFSETS, 0.0
+        if planes is not None:
+            normals, offsets = np.ascontiguousarray(planes[0]), np.ascontiguousarray(planes[1])
+            # Heights n . x - d summed in another order (BLAS, FMA) differ by less.
+            margin = 64.0 * _EPS * (f.skeleton_l1 * scale[0] + scale[1])
+        ok = np.empty(m, dtype=bool)
+        miss = np.empty(m)
+        best = np.empty(m, dtype=np.int64)
+        undecided = np.empty(m, dtype=bool)
+        c = float(clearance)
+        kernels.screen(
+            np.ascontiguousarray(local_c), np.ascontiguousarray(local_d),
+            math.cos(alpha), key * key, k, f.ball_centre, f.ball_radius + radius,
+            bins.binned, bins.binned_axes, bins.binned_bin, bins.order, bins.cell_start,
+            bins.cell_mask, bins.near_mask, bins.bin_start, bins.origin, bins.inv_side,
+            bins.side2, bins.dims, bins.visit, bins.visit_lb, bins.present, bins.bin_centres,
+            bins.rho, bins.axis_max,
+            f.axes, f.skeleton, f.tip_node, far, c * c, normals, offsets,
+            float(body_clearance), margin, TIE_REL, ok, miss, best, undecided,
+        )  # fmt: skip
+        joints = np.full((m, f.joints.shape[1]), np.nan)
+        joints[ok] = f.joints[best[ok]]
+        todo = np.flatnonzero(undecided)
+        if len(todo):
+            sub = FingerTable._screen_numpy(
+                f, local_c[todo], local_d[todo], alpha, radius, k, avoid, clearance, planes,
+                body_clearance,
+            )  # fmt: skip
+            ok[todo], miss[todo], joints[todo] = sub
         return ok, miss, joints
 
     def _stacked(
