@@ -132,9 +132,16 @@ class FreeFingerScreen:
         )
         return ok, joints
 
-    def screen(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Accepted mask (m,) and the free finger's best grid joints (m, 4), NaN if none."""
-        far = far_from(points, self.hint.contacts, self.spacing)
+    def screen(
+        self, points: np.ndarray, normals: np.ndarray, far: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Accepted mask (m,) and the free finger's best grid joints (m, 4), NaN if none.
+
+        ``far``: the points' :func:`far_from` mask to the hint's contacts when the
+        caller has it (the same for every screen of one initial grasp).
+        """
+        if far is None:
+            far = far_from(points, self.hint.contacts, self.spacing)
         ok = np.zeros(len(points), dtype=bool)
         joints = np.full((len(points), len(self.table.q_index(self.role))), np.nan)
         if far.any():
@@ -274,6 +281,26 @@ class PalmScreens:
         self.settled: list[FreeFingerScreen] = []
         #: Accepted point (its bytes) -> the screen that accepted it first, and its joints.
         self.memo: dict[bytes, tuple[FreeFingerScreen, np.ndarray]] = {}
+        #: The last points screened and their far_from masks, by contact set and spacing.
+        self._far: tuple[np.ndarray | None, dict[tuple[bytes, float], np.ndarray]] = (None, {})
+
+    def _far_mask(self, free: FreeFingerScreen, points: np.ndarray) -> np.ndarray:
+        """``far_from(points, free.hint.contacts, free.spacing)``, once per contact set.
+
+        The hint, its alternates and the settled configurations hold the same
+        initial contacts (in some order; the mask does not depend on it), so one
+        mask serves every screen of an ``accept`` call.
+        """
+        kept, masks = self._far
+        if kept is not points:
+            masks = {}
+            self._far = (points, masks)
+        contacts = np.asarray(free.hint.contacts, dtype=float).reshape(-1, 3)
+        key = (np.unique(contacts, axis=0).tobytes(), float(free.spacing))
+        mask = masks.get(key)
+        if mask is None:
+            mask = masks[key] = far_from(points, contacts, free.spacing)
+        return mask
 
     def _add(
         self, free: FreeFingerScreen, points: np.ndarray, normals: np.ndarray, ok: np.ndarray
@@ -286,7 +313,7 @@ class PalmScreens:
         todo = np.flatnonzero(~ok)
         if not len(todo):
             return
-        got, joints = free.screen(points[todo], normals[todo])
+        got, joints = free.screen(points[todo], normals[todo], self._far_mask(free, points)[todo])
         for i in np.flatnonzero(got):
             self.memo[points[todo[i]].tobytes()] = (free, joints[i])
         ok[todo[got]] = True
