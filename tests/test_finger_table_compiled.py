@@ -109,6 +109,23 @@ def test_compiled_screen_equals_the_kd_tree_screen_on_random_contacts(monkeypatc
     assert np.all(np.isin(fast[2][fast[0]], joints))
 
 
+@pytest.mark.parametrize("alpha", [0.2, ALPHA, 1.5, math.pi / 2, 2.0])
+def test_compiled_screen_equals_the_kd_tree_screen_on_any_cone_and_normal_length(
+    monkeypatch, alpha
+):
+    """The pad-axis bins are skipped by a bound on ``a . n``; the screen does not
+    normalise ``n``: normals of length 0.3 to 3 (and one zero), cones up to past pi/2."""
+    table = _table()
+    rng = np.random.default_rng(int(alpha * 1000))
+    rot, pos = random_rotation(rng), rng.uniform(-0.2, 0.2, 3)
+    points, normals = _contacts(table, "thumb", rot, pos, rng, 400, 0.008, 0.5)
+    normals = normals * rng.uniform(0.3, 3.0, (len(normals), 1))
+    normals[0] = 0.0
+    fast, slow = _both(monkeypatch, table, "thumb", rot, pos, points, normals, alpha)
+    _assert_same(fast, slow)
+    assert 0 < fast[0].sum() < len(points)
+
+
 def test_compiled_screen_equals_the_kd_tree_screen_on_screens_a_plan_makes(monkeypatch):
     """Every screen of two plans (a convex and a non-convex object, seed 0), replayed
     on both paths: the same answers as each other and as during the plan."""

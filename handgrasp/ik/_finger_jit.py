@@ -108,16 +108,20 @@ def _bin_reach(
     Bin ``b`` holds axes within the angle ``rho_b`` of its centre; ``a . u`` is at
     most ``|a| |u| cos(theta)`` at the angle ``theta`` between them, so only bins
     whose centre is within ``rho_b + beta`` of ``u`` may, with ``beta`` the largest
-    ``theta`` that passes (largest for the longest ``u``). 2 where no bin may.
+    ``theta`` that passes (largest for the longest finite ``u`` while
+    ``cos_alpha > 0``). 2 where no bin may, -2 where every bin may.
     """
+    bar = cos_alpha - 1e-9
+    if not bar > 0.0:  # a cone of half-angle pi/2 or more: every bin
+        return np.full(rho.shape[0], -2.0)
     longest = 0.0
     for c in range(local_d.shape[0]):
         ux, uy, uz = local_d[c, 0], local_d[c, 1], local_d[c, 2]
         norm = math.sqrt((ux * ux + uy * uy) + uz * uz)
-        if norm > longest:
+        if norm > longest and norm < math.inf:
             longest = norm
     reach = np.full(rho.shape[0], 2.0)
-    ratio = (cos_alpha - 1e-9) / (axis_max * longest) if longest > 0.0 else 2.0
+    ratio = bar / (axis_max * longest) if longest > 0.0 else 2.0
     if ratio > 1.0:
         return reach
     beta = math.acos(max(ratio, -1.0))

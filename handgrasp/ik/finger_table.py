@@ -463,7 +463,7 @@ class FingerTable:
         k = min(int(neighbours), len(f.centres))
         args = (alpha, radius, k, avoid, clearance, local_planes, body_clearance)
         kernels = compiled("ik._finger_jit")
-        if kernels is None or not len(pts):
+        if kernels is None or not len(pts) or k < 1:
             return self._screen_numpy(f, local_c, local_d, *args)
         return self._screen_compiled(kernels, f, local_c, local_d, *args, scale)
 
