@@ -15,6 +15,11 @@ where it is: some grid point puts the sphere centre within ``radius`` of
 screen, not a verdict: the grid is coarse (about 1 cm between neighbouring
 tip positions at 12 steps per joint) and collisions are not looked at; the
 IK decides. The grid point it returns is a good start for that IK.
+
+The screen is compiled with numba where it is installed
+(:mod:`handgrasp.ik._finger_jit`, over the sphere centres binned once per
+finger and radius); with ``HANDGRASP_JIT=0`` a k-d tree finds the
+neighbours. The two give the same answers bit for bit.
 """
 
 from __future__ import annotations
