@@ -424,6 +424,20 @@ def _crosses(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -
 
 
 @_jit
+def _inside(
+    xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, g: int, px: float, py: float
+) -> bool:
+    """The even-odd test of (px, py) against the rings of geometry ``g`` (layout as in
+    :func:`points_in_rings`): an odd number of ring edges crossed by the ray along +x."""
+    odd = False
+    for k in range(geom_ring[g], geom_ring[g + 1]):
+        for v in range(ring_start[k], ring_start[k + 1] - 1):
+            if _crosses(px, py, xy[v, 0], xy[v, 1], xy[v + 1, 0], xy[v + 1, 1]):
+                odd = not odd
+    return odd
+
+
+@_jit
 def points_in_rings(
     xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, geom: np.ndarray, pts: np.ndarray
 ) -> np.ndarray:
@@ -437,16 +451,7 @@ def points_in_rings(
     n = geom.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     for i in range(n):
-        g = geom[i]
-        px, py = pts[i, 0], pts[i, 1]
-        odd = False
-        for k in range(geom_ring[g], geom_ring[g + 1]):
-            for v in range(ring_start[k], ring_start[k + 1] - 1):
-                x0, y0 = xy[v, 0], xy[v, 1]
-                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if _crosses(px, py, x0, y0, x1, y1):
-                    odd = not odd
-        out[i] = odd
+        out[i] = _inside(xy, ring_start, geom_ring, geom[i], pts[i, 0], pts[i, 1])
     return out
 
 
@@ -467,16 +472,7 @@ def cover_in_rings(
     for i in range(n):
         if covered[key[i]]:
             continue
-        g = geom[i]
-        px, py = pts[i, 0], pts[i, 1]
-        odd = False
-        for k in range(geom_ring[g], geom_ring[g + 1]):
-            for v in range(ring_start[k], ring_start[k + 1] - 1):
-                x0, y0 = xy[v, 0], xy[v, 1]
-                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if _crosses(px, py, x0, y0, x1, y1):
-                    odd = not odd
-        if odd:
+        if _inside(xy, ring_start, geom_ring, geom[i], pts[i, 0], pts[i, 1]):
             covered[key[i]] = True
 
 
@@ -500,15 +496,7 @@ def first_in_rings(
     for i in range(n):
         if found >= limit:
             break
-        px, py = xs[i], ys[i]
-        odd = False
-        for k in range(geom_ring[g], geom_ring[g + 1]):
-            for v in range(ring_start[k], ring_start[k + 1] - 1):
-                x0, y0 = xy[v, 0], xy[v, 1]
-                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if _crosses(px, py, x0, y0, x1, y1):
-                    odd = not odd
-        if odd:
+        if _inside(xy, ring_start, geom_ring, g, xs[i], ys[i]):
             out[i] = True
             found += 1
     return out

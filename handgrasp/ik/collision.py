@@ -715,22 +715,19 @@ class CollisionChecker:
     def hand_centres(self, gdata: Any) -> np.ndarray:
         """World centres of the hand primitives at the last :meth:`update`, shape (g, 3) [m].
 
-        Read once per update (each placement read from Python costs about as
-        much as a coal distance) and shared by the bounds; read-only.
+        The translations of :meth:`hand_frames` (the placements are read from
+        Python once per update, each read costing about as much as a coal
+        distance), shared by the bounds; read-only.
         """
         self._known(gdata)
         if self._centres is None:
-            placements = itertools.islice(gdata.oMg, self.n_hand)
-            centres = np.array([m.translation for m in placements])
-            centres.flags.writeable = False
-            self._centres = centres
+            self._centres = self.hand_frames(gdata)[:, :3, 3]
         return self._centres
 
     def hand_frames(self, gdata: Any) -> np.ndarray:
         """World placements of the hand primitives at the last :meth:`update`, (g, 4, 4).
 
-        Read once per update, like :meth:`hand_centres` (which then reads its
-        centres from them, the same numbers); read-only.
+        Read once per update; read-only.
         """
         self._known(gdata)
         if self._frames is None:
@@ -738,8 +735,6 @@ class CollisionChecker:
             frames = np.array([m.homogeneous for m in placements])
             frames.flags.writeable = False
             self._frames = frames
-            if self._centres is None:
-                self._centres = frames[:, :3, 3]
         return self._frames
 
     def _tips_near(self, gdata: Any, margin: float, skip: frozenset[int]) -> np.ndarray:
