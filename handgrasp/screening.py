@@ -323,7 +323,7 @@ class PalmScreens:
         for free in self.frees:
             self._add(free, points, normals, ok)
         gap = SCREEN_SPACING * self.polyhedron.size
-        far = far_from(points, self.hint.contacts, self.spacing)
+        far = self._far_mask(self.frees[0], points)  # the hint's screen: its contacts, spacing
         spots: list[np.ndarray] = []
         for _ in range(SETTLE_SPOTS):
             cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
