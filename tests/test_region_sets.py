@@ -449,14 +449,150 @@ def test_ring_tables_of_hole_free_polygons_equal_the_general_path(monkeypatch):
     assert rs._simple_polygons(geoms)
     holed = shapely.box(0, 0, 3, 3).difference(shapely.box(1, 1, 2, 2))
     two = shapely.MultiPolygon([shapely.box(0, 0, 1, 1), shapely.box(2, 2, 3, 3)])
-    for other in (holed, two, rs.EMPTY):
+    for other in (holed, two):
         assert not rs._simple_polygons(np.append(geoms[:3], other))
+    assert rs._simple_polygons(np.append(geoms[:3], rs.EMPTY))
     fast = (rs.ring_arrays(geoms), rs.exterior_rings(geoms))
     monkeypatch.setattr(rs, "_simple_polygons", lambda g: False)
     slow = (rs.ring_arrays(geoms), rs.exterior_rings(geoms))
     for got, want in zip(fast, slow, strict=True):
         for a, b in zip(got, want, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def test_ring_tables_with_empty_polygons_test_points_as_the_general_path(monkeypatch):
+    """Empty polygons among hole-free ones take the coordinate path too: there each
+    gets one ring of no vertex (the general path: no ring), every other geometry
+    the same ring, and the even-odd test and the distances of points are the same
+    (no point is inside an empty polygon, none at a finite distance)."""
+    rng = np.random.default_rng(21)
+    geoms = np.array(
+        [
+            rs.EMPTY if k % 3 == 1 else shapely.MultiPoint(rng.random((9, 2))).convex_hull
+            for k in range(30)
+        ],
+        dtype=object,
+    )
+    geoms[0] = rs.EMPTY
+    assert rs._simple_polygons(geoms)
+    xy_f, start_f, geom_f = rs.ring_arrays(geoms)
+    ext_f = rs.exterior_rings(geoms)
+    owner = rng.integers(0, len(geoms), 600)
+    pts = rng.uniform(-0.2, 1.2, (600, 2))
+    fast_in = rs.contains_points(geoms, owner, pts)
+    fast_d = rs.distances(geoms, owner, pts)
+    monkeypatch.setattr(rs, "_simple_polygons", lambda g: False)
+    xy_s, start_s, geom_s = rs.ring_arrays(geoms)
+    for a, b in zip(ext_f, rs.exterior_rings(geoms), strict=True):
+        np.testing.assert_array_equal(a, b)
+    empty = shapely.is_empty(geoms)
+    for g in range(len(geoms)):
+        rings_f = [xy_f[start_f[k] : start_f[k + 1]] for k in range(geom_f[g], geom_f[g + 1])]
+        rings_s = [xy_s[start_s[k] : start_s[k + 1]] for k in range(geom_s[g], geom_s[g + 1])]
+        if empty[g]:
+            assert [len(r) for r in rings_f] == [0] and rings_s == []
+        else:
+            assert len(rings_f) == len(rings_s) == 1
+            np.testing.assert_array_equal(rings_f[0], rings_s[0])
+    np.testing.assert_array_equal(fast_in, rs.contains_points(geoms, owner, pts))
+    np.testing.assert_array_equal(fast_d, rs.distances(geoms, owner, pts))
+    assert not fast_in[empty[owner]].any() and np.isinf(fast_d[empty[owner]]).all()
+    # Against GEOS, away from the boundaries (where the two may differ).
+    inside = shapely.contains_xy(geoms[owner], pts[:, 0], pts[:, 1])
+    clear = shapely.distance(shapely.boundary(geoms[owner]), shapely.points(pts)) > 1e-9
+    np.testing.assert_array_equal(fast_in[clear & ~empty[owner]], inside[clear & ~empty[owner]])
+
+
+def test_row_cross_products_equal_numpys():
+    """The tangent bases' cross products are np.cross's values, signed zeros too."""
+    from handgrasp.cones import _cross
+
+    rng = np.random.default_rng(5)
+    for n in (1, 3, 50):
+        a = rng.normal(size=(n, 3))
+        b = rng.normal(size=(n, 3))
+        a[0, 1], b[0, 2], a[-1] = 0.0, -0.0, (1.0, 0.0, 0.0)
+        b[-1] = (0.0, -0.0, 1.0)
+        got, want = _cross(a, b), np.cross(a, b)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+
+
+def _refine_conic_every_arc(rows, theta, uv, at, tol, rounds=rs._REFINE_ROUNDS):
+    """Reference for ``_refine_conic``: every arc of every round goes to ``at``."""
+    for _ in range(rounds):
+        if not len(rows):
+            break
+        order = np.lexsort((theta, rows))
+        rows, theta, uv = rows[order], theta[order], uv[order]
+        last = np.r_[rows[1:] != rows[:-1], True]
+        first = np.searchsorted(rows, rows, side="left")
+        nxt = np.where(last, first, np.arange(1, len(rows) + 1))
+        th1 = theta[nxt] + np.where(last, 2.0 * np.pi, 0.0)
+        mid = 0.5 * (theta + th1)
+        muv, mok = at(rows, mid)
+        chord = uv[nxt] - uv
+        length = np.linalg.norm(chord, axis=1)
+        off = muv - uv
+        dev = np.abs(chord[:, 0] * off[:, 1] - chord[:, 1] * off[:, 0]) / np.maximum(length, 1e-300)
+        bad = mok & (dev > 0.5 * tol) & (nxt != np.arange(len(rows)))
+        if not bad.any():
+            break
+        rows = np.r_[rows, rows[bad]]
+        theta = np.r_[theta, mid[bad] % (2.0 * np.pi)]
+        uv = np.r_[uv, muv[bad]]
+    return rows, uv
+
+
+@pytest.mark.parametrize("rounds", [1, 2, 3, 10])
+def test_conic_refinement_asks_only_new_arcs_and_finds_every_arcs_points(rounds):
+    """The conic points' refinement evaluates an arc's middle only once (an arc
+    between the same two points gets the same verdict) and returns the very points
+    (bit for bit, in order) of evaluating every arc in every round. The curves:
+    ellipses by angle, some clipped (invalid outside a box), one with one point."""
+    rng = np.random.default_rng(8)
+    n = 30
+    ab = rng.uniform(0.2, 3.0, (n, 2))
+    centre = rng.uniform(-1.0, 1.0, (n, 2))
+    box = rng.uniform(0.5, 4.0, n)
+    calls = {"new": 0, "every": 0}
+
+    def curve(key):
+        def at(r, th):
+            calls[key] += len(r)
+            uv = centre[r] + ab[r] * np.column_stack([np.cos(th), np.sin(th)])
+            return uv, np.all(np.abs(uv - centre[r]) <= box[r, None], axis=1)
+
+        return at
+
+    n_pts = rng.integers(1, 12, n)
+    n_pts[0] = 1
+    rows = np.repeat(np.arange(n), n_pts)
+    theta = rng.uniform(0.0, 2.0 * np.pi, len(rows))
+    uv = centre[rows] + ab[rows] * np.column_stack([np.cos(theta), np.sin(theta)])
+    for tol in (0.05, 0.002):
+        got = rs._refine_conic(rows, theta, uv, curve("new"), tol, rounds)
+        want = _refine_conic_every_arc(rows, theta, uv, curve("every"), tol, rounds)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        assert len(got[0]) > len(rows)
+    if rounds > 1:
+        assert calls["new"] < calls["every"], calls
+    else:
+        assert calls["new"] == calls["every"], calls
+
+
+def test_conic_polygons_equal_those_of_refining_every_arc(monkeypatch):
+    """On real constructions' cone and ray sets, the polygons are those of the
+    refinement that evaluates every arc in every round, vertex for vertex."""
+    for _name, poly, table in _construction_tables():
+        rows = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
+        tol = 1e-3 * poly.size
+        got = rs.inner_polygons(table, poly.face_arrays, rows, tol)
+        with monkeypatch.context() as m:
+            m.setattr(rs, "_refine_conic", _refine_conic_every_arc)
+            want = rs.inner_polygons(table, poly.face_arrays, rows, tol)
+        assert (shapely.to_wkb(got) == shapely.to_wkb(want)).all()
 
 
 def _refine_rays_every_arc(rs_, ang, rad, centre, tol, radius, rounds=4):
