@@ -229,8 +229,9 @@ def clip_by_convex(
 def _simple_polygons(geoms: np.ndarray) -> bool:
     """Whether every geometry is a Polygon without holes (then its coordinates are
     those of its exterior ring, and no ring objects are needed). Empty polygons
-    count: they have no coordinates, as their exterior ring has none, so either
-    way they get a ring of no vertex (no edge: no point is inside, none is near)."""
+    count: they have no coordinates (nor has their exterior ring), so this path
+    gives each a ring of no vertex where the general one gives none: either way
+    no edge, no point inside and none at a finite distance."""
     return bool(
         np.all(shapely.get_type_id(geoms) == 3)
         and not np.any(shapely.get_num_interior_rings(geoms))
@@ -822,60 +823,28 @@ def _conic_points(
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
     rows, theta, uv = rows[ok], theta[ok], uv[ok]
-    return _refine_conic(rows, theta, uv, at, tol)
-
-
-def _refine_conic(
-    rows: np.ndarray,
-    theta: np.ndarray,
-    uv: np.ndarray,
-    at: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
-    tol: float,
-    rounds: int = _REFINE_ROUNDS,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Split the arcs between neighbouring conic points (rows ``rows``, generator
-    angles ``theta``, plane points ``uv``) whose middle ``at(rows, angles)`` (points,
-    valid) is farther than ``tol / 2`` from their chord, for up to ``rounds`` rounds.
-
-    Each point has an id, and per id the arc (next point's id, wrap-around) from it
-    found within the tolerance: points are only ever inserted into arcs found too
-    far, so such an arc joins the same two points in every later round and would
-    get the same middle and the same verdict. Only arcs new in a round are
-    evaluated (as in :func:`_refine_rays`); the points, and their order, are those
-    of evaluating every arc in every round. Returns (rows, uv).
-    """
-    pid = np.arange(len(rows))
-    good_arc = np.full(len(rows), -1)
-    for _ in range(rounds):
+    for _ in range(_REFINE_ROUNDS):
         if not len(rows):
             break
         order = np.lexsort((theta, rows))
-        rows, theta, uv, pid = rows[order], theta[order], uv[order], pid[order]
+        rows, theta, uv = rows[order], theta[order], uv[order]
         nxt = np.arange(1, len(rows) + 1)
         last = np.r_[rows[1:] != rows[:-1], True]
         first = np.searchsorted(rows, rows, side="left")
         nxt = np.where(last, first, nxt)
-        arc = 2 * pid[nxt] + last
-        todo = np.flatnonzero(good_arc[pid] != arc)
-        nt = nxt[todo]
-        th1 = theta[nt] + np.where(last[todo], 2.0 * math.pi, 0.0)
-        mid = 0.5 * (theta[todo] + th1)
-        muv, mok = at(rows[todo], mid)
-        u0 = uv[todo]
-        chord = uv[nt] - u0
+        th1 = theta[nxt] + np.where(last, 2.0 * math.pi, 0.0)
+        mid = 0.5 * (theta + th1)
+        muv, mok = at(rows, mid)
+        chord = uv[nxt] - uv
         length = np.linalg.norm(chord, axis=1)
-        off = muv - u0
+        off = muv - uv
         dev = np.abs(chord[:, 0] * off[:, 1] - chord[:, 1] * off[:, 0]) / np.maximum(length, 1e-300)
-        bad = mok & (dev > 0.5 * tol) & (nt != todo)
-        good_arc[pid[todo[~bad]]] = arc[todo[~bad]]
+        bad = mok & (dev > 0.5 * tol) & (nxt != np.arange(len(rows)))
         if not bad.any():
             break
-        t = todo[bad]
-        rows = np.r_[rows, rows[t]]
+        rows = np.r_[rows, rows[bad]]
         theta = np.r_[theta, mid[bad] % (2.0 * math.pi)]
         uv = np.r_[uv, muv[bad]]
-        pid = np.r_[pid, np.arange(len(good_arc), len(good_arc) + len(t))]
-        good_arc = np.r_[good_arc, np.full(len(t), -1)]
     return rows, uv
 
 
