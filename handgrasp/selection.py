@@ -183,12 +183,7 @@ def select_candidates(
     region_rank = np.empty(len(regions.regions), dtype=int)
     region_rank[np.argsort(-best, kind="stable")] = np.arange(len(regions.regions))
     visit = np.lexsort((region_rank[reg], depth))
-    chosen: list[int] = []
-    for k in visit:
-        if len(chosen) >= count:
-            break
-        if not chosen or np.min(np.linalg.norm(pts[chosen] - pts[k], axis=1)) >= spacing:
-            chosen.append(int(k))
+    chosen = _spaced(pts, visit, int(count), spacing)
     chosen.sort(key=lambda k: -scores[k])
     return [
         Candidate(
@@ -201,6 +196,50 @@ def select_candidates(
         )
         for k in chosen
     ]
+
+
+#: Points of the visiting order tested at once against the points already chosen.
+_SPACED_BLOCK = 64
+
+
+def _spaced(pts: np.ndarray, visit: np.ndarray, count: int, spacing: float) -> list[int]:
+    """The first ``count`` points of ``visit`` (indices into ``pts``), in that order,
+    each at least ``spacing`` from every one chosen before it (the first is always
+    chosen).
+
+    The points are taken one by one as that rule says; a block of
+    :data:`_SPACED_BLOCK` of them is first tested at once against the points
+    chosen before the block (one distance array instead of one per point), and
+    those passing against each other (one more array), then chosen in order
+    against the block's own choices. The distances are the same
+    ``np.linalg.norm`` of the same differences (chosen minus tested) over
+    ``(x, y, z)`` rows, so the choice is the one of testing every point against
+    all chosen ones.
+    """
+    chosen: list[int] = []
+    for start in range(0, len(visit), _SPACED_BLOCK):
+        block = visit[start : start + _SPACED_BLOCK]
+        if chosen:
+            ref = pts[chosen]
+            gap = np.linalg.norm((ref[None, :, :] - pts[block][:, None, :]).reshape(-1, 3), axis=1)
+            block = block[np.all(gap.reshape(len(block), len(chosen)) >= spacing, axis=1)]
+        if not len(block):
+            continue
+        # far[i][j]: block point i (if chosen) does not rule out the later block point j.
+        own = pts[block]
+        far = (
+            (np.linalg.norm((own[:, None, :] - own[None, :, :]).reshape(-1, 3), axis=1) >= spacing)
+            .reshape(len(block), len(block))
+            .tolist()
+        )
+        taken: list[int] = []
+        for j, k in enumerate(block.tolist()):
+            if len(chosen) >= count:
+                return chosen
+            if all(far[i][j] for i in taken):
+                taken.append(j)
+                chosen.append(int(k))
+    return chosen
 
 
 #: Above this many regions (fine meshes: one region per small face), the points
@@ -223,6 +262,7 @@ def _sample_many(
     fa = regions.polyhedron.face_arrays
     bounds = shapely.bounds(geoms)
     box = np.maximum((bounds[:, 2] - bounds[:, 0]) * (bounds[:, 3] - bounds[:, 1]), 1e-300)
+    low, width = bounds[:, :2].copy(), bounds[:, 2:] - bounds[:, :2]
     reg_l, uv_l = [], []
     need = total
     # Share of box draws that land inside their region, for regions drawn by area.
@@ -231,11 +271,19 @@ def _sample_many(
         # Draw regions by area, then a point in each drawn region's box; keep those inside.
         k = math.ceil(2 * need / max(accept, 1e-3))
         r = rng.choice(len(geoms), size=k, p=area / area.sum())
-        uv = bounds[r, :2] + rng.random((k, 2)) * (bounds[r, 2:] - bounds[r, :2])
-        inside = within(r, uv)
-        reg_l.append(r[inside])
-        uv_l.append(uv[inside])
-        need -= int(inside.sum())
+        unit = rng.random((k, 2))
+        # Only the first ``need`` points inside are kept: the draws are placed and
+        # tested in slices, in order, up to the slice where they are reached.
+        step = max(1, math.ceil(1.25 * need / max(accept, 1e-3)))
+        for lo in range(0, k, step):
+            rs = r[lo : lo + step]
+            uv = low[rs] + unit[lo : lo + step] * width[rs]
+            inside = within(rs, uv)
+            reg_l.append(rs[inside])
+            uv_l.append(uv[inside])
+            need -= int(inside.sum())
+            if need <= 0:
+                break
         if need <= 0:
             break
     reg = np.concatenate(reg_l)[:total]

@@ -355,3 +355,91 @@ def test_first_in_rings_stops_at_the_limit_and_agrees_before_it():
             np.testing.assert_array_equal(got[:stop], full[:stop])
             assert not got[stop:].any()
             assert got.sum() == min(limit, int(full.sum()))
+
+
+def _reference_spaced(pts, visit, count, spacing):
+    """The spacing rule written out plainly: each visited point against every chosen one."""
+    chosen: list[int] = []
+    for k in visit:
+        if len(chosen) >= count:
+            break
+        if not chosen or np.min(np.linalg.norm(pts[chosen] - pts[k], axis=1)) >= spacing:
+            chosen.append(int(k))
+    return chosen
+
+
+def test_spaced_choice_matches_the_point_by_point_rule():
+    """selection._spaced (blocks of points tested at once) chooses exactly the points
+    of the plain one-by-one rule: clustered and spread points, repeated points,
+    spacings from 0 to more than the spread, counts below and above what fits."""
+    from handgrasp.selection import _SPACED_BLOCK, _spaced
+
+    rng = np.random.default_rng(17)
+    checked = 0
+    for trial in range(60):
+        m = int(rng.integers(0, 5 * _SPACED_BLOCK))
+        centres = rng.uniform(-0.05, 0.05, (int(rng.integers(1, 6)), 3))
+        pts = centres[rng.integers(0, len(centres), m)] + rng.normal(0, 0.01, (m, 3))
+        if m > 4 and trial % 3 == 0:
+            pts[rng.integers(0, m, m // 4)] = pts[0]  # exact repeats: distance 0
+        visit = rng.permutation(m)
+        spacing = float(rng.choice([0.0, 1e-3, 5e-3, 0.01, 0.03, 1.0]))
+        for count in (1, 7, _SPACED_BLOCK + 3, 10**6):
+            want = _reference_spaced(pts, visit, count, spacing)
+            got = _spaced(pts, visit, count, spacing)
+            assert got == want, (trial, count, spacing)
+            checked += len(want) > 1
+    assert checked > 100  # choices of several points were compared
+
+
+def _reference_sample_many(regions, total, rng):
+    """_sample_many written out plainly: rounds of area-weighted regions and box
+    points, every point tested by GEOS, the first ``total`` inside kept."""
+    import math
+
+    geoms = [r.polygon for r in regions.regions]
+    area = np.array([g.area for g in geoms])
+    bounds = np.array([g.bounds for g in geoms])
+    box = np.maximum((bounds[:, 2] - bounds[:, 0]) * (bounds[:, 3] - bounds[:, 1]), 1e-300)
+    share = float(np.sum(area * area / box) / np.sum(area))
+    regs, uvs = [], []
+    need = total
+    for _ in range(8):
+        k = math.ceil(2 * need / max(share, 1e-3))
+        r = rng.choice(len(geoms), size=k, p=area / area.sum())
+        uv = bounds[r, :2] + rng.random((k, 2)) * (bounds[r, 2:] - bounds[r, :2])
+        inside = np.array([shapely.contains_xy(geoms[j], *p) for j, p in zip(r, uv, strict=True)])
+        regs.append(r[inside])
+        uvs.append(uv[inside])
+        need -= int(inside.sum())
+        if need <= 0:
+            break
+    return np.concatenate(regs)[:total], np.vstack(uvs)[:total]
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_sample_many_matches_plain_rounds(monkeypatch, jit):
+    """_sample_many (draws placed and tested in slices, stopping where ``total`` are
+    inside) gives the points and regions of the plain rounds with the same generator,
+    on both paths, and leaves the generator where they leave it."""
+    import trimesh
+
+    from handgrasp.polyhedron import Polyhedron
+    from handgrasp.selection import _sample_many
+
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
+    sphere = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=0.06))
+    grasp = find_initial_grasps(sphere, MU, np.random.default_rng(0), count=1, check_regions=False)
+    rs = contact_regions(sphere, grasp[0], MU)
+    assert len(rs.regions) > 128
+    fa = sphere.face_arrays
+    for seed, total in ((1, 1), (2, 50), (3, 2000)):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        pts, normals, reg = _sample_many(rs, total, a)
+        want_reg, want_uv = _reference_sample_many(rs, total, b)
+        np.testing.assert_array_equal(reg, want_reg)
+        faces = np.array([rs.regions[r].face for r in reg])
+        np.testing.assert_array_equal(pts, fa.from_plane(faces, want_uv))
+        np.testing.assert_array_equal(normals, fa.normals[faces])
+        assert len(reg) == total
+        assert a.bit_generator.state == b.bit_generator.state
