@@ -350,20 +350,45 @@ def primitive_wrenches(
     # The first pyramid edge leans towards the centre (else towards the contacts'
     # centroid, else a fixed axis): a choice that moves with the object, so the
     # linearised epsilon is invariant under rigid motions.
-    fixed = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    for toward in (c - p, p.mean(axis=0) - p, fixed):
+    # (The later choices are only formed for contacts the earlier ones left unset.)
+    unset = np.ones(len(n), dtype=bool)
+    for kind in range(3):
+        if kind == 0:
+            toward = c - p
+        elif kind == 1:
+            toward = p.mean(axis=0) - p
+        else:
+            toward = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
         t_part = toward - np.einsum("ij,ij->i", toward, n)[:, None] * n
         size = np.linalg.norm(t_part, axis=1)
-        todo = (np.linalg.norm(u, axis=1) == 0.0) & (size > 1e-9 * max(float(length), 1e-12))
+        todo = unset & (size > 1e-9 * max(float(length), 1e-12))
         u[todo] = t_part[todo] / size[todo, None]
-    v = np.cross(n, u)
+        unset &= np.linalg.norm(u, axis=1) == 0.0
+        if not unset.any():
+            break
+    v = _cross(n, u)
     t = 2.0 * math.pi * np.arange(int(edges)) / int(edges)
     f = -n[:, None] + mu * (
         np.cos(t)[None, :, None] * u[:, None] + np.sin(t)[None, :, None] * v[:, None]
     )
     r = p - np.asarray(centre, dtype=float)
-    tau = np.cross(r[:, None], f) / float(length)
-    return np.concatenate([f, tau], axis=2).reshape(-1, 6)
+    out = np.empty((*f.shape[:2], 6))
+    out[..., :3] = f
+    out[..., 3:] = _cross(np.broadcast_to(r[:, None], f.shape), f)
+    out[..., 3:] /= float(length)
+    return out.reshape(-1, 6)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` over the last axis (length 3), as its component formulas
+    ``a1 b2 - a2 b1`` etc. (the same products and differences, without its axis handling)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
 
 
 def epsilon_l1(
@@ -384,20 +409,59 @@ def epsilon_l1(
     :data:`EPSILON_FLOOR` (the size of qhull's joggle). Dimensionless
     (forces per unit normal force, torques divided by ``length``).
     """
-    from scipy.spatial import ConvexHull, QhullError
-
     w = primitive_wrenches(points, normals, mu, centre, length, edges)
     sv = np.linalg.svd(w, compute_uv=False)
     if len(sv) < 6 or sv[5] <= EPSILON_FLOOR * sv[0]:
         return 0.0  # the wrenches span less than R^6: a flat hull
-    try:
-        # Joggled input (QJ): about twice as fast as exact merging in 6-D, and
-        # the joggle (~1e-11 relative) is far below any difference that matters.
-        hull = ConvexHull(w, qhull_options="QJ")
-    except (QhullError, ValueError):
+    equations = _hull_equations(w)
+    if equations is None:
         return 0.0
-    eps = float(np.min(-hull.equations[:, -1]))
+    eps = float(np.min(-equations[:, -1]))
     return eps if eps > EPSILON_FLOOR else 0.0
+
+
+#: Read only the hull's facet planes from scipy's qhull wrapper (no volume and
+#: area, which ``ConvexHull`` also computes: about a sixth of the time in 6-D);
+#: False, or a scipy without that wrapper, builds a ``ConvexHull``. Both run
+#: the same qhull on the same points and options, so the planes are the same.
+HULL_PLANES_ONLY = True
+
+
+def _hull_equations(w: np.ndarray) -> np.ndarray | None:
+    """The facet planes ``[a, b]`` (``a . x + b <= 0`` inside, ``|a| = 1``) of the
+    convex hull of the rows of ``w`` by qhull with joggled input, None on a qhull error.
+
+    Joggled input (QJ): about twice as fast as exact merging in 6-D, and the
+    joggle (~1e-11 relative) is far below any difference that matters.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    points = np.ascontiguousarray(w, dtype=float)
+    qhull = _qhull_class() if HULL_PLANES_ONLY else None
+    try:
+        if qhull is None:
+            return ConvexHull(points, qhull_options="QJ").equations  # type: ignore[no-any-return]
+        # What ConvexHull(points, qhull_options="QJ") runs; its planes only.
+        try:
+            run = qhull(b"i", points, b"QJ", required_options=b"Qt")
+        except TypeError:  # pragma: no cover - another signature of the private class
+            return ConvexHull(points, qhull_options="QJ").equations  # type: ignore[no-any-return]
+        try:
+            run.triangulate()
+            return run.get_simplex_facet_array()[2]  # type: ignore[no-any-return]
+        finally:
+            run.close()
+    except (QhullError, ValueError):
+        return None
+
+
+def _qhull_class() -> Any:
+    """scipy's qhull wrapper class behind ``ConvexHull`` (private; None if absent)."""
+    try:
+        from scipy.spatial._qhull import _Qhull
+    except ImportError:  # pragma: no cover - another scipy layout
+        return None
+    return _Qhull
 
 
 def torque_length(vertices: npt.ArrayLike, centre: npt.ArrayLike) -> float:

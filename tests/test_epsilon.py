@@ -173,3 +173,84 @@ def test_cube_face_centres_with_a_four_edge_pyramid_match_the_hand_derivation(mu
     shift = np.array([0.3, -0.7, 1.1])
     moved = epsilon_l1(half * faces @ rot.T + shift, faces @ rot.T, mu, shift, half, edges=4)
     assert moved == pytest.approx(eps, rel=1e-7)
+
+
+def _reference_wrenches(points, normals, mu, centre, length, edges=8):
+    """primitive_wrenches written out plainly (np.cross, every tangent choice formed)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    n = np.asarray(normals, dtype=float).reshape(-1, 3)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    c = np.asarray(centre, dtype=float)
+    u = np.zeros_like(n)
+    fixed = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    for toward in (c - p, p.mean(axis=0) - p, fixed):
+        t_part = toward - np.einsum("ij,ij->i", toward, n)[:, None] * n
+        size = np.linalg.norm(t_part, axis=1)
+        todo = (np.linalg.norm(u, axis=1) == 0.0) & (size > 1e-9 * max(float(length), 1e-12))
+        u[todo] = t_part[todo] / size[todo, None]
+    v = np.cross(n, u)
+    t = 2.0 * np.pi * np.arange(edges) / edges
+    f = -n[:, None] + mu * (
+        np.cos(t)[None, :, None] * u[:, None] + np.sin(t)[None, :, None] * v[:, None]
+    )
+    tau = np.cross((p - c)[:, None], f) / float(length)
+    return np.concatenate([f, tau], axis=2).reshape(-1, 6)
+
+
+def test_primitive_wrenches_match_the_plain_formulas_bit_for_bit():
+    """The component cross products and the skipped tangent fallbacks change no bit:
+    random contacts, contacts whose normal points at the centre (first fallback, the
+    contacts' centroid) and a single such contact (second fallback, a fixed axis)."""
+    rng = np.random.default_rng(31)
+    centre = np.array([0.001, -0.002, 0.003])
+    for trial in range(40):
+        k = int(rng.integers(1, 5))
+        points = rng.normal(0.0, 0.03, (k, 3))
+        normals = rng.normal(size=(k, 3))
+        if trial % 4 == 1:
+            normals[0] = points[0] - centre  # tangent towards the centre vanishes
+        if trial % 4 == 2:
+            points, normals = points[:1], points[:1] - centre  # both fallbacks vanish
+        length = float(rng.uniform(0.02, 0.2))
+        for edges in (8, 12):
+            got = primitive_wrenches(points, normals, MU, centre, length, edges)
+            want = _reference_wrenches(points, normals, MU, centre, length, edges)
+            np.testing.assert_array_equal(got, want)
+
+
+def test_hull_planes_only_equal_the_convex_hull_planes(monkeypatch):
+    """The planes read from scipy's qhull wrapper are ConvexHull(QJ)'s, bit for bit, and
+    epsilon is the same float both ways (four-contact grasps and triples, some not in
+    force closure)."""
+    from scipy.spatial import ConvexHull
+
+    import handgrasp.ranking as ranking
+
+    rng = np.random.default_rng(32)
+    eps_fast, seen = [], set()
+    for trial in range(24):
+        points, normals = _box_grasp(rng)
+        if trial % 3 == 0:  # every force along +x: the origin is outside the hull
+            points[:, 0], normals = -0.03, np.tile([-1.0, 0.0, 0.0], (4, 1))
+        if trial % 2:
+            points, normals = points[:3], normals[:3]
+        centre = rng.normal(0.0, 0.002, 3)
+        length = torque_length(points, centre) * 1.5
+        w = primitive_wrenches(points, normals, MU, centre, length)
+        planes = ranking._hull_equations(w)
+        assert planes is not None
+        np.testing.assert_array_equal(planes, ConvexHull(w, qhull_options="QJ").equations)
+        eps_fast.append(epsilon_l1(points, normals, MU, centre, length))
+        seen.add(eps_fast[-1] > 0.0)
+    assert seen == {True, False}  # inside and outside cases
+    monkeypatch.setattr(ranking, "HULL_PLANES_ONLY", False)
+    rng = np.random.default_rng(32)
+    for trial in range(24):
+        points, normals = _box_grasp(rng)
+        if trial % 3 == 0:  # every force along +x: the origin is outside the hull
+            points[:, 0], normals = -0.03, np.tile([-1.0, 0.0, 0.0], (4, 1))
+        if trial % 2:
+            points, normals = points[:3], normals[:3]
+        centre = rng.normal(0.0, 0.002, 3)
+        length = torque_length(points, centre) * 1.5
+        assert epsilon_l1(points, normals, MU, centre, length) == eps_fast[trial]
