@@ -64,6 +64,7 @@ import trimesh
 from handgrasp._fc3 import compiled
 from handgrasp.exceptions import MeshError
 from handgrasp.hands import Hand
+from handgrasp.ik._placements import placement_rows
 from handgrasp.ik._surface import Surface, sphere_distances, surface_of
 
 __all__ = [
@@ -598,6 +599,11 @@ class CollisionChecker:
         self._no_tips = np.zeros(0, dtype=int)
         #: The geometry data :meth:`create_data` hands out (built on first use).
         self._data: Any = None
+        #: ``[R | t]`` of the hand primitives in ``_data`` (n_hand, 3, 4), read in place
+        #: (:func:`~handgrasp.ik._placements.placement_rows`), or None.
+        self._frame_rows: np.ndarray | None = None
+        self._frame_template = np.zeros((n_hand, 4, 4))
+        self._frame_template[:, 3, 3] = 1.0
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -631,6 +637,7 @@ class CollisionChecker:
                 for request in gdata.distanceRequests:
                     request.enable_cached_gjk_guess = False
             self._data = gdata
+            self._frame_rows = placement_rows(gdata.oMg, self.n_hand, gdata)
         return self._data
 
     def _pair(
@@ -731,8 +738,13 @@ class CollisionChecker:
         """
         self._known(gdata)
         if self._frames is None:
-            placements = itertools.islice(gdata.oMg, self.n_hand)
-            frames = np.array([m.homogeneous for m in placements])
+            rows = self._frame_rows if gdata is self._data else None
+            if rows is not None:  # the same numbers, read in place at once
+                frames = self._frame_template.copy()
+                frames[:, :3] = rows
+            else:
+                placements = itertools.islice(gdata.oMg, self.n_hand)
+                frames = np.array([m.homogeneous for m in placements])
             frames.flags.writeable = False
             self._frames = frames
         return self._frames

@@ -36,6 +36,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from handgrasp._fc3 import compiled
 from handgrasp.hands import Hand
+from handgrasp.ik._placements import placement_rows
 from handgrasp.ik.collision import CollisionChecker
 from handgrasp.ik.result import IKResult
 from handgrasp.ik.tolerances import IKTolerances
@@ -88,6 +89,10 @@ class PinocchioHandModel:
         self.joint_names = names
         #: Scratch ``pinocchio.Data`` reused by the solvers (one process, one solve at a time).
         self.data = model.createData()
+        #: ``[R | t]`` of every frame of ``data`` (nframes, 3, 4), a read-only view of
+        #: ``data.oMf`` (:func:`~handgrasp.ik._placements.placement_rows`), or None.
+        self.frame_rows = placement_rows(self.data.oMf, model.nframes, self.data)
+        self.tip_index = np.array(self.tip_frames, dtype=np.int64)
         self.lower = np.array(model.lowerPositionLimit[7:])
         self.upper = np.array(model.upperPositionLimit[7:])
         # Columns of the Jacobian that move each finger (for per-finger work).
@@ -146,10 +151,14 @@ class PinocchioHandModel:
     def tip_poses(self, data: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sphere centres (4, 3) [m] and pad axes (4, 3) in the world frame."""
         pin.framesForwardKinematics(self.model, data, q)
-        pos = np.array([data.oMf[f].translation for f in self.tip_frames])
-        axes = np.array(
-            [data.oMf[f].rotation @ a for f, a in zip(self.tip_frames, self.pad_axes, strict=True)]
-        )
+        rows = self.frame_rows if data is self.data else None
+        if rows is None:
+            pos = np.array([data.oMf[f].translation for f in self.tip_frames])
+            rotations = [data.oMf[f].rotation for f in self.tip_frames]
+        else:  # the same numbers and memory layouts, without reading the vector per frame
+            pos = rows[self.tip_index, :, 3]
+            rotations = [rows[f, :, :3] for f in self.tip_frames]
+        axes = np.array([r @ a for r, a in zip(rotations, self.pad_axes, strict=True)])
         return pos, axes
 
 
@@ -429,6 +438,7 @@ class _Rows:
         nv = pm.model.nv
         act = np.asarray(active, dtype=bool)
         self.frames = [f for f, on in zip(pm.tip_frames, act, strict=True) if on]
+        self.frame_index = np.array(self.frames, dtype=np.int64)
         m = len(self.frames)
         self.n_pos = 3 * m
         self.tip_mask = pm.support[pm.tip_joints[act]]  # (m, nv)
@@ -649,6 +659,9 @@ def _solve_from(
     tip_mask = layout.tip_mask
     frames = layout.frames
     o_m_f = data.oMf  # the placements vector, updated in place by Pinocchio
+    # [R | t] of every frame, read in place (None: read the tip frames one by one).
+    frame_rows = pm.frame_rows if data is pm.data else None
+    frame_index = layout.frame_index
     act = np.asarray(active, dtype=bool)
     centres_act = targets.centres[act]
     inward_act = targets.inward[act]
@@ -681,7 +694,10 @@ def _solve_from(
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         jac = data.J  # (6, nv), WORLD frame: a view, valid until the next kinematics call
-        placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
+        if frame_rows is not None:
+            placements = frame_rows[frame_index]  # (m, 3, 4): [R | t], a copy
+        else:
+            placements = np.array([o_m_f[f].homogeneous for f in frames])  # (m, 4, 4)
         if kernels is not None:
             sq_err, max_err, pad_excess = kernels.tip_terms(
                 placements, centres_act, inward_act, pad_axes_act, theta_ok, pos, pads, e, theta
