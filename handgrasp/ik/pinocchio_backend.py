@@ -111,6 +111,7 @@ class PinocchioHandModel:
                     self.support[jid, start : start + model.joints[k].nv] = 1.0
         self.row_layouts: dict[tuple[bool, ...], Any] = {}
         self._posture_points: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._fit_sources: dict[tuple[float, tuple[bool, ...]], list[Any]] = {}
         self.tip_joints = np.array([model.frames[f].parentJoint for f in self.tip_frames])
 
     def posture_points(self, reach: float) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -129,6 +130,21 @@ class PinocchioHandModel:
                 src.flags.writeable = False
                 cached.append((q, src))
             self._posture_points[reach] = cached
+        return cached
+
+    def fit_sources(
+        self, reach: float, active: tuple[bool, ...]
+    ) -> list[tuple[np.ndarray, _FitSource]]:
+        """:meth:`posture_points` with the rigid fit's weights for the fingers ``active``
+        (1 on their sphere centres, 0.5 on their pad points) and the terms of the fit
+        that do not depend on the targets, computed once per ``reach`` and ``active``."""
+        key = (reach, active)
+        cached = self._fit_sources.get(key)
+        if cached is None:
+            on = np.asarray(active, dtype=float)
+            weights = np.r_[on, 0.5 * on]
+            cached = [(q, _FitSource(src, weights)) for q, src in self.posture_points(reach)]
+            self._fit_sources[key] = cached
         return cached
 
     @staticmethod
@@ -151,6 +167,10 @@ class PinocchioHandModel:
     def tip_poses(self, data: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sphere centres (4, 3) [m] and pad axes (4, 3) in the world frame."""
         pin.framesForwardKinematics(self.model, data, q)
+        return self.tip_reads(data)
+
+    def tip_reads(self, data: Any) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tip_poses` of the kinematics ``data`` already holds (no kinematics call)."""
         rows = self.frame_rows if data is self.data else None
         if rows is None:
             pos = np.array([data.oMf[f].translation for f in self.tip_frames])
@@ -255,15 +275,50 @@ def evaluate(
     -------
     IKResult
     """
+    return _evaluate(
+        pm,
+        q,
+        targets,
+        checker,
+        tolerances,
+        backend=backend,
+        iterations=iterations,
+        time_ms=time_ms,
+        starts=starts,
+        gdata=gdata,
+        placed=False,
+    )
+
+
+def _evaluate(
+    pm: PinocchioHandModel,
+    q: np.ndarray,
+    targets: GraspTargets,
+    checker: CollisionChecker | None,
+    tolerances: IKTolerances,
+    *,
+    backend: str,
+    iterations: int,
+    time_ms: float,
+    starts: int,
+    gdata: Any,
+    placed: bool,
+) -> IKResult:
+    """:func:`evaluate`; with ``placed``, the caller guarantees that ``pm.data`` holds the
+    kinematics of ``q`` and ``gdata`` (not None) the checker's last update at them (as
+    :func:`_solve_from` leaves them when it converges): neither is computed again, and
+    the distances measured since that update are reused (a distance depends on the
+    placements only, see :meth:`CollisionChecker.create_data`)."""
     model = pm.model
     data = pm.data
     roles = pm.roles
-    err, angle, reasons, margin = _kinematic_reasons(pm, q, targets, tolerances)
+    err, angle, reasons, margin = _kinematic_reasons(pm, q, targets, tolerances, placed=placed)
     min_distance = math.nan
     if checker is not None:
         if gdata is None:
             gdata = checker.create_data()
-        checker.update(model, data, gdata)
+        if not placed:
+            checker.update(model, data, gdata)
         if checker.object is not None:
             # The least distance of hand_object(gdata, 0.05) (0.05 without any) and its
             # entries deeper than the tolerance, measuring only the pairs they depend on.
@@ -297,11 +352,17 @@ def evaluate(
 
 
 def _kinematic_reasons(
-    pm: PinocchioHandModel, q: np.ndarray, targets: GraspTargets, tolerances: IKTolerances
+    pm: PinocchioHandModel,
+    q: np.ndarray,
+    targets: GraspTargets,
+    tolerances: IKTolerances,
+    *,
+    placed: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, list[str], float]:
     """The collision-free part of :func:`evaluate`: tip errors [m], pad angles [rad],
-    the tip, pad and joint-limit reasons, and the joint margin [rad]."""
-    pos, axes = pm.tip_poses(pm.data, q)
+    the tip, pad and joint-limit reasons, and the joint margin [rad]. With ``placed``,
+    ``pm.data`` already holds the kinematics of ``q``."""
+    pos, axes = pm.tip_reads(pm.data) if placed else pm.tip_poses(pm.data, q)
     roles = pm.roles
     active = np.asarray(targets.active, dtype=bool)
     err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
@@ -332,18 +393,34 @@ def _kinematic_reasons(
 
 def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R and translation t minimising sum w |R src + t - dst|^2."""
-    w = w / w.sum()
-    cs = w @ src
-    cd = w @ dst
-    h = (src - cs).T @ ((dst - cd) * w[:, None])
+    return _kabsch_fit(_FitSource(src, w), dst)
+
+
+class _FitSource:
+    """The ``dst``-free terms of :func:`_kabsch` for one source and weights (computed once)."""
+
+    def __init__(self, src: np.ndarray, w: np.ndarray) -> None:
+        self.src = src
+        self.w = w / w.sum()
+        self.w_col = self.w[:, None]
+        self.cs = self.w @ src
+        self.centred_t = (src - self.cs).T
+
+
+#: ``np.diag([1, 1, d])`` for the signs d of a rotation's determinant.
+_FLIP = {1.0: np.diag([1.0, 1.0, 1.0]), -1.0: np.diag([1.0, 1.0, -1.0])}
+
+
+def _kabsch_fit(fs: _FitSource, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_kabsch` of ``fs``' source and weights onto ``dst``, the same operations."""
+    cd = fs.w @ dst
+    h = fs.centred_t @ ((dst - cd) * fs.w_col)
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return rot, cd - rot @ cs
-
-
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    return np.asarray(pin.AngleAxis(angle, axis / np.linalg.norm(axis)).matrix())
+    v = vt.T
+    d = np.sign(np.linalg.det(v @ u.T))
+    flip = _FLIP.get(float(d))
+    rot = v @ (np.diag([1.0, 1.0, d]) if flip is None else flip) @ u.T
+    return rot, cd - rot @ fs.cs
 
 
 def warm_starts(
@@ -366,36 +443,41 @@ def warm_starts(
     """
     reach = 0.03
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
-    on = np.asarray(targets.active, dtype=float)
-    weights = np.r_[on, 0.5 * on]
+    add_reduce = np.add.reduce
     starts: list[tuple[float, np.ndarray]] = []
-    for q_posture, src in pm.posture_points(reach):
-        rot, trans = _kabsch(src, dst, weights)
-        fit = src @ rot.T + trans
-        res = float(np.sqrt(np.mean(np.sum((fit - dst) ** 2, axis=1))))
+    for q_posture, fs in pm.fit_sources(reach, tuple(targets.active)):
+        rot, trans = _kabsch_fit(fs, dst)
+        gap = fs.src @ rot.T + trans - dst
+        # np.sqrt(np.mean(np.sum(gap ** 2, axis=1)))'s value, without the wrappers
+        res = math.sqrt(float(add_reduce(add_reduce(gap * gap, 1))) / len(gap))
         q = q_posture.copy()
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3(rot, trans))
         starts.append((res, q))
     starts.sort(key=lambda s: s[0])
+    if len(starts) >= count:
+        return starts[:count]
     base = list(starts)
     active = np.asarray(targets.active, dtype=bool)
     axis = targets.centres[1:][active[1:]].mean(axis=0) - targets.centres[0]
     if np.linalg.norm(axis) < 1e-9:
         axis = np.array([0.0, 0.0, 1.0])
+    unit = axis / np.linalg.norm(axis)
     centre = targets.centres.mean(axis=0)
+    lower, upper = pm.lower, pm.upper
     k = 0
     while len(starts) < count:
         res, q0 = base[k % len(base)]
         roll = (0.35 + 0.25 * (k // (2 * len(base)))) * (1 if k % 2 == 0 else -1)
         k += 1
         palm = pin.XYZQUATToSE3(q0[:7])
-        rot = _axis_rotation(axis, roll)
+        rot = np.asarray(pin.AngleAxis(roll, unit).matrix())
         new_palm = pin.SE3(rot @ palm.rotation, rot @ (palm.translation - centre) + centre)
         q = q0.copy()
         q[:7] = pin.SE3ToXYZQUAT(new_palm)
-        q[7:] = np.clip(q[7:] + rng.normal(0.0, 0.1, q.size - 7), pm.lower, pm.upper)
+        # np.clip's values, without its wrapper
+        q[7:] = np.minimum(np.maximum(q[7:] + rng.normal(0.0, 0.1, q.size - 7), lower), upper)
         starts.append((res + 1.0, q))
-    return starts[:count]
+    return starts
 
 
 @dataclass(frozen=True)
@@ -472,6 +554,9 @@ class _Workspace:
         self.pm = pm
         self.data = pm.data
         self.gdata = checker.create_data() if checker is not None else None
+        #: The q :func:`_solve_from` last returned converged, while ``data`` holds its
+        #: kinematics and ``gdata`` (if any) the checker's update at them; else None.
+        self.placed: np.ndarray | None = None
 
     def rows(self, active: tuple[bool, ...]) -> _Rows:
         """The row layout and buffers of the active fingers ``active``."""
@@ -641,6 +726,7 @@ def _solve_from(
     model = pm.model
     data = work.data
     gdata = work.gdata
+    work.placed = None
     q0_fingers = q[7:].copy()
     theta_goal = 0.5 * targets.alpha
     theta_ok = targets.alpha - tolerances.pad_margin_rad - math.radians(0.5)
@@ -741,6 +827,9 @@ def _solve_from(
         else:
             stall += 1
         if max_err < tip_ok and pad_ok and collision_ok:
+            # data holds q's kinematics, and gdata (with a checker) its update at them.
+            if data is pm.data and (checker is None or gdata is not None):
+                work.placed = q
             return q, it
         history.append(best_merit)
         if stall >= s.stall_iterations:
@@ -876,8 +965,8 @@ def solve_pinocchio(
             starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
 
-    def judge(q: np.ndarray, k: int) -> IKResult:
-        return evaluate(
+    def judge(q: np.ndarray, k: int, placed: bool = False) -> IKResult:
+        return _evaluate(
             pm,
             q,
             targets,
@@ -888,6 +977,7 @@ def solve_pinocchio(
             time_ms=(time.perf_counter() - t0) * 1e3,
             starts=k,
             gdata=work.gdata,
+            placed=placed,
         )
 
     # Per start: (badness or a lower bound of it, start number, q, result or None).
@@ -902,13 +992,17 @@ def solve_pinocchio(
         tried = k
         q, its = _solve_from(pm, q_start, targets, checker, tolerances, settings, work)
         total_it += its
+        # Converged: the kinematics and collision placements of q are current.
+        placed = work.placed is q
         if lazy:
-            err, _angle, reasons, _margin = _kinematic_reasons(pm, q, targets, tolerances)
+            err, _angle, reasons, _margin = _kinematic_reasons(
+                pm, q, targets, tolerances, placed=placed
+            )
             if reasons:
                 bound = float(len(reasons)) + max(float(e * 1e3) for e in err)
                 judged.append((bound, k, q, None))
                 continue
-        res = judge(q, k)
+        res = judge(q, k, placed)
         judged.append((res.badness(), k, q, res))
         if res.feasible:
             best = res
