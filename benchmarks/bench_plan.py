@@ -405,13 +405,14 @@ def holds_probe(spec: str, seed: int) -> None:
         return out
 
     hg._slide_to_surface = counted  # type: ignore[assignment]
-    precheck = hg.SLIDE_PRECHECK
-    hg.SLIDE_PRECHECK = False  # every slide descends: count the configurations the IK accepts
+    precheck, screen = hg.SLIDE_PRECHECK, hg.SLIDE_SCREEN
+    # Every placement slid and every slide descends: count the configurations the IK accepts.
+    hg.SLIDE_PRECHECK = hg.SLIDE_SCREEN = False
     try:
         found = hg.sample_hand_grasps(poly, 0.36, hand, np.random.default_rng(seed), count=3)
     finally:
         hg._slide_to_surface = real  # type: ignore[assignment]
-        hg.SLIDE_PRECHECK = precheck
+        hg.SLIDE_PRECHECK, hg.SLIDE_SCREEN = precheck, screen
     print(
         f"  hand-first: {len(slid)} placements slid, {sum(slid)} configurations accepted "
         f"(at {[i for i, x in enumerate(slid) if x]}), {len(found)} initial grasps"

@@ -23,7 +23,8 @@ import numpy as np
 import numpy.typing as npt
 import trimesh
 
-from handgrasp._nearest import first_minimum, measure_pairs
+from handgrasp._fc3 import compiled
+from handgrasp._nearest import _boxes, first_minimum, measure_pairs
 from handgrasp._validate import as_mu
 from handgrasp.closure import force_closure_triples, proposition1
 from handgrasp.exceptions import DegenerateContactsError, InvalidArgumentError, MeshError
@@ -70,6 +71,19 @@ _TOUCH_SAMPLES = np.array(
 #: a new face triple) before its final descent, which runs only when they would be
 #: kept; the grasps found are the same as judging them after it (tested).
 SLIDE_PRECHECK = True
+#: Hand-first search: a placement whose first pad-fit contacts (before any IK) hold
+#: no triple of contacts the finger spacing apart that is force closure with
+#: ``SLIDE_SCREEN_MU`` times the friction coefficient is not slid (the IK would
+#: slide its contacts towards faces that give no grasp). It still counts as a
+#: placement tried (``give_up``, ``more``): the placements slid are slid exactly as
+#: without the screen, so the search finds what it finds without it, less the
+#: grasps of the placements not slid. Over 40 searches (10 meshes of
+#: ``benchmarks/bench_plan.py`` x 4 seeds) the screen at 1.5 x mu lost none of the 58
+#: grasps found without it and slid 49 % of the placements (at 1.0 x mu: 6 lost,
+#: their first contacts closing only with more friction). False: every placement
+#: tried is slid.
+SLIDE_SCREEN = True
+SLIDE_SCREEN_MU = 1.5
 #: Hand-first search: DLS iterations per sliding round, and of the final round.
 SLIDE_ITERATIONS = 8
 SLIDE_FINAL_ITERATIONS = 120
@@ -276,6 +290,7 @@ def sample_hand_grasps(
     progress: Callable[[int, int], None] | None = None,
     give_up: int | None = None,
     more: int | None = None,
+    tally: dict[str, int] | None = None,
 ) -> list[HandInitial]:
     """Initial FCGs taken from four-finger configurations the hand reaches, best first.
 
@@ -290,9 +305,11 @@ def sample_hand_grasps(
     2. the ``refine`` placements whose sphere centres are closest to
        ``P + r n`` (P the closest surface point, pads best aligned) are slid
        onto the surface (:func:`_slide_to_surface`: short IK descents whose
-       contacts move to the surface point that best fits each fingertip),
-       and kept when the IK's feasibility test (default tolerances,
-       hand-object and finger-finger collisions) passes for the final contacts
+       contacts move to the surface point that best fits each fingertip;
+       not those whose first contacts hold no triple that is force closure
+       with more friction: :data:`SLIDE_SCREEN`), and kept when the IK's
+       feasibility test (default tolerances, hand-object and finger-finger
+       collisions) passes for the final contacts
        (a slide whose contacts step 3 would discard, or whose triple's faces
        were found already, ends before its final collision descent:
        :data:`SLIDE_PRECHECK`, the same grasps at a fraction of the cost);
@@ -302,11 +319,16 @@ def sample_hand_grasps(
 
     Stops after ``count`` grasps on distinct face triples, when
     ``time.perf_counter()`` passes ``deadline``, or (``give_up``, optional)
-    when the ``give_up`` best-fitting placements slid gave no grasp at all
+    when the ``give_up`` best-fitting placements tried gave no grasp at all
     (the placements are tried best fit first, so the rest fit worse), or
-    (``more``, optional) when the ``more`` placements slid after the last
+    (``more``, optional) when the ``more`` placements tried after the last
     grasp found gave no other; ordered by margin.
-    ``progress(done, refine)`` is called after each slid placement.
+    ``progress(done, refine)`` is called after each placement tried.
+    With :data:`SLIDE_SCREEN`, a placement whose first contacts (fitted to the
+    surface before any IK) hold no spaced triple that is force closure with
+    :data:`SLIDE_SCREEN_MU` times ``mu`` is tried without being slid.
+    ``tally`` (optional) receives the counts ``tried``, ``slid`` and
+    ``screened`` (placements tried but not slid).
 
     Returns
     -------
@@ -353,7 +375,7 @@ def sample_hand_grasps(
     trans = trans - offset[:, None] * approach
     world_c = np.einsum("nij,nkj->nki", rot, centres) + trans[:, None]
     world_a = np.einsum("nij,nkj->nki", rot, axes)
-    closest, faces, _d = polyhedron.locate(world_c.reshape(-1, 3))
+    closest, faces = _Surface.of(polyhedron).nearest(world_c.reshape(-1, 3))
     nrm = polyhedron.normals[faces.reshape(n, 4)]
     err = np.linalg.norm(world_c - (closest.reshape(n, 4, 3) + radii[None, :, None] * nrm), axis=2)
     angle = np.arccos(np.clip(np.einsum("nkd,nkd->nk", world_a, -nrm), -1.0, 1.0))
@@ -364,6 +386,14 @@ def sample_hand_grasps(
     seen: set[tuple[int, ...]] = set()
     chosen: list[Any] = [None]
     last_found = 0  # the slid placement (1-based) that gave the last grasp
+
+    counts = {"tried": 0, "slid": 0, "screened": 0}
+
+    def screen(pts: np.ndarray, nrm: np.ndarray) -> bool:
+        # Whether the first contacts of a slide hold a triple closing with more friction.
+        ok = bool(_closing_triples(SLIDE_SCREEN_MU * mu, pts, nrm, trip_roles, spacing).any())
+        counts["screened"] += not ok
+        return ok
 
     def accept(pts: np.ndarray, nrm: np.ndarray, faces: np.ndarray) -> bool:
         # What the loop keeps of a slide's contacts, decided before its final descent
@@ -381,9 +411,11 @@ def sample_hand_grasps(
             break
         if progress is not None:
             progress(done, int(refine))
+        counts["tried"] = done
         found = _slide_to_surface(
             polyhedron, hand, mu, rot[k], trans[k], joints[k], rounds,
             accept=accept if SLIDE_PRECHECK else None,
+            **({"screen": screen} if SLIDE_SCREEN else {}),
         )  # fmt: skip
         if found is None:
             continue
@@ -415,8 +447,28 @@ def sample_hand_grasps(
         )
         if len(out) >= int(count):
             break
+    counts["slid"] = counts["tried"] - counts["screened"]
+    if tally is not None:
+        tally.update(counts)
     out.sort(key=lambda h: -h.margin)
     return out
+
+
+def _closing_triples(
+    mu: float,
+    pts4: np.ndarray,
+    nrm4: np.ndarray,
+    trip_roles: list[tuple[int, int, int]],
+    spacing: float,
+) -> np.ndarray:
+    """Per triple of ``trip_roles``: its contacts ``spacing`` apart and exactly force closure."""
+    tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
+    tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
+    d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
+    ok: np.ndarray = d.min(axis=1) >= spacing
+    if ok.any():
+        ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
+    return ok
 
 
 def _choose_triple(
@@ -439,8 +491,9 @@ def _choose_triple(
     pts4 = np.array(pts4, dtype=float)
     # Move each contact 0.2 mm into its face, so that the closest face (the
     # one the regions snap to) is the face whose normal the IK used.
+    surface = _Surface.of(polyhedron)
     for i, f in enumerate(faces4):
-        towards = polyhedron.faces[int(f)].centroid() - pts4[i]
+        towards = surface.centroid(int(f)) - pts4[i]
         pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
     tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
     tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
@@ -448,7 +501,7 @@ def _choose_triple(
     ok = d.min(axis=1) >= spacing
     ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
     # (Both tests reject; the cheaper one, most often failing, first.)
-    if not ok.any() or np.any(polyhedron.locate(pts4)[1] != faces4):
+    if not ok.any() or np.any(surface.nearest(pts4)[1] != faces4):
         return None
     margins = np.full(len(trip_roles), -math.inf)
     margins[ok] = force_closure_triples(tri_pts[ok], tri_nrm[ok], mu).margin
@@ -672,6 +725,72 @@ def touchable_triangles(polyhedron: Polyhedron, radius: float, tolerance: float)
     return out
 
 
+class _Surface:
+    """A polyhedron's closest-point queries for the hand-first search, kept per polyhedron.
+
+    The same answers as :meth:`Polyhedron.locate` and the NumPy pad fit (the
+    compiled kernels of :mod:`handgrasp._pad_fit_jit` where numba is
+    installed, else those), with what every query of one search shares built
+    once: the faces' normals as columns, the triangles' bounding boxes, the
+    face centroids asked for and the collision checker of each hand.
+    """
+
+    def __init__(self, polyhedron: Polyhedron) -> None:
+        self.polyhedron = polyhedron
+        self.index = polyhedron.triangle_index
+        self.normals_t = np.ascontiguousarray(polyhedron.normals.T)
+        self.boxes = _boxes(self.index.triangles)
+        #: Rounding allowed in a box bound [m], before the query points' part.
+        self.slack = 1e-12 * (1.0 + float(np.abs(self.index.centres).max()))
+        self._centroids: dict[int, np.ndarray] = {}
+        self._checkers: list[tuple[Hand, Any]] = []
+
+    @classmethod
+    def of(cls, polyhedron: Polyhedron) -> _Surface:
+        """The queries of ``polyhedron`` (built on first use; the last few kept)."""
+        kept = _SURFACES.get(id(polyhedron))
+        if kept is None or kept.polyhedron is not polyhedron:
+            if len(_SURFACES) >= _SURFACES_KEEP:
+                _SURFACES.pop(next(iter(_SURFACES)))
+            kept = _SURFACES[id(polyhedron)] = cls(polyhedron)
+        return kept
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest surface point and its face per point, as :meth:`Polyhedron.locate`."""
+        kernel = compiled("_pad_fit_jit")
+        if kernel is None:
+            closest, faces, _d = self.polyhedron.locate(points)
+            return closest, faces
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        slack = self.slack + 1e-12 * (float(np.abs(pts).max()) if len(pts) else 0.0)
+        closest, picked = kernel.pad_fit(self.index.triangles, self.boxes, pts, None, slack)
+        return closest, self.polyhedron.triangle_faces[picked]
+
+    def centroid(self, face: int) -> np.ndarray:
+        """The area centroid of a face (:meth:`Face.centroid`), computed once (read-only)."""
+        got = self._centroids.get(face)
+        if got is None:
+            got = self._centroids[face] = self.polyhedron.faces[face].centroid()
+            got.flags.writeable = False
+        return got
+
+    def checker(self, hand: Hand, model: Any) -> Any:
+        """The IK's collision checker of ``hand`` against the object, looked up once per hand."""
+        from handgrasp.ik.collision import CollisionChecker
+
+        for known, checker in self._checkers:
+            if known is hand:
+                return checker
+        checker = CollisionChecker.for_hand(hand, model, self.polyhedron.mesh)
+        self._checkers.append((hand, checker))
+        return checker
+
+
+#: :class:`_Surface` per polyhedron id (checked against the polyhedron), the last few.
+_SURFACES: dict[int, _Surface] = {}
+_SURFACES_KEEP = 4
+
+
 def _pad_fit_points(
     polyhedron: Polyhedron,
     centres: np.ndarray,
@@ -685,20 +804,29 @@ def _pad_fit_points(
     faces. Meshes of more than ``PAD_FIT_MAX_TRIANGLES`` triangles use the
     closest point only.
 
-    Exact, without measuring every triangle: a triangle's term
-    is at least its distance bound (:attr:`Polyhedron.triangle_index`) plus
-    its angle term, so only triangles whose bound is within the best term of
-    the few with the smallest bounds are measured. The first of equal minima
-    in mesh order is taken, as a minimum over all triangles would.
+    Exact, without measuring every triangle: a triangle's term is at least a
+    lower bound of its distance plus its angle term, so only triangles whose
+    bound is within the best term known are measured. The first of equal
+    minima in mesh order is taken, as a minimum over all triangles would.
+    With numba (:mod:`handgrasp._pad_fit_jit`) every triangle's box bound is
+    taken in one compiled loop; without it, the ball bounds
+    (:attr:`Polyhedron.triangle_index`) of all and the exact terms of the few
+    with the smallest bounds. Both give the same points and faces.
     """
+    surface = _Surface.of(polyhedron)
     if len(polyhedron.mesh.faces) > PAD_FIT_MAX_TRIANGLES:
-        closest, faces, _d = polyhedron.locate(centres)
-        return closest, faces
-    tris, mid, radii, _tree = polyhedron.triangle_index
+        return surface.nearest(centres)
+    tris, mid, radii, _tree = surface.index
     tri_faces = polyhedron.triangle_faces
     k, m = len(centres), len(tris)
-    cos = np.clip(-(axes @ polyhedron.normals[tri_faces].T), -1.0, 1.0)
-    angle = PAD_FIT_M_PER_RAD * np.arccos(cos)
+    # Per face, then per triangle (the same values as per triangle, fewer arccos).
+    cos = np.clip(-(axes @ surface.normals_t), -1.0, 1.0)
+    angle = (PAD_FIT_M_PER_RAD * np.arccos(cos))[:, tri_faces]
+    kernel = compiled("_pad_fit_jit")
+    if kernel is not None:
+        slack = surface.slack + 1e-12 * float(np.abs(centres).max())
+        closest, picked = kernel.pad_fit(tris, surface.boxes, centres, angle, slack)
+        return closest, tri_faces[picked]
     if k * m <= _PAD_FIT_ALL:
         rows, cols = np.divmod(np.arange(k * m), m)
     else:
@@ -726,6 +854,7 @@ def _slide_to_surface(
     rounds: int,
     *,
     accept: Callable[[np.ndarray, np.ndarray, np.ndarray], bool] | None = None,
+    screen: Callable[[np.ndarray, np.ndarray], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """IK with contacts that slide: four fingertips onto the surface, or None.
 
@@ -740,7 +869,9 @@ def _slide_to_surface(
     object mesh), so returned contacts are ones the hand reaches with ``q``.
     ``accept(points, normals, faces)`` (optional) is asked about the final
     round's contacts before its descent (which leaves them unchanged); when
-    it says no, None is returned without the descent.
+    it says no, None is returned without the descent. ``screen(points,
+    normals)`` (optional) is asked the same about the first round's contacts,
+    before any descent (:data:`SLIDE_SCREEN`).
 
     Returns
     -------
@@ -749,7 +880,6 @@ def _slide_to_surface(
     """
     import pinocchio as pin
 
-    from handgrasp.ik.collision import CollisionChecker
     from handgrasp.ik.pinocchio_backend import (
         GraspTargets,
         PinocchioHandModel,
@@ -762,7 +892,7 @@ def _slide_to_surface(
 
     pm = PinocchioHandModel.for_hand(hand)
     tol = IKTolerances()
-    checker = CollisionChecker.for_hand(hand, pm.model, polyhedron.mesh)
+    checker = _Surface.of(polyhedron).checker(hand, pm.model)
     free = _Workspace(pm, None)
     final = _Workspace(pm, checker)
     identity = {r: i for i, r in enumerate(hand.roles)}
@@ -775,8 +905,12 @@ def _slide_to_surface(
         return GraspTargets.build(hand, closest, polyhedron.normals[faces], mu, identity), faces
 
     fitted = None
-    for _ in range(rounds - 1):
+    if screen is not None:
         fitted = fit(q)
+        if not screen(fitted[0].contacts, -fitted[0].inward):
+            return None  # no closing triple to slide towards: no descent at all
+    for _ in range(rounds - 1):
+        fitted = fit(q) if fitted is None else fitted
         settings = _Settings(max_iterations=SLIDE_ITERATIONS)
         moved, _its = _solve_from(pm, q, fitted[0], None, tol, settings, free)
         if SLIDE_FIXED_POINT and np.array_equal(moved, q):

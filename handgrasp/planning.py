@@ -38,9 +38,12 @@ no contacts
     free-finger screen (or there is no hand configuration to screen with:
     the geometric and given strategies), the IK probes the first
     :data:`PROBE_CANDIDATES` and verifies the rest only if one is reached.
-    The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP` slid
+    The hand-first search gives up after :data:`HAND_FIRST_GIVE_UP`
     palm placements without an initial grasp, and stops
-    :data:`HAND_FIRST_MORE` placements after its last one. Within a pass, the held grasp
+    :data:`HAND_FIRST_MORE` placements after its last one; it slides only the
+    placements whose fingertips' first contacts hold a triple in force closure
+    with 1.5 x the friction (:data:`~handgrasp.hand_grasps.SLIDE_SCREEN`).
+    Within a pass, the held grasp
     with the most screened candidates is verified first; while fewer than
     ``top / 2`` (and fewer than :data:`ENOUGH_DISTINCT` distinct) grasps are
     reached, the next ones that have screened candidates (at most
@@ -91,6 +94,7 @@ import numpy.typing as npt
 import shapely
 import trimesh
 
+from handgrasp import hand_grasps as _hand_grasps
 from handgrasp._validate import as_mu, as_positive
 from handgrasp.closure import force_closure, proposition1_batch
 from handgrasp.exceptions import InvalidArgumentError, NotForceClosureError
@@ -156,10 +160,11 @@ PROBE_CANDIDATES = 4
 #: Distinct reached grasps (no two duplicates, :func:`~handgrasp.ranking.duplicate_of`)
 #: after which the held stage samples no new triples (no wide-span pass).
 ENOUGH_DISTINCT = 3
-#: Hand-first search: slid placements (best fit first, of 150) after which it gives
-#: up when none gave an initial grasp.
+#: Hand-first search: placements tried (best fit first, of 150; slid, or screened out
+#: by :data:`~handgrasp.hand_grasps.SLIDE_SCREEN`) after which it gives up when none
+#: gave an initial grasp.
 HAND_FIRST_GIVE_UP = 50
-#: Hand-first search: slid placements after its last find after which it stops (the
+#: Hand-first search: placements tried after its last find after which it stops (the
 #: finds are sorted by margin and planned only once the search ends, so the
 #: placements that fit worse and give nothing only delay them; on ``pieces`` over
 #: the seeds of ``benchmarks/bench_plan_seeds.py`` no second find came, the first at
@@ -1439,6 +1444,7 @@ def _geometric(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
 
 def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) -> Plan | None:
     t0 = time.perf_counter()
+    tally: dict[str, int] = {}
     found = sample_hand_grasps(
         req.polyhedron,
         req.mu,
@@ -1449,6 +1455,7 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         progress=(lambda done, total: req.report("hand-first", done, total)),
         give_up=HAND_FIRST_GIVE_UP,
         more=HAND_FIRST_MORE,
+        tally=tally,
     )
     t_initial = time.perf_counter() - t0
     for hand_initial in found:
@@ -1479,6 +1486,12 @@ def _hand_first(req: PlanRequest, state: SearchState, gen: np.random.Generator) 
         else "the hand-first search found no four-finger configuration touching the object "
         f"(it gives up when the {HAND_FIRST_GIVE_UP} best-fitting palm placements give none)"
     )
+    if tally.get("screened") and len(found) < req.initial_tries:
+        state.notes[-1] += (
+            f"; {tally['screened']} of the {tally['tried']} palm placements it tried were not "
+            "slid onto the surface: the fingertips' first contacts held no triple in force "
+            f"closure even with {_hand_grasps.SLIDE_SCREEN_MU:g} x the friction (SLIDE_SCREEN)"
+        )
     return None
 
 

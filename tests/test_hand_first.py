@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from handgrasp import hand_grasps, objects
+from handgrasp.closure import force_closure_triples
 from handgrasp.ik import pinocchio_backend
 from handgrasp.polyhedron import Polyhedron
 from tests import mesh_oracle
@@ -44,6 +46,7 @@ def test_slide_precheck_finds_what_judging_after_the_descent_finds(monkeypatch):
             return real(pm, q, targets, checker, *rest)
 
         monkeypatch.setattr(hand_grasps, "SLIDE_PRECHECK", flag)
+        monkeypatch.setattr(hand_grasps, "SLIDE_SCREEN", False)  # every placement slid
         monkeypatch.setattr(pinocchio_backend, "_solve_from", counted)
         found = hand_grasps.sample_hand_grasps(
             poly, MU, hand(), np.random.default_rng(0), count=50, refine=45
@@ -62,6 +65,88 @@ def test_slide_precheck_finds_what_judging_after_the_descent_finds(monkeypatch):
         assert max(chk.tip_error_m.values()) < 1.5e-3, chk
         assert max(chk.pad_angle_rad.values()) < math.atan(MU) + 1e-3, chk
         assert chk.max_depth_m < 2e-3, chk
+
+
+def _closing(hand_, pts: np.ndarray, nrm: np.ndarray) -> bool:
+    """Reference: some thumb triple of the four contacts is spaced and force closure
+    with SLIDE_SCREEN_MU times the friction."""
+    roles = hand_.roles
+    thumb = roles.index("thumb")
+    spacing = 2.5 * hand_.tip_radius
+    for a, b in itertools.combinations([k for k in range(4) if k != thumb], 2):
+        tri = [thumb, a, b]
+        p = pts[tri]
+        if min(np.linalg.norm(p[i] - p[j]) for i, j in ((0, 1), (0, 2), (1, 2))) < spacing:
+            continue
+        mu = hand_grasps.SLIDE_SCREEN_MU * MU
+        if force_closure_triples(p[None], nrm[tri][None], mu, margin=False).is_force_closure[0]:
+            return True
+    return False
+
+
+def test_slide_screen_slides_only_closing_first_contacts_and_finds_a_subset(monkeypatch):
+    # SLIDE_SCREEN: a placement is slid only when its first pad-fit contacts hold a
+    # spaced triple, force closure with SLIDE_SCREEN_MU x mu (reference: _closing, each
+    # triple tested on its own).
+    # Off (main's behaviour) every placement tried is slid; on, exactly the placements
+    # the reference accepts are, the tally counts them, and every grasp found is one
+    # found with the screen off, field for field (the ovoid x2.5's 43rd placement
+    # gives one). The first fits are the same computation either way.
+    poly = _poly("pentakis60", 2.5)
+    h = hand()
+    real_slide, real_fit = hand_grasps._slide_to_surface, hand_grasps._pad_fit_points
+    real_solve = pinocchio_backend._solve_from
+    runs: dict[bool, tuple[list, list, list, dict]] = {}
+    for flag in (False, True):
+        firsts: list = []
+        slid: list[bool] = []
+        state = {"fits": 0, "solves": 0}
+
+        def slide(*args, _slid=slid, _state=state, **kw):
+            _state.update(fits=0, solves=0)
+            out = real_slide(*args, **kw)
+            _slid.append(_state["solves"] > 0)
+            return out
+
+        def fit(polyhedron, centres, axes, _firsts=firsts, _state=state):
+            got = real_fit(polyhedron, centres, axes)
+            if _state["fits"] == 0:
+                _firsts.append(got)
+            _state["fits"] += 1
+            return got
+
+        def solve(*args, _state=state):
+            _state["solves"] += 1
+            return real_solve(*args)
+
+        monkeypatch.setattr(hand_grasps, "SLIDE_SCREEN", flag)
+        monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
+        monkeypatch.setattr(hand_grasps, "_pad_fit_points", fit)
+        monkeypatch.setattr(pinocchio_backend, "_solve_from", solve)
+        tally: dict = {}
+        found = hand_grasps.sample_hand_grasps(
+            poly, MU, h, np.random.default_rng(0), count=50, refine=45, tally=tally
+        )
+        runs[flag] = (found, firsts, slid, tally)
+    (full, firsts_off, slid_off, tally_off), (short, firsts_on, slid_on, tally_on) = (
+        runs[False],
+        runs[True],
+    )
+    assert len(firsts_off) == len(firsts_on) == 45
+    for (p0, f0), (p1, f1) in zip(firsts_off, firsts_on, strict=True):
+        assert np.array_equal(p0, p1) and np.array_equal(f0, f1)
+    assert all(slid_off) and tally_off == {"tried": 45, "slid": 45, "screened": 0}
+    want = [_closing(h, p, poly.normals[f]) for p, f in firsts_on]
+    assert slid_on == want
+    assert 0 < sum(want) < 45
+    assert tally_on == {"tried": 45, "slid": sum(want), "screened": 45 - sum(want)}
+    assert len(short) >= 1
+    for a in short:
+        assert any(
+            all(np.array_equal(np.asarray(x), np.asarray(y))
+                for x, y in zip(_fields(a), _fields(b), strict=True))
+            for b in full
+        )  # fmt: skip
 
 
 def _touchable_oracle(poly: Polyhedron, radius: float, tolerance: float) -> np.ndarray:

@@ -12,6 +12,7 @@ import trimesh
 
 import handgrasp._nearest as nearest
 from handgrasp import hand_grasps, objects
+from handgrasp._fc3 import JIT_ENV
 from handgrasp.polyhedron import Polyhedron
 from tests.helpers import random_nonconvex_polyhedron
 
@@ -79,9 +80,12 @@ def test_locate_in_small_blocks_gives_the_same_answers(monkeypatch):
     assert poly.locate(np.empty((0, 3)))[0].shape == (0, 3)
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("seed", range(3))
-def test_pad_fit_is_the_best_term_over_all_triangles(seed):
+def test_pad_fit_is_the_best_term_over_all_triangles(seed, path, monkeypatch):
     # The pad-fit term: distance plus PAD_FIT_M_PER_RAD x the pad axis's angle to the inward normal.
+    # Both paths: the compiled loop over every triangle's box bound, the NumPy ball bounds.
+    monkeypatch.setenv(JIT_ENV, "1" if path == "compiled" else "0")
     rng = np.random.default_rng(10 + seed)
     for poly in [*_meshes(seed), objects.get("box")]:
         assert len(poly.mesh.faces) <= hand_grasps.PAD_FIT_MAX_TRIANGLES
@@ -100,6 +104,41 @@ def test_pad_fit_is_the_best_term_over_all_triangles(seed):
                 assert faces[i] == poly.triangle_faces[j]
 
 
+def _tied_queries(poly: Polyhedron, rng: np.random.Generator) -> np.ndarray:
+    """Vertices, points off them along the corner diagonals, and points straight above
+    face centroids (equally near every triangle of a face that contains the foot)."""
+    verts = np.asarray(poly.mesh.vertices)
+    centre = verts.mean(axis=0)
+    above = np.array([f.centroid() for f in poly.faces]) + rng.uniform(0.0, 0.02) * poly.normals
+    return np.vstack([verts, verts + 0.5 * (verts - centre), above])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_pad_fit_and_nearest_are_the_numpy_answers_bit_for_bit(seed, monkeypatch):
+    # The hand-first search's queries (hand_grasps._Surface.nearest, _pad_fit_points) with
+    # the compiled kernels against HANDGRASP_JIT=0 (Polyhedron.locate and the NumPy pad
+    # fit): the same points, bit for bit, and the same faces, on random queries and on
+    # ties (the first triangle in mesh order must win in both).
+    rng = np.random.default_rng(20 + seed)
+    for poly in [*_meshes(seed), objects.get("box"), objects.get("frame")]:
+        pts = np.vstack([_queries(poly, rng, 60), _tied_queries(poly, rng)])
+        axes = rng.normal(size=(len(pts), 3))
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        got = {}
+        for flag in ("1", "0"):
+            monkeypatch.setenv(JIT_ENV, flag)
+            surface = hand_grasps._Surface.of(poly)
+            fits = [hand_grasps._pad_fit_points(poly, pts[i : i + 4], axes[i : i + 4])
+                    for i in range(0, len(pts), 4)]  # fmt: skip
+            got[flag] = (surface.nearest(pts), fits)
+        (near1, fits1), (near0, fits0) = got["1"], got["0"]
+        want = poly.locate(pts)
+        for a, b, c in zip(near1, near0, want[:2], strict=True):
+            assert np.array_equal(a, b) and np.array_equal(a, c)
+        for (p1, f1), (p0, f0) in zip(fits1, fits0, strict=True):
+            assert np.array_equal(p1, p0) and np.array_equal(f1, f0)
+
+
 @pytest.mark.parametrize("dense", [True, False], ids=["all-pairs-bounds", "tree-candidates"])
 def test_locate_ties_go_to_the_first_triangle(dense, monkeypatch):
     # Points at vertices and off them along the corner diagonals are equally near
@@ -111,3 +150,29 @@ def test_locate_ties_go_to_the_first_triangle(dense, monkeypatch):
         centre = verts.mean(axis=0)
         pts = np.vstack([verts, verts + 0.5 * (verts - centre)])
         _assert_nearest_of_all(poly, pts)
+
+
+def test_compiled_closest_point_is_trimesh_closest_point_bit_for_bit():
+    # The compiled closest point on a triangle (_pad_fit_jit._closest) repeats
+    # trimesh.triangles.closest_point's arithmetic: every region (vertices, edges,
+    # face) and the degenerate triangles trimesh treats apart (A == B first), with
+    # points near and far, must give the same coordinates bit for bit.
+    from handgrasp import _pad_fit_jit
+
+    rng = np.random.default_rng(7)
+    m = 4000
+    tris = rng.normal(size=(m, 3, 3))
+    tris[:200, 1] = tris[:200, 0]  # A == B: the segment AC
+    tris[200:400, 2] = tris[200:400, 0]  # A == C
+    tris[400:600, 2] = tris[400:600, 1]  # B == C
+    tris[600:700] = tris[600:700, :1]  # a point
+    tris[700:900, 2] = 0.5 * (tris[700:900, 0] + tris[700:900, 1])  # collinear
+    pts = rng.normal(size=(m, 3)) * rng.uniform(0.01, 3.0, size=(m, 1))
+    pts[900:1200] = tris[900:1200, 0]  # on a vertex
+    want = trimesh.triangles.closest_point(tris, pts)
+    got = np.array([_pad_fit_jit._closest(tris, j, *pts[j]) for j in range(m)])
+    assert np.array_equal(got, want)
+    # Each region of the face-region test is exercised (far points reach the vertices).
+    bary = trimesh.triangles.points_to_barycentric(tris[900:], got[900:])
+    inside = np.all(bary > 1e-9, axis=1)
+    assert inside.any() and (~inside).any()

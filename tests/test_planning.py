@@ -553,6 +553,7 @@ def test_slide_fixed_point_gives_what_every_round_gives(monkeypatch):
         monkeypatch.setattr(hand_grasps, "SLIDE_FIXED_POINT", flag)
         # Every slide descends to its end (no precheck), so each one's outcome is compared.
         monkeypatch.setattr(hand_grasps, "SLIDE_PRECHECK", False)
+        monkeypatch.setattr(hand_grasps, "SLIDE_SCREEN", False)
         monkeypatch.setattr(hand_grasps, "_slide_to_surface", slide)
         monkeypatch.setattr(hand_grasps, "_pad_fit_points", fit)
         hand_grasps.sample_hand_grasps(
@@ -682,7 +683,7 @@ def test_hand_first_stops_more_placements_after_its_last_find(monkeypatch, more,
 
     calls: list[int] = []
 
-    def slide(polyhedron, hand_, mu, rot, trans, joints, rounds, accept=None):
+    def slide(polyhedron, hand_, mu, rot, trans, joints, rounds, accept=None, screen=None):
         calls.append(1)
         if len(calls) not in (2, 5):
             return None
@@ -732,6 +733,24 @@ def test_hand_first_stage_passes_hand_first_more_and_names_it(monkeypatch, more)
     (note,) = state.notes
     assert note.startswith("the hand-first search tried 1 initial grasps")
     assert ("HAND_FIRST_MORE" in note) == (more is not None)
+
+
+@pytest.mark.parametrize("screened", [0, 43])
+def test_hand_first_stage_names_the_slide_screen_when_it_skipped_placements(monkeypatch, screened):
+    # When the search found fewer than initial_tries and SLIDE_SCREEN kept some placements
+    # from being slid, the note says how many and names the rule (tally from a stub).
+    def search(*args, tally=None, **kw):
+        tally.update(tried=50, slid=50 - screened, screened=screened)
+        return []
+
+    monkeypatch.setattr(planning, "sample_hand_grasps", search)
+    req = _request(_poly("box", 1.5))
+    state = planning.SearchState()
+    assert planning._hand_first(req, state, np.random.default_rng(0)) is None
+    (note,) = state.notes
+    assert note.startswith("the hand-first search found no four-finger configuration")
+    assert ("SLIDE_SCREEN" in note) == bool(screened)
+    assert ("43 of the 50 palm placements" in note) == bool(screened)
 
 
 def _box_held_regions(seed: int = 0):
