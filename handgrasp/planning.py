@@ -120,6 +120,7 @@ from handgrasp.ranking import (
     distinct_reached,
     rank_grasps,
     torque_length,
+    with_epsilons,
 )
 from handgrasp.regions import RegionSet, contact_regions, initial_contacts
 from handgrasp.screening import FreeFingerScreen, far_from, screened_candidates
@@ -1010,7 +1011,20 @@ def _grasps_of(
         mu=req.mu,
         centre=centre,
         length=torque_length(req.polyhedron.mesh.vertices, centre),
+        epsilons=False,
     )
+
+
+def _with_epsilons(req: PlanRequest, plan_: Plan, timings: dict[str, float]) -> Plan:
+    """``plan_`` with its grasps' epsilons (computed once, for the plan returned)."""
+    if all("epsilon" in g.quality for g in plan_.grasps):
+        return plan_
+    t0 = time.perf_counter()
+    centre = np.asarray(req.polyhedron.mesh.center_mass, dtype=float)
+    length = torque_length(req.polyhedron.mesh.vertices, centre)
+    grasps = with_epsilons(plan_.grasps, req.mu, centre, length)
+    timings["ranking"] = timings.get("ranking", 0.0) + time.perf_counter() - t0
+    return replace(plan_, grasps=grasps, timings=dict(timings))
 
 
 # --------------------------------------------------------------------------- #
@@ -1035,7 +1049,20 @@ def plan_initials(
     budget is spent.
     ``stats`` (optional) receives ``screened``: the candidates of the chosen
     grasp that passed the free-finger screen, and ``verified``: those solved.
+
+    The epsilons are computed for the grasps returned only.
     """
+    got = _plan_initials(req, initials, gen, stats)
+    return _with_epsilons(req, got, dict(got.timings))
+
+
+def _plan_initials(
+    req: PlanRequest,
+    initials: Iterable[InitialGrasp],
+    gen: np.random.Generator,
+    stats: dict[str, int] | None = None,
+) -> Plan:
+    """:func:`plan_initials` without the epsilons (left for the plan returned)."""
     timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
     picked: CandidateSet | None = None
     last: CandidateSet | None = None
@@ -1238,7 +1265,7 @@ def _attempt(
     t_initial: float,
     stats: dict[str, int] | None = None,
 ) -> Plan:
-    plan_ = plan_initials(req, initials, gen, stats)
+    plan_ = _plan_initials(req, initials, gen, stats)
     state.add({"initial": t_initial, **plan_.timings})
     return plan_
 
@@ -1539,6 +1566,7 @@ def run_strategies(
         if got is None:
             continue
         if got.feasible:
+            got = _with_epsilons(req, got, state.timings)
             return replace(got, timings=dict(state.timings), initial_source=strategy.name)
         if strategy.result and fallback is None:
             fallback = replace(got, initial_source=strategy.name)
@@ -1565,6 +1593,7 @@ def run_strategies(
                 "on the object; the hand cannot grasp it with fingertips (try --scale)"
             )
     note = "; ".join(dict.fromkeys(notes)) or fallback.note
+    fallback = _with_epsilons(req, fallback, state.timings)
     return replace(fallback, timings=dict(state.timings), note=note)
 
 

@@ -88,6 +88,7 @@ __all__ = [
     "rank_grasps",
     "reach_initial_grasp",
     "sample_hand_grasps",
+    "with_epsilons",
 ]
 
 #: Kept importable from here for compatibility; lives in :mod:`handgrasp.planning`
@@ -540,13 +541,16 @@ def rank_grasps(
     mu: float,
     centre: npt.ArrayLike,
     length: float,
+    epsilons: bool = True,
 ) -> tuple[RankedGrasp, ...]:
     """The first ``top`` grasps in the documented order, ranked 1.., with their epsilons.
 
     Sorted by the order key; within each tier (reached, gaiting) the
     distinct grasps are taken with preference for spread (module
     docstring), then that tier's duplicates in key order.
-    ``faces[g.candidate]`` is the face of each grasp's P4.
+    ``faces[g.candidate]`` is the face of each grasp's P4. With
+    ``epsilons=False`` the ``epsilon*`` keys are left for
+    :func:`with_epsilons` (the order does not depend on them).
     """
     ordered = sorted(grasps, key=_sort_key)
     distinct: list[RankedGrasp] = []
@@ -568,18 +572,31 @@ def rank_grasps(
             counts[key] = counts.get(key, 0) + 1
             kept.append(remaining.pop(pick))
         kept.extend(g for g in dupes if _sort_key(g)[:2] == tier)
-    kept = kept[: int(top)]
+    ranked = tuple(replace(g, rank=i + 1) for i, g in enumerate(kept[: int(top)]))
+    return with_epsilons(ranked, mu, centre, length) if epsilons else ranked
+
+
+def with_epsilons(
+    grasps: Sequence[RankedGrasp], mu: float, centre: npt.ArrayLike, length: float
+) -> tuple[RankedGrasp, ...]:
+    """``grasps`` with their ``epsilon*`` quality keys (NaN for unreached grasps).
+
+    Grasps that already carry them are returned as they are, so a plan's
+    epsilons are computed once, for the grasps it returns, not for the
+    rankings a planner compares and discards on the way.
+    """
     c = np.asarray(centre, dtype=float)
     cache: dict[bytes, float] = {}
     unreached = {"epsilon": math.nan, "epsilon_lift_min": math.nan}
     return tuple(
-        replace(
+        g
+        if "epsilon" in g.quality
+        else replace(
             g,
-            rank=i + 1,
             quality={
                 **g.quality,
                 **(epsilon_terms(g, mu, c, length, cache) if g.feasible else unreached),
             },
         )
-        for i, g in enumerate(kept)
+        for g in grasps
     )

@@ -9,7 +9,7 @@ from types import MappingProxyType
 import numpy as np
 import pytest
 
-from handgrasp import objects, planning
+from handgrasp import objects, planning, ranking
 from handgrasp.exceptions import InvalidArgumentError
 from handgrasp.ik.result import IKResult
 from handgrasp.planning import AUTO_STRATEGIES, GIVEN_STRATEGIES, plan
@@ -19,7 +19,9 @@ from handgrasp.ranking import (
     RankedGrasp,
     distinct_reached,
     duplicate_of,
+    epsilon_l1,
     rank_grasps,
+    with_epsilons,
 )
 from tests.ik_fixtures import check_independently, hand
 
@@ -162,6 +164,60 @@ def test_rank_grasps_dedupes_and_spreads():
         assert g.quality["epsilon"] > 0.0
     everything = rank_grasps(grasps, 5, faces=faces, mu=MU, centre=np.zeros(3), length=0.04)
     assert [g.candidate for g in everything] == [0, 4, 3, 1, 2]
+
+
+def test_epsilons_added_later_are_those_the_ranking_gives():
+    a = {"thumb": 0, "index": 1, "middle": 2, "ring": 3}
+    grasps = [
+        _grasp(0, [0.0, 0.02, 0.0], 0.9, a),
+        _grasp(1, [0.0, 0.02, 0.01], 0.87, a),
+        replace(_grasp(2, [0.0, 0.02, -0.01], 0.4, a), ik=_ik(a, feasible=False)),
+    ]
+    kw = {"faces": [3, 3, 3], "mu": MU, "centre": np.zeros(3), "length": 0.04}
+    whole = rank_grasps(grasps, 3, **kw)
+    bare = rank_grasps(grasps, 3, epsilons=False, **kw)
+    assert not any("epsilon" in g.quality for g in bare)
+    later = with_epsilons(bare, MU, np.zeros(3), 0.04)
+
+    def same(x: RankedGrasp, y: RankedGrasp) -> bool:
+        # Same grasp, same quality keys in the same order, same floats (NaN as NaN).
+        return (
+            (x.candidate, x.rank) == (y.candidate, y.rank)
+            and list(x.quality) == list(y.quality)
+            and np.array_equal(list(x.quality.values()), list(y.quality.values()), equal_nan=True)
+        )
+
+    assert len(later) == len(whole) == 3
+    assert all(same(x, y) for x, y in zip(later, whole, strict=True))
+    again = with_epsilons(later, MU, np.zeros(3), 1.0)  # another length: kept, not recomputed
+    assert all(x is y for x, y in zip(again, later, strict=True))
+    # Independent value: epsilon_l1 of the contacts themselves.
+    g = next(g for g in later if g.feasible)
+    assert g.quality["epsilon"] == epsilon_l1(g.contacts, g.normals, MU, np.zeros(3), 0.04)
+    assert math.isnan(next(g for g in later if not g.feasible).quality["epsilon"])
+
+
+def test_plans_carry_epsilons_computed_once_for_the_grasps_returned(monkeypatch):
+    calls: list[bytes] = []
+    real = ranking.epsilon_l1
+
+    def counted(points, *args, **kwargs):
+        calls.append(np.ascontiguousarray(points).tobytes())
+        return real(points, *args, **kwargs)
+
+    monkeypatch.setattr(ranking, "epsilon_l1", counted)
+    p = plan(_poly("box", 1.5), hand(), MU, top=4, rng=np.random.default_rng(0), workers=1)
+    assert p.feasible
+    for g in p.grasps:
+        assert "epsilon" in g.quality and "epsilon_lift_min" in g.quality
+    # One hull per distinct contact set of the returned grasps (four contacts and
+    # each promised triple), none for rankings built and discarded on the way.
+    want = set()
+    for g in p.feasible:
+        want.add(np.ascontiguousarray(g.contacts).tobytes())
+        for k in g.lift:
+            want.add(np.ascontiguousarray(g.contacts[[i for i in range(4) if i != k]]).tobytes())
+    assert sorted(calls) == sorted(want)
 
 
 def test_top_k_gives_k_distinct_grasps_on_the_box():
@@ -342,8 +398,8 @@ def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
             first.append(held)
         return first[0]
 
-    passes: list[list[tuple[int, int]]] = []  # per plan_initials call: (screened, reached)
-    real_pass = planning.plan_initials
+    passes: list[list[tuple[int, int]]] = []  # per pass (_plan_initials): (screened, reached)
+    real_pass = planning._plan_initials
 
     def one_pass(*args, **kwargs):
         passes.append([])
@@ -357,7 +413,7 @@ def test_next_held_grasps_are_verified_while_few_are_reached(monkeypatch):
         return out
 
     monkeypatch.setattr(planning, "held_grasp", same_hold)
-    monkeypatch.setattr(planning, "plan_initials", one_pass)
+    monkeypatch.setattr(planning, "_plan_initials", one_pass)
     monkeypatch.setattr(planning, "_verified", verified)
     top = 128
     p = plan(_poly("pentakis60", 2.0), hand(), MU, top=top, workers=1, rng=np.random.default_rng(0))
