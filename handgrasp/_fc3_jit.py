@@ -21,13 +21,22 @@ import numpy as np
 from handgrasp._fc3 import ALPHA_MAX, COLLINEAR_TOL, ITP_KAPPA1, ITP_SLACK_STEPS
 
 
+def jit_with(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``numba.njit(cache=True, nogil=True, **options)``, uncached where no cache can be written."""
+
+    def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
+        try:
+            return numba.njit(cache=True, nogil=True, **options)(fn)  # type: ignore[no-any-return]
+        except RuntimeError:
+            # No writable cache folder anywhere (read-only install, no user cache,
+            # no NUMBA_CACHE_DIR): compile once per process instead.
+            return numba.njit(nogil=True, **options)(fn)  # type: ignore[no-any-return]
+
+    return wrap
+
+
 def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
-    except RuntimeError:
-        # No writable cache folder anywhere (read-only install, no user cache,
-        # no NUMBA_CACHE_DIR): compile once per process instead.
-        return numba.njit(nogil=True)(fn)  # type: ignore[no-any-return]
+    return jit_with()(fn)
 
 
 # Frame layout per triple, shape (16,): edges e01, e02, e12 (x, y) at 0..5,

@@ -20,19 +20,12 @@ zero follows NumPy (an infinity or NaN, no exception), as the NumPy path does.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
-import numba
 import numpy as np
 
+from handgrasp._fc3_jit import jit_with
 
-def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    options: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
-    try:
-        return numba.njit(cache=True, **options)(fn)  # type: ignore[no-any-return]
-    except RuntimeError:  # no writable cache folder: compile once per process
-        return numba.njit(**options)(fn)  # type: ignore[no-any-return]
+_jit = jit_with(error_model="numpy")
 
 
 @_jit
