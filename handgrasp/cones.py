@@ -119,20 +119,20 @@ def tangent_basis(axes: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     helper = np.where(
         (np.abs(a[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     )
-    t1 = _cross(a, helper)
+    t1 = cross(a, helper)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = _cross(a, t1)
+    t2 = cross(a, t1)
     return t1, t2
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (n, 3) arrays: ``np.cross``'s products and
-    differences, in its order (the same values), without its axis handling,
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` over the last axis (length 3): its products and differences,
+    in its order (the same values, signed zeros too), without its axis handling,
     which costs more than the arithmetic on the few rows of a construction."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
     return out

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from handgrasp.cones import cross
 from handgrasp.hand_grasps import (
     HandInitial,
     find_hand_initial_grasps,
@@ -367,7 +368,7 @@ def primitive_wrenches(
         unset &= np.linalg.norm(u, axis=1) == 0.0
         if not unset.any():
             break
-    v = _cross(n, u)
+    v = cross(n, u)
     t = 2.0 * math.pi * np.arange(int(edges)) / int(edges)
     f = -n[:, None] + mu * (
         np.cos(t)[None, :, None] * u[:, None] + np.sin(t)[None, :, None] * v[:, None]
@@ -375,21 +376,9 @@ def primitive_wrenches(
     r = p - np.asarray(centre, dtype=float)
     out = np.empty((*f.shape[:2], 6))
     out[..., :3] = f
-    out[..., 3:] = _cross(np.broadcast_to(r[:, None], f.shape), f)
+    out[..., 3:] = cross(np.broadcast_to(r[:, None], f.shape), f)
     out[..., 3:] /= float(length)
     return out.reshape(-1, 6)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross(a, b)`` over the last axis (length 3), as its component formulas
-    ``a1 b2 - a2 b1`` etc. (the same products and differences, without its axis handling)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
-    return out
 
 
 def epsilon_l1(

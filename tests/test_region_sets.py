@@ -505,7 +505,7 @@ def test_ring_tables_with_empty_polygons_test_points_as_the_general_path(monkeyp
 
 def test_row_cross_products_equal_numpys():
     """The tangent bases' cross products are np.cross's values, signed zeros too."""
-    from handgrasp.cones import _cross
+    from handgrasp.cones import cross
 
     rng = np.random.default_rng(5)
     for n in (1, 3, 50):
@@ -513,9 +513,14 @@ def test_row_cross_products_equal_numpys():
         b = rng.normal(size=(n, 3))
         a[0, 1], b[0, 2], a[-1] = 0.0, -0.0, (1.0, 0.0, 0.0)
         b[-1] = (0.0, -0.0, 1.0)
-        got, want = _cross(a, b), np.cross(a, b)
+        got, want = cross(a, b), np.cross(a, b)
         np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    # Over the last axis of stacked rows too (the epsilon's torques), broadcast.
+    a = rng.normal(size=(4, 1, 3))
+    b = rng.normal(size=(4, 8, 3))
+    got = cross(np.broadcast_to(a, b.shape), b)
+    np.testing.assert_array_equal(got, np.cross(a, b))
 
 
 def _refine_rays_every_arc(rs_, ang, rad, centre, tol, radius, rounds=4):
