@@ -8,7 +8,8 @@ Stages, each a function from typed values to typed values::
     regions     regions_of         the fourth-finger regions of an initial grasp
     screen      candidates_of      P4 candidates, screened by the free finger's reach
     IK          solve_candidates   the precision-grasp IK of each candidate
-    rank        rank_grasps        exact lift sets, quality, order (:mod:`handgrasp.ranking`)
+    rank        order_grasps       exact lift sets, quality, order (:mod:`handgrasp.ranking`);
+                with_epsilons      the epsilons, once, for the plan returned
 
 :func:`plan_initials` composes regions -> screen -> IK -> rank for a stream
 of initial grasps. :func:`plan` runs the strategies of :data:`AUTO_STRATEGIES`
@@ -118,7 +119,7 @@ from handgrasp.ranking import (
     RankedGrasp,
     default_workers,
     distinct_reached,
-    rank_grasps,
+    order_grasps,
     torque_length,
     with_epsilons,
 )
@@ -987,7 +988,8 @@ def _grasps_of(
     fours: list[tuple[np.ndarray, np.ndarray]],
     results: dict[int, IKResult],
 ) -> tuple[RankedGrasp, ...]:
-    """Exact lift sets of the solved candidates, then :func:`~handgrasp.ranking.rank_grasps`."""
+    """Exact lift sets of the solved candidates, then :func:`~handgrasp.ranking.order_grasps`
+    (the epsilons are added to the plan returned: :func:`_with_epsilons`)."""
     solved = sorted(results)
     if not solved:
         return ()
@@ -1003,16 +1005,7 @@ def _grasps_of(
                 k, pts4, nrm4, prop.liftable, margins, results[k], cands.chosen[k].score, req.mu
             )
         )
-    centre = np.asarray(req.polyhedron.mesh.center_mass, dtype=float)
-    return rank_grasps(
-        grasps,
-        req.top,
-        faces=[c.face for c in cands.chosen],
-        mu=req.mu,
-        centre=centre,
-        length=torque_length(req.polyhedron.mesh.vertices, centre),
-        epsilons=False,
-    )
+    return order_grasps(grasps, req.top, faces=[c.face for c in cands.chosen])
 
 
 def _with_epsilons(req: PlanRequest, plan_: Plan, timings: dict[str, float]) -> Plan:

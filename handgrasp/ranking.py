@@ -84,6 +84,7 @@ __all__ = [
     "find_hand_initial_grasps",
     "grasp_quality",
     "hold_initial_grasp",
+    "order_grasps",
     "plan",  # noqa: F822 (lazy, see __getattr__)
     "primitive_wrenches",
     "rank_grasps",
@@ -530,16 +531,22 @@ def rank_grasps(
     mu: float,
     centre: npt.ArrayLike,
     length: float,
-    epsilons: bool = True,
 ) -> tuple[RankedGrasp, ...]:
-    """The first ``top`` grasps in the documented order, ranked 1.., with their epsilons.
+    """The first ``top`` grasps in the documented order, ranked 1.., with their epsilons
+    (:func:`order_grasps`, then :func:`with_epsilons`)."""
+    return with_epsilons(order_grasps(grasps, top, faces=faces), mu, centre, length)
+
+
+def order_grasps(
+    grasps: Sequence[RankedGrasp], top: int, *, faces: Sequence[int]
+) -> tuple[RankedGrasp, ...]:
+    """The first ``top`` grasps in the documented order, ranked 1.., without epsilons.
 
     Sorted by the order key; within each tier (reached, gaiting) the
     distinct grasps are taken with preference for spread (module
     docstring), then that tier's duplicates in key order.
-    ``faces[g.candidate]`` is the face of each grasp's P4. With
-    ``epsilons=False`` the ``epsilon*`` keys are left for
-    :func:`with_epsilons` (the order does not depend on them).
+    ``faces[g.candidate]`` is the face of each grasp's P4. The order does
+    not depend on the epsilons, which :func:`with_epsilons` adds.
     """
     ordered = sorted(grasps, key=_sort_key)
     distinct: list[RankedGrasp] = []
@@ -561,8 +568,7 @@ def rank_grasps(
             counts[key] = counts.get(key, 0) + 1
             kept.append(remaining.pop(pick))
         kept.extend(g for g in dupes if _sort_key(g)[:2] == tier)
-    ranked = tuple(replace(g, rank=i + 1) for i, g in enumerate(kept[: int(top)]))
-    return with_epsilons(ranked, mu, centre, length) if epsilons else ranked
+    return tuple(replace(g, rank=i + 1) for i, g in enumerate(kept[: int(top)]))
 
 
 def with_epsilons(

@@ -20,6 +20,7 @@ from handgrasp.ranking import (
     distinct_reached,
     duplicate_of,
     epsilon_l1,
+    order_grasps,
     rank_grasps,
     with_epsilons,
 )
@@ -175,7 +176,7 @@ def test_epsilons_added_later_are_those_the_ranking_gives():
     ]
     kw = {"faces": [3, 3, 3], "mu": MU, "centre": np.zeros(3), "length": 0.04}
     whole = rank_grasps(grasps, 3, **kw)
-    bare = rank_grasps(grasps, 3, epsilons=False, **kw)
+    bare = order_grasps(grasps, 3, faces=kw["faces"])
     assert not any("epsilon" in g.quality for g in bare)
     later = with_epsilons(bare, MU, np.zeros(3), 0.04)
 
