@@ -391,7 +391,8 @@ def sample_hand_grasps(
 
     def screen(pts: np.ndarray, nrm: np.ndarray) -> bool:
         # Whether the first contacts of a slide hold a triple closing with more friction.
-        ok = bool(_closing_triples(SLIDE_SCREEN_MU * mu, pts, nrm, trip_roles, spacing).any())
+        tri_pts, tri_nrm = _triples(pts, nrm, trip_roles)
+        ok = bool(_closing_triples(SLIDE_SCREEN_MU * mu, tri_pts, tri_nrm, spacing).any())
         counts["screened"] += not ok
         return ok
 
@@ -454,16 +455,22 @@ def sample_hand_grasps(
     return out
 
 
-def _closing_triples(
-    mu: float,
-    pts4: np.ndarray,
-    nrm4: np.ndarray,
-    trip_roles: list[tuple[int, int, int]],
-    spacing: float,
-) -> np.ndarray:
-    """Per triple of ``trip_roles``: its contacts ``spacing`` apart and exactly force closure."""
+def _triples(
+    pts4: np.ndarray, nrm4: np.ndarray, trip_roles: list[tuple[int, int, int]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The contacts and normals of each triple of ``trip_roles``, shape (t, 3, 3) each."""
     tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
     tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
+    return tri_pts, tri_nrm
+
+
+def _closing_triples(
+    mu: float, tri_pts: np.ndarray, tri_nrm: np.ndarray, spacing: float
+) -> np.ndarray:
+    """Per triple: its contacts ``spacing`` apart and exactly force closure.
+
+    (Both tests reject; the cheaper one, most often failing, first.)
+    """
     d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
     ok: np.ndarray = d.min(axis=1) >= spacing
     if ok.any():
@@ -495,11 +502,8 @@ def _choose_triple(
     for i, f in enumerate(faces4):
         towards = surface.centroid(int(f)) - pts4[i]
         pts4[i] = pts4[i] + CONTACT_INSET_M * towards / max(np.linalg.norm(towards), 1e-12)
-    tri_pts = np.stack([pts4[list(t)] for t in trip_roles])
-    tri_nrm = np.stack([nrm4[list(t)] for t in trip_roles])
-    d = np.linalg.norm(tri_pts[:, [0, 0, 1]] - tri_pts[:, [1, 2, 2]], axis=2)
-    ok = d.min(axis=1) >= spacing
-    ok &= force_closure_triples(tri_pts, tri_nrm, mu, margin=False).is_force_closure
+    tri_pts, tri_nrm = _triples(pts4, nrm4, trip_roles)
+    ok = _closing_triples(mu, tri_pts, tri_nrm, spacing)
     # (Both tests reject; the cheaper one, most often failing, first.)
     if not ok.any() or np.any(surface.nearest(pts4)[1] != faces4):
         return None
@@ -761,9 +765,15 @@ class _Surface:
         if kernel is None:
             closest, faces, _d = self.polyhedron.locate(points)
             return closest, faces
-        pts = np.asarray(points, dtype=float).reshape(-1, 3)
-        slack = self.slack + 1e-12 * (float(np.abs(pts).max()) if len(pts) else 0.0)
-        closest, picked = kernel.pad_fit(self.index.triangles, self.boxes, pts, None, slack)
+        return self.fit(kernel, np.asarray(points, dtype=float).reshape(-1, 3), None)
+
+    def fit(
+        self, kernel: Any, points: np.ndarray, terms: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The compiled pad fit (:func:`handgrasp._pad_fit_jit.pad_fit`): per point, the
+        closest point and face of the triangle of least distance plus ``terms``."""
+        slack = self.slack + 1e-12 * (float(np.abs(points).max()) if len(points) else 0.0)
+        closest, picked = kernel.pad_fit(self.index.triangles, self.boxes, points, terms, slack)
         return closest, self.polyhedron.triangle_faces[picked]
 
     def centroid(self, face: int) -> np.ndarray:
@@ -824,9 +834,7 @@ def _pad_fit_points(
     angle = (PAD_FIT_M_PER_RAD * np.arccos(cos))[:, tri_faces]
     kernel = compiled("_pad_fit_jit")
     if kernel is not None:
-        slack = surface.slack + 1e-12 * float(np.abs(centres).max())
-        closest, picked = kernel.pad_fit(tris, surface.boxes, centres, angle, slack)
-        return closest, tri_faces[picked]
+        return surface.fit(kernel, centres, angle)
     if k * m <= _PAD_FIT_ALL:
         rows, cols = np.divmod(np.arange(k * m), m)
     else:
