@@ -37,6 +37,16 @@ def box_mesh() -> trimesh.Trimesh:
     return trimesh.creation.box((0.06, 0.05, 0.04))
 
 
+def random_q(pm: PinocchioHandModel, rng: np.random.Generator) -> np.ndarray:
+    """A random in-limit configuration near the origin (unit free-flyer quaternion)."""
+    q = pin.neutral(pm.model)
+    q[:3] = rng.normal(scale=0.05, size=3)
+    quat = rng.normal(size=4)
+    q[3:7] = quat / np.linalg.norm(quat)
+    q[7:] = rng.uniform(pm.lower, pm.upper)
+    return q
+
+
 def frustum_mesh() -> trimesh.Trimesh:
     """12-sided frustum: 12 side faces + top + bottom = 14 planar faces."""
     k = np.arange(12) * 2 * math.pi / 12

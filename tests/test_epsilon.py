@@ -226,16 +226,21 @@ def test_hull_planes_only_equal_the_convex_hull_planes(monkeypatch):
 
     import handgrasp.ranking as ranking
 
-    rng = np.random.default_rng(32)
+    def cases():
+        # Four-contact grasps and triples; every third with every force along +x
+        # (the origin outside the hull). The same cases on each call.
+        rng = np.random.default_rng(32)
+        for trial in range(24):
+            points, normals = _box_grasp(rng)
+            if trial % 3 == 0:
+                points[:, 0], normals = -0.03, np.tile([-1.0, 0.0, 0.0], (4, 1))
+            if trial % 2:
+                points, normals = points[:3], normals[:3]
+            centre = rng.normal(0.0, 0.002, 3)
+            yield points, normals, centre, torque_length(points, centre) * 1.5
+
     eps_fast, seen = [], set()
-    for trial in range(24):
-        points, normals = _box_grasp(rng)
-        if trial % 3 == 0:  # every force along +x: the origin is outside the hull
-            points[:, 0], normals = -0.03, np.tile([-1.0, 0.0, 0.0], (4, 1))
-        if trial % 2:
-            points, normals = points[:3], normals[:3]
-        centre = rng.normal(0.0, 0.002, 3)
-        length = torque_length(points, centre) * 1.5
+    for points, normals, centre, length in cases():
         w = primitive_wrenches(points, normals, MU, centre, length)
         planes = ranking._hull_equations(w)
         assert planes is not None
@@ -244,13 +249,5 @@ def test_hull_planes_only_equal_the_convex_hull_planes(monkeypatch):
         seen.add(eps_fast[-1] > 0.0)
     assert seen == {True, False}  # inside and outside cases
     monkeypatch.setattr(ranking, "HULL_PLANES_ONLY", False)
-    rng = np.random.default_rng(32)
-    for trial in range(24):
-        points, normals = _box_grasp(rng)
-        if trial % 3 == 0:  # every force along +x: the origin is outside the hull
-            points[:, 0], normals = -0.03, np.tile([-1.0, 0.0, 0.0], (4, 1))
-        if trial % 2:
-            points, normals = points[:3], normals[:3]
-        centre = rng.normal(0.0, 0.002, 3)
-        length = torque_length(points, centre) * 1.5
+    for trial, (points, normals, centre, length) in enumerate(cases()):
         assert epsilon_l1(points, normals, MU, centre, length) == eps_fast[trial]

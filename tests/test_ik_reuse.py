@@ -14,16 +14,7 @@ import pinocchio as pin
 from handgrasp.ik._placements import placement_rows
 from handgrasp.ik.collision import CollisionChecker
 from handgrasp.ik.pinocchio_backend import PinocchioHandModel
-from tests.ik_fixtures import box_mesh, hand
-
-
-def _random_q(pm: PinocchioHandModel, rng: np.random.Generator) -> np.ndarray:
-    q = pin.neutral(pm.model)
-    q[:3] = rng.normal(scale=0.05, size=3)
-    quat = rng.normal(size=4)
-    q[3:7] = quat / np.linalg.norm(quat)
-    q[7:] = rng.uniform(pm.lower, pm.upper)
-    return q
+from tests.ik_fixtures import box_mesh, hand, random_q
 
 
 def test_frame_rows_follow_every_update() -> None:
@@ -34,7 +25,7 @@ def test_frame_rows_follow_every_update() -> None:
     assert not rows.flags.writeable
     rng = np.random.default_rng(5)
     for _ in range(10):
-        pin.framesForwardKinematics(pm.model, pm.data, _random_q(pm, rng))
+        pin.framesForwardKinematics(pm.model, pm.data, random_q(pm, rng))
         ref = np.array([pm.data.oMf[k].homogeneous[:3] for k in range(pm.model.nframes)])
         assert np.array_equal(rows, ref)
 
@@ -45,7 +36,7 @@ def test_geometry_rows_follow_every_update() -> None:
     gdata = checker.create_data()
     rng = np.random.default_rng(6)
     for _ in range(10):
-        pin.framesForwardKinematics(pm.model, pm.data, _random_q(pm, rng))
+        pin.framesForwardKinematics(pm.model, pm.data, random_q(pm, rng))
         checker.update(pm.model, pm.data, gdata)
         ref = np.array([gdata.oMg[k].homogeneous for k in range(checker.n_hand)])
         frames = checker.hand_frames(gdata)
@@ -58,7 +49,7 @@ def test_tip_poses_equal_per_frame_reads() -> None:
     rng = np.random.default_rng(7)
     other = pm.model.createData()  # a data of its own is read frame by frame
     for _ in range(10):
-        q = _random_q(pm, rng)
+        q = random_q(pm, rng)
         pos, axes = pm.tip_poses(pm.data, q)
         pos_other, axes_other = pm.tip_poses(other, q)
         pin.framesForwardKinematics(pm.model, pm.data, q)
@@ -90,7 +81,7 @@ def test_jacobian_kinematics_place_frames_as_forward_kinematics() -> None:
     ref, jac = model.createData(), model.createData()
     rng = np.random.default_rng(9)
     for _ in range(50):
-        q = _random_q(pm, rng)
+        q = random_q(pm, rng)
         q[3:7] *= 1.0 + rng.normal(scale=1e-9)  # a quaternion a little off unit, as in the loop
         pin.framesForwardKinematics(model, ref, q)
         pin.computeJointJacobians(model, jac, q)

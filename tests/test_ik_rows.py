@@ -27,16 +27,7 @@ from handgrasp.ik.pinocchio_backend import (
     warm_starts,
 )
 from handgrasp.ik.tolerances import IKTolerances
-from tests.ik_fixtures import box_mesh, hand
-
-
-def _random_q(pm: PinocchioHandModel, rng: np.random.Generator) -> np.ndarray:
-    q = pin.neutral(pm.model)
-    q[:3] = rng.normal(scale=0.05, size=3)
-    quat = rng.normal(size=4)
-    q[3:7] = quat / np.linalg.norm(quat)
-    q[7:] = rng.uniform(pm.lower, pm.upper)
-    return q
+from tests.ik_fixtures import box_mesh, hand, random_q
 
 
 def _carried(pm: PinocchioHandModel, q: np.ndarray, joint: int, local: np.ndarray) -> np.ndarray:
@@ -67,7 +58,7 @@ def test_tip_and_pad_rows_match_finite_differences(active):
     layout = work.rows(active)
     rng = np.random.default_rng(5)
     for _ in range(3):
-        q = _random_q(pm, rng)
+        q = random_q(pm, rng)
         data = pm.data
         pin.computeJointJacobians(pm.model, data, q)
         pin.updateFramePlacements(pm.model, data)
@@ -91,7 +82,7 @@ def test_collision_rows_match_finite_differences():
     h = hand()
     pm = PinocchioHandModel.for_hand(h)
     rng = np.random.default_rng(11)
-    q = _random_q(pm, rng)
+    q = random_q(pm, rng)
     data = pm.data
     pin.computeJointJacobians(pm.model, data, q)
     pairs = [(5, 0), (9, 13), (17, 1), (3, 8)]  # (joint, other joint); 0: a fixed world point
@@ -219,7 +210,7 @@ def test_hand_centres_follow_each_update():
     gdata = checker.create_data()
     rng = np.random.default_rng(2)
     for _ in range(3):
-        q = _random_q(pm, rng)
+        q = random_q(pm, rng)
         pin.framesForwardKinematics(pm.model, pm.data, q)
         checker.update(pm.model, pm.data, gdata)
         ref = np.array([gdata.oMg[i].translation for i in range(checker.n_hand)])
@@ -239,7 +230,7 @@ def test_near_arrays_are_the_proximity_lists():
     skip = checker.tips_of(["thumb", "index"])
     seen = 0
     for _ in range(40):
-        q = _random_q(pm, rng)
+        q = random_q(pm, rng)
         q[:3] = rng.normal(scale=0.05, size=3)  # the palm about the box: many near pairs
         pin.framesForwardKinematics(pm.model, pm.data, q)
         for margin in (2e-3, 0.05):
