@@ -77,11 +77,11 @@ SLIDE_PRECHECK = True
 #: slide its contacts towards faces that give no grasp). It still counts as a
 #: placement tried (``give_up``, ``more``): the placements slid are slid exactly as
 #: without the screen, so the search finds what it finds without it, less the
-#: grasps of the placements not slid. Over 40 searches (10 meshes of
-#: ``benchmarks/bench_plan.py`` x 4 seeds) the screen at 1.5 x mu lost none of the 58
-#: grasps found without it and slid 49 % of the placements (at 1.0 x mu: 6 lost,
-#: their first contacts closing only with more friction). False: every placement
-#: tried is slid.
+#: grasps of the placements not slid. In one-off searches on the meshes of
+#: ``benchmarks/bench_plan.py`` the screen at 1.5 x mu lost none of the grasps found
+#: without it and skipped about half of the placements, where 1.0 x mu lost some
+#: (their first contacts closing only with more friction); ``bench_plan_seeds.py``
+#: gives the same plans with it. False: every placement tried is slid.
 SLIDE_SCREEN = True
 SLIDE_SCREEN_MU = 1.5
 #: Hand-first search: DLS iterations per sliding round, and of the final round.
