@@ -412,7 +412,7 @@ def epsilon_l1(
 
 
 #: Read only the hull's facet planes from scipy's qhull wrapper (no volume and
-#: area, which ``ConvexHull`` also computes: about a sixth of the time in 6-D);
+#: area, which ``ConvexHull`` also computes at a cost in 6-D);
 #: False, or a scipy without that wrapper, builds a ``ConvexHull``. Both run
 #: the same qhull on the same points and options, so the planes are the same.
 HULL_PLANES_ONLY = True
