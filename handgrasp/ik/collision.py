@@ -81,6 +81,8 @@ __all__ = [
 #: (one pair alone costs about 1.4 times its share of the batched call, read-out
 #: included: 2.9 against 2.1 us on a 64-piece mug).
 BROAD_PHASE_SHARE = 0.5
+#: :meth:`CollisionChecker._collide` has not read the kernels since the last update.
+_UNREAD = object()
 
 
 @dataclass(frozen=True)
@@ -604,6 +606,8 @@ class CollisionChecker:
         self._frame_rows: np.ndarray | None = None
         self._frame_template = np.zeros((n_hand, 4, 4))
         self._frame_template[:, 3, 3] = 1.0
+        #: The compiled kernels (or None) as read at the last update (:meth:`_collide`).
+        self._kernels: Any = _UNREAD
 
     @staticmethod
     def for_hand(hand: Hand, model: Any, obstacle: trimesh.Trimesh | None) -> CollisionChecker:
@@ -677,6 +681,18 @@ class CollisionChecker:
         self._tip_have.fill(False)
         self._object_bound = self._finger_bound = self._bounds = None
         self._centres = self._frames = None
+        self._kernels = _UNREAD
+
+    def _collide(self, gdata: Any) -> Any:
+        """``compiled("ik._collide_jit")``, read once per placement update of ``gdata``
+        (:meth:`_forget`): the queries of one update ask it several times, and reading the
+        switch costs an environment lookup each time; a change of ``HANDGRASP_JIT`` takes
+        effect at the next :meth:`update`."""
+        self._known(gdata)
+        kernels = self._kernels
+        if kernels is _UNREAD:
+            kernels = self._kernels = compiled("ik._collide_jit")
+        return kernels
 
     def _known(self, gdata: Any) -> None:
         """Make the per-update memory that of ``gdata`` (a query on other data starts afresh)."""
@@ -1017,7 +1033,7 @@ class CollisionChecker:
         if self.object is None:
             return none
         slack = self.BOUND_SLACK
-        kernels = compiled("ik._collide_jit")
+        kernels = self._collide(gdata)
         if kernels is not None:
             # The plane bounds against each primitive's own shape, compiled: cheap and
             # tight enough that they pay at any count (see _tight_bounds).
@@ -1104,7 +1120,7 @@ class CollisionChecker:
         tips = self._tips_near(gdata, margin, frozenset())
         tip_least = float(self._tip_d[tips].min()) if len(tips) else math.inf
         tips_kept = tips[self._tip_d[tips] < below]
-        kernels = compiled("ik._collide_jit")
+        kernels = self._collide(gdata)
         if kernels is not None:
             tight = self._tight_bounds(kernels, gdata, margin, self.mesh_tips)
             geoms = (tight.min(axis=1) < math.inf).nonzero()[0]
@@ -1191,7 +1207,7 @@ class CollisionChecker:
         """Rows of ``finger_pairs`` closer than ``margin`` (measured), in order."""
         if len(self.finger_pairs) == 0:
             return np.zeros(0, dtype=int)
-        kernels = compiled("ik._collide_jit")
+        kernels = self._collide(gdata)
         if kernels is not None:
             # Sphere bound below margin (as below), then the box-axis bound (compiled).
             bound = np.empty(len(self._ff_pair))
@@ -1239,7 +1255,7 @@ class CollisionChecker:
         unit = norm > 1e-12
         direction[unit] /= norm[unit, None]
         fields = (
-            np.array([res.min_distance for res in picked]).reshape(-1),
+            self._exact[pairs],  # each measured at this update: the results' min_distance
             np.array([res.getNearestPoint1() for res in picked]).reshape(-1, 3),
             np.array([res.getNearestPoint2() for res in picked]).reshape(-1, 3),
             direction,

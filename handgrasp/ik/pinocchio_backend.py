@@ -303,16 +303,21 @@ def _evaluate(
     starts: int,
     gdata: Any,
     placed: bool,
+    kinematic: tuple[np.ndarray, np.ndarray, list[str], float] | None = None,
 ) -> IKResult:
     """:func:`evaluate`; with ``placed``, the caller guarantees that ``pm.data`` holds the
     kinematics of ``q`` and ``gdata`` (not None) the checker's last update at them (as
     :func:`_solve_from` leaves them when it converges): neither is computed again, and
     the distances measured since that update are reused (a distance depends on the
-    placements only, see :meth:`CollisionChecker.create_data`)."""
+    placements only, see :meth:`CollisionChecker.create_data`). ``kinematic``: what
+    :func:`_kinematic_reasons` returned for ``q`` just before (``pm.data`` then holds the
+    kinematics of ``q``), not computed again; its list of reasons is extended."""
     model = pm.model
     data = pm.data
     roles = pm.roles
-    err, angle, reasons, margin = _kinematic_reasons(pm, q, targets, tolerances, placed=placed)
+    if kinematic is None:
+        kinematic = _kinematic_reasons(pm, q, targets, tolerances, placed=placed)
+    err, angle, reasons, margin = kinematic
     min_distance = math.nan
     if checker is not None:
         if gdata is None:
@@ -365,8 +370,10 @@ def _kinematic_reasons(
     pos, axes = pm.tip_reads(pm.data) if placed else pm.tip_poses(pm.data, q)
     roles = pm.roles
     active = np.asarray(targets.active, dtype=bool)
-    err = np.where(active, np.linalg.norm(pos - targets.centres, axis=1), 0.0)
-    cosang = np.clip(np.einsum("ij,ij->i", axes, targets.inward), -1.0, 1.0)
+    gap = pos - targets.centres
+    # np.linalg.norm(gap, axis=1) and np.clip's values, without their Python wrappers
+    err = np.where(active, np.sqrt(np.add.reduce(gap * gap, 1)), 0.0)
+    cosang = np.minimum(np.maximum(np.einsum("ij,ij->i", axes, targets.inward), -1.0), 1.0)
     angle = np.where(active, np.arccos(cosang), 0.0)
     reasons: list[str] = []
     for role, e in zip(roles, err, strict=True):
@@ -380,7 +387,7 @@ def _kinematic_reasons(
                 f" > {math.degrees(limit):.1f} deg"
             )
     qj = q[7:]
-    margin = float(np.min(np.minimum(qj - pm.lower, pm.upper - qj)))
+    margin = float(np.minimum.reduce(np.minimum(qj - pm.lower, pm.upper - qj)))
     if margin < -tolerances.joint_limit_rad:
         bad = [
             n
@@ -965,7 +972,12 @@ def solve_pinocchio(
             starts += warm_starts(pm, targets, rng, max_starts - 1)
     tried = 0
 
-    def judge(q: np.ndarray, k: int, placed: bool = False) -> IKResult:
+    def judge(
+        q: np.ndarray,
+        k: int,
+        placed: bool = False,
+        kinematic: tuple[np.ndarray, np.ndarray, list[str], float] | None = None,
+    ) -> IKResult:
         return _evaluate(
             pm,
             q,
@@ -978,6 +990,7 @@ def solve_pinocchio(
             starts=k,
             gdata=work.gdata,
             placed=placed,
+            kinematic=kinematic,
         )
 
     # Per start: (badness or a lower bound of it, start number, q, result or None).
@@ -994,15 +1007,16 @@ def solve_pinocchio(
         total_it += its
         # Converged: the kinematics and collision placements of q are current.
         placed = work.placed is q
+        kinematic = None
         if lazy:
-            err, _angle, reasons, _margin = _kinematic_reasons(
-                pm, q, targets, tolerances, placed=placed
-            )
+            kinematic = _kinematic_reasons(pm, q, targets, tolerances, placed=placed)
+            err, _angle, reasons, _margin = kinematic
             if reasons:
                 bound = float(len(reasons)) + max(float(e * 1e3) for e in err)
                 judged.append((bound, k, q, None))
                 continue
-        res = judge(q, k, placed)
+        # pm.data holds the kinematics of q (placed, or just computed for ``kinematic``).
+        res = judge(q, k, placed, kinematic)
         judged.append((res.badness(), k, q, res))
         if res.feasible:
             best = res
