@@ -1098,11 +1098,46 @@ class CollisionChecker:
     def hand_object_least(
         self, gdata: Any, margin: float, below: float
     ) -> tuple[float, list[Proximity]]:
+        """:meth:`_least_parts` with its entries as :class:`Proximity` (see there)."""
+        least, kept, kept_pairs, tips_kept = self._least_parts(gdata, margin, below)
+        return least, self._merged(
+            self._hand_object_proximities(gdata, kept, kept_pairs), tips_kept
+        )
+
+    def hand_object_least_named(
+        self, gdata: Any, margin: float, below: float
+    ) -> tuple[float, list[tuple[str, float]]]:
+        """:meth:`hand_object_least` with each entry as its (name, distance) only.
+
+        The same least distance and, entry for entry in the same order, the
+        same names and distances, without reading the witness points and
+        directions from coal (what a verdict's reasons need).
+        """
+        least, kept, kept_pairs, tips_kept = self._least_parts(gdata, margin, below)
+        names, exact = self.hand_names, self._exact
+        pieces = [
+            (g, (names[g], float(exact[pair])))
+            for g, pair in zip(kept.tolist(), kept_pairs.tolist(), strict=True)
+        ]
+        if not len(tips_kept):
+            return least, [entry for _g, entry in pieces]
+        tip_ids = self._tip_ids.tolist()
+        both = pieces + [
+            (tip_ids[i], (names[tip_ids[i]], float(self._tip_d[i]))) for i in tips_kept.tolist()
+        ]
+        if pieces:
+            both.sort(key=lambda entry: entry[0])  # as _merged
+        return least, [entry for _g, entry in both]
+
+    def _least_parts(
+        self, gdata: Any, margin: float, below: float
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """What a verdict reads of ``hand_object(gdata, margin)``, measuring fewer pairs.
 
         Returns the least distance [m] of its entries (``margin`` when it has
         none) and its entries whose distance is below ``below`` (taken no more
-        than ``margin``), in its order: the same values, bit for bit, as
+        than ``margin``), in its order (here as the primitives, their collision
+        pairs and the indices of the mesh tips kept): the same values, bit for bit, as
         reading them off :meth:`hand_object`. That query measures, per
         primitive, every piece that could be its nearest; here, with the same
         bounds (the larger of the sphere and :meth:`_plane_bounds`, slack
@@ -1115,8 +1150,9 @@ class CollisionChecker:
         bounds the pieces' search too.
         """
         below = min(below, margin)
+        none = np.zeros(0, dtype=int)
         if self.object is None:
-            return margin, []
+            return margin, none, none, none
         tips = self._tips_near(gdata, margin, frozenset())
         tip_least = float(self._tip_d[tips].min()) if len(tips) else math.inf
         tips_kept = tips[self._tip_d[tips] < below]
@@ -1132,7 +1168,7 @@ class CollisionChecker:
             geoms = np.flatnonzero(live)
         if not len(geoms):
             least = tip_least if tip_least < margin else margin
-            return least, self._merged([], tips_kept)
+            return least, none, none, tips_kept
         slack = self.BOUND_SLACK
         if kernels is not None:
             bound = tight[geoms]
@@ -1173,9 +1209,7 @@ class CollisionChecker:
         # A primitive closer than ``below``: every piece nearer than its least-bound one was
         # measured (its bound is lower), so its nearest measured piece is its nearest.
         kept, kept_pairs = self._nearest(geoms, pairs, exact, below)
-        return least, self._merged(
-            self._hand_object_proximities(gdata, kept, kept_pairs), tips_kept
-        )
+        return least, kept, kept_pairs, tips_kept
 
     @staticmethod
     def _nearest(
@@ -1187,6 +1221,16 @@ class CollisionChecker:
         rows = np.arange(len(geoms))
         keep = exact[rows, best_piece] < margin
         return geoms[keep], pairs[rows[keep], best_piece[keep]]
+
+    def finger_finger_named(self, gdata: Any, margin: float) -> list[tuple[str, float]]:
+        """:meth:`finger_finger` as (name, distance) per entry, in its order, without the
+        witness points and directions (read from coal one by one)."""
+        fingers, exact = self.hand_finger, self._exact
+        out = []
+        for i in self._finger_near(gdata, margin).tolist():
+            ga, gb, pair = self.finger_pairs[i].tolist()
+            out.append((f"{fingers[ga]}/{fingers[gb]}", float(exact[pair])))
+        return out
 
     def finger_finger(self, gdata: Any, margin: float) -> list[Proximity]:
         """Pairs of primitives on different fingers closer than ``margin`` [m]."""

@@ -327,14 +327,18 @@ def _evaluate(
         if checker.object is not None:
             # The least distance of hand_object(gdata, 0.05) (0.05 without any) and its
             # entries deeper than the tolerance, measuring only the pairs they depend on.
-            min_distance, deep = checker.hand_object_least(gdata, 0.05, -tolerances.penetration_m)
-            for p in sorted(deep, key=lambda p: p.distance):
-                reasons.append(f"penetration: {p.name} {-p.distance * 1e3:.1f} mm")
+            # (name, distance) entries only: the witness points are not needed here.
+            min_distance, deep = checker.hand_object_least_named(
+                gdata, 0.05, -tolerances.penetration_m
+            )
+            for name, distance in sorted(deep, key=lambda p: p[1]):
+                reasons.append(f"penetration: {name} {-distance * 1e3:.1f} mm")
         seen: set[str] = set()
-        for p in checker.finger_finger(gdata, tolerances.finger_clearance_m):
-            if p.distance < tolerances.finger_clearance_m and p.name not in seen:
-                seen.add(p.name)
-                reasons.append(f"finger_collision: {p.name}")
+        clearance = tolerances.finger_clearance_m
+        for name, distance in checker.finger_finger_named(gdata, clearance):
+            if distance < clearance and name not in seen:
+                seen.add(name)
+                reasons.append(f"finger_collision: {name}")
     xyzw = q[3:7] / np.linalg.norm(q[3:7])
     return IKResult(
         feasible=not reasons,
