@@ -246,6 +246,26 @@ def settle_free_finger(
     return None, [points[i] for i in tried]
 
 
+def _cell_count(points: np.ndarray, gap: float) -> int:
+    """How many cubes of side ``gap`` (a grid from the origin) the points (m, 3) fall in.
+
+    ``len(np.unique(np.floor(points / gap), axis=0))``, counted on one integer key
+    per point (the cube's indices from the least one, mixed by the cube counts
+    per axis) instead of sorting rows.
+    """
+    if not len(points):
+        return 0
+    cube = np.floor(points / gap)
+    low = cube.min(axis=0)
+    span = cube.max(axis=0) - low + 1.0
+    if float(np.prod(span)) >= 2.0**62:  # too many cubes for one int64 key: rows
+        return len(np.unique(cube, axis=0))
+    idx = (cube - low).astype(np.int64)
+    sizes = span.astype(np.int64)
+    key = (idx[:, 0] * sizes[1] + idx[:, 1]) * sizes[2] + idx[:, 2]
+    return len(np.unique(key))
+
+
 class PalmScreens:
     """Free-finger screens from several palm poses, as one ``accept`` filter.
 
@@ -326,7 +346,7 @@ class PalmScreens:
         far = self._far_mask(self.frees[0], points)  # the hint's screen: its contacts, spacing
         spots: list[np.ndarray] = []
         for _ in range(SETTLE_SPOTS):
-            cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
+            cells = _cell_count(points[ok], gap)
             if cells >= 2 * self.top:
                 break
             pick = far & far_from(points, np.array(spots), SETTLE_SPREAD_M) if spots else far

@@ -170,3 +170,21 @@ def test_settling_gives_up_when_the_first_spot_does_not_settle(monkeypatch, scri
     assert len(seen) == calls
     assert all(n > 0 for n in seen)
     assert len(screens.settled) == sum(script[:calls])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cell_count_is_the_number_of_distinct_cube_rows(seed):
+    from handgrasp.screening import _cell_count
+
+    rng = np.random.default_rng(seed)
+    gap = 0.004
+    for m in (0, 1, 7, 300):
+        pts = rng.uniform(-0.1, 0.1, (m, 3))
+        # Points on cube faces, on both sides of the origin, and repeated points.
+        pts[: m // 3] = np.round(pts[: m // 3] / gap) * gap
+        pts[m // 3 : m // 2] = pts[: m // 2 - m // 3]
+        expected = len(np.unique(np.floor(pts / gap), axis=0)) if m else 0
+        assert _cell_count(pts, gap) == expected
+    # Cubes too many for one integer key: the row count.
+    wide = np.array([[0.0, 0.0, 0.0], [1e20, 1e20, 1e20], [1e20, 1e20, 1e20], [-1.0, 2.0, 3.0]])
+    assert _cell_count(wide, gap) == 3

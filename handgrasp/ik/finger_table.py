@@ -84,11 +84,25 @@ def _times(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
     return out.reshape(rot.shape)
 
 
-def _turn(rot: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """``rot[i] @ R(axis, theta[i])`` by Rodrigues: R = I + sin K + (1 - cos) K^2."""
+def _cross_matrix(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cross-product matrix K of ``axis`` and K^2 (the Rodrigues terms of :func:`_turn`)."""
     k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return k, k @ k
+
+
+def _turn(
+    rot: np.ndarray,
+    axis: np.ndarray,
+    theta: np.ndarray,
+    cross: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """``rot[i] @ R(axis, theta[i])`` by Rodrigues: R = I + sin K + (1 - cos) K^2.
+
+    ``cross``: :func:`_cross_matrix` of ``axis`` when the caller has it.
+    """
+    k, kk = _cross_matrix(axis) if cross is None else cross
     s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
-    return rot + s * _times(rot, k) + (1.0 - c) * _times(rot, k @ k)
+    return rot + s * _times(rot, k) + (1.0 - c) * _times(rot, kk)
 
 
 @dataclass(frozen=True)
@@ -321,6 +335,8 @@ class FingerTable:
         self._planes_memo: tuple[object, np.ndarray, np.ndarray] | None = None
         #: (id(planes), palm pose) -> (planes, its planes in the palm frame, their scales).
         self._pose_memo: dict[tuple[int, bytes, bytes], tuple[object, Any, Any]] = {}
+        #: Finger index -> its chain's constants (:meth:`_links`).
+        self._link_memo: dict[int, tuple[list[tuple[Any, ...]], np.ndarray, np.ndarray]] = {}
 
     def _finger(self, role: str) -> _Finger:
         if role not in self._fingers:
@@ -336,28 +352,54 @@ class FingerTable:
             joint = int(model.parents[joint])
         return chain[::-1]
 
+    def _links(self, i: int) -> tuple[list[tuple[Any, ...]], np.ndarray, np.ndarray]:
+        """Finger ``i``'s chain as read from the model, once per finger: per joint its
+        placement's translation and rotation, its axis and :func:`_cross_matrix`; the
+        tip frame's translation and its pad axis in the last joint's frame.
+
+        :meth:`skeleton` runs :meth:`_fk` on one configuration per call, where
+        reading these off the Pinocchio model cost more than the arithmetic.
+        """
+        hit = self._link_memo.get(i)
+        if hit is not None:
+            return hit
+        model = self._pm.model
+        links: list[tuple[Any, ...]] = []
+        for j in self._chain(i):
+            place = model.jointPlacements[j]
+            axis = _axis_of(model.joints[j])
+            links.append(
+                (
+                    np.array(place.translation, dtype=float),
+                    np.array(place.rotation, dtype=float),
+                    axis,
+                    _cross_matrix(axis),
+                )
+            )
+        tip = model.frames[self._pm.tip_frames[i]].placement
+        tip_axis = np.asarray(tip.rotation) @ np.asarray(self._pm.pad_axes[i], dtype=float)
+        hit = self._link_memo[i] = (links, np.array(tip.translation, dtype=float), tip_axis)
+        return hit
+
     def _fk(self, i: int, values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sphere centres (n, 3), pad axes (n, 3) and skeleton points (n, s, 3), palm frame.
 
         The skeleton is the finger's joint origins after the first, the tip
         centre, and three points evenly inside each segment between them.
         """
-        model = self._pm.model
-        frame = model.frames[self._pm.tip_frames[i]]
+        links, tip_translation, tip_axis = self._links(i)
         n = len(values)
         rot = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
         pos = np.zeros((n, 3))
         origins = []
-        for k, j in enumerate(self._chain(i)):
-            place = model.jointPlacements[j]
-            pos = pos + rot @ np.asarray(place.translation)
+        for k, (translation, rotation, axis, cross) in enumerate(links):
+            pos = pos + rot @ translation
             if k > 0:
                 origins.append(pos)
-            rot = _times(rot, np.asarray(place.rotation))
-            rot = _turn(rot, _axis_of(model.joints[j]), values[:, k])
-        tip = frame.placement
-        centres = pos + rot @ np.asarray(tip.translation)
-        axes = rot @ (np.asarray(tip.rotation) @ np.asarray(self._pm.pad_axes[i], dtype=float))
+            rot = _times(rot, rotation)
+            rot = _turn(rot, axis, values[:, k], cross)
+        centres = pos + rot @ tip_translation
+        axes = rot @ tip_axis
         nodes = [*origins, centres]
         between = [u + t * (v - u) for u, v in itertools.pairwise(nodes) for t in (0.25, 0.5, 0.75)]
         return centres, axes, np.stack(nodes + between, axis=1)
