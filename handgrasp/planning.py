@@ -518,17 +518,21 @@ def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
     """The hand's fourth contact as a P4 candidate, when a region holds it."""
     from handgrasp.selection import selection_score
 
-    lift = regions.lift_at(hint.fourth[None], [hint.fourth_face])[0]
-    if not lift:
-        return None
     poly = regions.polyhedron
     face = poly.faces[hint.fourth_face]
-    uv = face.to_plane(hint.fourth[None])
-    index = next(
-        k
-        for k, r in enumerate(regions.regions)
-        if r.face == hint.fourth_face and shapely.contains_xy(r.polygon, uv[:, 0], uv[:, 1])[0]
-    )
+    uv = face.to_plane(np.asarray(hint.fourth, dtype=float)[None])
+    # The lift set promised there (RegionSet.lift_at's union over the regions of the
+    # face holding the point, the same tests) and the first of those regions, in
+    # one pass over the regions.
+    promised: set[int] = set()
+    index = -1
+    for k, r in enumerate(regions.regions):
+        if r.face == hint.fourth_face and shapely.contains_xy(r.polygon, uv[:, 0], uv[:, 1])[0]:
+            promised.update(r.lift)
+            index = k if index < 0 else index
+    lift = tuple(sorted(promised))
+    if not lift:
+        return None
     normal = np.asarray(face.normal, dtype=float)[None]
     scores, lp = selection_score(
         regions.contacts.points, regions.contacts.normals, hint.fourth[None], normal, poly.size

@@ -17,6 +17,7 @@ verdict.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import replace
 
 import numpy as np
@@ -51,6 +52,11 @@ def far_from(points: np.ndarray, contacts: np.ndarray, spacing: float) -> np.nda
     return np.sqrt(least) >= spacing
 
 
+#: body_planes of convex objects, per polyhedron while it lives (the same list every
+#: time, so that the finger table's memo of its stacked planes holds across screens).
+_CONVEX_PLANES: weakref.WeakKeyDictionary[Polyhedron, list[tuple[np.ndarray, np.ndarray]]] = (
+    weakref.WeakKeyDictionary()
+)
 #: body_planes of non-convex meshes by decomposition digest (a few meshes per process).
 _BODY_PLANES: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
 _BODY_PLANES_KEPT = 16
@@ -59,7 +65,8 @@ _BODY_PLANES_KEPT = 16
 def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     """The object as convex pieces, each as its face planes (normals, offsets).
 
-    A convex object is one piece, its own faces; a non-convex one is the
+    A convex object is one piece, its own faces (the same read-only arrays for one
+    polyhedron every time); a non-convex one is the
     convex decomposition the collision checks use (computed once per mesh),
     each piece's hull planes from qhull, computed once per decomposition and
     process (the same read-only arrays are returned every time).
@@ -69,8 +76,13 @@ def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     from handgrasp.ik.collision import object_geometry
 
     if polyhedron.mesh.is_convex:
-        offsets = np.array([f.offset for f in polyhedron.faces])
-        return [(np.asarray(polyhedron.normals, dtype=float), offsets)]
+        own = _CONVEX_PLANES.get(polyhedron)
+        if own is None:
+            normals = np.array(polyhedron.normals, dtype=float)
+            offsets = np.array([f.offset for f in polyhedron.faces])
+            normals.flags.writeable = offsets.flags.writeable = False
+            own = _CONVEX_PLANES[polyhedron] = [(normals, offsets)]
+        return own
     geometry = object_geometry(polyhedron.mesh)
     pieces = _BODY_PLANES.get(geometry.digest)
     if pieces is None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -137,15 +138,9 @@ def select_candidates(
     spacing = 0.02 * poly.size if min_spacing is None else float(min_spacing)
     contacts, normals = regions.contacts.points, regions.contacts.normals
     if len(regions.regions) <= _MANY_REGIONS:
-        pts_l, nrm_l, reg_l = [], [], []
-        geoms = np.array([r.polygon for r in regions.regions], dtype=object)
-        inside = _Inside(geoms)
-        # Each region's emptiness, area and box from one shapely call each (the
-        # values _sample_polygon reads off the polygon one by one).
-        usable = ~shapely.is_empty(geoms)
-        area = shapely.area(geoms)
-        usable[usable] = area[usable] > 0.0
-        boxes = shapely.bounds(geoms).tolist()
+        pts_l, reg_l, counts = [], [], []
+        setup = _setup(regions)
+        inside, usable, area, boxes = setup.inside, setup.usable, setup.area, setup.boxes
         for r_idx, region in enumerate(regions.regions):
             if not usable[r_idx]:
                 continue
@@ -154,13 +149,14 @@ def select_candidates(
             )
             if not len(uv):
                 continue
-            face = poly.faces[region.face]
-            pts_l.append(face.from_plane(uv))
-            nrm_l.append(np.broadcast_to(np.asarray(face.normal, dtype=float), (len(uv), 3)))
-            reg_l.append(np.full(len(uv), r_idx))
+            pts_l.append(poly.faces[region.face].from_plane(uv))
+            reg_l.append(r_idx)
+            counts.append(len(uv))
         if not pts_l:
             return []
-        pts, n4, reg = np.vstack(pts_l), np.vstack(nrm_l), np.concatenate(reg_l)
+        pts = np.vstack(pts_l)
+        reg = np.repeat(np.array(reg_l, dtype=int), counts)
+        n4 = setup.normals[reg]
     else:
         pts, n4, reg = _sample_many(regions, int(samples_per_region) * _MANY_REGIONS, rng)
         if not len(pts):
@@ -255,12 +251,10 @@ def _sample_many(
 
     The inside test is an :class:`_Inside` of the regions' polygons.
     """
-    geoms = np.array([r.polygon for r in regions.regions], dtype=object)
-    within = _Inside(geoms)
-    area = shapely.area(geoms)
+    setup = _setup(regions)
+    geoms, within, area, bounds = setup.geoms, setup.inside, setup.area, setup.bounds
     faces = np.array([r.face for r in regions.regions])
     fa = regions.polyhedron.face_arrays
-    bounds = shapely.bounds(geoms)
     box = np.maximum((bounds[:, 2] - bounds[:, 0]) * (bounds[:, 3] - bounds[:, 1]), 1e-300)
     low, width = bounds[:, :2].copy(), bounds[:, 2:] - bounds[:, :2]
     reg_l, uv_l = [], []
@@ -290,6 +284,49 @@ def _sample_many(
     uv = np.vstack(uv_l)[:total]
     pts = fa.from_plane(faces[reg], uv)
     return pts, fa.normals[faces[reg]], reg
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What the draws of :func:`select_candidates` read off a region set's polygons."""
+
+    geoms: np.ndarray  # (r,) the regions' polygons (objects)
+    inside: _Inside  # their inside test
+    usable: np.ndarray  # (r,) bool: not empty, area > 0
+    area: np.ndarray  # (r,)
+    bounds: np.ndarray  # (r, 4) shapely.bounds
+    boxes: list[Any]  # bounds as lists of floats
+    normals: np.ndarray  # (r, 3) outward normal of each region's face
+
+
+#: Per region set, per compiled-or-not (:class:`_Inside` reads the switch when made):
+#: its :class:`_Setup`, made once. The screen and the fill-in of an initial grasp
+#: draw in the same regions, and a region set lives as long as its plan needs it.
+_SETUPS: weakref.WeakKeyDictionary[RegionSet, dict[bool, _Setup]] = weakref.WeakKeyDictionary()
+
+
+def _setup(regions: RegionSet) -> _Setup:
+    """The :class:`_Setup` of ``regions`` (kept while the region set lives)."""
+    jit = compiled("_sets_jit") is not None
+    per = _SETUPS.setdefault(regions, {})
+    hit = per.get(jit)
+    if hit is not None:
+        return hit
+    geoms = np.array([r.polygon for r in regions.regions], dtype=object)
+    # Each region's emptiness, area and box from one shapely call each (the
+    # values _sample_polygon reads off the polygon one by one).
+    usable = ~shapely.is_empty(geoms)
+    area = shapely.area(geoms)
+    usable[usable] = area[usable] > 0.0
+    bounds = shapely.bounds(geoms)
+    faces = regions.polyhedron.faces
+    normals = np.array(
+        [np.asarray(faces[r.face].normal, dtype=float) for r in regions.regions], dtype=float
+    ).reshape(-1, 3)
+    for a in (usable, area, bounds, normals):
+        a.flags.writeable = False
+    hit = per[jit] = _Setup(geoms, _Inside(geoms), usable, area, bounds, bounds.tolist(), normals)
+    return hit
 
 
 class _Inside:

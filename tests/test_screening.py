@@ -188,3 +188,35 @@ def test_cell_count_is_the_number_of_distinct_cube_rows(seed):
     # Cubes too many for one integer key: the row count.
     wide = np.array([[0.0, 0.0, 0.0], [1e20, 1e20, 1e20], [1e20, 1e20, 1e20], [-1.0, 2.0, 3.0]])
     assert _cell_count(wide, gap) == 3
+
+
+def test_hint_candidate_lift_is_the_region_sets_lift_at():
+    # _hint_candidate reads the lift set and the region off the regions in one pass;
+    # RegionSet.lift_at (the union over the regions holding the point) is the reference,
+    # the region the first one holding it, the point outside every region no candidate.
+    from dataclasses import replace
+
+    import shapely
+
+    from handgrasp.planning import _hint_candidate
+    from handgrasp.selection import select_candidates
+
+    poly, _req, held, regions = _box_held()
+    hint = held.hints[0]
+    drawn = select_candidates(regions, 24, rng=np.random.default_rng(4), min_spacing=0.0)
+    assert len(drawn) == 24
+    outside = replace(hint, fourth=np.asarray(poly.mesh.bounds[1], dtype=float) * 10.0)
+    assert _hint_candidate(regions, outside) is None
+    for c in drawn:
+        moved = replace(hint, fourth=c.point, fourth_face=c.face)
+        got = _hint_candidate(regions, moved)
+        expected = regions.lift_at(c.point[None], [c.face])[0]
+        assert got is not None and got.lift == expected
+        uv = poly.faces[c.face].to_plane(c.point[None])
+        first = next(
+            k
+            for k, r in enumerate(regions.regions)
+            if r.face == c.face and shapely.contains_xy(r.polygon, uv[0, 0], uv[0, 1])
+        )
+        assert got.region == first
+        np.testing.assert_array_equal(got.point, poly.faces[c.face].from_plane(uv)[0])

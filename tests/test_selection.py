@@ -443,3 +443,25 @@ def test_sample_many_matches_plain_rounds(monkeypatch, jit):
         np.testing.assert_array_equal(normals, fa.normals[faces])
         assert len(reg) == total
         assert a.bit_generator.state == b.bit_generator.state
+
+
+def test_draw_setup_is_kept_per_region_set_and_per_path(monkeypatch, regions):
+    """The polygons' arrays are made once per region set and compiled-or-not switch:
+    the same object on the same path, the inside test of the path it was made on,
+    read-only, and the values shapely gives."""
+    from handgrasp._fc3 import compiled
+    from handgrasp.selection import _setup
+
+    first = _setup(regions)
+    assert _setup(regions) is first
+    assert (first.inside.rings is not None) == (compiled("_sets_jit") is not None)
+    geoms = np.array([r.polygon for r in regions.regions], dtype=object)
+    np.testing.assert_array_equal(first.area, shapely.area(geoms))
+    np.testing.assert_array_equal(first.bounds, shapely.bounds(geoms))
+    assert first.boxes == shapely.bounds(geoms).tolist()
+    faces = regions.polyhedron.faces
+    np.testing.assert_array_equal(first.normals, [faces[r.face].normal for r in regions.regions])
+    assert not first.area.flags.writeable and not first.normals.flags.writeable
+    monkeypatch.setenv("HANDGRASP_JIT", "0")
+    other = _setup(regions)
+    assert other is not first and other.inside.rings is None and _setup(regions) is other
