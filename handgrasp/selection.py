@@ -252,7 +252,7 @@ def _sample_many(
     The inside test is an :class:`_Inside` of the regions' polygons.
     """
     setup = _setup(regions)
-    geoms, within, area, bounds = setup.geoms, setup.inside, setup.area, setup.bounds
+    within, area, bounds = setup.inside, setup.area, setup.bounds
     faces = np.array([r.face for r in regions.regions])
     fa = regions.polyhedron.face_arrays
     box = np.maximum((bounds[:, 2] - bounds[:, 0]) * (bounds[:, 3] - bounds[:, 1]), 1e-300)
@@ -261,16 +261,21 @@ def _sample_many(
     need = total
     # Share of box draws that land inside their region, for regions drawn by area.
     accept = float(np.sum(area * area / box) / np.sum(area))
+    share = area / area.sum()
+    if not np.all(np.isfinite(share)):
+        raise ValueError("the regions have no area to draw points by")
+    by_area = _AreaDraw(share)
     for _ in range(8):
         # Draw regions by area, then a point in each drawn region's box; keep those inside.
         k = math.ceil(2 * need / max(accept, 1e-3))
-        r = rng.choice(len(geoms), size=k, p=area / area.sum())
+        u = rng.random(k)  # rng.choice(len(geoms), size=k, p=share)'s draws
         unit = rng.random((k, 2))
         # Only the first ``need`` points inside are kept: the draws are placed and
-        # tested in slices, in order, up to the slice where they are reached.
+        # tested in slices, in order, up to the slice where they are reached (the
+        # regions of the later draws are not looked up).
         step = max(1, math.ceil(1.25 * need / max(accept, 1e-3)))
         for lo in range(0, k, step):
-            rs = r[lo : lo + step]
+            rs = by_area.regions(u[lo : lo + step])
             uv = low[rs] + unit[lo : lo + step] * width[rs]
             inside = within(rs, uv)
             reg_l.append(rs[inside])
@@ -284,6 +289,41 @@ def _sample_many(
     uv = np.vstack(uv_l)[:total]
     pts = fa.from_plane(faces[reg], uv)
     return pts, fa.normals[faces[reg]], reg
+
+
+#: Buckets of [0, 1) of :class:`_AreaDraw`'s lookup (a power of two: ``u * B`` is exact).
+_AREA_BUCKETS = 4096
+
+
+class _AreaDraw:
+    """``rng.choice(n, size=k, p=share)`` as its draws and their lookup, in parts.
+
+    NumPy's choice with probabilities takes ``k`` doubles ``u`` from ``rng.random``
+    and returns ``cdf.searchsorted(u, side="right")`` of ``cdf = share.cumsum()``
+    divided by its last value; :meth:`regions` is that lookup for some of the ``u``
+    (:func:`_sample_many` needs the regions of the first draws only). The index is
+    the number of ``cdf`` values ``<= u``; a bucket ``[b / B, (b + 1) / B)`` of
+    ``[0, 1)`` where that number cannot change (none of ``cdf`` inside it) answers
+    from a table, the others by ``searchsorted``: the same integers.
+    """
+
+    def __init__(self, share: np.ndarray) -> None:
+        cdf = np.asarray(share, dtype=float).cumsum()
+        cdf /= cdf[-1]
+        self.cdf = cdf
+        edges = np.arange(_AREA_BUCKETS + 1, dtype=float) / _AREA_BUCKETS
+        #: Per bucket: the index at its lower end, and at (just below) its upper end.
+        self.low = cdf.searchsorted(edges[:-1], side="right")
+        self.high = cdf.searchsorted(edges[1:], side="left")
+
+    def regions(self, u: np.ndarray) -> np.ndarray:
+        """``cdf.searchsorted(u, side="right")`` of draws ``u`` in [0, 1)."""
+        bucket = (u * _AREA_BUCKETS).astype(np.int64)
+        out = self.low[bucket]
+        open_ = np.flatnonzero(out != self.high[bucket])
+        if len(open_):
+            out[open_] = self.cdf.searchsorted(u[open_], side="right")
+        return out
 
 
 @dataclass(frozen=True)

@@ -465,3 +465,28 @@ def test_draw_setup_is_kept_per_region_set_and_per_path(monkeypatch, regions):
     monkeypatch.setenv("HANDGRASP_JIT", "0")
     other = _setup(regions)
     assert other is not first and other.inside.rings is None and _setup(regions) is other
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_area_draw_is_numpys_choice_by_probabilities(seed):
+    """_AreaDraw's lookup of rng.random's draws is rng.choice(n, p=share) bit for bit
+    (shares with zeros, tiny and dominant ones; bucket edges drawn exactly), and takes
+    the draws choice takes."""
+    from handgrasp.selection import _AREA_BUCKETS, _AreaDraw
+
+    rng = np.random.default_rng(seed)
+    for n in (1, 2, 7, 300, 5000):
+        area = rng.exponential(1.0, n) ** rng.uniform(1, 6)
+        area[rng.random(n) < 0.2] = 0.0
+        area[0] = max(area[0], 1e-300)
+        share = area / area.sum()
+        a, b = np.random.default_rng(seed + 10), np.random.default_rng(seed + 10)
+        want = a.choice(n, size=4000, p=share)
+        u = b.random(4000)
+        draw = _AreaDraw(share)
+        np.testing.assert_array_equal(draw.regions(u), want)
+        assert a.bit_generator.state == b.bit_generator.state
+        # Draws on the bucket edges and on the cdf values themselves.
+        edges = np.arange(_AREA_BUCKETS) / _AREA_BUCKETS
+        for x in (edges, draw.cdf[draw.cdf < 1.0], np.nextafter(draw.cdf[draw.cdf > 0], 0)):
+            np.testing.assert_array_equal(draw.regions(x), draw.cdf.searchsorted(x, side="right"))
