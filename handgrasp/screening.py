@@ -346,8 +346,12 @@ class PalmScreens:
         if not len(todo):
             return
         got, joints = free.screen(points[todo], normals[todo], self._far_mask(free, points)[todo])
-        for i in np.flatnonzero(got):
-            self.memo[points[todo[i]].tobytes()] = (free, joints[i])
+        if got.any():
+            # Each accepted point's bytes (its row's tobytes(), taken from one view of
+            # the rows) -> this screen and its joints, in the points' order.
+            rows = np.ascontiguousarray(points[todo[got]], dtype=float)
+            keys = rows.view(np.dtype((np.void, rows.itemsize * 3))).reshape(-1).tolist()
+            self.memo.update(zip(keys, [(free, j) for j in joints[got]], strict=True))
         ok[todo[got]] = True
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
