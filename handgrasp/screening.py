@@ -350,7 +350,8 @@ class PalmScreens:
             # Each accepted point's bytes (its row's tobytes(), taken from one view of
             # the rows) -> this screen and its joints, in the points' order.
             rows = np.ascontiguousarray(points[todo[got]], dtype=float)
-            keys = rows.view(np.dtype((np.void, rows.itemsize * 3))).reshape(-1).tolist()
+            view = rows.view(np.dtype((np.void, rows.itemsize * 3))).reshape(-1)
+            keys: list[bytes] = view.tolist()  # type: ignore[assignment]  # void rows: bytes
             self.memo.update(zip(keys, [(free, j) for j in joints[got]], strict=True))
         ok[todo[got]] = True
 
