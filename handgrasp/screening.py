@@ -17,6 +17,7 @@ verdict.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import replace
 
 import numpy as np
@@ -51,6 +52,11 @@ def far_from(points: np.ndarray, contacts: np.ndarray, spacing: float) -> np.nda
     return np.sqrt(least) >= spacing
 
 
+#: body_planes of convex objects, per polyhedron while it lives (the same list every
+#: time, so that the finger table's memo of its stacked planes holds across screens).
+_CONVEX_PLANES: weakref.WeakKeyDictionary[Polyhedron, list[tuple[np.ndarray, np.ndarray]]] = (
+    weakref.WeakKeyDictionary()
+)
 #: body_planes of non-convex meshes by decomposition digest (a few meshes per process).
 _BODY_PLANES: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
 _BODY_PLANES_KEPT = 16
@@ -59,7 +65,8 @@ _BODY_PLANES_KEPT = 16
 def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     """The object as convex pieces, each as its face planes (normals, offsets).
 
-    A convex object is one piece, its own faces; a non-convex one is the
+    A convex object is one piece, its own faces (the same read-only arrays for one
+    polyhedron every time); a non-convex one is the
     convex decomposition the collision checks use (computed once per mesh),
     each piece's hull planes from qhull, computed once per decomposition and
     process (the same read-only arrays are returned every time).
@@ -69,8 +76,13 @@ def body_planes(polyhedron: Polyhedron) -> list[tuple[np.ndarray, np.ndarray]]:
     from handgrasp.ik.collision import object_geometry
 
     if polyhedron.mesh.is_convex:
-        offsets = np.array([f.offset for f in polyhedron.faces])
-        return [(np.asarray(polyhedron.normals, dtype=float), offsets)]
+        own = _CONVEX_PLANES.get(polyhedron)
+        if own is None:
+            normals = np.array(polyhedron.normals, dtype=float)
+            offsets = np.array([f.offset for f in polyhedron.faces])
+            normals.flags.writeable = offsets.flags.writeable = False
+            own = _CONVEX_PLANES[polyhedron] = [(normals, offsets)]
+        return own
     geometry = object_geometry(polyhedron.mesh)
     pieces = _BODY_PLANES.get(geometry.digest)
     if pieces is None:
@@ -246,6 +258,26 @@ def settle_free_finger(
     return None, [points[i] for i in tried]
 
 
+def _cell_count(points: np.ndarray, gap: float) -> int:
+    """How many cubes of side ``gap`` (a grid from the origin) the points (m, 3) fall in.
+
+    ``len(np.unique(np.floor(points / gap), axis=0))``, counted on one integer key
+    per point (the cube's indices from the least one, mixed by the cube counts
+    per axis) instead of sorting rows.
+    """
+    if not len(points):
+        return 0
+    cube = np.floor(points / gap)
+    low = cube.min(axis=0)
+    span = cube.max(axis=0) - low + 1.0
+    if float(np.prod(span)) >= 2.0**62:  # too many cubes for one int64 key: rows
+        return len(np.unique(cube, axis=0))
+    idx = (cube - low).astype(np.int64)
+    sizes = span.astype(np.int64)
+    key = (idx[:, 0] * sizes[1] + idx[:, 1]) * sizes[2] + idx[:, 2]
+    return len(np.unique(key))
+
+
 class PalmScreens:
     """Free-finger screens from several palm poses, as one ``accept`` filter.
 
@@ -314,8 +346,13 @@ class PalmScreens:
         if not len(todo):
             return
         got, joints = free.screen(points[todo], normals[todo], self._far_mask(free, points)[todo])
-        for i in np.flatnonzero(got):
-            self.memo[points[todo[i]].tobytes()] = (free, joints[i])
+        if got.any():
+            # Each accepted point's bytes (its row's tobytes(), taken from one view of
+            # the rows) -> this screen and its joints, in the points' order.
+            rows = np.ascontiguousarray(points[todo[got]], dtype=float)
+            view = rows.view(np.dtype((np.void, rows.itemsize * 3))).reshape(-1)
+            keys: list[bytes] = view.tolist()  # type: ignore[assignment]  # void rows: bytes
+            self.memo.update(zip(keys, [(free, j) for j in joints[got]], strict=True))
         ok[todo[got]] = True
 
     def accept(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -326,7 +363,7 @@ class PalmScreens:
         far = self._far_mask(self.frees[0], points)  # the hint's screen: its contacts, spacing
         spots: list[np.ndarray] = []
         for _ in range(SETTLE_SPOTS):
-            cells = len(np.unique(np.floor(points[ok] / gap), axis=0)) if ok.any() else 0
+            cells = _cell_count(points[ok], gap)
             if cells >= 2 * self.top:
                 break
             pick = far & far_from(points, np.array(spots), SETTLE_SPREAD_M) if spots else far
