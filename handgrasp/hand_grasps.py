@@ -39,9 +39,11 @@ __all__ = [
     "HandInitial",
     "configuration_of",
     "find_hand_initial_grasps",
+    "finger_cosines",
     "finger_spacing",
     "hold_initial_grasp",
     "reach_initial_grasp",
+    "rigid_fit_residuals",
     "sample_hand_grasps",
     "touchable_triangles",
 ]
@@ -168,11 +170,13 @@ def find_hand_initial_grasps(
     triples = np.asarray(pts).reshape(-1, 3, 3)
     face_triples = faces.reshape(-1, 3)
     d = np.linalg.norm(triples[:, [0, 0, 1]] - triples[:, [1, 2, 2]], axis=2)
-    keep = (d.min(axis=1) >= finger_spacing(hand)) & (d.max(axis=1) <= span)
+    spaced = (d.min(axis=1) >= finger_spacing(hand)) & (d.max(axis=1) <= span)
+    # The normal tests below only for the spaced triples (the same answers per triple).
+    triples, face_triples = triples[spaced], face_triples[spaced]
     # A thumb opposing two fingers: some contact whose normal is at least 120 deg
     # from the other two normals.
     cos, opposed, thumb = _thumb_opposition(polyhedron.normals[face_triples])
-    keep &= opposed.min(axis=1) <= -0.5
+    keep = opposed.min(axis=1) <= -0.5
     # The two fingers facing the thumb sit side by side, as on a human or
     # Allegro hand: their normals within 60 deg and their contacts at most
     # three fingertip spacings apart (fingers are nearly parallel).
@@ -360,18 +364,7 @@ def sample_hand_grasps(
     # Back off along the approach until no joint origin nor sphere centre is inside.
     body = np.concatenate([centres, origins], axis=1)
     approach = rot[:, :, 0]
-    offset = np.zeros(n)
-    todo = np.arange(n)
-    for _ in range(BACKOFF_STEPS):
-        world = (
-            np.einsum("nij,nkj->nki", rot[todo], body[todo])
-            + (trans[todo] - offset[todo, None] * approach[todo])[:, None]
-        )
-        inside = polyhedron.mesh.contains(world.reshape(-1, 3)).reshape(len(todo), -1).any(axis=1)
-        todo = todo[inside]
-        if not len(todo):
-            break
-        offset[todo] += BACKOFF_STEP_M
+    offset = _back_off(polyhedron.mesh, rot, trans, body, approach, centres.shape[1])
     trans = trans - offset[:, None] * approach
     world_c = np.einsum("nij,nkj->nki", rot, centres) + trans[:, None]
     world_a = np.einsum("nij,nkj->nki", rot, axes)
@@ -453,6 +446,63 @@ def sample_hand_grasps(
         tally.update(counts)
     out.sort(key=lambda h: -h.margin)
     return out
+
+
+#: Hand-first back-off: the sphere centres of a placement are tested for containment
+#: first, and its joint origins only when none of its centres is inside (in the same
+#: containment call as the next placements' centres, so there are about as many calls
+#: as back-off steps). A placement moves when any of its points is inside, and the
+#: containment test is per point, so the offsets are those of testing every point at
+#: each step (tested); the centres start at the object's centroid, so most placements
+#: are decided by their four centres. False: every point tested at each step.
+BACKOFF_CENTRES_FIRST = True
+
+
+def _back_off(
+    mesh: trimesh.Trimesh,
+    rot: np.ndarray,
+    trans: np.ndarray,
+    body: np.ndarray,
+    approach: np.ndarray,
+    first: int,
+) -> np.ndarray:
+    """Per placement, the offset [m] along ``-approach`` at which none of its ``body``
+    points (palm frame, (n, k, 3); the first ``first`` of them tested first, see
+    :data:`BACKOFF_CENTRES_FIRST`) is inside ``mesh``: :data:`BACKOFF_STEP_M` steps
+    while one is, at most :data:`BACKOFF_STEPS` tests. Shape (n,)."""
+    n = len(body)
+    offset = np.zeros(n)
+
+    def world(rows: np.ndarray) -> np.ndarray:
+        return (
+            np.einsum("nij,nkj->nki", rot[rows], body[rows])
+            + (trans[rows] - offset[rows, None] * approach[rows])[:, None]
+        )
+
+    if not BACKOFF_CENTRES_FIRST:
+        todo = np.arange(n)
+        for _ in range(BACKOFF_STEPS):
+            pts = world(todo)
+            todo = todo[mesh.contains(pts.reshape(-1, 3)).reshape(len(todo), -1).any(axis=1)]
+            if not len(todo):
+                break
+            offset[todo] += BACKOFF_STEP_M
+        return offset
+    tests = np.zeros(n, dtype=int)
+    heads = np.arange(n)  # placements whose centres are tested next, at their offset
+    tails = np.arange(0)  # placements whose other points are, at the same offset
+    while len(heads) or len(tails):
+        pts_h = world(heads)[:, :first].reshape(-1, 3)
+        pts_t = world(tails)[:, first:].reshape(-1, 3)
+        inside = np.asarray(mesh.contains(np.concatenate([pts_h, pts_t])), dtype=bool)
+        in_h = inside[: len(pts_h)].reshape(len(heads), first).any(axis=1)
+        in_t = inside[len(pts_h) :].reshape(len(tails), -1 if len(tails) else 0).any(axis=1)
+        moved = np.sort(np.concatenate([heads[in_h], tails[in_t]]))
+        tails = heads[~in_h]
+        tests[moved] += 1
+        offset[moved] += BACKOFF_STEP_M
+        heads = moved[tests[moved] < BACKOFF_STEPS]
+    return offset
 
 
 def _triples(
@@ -546,6 +596,56 @@ TRIPLE_STARTS = 2
 TRIPLE_PROBE = 2
 
 
+#: Three-finger stage: the finger pairs of a triple are ordered by their rigid fits
+#: computed together (:func:`rigid_fit_residuals`, one batch of 3 x 3 SVDs for every
+#: pair and posture) instead of one warm-start call per pair; the same residuals up to
+#: rounding, hence the same order (tested). False: one
+#: :func:`~handgrasp.ik.pinocchio_backend.warm_starts` call per pair.
+SHARED_FITS = True
+#: The distance [m] along the pad axes and inward normals of the points the IK's warm
+#: starts fit (``reach`` in :func:`~handgrasp.ik.pinocchio_backend.warm_starts`).
+FIT_REACH_M = 0.03
+
+
+def rigid_fit_residuals(pm: Any, targets: list[Any]) -> np.ndarray:
+    """Per ``GraspTargets``, the smallest rigid-fit RMS residual [m] over the named postures.
+
+    The residual :func:`~handgrasp.ik.pinocchio_backend.warm_starts` sorts its
+    starts by (its first start's), for every target set at once: per posture,
+    the weighted Kabsch fit of the posture's sphere centres and pad points
+    (:meth:`~handgrasp.ik.pinocchio_backend.PinocchioHandModel.fit_sources`)
+    onto the targets and points :data:`FIT_REACH_M` along the inward normals,
+    the RMS distance of all eight points after the fit. Shape (len(targets),).
+    """
+    if not targets:
+        return np.zeros(0)
+    dst, w, cs, centred_t, src = [], [], [], [], []
+    per = 0
+    for t in targets:
+        d = np.vstack([t.centres, t.centres + FIT_REACH_M * t.inward])
+        sources = pm.fit_sources(FIT_REACH_M, tuple(t.active))
+        per = len(sources)
+        for _q, fs in sources:
+            dst.append(d)
+            w.append(fs.w)
+            cs.append(fs.cs)
+            centred_t.append(fs.centred_t)
+            src.append(fs.src)
+    d_all, w_all = np.array(dst), np.array(w)
+    cd = np.einsum("kr,krd->kd", w_all, d_all)
+    h = np.array(centred_t) @ ((d_all - cd[:, None]) * w_all[:, :, None])
+    u, _s, vt = np.linalg.svd(h)
+    v = np.swapaxes(vt, 1, 2)
+    ut = np.swapaxes(u, 1, 2)
+    flip = np.ones((len(h), 3))
+    flip[:, 2] = np.sign(np.linalg.det(v @ ut))
+    rot = (v * flip[:, None, :]) @ ut
+    trans = cd - np.einsum("kij,kj->ki", rot, np.array(cs))
+    gap = np.array(src) @ np.swapaxes(rot, 1, 2) + trans[:, None] - d_all
+    res = np.sqrt(np.einsum("krd,krd->k", gap, gap) / gap.shape[1])
+    return np.asarray(res.reshape(len(targets), per).min(axis=1))
+
+
 def _between(hand: Hand, a: str, b: str) -> bool:
     """Whether a third non-thumb finger sits between fingers ``a`` and ``b`` on the hand."""
     order = [r for r in hand.roles if r != "thumb"]
@@ -563,6 +663,15 @@ def _thumb_opposition(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     cos = np.einsum("kid,kjd->kij", normals, normals)
     opposed = np.stack([cos[:, t, _OTHERS[t]].max(axis=1) for t in range(3)], axis=1)
     return cos, opposed, np.argmin(opposed, axis=1)
+
+
+def finger_cosines(normals: np.ndarray) -> np.ndarray:
+    """Per triple (its contacts' unit normals, (k, 3, 3)), the cosine between the normals
+    of its two finger contacts: the two other than the thumb, the contact whose normal
+    opposes the others most (:func:`hold_initial_grasp`'s thumb). Shape (k,)."""
+    cos, _opposed, thumb = _thumb_opposition(np.asarray(normals, dtype=float))
+    rows = np.arange(len(cos))
+    return np.asarray(cos[rows, _OTHERS[thumb, 0], _OTHERS[thumb, 1]])
 
 
 def _thumb_first(normals: np.ndarray) -> list[int]:
@@ -629,15 +738,20 @@ def hold_initial_grasp(
     pts, nrm = snapped.points[order], snapped.normals[order]
     faces = tuple(int(f) for f in np.asarray(snapped.faces)[order])
     pm = PinocchioHandModel.for_hand(hand)
-    fits = []
+    pairs = []
     gap = float(np.linalg.norm(pts[1] - pts[2]))
     for a, b in TRIPLE_FINGER_PAIRS:
         if _between(hand, a, b) and gap < 2.0 * finger_spacing(hand):
             continue  # the free finger, between the two, would have no room for P4
         assignment = {"thumb": 0, a: 1, b: 2}
-        targets = GraspTargets.build(hand, pts, nrm, mu, assignment)
-        fit = warm_starts(pm, targets, rng, len(hand.postures))[0][0]
-        fits.append((fit, a, b, targets))
+        pairs.append((a, b, GraspTargets.build(hand, pts, nrm, mu, assignment)))
+    if SHARED_FITS:
+        residuals = rigid_fit_residuals(pm, [t for _a, _b, t in pairs])
+    else:
+        residuals = np.array(
+            [warm_starts(pm, t, rng, len(hand.postures))[0][0] for *_p, t in pairs]
+        )
+    fits = [(float(r), a, b, t) for r, (a, b, t) in zip(residuals, pairs, strict=True)]
     fits.sort(key=lambda f: f[0])
     out: list[HandInitial] = []
     margin: float | None = None  # of the triple, the same for every pair
@@ -659,7 +773,7 @@ def hold_initial_grasp(
         q = configuration_of(pm, res)
         free = next(r for r in hand.roles if r not in ("thumb", a, b))
         tip = pm.tip_poses(pm.data, q)[0][hand.roles.index(free)]
-        closest, face, _d = polyhedron.locate(tip[None])
+        closest, face = _Surface.of(polyhedron).nearest(tip[None])  # as polyhedron.locate
         if margin is None:
             margin = float(force_closure_triples(pts[None], nrm[None], mu).margin[0])
         held = HandInitial(
