@@ -56,7 +56,10 @@ the finger spacing apart, and the thumb must span the object's narrowest
 width within the hand's span); a plan that fails it has an empty ranking
 and a note. The held stage does not hold a triple one of whose contacts
 leaves a fingertip no room (:data:`TIP_ROOM`, :func:`tip_room`: the sphere
-would enter the object deeper than the IK accepts). ``time_budget`` [s]
+would enter the object deeper than the IK accepts), nor one whose two finger
+contacts' normals lie more than :data:`FINGER_ANGLE_DEG` apart
+(:data:`FINGER_ANGLE_TEST`, an observed limit of the hand's side-by-side
+fingers). ``time_budget`` [s]
 bounds the whole search: stages and
 strategies are not started once it is spent, the hand-first search and the
 IK stop dispatching work, and the note says what ran. The IK runs in
@@ -145,6 +148,7 @@ __all__ = [
     "object_diameter",
     "plan",
     "plan_initials",
+    "pool_fingers",
     "pool_room",
     "reach_test",
     "regions_of",
@@ -203,6 +207,20 @@ PROBE_FILL_INS = True
 #: object deeper than ``penetration_m`` with any hand configuration (up to the convex
 #: decomposition's error on non-convex meshes): such a hold is bound to fail.
 TIP_ROOM = True
+#: Held stage (no contacts given): a triple whose two finger contacts (the two that face
+#: the thumb, :func:`~handgrasp.hand_grasps.hold_initial_grasp`'s order) have normals
+#: more than :data:`FINGER_ANGLE_DEG` apart is not held (:func:`pool_fingers`). The
+#: triples sampled allow 60 deg (:func:`~handgrasp.hand_grasps.find_hand_initial_grasps`);
+#: the hand's side-by-side fingers hold few of those above about 40 deg, and each such
+#: hold costs two failed three-finger IK solves. Not a proof: an observation. In the
+#: plans of ten objects at seeds 0-7 (``benchmarks/bench_plan_seeds.py``'s six, the
+#: torus, the hip, the box x1.5 and pentakis60 x1.5; a one-off survey of all 729 holds,
+#: see the README) no triple held had its finger normals more than 38.1 deg apart (286
+#: held), and 260 of the 443 failed holds were above 45 deg. A skipped triple that would
+#: fail changes nothing (holds draw no random numbers), so those plans are the same,
+#: cheaper. False: every triple with room is held.
+FINGER_ANGLE_TEST = True
+FINGER_ANGLE_DEG = 45.0
 
 #: Fill-in candidates are not drawn for an initial grasp whose every region lies within
 #: the finger spacing of one initial contact (:func:`near_contacts_only`): every point
@@ -478,6 +496,18 @@ def pool_room(req: PlanRequest, triples: Sequence[Any]) -> np.ndarray:
     pts = np.concatenate([np.asarray(t.points, dtype=float).reshape(-1, 3) for t in triples])
     nrm = np.concatenate([np.asarray(t.normals, dtype=float).reshape(-1, 3) for t in triples])
     return np.asarray(tip_room(req, pts, nrm).reshape(len(triples), 3).all(axis=1))
+
+
+def pool_fingers(triples: Sequence[Any]) -> np.ndarray:
+    """Per triple (``normals`` (3, 3) each), whether its two finger contacts' normals lie
+    within :data:`FINGER_ANGLE_DEG` of each other (the thumb is the contact whose normal
+    opposes the other two most, as :func:`~handgrasp.hand_grasps.hold_initial_grasp`
+    places it); see :data:`FINGER_ANGLE_TEST`. Shape (len(triples),)."""
+    if not len(triples):
+        return np.zeros(0, dtype=bool)
+    nrm = np.array([np.asarray(t.normals, dtype=float).reshape(3, 3) for t in triples])
+    cos = _hand_grasps.finger_cosines(nrm)
+    return np.asarray(cos >= math.cos(math.radians(FINGER_ANGLE_DEG)))
 
 
 def initial_triples(
@@ -1224,7 +1254,11 @@ class SearchState:
     #: Triples of the held stage not held: a contact leaves a fingertip no room
     #: (:data:`TIP_ROOM`).
     no_room: int = 0
-    #: Triples the held stage tried (held, failed to hold, or not held for want of room).
+    #: Triples of the held stage not held: their finger contacts' normals lie more than
+    #: :data:`FINGER_ANGLE_DEG` apart (:data:`FINGER_ANGLE_TEST`).
+    wide_fingers: int = 0
+    #: Triples the held stage tried (held, failed to hold, or not held for want of room
+    #: or for their fingers' normals).
     hold_tried: int = 0
 
     def add(self, timings: Mapping[str, float]) -> None:
@@ -1327,6 +1361,7 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         count = 0
         first = start[0]
         room: np.ndarray | None = None  # TIP_ROOM of pool[first:], on first use
+        fingers: np.ndarray | None = None  # FINGER_ANGLE_TEST of pool[first:], on first use
         while start[0] < len(pool):
             if req.budget.spent():
                 return
@@ -1340,6 +1375,13 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
                     room = pool_room(req, pool[first:])
                 if not room[start[0] - 1 - first]:
                     state.no_room += 1
+                    hold_time += time.perf_counter() - t
+                    continue
+            if FINGER_ANGLE_TEST:
+                if fingers is None:
+                    fingers = pool_fingers(pool[first:])
+                if not fingers[start[0] - 1 - first]:
+                    state.wide_fingers += 1
                     hold_time += time.perf_counter() - t
                     continue
             held = held_grasp(req, triple, gen)
@@ -1389,6 +1431,13 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         state.notes.append(note)
     if state.no_room and (best is None or not best.feasible):
         state.notes.append(_no_room_note(req, state))
+    if state.wide_fingers and (best is None or not best.feasible):
+        state.notes.append(
+            f"{state.wide_fingers} of the {state.hold_tried} initial grasps tried were not "
+            "held: the normals at their two finger contacts lie more than "
+            f"{FINGER_ANGLE_DEG:g} deg apart, which the side-by-side fingers rarely hold "
+            "(FINGER_ANGLE_TEST)"
+        )
     return best
 
 

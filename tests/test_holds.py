@@ -11,8 +11,10 @@ from handgrasp import hand_grasps, objects, planning
 from handgrasp.ik.pinocchio_backend import (
     GraspTargets,
     PinocchioHandModel,
+    solve_pinocchio,
     warm_starts,
 )
+from handgrasp.ik.tolerances import IKTolerances
 from handgrasp.polyhedron import Polyhedron
 from handgrasp.regions import initial_contacts
 from tests.ik_fixtures import hand
@@ -103,6 +105,76 @@ def test_finger_cosines_against_a_loop_over_thumbs():
     x = np.array([1.0, 0.0, 0.0])
     two = np.array([[-z, z, z], [-(x + z) / math.sqrt(2), x, z]])
     assert hand_grasps.finger_cosines(two) == pytest.approx([1.0, 0.0], abs=1e-12)
+
+
+def _wide(poly: Polyhedron, seed: int) -> tuple[planning.PlanRequest, planning.SearchState, list]:
+    req = _request(poly)
+    state = planning.SearchState()
+    planning._triples(req, state, np.random.default_rng(seed))
+    narrow = planning.pool_fingers(state.triples).tolist()
+    return req, state, narrow
+
+
+def test_pool_fingers_is_the_angle_of_each_triple():
+    poly = _poly("pentakis60", 2.0)
+    _req, state, narrow = _wide(poly, 0)
+    limit = math.radians(planning.FINGER_ANGLE_DEG)
+    for t, ok in zip(state.triples, narrow, strict=True):
+        snapped = initial_contacts(poly, t)
+        order = hand_grasps._thumb_first(snapped.normals)
+        n = snapped.normals[order]
+        angle = math.acos(max(-1.0, min(1.0, float(n[1] @ n[2]))))
+        assert ok == (angle <= limit)
+    assert True in narrow and False in narrow
+    assert planning.pool_fingers([]).shape == (0,)
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_triples_with_wide_fingers_are_not_held(monkeypatch, flag):
+    # pentakis60 x2.0: with FINGER_ANGLE_TEST the held stage asks only for the triples
+    # whose finger normals lie within FINGER_ANGLE_DEG (and have room); the others are
+    # counted and named in the note. Off: every triple with room is asked (main).
+    poly = _poly("pentakis60", 2.0)
+    req, state, narrow = _wide(poly, 0)
+    roomy = planning.pool_room(req, state.triples).tolist()
+    asked: list = []
+
+    def no_hold(_req, triple, _gen, faces=None):
+        asked.append(triple)
+        return None
+
+    monkeypatch.setattr(planning, "FINGER_ANGLE_TEST", flag)
+    monkeypatch.setattr(planning, "held_grasp", no_hold)
+    planning._held_auto(req, state, np.random.default_rng(1))
+    first = [i for i, t in enumerate(state.triples) if any(t is a for a in asked)]
+    want = [i for i, (r, n) in enumerate(zip(roomy, narrow, strict=True)) if r and (n or not flag)]
+    assert first == want
+    assert state.hold_tried == len(asked) + state.no_room + state.wide_fingers
+    named = [n for n in state.notes if "FINGER_ANGLE_TEST" in n]
+    if flag:
+        assert state.wide_fingers >= sum(r and not n for r, n in zip(roomy, narrow, strict=True))
+        assert state.wide_fingers > 0
+        assert any(f"{state.wide_fingers} of the {state.hold_tried}" in n for n in named)
+    else:
+        assert state.wide_fingers == 0 and not named
+
+
+def test_wide_finger_triples_skipped_are_not_held_by_any_finger_pair():
+    # What the rule relies on, on pentakis60 x2.0: the first triples it skips are held
+    # by no finger pair of TRIPLE_FINGER_PAIRS (3 IK starts each, not only the two
+    # best-fitting pairs that hold_initial_grasp probes).
+    poly = _poly("pentakis60", 2.0)
+    _req, state, narrow = _wide(poly, 0)
+    skipped = [t for t, ok in zip(state.triples, narrow, strict=True) if not ok]
+    assert skipped
+    gen = np.random.default_rng(2)
+    for t in skipped[:2]:
+        for targets in _pair_targets(poly, t):
+            res = solve_pinocchio(
+                hand(), targets, obstacle=poly.mesh, tolerances=IKTolerances(), rng=gen,
+                max_starts=3,
+            )  # fmt: skip
+            assert not res.feasible
 
 
 def test_back_off_centres_first_gives_the_offsets_of_testing_every_point(monkeypatch):
