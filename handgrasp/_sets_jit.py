@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit
+from handgrasp._fc3_jit import _jit, jit_with
 
 _CHAIN_CONES = 3
 
@@ -165,6 +165,49 @@ def chain_radii(
             r_lo, r_hi = new_lo, new_hi
         out[i] = r_lo
     return out
+
+
+@jit_with(error_model="numpy")
+def conic_at(
+    r: np.ndarray,
+    th: np.ndarray,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The conic points of ``region_sets._conic_points`` at angles ``th`` of rows ``r``.
+
+    Per point the arithmetic of the NumPy ``at`` in the same order (IEEE division:
+    ``t`` is infinite or NaN where the generator is parallel to the plane), so the
+    two give the same bits; returns (uv (n, 2), whether t > 0 is finite and uv
+    inside the row's box [lo, hi]).
+    """
+    n = r.shape[0]
+    uv = np.empty((n, 2))
+    ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        j = r[i]
+        c = math.cos(th[i])
+        s = math.sin(th[i])
+        ng = ca * nk[j] + sa * (c * nb1[j] + s * nb2[j])
+        t = h[j] / ng
+        inside = t > 0.0 and math.isfinite(t)
+        for d in range(2):
+            g = ca * k2[j, d] + sa * (c * b12[j, d] + s * b22[j, d])
+            x = a2[j, d] + t * g
+            uv[i, d] = x
+            inside = inside and x >= lo[j, d] and x <= hi[j, d]
+        ok[i] = inside
+    return uv, ok
 
 
 @_jit

@@ -776,7 +776,19 @@ def _conic_points(
     b12 = np.einsum("mj,mkj->mk", b1, frame)
     b22 = np.einsum("mj,mkj->mk", b2, frame)
 
+    kernel = _chain_kernel()
+    if kernel is not None:
+        nk, nb1, nb2, h = (np.ascontiguousarray(x, dtype=float) for x in (nk, nb1, nb2, h))
+        k2, b12, b22, a2 = (np.ascontiguousarray(x, dtype=float) for x in (k2, b12, b22, a2))
+        lo_c, hi_c = np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+
     def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if kernel is not None:
+            # The same arithmetic per point, without the temporaries.
+            return kernel.conic_at(  # type: ignore[no-any-return]
+                np.ascontiguousarray(r, dtype=np.int64), np.ascontiguousarray(th, dtype=float),
+                ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
+            )  # fmt: skip
         c, s = np.cos(th), np.sin(th)
         ng = ca * nk[r] + sa * (c * nb1[r] + s * nb2[r])
         with np.errstate(divide="ignore", invalid="ignore"):

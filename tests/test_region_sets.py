@@ -293,6 +293,65 @@ def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
     assert compared > 1000, compared
 
 
+def _conic_rows(table, fa, tol):
+    """The arguments of ``rs._conic_points`` for the CONE and RAY rows of a table."""
+    rows = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
+    f = table.face[rows]
+    sense = np.where(table.kind[rows] == rs.RAY, table.sense[rows], 1.0)
+    axis = table.axis[rows] * sense[:, None]
+    lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+    return (
+        table.apex[rows], axis, fa.origins[f], fa.axes[f], fa.normals[f], fa.offsets[f],
+        lo, hi, table.alpha, tol,
+    )  # fmt: skip
+
+
+def test_compiled_conic_points_equal_the_numpy_path(monkeypatch):
+    """The compiled conic boundary points are the NumPy path's bit for bit and in
+    the same order (so the regions built from them are the same polygons)."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for _name, poly, table in TABLES:
+        args = _conic_rows(table, poly.face_arrays, reg.DEFAULT_TOLERANCE * poly.size)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._conic_points(*args)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._conic_points(*args)
+        np.testing.assert_array_equal(fr, sr)
+        assert fuv.tobytes() == suv.tobytes()
+        compared += len(sr)
+    assert compared > 1000, compared
+
+
+def test_compiled_conic_samples_of_parallel_generators_are_rejected():
+    """Where a generator is parallel to the plane (n . g = 0) the compiled sample has
+    NumPy's IEEE values (inf or NaN) and is rejected, as the NumPy path rejects it."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(7)
+    m = 6
+    nk, nb1, nb2 = rng.normal(size=(3, m))
+    nk[:3] = nb1[:3] = nb2[:3] = 0.0  # n . g = 0 for every angle
+    h = rng.normal(size=m)
+    h[0] = 0.0  # 0 / 0: NaN
+    k2, b12, b22, a2 = rng.normal(size=(4, m, 2))
+    lo, hi = np.full((m, 2), -50.0), np.full((m, 2), 50.0)
+    r = np.repeat(np.arange(m), 5)
+    th = rng.uniform(0.0, 2.0 * np.pi, len(r))
+    ca, sa = np.cos(0.3), np.sin(0.3)
+    uv, ok = kernel.conic_at(r, th, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+    c, s = np.cos(th), np.sin(th)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = h[r] / (ca * nk[r] + sa * (c * nb1[r] + s * nb2[r]))
+        ref = a2[r] + t[:, None] * (ca * k2[r] + sa * (c[:, None] * b12[r] + s[:, None] * b22[r]))
+    ref_ok = (t > 0) & np.isfinite(t) & np.all((ref >= lo[r]) & (ref <= hi[r]), axis=1)
+    np.testing.assert_array_equal(uv, ref)  # NaN where NaN
+    np.testing.assert_array_equal(ok, ref_ok)
+    assert not ok[r < 3].any() and ok[r >= 3].any()
+
+
 def test_compiled_convex_clipping_equals_geos():
     """The Sutherland-Hodgman kernel gives GEOS's intersection, degenerate cases included."""
     if rs._chain_kernel() is None:
