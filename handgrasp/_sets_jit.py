@@ -102,6 +102,59 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
 
 
 @_jit
+def chain_sample_tests(
+    own: np.ndarray,
+    smp: np.ndarray,
+    tri: np.ndarray,
+    face_of: np.ndarray,
+    cov: np.ndarray,
+    has_chain: np.ndarray,
+    chain: np.ndarray,
+    chain_rows: np.ndarray,
+    xyz: np.ndarray,
+    cos2: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chain-sample pair tests of ``regions._Assembly._chains`` in one pass.
+
+    Pair ``i`` is chain ``own[i]`` (triple ``tri``, face ``face_of`` among the
+    sampled faces, set ``chain[chain_rows]``) and sample ``smp[i]`` (3-D ``xyz``);
+    ``cov`` (3 * samples) and ``has_chain`` (3 * faces) are the flat (sample,
+    triple) coverage by exact certificates and (face, triple) presence of chains.
+    A pair is tested when its (sample, triple) is not covered and another triple
+    covers the sample or has a chain on the face; then its membership. Returns
+    (tested, inside, useful: inside where another triple covers the sample, by
+    an exact certificate or by a chain found inside it), the booleans the NumPy
+    lines compute.
+    """
+    n = own.shape[0]
+    tested = np.zeros(n, dtype=np.bool_)
+    inside = np.zeros(n, dtype=np.bool_)
+    useful = np.zeros(n, dtype=np.bool_)
+    chain_cov = np.zeros(cov.shape[0], dtype=np.bool_)
+    for i in range(n):
+        o, s = own[i], smp[i]
+        t = tri[o]
+        b = 3 * s
+        if cov[b + t]:
+            continue
+        f3 = 3 * face_of[o]
+        t1, t2 = (t + 1) % 3, (t + 2) % 3
+        if not (cov[b + t1] or cov[b + t2] or has_chain[f3 + t1] or has_chain[f3 + t2]):
+            continue
+        tested[i] = True
+        if _in_chain(chain[chain_rows[o]], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
+            inside[i] = True
+            chain_cov[b + t] = True
+    for i in range(n):
+        if inside[i]:
+            b = 3 * smp[i]
+            t = tri[own[i]]
+            t1, t2 = (t + 1) % 3, (t + 2) % 3
+            useful[i] = cov[b + t1] or chain_cov[b + t1] or cov[b + t2] or chain_cov[b + t2]
+    return tested, inside, useful
+
+
+@_jit
 def chain_radii(
     chain: np.ndarray,
     rows: np.ndarray,

@@ -72,6 +72,7 @@ from scipy.sparse.csgraph import connected_components
 from shapely.geometry.base import BaseGeometry
 
 from handgrasp import region_sets as rs_
+from handgrasp._fc3 import compiled
 from handgrasp._validate import as_mu, as_points, as_positive, readonly
 from handgrasp.closure import force_closure
 from handgrasp.cones import direction_in_cone
@@ -1136,9 +1137,7 @@ class _Assembly:
             e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
             cov[3 * e_smp + self.tri[live[whole]][e_own]] = True
             live = live[~whole]
-        tri_p = tris[c_own]
-        at_p = 3 * c_smp + tri_p  # each pair's (sample, triple)
-        need = ~cov[at_p]
+        need = ~cov[3 * c_smp + tris[c_own]]  # each pair's (sample, triple) still open
         if len(live):
             # Only faces where some chain sample is still open need the clipped geometries.
             open_face = np.zeros(len(uface), dtype=bool)
@@ -1155,30 +1154,17 @@ class _Assembly:
             if len(test):
                 # A (sample, triple) one certificate covers needs no other's test.
                 rs_.cover_points(geoms, e_own[test], suv[e_smp[test]], key[test], cov)
-            need &= ~cov[at_p]
         # A chain's sample is useful only where another triple covers it too: by an
         # exact certificate (``cov``) or by some chain of that triple on the face.
         # Where neither can, its membership is not needed (``useful`` is False
         # there whatever it is, and no other chain's ``others`` reads it).
         has_chain = np.zeros(3 * len(uface), dtype=bool)
         has_chain[3 * f_of + tris] = True
-        base = 3 * c_smp
-        f3 = 3 * f_of[c_own]
-        t1, t2 = (tri_p + 1) % 3, (tri_p + 2) % 3
-        can = cov[base + t1] | cov[base + t2] | has_chain[f3 + t1] | has_chain[f3 + t2]
-        tested = need & can
-        c_in = np.zeros(len(c_own), dtype=bool)
-        t = np.flatnonzero(tested)
-        c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
+        tested, c_in, useful = _chain_sample_tests(
+            table, rows, tris, f_of, c_own, c_smp, cov, has_chain, sxyz
+        )
         if not c_in.any():
             return
-        # Samples whose triple an exact certificate covers are not tested: the
-        # chain coverage matters only where ``cov`` is False, as before.
-        chain_cov = np.zeros_like(cov)
-        chain_cov[at_p[c_in]] = True
-        other = cov | chain_cov
-        others = other[base + t1] | other[base + t2]
-        useful = c_in & others
         kept: list[int] = []
         claimed = np.zeros((len(suv), 3), dtype=bool)
         u_own, u_smp = c_own[useful], c_smp[useful]
@@ -1311,6 +1297,56 @@ class _Assembly:
                     found = _decompose(pieces, completion, tol, fa.polygons[f], False)
                 out.add_regions(int(f), found)
         return out.regions(fa)
+
+
+def _chain_sample_tests(
+    table: rs_.SetTable,
+    rows: np.ndarray,
+    tris: np.ndarray,
+    f_of: np.ndarray,
+    c_own: np.ndarray,
+    c_smp: np.ndarray,
+    cov: np.ndarray,
+    has_chain: np.ndarray,
+    sxyz: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`_Assembly._chains`' tests of the (chain, sample) pairs.
+
+    Chain ``k`` is the set ``rows[k]`` of triple ``tris[k]`` on sampled face
+    ``f_of[k]``; pair ``i`` is chain ``c_own[i]`` and sample ``c_smp[i]`` (3-D
+    ``sxyz``). ``cov`` (3 * samples) is the (sample, triple) coverage by exact
+    certificates, ``has_chain`` (3 * faces) where a triple has a chain. A pair is
+    tested where its own triple is not covered and another triple is or has a
+    chain on the face. Returns (tested, inside (tested pairs only), useful: inside
+    where another triple covers the sample, exactly or by a chain found inside it).
+    Compiled in one pass where numba is installed; the same booleans either way.
+    """
+    kernel = compiled("_sets_jit")
+    if kernel is not None and bool(np.all(table.kind[rows] == CHAIN)):
+        return kernel.chain_sample_tests(  # type: ignore[no-any-return]
+            np.ascontiguousarray(c_own, dtype=np.int64),
+            np.ascontiguousarray(c_smp, dtype=np.int64),
+            np.ascontiguousarray(tris, dtype=np.int64),
+            np.ascontiguousarray(f_of, dtype=np.int64), cov, has_chain, table.chain,
+            np.ascontiguousarray(table.chain_of[rows], dtype=np.int64),
+            np.ascontiguousarray(sxyz, dtype=float), math.cos(table.alpha) ** 2,
+        )  # fmt: skip
+    tri_p = tris[c_own]
+    at_p = 3 * c_smp + tri_p
+    base = 3 * c_smp
+    f3 = 3 * f_of[c_own]
+    t1, t2 = (tri_p + 1) % 3, (tri_p + 2) % 3
+    can = cov[base + t1] | cov[base + t2] | has_chain[f3 + t1] | has_chain[f3 + t2]
+    tested = ~cov[at_p] & can
+    c_in = np.zeros(len(c_own), dtype=bool)
+    t = np.flatnonzero(tested)
+    c_in[t] = table.member(rows[c_own[t]], sxyz[c_smp[t]])
+    # Samples whose triple an exact certificate covers are not tested: the
+    # chain coverage matters only where ``cov`` is False, as before.
+    chain_cov = np.zeros_like(cov)
+    chain_cov[at_p[c_in]] = True
+    other = cov | chain_cov
+    return tested, c_in, c_in & (other[base + t1] | other[base + t2])
 
 
 #: Regions found by one path, as arrays: (faces, lift index into LIFT_SETS,

@@ -686,3 +686,43 @@ def test_cover_points_is_contains_points_or_ed_into_the_keys(monkeypatch, jit):
     np.testing.assert_array_equal(covered, want)
     # Both outcomes occur among the keys not covered before.
     assert 0.1 < want[~before].mean() < 0.9
+
+
+def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
+    """The compiled (chain, sample) pair tests of the chain selection give the NumPy
+    lines' booleans, on the chain sets of real constructions, random samples
+    near their faces and random coverage tables (fixed seed)."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(11)
+    compared = inside = useful = 0
+    for _name, poly, table in TABLES:
+        chains = np.flatnonzero(table.kind == rs.CHAIN)
+        if not len(chains):
+            continue
+        faces, f_of = np.unique(table.face[chains], return_inverse=True)
+        tris = rng.integers(0, 3, len(chains))
+        # Samples: points of each sampled face's plane near its centroid.
+        per = 12
+        smp_face = np.repeat(np.arange(len(faces)), per)
+        uv = rng.normal(scale=0.3 * poly.size, size=(len(smp_face), 2))
+        sxyz = poly.face_arrays.from_plane(faces[smp_face], uv)
+        c_own = np.repeat(np.arange(len(chains)), per)
+        c_smp = per * f_of[c_own] + np.tile(np.arange(per), len(chains))
+        cov = rng.random(3 * len(smp_face)) < 0.4
+        has_chain = np.zeros(3 * len(faces), dtype=bool)
+        has_chain[3 * f_of + tris] = True
+        has_chain |= rng.random(len(has_chain)) < 0.3
+        args = (table, chains, tris, f_of, c_own, c_smp, cov, has_chain, sxyz)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = reg._chain_sample_tests(*args)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = reg._chain_sample_tests(*args)
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
+        # An untested pair is never inside, and a useful pair is inside.
+        assert not (fast[1] & ~fast[0]).any() and not (fast[2] & ~fast[1]).any()
+        compared += len(c_own)
+        inside += int(slow[1].sum())
+        useful += int(slow[2].sum())
+    assert compared > 1000 and inside > 20 and useful > 5, (compared, inside, useful)
