@@ -221,6 +221,35 @@ def chain_radii(
 
 
 @jit_with(error_model="numpy")
+def _conic_at1(
+    j: int,
+    th: float,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[float, float, bool]:
+    """One point of :func:`conic_at`: (u, v, accepted)."""
+    c = math.cos(th)
+    s = math.sin(th)
+    ng = ca * nk[j] + sa * (c * nb1[j] + s * nb2[j])
+    t = h[j] / ng
+    u = a2[j, 0] + t * (ca * k2[j, 0] + sa * (c * b12[j, 0] + s * b22[j, 0]))
+    v = a2[j, 1] + t * (ca * k2[j, 1] + sa * (c * b12[j, 1] + s * b22[j, 1]))
+    ok = t > 0.0 and math.isfinite(t)
+    ok = ok and u >= lo[j, 0] and u <= hi[j, 0] and v >= lo[j, 1] and v <= hi[j, 1]
+    return u, v, ok
+
+
+@jit_with(error_model="numpy")
 def conic_at(
     r: np.ndarray,
     th: np.ndarray,
@@ -248,19 +277,110 @@ def conic_at(
     uv = np.empty((n, 2))
     ok = np.empty(n, dtype=np.bool_)
     for i in range(n):
-        j = r[i]
-        c = math.cos(th[i])
-        s = math.sin(th[i])
-        ng = ca * nk[j] + sa * (c * nb1[j] + s * nb2[j])
-        t = h[j] / ng
-        inside = t > 0.0 and math.isfinite(t)
-        for d in range(2):
-            g = ca * k2[j, d] + sa * (c * b12[j, d] + s * b22[j, d])
-            x = a2[j, d] + t * g
-            uv[i, d] = x
-            inside = inside and x >= lo[j, d] and x <= hi[j, d]
-        ok[i] = inside
+        uv[i, 0], uv[i, 1], ok[i] = _conic_at1(
+            r[i], th[i], ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi
+        )
     return uv, ok
+
+
+@jit_with(error_model="numpy")
+def conic_refine(
+    rows: np.ndarray,
+    theta: np.ndarray,
+    uv: np.ndarray,
+    m: int,
+    rounds: int,
+    tol: float,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The refinement rounds of ``region_sets._conic_points``, row by row.
+
+    Per row the NumPy loop's steps: sort the row's points by angle (stably),
+    and add the middle of every arc whose chord it passes by more than
+    ``tol / 2``, at most ``rounds`` times, stopping once none is added (a row
+    with nothing to add keeps its points in later rounds, sorted). Returns
+    (rows, uv) grouped by row (ascending), each row's points in the order the
+    NumPy loop leaves them (its interleaving of rows aside): the same values.
+    """
+    two_pi = 2.0 * math.pi
+    n0 = rows.shape[0]
+    # The points of each row in their order (a stable counting sort by row).
+    count = np.zeros(m + 1, dtype=np.int64)
+    for i in range(n0):
+        count[rows[i] + 1] += 1
+    start = np.cumsum(count)
+    pos = start[:-1].copy()
+    by_row = np.empty(n0, dtype=np.int64)
+    for i in range(n0):
+        by_row[pos[rows[i]]] = i
+        pos[rows[i]] += 1
+    cap = max(2 * n0, 16)
+    out_r = np.empty(cap, dtype=np.int64)
+    out_uv = np.empty((cap, 2))
+    n_out = 0
+    for j in range(m):
+        k = start[j + 1] - start[j]
+        if k == 0:
+            continue
+        size = max(2 * k, 8)
+        th = np.empty(size)
+        pu = np.empty(size)
+        pv = np.empty(size)
+        for q in range(k):
+            i = by_row[start[j] + q]
+            th[q], pu[q], pv[q] = theta[i], uv[i, 0], uv[i, 1]
+        for _ in range(rounds):
+            order = np.argsort(th[:k], kind="mergesort")
+            th[:k], pu[:k], pv[:k] = th[:k][order], pu[:k][order], pv[:k][order]
+            added = 0
+            add_th = np.empty(k)
+            add_u = np.empty(k)
+            add_v = np.empty(k)
+            for i in range(k):
+                last = i == k - 1
+                nx = 0 if last else i + 1
+                th1 = th[nx] + (two_pi if last else 0.0)
+                mid = 0.5 * (th[i] + th1)
+                mu, mv, mok = _conic_at1(j, mid, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+                cu, cv = pu[nx] - pu[i], pv[nx] - pv[i]
+                length = math.sqrt(cu * cu + cv * cv)
+                ou, ov = mu - pu[i], mv - pv[i]
+                dev = abs(cu * ov - cv * ou) / max(length, 1e-300)
+                if mok and dev > 0.5 * tol and nx != i:
+                    add_th[added] = mid % two_pi  # mid >= 0: NumPy's remainder
+                    add_u[added], add_v[added] = mu, mv
+                    added += 1
+            if added == 0:
+                break
+            if k + added > size:
+                size = 2 * (k + added)
+                th2, pu2, pv2 = np.empty(size), np.empty(size), np.empty(size)
+                th2[:k], pu2[:k], pv2[:k] = th[:k], pu[:k], pv[:k]
+                th, pu, pv = th2, pu2, pv2
+            th[k : k + added], pu[k : k + added] = add_th[:added], add_u[:added]
+            pv[k : k + added] = add_v[:added]
+            k += added
+        if n_out + k > cap:
+            cap = 2 * (n_out + k)
+            r2, uv2 = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
+            r2[:n_out], uv2[:n_out] = out_r[:n_out], out_uv[:n_out]
+            out_r, out_uv = r2, uv2
+        for q in range(k):
+            out_r[n_out + q] = j
+            out_uv[n_out + q, 0], out_uv[n_out + q, 1] = pu[q], pv[q]
+        n_out += k
+    return out_r[:n_out], out_uv[:n_out]
 
 
 @_jit

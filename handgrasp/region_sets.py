@@ -835,6 +835,14 @@ def _conic_points(
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
     rows, theta, uv = rows[ok], theta[ok], uv[ok]
+    if kernel is not None:
+        # The rounds below row by row in compiled code: each row's points come
+        # back in the order the loop leaves them (rows grouped), the same values.
+        return kernel.conic_refine(  # type: ignore[no-any-return]
+            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(theta, dtype=float),
+            np.ascontiguousarray(uv, dtype=float), m, _REFINE_ROUNDS, tol,
+            ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
+        )  # fmt: skip
     for _ in range(_REFINE_ROUNDS):
         if not len(rows):
             break

@@ -306,11 +306,17 @@ def _conic_rows(table, fa, tol):
     )  # fmt: skip
 
 
-def test_compiled_conic_points_equal_the_numpy_path(monkeypatch):
-    """The compiled conic boundary points are the NumPy path's bit for bit and in
-    the same order (so the regions built from them are the same polygons)."""
+@pytest.mark.parametrize("rounds", [None, 1, 2])
+def test_compiled_conic_points_equal_the_numpy_path(monkeypatch, rounds):
+    """The compiled conic boundary points are the NumPy path's bit for bit, each
+    row's in the same order (the compiled refinement groups the rows; the
+    polygons depend on each row's points and their order only, through the
+    row's mean): so the regions built from them are the same polygons. With one
+    or two rounds the last round's points are still unsorted at the end of rows."""
     if rs._chain_kernel() is None:
         pytest.skip("numba is not installed: only the NumPy path exists")
+    if rounds is not None:
+        monkeypatch.setattr(rs, "_REFINE_ROUNDS", rounds)
     compared = 0
     for _name, poly, table in TABLES:
         args = _conic_rows(table, poly.face_arrays, reg.DEFAULT_TOLERANCE * poly.size)
@@ -318,8 +324,9 @@ def test_compiled_conic_points_equal_the_numpy_path(monkeypatch):
         fr, fuv = rs._conic_points(*args)
         monkeypatch.setenv("HANDGRASP_JIT", "0")
         sr, suv = rs._conic_points(*args)
-        np.testing.assert_array_equal(fr, sr)
-        assert fuv.tobytes() == suv.tobytes()
+        fo, so = np.argsort(fr, kind="stable"), np.argsort(sr, kind="stable")
+        np.testing.assert_array_equal(fr[fo], sr[so])
+        assert fuv[fo].tobytes() == suv[so].tobytes()
         compared += len(sr)
     assert compared > 1000, compared
 
