@@ -182,42 +182,172 @@ def chain_radii(
     n = rows.shape[0]
     out = np.zeros(n)
     for i in range(n):
-        c = chain[rows[i]]
         f = faces[i]
-        o, a = origins[f], axes[f]
-        cu, cv = centre[i, 0], centre[i, 1]
-        eu, ev = math.cos(ang[i]), math.sin(ang[i])
-        r_box = math.inf
-        if eu > 0:
-            r_box = min(r_box, (hi[i, 0] - cu) / eu)
-        elif eu < 0:
-            r_box = min(r_box, (lo[i, 0] - cu) / eu)
-        if ev > 0:
-            r_box = min(r_box, (hi[i, 1] - cv) / ev)
-        elif ev < 0:
-            r_box = min(r_box, (lo[i, 1] - cv) / ev)
-        r_box = max(r_box, 0.0)
-        u, v = cu + r_box * eu, cv + r_box * ev
-        if _in_chain_uv(c, o, a, u, v, cos2):
-            out[i] = r_box
-            continue
-        r_lo, r_hi = 0.0, r_box
-        for _ in range(rounds):
-            if not r_hi - r_lo > 0.25 * tol:
-                break
-            width = r_hi - r_lo
-            new_lo, new_hi = r_lo, r_hi
-            for k in range(1, split):
-                r = r_lo + width * (k / split)
-                u, v = cu + r * eu, cv + r * ev
-                if _in_chain_uv(c, o, a, u, v, cos2):
-                    new_lo = r
-                else:
-                    new_hi = r
-                    break
-            r_lo, r_hi = new_lo, new_hi
-        out[i] = r_lo
+        out[i] = _chain_radius(
+            chain[rows[i]], origins[f], axes[f], centre[i, 0], centre[i, 1], ang[i],
+            lo[i, 0], lo[i, 1], hi[i, 0], hi[i, 1], cos2, tol, split, rounds,
+        )  # fmt: skip
     return out
+
+
+@_jit
+def _chain_radius(
+    c: np.ndarray,
+    o: np.ndarray,
+    a: np.ndarray,
+    cu: float,
+    cv: float,
+    ang: float,
+    lo_u: float,
+    lo_v: float,
+    hi_u: float,
+    hi_v: float,
+    cos2: float,
+    tol: float,
+    split: int,
+    rounds: int,
+) -> float:
+    """One ray of :func:`chain_radii` (chain row ``c``, face frame ``o``, ``a``)."""
+    eu, ev = math.cos(ang), math.sin(ang)
+    r_box = math.inf
+    if eu > 0:
+        r_box = min(r_box, (hi_u - cu) / eu)
+    elif eu < 0:
+        r_box = min(r_box, (lo_u - cu) / eu)
+    if ev > 0:
+        r_box = min(r_box, (hi_v - cv) / ev)
+    elif ev < 0:
+        r_box = min(r_box, (lo_v - cv) / ev)
+    r_box = max(r_box, 0.0)
+    u, v = cu + r_box * eu, cv + r_box * ev
+    if _in_chain_uv(c, o, a, u, v, cos2):
+        return r_box
+    r_lo, r_hi = 0.0, r_box
+    for _ in range(rounds):
+        if not r_hi - r_lo > 0.25 * tol:
+            break
+        width = r_hi - r_lo
+        new_lo, new_hi = r_lo, r_hi
+        for k in range(1, split):
+            r = r_lo + width * (k / split)
+            u, v = cu + r * eu, cv + r * ev
+            if _in_chain_uv(c, o, a, u, v, cos2):
+                new_lo = r
+            else:
+                new_hi = r
+                break
+        r_lo, r_hi = new_lo, new_hi
+    return r_lo
+
+
+@_jit
+def chain_polygon_points(
+    chain: np.ndarray,
+    rows: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    faces: np.ndarray,
+    centre: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    n_rays: np.ndarray,
+    cos2: float,
+    tol: float,
+    split: int,
+    search_rounds: int,
+    refine_rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``region_sets._oracle_polygon_points`` of chain sets, row by row.
+
+    Row ``j`` is the set ``chain[rows[j]]`` on face ``faces[j]`` with interior
+    point ``centre[j]`` and box [lo, hi]: ``n_rays[j]`` evenly spaced rays, then
+    ``_refine_rays``' rounds (a stable sort by angle, the middle of every arc
+    not yet found within ``tol`` asked of the oracle, the ones it passes by more
+    than ``tol`` added), the arithmetic of the NumPy path in the same order.
+    Returns (row, uv) grouped by row, each row's points in the NumPy path's
+    order: the same values.
+    """
+    two_pi = 2.0 * math.pi
+    m = rows.shape[0]
+    total = 0
+    for j in range(m):
+        total += n_rays[j]
+    cap = max(2 * total, 16)
+    out_r = np.empty(cap, dtype=np.int64)
+    out_uv = np.empty((cap, 2))
+    n_out = 0
+    for j in range(m):
+        c = chain[rows[j]]
+        f = faces[j]
+        o, a = origins[f], axes[f]
+        c0, c1 = centre[j, 0], centre[j, 1]
+        l0, l1, h0, h1 = lo[j, 0], lo[j, 1], hi[j, 0], hi[j, 1]
+        k = n_rays[j]
+        size = max(4 * k, 16)
+        ang = np.empty(size)
+        rad = np.empty(size)
+        pid = np.empty(size, dtype=np.int64)
+        good = np.full(size, -1, dtype=np.int64)
+        for q in range(k):
+            ang[q] = two_pi * q / k
+            rad[q] = _chain_radius(
+                c, o, a, c0, c1, ang[q], l0, l1, h0, h1, cos2, tol, split, search_rounds
+            )
+            pid[q] = q
+        n_id = k
+        for _ in range(refine_rounds):
+            order = np.argsort(ang[:k], kind="mergesort")
+            ang[:k], rad[:k], pid[:k] = ang[:k][order], rad[:k][order], pid[:k][order]
+            add_a = np.empty(k)
+            add_r = np.empty(k)
+            added = 0
+            for i in range(k):
+                last = i == k - 1
+                nx = 0 if last else i + 1
+                a1 = ang[nx] + (two_pi if last else 0.0)
+                v0u = c0 + rad[i] * math.cos(ang[i])
+                v0v = c1 + rad[i] * math.sin(ang[i])
+                v1u = c0 + rad[nx] * math.cos(a1)
+                v1v = c1 + rad[nx] * math.sin(a1)
+                du = 0.5 * (v0u + v1u) - c0
+                dv = 0.5 * (v0v + v1v) - c1
+                arc = 2 * pid[nx] + (1 if last else 0)
+                if not (abs(a1 - ang[i]) > 1e-6 and good[pid[i]] != arc):
+                    continue
+                mid_ang = math.atan2(dv, du) % two_pi
+                mid_r = math.sqrt(du * du + dv * dv)
+                b_r = _chain_radius(
+                    c, o, a, c0, c1, mid_ang, l0, l1, h0, h1, cos2, tol, split, search_rounds
+                )
+                if b_r - mid_r > tol:
+                    add_a[added], add_r[added] = mid_ang, b_r
+                    added += 1
+                else:
+                    good[pid[i]] = arc
+            if added == 0:
+                break
+            if k + added > size or n_id + added > size:
+                size = 2 * (max(k, n_id) + added)
+                a2, r2, p2 = np.empty(size), np.empty(size), np.empty(size, dtype=np.int64)
+                g2 = np.full(size, -1, dtype=np.int64)
+                a2[:k], r2[:k], p2[:k] = ang[:k], rad[:k], pid[:k]
+                g2[:n_id] = good[:n_id]
+                ang, rad, pid, good = a2, r2, p2, g2
+            for q in range(added):
+                ang[k + q], rad[k + q], pid[k + q] = add_a[q], add_r[q], n_id + q
+            k += added
+            n_id += added
+        if n_out + k > cap:
+            cap = 2 * (n_out + k)
+            or2, ou2 = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
+            or2[:n_out], ou2[:n_out] = out_r[:n_out], out_uv[:n_out]
+            out_r, out_uv = or2, ou2
+        for q in range(k):
+            out_r[n_out + q] = j
+            out_uv[n_out + q, 0] = c0 + rad[q] * math.cos(ang[q])
+            out_uv[n_out + q, 1] = c1 + rad[q] * math.sin(ang[q])
+        n_out += k
+    return out_r[:n_out], out_uv[:n_out]
 
 
 @jit_with(error_model="numpy")

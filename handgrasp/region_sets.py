@@ -64,6 +64,8 @@ _REFINE_ROUNDS = 10
 _RAYS = 20
 _SEARCH_ROUNDS = 6
 _SPLIT = 8
+#: Rounds of chord splitting of the chain polygons (:func:`_refine_rays`).
+_RAY_ROUNDS = 4
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -982,6 +984,15 @@ def _oracle_polygon_points(
     # As many first rays as the box is tolerances wide, between 6 and _RAYS.
     width = (hi - lo).max(axis=1)
     n_rays = np.clip(np.ceil(width / (2.0 * tol)), 6, _RAYS).astype(int)
+    if kernel is not None:
+        # The rays and their refinement row by row in compiled code: each row's
+        # points in the order of the lines below (the rows come grouped).
+        return kernel.chain_polygon_points(  # type: ignore[no-any-return]
+            chain, crows, fa.origins, fa.axes, np.ascontiguousarray(faces, dtype=np.int64),
+            np.ascontiguousarray(centre, dtype=float), np.ascontiguousarray(lo, dtype=float),
+            np.ascontiguousarray(hi, dtype=float), np.ascontiguousarray(n_rays, dtype=np.int64),
+            cos2, tol, _SPLIT, _SEARCH_ROUNDS, _RAY_ROUNDS,
+        )  # fmt: skip
     rs = np.repeat(np.arange(len(rows)), n_rays)
     k = np.arange(len(rs)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
     ang = 2.0 * math.pi * k / n_rays[rs]
@@ -997,7 +1008,7 @@ def _refine_rays(
     centre: np.ndarray,
     tol: float,
     radius: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    rounds: int = 4,
+    rounds: int = _RAY_ROUNDS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split the chords between neighbouring ray ends of each row (``rs``, angles
     ``ang``, reaches ``rad`` from ``centre[rs]``) whose middle the ray ``radius(rows,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -165,12 +167,9 @@ def test_compiled_set_membership_equals_the_numpy_path(monkeypatch):
     assert (counts >= 100).all(), counts
 
 
-def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
-    """The compiled ray search of the chain polygons finds the NumPy search's points."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the NumPy path exists")
-    rng = np.random.default_rng(5)
-    compared = 0
+def _chain_polygon_cases(rng):
+    """(poly, table, rows, interior points, box lo, box hi, tol) of chain sets of
+    real constructions: the first of 200 random face samples each holds."""
     for _name, poly, table in TABLES:
         fa = poly.face_arrays
         tol = reg.DEFAULT_TOLERANCE * poly.size
@@ -187,14 +186,72 @@ def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
         rows = rows[has]
         pad = 2.0 * tol
         lo, hi = fa.bounds[table.face[rows], :2] - pad, fa.bounds[table.face[rows], 2:] + pad
+        yield poly, table, rows, centre, lo, hi, tol
+
+
+def _by_row(r, uv):
+    """Points grouped by row, each row's in its order."""
+    o = np.argsort(r, kind="stable")
+    return r[o], uv[o]
+
+
+def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
+    """The compiled ray search of the chain polygons finds the NumPy search's points
+    (up to the rounding of the two membership oracles), each row's in its order."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for poly, table, rows, centre, lo, hi, tol in _chain_polygon_cases(np.random.default_rng(5)):
+        fa = poly.face_arrays
         monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fr, fuv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        fr, fuv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
         monkeypatch.setenv("HANDGRASP_JIT", "0")
-        sr, suv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        sr, suv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
         np.testing.assert_array_equal(fr, sr)
         np.testing.assert_allclose(fuv, suv, rtol=0, atol=1e-12 * poly.size)
         compared += len(rows)
     assert compared >= 100, compared
+
+
+def _per_ray_radius(kernel, table, fa, rows, centre, lo, hi, tol):
+    """The ray reach of ``_oracle_polygon_points`` by the per-ray kernel ``chain_radii``."""
+    crows, faces = table.chain_of[rows], table.face[rows]
+    cos2 = math.cos(table.alpha) ** 2
+
+    def radius(sel, ang):
+        return kernel.chain_radii(
+            table.chain, crows[sel], fa.origins, fa.axes, faces[sel], centre[sel],
+            np.ascontiguousarray(ang), lo[sel], hi[sel], cos2, tol, rs._SPLIT, rs._SEARCH_ROUNDS,
+        )  # fmt: skip
+
+    return radius
+
+
+def test_compiled_chain_polygons_are_the_per_ray_kernels_refined_by_numpy():
+    """The compiled rays-and-refinement of the chain polygons gives, bit for bit and
+    each row in its order, what the per-ray kernel (``chain_radii``) refined by the
+    NumPy rounds (``_refine_rays``) gives."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = refined = 0
+    for poly, table, rows, centre, lo, hi, tol in _chain_polygon_cases(np.random.default_rng(6)):
+        fa = poly.face_arrays
+        got_r, got_uv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
+        radius = _per_ray_radius(kernel, table, fa, rows, centre, lo, hi, tol)
+        width = (hi - lo).max(axis=1)
+        n_rays = np.clip(np.ceil(width / (2.0 * tol)), 6, rs._RAYS).astype(int)
+        r0 = np.repeat(np.arange(len(rows)), n_rays)
+        k = np.arange(len(r0)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
+        ang = 2.0 * np.pi * k / n_rays[r0]
+        r, a, rad = rs._refine_rays(r0, ang, radius(r0, ang), centre, tol, radius)
+        uv = centre[r] + rad[:, None] * np.column_stack([np.cos(a), np.sin(a)])
+        want_r, want_uv = _by_row(r, uv)
+        np.testing.assert_array_equal(got_r, want_r)
+        assert got_uv.tobytes() == want_uv.tobytes()
+        compared += len(rows)
+        refined += len(r) - len(r0)
+    assert compared >= 100 and refined > 0, (compared, refined)
 
 
 def _holed_geometries(rng: np.random.Generator, count: int) -> list:
