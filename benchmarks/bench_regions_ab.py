@@ -1,6 +1,7 @@
 """Regions of this tree against a git revision's, in one process, calls alternating.
 
     python benchmarks/bench_regions_ab.py [--baseline REV] [--runs N] [--wall] [OBJECT ...]
+    python benchmarks/bench_regions_ab.py --plan mug,capsule,hip,scan [--runs N] [--baseline REV]
 
 The revision's ``handgrasp/regions.py`` and ``handgrasp/region_sets.py`` are read
 from git (default ``f54b2f5``) and imported beside the current package (the
@@ -10,6 +11,11 @@ constructions run on the same initial grasp in turns, N times each after a
 warm-up, and the medians are compared. Alternating in one process keeps the two
 under the same load: on a shared machine the ratio is steadier than two runs of
 ``bench_regions.py``. CPU time by default (``--wall``: wall time).
+
+``--plan OBJECTS`` times the planner's calls instead: ``plan`` of each
+``bench_plan.py`` object (seed 0, one worker) is run once with its
+``contact_regions`` calls recorded, then each recorded call runs in turns as
+above; the per-object sums of the medians are printed.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -60,12 +67,54 @@ def baseline_regions(rev: str) -> ModuleType:
     return module
 
 
+def plan_calls(spec: str) -> tuple[Polyhedron, list[tuple[Any, float, dict[str, Any]]]]:
+    """The object of a ``bench_plan.py`` spec and the ``contact_regions`` calls its plan makes."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_plan
+
+    from handgrasp import planning
+
+    calls: list[tuple[Any, float, dict[str, Any]]] = []
+    real = planning.contact_regions
+
+    def recorded(poly: Polyhedron, contacts: Any, mu: float, **kw: Any) -> Any:
+        calls.append((np.array(contacts), mu, dict(kw)))
+        return real(poly, contacts, mu, **kw)
+
+    planning.contact_regions = recorded  # type: ignore[assignment]
+    try:
+        bench_plan.measure(spec, 32, 1)
+    finally:
+        planning.contact_regions = real  # type: ignore[assignment]
+    return bench_plan._object(spec), calls
+
+
+def plan_main(specs: str, base: ModuleType, runs: int, clock: Any) -> None:
+    print(f"{'object':<12} {'calls':>5} {'baseline':>10} {'this tree':>10} {'ratio':>6}")
+    for spec in specs.split(","):
+        poly, calls = plan_calls(spec)
+        total = [0.0, 0.0]
+        for contacts, mu, kw in calls:
+            times: dict[int, list[float]] = {0: [], 1: []}
+            for k in range(2 * runs + 2):
+                module = (base, current)[k % 2]
+                t0 = clock()
+                module.contact_regions(poly, contacts, mu, **kw)
+                if k >= 2:
+                    times[k % 2].append(clock() - t0)
+            for i in (0, 1):
+                total[i] += 1e3 * statistics.median(times[i])
+        a, b = total
+        print(f"{spec:<12} {len(calls):>5} {a:8.1f} ms {b:7.1f} ms {b / a:6.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("objects", nargs="*", default=["pentakis60", "box", "frame"])
     parser.add_argument("--baseline", default="f54b2f5")
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--wall", action="store_true")
+    parser.add_argument("--plan", help="bench_plan objects whose plan's regions calls to time")
     args = parser.parse_args()
     clock = time.perf_counter if args.wall else time.process_time
     base = baseline_regions(args.baseline)
@@ -73,6 +122,9 @@ def main() -> None:
         f"regions: this tree against {args.baseline}, median of {args.runs} alternating calls "
         f"({'wall' if args.wall else 'CPU'} time)"
     )
+    if args.plan:
+        plan_main(args.plan, base, args.runs, clock)
+        return
     print(f"{'object':<12} {'construction':<19} {'baseline':>10} {'this tree':>10} {'ratio':>6}")
     for name in args.objects:
         if Path(name).suffix:
