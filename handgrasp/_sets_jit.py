@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit
+from handgrasp._fc3_jit import _jit, jit_with
 
 _CHAIN_CONES = 3
 
@@ -102,6 +102,59 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
 
 
 @_jit
+def chain_sample_tests(
+    own: np.ndarray,
+    smp: np.ndarray,
+    tri: np.ndarray,
+    face_of: np.ndarray,
+    cov: np.ndarray,
+    has_chain: np.ndarray,
+    chain: np.ndarray,
+    chain_rows: np.ndarray,
+    xyz: np.ndarray,
+    cos2: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chain-sample pair tests of ``regions._Assembly._chains`` in one pass.
+
+    Pair ``i`` is chain ``own[i]`` (triple ``tri``, face ``face_of`` among the
+    sampled faces, set ``chain[chain_rows]``) and sample ``smp[i]`` (3-D ``xyz``);
+    ``cov`` (3 * samples) and ``has_chain`` (3 * faces) are the flat (sample,
+    triple) coverage by exact certificates and (face, triple) presence of chains.
+    A pair is tested when its (sample, triple) is not covered and another triple
+    covers the sample or has a chain on the face; then its membership. Returns
+    (tested, inside, useful: inside where another triple covers the sample, by
+    an exact certificate or by a chain found inside it), the booleans the NumPy
+    lines compute.
+    """
+    n = own.shape[0]
+    tested = np.zeros(n, dtype=np.bool_)
+    inside = np.zeros(n, dtype=np.bool_)
+    useful = np.zeros(n, dtype=np.bool_)
+    chain_cov = np.zeros(cov.shape[0], dtype=np.bool_)
+    for i in range(n):
+        o, s = own[i], smp[i]
+        t = tri[o]
+        b = 3 * s
+        if cov[b + t]:
+            continue
+        f3 = 3 * face_of[o]
+        t1, t2 = (t + 1) % 3, (t + 2) % 3
+        if not (cov[b + t1] or cov[b + t2] or has_chain[f3 + t1] or has_chain[f3 + t2]):
+            continue
+        tested[i] = True
+        if _in_chain(chain[chain_rows[o]], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
+            inside[i] = True
+            chain_cov[b + t] = True
+    for i in range(n):
+        if inside[i]:
+            b = 3 * smp[i]
+            t = tri[own[i]]
+            t1, t2 = (t + 1) % 3, (t + 2) % 3
+            useful[i] = cov[b + t1] or chain_cov[b + t1] or cov[b + t2] or chain_cov[b + t2]
+    return tested, inside, useful
+
+
+@_jit
 def chain_radii(
     chain: np.ndarray,
     rows: np.ndarray,
@@ -129,42 +182,335 @@ def chain_radii(
     n = rows.shape[0]
     out = np.zeros(n)
     for i in range(n):
-        c = chain[rows[i]]
         f = faces[i]
-        o, a = origins[f], axes[f]
-        cu, cv = centre[i, 0], centre[i, 1]
-        eu, ev = math.cos(ang[i]), math.sin(ang[i])
-        r_box = math.inf
-        if eu > 0:
-            r_box = min(r_box, (hi[i, 0] - cu) / eu)
-        elif eu < 0:
-            r_box = min(r_box, (lo[i, 0] - cu) / eu)
-        if ev > 0:
-            r_box = min(r_box, (hi[i, 1] - cv) / ev)
-        elif ev < 0:
-            r_box = min(r_box, (lo[i, 1] - cv) / ev)
-        r_box = max(r_box, 0.0)
-        u, v = cu + r_box * eu, cv + r_box * ev
-        if _in_chain_uv(c, o, a, u, v, cos2):
-            out[i] = r_box
-            continue
-        r_lo, r_hi = 0.0, r_box
-        for _ in range(rounds):
-            if not r_hi - r_lo > 0.25 * tol:
-                break
-            width = r_hi - r_lo
-            new_lo, new_hi = r_lo, r_hi
-            for k in range(1, split):
-                r = r_lo + width * (k / split)
-                u, v = cu + r * eu, cv + r * ev
-                if _in_chain_uv(c, o, a, u, v, cos2):
-                    new_lo = r
-                else:
-                    new_hi = r
-                    break
-            r_lo, r_hi = new_lo, new_hi
-        out[i] = r_lo
+        out[i] = _chain_radius(
+            chain[rows[i]], origins[f], axes[f], centre[i, 0], centre[i, 1], ang[i],
+            lo[i, 0], lo[i, 1], hi[i, 0], hi[i, 1], cos2, tol, split, rounds,
+        )  # fmt: skip
     return out
+
+
+@_jit
+def _chain_radius(
+    c: np.ndarray,
+    o: np.ndarray,
+    a: np.ndarray,
+    cu: float,
+    cv: float,
+    ang: float,
+    lo_u: float,
+    lo_v: float,
+    hi_u: float,
+    hi_v: float,
+    cos2: float,
+    tol: float,
+    split: int,
+    rounds: int,
+) -> float:
+    """One ray of :func:`chain_radii` (chain row ``c``, face frame ``o``, ``a``)."""
+    eu, ev = math.cos(ang), math.sin(ang)
+    r_box = math.inf
+    if eu > 0:
+        r_box = min(r_box, (hi_u - cu) / eu)
+    elif eu < 0:
+        r_box = min(r_box, (lo_u - cu) / eu)
+    if ev > 0:
+        r_box = min(r_box, (hi_v - cv) / ev)
+    elif ev < 0:
+        r_box = min(r_box, (lo_v - cv) / ev)
+    r_box = max(r_box, 0.0)
+    u, v = cu + r_box * eu, cv + r_box * ev
+    if _in_chain_uv(c, o, a, u, v, cos2):
+        return r_box
+    r_lo, r_hi = 0.0, r_box
+    for _ in range(rounds):
+        if not r_hi - r_lo > 0.25 * tol:
+            break
+        width = r_hi - r_lo
+        new_lo, new_hi = r_lo, r_hi
+        for k in range(1, split):
+            r = r_lo + width * (k / split)
+            u, v = cu + r * eu, cv + r * ev
+            if _in_chain_uv(c, o, a, u, v, cos2):
+                new_lo = r
+            else:
+                new_hi = r
+                break
+        r_lo, r_hi = new_lo, new_hi
+    return r_lo
+
+
+@_jit
+def chain_polygon_points(
+    chain: np.ndarray,
+    rows: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    faces: np.ndarray,
+    centre: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    n_rays: np.ndarray,
+    cos2: float,
+    tol: float,
+    split: int,
+    search_rounds: int,
+    refine_rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``region_sets._oracle_polygon_points`` of chain sets, row by row.
+
+    Row ``j`` is the set ``chain[rows[j]]`` on face ``faces[j]`` with interior
+    point ``centre[j]`` and box [lo, hi]: ``n_rays[j]`` evenly spaced rays, then
+    ``_refine_rays``' rounds (a stable sort by angle, the middle of every arc
+    not yet found within ``tol`` asked of the oracle, the ones it passes by more
+    than ``tol`` added), the arithmetic of the NumPy path in the same order.
+    Returns (row, uv) grouped by row, each row's points in the NumPy path's
+    order: the same values.
+    """
+    two_pi = 2.0 * math.pi
+    m = rows.shape[0]
+    total = 0
+    for j in range(m):
+        total += n_rays[j]
+    cap = max(2 * total, 16)
+    out_r = np.empty(cap, dtype=np.int64)
+    out_uv = np.empty((cap, 2))
+    n_out = 0
+    for j in range(m):
+        c = chain[rows[j]]
+        f = faces[j]
+        o, a = origins[f], axes[f]
+        c0, c1 = centre[j, 0], centre[j, 1]
+        l0, l1, h0, h1 = lo[j, 0], lo[j, 1], hi[j, 0], hi[j, 1]
+        k = n_rays[j]
+        size = max(4 * k, 16)
+        ang = np.empty(size)
+        rad = np.empty(size)
+        pid = np.empty(size, dtype=np.int64)
+        good = np.full(size, -1, dtype=np.int64)
+        for q in range(k):
+            ang[q] = two_pi * q / k
+            rad[q] = _chain_radius(
+                c, o, a, c0, c1, ang[q], l0, l1, h0, h1, cos2, tol, split, search_rounds
+            )
+            pid[q] = q
+        n_id = k
+        for _ in range(refine_rounds):
+            order = np.argsort(ang[:k], kind="mergesort")
+            ang[:k], rad[:k], pid[:k] = ang[:k][order], rad[:k][order], pid[:k][order]
+            add_a = np.empty(k)
+            add_r = np.empty(k)
+            added = 0
+            for i in range(k):
+                last = i == k - 1
+                nx = 0 if last else i + 1
+                a1 = ang[nx] + (two_pi if last else 0.0)
+                v0u = c0 + rad[i] * math.cos(ang[i])
+                v0v = c1 + rad[i] * math.sin(ang[i])
+                v1u = c0 + rad[nx] * math.cos(a1)
+                v1v = c1 + rad[nx] * math.sin(a1)
+                du = 0.5 * (v0u + v1u) - c0
+                dv = 0.5 * (v0v + v1v) - c1
+                arc = 2 * pid[nx] + (1 if last else 0)
+                if not (abs(a1 - ang[i]) > 1e-6 and good[pid[i]] != arc):
+                    continue
+                mid_ang = math.atan2(dv, du) % two_pi
+                mid_r = math.sqrt(du * du + dv * dv)
+                b_r = _chain_radius(
+                    c, o, a, c0, c1, mid_ang, l0, l1, h0, h1, cos2, tol, split, search_rounds
+                )
+                if b_r - mid_r > tol:
+                    add_a[added], add_r[added] = mid_ang, b_r
+                    added += 1
+                else:
+                    good[pid[i]] = arc
+            if added == 0:
+                break
+            if k + added > size or n_id + added > size:
+                size = 2 * (max(k, n_id) + added)
+                a2, r2, p2 = np.empty(size), np.empty(size), np.empty(size, dtype=np.int64)
+                g2 = np.full(size, -1, dtype=np.int64)
+                a2[:k], r2[:k], p2[:k] = ang[:k], rad[:k], pid[:k]
+                g2[:n_id] = good[:n_id]
+                ang, rad, pid, good = a2, r2, p2, g2
+            for q in range(added):
+                ang[k + q], rad[k + q], pid[k + q] = add_a[q], add_r[q], n_id + q
+            k += added
+            n_id += added
+        if n_out + k > cap:
+            cap = 2 * (n_out + k)
+            or2, ou2 = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
+            or2[:n_out], ou2[:n_out] = out_r[:n_out], out_uv[:n_out]
+            out_r, out_uv = or2, ou2
+        for q in range(k):
+            out_r[n_out + q] = j
+            out_uv[n_out + q, 0] = c0 + rad[q] * math.cos(ang[q])
+            out_uv[n_out + q, 1] = c1 + rad[q] * math.sin(ang[q])
+        n_out += k
+    return out_r[:n_out], out_uv[:n_out]
+
+
+@jit_with(error_model="numpy")
+def _conic_at1(
+    j: int,
+    th: float,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[float, float, bool]:
+    """One point of :func:`conic_at`: (u, v, accepted)."""
+    c = math.cos(th)
+    s = math.sin(th)
+    ng = ca * nk[j] + sa * (c * nb1[j] + s * nb2[j])
+    t = h[j] / ng
+    u = a2[j, 0] + t * (ca * k2[j, 0] + sa * (c * b12[j, 0] + s * b22[j, 0]))
+    v = a2[j, 1] + t * (ca * k2[j, 1] + sa * (c * b12[j, 1] + s * b22[j, 1]))
+    ok = t > 0.0 and math.isfinite(t)
+    ok = ok and u >= lo[j, 0] and u <= hi[j, 0] and v >= lo[j, 1] and v <= hi[j, 1]
+    return u, v, ok
+
+
+@jit_with(error_model="numpy")
+def conic_at(
+    r: np.ndarray,
+    th: np.ndarray,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The conic points of ``region_sets._conic_points`` at angles ``th`` of rows ``r``.
+
+    Per point the arithmetic of the NumPy ``at`` in the same order (IEEE division:
+    ``t`` is infinite or NaN where the generator is parallel to the plane), so the
+    two give the same bits; returns (uv (n, 2), whether t > 0 is finite and uv
+    inside the row's box [lo, hi]).
+    """
+    n = r.shape[0]
+    uv = np.empty((n, 2))
+    ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        uv[i, 0], uv[i, 1], ok[i] = _conic_at1(
+            r[i], th[i], ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi
+        )
+    return uv, ok
+
+
+@jit_with(error_model="numpy")
+def conic_refine(
+    rows: np.ndarray,
+    theta: np.ndarray,
+    uv: np.ndarray,
+    m: int,
+    rounds: int,
+    tol: float,
+    ca: float,
+    sa: float,
+    nk: np.ndarray,
+    nb1: np.ndarray,
+    nb2: np.ndarray,
+    h: np.ndarray,
+    k2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    a2: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The refinement rounds of ``region_sets._conic_points``, row by row.
+
+    Per row the NumPy loop's steps: sort the row's points by angle (stably),
+    and add the middle of every arc whose chord it passes by more than
+    ``tol / 2``, at most ``rounds`` times, stopping once none is added (a row
+    with nothing to add keeps its points in later rounds, sorted). Returns
+    (rows, uv) grouped by row (ascending), each row's points in the order the
+    NumPy loop leaves them (its interleaving of rows aside): the same values.
+    """
+    two_pi = 2.0 * math.pi
+    n0 = rows.shape[0]
+    # The points of each row in their order (a stable counting sort by row).
+    count = np.zeros(m + 1, dtype=np.int64)
+    for i in range(n0):
+        count[rows[i] + 1] += 1
+    start = np.cumsum(count)
+    pos = start[:-1].copy()
+    by_row = np.empty(n0, dtype=np.int64)
+    for i in range(n0):
+        by_row[pos[rows[i]]] = i
+        pos[rows[i]] += 1
+    cap = max(2 * n0, 16)
+    out_r = np.empty(cap, dtype=np.int64)
+    out_uv = np.empty((cap, 2))
+    n_out = 0
+    for j in range(m):
+        k = start[j + 1] - start[j]
+        if k == 0:
+            continue
+        size = max(2 * k, 8)
+        th = np.empty(size)
+        pu = np.empty(size)
+        pv = np.empty(size)
+        for q in range(k):
+            i = by_row[start[j] + q]
+            th[q], pu[q], pv[q] = theta[i], uv[i, 0], uv[i, 1]
+        for _ in range(rounds):
+            order = np.argsort(th[:k], kind="mergesort")
+            th[:k], pu[:k], pv[:k] = th[:k][order], pu[:k][order], pv[:k][order]
+            added = 0
+            add_th = np.empty(k)
+            add_u = np.empty(k)
+            add_v = np.empty(k)
+            for i in range(k):
+                last = i == k - 1
+                nx = 0 if last else i + 1
+                th1 = th[nx] + (two_pi if last else 0.0)
+                mid = 0.5 * (th[i] + th1)
+                mu, mv, mok = _conic_at1(j, mid, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+                cu, cv = pu[nx] - pu[i], pv[nx] - pv[i]
+                length = math.sqrt(cu * cu + cv * cv)
+                ou, ov = mu - pu[i], mv - pv[i]
+                dev = abs(cu * ov - cv * ou) / max(length, 1e-300)
+                if mok and dev > 0.5 * tol and nx != i:
+                    add_th[added] = mid % two_pi  # mid >= 0: NumPy's remainder
+                    add_u[added], add_v[added] = mu, mv
+                    added += 1
+            if added == 0:
+                break
+            if k + added > size:
+                size = 2 * (k + added)
+                th2, pu2, pv2 = np.empty(size), np.empty(size), np.empty(size)
+                th2[:k], pu2[:k], pv2[:k] = th[:k], pu[:k], pv[:k]
+                th, pu, pv = th2, pu2, pv2
+            th[k : k + added], pu[k : k + added] = add_th[:added], add_u[:added]
+            pv[k : k + added] = add_v[:added]
+            k += added
+        if n_out + k > cap:
+            cap = 2 * (n_out + k)
+            r2, uv2 = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
+            r2[:n_out], uv2[:n_out] = out_r[:n_out], out_uv[:n_out]
+            out_r, out_uv = r2, uv2
+        for q in range(k):
+            out_r[n_out + q] = j
+            out_uv[n_out + q, 0], out_uv[n_out + q, 1] = pu[q], pv[q]
+        n_out += k
+    return out_r[:n_out], out_uv[:n_out]
 
 
 @_jit

@@ -64,6 +64,8 @@ _REFINE_ROUNDS = 10
 _RAYS = 20
 _SEARCH_ROUNDS = 6
 _SPLIT = 8
+#: Rounds of chord splitting of the chain polygons (:func:`_refine_rays`).
+_RAY_ROUNDS = 4
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -776,7 +778,19 @@ def _conic_points(
     b12 = np.einsum("mj,mkj->mk", b1, frame)
     b22 = np.einsum("mj,mkj->mk", b2, frame)
 
+    kernel = _chain_kernel()
+    if kernel is not None:
+        nk, nb1, nb2, h = (np.ascontiguousarray(x, dtype=float) for x in (nk, nb1, nb2, h))
+        k2, b12, b22, a2 = (np.ascontiguousarray(x, dtype=float) for x in (k2, b12, b22, a2))
+        lo_c, hi_c = np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+
     def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if kernel is not None:
+            # The same arithmetic per point, without the temporaries.
+            return kernel.conic_at(  # type: ignore[no-any-return]
+                np.ascontiguousarray(r, dtype=np.int64), np.ascontiguousarray(th, dtype=float),
+                ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
+            )  # fmt: skip
         c, s = np.cos(th), np.sin(th)
         ng = ca * nk[r] + sa * (c * nb1[r] + s * nb2[r])
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -823,6 +837,14 @@ def _conic_points(
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
     rows, theta, uv = rows[ok], theta[ok], uv[ok]
+    if kernel is not None:
+        # The rounds below row by row in compiled code: each row's points come
+        # back in the order the loop leaves them (rows grouped), the same values.
+        return kernel.conic_refine(  # type: ignore[no-any-return]
+            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(theta, dtype=float),
+            np.ascontiguousarray(uv, dtype=float), m, _REFINE_ROUNDS, tol,
+            ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
+        )  # fmt: skip
     for _ in range(_REFINE_ROUNDS):
         if not len(rows):
             break
@@ -962,6 +984,15 @@ def _oracle_polygon_points(
     # As many first rays as the box is tolerances wide, between 6 and _RAYS.
     width = (hi - lo).max(axis=1)
     n_rays = np.clip(np.ceil(width / (2.0 * tol)), 6, _RAYS).astype(int)
+    if kernel is not None:
+        # The rays and their refinement row by row in compiled code: each row's
+        # points in the order of the lines below (the rows come grouped).
+        return kernel.chain_polygon_points(  # type: ignore[no-any-return]
+            chain, crows, fa.origins, fa.axes, np.ascontiguousarray(faces, dtype=np.int64),
+            np.ascontiguousarray(centre, dtype=float), np.ascontiguousarray(lo, dtype=float),
+            np.ascontiguousarray(hi, dtype=float), np.ascontiguousarray(n_rays, dtype=np.int64),
+            cos2, tol, _SPLIT, _SEARCH_ROUNDS, _RAY_ROUNDS,
+        )  # fmt: skip
     rs = np.repeat(np.arange(len(rows)), n_rays)
     k = np.arange(len(rs)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
     ang = 2.0 * math.pi * k / n_rays[rs]
@@ -977,7 +1008,7 @@ def _refine_rays(
     centre: np.ndarray,
     tol: float,
     radius: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    rounds: int = 4,
+    rounds: int = _RAY_ROUNDS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split the chords between neighbouring ray ends of each row (``rs``, angles
     ``ang``, reaches ``rad`` from ``centre[rs]``) whose middle the ray ``radius(rows,

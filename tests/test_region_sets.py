@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -165,12 +167,9 @@ def test_compiled_set_membership_equals_the_numpy_path(monkeypatch):
     assert (counts >= 100).all(), counts
 
 
-def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
-    """The compiled ray search of the chain polygons finds the NumPy search's points."""
-    if rs._chain_kernel() is None:
-        pytest.skip("numba is not installed: only the NumPy path exists")
-    rng = np.random.default_rng(5)
-    compared = 0
+def _chain_polygon_cases(rng):
+    """(poly, table, rows, interior points, box lo, box hi, tol) of chain sets of
+    real constructions: the first of 200 random face samples each holds."""
     for _name, poly, table in TABLES:
         fa = poly.face_arrays
         tol = reg.DEFAULT_TOLERANCE * poly.size
@@ -187,14 +186,72 @@ def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
         rows = rows[has]
         pad = 2.0 * tol
         lo, hi = fa.bounds[table.face[rows], :2] - pad, fa.bounds[table.face[rows], 2:] + pad
+        yield poly, table, rows, centre, lo, hi, tol
+
+
+def _by_row(r, uv):
+    """Points grouped by row, each row's in its order."""
+    o = np.argsort(r, kind="stable")
+    return r[o], uv[o]
+
+
+def test_compiled_chain_rays_equal_the_numpy_search(monkeypatch):
+    """The compiled ray search of the chain polygons finds the NumPy search's points
+    (up to the rounding of the two membership oracles), each row's in its order."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for poly, table, rows, centre, lo, hi, tol in _chain_polygon_cases(np.random.default_rng(5)):
+        fa = poly.face_arrays
         monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fr, fuv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        fr, fuv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
         monkeypatch.setenv("HANDGRASP_JIT", "0")
-        sr, suv = rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol)
+        sr, suv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
         np.testing.assert_array_equal(fr, sr)
         np.testing.assert_allclose(fuv, suv, rtol=0, atol=1e-12 * poly.size)
         compared += len(rows)
     assert compared >= 100, compared
+
+
+def _per_ray_radius(kernel, table, fa, rows, centre, lo, hi, tol):
+    """The ray reach of ``_oracle_polygon_points`` by the per-ray kernel ``chain_radii``."""
+    crows, faces = table.chain_of[rows], table.face[rows]
+    cos2 = math.cos(table.alpha) ** 2
+
+    def radius(sel, ang):
+        return kernel.chain_radii(
+            table.chain, crows[sel], fa.origins, fa.axes, faces[sel], centre[sel],
+            np.ascontiguousarray(ang), lo[sel], hi[sel], cos2, tol, rs._SPLIT, rs._SEARCH_ROUNDS,
+        )  # fmt: skip
+
+    return radius
+
+
+def test_compiled_chain_polygons_are_the_per_ray_kernels_refined_by_numpy():
+    """The compiled rays-and-refinement of the chain polygons gives, bit for bit and
+    each row in its order, what the per-ray kernel (``chain_radii``) refined by the
+    NumPy rounds (``_refine_rays``) gives."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = refined = 0
+    for poly, table, rows, centre, lo, hi, tol in _chain_polygon_cases(np.random.default_rng(6)):
+        fa = poly.face_arrays
+        got_r, got_uv = _by_row(*rs._oracle_polygon_points(table, rows, centre, lo, hi, fa, tol))
+        radius = _per_ray_radius(kernel, table, fa, rows, centre, lo, hi, tol)
+        width = (hi - lo).max(axis=1)
+        n_rays = np.clip(np.ceil(width / (2.0 * tol)), 6, rs._RAYS).astype(int)
+        r0 = np.repeat(np.arange(len(rows)), n_rays)
+        k = np.arange(len(r0)) - np.repeat(np.cumsum(n_rays) - n_rays, n_rays)
+        ang = 2.0 * np.pi * k / n_rays[r0]
+        r, a, rad = rs._refine_rays(r0, ang, radius(r0, ang), centre, tol, radius)
+        uv = centre[r] + rad[:, None] * np.column_stack([np.cos(a), np.sin(a)])
+        want_r, want_uv = _by_row(r, uv)
+        np.testing.assert_array_equal(got_r, want_r)
+        assert got_uv.tobytes() == want_uv.tobytes()
+        compared += len(rows)
+        refined += len(r) - len(r0)
+    assert compared >= 100 and refined > 0, (compared, refined)
 
 
 def _holed_geometries(rng: np.random.Generator, count: int) -> list:
@@ -291,6 +348,72 @@ def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
         np.testing.assert_array_equal(fuv, suv)
         compared += len(sr)
     assert compared > 1000, compared
+
+
+def _conic_rows(table, fa, tol):
+    """The arguments of ``rs._conic_points`` for the CONE and RAY rows of a table."""
+    rows = np.flatnonzero((table.kind == rs.CONE) | (table.kind == rs.RAY))
+    f = table.face[rows]
+    sense = np.where(table.kind[rows] == rs.RAY, table.sense[rows], 1.0)
+    axis = table.axis[rows] * sense[:, None]
+    lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+    return (
+        table.apex[rows], axis, fa.origins[f], fa.axes[f], fa.normals[f], fa.offsets[f],
+        lo, hi, table.alpha, tol,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("rounds", [None, 1, 2])
+def test_compiled_conic_points_equal_the_numpy_path(monkeypatch, rounds):
+    """The compiled conic boundary points are the NumPy path's bit for bit, each
+    row's in the same order (the compiled refinement groups the rows; the
+    polygons depend on each row's points and their order only, through the
+    row's mean): so the regions built from them are the same polygons. With one
+    or two rounds the last round's points are still unsorted at the end of rows."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    if rounds is not None:
+        monkeypatch.setattr(rs, "_REFINE_ROUNDS", rounds)
+    compared = 0
+    for _name, poly, table in TABLES:
+        args = _conic_rows(table, poly.face_arrays, reg.DEFAULT_TOLERANCE * poly.size)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fr, fuv = rs._conic_points(*args)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._conic_points(*args)
+        fo, so = np.argsort(fr, kind="stable"), np.argsort(sr, kind="stable")
+        np.testing.assert_array_equal(fr[fo], sr[so])
+        assert fuv[fo].tobytes() == suv[so].tobytes()
+        compared += len(sr)
+    assert compared > 1000, compared
+
+
+def test_compiled_conic_samples_of_parallel_generators_are_rejected():
+    """Where a generator is parallel to the plane (n . g = 0) the compiled sample has
+    NumPy's IEEE values (inf or NaN) and is rejected, as the NumPy path rejects it."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(7)
+    m = 6
+    nk, nb1, nb2 = rng.normal(size=(3, m))
+    nk[:3] = nb1[:3] = nb2[:3] = 0.0  # n . g = 0 for every angle
+    h = rng.normal(size=m)
+    h[0] = 0.0  # 0 / 0: NaN
+    k2, b12, b22, a2 = rng.normal(size=(4, m, 2))
+    lo, hi = np.full((m, 2), -50.0), np.full((m, 2), 50.0)
+    r = np.repeat(np.arange(m), 5)
+    th = rng.uniform(0.0, 2.0 * np.pi, len(r))
+    ca, sa = np.cos(0.3), np.sin(0.3)
+    uv, ok = kernel.conic_at(r, th, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+    c, s = np.cos(th), np.sin(th)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = h[r] / (ca * nk[r] + sa * (c * nb1[r] + s * nb2[r]))
+        ref = a2[r] + t[:, None] * (ca * k2[r] + sa * (c[:, None] * b12[r] + s[:, None] * b22[r]))
+    ref_ok = (t > 0) & np.isfinite(t) & np.all((ref >= lo[r]) & (ref <= hi[r]), axis=1)
+    np.testing.assert_array_equal(uv, ref)  # NaN where NaN
+    np.testing.assert_array_equal(ok, ref_ok)
+    assert not ok[r < 3].any() and ok[r >= 3].any()
 
 
 def test_compiled_convex_clipping_equals_geos():
@@ -627,3 +750,43 @@ def test_cover_points_is_contains_points_or_ed_into_the_keys(monkeypatch, jit):
     np.testing.assert_array_equal(covered, want)
     # Both outcomes occur among the keys not covered before.
     assert 0.1 < want[~before].mean() < 0.9
+
+
+def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
+    """The compiled (chain, sample) pair tests of the chain selection give the NumPy
+    lines' booleans, on the chain sets of real constructions, random samples
+    near their faces and random coverage tables (fixed seed)."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(11)
+    compared = inside = useful = 0
+    for _name, poly, table in TABLES:
+        chains = np.flatnonzero(table.kind == rs.CHAIN)
+        if not len(chains):
+            continue
+        faces, f_of = np.unique(table.face[chains], return_inverse=True)
+        tris = rng.integers(0, 3, len(chains))
+        # Samples: points of each sampled face's plane near its centroid.
+        per = 12
+        smp_face = np.repeat(np.arange(len(faces)), per)
+        uv = rng.normal(scale=0.3 * poly.size, size=(len(smp_face), 2))
+        sxyz = poly.face_arrays.from_plane(faces[smp_face], uv)
+        c_own = np.repeat(np.arange(len(chains)), per)
+        c_smp = per * f_of[c_own] + np.tile(np.arange(per), len(chains))
+        cov = rng.random(3 * len(smp_face)) < 0.4
+        has_chain = np.zeros(3 * len(faces), dtype=bool)
+        has_chain[3 * f_of + tris] = True
+        has_chain |= rng.random(len(has_chain)) < 0.3
+        args = (table, chains, tris, f_of, c_own, c_smp, cov, has_chain, sxyz)
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = reg._chain_sample_tests(*args)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = reg._chain_sample_tests(*args)
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
+        # An untested pair is never inside, and a useful pair is inside.
+        assert not (fast[1] & ~fast[0]).any() and not (fast[2] & ~fast[1]).any()
+        compared += len(c_own)
+        inside += int(slow[1].sum())
+        useful += int(slow[2].sum())
+    assert compared > 1000 and inside > 20 and useful > 5, (compared, inside, useful)
