@@ -212,11 +212,9 @@ TIP_ROOM = True
 #: more than :data:`FINGER_ANGLE_DEG` apart is not held (:func:`pool_fingers`). The
 #: triples sampled allow 60 deg (:func:`~handgrasp.hand_grasps.find_hand_initial_grasps`);
 #: the hand's side-by-side fingers hold few of those above about 40 deg, and each such
-#: hold costs two failed three-finger IK solves. Not a proof: an observation. In the
-#: plans of ten objects at seeds 0-7 (``benchmarks/bench_plan_seeds.py``'s six, the
-#: torus, the hip, the box x1.5 and pentakis60 x1.5; a one-off survey of all 729 holds,
-#: see the README) no triple held had its finger normals more than 38.1 deg apart (286
-#: held), and 260 of the 443 failed holds were above 45 deg. A skipped triple that would
+#: hold costs two failed three-finger IK solves. Not a proof: an observation, which
+#: ``benchmarks/probe_finger_angles.py`` measures (every hold of ten objects' plans at
+#: seeds 0-7 with the rule off; README gives its figures). A skipped triple that would
 #: fail changes nothing (holds draw no random numbers), so those plans are the same,
 #: cheaper. False: every triple with room is held.
 FINGER_ANGLE_TEST = True

@@ -167,9 +167,22 @@ def _task(item: BatchInput, **options) -> ObjectTask:
     )
 
 
-def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object():
-    # pentakis60 at x1.5 (8 cm) is too small for the Allegro hand: its plan searches
-    # for about 0.4-0.6 s before it gives up, four times the limit or more.
+def test_time_limit_stops_an_object_in_a_worker_thread_and_only_that_object(monkeypatch):
+    # The slow object's plan never ends until the limit stops it (patched: a real plan of
+    # pentakis60 x1.5, which reaches nothing, ends in about 0.1 s on a quiet machine; how
+    # long it takes depends on the machine). After a minute it is planned for real, so
+    # that a limit that never fires fails the test instead of hanging it.
+    import handgrasp.ranking as ranking
+
+    real = ranking.plan
+
+    def plan(poly, *args, **kwargs):
+        give_up = time.monotonic() + 60.0
+        while "pentakis60" in poly.source and time.monotonic() < give_up:
+            time.sleep(0.01)
+        return real(poly, *args, **kwargs)
+
+    monkeypatch.setattr(ranking, "plan", plan)
     slow = _task(BatchInput("small_ovoid", "pentakis60", 1.5), time_limit=0.1)
     fast = _task(BatchInput("box", "box", 1.5), time_limit=60.0)
     results = {}
