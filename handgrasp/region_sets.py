@@ -1001,6 +1001,17 @@ def _oracle_polygon_points(
     return rs, uv
 
 
+def _libm_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``arctan2(y, x)`` element by element through ``math.atan2`` (the C library's).
+
+    NumPy dispatches its float64 ``arctan2`` to its own SIMD code where the
+    processor has AVX-512, and those values can differ from the C library's by
+    an ulp; the compiled kernels call the C library. Where both paths must give
+    the same bits, the NumPy path uses this.
+    """
+    return np.fromiter(map(math.atan2, y.tolist(), x.tolist()), dtype=float, count=len(y))
+
+
 def _refine_rays(
     rs: np.ndarray,
     ang: np.ndarray,
@@ -1033,7 +1044,9 @@ def _refine_rays(
         v0 = c + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
         v1 = c + rad[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
         d = 0.5 * (v0 + v1) - c
-        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
+        # The C library's atan2, as the compiled twin (_sets_jit.chain_polygon_points)
+        # calls it: NumPy's own SIMD arctan2 (AVX-512 processors) can differ by an ulp.
+        mid_ang = _libm_atan2(d[:, 1], d[:, 0]) % (2.0 * math.pi)
         mid_r = np.linalg.norm(d, axis=1)
         arc = 2 * pid[nxt] + last
         todo = np.flatnonzero((np.abs(a1 - ang) > 1e-6) & (good_arc[pid] != arc))

@@ -659,7 +659,7 @@ def _refine_rays_every_arc(rs_, ang, rad, centre, tol, radius, rounds=4):
         v0 = c + rad[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
         v1 = c + rad[nxt, None] * np.column_stack([np.cos(a1), np.sin(a1)])
         d = 0.5 * (v0 + v1) - c
-        mid_ang = np.arctan2(d[:, 1], d[:, 0]) % (2.0 * np.pi)
+        mid_ang = rs._libm_atan2(d[:, 1], d[:, 0]) % (2.0 * np.pi)
         mid_r = np.linalg.norm(d, axis=1)
         todo = np.flatnonzero(np.abs(a1 - ang) > 1e-6)
         b_r = radius(rs_[todo], mid_ang[todo])
@@ -790,3 +790,16 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
         inside += int(slow[1].sum())
         useful += int(slow[2].sum())
     assert compared > 1000 and inside > 20 and useful > 5, (compared, inside, useful)
+
+
+def test_libm_atan2_is_math_atan2_element_by_element():
+    """The NumPy path's atan2 for the chain rays is the C library's, bit for bit
+    (NumPy's own SIMD arctan2 can differ from it by an ulp on AVX-512 processors),
+    signed zeros and infinities included; an empty input gives an empty output."""
+    rng = np.random.default_rng(11)
+    y = np.r_[rng.normal(size=5000) * 10.0 ** rng.integers(-8, 8, 5000), 0.0, -0.0, np.inf, 1.0]
+    x = np.r_[rng.normal(size=5000) * 10.0 ** rng.integers(-8, 8, 5000), -0.0, 0.0, 1.0, -np.inf]
+    got = rs._libm_atan2(y, x)
+    want = np.array([math.atan2(a, b) for a, b in zip(y.tolist(), x.tolist(), strict=True)])
+    assert got.dtype == np.float64 and got.tobytes() == want.tobytes()
+    assert rs._libm_atan2(np.empty(0), np.empty(0)).shape == (0,)
