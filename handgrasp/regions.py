@@ -909,8 +909,8 @@ class _Assembly:
         exact = np.flatnonzero(table.kind != CHAIN)
         self.status[exact] = rs_.classify(table, self.fa, exact)
         valid = self.sets >= 0
-        kinds = np.where(valid, table.kind[np.maximum(self.sets, 0)], -1)
-        self.is_chain = (kinds == CHAIN).any(axis=1)
+        chain = np.where(valid, table.kind[np.maximum(self.sets, 0)], -1) == CHAIN
+        self.is_chain = chain[:, 0] | chain[:, 1] | chain[:, 2]
         # Only faces that can still hold a region need polygons and chains.
         self.open = self._open_faces()
         part = exact[self.status[exact] == PART]
@@ -935,11 +935,10 @@ class _Assembly:
         """
         n_faces = len(self.fa.normals)
         st = np.where(self.table.kind == CHAIN, PART, self.status)
-        valid = self.sets >= 0
-        cstat = np.where(valid, st[np.maximum(self.sets, 0)], FULL).min(axis=1)
+        cstat = _least_status(st, self.sets)
         live = cstat > OUT
-        f_stat = np.zeros((n_faces, 3), dtype=int)
-        np.maximum.at(f_stat, (self.face[live], self.tri[live]), cstat[live])
+        f_stat = _greatest_status(3 * n_faces, 3 * self.face[live] + self.tri[live], cstat[live])
+        f_stat = f_stat.reshape(n_faces, 3)
         n_pieces = np.bincount(self.face[live], minlength=n_faces)
         return (n_pieces >= 2) & ((f_stat > OUT).sum(axis=1) >= 2)  # type: ignore[no-any-return]
 
@@ -952,8 +951,7 @@ class _Assembly:
         self.status[rows[shapely.is_empty(self.polys[rows])]] = OUT
 
     def cert_status(self) -> np.ndarray:
-        valid = self.sets >= 0
-        return np.where(valid, self.status[np.maximum(self.sets, 0)], FULL).min(axis=1)
+        return _least_status(self.status, self.sets)
 
     def _clip(self, certs: np.ndarray, jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Face polygon clipped by the PART sets of each certificate, and whether none is."""
@@ -1117,7 +1115,7 @@ class _Assembly:
         if not len(rows):
             return
         # Samples once per face (cached per object); pairs (chain, sample of its face).
-        uface, f_of = np.unique(faces, return_inverse=True)
+        uface, f_of = _unique_faces(n_faces, faces)
         srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
         s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
@@ -1130,7 +1128,9 @@ class _Assembly:
         # (The (sample, triple) tables are indexed flat, 3 * sample + triple:
         # NumPy's 2-D fancy indexing costs several times more on these sizes.)
         cov = np.zeros(3 * len(suv), dtype=bool)
-        live = np.flatnonzero(~self.is_chain & (cstat > OUT) & np.isin(self.face, uface))
+        sampled = np.zeros(n_faces, dtype=bool)
+        sampled[uface] = True
+        live = np.flatnonzero(~self.is_chain & (cstat > OUT) & sampled[self.face])
         if len(live):
             # Certificates of whole faces cover every sample without a geometry.
             whole = cstat[live] == FULL
@@ -1203,11 +1203,11 @@ class _Assembly:
         cstat = self.cert_status()
         live = np.flatnonzero(cstat > OUT)
         face, tri, first, st = self.face[live], self.tri[live], self.first[live], cstat[live]
-        f_stat = np.zeros((n_faces, 3), dtype=int)
-        np.maximum.at(f_stat, (face, tri), st)
-        p_stat = np.zeros((n_faces, 3, 3), dtype=int)  # (face, pair contact i, triple c)
+        f_stat = _greatest_status(3 * n_faces, 3 * face + tri, st).reshape(n_faces, 3)
         paper = first >= 0
-        np.maximum.at(p_stat, (face[paper], first[paper], tri[paper]), st[paper])
+        p_stat = _greatest_status(  # (face, pair contact i, triple c)
+            9 * n_faces, 9 * face[paper] + 3 * first[paper] + tri[paper], st[paper]
+        ).reshape(n_faces, 3, 3)
         paper_stat = np.zeros((n_faces, 3), dtype=int)
         for i in range(3):
             j, k = (x for x in range(3) if x != i)
@@ -1247,7 +1247,9 @@ class _Assembly:
         # The rest: clip the certificates' sets to the face.
         geo_faces = np.flatnonzero(candidate & ~decided)
         if len(geo_faces):
-            idx = live[np.isin(face, geo_faces)]
+            at_geo = np.zeros(n_faces, dtype=bool)
+            at_geo[geo_faces] = True
+            idx = live[at_geo[face]]
             geoms = self._geometries(idx)
             nonempty = ~shapely.is_empty(geoms)
             idx, geoms = idx[nonempty], geoms[nonempty]
@@ -1297,6 +1299,36 @@ class _Assembly:
                     found = _decompose(pieces, completion, tol, fa.polygons[f], False)
                 out.add_regions(int(f), found)
         return out.regions(fa)
+
+
+def _least_status(status: np.ndarray, sets: np.ndarray) -> np.ndarray:
+    """Each certificate's status: the least of its sets' (``sets`` (n, 3), -1 unused).
+
+    The minimum of the three columns, which NumPy takes much faster than a
+    reduction along the short axis (``min(axis=1)``); the same integers.
+    """
+    st = np.where(sets >= 0, status[np.maximum(sets, 0)], FULL)
+    return np.minimum(np.minimum(st[:, 0], st[:, 1]), st[:, 2])  # type: ignore[no-any-return]
+
+
+def _greatest_status(n: int, key: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """``out[k]`` the greatest ``status[i]`` with ``key[i] == k`` (OUT where none), shape (n,).
+
+    ``np.maximum.at`` from zeros for statuses OUT < PART < FULL (OUT is 0): the
+    PART keys set first, then the FULL ones over them.
+    """
+    out = np.zeros(n, dtype=int)
+    out[key[status == PART]] = PART
+    out[key[status == FULL]] = FULL
+    return out
+
+
+def _unique_faces(n_faces: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(faces, return_inverse=True)`` for face indices in ``[0, n_faces)``,
+    by a mask over the faces instead of a sort."""
+    seen = np.zeros(n_faces, dtype=bool)
+    seen[faces] = True
+    return np.flatnonzero(seen), (np.cumsum(seen) - 1)[faces]
 
 
 def _chain_sample_tests(

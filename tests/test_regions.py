@@ -636,3 +636,40 @@ def test_faces_that_cannot_hold_a_region_are_skipped_without_changing_any(monkey
             assert _region_rows(got.regions) == _region_rows(want.regions)
             assert got.initial_margin == want.initial_margin
     assert skipped > 0  # the test rules faces out on these cases
+
+
+def test_status_tables_equal_the_numpy_reductions_they_replace():
+    """The certificate and face status tables (least status per certificate, greatest
+    per key, the unique faces and their inverse) equal ``min(axis=1)``,
+    ``np.maximum.at`` and ``np.unique`` on random statuses, unused slots and
+    repeated keys included."""
+    from handgrasp import regions as reg
+    from handgrasp.region_sets import FULL, OUT, PART
+
+    rng = np.random.default_rng(11)
+    seen_unused = seen_empty = 0
+    for _ in range(300):
+        n_sets, n_certs, n = (int(x) for x in rng.integers(1, 80, 3))
+        status = rng.choice([OUT, PART, FULL], n_sets)
+        sets = rng.integers(-1, n_sets, (n_certs, 3))
+        want = np.where(sets >= 0, status[np.maximum(sets, 0)], FULL).min(axis=1)
+        got = reg._least_status(status, sets)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+        seen_unused += int((sets < 0).any())
+
+        key = rng.integers(0, n, n_certs)
+        st = rng.choice([OUT, PART, FULL], n_certs)
+        want = np.zeros(n, dtype=int)
+        np.maximum.at(want, key, st)
+        got = reg._greatest_status(n, key, st)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+        seen_empty += int(len(np.unique(key)) < n)
+
+        faces = rng.integers(0, n, int(rng.integers(1, 200)))
+        u_want, inv_want = np.unique(faces, return_inverse=True)
+        u_got, inv_got = reg._unique_faces(n, faces)
+        np.testing.assert_array_equal(u_got, u_want)
+        np.testing.assert_array_equal(inv_got, inv_want)
+    assert seen_unused > 200 and seen_empty > 100
