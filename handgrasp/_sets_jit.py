@@ -155,6 +155,94 @@ def chain_sample_tests(
 
 
 @_jit
+def chain_open_faces(
+    s_start: np.ndarray,
+    whole_face: np.ndarray,
+    whole_tri: np.ndarray,
+    chain_face: np.ndarray,
+    chain_tri: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The first steps of ``regions._Assembly._chains`` without the (chain, sample) pairs.
+
+    Faces (positions among the sampled ones) own samples ``s_start[f]:s_start[f + 1]``.
+    Certificates of whole faces (``whole_face``, ``whole_tri``) cover every sample of
+    their face for their triple. Returns (the flat (sample, triple) coverage, 3 *
+    samples; per face whether some chain there has a sample its triple leaves
+    uncovered), the arrays the NumPy lines make from the pairs.
+    """
+    n_faces = s_start.shape[0] - 1
+    cov = np.zeros(3 * s_start[n_faces], dtype=np.bool_)
+    for i in range(whole_face.shape[0]):
+        f, t = whole_face[i], whole_tri[i]
+        for s in range(s_start[f], s_start[f + 1]):
+            cov[3 * s + t] = True
+    open_face = np.zeros(n_faces, dtype=np.bool_)
+    for k in range(chain_face.shape[0]):
+        f, t = chain_face[k], chain_tri[k]
+        if open_face[f]:
+            continue
+        for s in range(s_start[f], s_start[f + 1]):
+            if not cov[3 * s + t]:
+                open_face[f] = True
+                break
+    return cov, open_face
+
+
+@_jit
+def chain_cover_tests(
+    cov: np.ndarray,
+    s_start: np.ndarray,
+    uv: np.ndarray,
+    xyz: np.ndarray,
+    cert_face: np.ndarray,
+    cert_tri: np.ndarray,
+    cert_whole: np.ndarray,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+    chain_face: np.ndarray,
+    chain_tri: np.ndarray,
+    chain: np.ndarray,
+    chain_rows: np.ndarray,
+    cos2: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The coverage by clipped certificates and the pair tests of ``_Assembly._chains``.
+
+    Certificate ``i`` (face position ``cert_face``, triple ``cert_tri``, geometry ``i``
+    of the rings ``xy, ring_start, geom_ring``) covers the samples of its face inside
+    its geometry (every one where ``cert_whole``), OR-ed into ``cov`` in place, as
+    :func:`cover_in_rings` does on the (certificate, sample) pairs. Then
+    :func:`chain_sample_tests` on the pairs (chain ``k``, each sample of its face in
+    order), chain after chain: the same (tested, inside, useful) over those pairs.
+    """
+    for i in range(cert_face.shape[0]):
+        f, t = cert_face[i], cert_tri[i]
+        for s in range(s_start[f], s_start[f + 1]):
+            key = 3 * s + t
+            if cov[key]:
+                continue
+            if cert_whole[i] or _inside(xy, ring_start, geom_ring, i, uv[s, 0], uv[s, 1]):
+                cov[key] = True
+    n_chain = chain_face.shape[0]
+    has_chain = np.zeros(3 * (s_start.shape[0] - 1), dtype=np.bool_)
+    n = 0
+    for k in range(n_chain):
+        has_chain[3 * chain_face[k] + chain_tri[k]] = True
+        n += s_start[chain_face[k] + 1] - s_start[chain_face[k]]
+    own = np.empty(n, dtype=np.int64)
+    smp = np.empty(n, dtype=np.int64)
+    i = 0
+    for k in range(n_chain):
+        for s in range(s_start[chain_face[k]], s_start[chain_face[k] + 1]):
+            own[i] = k
+            smp[i] = s
+            i += 1
+    return chain_sample_tests(
+        own, smp, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2
+    )
+
+
+@_jit
 def chain_radii(
     chain: np.ndarray,
     rows: np.ndarray,

@@ -1122,47 +1122,58 @@ class _Assembly:
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
 
-        c_own, c_smp = pairs(f_of)
-        # Coverage of each sample per triple by the exact certificates first:
-        # a chain is tested only on the samples its triple's exact ones miss.
-        # (The (sample, triple) tables are indexed flat, 3 * sample + triple:
-        # NumPy's 2-D fancy indexing costs several times more on these sizes.)
-        cov = np.zeros(3 * len(suv), dtype=bool)
         sampled = np.zeros(n_faces, dtype=bool)
         sampled[uface] = True
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & sampled[self.face])
-        if len(live):
-            # Certificates of whole faces cover every sample without a geometry.
-            whole = cstat[live] == FULL
-            e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
-            cov[3 * e_smp + self.tri[live[whole]][e_own]] = True
-            live = live[~whole]
-        need = ~cov[3 * c_smp + tris[c_own]]  # each pair's (sample, triple) still open
-        if len(live):
-            # Only faces where some chain sample is still open need the clipped geometries.
-            open_face = np.zeros(len(uface), dtype=bool)
-            open_face[f_of[c_own[need]]] = True
-            live = live[open_face[np.searchsorted(uface, self.face[live])]]
-        if len(live):
-            geoms = self._geometries(live)
-            e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
-            # Samples are inside their face: only clipped geometries need the test.
-            inside_e = self.whole[live][e_own]
-            key = 3 * e_smp + self.tri[live][e_own]
-            cov[key[inside_e]] = True
-            test = np.flatnonzero(~inside_e)
-            if len(test):
-                # A (sample, triple) one certificate covers needs no other's test.
-                rs_.cover_points(geoms, e_own[test], suv[e_smp[test]], key[test], cov)
-        # A chain's sample is useful only where another triple covers it too: by an
-        # exact certificate (``cov``) or by some chain of that triple on the face.
-        # Where neither can, its membership is not needed (``useful`` is False
-        # there whatever it is, and no other chain's ``others`` reads it).
-        has_chain = np.zeros(3 * len(uface), dtype=bool)
-        has_chain[3 * f_of + tris] = True
-        tested, c_in, useful = _chain_sample_tests(
-            table, rows, tris, f_of, c_own, c_smp, cov, has_chain, sxyz
-        )
+        kernel = compiled("_sets_jit")
+        if kernel is not None and bool(np.all(table.kind[rows] == CHAIN)):
+            # The same steps compiled, without the (chain, sample) and (certificate,
+            # sample) pair arrays: made below only when some chain holds a sample.
+            tested, c_in, useful = self._chain_tests_compiled(
+                kernel, live, cstat, uface, f_of, s_start, suv, sxyz, rows, tris
+            )
+            if not c_in.any():
+                return
+            c_own, c_smp = pairs(f_of)
+        else:
+            c_own, c_smp = pairs(f_of)
+            # Coverage of each sample per triple by the exact certificates first:
+            # a chain is tested only on the samples its triple's exact ones miss.
+            # (The (sample, triple) tables are indexed flat, 3 * sample + triple:
+            # NumPy's 2-D fancy indexing costs several times more on these sizes.)
+            cov = np.zeros(3 * len(suv), dtype=bool)
+            if len(live):
+                # Certificates of whole faces cover every sample without a geometry.
+                whole = cstat[live] == FULL
+                e_own, e_smp = pairs(np.searchsorted(uface, self.face[live[whole]]))
+                cov[3 * e_smp + self.tri[live[whole]][e_own]] = True
+                live = live[~whole]
+            need = ~cov[3 * c_smp + tris[c_own]]  # each pair's (sample, triple) still open
+            if len(live):
+                # Only faces where some chain sample is still open need the clipped geometries.
+                open_face = np.zeros(len(uface), dtype=bool)
+                open_face[f_of[c_own[need]]] = True
+                live = live[open_face[np.searchsorted(uface, self.face[live])]]
+            if len(live):
+                geoms = self._geometries(live)
+                e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
+                # Samples are inside their face: only clipped geometries need the test.
+                inside_e = self.whole[live][e_own]
+                key = 3 * e_smp + self.tri[live][e_own]
+                cov[key[inside_e]] = True
+                test = np.flatnonzero(~inside_e)
+                if len(test):
+                    # A (sample, triple) one certificate covers needs no other's test.
+                    rs_.cover_points(geoms, e_own[test], suv[e_smp[test]], key[test], cov)
+            # A chain's sample is useful only where another triple covers it too: by an
+            # exact certificate (``cov``) or by some chain of that triple on the face.
+            # Where neither can, its membership is not needed (``useful`` is False
+            # there whatever it is, and no other chain's ``others`` reads it).
+            has_chain = np.zeros(3 * len(uface), dtype=bool)
+            has_chain[3 * f_of + tris] = True
+            tested, c_in, useful = _chain_sample_tests(
+                table, rows, tris, f_of, c_own, c_smp, cov, has_chain, sxyz
+            )
         if not c_in.any():
             return
         kept: list[int] = []
@@ -1195,6 +1206,47 @@ class _Assembly:
         self.centre[rows[kr]] = sums[kr] / np.maximum(cnt[kr], 1)[:, None]
         self.status[rows[kr]] = PART
         self._polygonise(rows[kr])
+
+    def _chain_tests_compiled(
+        self,
+        kernel: Any,
+        live: np.ndarray,
+        cstat: np.ndarray,
+        uface: np.ndarray,
+        f_of: np.ndarray,
+        s_start: np.ndarray,
+        suv: np.ndarray,
+        sxyz: np.ndarray,
+        rows: np.ndarray,
+        tris: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_chains`' coverage and pair tests by the compiled kernels
+        (``_sets_jit.chain_open_faces``, ``chain_cover_tests``): the same live
+        certificates get their geometries, and the same (tested, inside, useful)
+        come back over the pairs ``expand_ranges`` makes (chain after chain, each
+        sample of its face in order)."""
+        s_start = np.ascontiguousarray(s_start, dtype=np.int64)
+        f_of = np.ascontiguousarray(f_of, dtype=np.int64)
+        tris = np.ascontiguousarray(tris, dtype=np.int64)
+        pos = np.searchsorted(uface, self.face[live]).astype(np.int64)
+        whole = cstat[live] == FULL
+        cov, open_face = kernel.chain_open_faces(
+            s_start, pos[whole], self.tri[live[whole]].astype(np.int64), f_of, tris
+        )
+        live, pos = live[~whole], pos[~whole]
+        keep = open_face[pos]
+        live, pos = live[keep], pos[keep]
+        if len(live):
+            rings = rs_.ring_arrays(self._geometries(live))
+        else:
+            rings = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+        return kernel.chain_cover_tests(  # type: ignore[no-any-return]
+            cov, s_start, np.ascontiguousarray(suv, dtype=float),
+            np.ascontiguousarray(sxyz, dtype=float), pos, self.tri[live].astype(np.int64),
+            self.whole[live], *rings, f_of, tris, self.table.chain,
+            np.ascontiguousarray(self.table.chain_of[rows], dtype=np.int64),
+            math.cos(self.table.alpha) ** 2,
+        )  # fmt: skip
 
     def regions(self, inside: dict[tuple[int, int], bool], completion: bool) -> tuple[Region, ...]:
         """Whole faces where every status is decided, clipping where some set crosses."""

@@ -673,3 +673,50 @@ def test_status_tables_equal_the_numpy_reductions_they_replace():
         np.testing.assert_array_equal(u_got, u_want)
         np.testing.assert_array_equal(inv_got, inv_want)
     assert seen_unused > 200 and seen_empty > 100
+
+
+def test_compiled_chain_tests_give_the_numpy_coverage_and_pair_tests(monkeypatch):
+    """The chain selection's coverage and (chain, sample) tests compiled in two kernels
+    (``_Assembly._chain_tests_compiled``) give the very booleans of the NumPy steps
+    (pair arrays, ``cover_points``, ``_chain_sample_tests``) on built-ins and a curved
+    mesh, chains kept or not, and so the same regions, polygon for polygon (WKB)."""
+    from handgrasp import regions as reg
+
+    if reg.compiled("_sets_jit") is None:
+        pytest.skip("numba is not installed: only the NumPy steps exist")
+    cases = [objects.get(name) for name in ("pentakis60", "box", "frame", "l_block")]
+    cases.append(
+        Polyhedron.from_trimesh(trimesh.creation.capsule(height=0.08, radius=0.02, count=[8, 8]))
+    )
+    fused: list[tuple[np.ndarray, ...]] = []
+    plain: list[tuple[np.ndarray, ...]] = []
+    real_fused, real_plain = reg._Assembly._chain_tests_compiled, reg._chain_sample_tests
+
+    def record_fused(self, *args):
+        fused.append(real_fused(self, *args))
+        return fused[-1]
+
+    def record_plain(*args):
+        plain.append(real_plain(*args))
+        return plain[-1]
+
+    monkeypatch.setattr(reg._Assembly, "_chain_tests_compiled", record_fused)
+    monkeypatch.setattr(reg, "_chain_sample_tests", record_plain)
+    kept = inside = 0
+    for poly in cases:
+        for g in find_initial_grasps(
+            poly, MU, np.random.default_rng(3), count=2, check_regions=False
+        ):
+            got = contact_regions(poly, g, MU)
+            with monkeypatch.context() as m:
+                m.setattr(reg, "compiled", lambda name: None)
+                want = contact_regions(poly, g, MU)
+            assert _region_rows(got.regions) == _region_rows(want.regions)
+            kept += sum(r.source == "completion" for r in got.regions)
+    assert len(fused) == len(plain) > 5
+    for a, b in zip(fused, plain, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+        inside += int(a[1].sum())
+    # Pairs inside chains were found (chains kept), and tested pairs that were not.
+    assert inside > 0 and kept > 0
