@@ -88,6 +88,12 @@ def check_output_paths(
     return out
 
 
+#: Set by the command line when Ctrl-C was pressed during the command: a library
+#: that swallowed the ``KeyboardInterrupt`` (trimesh's imports catch ``BaseException``,
+#: an exception in a finalizer is only printed) must not let the outputs be written.
+INTERRUPTED = False
+
+
 def write_all(texts: Sequence[tuple[Path, str]]) -> None:
     """Write several output files so that either all of them land or none does.
 
@@ -97,7 +103,10 @@ def write_all(texts: Sequence[tuple[Path, str]]) -> None:
 
     Raises:
         OutputFileError: an OS error while writing or renaming (one line).
+        KeyboardInterrupt: Ctrl-C was pressed during the command (:data:`INTERRUPTED`).
     """
+    if INTERRUPTED:
+        raise KeyboardInterrupt
     temps: list[tuple[str, Path]] = []
     placed: list[Path] = []
     current: Path | None = None

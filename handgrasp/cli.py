@@ -574,24 +574,85 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = argv[0] if argv and not argv[0].startswith("-") else None
     parser = build_parser(command)
     args = parser.parse_args(_join_negative_values(argv))
-    if program and args.command not in _LIGHT_COMMANDS:
-        # A command that loads an object, started as a program: modules that its
-        # imports pull in but no command uses load only if something reads them.
-        from handgrasp._startup import prepare
-
-        prepare()
-    switched = args.command != "batch" and JIT_ENV not in os.environ
-    if switched:
-        # One object per process: importing numba and loading its cached kernels costs
-        # more (about 0.4 s) than they save, so the NumPy paths run unless the user sets
-        # HANDGRASP_JIT=1. Batches run many objects per worker and keep the default. Set
-        # for this command only: a caller of main() in a longer process keeps its own.
-        os.environ[JIT_ENV] = "0"
+    restore = _interrupts_after_imports() if program else None
+    switched = False
     try:
+        if program and args.command not in _LIGHT_COMMANDS:
+            # A command that loads an object, started as a program: modules that its
+            # imports pull in but no command uses load only if something reads them.
+            from handgrasp._startup import prepare
+
+            prepare()
+        switched = args.command != "batch" and JIT_ENV not in os.environ
+        if switched:
+            # One object per process: importing numba and loading its cached kernels
+            # costs more (about 0.4 s) than they save, so the NumPy paths run unless the
+            # user sets HANDGRASP_JIT=1. Batches run many objects per worker and keep the
+            # default. Set for this command only: a caller of main() in a longer process
+            # keeps its own.
+            os.environ[JIT_ENV] = "0"
         return _run(args)
+    except KeyboardInterrupt:  # before the command ran (its own are caught in _run_command)
+        print("handgrasp: interrupted", file=sys.stderr)
+        return 130
     finally:
+        if restore is not None:
+            restore()
         if switched:
             os.environ.pop(JIT_ENV, None)
+
+
+#: Seconds between the checks whether an import that held back a Ctrl-C has ended.
+_INTERRUPT_RETRY_S = 0.05
+
+
+def _in_import(frame: Any) -> bool:
+    """True if ``frame`` or a caller of it runs the import system (a module loads)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _interrupts_after_imports() -> Callable[[], None] | None:
+    """Hold back a Ctrl-C that arrives while a module is being imported.
+
+    trimesh (and modules it imports) guard their optional imports with ``except
+    BaseException``: a ``KeyboardInterrupt`` raised there was swallowed, and the
+    command then ran to its end and wrote its outputs. Here SIGINT raises
+    ``KeyboardInterrupt`` as usual outside imports; inside one it is re-sent every
+    :data:`_INTERRUPT_RETRY_S` seconds until the import has ended, and then
+    raised where the command runs (exit 130, no outputs). Either way it sets
+    ``_io.INTERRUPTED``, so that no output file is written afterwards even where a
+    library swallows the exception. Returns the function that puts the previous
+    handler back, or None when this is not the main thread (where handlers
+    cannot be set).
+    """
+    import signal
+    import threading
+
+    from handgrasp import _io
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.getsignal(signal.SIGINT)
+
+    def on_interrupt(signum: int, frame: Any) -> None:
+        _io.INTERRUPTED = True  # no output is written after this, even if it is swallowed
+        if _in_import(frame):
+            retry = threading.Timer(_INTERRUPT_RETRY_S, os.kill, (os.getpid(), signal.SIGINT))
+            retry.daemon = True
+            retry.start()
+            return
+        raise KeyboardInterrupt
+
+    def restore() -> None:
+        signal.signal(signal.SIGINT, previous)
+        _io.INTERRUPTED = False
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    return restore
 
 
 #: True while ``main`` runs a command and may freeze the collector's long-lived heap
