@@ -176,9 +176,13 @@ class GraspCapacity:
         names = [f"{self.roles[k]} {j}" for k in keep for j in self.joint_names[k]]
         w = cap.worst_direction
         if cap.weight_n[w] <= 0.0:
+            # The pyramids lie inside the cones: a triple that is force closure by less
+            # than the friction angle they cut off has no certificate here either.
             return (
                 f"gravity along {DIRECTION_NAMES[w]} is resisted by no forces inside the "
-                "friction cones (those contacts are not force closure)"
+                f"{cap.edges}-edge pyramids inscribed in the friction cones (a lower bound: "
+                "those contacts are not force closure, or are by less than the friction "
+                "angle the pyramids cut off)"
             )
         at_limit = [n for n, r in zip(names, cap.joint_load[w], strict=True) if r > 0.999]
         limit = ", ".join(at_limit) if at_limit else "none (the friction cones limit it)"

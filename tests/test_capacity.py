@@ -294,3 +294,20 @@ def test_held_capacity_equals_each_lp_alone(box_plan: hg.Plan, hand: hg.Hand) ->
                 assert weight == pytest.approx(alone.weight_n[0], rel=1e-7, abs=1e-9)
         checked += 1
     assert checked >= 2
+
+
+def test_zero_capacity_is_explained_as_the_pyramids_lower_bound() -> None:
+    # Four contacts on one face cannot squeeze: no direction is resisted. The
+    # explanation names the inscribed pyramids (a lower bound of the cones), since a
+    # triple that is force closure by less than the angle they cut off gets 0 too.
+    points = np.array([[0.01, 0, 0.03], [-0.01, 0, 0.03], [0, 0.01, 0.03], [0, -0.01, 0.03]])
+    normals = np.tile([0.0, 0.0, 1.0], (4, 1))
+    cap = load_capacity(points, normals, MU, [np.eye(3)] * 4, [np.ones(3)] * 4, np.zeros(3))
+    assert cap.capacity_kg == 0.0
+    grasp = hg.capacity.GraspCapacity(
+        full=cap, lifts=(), torque_limits=np.ones((4, 3)),
+        roles=("thumb", "index", "middle", "ring"), joint_names=(("j",),) * 4,
+    )  # fmt: skip
+    text = grasp.explain(None)
+    assert "8-edge pyramids inscribed in the friction cones" in text and "lower bound" in text
+    assert "resisted by no forces" in text
