@@ -175,7 +175,8 @@ def _describe_cluster(client: Any, out: TextIO) -> None:
         dash = f"dashboard {client.dashboard_link}"
     else:
         dash = "no dashboard (it needs the bokeh package on the scheduler)"
-    print(f"dask: scheduler {where}, {n} workers, {dash}", file=out, flush=True)
+    workers = "worker" if n == 1 else "workers"
+    print(f"dask: scheduler {where}, {n} {workers}, {dash}", file=out, flush=True)
 
 
 class _ProgressLines:

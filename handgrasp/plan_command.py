@@ -427,6 +427,13 @@ def print_plan(result: Plan, out: TextIO, *, sim: Any = None, capacity_note: str
             )
     if result.note:
         print(f"note: {result.note}", file=out)
+    if not any(g.feasible for g in result.grasps):
+        # On curved and non-convex meshes the outcome depends strongly on the draws.
+        print(
+            "hint: a plan's random draws (initial grasps, palm placements, candidates) "
+            "follow --seed; another seed may reach grasps where this one did not",
+            file=out,
+        )
     if capacity_note:
         print(f"load: {capacity_note}", file=out)
     if sim is not None:

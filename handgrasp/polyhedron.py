@@ -263,11 +263,15 @@ class Polyhedron:
             # they share vertex positions (from_trimesh merges vertices itself).
             loaded = trimesh.load(str(p), force="mesh", process=False)
         except Exception as exc:  # trimesh raises many types for bad files
+            truncated = _truncated_stl(p)
             raise MeshLoadError(
-                source, f"not a readable mesh ({type(exc).__name__}: {exc})"
+                source, truncated or f"not a readable mesh ({type(exc).__name__}: {exc})"
             ) from None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-            raise MeshLoadError(source, "the file holds no triangles (not a mesh, or an empty one)")
+            raise MeshLoadError(
+                source,
+                _truncated_stl(p) or "the file holds no triangles (not a mesh, or an empty one)",
+            )
         return cls.from_trimesh(
             loaded, scale=scale, source=source, tolerances=tolerances, repair=repair
         )
@@ -1409,3 +1413,31 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a.tolist()
     b0, b1, b2 = b.tolist()
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _truncated_stl(path: Path) -> str | None:
+    """Why a binary STL file is cut short, or None if it is not one.
+
+    A binary STL is an 80-byte header, a triangle count n and 50 bytes per triangle;
+    a file shorter than that (an interrupted download or copy) reads as holding no
+    triangles, which does not tell the user what is wrong.
+    """
+    if path.suffix.lower() != ".stl":
+        return None
+    try:
+        size = path.stat().st_size
+        with path.open("rb") as fh:
+            head = fh.read(84)
+    except OSError:
+        return None
+    if len(head) < 84 or head.lstrip().startswith(b"solid"):
+        return None  # too short to hold a count, or an ASCII STL
+    count = int.from_bytes(head[80:84], "little")
+    expected = 84 + 50 * count
+    if count == 0 or size >= expected:
+        return None
+    return (
+        f"a truncated binary STL: its header announces {count} triangles "
+        f"({expected} bytes) but the file holds {size} bytes ({(size - 84) // 50} whole "
+        "triangles); copy or download it again"
+    )

@@ -174,9 +174,10 @@ def _fmt_test(ok: bool, mm: float, deg: float) -> str:
 def print_sim(report: SimReport, out: TextIO) -> None:
     """The simulation results as a table."""
     s = report.settings
+    count = len(report.states) or len(report.grasps)
+    what = ("gait state" if report.states else "grasp") + ("" if count == 1 else "s")
     print(
-        f"simulated {len(report.states) or len(report.grasps)} "
-        f"{'gait states' if report.states else 'grasps'} of {report.source}, "
+        f"simulated {count} {what} of {report.source}, "
         f"mass {report.mass_kg:.3f} kg, "
         f"mu {report.mu:g}; drift thresholds {s.drift_mm:g} mm, {s.drift_deg:g} deg",
         file=out,

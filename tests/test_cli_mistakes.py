@@ -290,3 +290,30 @@ def test_open_mesh_suggests_repair_and_repair_fixes_it(capsys, tmp_path):
     code, out, err = run(capsys, "closure", str(path), "--repair", "--contacts", GRASP)
     assert code == 0 and "FORCE CLOSURE" in out
     assert err == "object: repair: 1 hole(s) filled\n"
+
+
+# --------------------------------------------------------------------------- #
+# A new user's first hour (ninth session): a cut-short download, ik without a mesh.
+# --------------------------------------------------------------------------- #
+
+
+def test_a_truncated_binary_stl_is_named_as_such(tmp_path, capsys):
+    whole = tmp_path / "whole.stl"
+    trimesh.creation.icosphere(subdivisions=2, radius=0.05).export(whole)
+    data = whole.read_bytes()
+    assert len(data) == 84 + 50 * 320
+    cut = tmp_path / "cut.stl"
+    cut.write_bytes(data[:5000])
+    code, out, err = run(capsys, "regions", str(cut), "--auto")
+    assert code == 2 and one_line(err) and out == ""
+    assert "a truncated binary STL: its header announces 320 triangles (16084 bytes)" in err
+    assert "holds 5000 bytes (98 whole triangles)" in err
+    # The whole file loads (the check does not misfire on a good binary STL).
+    code, out, err = run(capsys, "regions", str(whole), "--auto")
+    assert code == 0, err
+
+
+def test_ik_without_a_mesh_asks_for_the_normals(capsys):
+    code, _out, err = run(capsys, *IK[:3])
+    assert code == 2 and one_line(err)
+    assert "--normals is required when no MESH is given" in err

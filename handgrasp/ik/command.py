@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from handgrasp.cli_types import non_negative_int
-from handgrasp.exceptions import InvalidArgumentError
+from handgrasp.exceptions import HandGraspError, InvalidArgumentError
 
 if TYPE_CHECKING:  # NumPy is imported when the command runs, not when the parser is built
     import numpy as np
@@ -100,7 +100,10 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         obstacle = poly.mesh
         source = args.mesh
     elif args.normals is None:
-        raise InvalidArgumentError("--normals", None, "required when no MESH is given")
+        raise HandGraspError(
+            "--normals is required when no MESH is given: the four contacts' outward unit "
+            "normals, 'x,y,z;x,y,z;x,y,z;x,y,z'"
+        )
     else:
         normals = parse_vectors(args.normals, "--normals")
     hand = load_hand(args.hand)
@@ -127,7 +130,11 @@ def run_ik(args: argparse.Namespace, polyhedron_loader: Callable[[str, float], A
         write_json(out, doc)
     best = results[0]
     print(f"hand {hand.name}, backend {args.backend}, mu {args.mu:g}")
-    print(f"object: {source or 'none (no hand-object collision check)'}")
+    if source is None:
+        print("object: none (no hand-object collision check)")
+    else:
+        scaled = f" x{args.scale:g}" if args.scale != 1.0 else ""
+        print(f"object: {source}{scaled}")
     print(
         f"best assignment: {dict(best.assignment)} -> "
         f"{'FEASIBLE' if best.feasible else 'infeasible'}"
