@@ -49,6 +49,12 @@ no contacts
     ``top / 2`` (and fewer than :data:`ENOUGH_DISTINCT` distinct) grasps are
     reached, the next ones that have screened candidates (at most
     :data:`NEXT_HELD`) are verified too, and the best plan is kept.
+    :data:`HELD_MORE`: a pass whose held grasps screen no candidate holds up
+    to that many more, and one that still reaches few after the IK verifies
+    its next held grasps that screen candidates, in turn (the better plan
+    kept, :func:`_pass_key`); those extra held grasps get regions only when
+    their free finger touches a surface sample (:data:`HELD_MORE_TEST`,
+    :func:`free_finger_touches`).
 
 Fail fast. Before any search, :func:`reach_test` compares the object's size
 with the hand (a necessary test: four fingertips need contacts at least
@@ -142,6 +148,7 @@ __all__ = [
     "candidates_of",
     "default_workers",
     "fill_candidates",
+    "free_finger_touches",
     "held_grasp",
     "initial_triples",
     "near_contacts_only",
@@ -186,6 +193,23 @@ FILL_IN_STARTS = 1
 #: :data:`ENOUGH_DISTINCT` distinct): they are held and screened already; only those
 #: with candidates the free finger screened (the failure paths cost no more).
 NEXT_HELD = 2
+#: Held grasps a pass may hold beyond ``initial_tries`` (0 turns the rule off). The
+#: usual failure of a seed is a pass whose held grasps' free finger screens no region
+#: point (their candidates are fill-ins, which the IK did not reach once in 90 such
+#: verifications on seven meshes at 16 seeds), or one whose verified grasps are
+#: near-copies. So while no held grasp of the pass screened a candidate, the pass holds
+#: more; and after the IK, while fewer than ``top / 2`` and fewer than
+#: :data:`ENOUGH_DISTINCT` distinct grasps are reached, its next held grasps that screen
+#: candidates are verified in turn (the better plan kept, as the passes are compared:
+#: :func:`_pass_key`). Only those the free finger passes :func:`free_finger_touches`
+#: get regions (:data:`HELD_MORE_TEST`).
+HELD_MORE = 2
+#: The held grasps past ``initial_tries`` (:data:`HELD_MORE`) get regions only when
+#: their free finger touches a point of a surface sample (:func:`free_finger_touches`):
+#: a screen of a few milliseconds instead of the regions and their screen (tens of
+#: milliseconds); on pentakis60 x2.0 it turns down every one of them. False: all get
+#: regions.
+HELD_MORE_TEST = True
 
 #: Fill-ins verified after screened candidates were reached: no chunk of them starts once
 #: this many in a row (the last ones verified, in their order) were all not reached. The
@@ -540,6 +564,48 @@ def held_grasp(
 def regions_of(req: PlanRequest, initial: InitialGrasp) -> RegionSet:
     """The fourth-finger regions of an initial grasp."""
     return contact_regions(req.polyhedron, initial.contacts, req.mu, faces=initial.faces)
+
+
+#: Surface points of :func:`free_finger_touches` (area-weighted, drawn once per object
+#: with seed 0, so the planner's random stream is not used).
+TOUCH_SAMPLES = 512
+#: The surface samples of the last few objects: id -> (object, points, normals).
+_TOUCH: dict[int, tuple[Polyhedron, np.ndarray, np.ndarray]] = {}
+
+
+def free_finger_touches(req: PlanRequest, initial: InitialGrasp) -> bool:
+    """Whether a held grasp's free finger touches a point of a surface sample.
+
+    The static screens of the hint and its alternates
+    (:class:`~handgrasp.screening.FreeFingerScreen`, no settling) on
+    :data:`TOUCH_SAMPLES` area-weighted surface points at least the finger
+    spacing from the contacts. A heuristic, not a necessary test (a region
+    point between the samples, or one reached only after settling, is
+    missed); it decides only whether a held grasp beyond ``initial_tries``
+    gets regions (:data:`HELD_MORE_TEST`).
+    """
+    from handgrasp.screening import FreeFingerScreen, body_planes
+
+    poly = req.polyhedron
+    got = _TOUCH.get(id(poly))
+    if got is None or got[0] is not poly:
+        pts, tri = trimesh.sample.sample_surface(poly.mesh, TOUCH_SAMPLES, seed=0)
+        nrm = np.asarray(poly.mesh.face_normals, dtype=float)[tri]
+        if len(_TOUCH) > 8:
+            _TOUCH.clear()
+        got = _TOUCH[id(poly)] = (poly, np.asarray(pts, dtype=float), nrm)
+    _poly, pts, nrm = got
+    planes = body_planes(poly)
+    far = far_from(pts, initial.contacts, req.spacing)
+    if not far.any():
+        return False
+    for hint in initial.hints:
+        ok, _joints = FreeFingerScreen(req.hand, hint, req.mu, req.spacing, planes).screen(
+            pts[far], nrm[far], np.ones(int(far.sum()), dtype=bool)
+        )
+        if ok.any():
+            return True
+    return False
 
 
 def _hint_candidate(regions: RegionSet, hint: HandInitial) -> Candidate | None:
@@ -1086,6 +1152,7 @@ def _plan_initials(
     initials: Iterable[InitialGrasp],
     gen: np.random.Generator,
     stats: dict[str, int] | None = None,
+    extra: int = 0,
 ) -> Plan:
     """:func:`plan_initials` without the epsilons (left for the plan returned)."""
     timings: dict[str, float] = {"regions": 0.0, "selection": 0.0}
@@ -1093,9 +1160,23 @@ def _plan_initials(
     last: CandidateSet | None = None
     # Held initial grasps: screened, and filled when that was needed to compare them.
     held: list[tuple[ScreenedSet, CandidateSet | None]] = []
+    skipped = 0  # held grasps past initial_tries not screened (HELD_MORE_TEST)
     spent = False
-    for n, initial in enumerate(initials, start=1):
+    stream = iter(initials)
+    for n, initial in enumerate(stream, start=1):
         t1 = time.perf_counter()
+        if (
+            extra
+            and initial.held
+            and HELD_MORE_TEST
+            and len(held) + skipped >= req.initial_tries
+            and not free_finger_touches(req, initial)
+        ):
+            # HELD_MORE_TEST: a held grasp past ``initial_tries`` whose free finger
+            # touches no point of a surface sample gets no regions.
+            skipped += 1
+            timings["selection"] += time.perf_counter() - t1
+            continue
         req.report("regions", n, 0)
         found = regions_of(req, initial)
         t2 = time.perf_counter()
@@ -1118,6 +1199,12 @@ def _plan_initials(
             break
         if req.budget.spent():
             spent = True
+            break
+        if len(held) + skipped >= req.initial_tries and (
+            extra == 0 or any((h.screened if f is None else f.screened) > 0 for h, f in held)
+        ):
+            # HELD_MORE: past ``initial_tries`` only while no held grasp screened one
+            # (the pass's generator stops at ``initial_tries + extra`` held grasps).
             break
     later: list[int] = []  # held grasps to verify after the kept one, best first
     if held and picked is None:
@@ -1180,6 +1267,34 @@ def _plan_initials(
             best = tried
             if stats is not None:
                 stats.update(more)
+    if extra and held and not _enough(req, best.feasible):
+        # HELD_MORE: still few reached; the pass's next held grasps (its generator stops
+        # at ``initial_tries + extra``) are verified when their free finger screens some.
+        for initial in stream:
+            if req.budget.spent():
+                break
+            if HELD_MORE_TEST and not free_finger_touches(req, initial):
+                skipped += 1
+                continue
+            t1 = time.perf_counter()
+            found = regions_of(req, initial)
+            t2 = time.perf_counter()
+            timings["regions"] += t2 - t1
+            part = screen_candidates(req, found, initial, gen)
+            extended = fill_candidates(req, part) if part.screened else None
+            timings["selection"] += time.perf_counter() - t2
+            if extended is None or not extended.screened or not extended.chosen:
+                continue
+            more = {}
+            tried = _verified(req, extended, gen, timings, more)
+            if _pass_key(req, tried) > _pass_key(req, best):
+                best = tried
+                if stats is not None:
+                    stats.update(more)
+            if _enough(req, best.feasible):
+                break
+    if stats is not None and skipped:
+        stats["touch_skipped"] = skipped
     return best
 
 
@@ -1262,6 +1377,11 @@ class SearchState:
     #: Triples the held stage tried (held, failed to hold, or not held for want of room
     #: or for their fingers' normals).
     hold_tried: int = 0
+    #: Held grasps past ``initial_tries`` given no regions: their free finger touches
+    #: no point of the surface sample (:data:`HELD_MORE_TEST`).
+    touch_skipped: int = 0
+    #: Grasps held past ``initial_tries`` in a pass (:data:`HELD_MORE`).
+    held_more: int = 0
 
     def add(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -1293,8 +1413,9 @@ def _attempt(
     initials: Iterable[InitialGrasp],
     t_initial: float,
     stats: dict[str, int] | None = None,
+    extra: int = 0,
 ) -> Plan:
-    plan_ = _plan_initials(req, initials, gen, stats)
+    plan_ = _plan_initials(req, initials, gen, stats, extra)
     state.add({"initial": t_initial, **plan_.timings})
     return plan_
 
@@ -1391,8 +1512,9 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             if held is not None:
                 state.held += 1
                 count += 1
+                state.held_more += count > req.initial_tries
                 yield held
-                if count >= req.initial_tries:
+                if count >= req.initial_tries + HELD_MORE:
                     return
 
     diameter = object_diameter(req.polyhedron)
@@ -1412,8 +1534,9 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
         hold_time = 0.0
         got: dict[str, int] = {}
         held_plan = _attempt(
-            req, state, gen, held_grasps(pool, cursor), time.perf_counter() - t0, got
+            req, state, gen, held_grasps(pool, cursor), time.perf_counter() - t0, got, HELD_MORE
         )
+        state.touch_skipped += got.get("touch_skipped", 0)
         state.add({"initial": hold_time})
         if held_plan.regions is not None and (
             best is None or _pass_key(req, held_plan) > _pass_key(req, best)
@@ -1423,6 +1546,17 @@ def _held_auto(req: PlanRequest, state: SearchState, gen: np.random.Generator) -
             break
     if best is not None and not best.feasible:
         note = _held_note(state.held, best, stats)
+        if state.held_more:
+            note += (
+                f"; {state.held_more} of them were held past the {req.initial_tries} of a pass "
+                f"(up to {HELD_MORE} more while none screened a candidate or few were "
+                "reached: HELD_MORE)"
+            )
+            if state.touch_skipped:
+                note += (
+                    f", {state.touch_skipped} of them not screened: their free finger touches "
+                    f"none of {TOUCH_SAMPLES} surface points (HELD_MORE_TEST)"
+                )
         if state.span_skipped:
             note += (
                 f"; no wide-span search: the object is {diameter * 1e3:.0f} mm across, within "
