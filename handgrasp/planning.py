@@ -201,14 +201,14 @@ NEXT_HELD = 2
 #: more; and after the IK, while fewer than ``top / 2`` and fewer than
 #: :data:`ENOUGH_DISTINCT` distinct grasps are reached, its next held grasps that screen
 #: candidates are verified in turn (the better plan kept, as the passes are compared:
-#: :func:`_pass_key`). Only those the free finger passes :func:`free_finger_touches`
-#: get regions (:data:`HELD_MORE_TEST`).
+#: :func:`_pass_key`). Of the held grasps past ``initial_tries``, only those whose free
+#: finger passes :func:`free_finger_touches` get regions (:data:`HELD_MORE_TEST`).
 HELD_MORE = 2
 #: The held grasps past ``initial_tries`` (:data:`HELD_MORE`) get regions only when
 #: their free finger touches a point of a surface sample (:func:`free_finger_touches`):
 #: a screen of a few milliseconds instead of the regions and their screen (tens of
-#: milliseconds); on pentakis60 x2.0 it turns down every one of them. False: all get
-#: regions.
+#: milliseconds); on pentakis60 x2.0 at seeds 0-7 it turned down all 22 of them, on the
+#: capsule 8 of 11. False: all get regions.
 HELD_MORE_TEST = True
 
 #: Fill-ins verified after screened candidates were reached: no chunk of them starts once
