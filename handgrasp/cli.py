@@ -627,7 +627,7 @@ def _interrupts_after_imports() -> Callable[[], None] | None:
     ``_io.INTERRUPTED``, so that no output file is written afterwards even where a
     library swallows the exception. Returns the function that puts the previous
     handler back, or None when this is not the main thread (where handlers
-    cannot be set).
+    cannot be set) or when the process was started with SIGINT ignored.
     """
     import signal
     import threading
@@ -637,6 +637,8 @@ def _interrupts_after_imports() -> Callable[[], None] | None:
     if threading.current_thread() is not threading.main_thread():
         return None
     previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        return None  # started with Ctrl-C ignored (nohup, a background job): keep it so
 
     def on_interrupt(signum: int, frame: Any) -> None:
         _io.INTERRUPTED = True  # no output is written after this, even if it is swallowed

@@ -107,7 +107,16 @@ def test_in_import_sees_the_import_system_on_the_stack(tmp_path, monkeypatch):
     assert cli._in_import(sys._getframe()) is False
 
 
-def test_an_interrupt_seen_during_the_command_blocks_every_later_output(tmp_path):
+@pytest.fixture
+def default_sigint():
+    """SIGINT raising KeyboardInterrupt, as in a terminal (a run under nohup or in a
+    background job starts with it ignored); the caller's handler is put back after."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_an_interrupt_seen_during_the_command_blocks_every_later_output(tmp_path, default_sigint):
     restore = cli._interrupts_after_imports()
     assert restore is not None  # pytest runs tests in the main thread
     try:
@@ -125,3 +134,12 @@ def test_an_interrupt_seen_during_the_command_blocks_every_later_output(tmp_path
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     _io.write_all([(tmp_path / "a.json", "{}")])
     assert (tmp_path / "a.json").read_text() == "{}"
+
+
+def test_a_process_started_with_ctrl_c_ignored_keeps_it_ignored():
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert cli._interrupts_after_imports() is None
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
