@@ -7,6 +7,8 @@
   MuJoCo, through yourdfpy forward kinematics and trimesh signed distances.
 - :func:`box_mesh`, :func:`frustum_mesh`: the 6 x 5 x 4 cm box and a 14-face
   convex solid (a 12-sided frustum).
+- :func:`random_configurations`: random in-limit hand configurations with the palm
+  near a point, for collision queries.
 """
 
 from __future__ import annotations
@@ -154,3 +156,15 @@ def check_independently(
                 if d > depth:
                     depth, deepest = d, link_name
     return IndependentCheck(tip_err, pad, violation, depth, deepest)
+
+
+def random_configurations(pm: PinocchioHandModel, centre, seed: int, count: int):
+    """``count`` random configurations: the palm within 6 cm of ``centre`` (each axis),
+    a random orientation, every joint uniform in its limits (fixed ``seed``)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = pin.neutral(pm.model)
+        q[:3] = np.asarray(centre) + rng.uniform(-0.06, 0.06, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
+        q[7:] = rng.uniform(pm.lower, pm.upper)
+        yield q

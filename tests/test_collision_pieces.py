@@ -9,6 +9,7 @@ from scipy.spatial import ConvexHull
 from handgrasp import objects
 from handgrasp.ik.collision import _solid_hull_points, object_geometry
 from handgrasp.polyhedron import Polyhedron
+from tests.ik_fixtures import random_configurations
 
 
 def test_flat_points_have_no_solid_hull():
@@ -181,18 +182,6 @@ def _frame_checker():
     return poly, pm, CollisionChecker.for_hand(hand(), pm.model, poly.mesh)
 
 
-def _random_configurations(pm, centre, seed, count):
-    import pinocchio as pin
-
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        q = pin.neutral(pm.model)
-        q[:3] = np.asarray(centre) + rng.uniform(-0.06, 0.06, 3)
-        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
-        q[7:] = rng.uniform(pm.lower, pm.upper)
-        yield q
-
-
 @pytest.mark.parametrize(("jit", "few"), [("1", None), ("0", 0), ("0", None), ("0", 10**9)])
 def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(jit, few, monkeypatch):
     # The oracle: pinocchio.computeDistances on every pair of a new GeometryData
@@ -218,7 +207,7 @@ def test_nearest_pieces_and_finger_pairs_match_measuring_every_pair(jit, few, mo
     shared = checker.create_data()
     tips = checker.tips_of(["index", "thumb"])
     reported = tips_reported = 0
-    for q in _random_configurations(pm, poly.mesh.centroid, 11, 16):
+    for q in random_configurations(pm, poly.mesh.centroid, 11, 16):
         pin.forwardKinematics(pm.model, data, q)
         oracle = checker.geometry_model.createData()
         pin.updateGeometryPlacements(pm.model, data, checker.geometry_model, oracle)
@@ -288,7 +277,7 @@ def test_queries_measure_few_pairs_and_every_bound_is_a_lower_bound(monkeypatch)
     gdata = checker.create_data()
     measured = near = 0
     tighter = 0
-    for q in _random_configurations(pm, poly.mesh.centroid, 12, 12):
+    for q in random_configurations(pm, poly.mesh.centroid, 12, 12):
         pin.forwardKinematics(pm.model, data, q)
         checker.update(pm.model, data, gdata)
         checker.hand_object(gdata, 0.05)
@@ -317,7 +306,7 @@ def test_least_distance_and_deep_entries_are_those_of_the_nearest_piece_query(ji
     poly, pm, checker = _frame_checker()
     data = pm.model.createData()
     fewer = deep_seen = 0
-    for q in _random_configurations(pm, poly.mesh.centroid, 5, 16):
+    for q in random_configurations(pm, poly.mesh.centroid, 5, 16):
         pin.forwardKinematics(pm.model, data, q)
         for margin, below in ((0.05, -1e-3), (0.05, 0.0), (2e-3, -5e-4), (0.01, 0.05)):
             ref = checker.geometry_model.createData()
@@ -375,7 +364,7 @@ def test_compiled_bounds_are_lower_bounds_of_every_pair_and_prune_more(margin):
             checker._shape_half.any() and not checker._shape_half[sorted(checker.tip_geoms)].any()
         )
         skip = checker.tips_of(["thumb"])
-        for q in _random_configurations(pm, centre, 21, 12):
+        for q in random_configurations(pm, centre, 21, 12):
             pin.forwardKinematics(pm.model, data, q)
             oracle = checker.geometry_model.createData()
             pin.updateGeometryPlacements(pm.model, data, checker.geometry_model, oracle)
@@ -420,7 +409,7 @@ def test_compiled_bounds_measure_fewer_pairs_for_the_same_answers(monkeypatch):
     for centre, checker in cases:
         gdata = checker.create_data()
         skip = checker.tips_of(["index", "middle"])
-        for q in _random_configurations(pm, centre, 8, 16):
+        for q in random_configurations(pm, centre, 8, 16):
             pin.forwardKinematics(pm.model, data, q)
             got = {}
             for flag in ("1", "0"):

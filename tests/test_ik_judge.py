@@ -27,7 +27,7 @@ from handgrasp.ik.pinocchio_backend import (
 )
 from handgrasp.ik.tolerances import IKTolerances
 from handgrasp.polyhedron import Polyhedron
-from tests.ik_fixtures import IDENTITY, box_mesh, hand
+from tests.ik_fixtures import IDENTITY, box_mesh, hand, random_configurations
 
 
 def _cases():
@@ -42,16 +42,6 @@ def _cases():
     ]
 
 
-def _configurations(pm, centre, seed, count):
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        q = pin.neutral(pm.model)
-        q[:3] = np.asarray(centre) + rng.uniform(-0.06, 0.06, 3)
-        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()
-        q[7:] = rng.uniform(pm.lower, pm.upper)
-        yield q
-
-
 @pytest.mark.parametrize("jit", ["1", "0"])
 def test_named_reads_are_the_names_and_distances_of_the_full_queries(jit, monkeypatch):
     monkeypatch.setenv(JIT_ENV, jit)
@@ -61,7 +51,7 @@ def test_named_reads_are_the_names_and_distances_of_the_full_queries(jit, monkey
     for centre, checker in cases:
         gdata = checker.create_data()
         tip_names = {checker.hand_names[g] for g in checker.mesh_tips}
-        for q in _configurations(pm, centre, 3, 16):
+        for q in random_configurations(pm, centre, 3, 16):
             pin.forwardKinematics(pm.model, data, q)
             for margin, below in ((0.05, -1e-3), (0.05, 0.0), (2e-3, -5e-4), (0.01, 0.05)):
                 checker.update(pm.model, data, gdata)
@@ -89,7 +79,7 @@ def test_a_verdict_given_its_kinematic_reasons_is_the_verdict(jit, monkeypatch):
     rng = np.random.default_rng(8)
     for centre, checker in cases:
         gdata = checker.create_data()
-        for q in _configurations(pm, centre, 4, 8):
+        for q in random_configurations(pm, centre, 4, 8):
             contacts = np.asarray(centre) + rng.uniform(-0.04, 0.04, (4, 3))
             normals = rng.normal(size=(4, 3))
             normals /= np.linalg.norm(normals, axis=1)[:, None]
