@@ -92,6 +92,7 @@ import math
 import multiprocessing
 import os
 import time
+import weakref
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, fields, replace
@@ -569,8 +570,10 @@ def regions_of(req: PlanRequest, initial: InitialGrasp) -> RegionSet:
 #: Surface points of :func:`free_finger_touches` (area-weighted, drawn once per object
 #: with seed 0, so the planner's random stream is not used).
 TOUCH_SAMPLES = 512
-#: The surface samples of the last few objects: id -> (object, points, normals).
-_TOUCH: dict[int, tuple[Polyhedron, np.ndarray, np.ndarray]] = {}
+#: The surface sample of each object: (points, normals), kept while the object lives.
+_TOUCH: weakref.WeakKeyDictionary[Polyhedron, tuple[np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 def free_finger_touches(req: PlanRequest, initial: InitialGrasp) -> bool:
@@ -587,14 +590,12 @@ def free_finger_touches(req: PlanRequest, initial: InitialGrasp) -> bool:
     from handgrasp.screening import FreeFingerScreen, body_planes
 
     poly = req.polyhedron
-    got = _TOUCH.get(id(poly))
-    if got is None or got[0] is not poly:
+    got = _TOUCH.get(poly)
+    if got is None:
         pts, tri = trimesh.sample.sample_surface(poly.mesh, TOUCH_SAMPLES, seed=0)
         nrm = np.asarray(poly.mesh.face_normals, dtype=float)[tri]
-        if len(_TOUCH) > 8:
-            _TOUCH.clear()
-        got = _TOUCH[id(poly)] = (poly, np.asarray(pts, dtype=float), nrm)
-    _poly, pts, nrm = got
+        got = _TOUCH[poly] = (np.asarray(pts, dtype=float), nrm)
+    pts, nrm = got
     planes = body_planes(poly)
     far = far_from(pts, initial.contacts, req.spacing)
     if not far.any():
@@ -1147,6 +1148,28 @@ def plan_initials(
     return _with_epsilons(req, got, dict(got.timings))
 
 
+def _screened(
+    req: PlanRequest,
+    initial: InitialGrasp,
+    gen: np.random.Generator,
+    timings: dict[str, float],
+    n: int | None = None,
+) -> ScreenedSet:
+    """The regions of an initial grasp and their free-finger screen, timed into
+    ``timings`` (``regions``, ``selection``); ``n`` numbers the progress reports."""
+    t1 = time.perf_counter()
+    if n is not None:
+        req.report("regions", n, 0)
+    found = regions_of(req, initial)
+    t2 = time.perf_counter()
+    timings["regions"] += t2 - t1
+    if n is not None:
+        req.report("screen", n, 0)
+    part = screen_candidates(req, found, initial, gen)
+    timings["selection"] += time.perf_counter() - t2
+    return part
+
+
 def _plan_initials(
     req: PlanRequest,
     initials: Iterable[InitialGrasp],
@@ -1160,6 +1183,11 @@ def _plan_initials(
     last: CandidateSet | None = None
     # Held initial grasps: screened, and filled when that was needed to compare them.
     held: list[tuple[ScreenedSet, CandidateSet | None]] = []
+
+    def screened_of(i: int) -> int:
+        part, filled = held[i]
+        return part.screened if filled is None else filled.screened
+
     skipped = 0  # held grasps past initial_tries not screened (HELD_MORE_TEST)
     spent = False
     stream = iter(initials)
@@ -1177,12 +1205,8 @@ def _plan_initials(
             skipped += 1
             timings["selection"] += time.perf_counter() - t1
             continue
-        req.report("regions", n, 0)
-        found = regions_of(req, initial)
+        part = _screened(req, initial, gen, timings, n)
         t2 = time.perf_counter()
-        timings["regions"] += t2 - t1
-        req.report("screen", n, 0)
-        part = screen_candidates(req, found, initial, gen)
         if not initial.held:
             last = fill_candidates(req, part)
             timings["selection"] += time.perf_counter() - t2
@@ -1194,14 +1218,13 @@ def _plan_initials(
         filled = None if part.exact or not part.regions.regions else fill_candidates(req, part)
         timings["selection"] += time.perf_counter() - t2
         held.append((part, filled))
-        count = part.screened if filled is None else filled.screened
-        if part.regions.regions and count >= max(1, req.top // 4):
+        if part.regions.regions and screened_of(len(held) - 1) >= max(1, req.top // 4):
             break
         if req.budget.spent():
             spent = True
             break
         if len(held) + skipped >= req.initial_tries and (
-            extra == 0 or any((h.screened if f is None else f.screened) > 0 for h, f in held)
+            extra == 0 or any(screened_of(i) > 0 for i in range(len(held)))
         ):
             # HELD_MORE: past ``initial_tries`` only while no held grasp screened one
             # (the pass's generator stops at ``initial_tries + extra`` held grasps).
@@ -1211,11 +1234,6 @@ def _plan_initials(
         # Fill only the held grasp kept: most screened first (the first of equals);
         # the next one only when every candidate of the first is too near a contact.
         t2 = time.perf_counter()
-
-        def screened_of(i: int) -> int:
-            part, filled = held[i]
-            return part.screened if filled is None else filled.screened
-
         order = sorted(range(len(held)), key=lambda i: (-screened_of(i), i))
         usable = [i for i in order if held[i][0].regions.regions] or [len(held) - 1]
         for k, i in enumerate(usable):
@@ -1276,11 +1294,8 @@ def _plan_initials(
             if HELD_MORE_TEST and not free_finger_touches(req, initial):
                 skipped += 1
                 continue
-            t1 = time.perf_counter()
-            found = regions_of(req, initial)
+            part = _screened(req, initial, gen, timings)
             t2 = time.perf_counter()
-            timings["regions"] += t2 - t1
-            part = screen_candidates(req, found, initial, gen)
             extended = fill_candidates(req, part) if part.screened else None
             timings["selection"] += time.perf_counter() - t2
             if extended is None or not extended.screened or not extended.chosen:
