@@ -602,9 +602,6 @@ TRIPLE_PROBE = 2
 #: rounding, hence the same order (tested). False: one
 #: :func:`~handgrasp.ik.pinocchio_backend.warm_starts` call per pair.
 SHARED_FITS = True
-#: The distance [m] along the pad axes and inward normals of the points the IK's warm
-#: starts fit (``reach`` in :func:`~handgrasp.ik.pinocchio_backend.warm_starts`).
-FIT_REACH_M = 0.03
 
 
 def rigid_fit_residuals(pm: Any, targets: list[Any]) -> np.ndarray:
@@ -614,16 +611,19 @@ def rigid_fit_residuals(pm: Any, targets: list[Any]) -> np.ndarray:
     starts by (its first start's), for every target set at once: per posture,
     the weighted Kabsch fit of the posture's sphere centres and pad points
     (:meth:`~handgrasp.ik.pinocchio_backend.PinocchioHandModel.fit_sources`)
-    onto the targets and points :data:`FIT_REACH_M` along the inward normals,
+    onto the targets and points
+    :data:`~handgrasp.ik.pinocchio_backend.WARM_START_REACH_M` along the inward normals,
     the RMS distance of all eight points after the fit. Shape (len(targets),).
     """
+    from handgrasp.ik.pinocchio_backend import WARM_START_REACH_M as reach
+
     if not targets:
         return np.zeros(0)
     dst, w, cs, centred_t, src = [], [], [], [], []
     per = 0
     for t in targets:
-        d = np.vstack([t.centres, t.centres + FIT_REACH_M * t.inward])
-        sources = pm.fit_sources(FIT_REACH_M, tuple(t.active))
+        d = np.vstack([t.centres, t.centres + reach * t.inward])
+        sources = pm.fit_sources(reach, tuple(t.active))
         per = len(sources)
         for _q, fs in sources:
             dst.append(d)

@@ -434,6 +434,12 @@ def _kabsch_fit(fs: _FitSource, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return rot, cd - rot @ fs.cs
 
 
+#: The distance [m] along the pad axes and inward normals of the extra points the
+#: warm starts' rigid fit places (:func:`warm_starts`; the held stage's batched fits,
+#: :func:`~handgrasp.hand_grasps.rigid_fit_residuals`, use the same).
+WARM_START_REACH_M = 0.03
+
+
 def warm_starts(
     pm: PinocchioHandModel,
     targets: GraspTargets,
@@ -452,7 +458,7 @@ def warm_starts(
     list of (residual [m], q)
         ``count`` starts sorted by rigid-fit RMS residual.
     """
-    reach = 0.03
+    reach = WARM_START_REACH_M
     dst = np.vstack([targets.centres, targets.centres + reach * targets.inward])
     add_reduce = np.add.reduce
     starts: list[tuple[float, np.ndarray]] = []
