@@ -196,10 +196,9 @@ FILL_IN_STARTS = 1
 NEXT_HELD = 2
 #: Held grasps a pass may hold beyond ``initial_tries`` (0 turns the rule off). The
 #: usual failure of a seed is a pass whose held grasps' free finger screens no region
-#: point (their candidates are fill-ins, which the IK did not reach once in 90 such
-#: verifications on seven meshes at 16 seeds), or one whose verified grasps are
-#: near-copies. So while no held grasp of the pass screened a candidate, the pass holds
-#: more; and after the IK, while fewer than ``top / 2`` and fewer than
+#: point (their candidates are fill-ins, which the IK rarely reaches), or one whose
+#: verified grasps are near-copies. So while no held grasp of the pass screened a
+#: candidate, the pass holds more; and after the IK, while fewer than ``top / 2`` and fewer than
 #: :data:`ENOUGH_DISTINCT` distinct grasps are reached, its next held grasps that screen
 #: candidates are verified in turn (the better plan kept, as the passes are compared:
 #: :func:`_pass_key`). Of the held grasps past ``initial_tries``, only those whose free
@@ -208,8 +207,8 @@ HELD_MORE = 2
 #: The held grasps past ``initial_tries`` (:data:`HELD_MORE`) get regions only when
 #: their free finger touches a point of a surface sample (:func:`free_finger_touches`):
 #: a screen of a few milliseconds instead of the regions and their screen (tens of
-#: milliseconds); on pentakis60 x2.0 at seeds 0-7 it turned down all 22 of them, on the
-#: capsule 8 of 11. False: all get regions.
+#: milliseconds); on pentakis60 x2.0 it turns down nearly all of them. False: all get
+#: regions.
 HELD_MORE_TEST = True
 
 #: Fill-ins verified after screened candidates were reached: no chunk of them starts once
