@@ -1069,6 +1069,7 @@ def inner_polygons(
     rows: np.ndarray,
     tol: float,
     centre: np.ndarray | None = None,
+    rings: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
 ) -> np.ndarray:
     """Convex polygons (face frame) inside sets ``rows`` and their faces' padded boxes.
 
@@ -1077,7 +1078,9 @@ def inner_polygons(
     is accepted by the oracle after a pull of relative size ``_SHRINK``
     towards the row's point mean; rejected vertices are dropped (which can
     only shrink a polygon). Returns a shapely array (empty polygons where
-    nothing is left).
+    nothing is left). With ``rings`` (a list) and the compiled hulls, their rings
+    are appended to it as (positions in ``rows``, vertices (v, 2), ring starts),
+    the polygons' exteriors without the closing vertex.
     """
     m = len(rows)
     out = np.full(m, EMPTY, dtype=object)
@@ -1156,6 +1159,8 @@ def inner_polygons(
         start = np.searchsorted(prow, np.r_[present, m])
         hull_xy, hull_start = kernel.convex_hulls(uv, start)
         out[present] = _ring_polygons(hull_xy, hull_start)
+        if rings is not None:
+            rings.append((present, hull_xy, hull_start))
         return out
     order = np.argsort(prow, kind="stable")
     prow, uv = prow[order], uv[order]

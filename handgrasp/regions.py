@@ -89,6 +89,12 @@ LIFT_SETS = ((0, 1), (0, 2), (1, 2), (0, 1, 2))
 _OTHERS = ((1, 2), (0, 2), (0, 1))
 #: Per lift set, the contacts i whose paper R_i (which lifts the two others) it holds.
 _PAPER_IN = tuple(tuple(i for i in range(3) if set(_OTHERS[i]) <= set(lift)) for lift in LIFT_SETS)
+#: The lift index of each bit set of triples (-1: fewer than two), and per lift set
+#: whether it holds each paper R_i, for the compiled overlay (``_overlay_jit``).
+_LIFT_OF_BITS = np.full(8, -1, dtype=np.int64)
+for _k, _lift in enumerate(LIFT_SETS):
+    _LIFT_OF_BITS[sum(1 << _c for _c in _lift)] = _k
+_PAPER_IN_TABLE = np.array([[i in _PAPER_IN[k] for i in range(3)] for k in range(len(LIFT_SETS))])
 #: Largest side of the grid of face samples that look for interior points of chain sets.
 _GRID = 12
 
@@ -906,6 +912,10 @@ class _Assembly:
         self.status = np.full(n, OUT)
         self.polys = np.full(n, None, dtype=object)
         self.centre = np.zeros((n, 2))
+        # Rings of the polygons (see _polygonise): where each starts in ring_xy (-1: none).
+        self.ring_at = np.full(n, -1)
+        self.ring_count = np.zeros(n, dtype=int)
+        self.ring_xy = np.zeros((0, 2))
         exact = np.flatnonzero(table.kind != CHAIN)
         self.status[exact] = rs_.classify(table, self.fa, exact)
         valid = self.sets >= 0
@@ -945,10 +955,24 @@ class _Assembly:
     def _polygonise(self, rows: np.ndarray) -> None:
         if not len(rows):
             return
+        rings: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.polys[rows] = rs_.inner_polygons(
-            self.table, self.fa, rows, self.tol, self.centre[rows]
+            self.table, self.fa, rows, self.tol, self.centre[rows], rings
         )
         self.status[rows[shapely.is_empty(self.polys[rows])]] = OUT
+        for at, xy, start in rings:  # the polygons' rings, kept for the compiled overlay
+            self.ring_at[rows[at]] = start[:-1] + len(self.ring_xy)
+            self.ring_count[rows[at]] = np.diff(start)
+            self.ring_xy = np.vstack([self.ring_xy, xy]) if len(self.ring_xy) else xy
+
+    def set_rings(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The exterior rings of the set polygons ``rows`` (vertices, starts), as
+        :func:`region_sets.exterior_rings` gives them: kept from their hulls where
+        known, else read from the polygons."""
+        if not len(rows) or (self.ring_at[rows] < 0).any():
+            return rs_.exterior_rings(self.polys[rows])
+        _, idx = expand_ranges(self.ring_at[rows], self.ring_count[rows])
+        return self.ring_xy[idx], np.r_[0, np.cumsum(self.ring_count[rows])]
 
     def cert_status(self) -> np.ndarray:
         return _least_status(self.status, self.sets)
@@ -1086,6 +1110,82 @@ class _Assembly:
         polys = np.concatenate([b[4] for b in blocks])
         order = np.lexsort((i, src, li, at))
         return faces[at[order]], li[order], src[order], i[order], polys[order]
+
+    def _convex_face_regions(
+        self,
+        geo_faces: np.ndarray,
+        rest: np.ndarray,
+        starts: np.ndarray,
+        ends: np.ndarray,
+        idx: np.ndarray,
+        convex: np.ndarray,
+        completion: bool,
+    ) -> tuple[_Block, np.ndarray]:
+        """The regions of the convex faces among ``geo_faces[rest]`` by the compiled
+        boundary evaluation (:func:`handgrasp._overlay_jit.convex_face_regions`) of
+        their PART set polygons and certificates ``idx[starts:ends]``.
+
+        Returns the regions' block and the faces of ``rest`` left to :func:`_decompose`:
+        the non-convex ones and those the kernel reports failed or whose polygons
+        GEOS finds invalid.
+        """
+        kernel = compiled("_overlay_jit")
+        todo = rest[convex[rest]]
+        if kernel is None or not len(todo):
+            return _NO_BLOCK, rest
+        pos, k = expand_ranges(starts[todo], ends[todo] - starts[todo])
+        certs = idx[k]
+        sets = self.sets[certs]
+        part = sets >= 0
+        part[part] = self.status[sets[part]] == PART
+        if (self.polys[sets[part]] == None).any():  # noqa: E711 (elementwise)
+            return _NO_BLOCK, rest
+        # Each face's PART sets (rows are per face), numbered face after face.
+        n_rows = len(self.table.kind)
+        key = np.where(part, pos[:, None] * n_rows + np.maximum(sets, 0), -1)
+        uniq = np.unique(key[part])
+        local = np.where(part, np.searchsorted(uniq, key), -1).astype(np.int64)
+        rows = uniq % n_rows
+        face_sets = np.searchsorted(uniq // n_rows, np.arange(len(todo) + 1)).astype(np.int64)
+        set_xy, set_start = self.set_rings(rows)
+        face_xy, face_start = _face_exteriors(self.fa)
+        cert_start = np.searchsorted(pos, np.arange(len(todo) + 1)).astype(np.int64)
+        faces = geo_faces[todo]
+        why, xy, ring_start, ring_poly, p_face, p_code, _ = kernel.convex_face_regions(
+            face_xy, face_start.astype(np.int64), faces.astype(np.int64), set_xy,
+            set_start.astype(np.int64), face_sets, cert_start,
+            self.tri[certs].astype(np.int64), self.first[certs].astype(np.int64), local,
+            completion, self.tol * self.tol, _LIFT_OF_BITS, _PAPER_IN_TABLE,
+        )  # fmt: skip
+        ok = why == 0
+        block = _NO_BLOCK
+        if len(p_face):
+            rings = shapely.linearrings(
+                xy, indices=np.repeat(np.arange(len(ring_poly)), np.diff(ring_start))
+            )
+            polys = shapely.polygons(rings, indices=ring_poly)
+            # Parts of one (face, label): one polygon, or a MultiPolygon of them in order.
+            group = np.flatnonzero(np.r_[True, (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
+            g_face, g_code = p_face[group], p_code[group]
+            sizes = np.diff(np.r_[group, len(p_face)])
+            geoms = polys[group]
+            many = np.flatnonzero(sizes >= 2)
+            if len(many):
+                which = np.repeat(np.arange(len(group)), sizes)
+                sel = np.isin(which, many)
+                geoms[many] = shapely.multipolygons(
+                    polys[sel], indices=np.searchsorted(many, which[sel])
+                )
+            bad = np.zeros(len(todo), dtype=bool)
+            bad[g_face[~shapely.is_valid(geoms)]] = True
+            ok &= ~bad
+            keep = ok[g_face]
+            g_face, g_code, geoms = g_face[keep], g_code[keep], geoms[keep]
+            li, i = g_code // 4, g_code % 4
+            block = (faces[g_face], li, (i == 3).astype(int), np.where(i == 3, -1, i), geoms)
+        done = np.zeros(len(geo_faces), dtype=bool)
+        done[todo[ok]] = True
+        return block, rest[~done[rest]]
 
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
@@ -1323,6 +1423,11 @@ class _Assembly:
                 )
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
+            if len(rest) and rs_.convex_kernel_available():
+                block, rest = self._convex_face_regions(
+                    geo_faces, rest, starts, ends, idx, convex, completion
+                )
+                out.add(*block)
             is_poly = shapely.get_type_id(geoms) == 3
             if len(rest) >= _BATCH_FACES:
                 try:

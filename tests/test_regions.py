@@ -383,6 +383,13 @@ def test_regions_of_chosen_faces_are_those_of_all_faces_there(seed):
         contact_regions(poly, grasp, 0.36, only=[poly.n_faces])
 
 
+def _no_overlay(self, geo_faces, rest, *args):
+    """``_Assembly._convex_face_regions`` that leaves every face to ``_decompose``."""
+    from handgrasp import regions as reg
+
+    return reg._NO_BLOCK, rest
+
+
 def _region_keys(rs):
     return [(r.face, r.lift, r.source, r.case) for r in rs.regions]
 
@@ -412,6 +419,8 @@ def test_compiled_clipping_gives_the_geos_regions_and_geos_redoes_faces_it_rejec
         return real_decompose(*args)
 
     monkeypatch.setattr(reg, "_decompose", refuses_quick)
+    # The compiled overlay of convex faces off: they go to _decompose.
+    monkeypatch.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
     redone = contact_regions(poly, g, MU)
     assert calls["quick"] >= 10
     # Overlays of two polygons equal to rounding are unreliable in GEOS, and equal
@@ -537,6 +546,8 @@ def test_batched_decomposition_gives_the_per_face_regions(monkeypatch, jit, comp
         batched["faces"] += len(wholes)
         return real(wholes, *args)
 
+    # The GEOS decomposition's two forms (the compiled overlay of convex faces off).
+    monkeypatch.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
     for poly, c in cases:
         with monkeypatch.context() as m:
             m.setattr(reg, "_BATCH_FACES", 1)
@@ -556,6 +567,7 @@ def test_a_batch_geos_rejects_is_redone_face_by_face(monkeypatch):
 
     poly, c = next((p, c) for label, p, c in CASES if label == "pentakis60#0")
     monkeypatch.setattr(reg, "_BATCH_FACES", 1)
+    monkeypatch.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
     want = contact_regions(poly, c, MU)
     calls = {"batch": 0}
 
@@ -702,6 +714,8 @@ def test_compiled_chain_tests_give_the_numpy_coverage_and_pair_tests(monkeypatch
 
     monkeypatch.setattr(reg._Assembly, "_chain_tests_compiled", record_fused)
     monkeypatch.setattr(reg, "_chain_sample_tests", record_plain)
+    # Both runs decompose with GEOS (``compiled`` off also turns the overlay off).
+    monkeypatch.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
     kept = inside = 0
     for poly in cases:
         for g in find_initial_grasps(

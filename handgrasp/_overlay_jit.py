@@ -1,0 +1,757 @@
+"""Regions of convex faces by boundary evaluation, compiled.
+
+On a convex face every certificate's piece is the face cut by convex set
+polygons, so the label of a point (its lift set and whether the paper's R_i or
+the completion promises it) is a function of which of those polygons hold it.
+:func:`convex_face_regions` finds, per face, the edges of the polygons (face
+ring included) split where they cross, labels both sides of each piece of edge
+by that function at its midpoint, and links the pieces whose two sides differ
+into rings, each label on its left: outer rings counter-clockwise, holes
+clockwise. It is the overlay :func:`handgrasp.regions._decompose` does with
+GEOS, without GEOS's noding: the vertices are the polygons' own and their edge
+crossings, each computed once.
+
+A face whose edges touch in ways the tracing does not handle (collinear
+overlaps, coincident vertices of two polygons, a vertex with unbalanced
+boundary edges, a hole outside every outer ring) is reported failed, for the
+caller to decompose with GEOS. Cached as :mod:`handgrasp._fc3_jit` caches.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from handgrasp._fc3_jit import _jit
+
+#: Crossings within this fraction of an edge's length from its end count as at it.
+_END = 1e-9
+#: Parallel edges: ``|d1 x d2|`` below this fraction of ``|d1| |d2|``.
+_PARALLEL = 1e-12
+
+
+@_jit
+def _grow_f(a: np.ndarray, need: int) -> np.ndarray:
+    if need <= a.shape[0]:
+        return a
+    out = np.empty(max(need, 2 * a.shape[0]))
+    out[: a.shape[0]] = a
+    return out
+
+
+@_jit
+def _grow_xy(a: np.ndarray, need: int) -> np.ndarray:
+    if need <= a.shape[0]:
+        return a
+    out = np.empty((max(need, 2 * a.shape[0]), 2))
+    out[: a.shape[0]] = a
+    return out
+
+
+@_jit
+def _grow_i(a: np.ndarray, need: int) -> np.ndarray:
+    if need <= a.shape[0]:
+        return a
+    out = np.empty(max(need, 2 * a.shape[0]), dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+@_jit
+def _label(
+    inside: np.ndarray,
+    c0: int,
+    c1: int,
+    cert_tri: np.ndarray,
+    cert_first: np.ndarray,
+    cert_sets: np.ndarray,
+    completion: bool,
+    lift_of_bits: np.ndarray,
+    paper_in: np.ndarray,
+) -> int:
+    """Label (``4 * lift index + i``, i the paper contact or 3 for the completion;
+    -1 none) of a point of the face that lies in the local sets ``inside``."""
+    f0 = f1 = f2 = False
+    p01 = p02 = p10 = p12 = p20 = p21 = False  # p_ic: a certificate of triple c, pair (i, X)
+    for k in range(c0, c1):
+        ok = True
+        for level in range(3):
+            s = cert_sets[k, level]
+            if s >= 0 and not inside[s]:
+                ok = False
+                break
+        if not ok:
+            continue
+        c, i = cert_tri[k], cert_first[k]
+        if c == 0:
+            f0 = True
+        elif c == 1:
+            f1 = True
+        else:
+            f2 = True
+        if i == 0:
+            if c == 1:
+                p01 = True
+            elif c == 2:
+                p02 = True
+        elif i == 1:
+            if c == 0:
+                p10 = True
+            elif c == 2:
+                p12 = True
+        elif i == 2:
+            if c == 0:
+                p20 = True
+            elif c == 1:
+                p21 = True
+    r0, r1, r2 = p01 and p02, p10 and p12, p20 and p21  # the paper's R_i
+    if not completion:
+        f0, f1, f2 = r1 or r2, r0 or r2, r0 or r1
+    li = lift_of_bits[(1 if f0 else 0) + (2 if f1 else 0) + (4 if f2 else 0)]
+    if li < 0:
+        return -1
+    if paper_in[li, 0] and r0:
+        return 4 * li
+    if paper_in[li, 1] and r1:
+        return 4 * li + 1
+    if paper_in[li, 2] and r2:
+        return 4 * li + 2
+    return 4 * li + 3 if completion else -1
+
+
+@_jit
+def _in_convex(
+    xs: np.ndarray, ys: np.ndarray, r0: int, r1: int, sign: float, px: float, py: float
+) -> bool:
+    """(px, py) strictly inside the convex ring of vertices ``r0:r1`` (orientation
+    ``sign``), by a binary search of the fan about its first vertex."""
+    n = r1 - r0
+    if n < 3:
+        return False
+    x0, y0 = xs[r0], ys[r0]
+    qx, qy = px - x0, py - y0
+
+    def side(w: int) -> float:  # > 0: the point left of the ray v0 -> v_w (oriented)
+        return sign * ((xs[w] - x0) * qy - (ys[w] - y0) * qx)
+
+    if side(r0 + 1) <= 0.0 or side(r1 - 1) >= 0.0:
+        return False
+    lo, hi = r0 + 1, r1 - 1  # side(lo) > 0 > side(hi)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if side(mid) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    ex, ey = xs[hi] - xs[lo], ys[hi] - ys[lo]
+    return sign * (ex * (py - ys[lo]) - ey * (px - xs[lo])) > 0.0
+
+
+@_jit
+def _ring_area2(xy: np.ndarray, r0: int, r1: int) -> float:
+    a = 0.0
+    for e in range(r0, r1):
+        f = e + 1 if e + 1 < r1 else r0
+        a += xy[e, 0] * xy[f, 1] - xy[f, 0] * xy[e, 1]
+    return a
+
+
+@_jit
+def _in_ring(
+    xs: np.ndarray, ys: np.ndarray, ring: np.ndarray, r0: int, r1: int, px: float, py: float
+) -> bool:
+    """Even-odd test of (px, py) against the ring of vertex ids ``ring[r0:r1]``."""
+    odd = False
+    for e in range(r0, r1):
+        f = e + 1 if e + 1 < r1 else r0
+        x0, y0, x1, y1 = xs[ring[e]], ys[ring[e]], xs[ring[f]], ys[ring[f]]
+        if (y0 > py) != (y1 > py):
+            if px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
+                odd = not odd
+    return odd
+
+
+@_jit
+def _root(parent: np.ndarray, x: int) -> int:
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@_jit
+def _join(parent: np.ndarray, x: int, y: int) -> None:
+    rx, ry = _root(parent, x), _root(parent, y)
+    if rx != ry:
+        parent[max(rx, ry)] = min(rx, ry)
+
+
+@_jit
+def _boxes(
+    xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Bounds (x low, x high, y low, y high) of the segments ``a[i]``-``b[i]``."""
+    lo_x, hi_x, lo_y, hi_y = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        lo_x[i], hi_x[i] = min(xs[a[i]], xs[b[i]]), max(xs[a[i]], xs[b[i]])
+        lo_y[i], hi_y[i] = min(ys[a[i]], ys[b[i]]), max(ys[a[i]], ys[b[i]])
+    return lo_x, hi_x, lo_y, hi_y
+
+
+@_jit
+def _carriers(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    seg_p: np.ndarray,
+    seg_a: np.ndarray,
+    seg_b: np.ndarray,
+    ns: int,
+    ext: float,
+) -> np.ndarray:
+    """The carrier of each edge: edges of different polygons that overlap on one
+    line (within ``1e-10 ext`` of it, sharing more than an end) share one."""
+    parent = np.arange(ns)
+    near = 1e-10 * ext
+    lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, seg_a, seg_b, ns)
+    order = np.argsort(lo_x)
+    for oi in range(ns):
+        i = order[oi]
+        ax, ay = xs[seg_a[i]], ys[seg_a[i]]
+        dx, dy = xs[seg_b[i]] - ax, ys[seg_b[i]] - ay
+        li = math.hypot(dx, dy)
+        for oj in range(oi + 1, ns):
+            j = order[oj]
+            if lo_x[j] > hi_x[i] + near:
+                break
+            if lo_y[j] > hi_y[i] + near or hi_y[j] < lo_y[i] - near or seg_p[j] == seg_p[i]:
+                continue
+            bx, by = xs[seg_a[j]], ys[seg_a[j]]
+            cx, cy = xs[seg_b[j]], ys[seg_b[j]]
+            if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
+                continue
+            if abs((cx - ax) * dy - (cy - ay) * dx) > near * li:
+                continue
+            t0 = ((bx - ax) * dx + (by - ay) * dy) / (li * li)
+            t1 = ((cx - ax) * dx + (cy - ay) * dy) / (li * li)
+            if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
+                _join(parent, i, j)
+    for i in range(ns):
+        parent[i] = _root(parent, i)
+    return parent
+
+
+@_jit
+def convex_face_regions(
+    face_xy: np.ndarray,
+    face_start: np.ndarray,
+    faces: np.ndarray,
+    set_xy: np.ndarray,
+    set_start: np.ndarray,
+    face_sets: np.ndarray,
+    cert_start: np.ndarray,
+    cert_tri: np.ndarray,
+    cert_first: np.ndarray,
+    cert_sets: np.ndarray,
+    completion: bool,
+    min_area: float,
+    lift_of_bits: np.ndarray,
+    paper_in: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The regions of convex faces ``faces[k]`` (rings ``face_xy[face_start[f]:...]``).
+
+    Face ``k`` owns the set polygons ``face_sets[k]:face_sets[k + 1]`` (rings of
+    ``set_xy, set_start``, convex, either orientation, distinct) and the
+    certificates ``cert_start[k]:cert_start[k + 1]`` (triple, pair contact or -1,
+    up to three set ids, -1 unused: a certificate holds a point in all its
+    sets; one with none holds the whole face). ``lift_of_bits[b]`` is the lift
+    index of the triples in bit set ``b`` (-1 for fewer than two),
+    ``paper_in[li, i]`` whether lift ``li`` holds the paper's R_i. Polygons of
+    area at most ``min_area`` are dropped.
+
+    Edges of different polygons on one line share a carrier, split where any
+    edge ends or another carrier crosses; vertices closer along a carrier than
+    ``_END`` of its length are one. Returns (per face 0, or why it failed: 1
+    edges nearly on one line that overlap but share no carrier, 3 a vertex with
+    unbalanced boundary edges, 4 rings that cannot be followed, 5 a hole outside
+    every outer ring; ring vertices (v, 2), ring starts (r + 1),
+    each ring's polygon (outer ring first, then its holes); each polygon's face
+    position, label ``4 * li + (i or 3)`` and area), polygons in the order face,
+    label.
+    """
+    n_f = faces.shape[0]
+    why = np.zeros(n_f, dtype=np.int64)
+    out_xy = np.empty((256, 2))
+    out_rs = np.zeros(65, dtype=np.int64)
+    out_rp = np.empty(64, dtype=np.int64)
+    p_face = np.empty(32, dtype=np.int64)
+    p_code = np.empty(32, dtype=np.int64)
+    p_area = np.empty(32)
+    nv_out = 0
+    nr_out = 0
+    np_out = 0
+    n_sets = set_start.shape[0] - 1
+    inside_l = np.zeros(max(n_sets, 1), dtype=np.bool_)
+    inside_r = np.zeros(max(n_sets, 1), dtype=np.bool_)
+    n_codes = 4 * lift_of_bits.max() + 4
+    for k in range(n_f):
+        f = faces[k]
+        fr0, fr1 = face_start[f], face_start[f + 1]
+        s0, s1 = face_sets[k], face_sets[k + 1]
+        c0, c1 = cert_start[k], cert_start[k + 1]
+        # Sets with the very same ring as an earlier one of the face (a contact's
+        # cone about its normal and about the face's, on parallel faces) enter once.
+        canon = np.arange(s0, s1)
+        for s in range(s0, s1):
+            n_s = set_start[s + 1] - set_start[s]
+            for t in range(s0, s):
+                if canon[t - s0] != t or set_start[t + 1] - set_start[t] != n_s:
+                    continue
+                same = True
+                for w in range(n_s):
+                    a, b = set_start[s] + w, set_start[t] + w
+                    if set_xy[a, 0] != set_xy[b, 0] or set_xy[a, 1] != set_xy[b, 1]:
+                        same = False
+                        break
+                if same:
+                    canon[s - s0] = t
+                    break
+        m = 1  # polygons: 0 the face, 1.. the distinct sets
+        for s in range(s0, s1):
+            if canon[s - s0] == s:
+                m += 1
+        poly_set = np.empty(m, dtype=np.int64)
+        poly_set[0] = -1
+        p = 1
+        for s in range(s0, s1):
+            if canon[s - s0] == s:
+                poly_set[p] = s
+                p += 1
+        # Polygon rings as one vertex table (ids), orientation and bounds.
+        nvp = fr1 - fr0
+        for p in range(1, m):
+            nvp += set_start[poly_set[p] + 1] - set_start[poly_set[p]]
+        cap = 4 * nvp + 16
+        xs = np.empty(cap)
+        ys = np.empty(cap)
+        p_v0 = np.empty(m + 1, dtype=np.int64)
+        sign = np.empty(m)
+        v = 0
+        for p in range(m):
+            p_v0[p] = v
+            if p == 0:
+                a, b, src = fr0, fr1, face_xy
+            else:
+                a, b, src = set_start[poly_set[p]], set_start[poly_set[p] + 1], set_xy
+            for w in range(a, b):
+                xs[v] = src[w, 0]
+                ys[v] = src[w, 1]
+                v += 1
+            sign[p] = 1.0 if _ring_area2(src, a, b) > 0.0 else -1.0
+        p_v0[m] = v
+        n_poly_v = v
+        fx0, fy0, fx1, fy1 = math.inf, math.inf, -math.inf, -math.inf
+        for w in range(p_v0[0], p_v0[1]):
+            fx0, fy0 = min(fx0, xs[w]), min(fy0, ys[w])
+            fx1, fy1 = max(fx1, xs[w]), max(fy1, ys[w])
+        ext = math.hypot(fx1 - fx0, fy1 - fy0)
+        pad = 1e-9 * ext
+        # Edges that can reach the face: (owner, start id, end id).
+        seg_p = np.empty(n_poly_v, dtype=np.int64)
+        seg_a = np.empty(n_poly_v, dtype=np.int64)
+        seg_b = np.empty(n_poly_v, dtype=np.int64)
+        ns = 0
+        for p in range(m):
+            a, b = p_v0[p], p_v0[p + 1]
+            for w in range(a, b):
+                u = w + 1 if w + 1 < b else a
+                if xs[w] == xs[u] and ys[w] == ys[u]:
+                    continue
+                if p > 0 and (
+                    max(xs[w], xs[u]) < fx0 - pad or min(xs[w], xs[u]) > fx1 + pad
+                    or max(ys[w], ys[u]) < fy0 - pad or min(ys[w], ys[u]) > fy1 + pad
+                ):  # fmt: skip
+                    continue
+                seg_p[ns], seg_a[ns], seg_b[ns] = p, w, u
+                ns += 1
+        # Carriers: their extreme ends, and each member's ends along them.
+        car = _carriers(xs, ys, seg_p, seg_a, seg_b, ns, ext)
+        car_id = np.full(ns, -1, dtype=np.int64)
+        nc = 0
+        for i in range(ns):
+            if car[i] == i:
+                car_id[i] = nc
+                nc += 1
+        mem_start = np.zeros(nc + 1, dtype=np.int64)
+        for i in range(ns):
+            mem_start[car_id[car[i]] + 1] += 1
+        for c in range(nc):
+            mem_start[c + 1] += mem_start[c]
+        mem = np.empty(ns, dtype=np.int64)
+        fill = mem_start[:-1].copy()
+        for i in range(ns):
+            c = car_id[car[i]]
+            mem[fill[c]] = i
+            fill[c] += 1
+        ca = np.empty(nc, dtype=np.int64)
+        cb = np.empty(nc, dtype=np.int64)
+        mem_t0 = np.empty(ns)
+        mem_t1 = np.empty(ns)
+        for c in range(nc):
+            # Direction of the carrier's first edge; its ends the farthest member ends.
+            e0 = mem[mem_start[c]]
+            ax, ay = xs[seg_a[e0]], ys[seg_a[e0]]
+            dx, dy = xs[seg_b[e0]] - ax, ys[seg_b[e0]] - ay
+            lo, hi = math.inf, -math.inf
+            for q in range(mem_start[c], mem_start[c + 1]):
+                e = mem[q]
+                for w in (seg_a[e], seg_b[e]):
+                    u = (xs[w] - ax) * dx + (ys[w] - ay) * dy
+                    if u < lo:
+                        lo, ca[c] = u, w
+                    if u > hi:
+                        hi, cb[c] = u, w
+            span = hi - lo
+            for q in range(mem_start[c], mem_start[c + 1]):
+                e = mem[q]
+                mem_t0[q] = ((xs[seg_a[e]] - ax) * dx + (ys[seg_a[e]] - ay) * dy - lo) / span
+                mem_t1[q] = ((xs[seg_b[e]] - ax) * dx + (ys[seg_b[e]] - ay) * dy - lo) / span
+        # Splits of the carriers: (carrier, parameter, vertex id); members' ends first.
+        nsp = 2 * ns
+        sp_e = np.empty(nsp + 64, dtype=np.int64)
+        sp_t = np.empty(nsp + 64)
+        sp_v = np.empty(nsp + 64, dtype=np.int64)
+        for c in range(nc):
+            for q in range(mem_start[c], mem_start[c + 1]):
+                e = mem[q]
+                sp_e[2 * q], sp_t[2 * q], sp_v[2 * q] = c, mem_t0[q], seg_a[e]
+                sp_e[2 * q + 1], sp_t[2 * q + 1], sp_v[2 * q + 1] = c, mem_t1[q], seg_b[e]
+        alias = np.arange(cap)
+        failed = 0
+        lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, ca, cb, nc)
+        order = np.argsort(lo_x)  # a sweep along x over the carriers' bounds
+        for oi in range(nc):
+            i = order[oi]
+            ax, ay = xs[ca[i]], ys[ca[i]]
+            dx, dy = xs[cb[i]] - ax, ys[cb[i]] - ay
+            li_ = math.hypot(dx, dy)
+            for oj in range(oi + 1, nc):
+                j = order[oj]
+                if lo_x[j] > hi_x[i] + pad:
+                    break
+                if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
+                    continue
+                bx, by = xs[ca[j]], ys[ca[j]]
+                ex, ey = xs[cb[j]] - bx, ys[cb[j]] - by
+                lj = math.hypot(ex, ey)
+                den = dx * ey - dy * ex
+                qx, qy = bx - ax, by - ay
+                if abs(den) <= _PARALLEL * li_ * lj:
+                    # Parallel: overlaps on one line share a carrier; one left here
+                    # (nearly on one line, not within the carrier test) is not handled.
+                    if abs(qx * dy - qy * dx) <= 1e-9 * li_ * ext:
+                        t0 = (qx * dx + qy * dy) / (li_ * li_)
+                        t1 = ((qx + ex) * dx + (qy + ey) * dy) / (li_ * li_)
+                        if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
+                            failed = 1
+                            break
+                    # Ends that meet are one vertex.
+                    for wi in (ca[i], cb[i]):
+                        for wj in (ca[j], cb[j]):
+                            if math.hypot(xs[wi] - xs[wj], ys[wi] - ys[wj]) <= _END * min(li_, lj):
+                                _join(alias, wi, wj)
+                    continue
+                t = (qx * ey - qy * ex) / den
+                s = (qx * dy - qy * dx) / den
+                if t < -_END or t > 1.0 + _END or s < -_END or s > 1.0 + _END:
+                    continue
+                t_end = t <= _END or t >= 1.0 - _END
+                s_end = s <= _END or s >= 1.0 - _END
+                wi = ca[i] if t <= 0.5 else cb[i]
+                wj = ca[j] if s <= 0.5 else cb[j]
+                if t_end and s_end:
+                    _join(alias, wi, wj)
+                    continue
+                sp_e, sp_v = _grow_i(sp_e, nsp + 2), _grow_i(sp_v, nsp + 2)
+                sp_t = _grow_f(sp_t, nsp + 2)
+                if t_end:  # an end of carrier i on carrier j
+                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
+                    nsp += 1
+                elif s_end:  # an end of carrier j on carrier i
+                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, wj
+                    nsp += 1
+                else:
+                    if v >= cap:
+                        cap = 2 * cap
+                        xs, ys = _grow_f(xs, cap), _grow_f(ys, cap)
+                        grown = np.arange(cap)
+                        grown[: alias.shape[0]] = alias
+                        alias = grown
+                    xs[v], ys[v] = ax + t * dx, ay + t * dy
+                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, v
+                    sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1] = j, s, v
+                    nsp += 2
+                    v += 1
+            if failed:
+                break
+        if failed:
+            why[k] = failed
+            continue
+        n_v = v
+        # Splits per carrier, sorted by parameter; ones closer than _END are one vertex.
+        cnt = np.zeros(nc + 1, dtype=np.int64)
+        for q in range(nsp):
+            cnt[sp_e[q] + 1] += 1
+        for c in range(nc):
+            cnt[c + 1] += cnt[c]
+        fill = cnt[:-1].copy()
+        order_t = np.empty(nsp)
+        order_v = np.empty(nsp, dtype=np.int64)
+        for q in range(nsp):
+            e = sp_e[q]
+            order_t[fill[e]] = sp_t[q]
+            order_v[fill[e]] = sp_v[q]
+            fill[e] += 1
+        for c in range(nc):
+            for q in range(cnt[c] + 1, cnt[c + 1]):  # insertion sort
+                tq, vq = order_t[q], order_v[q]
+                r = q - 1
+                while r >= cnt[c] and order_t[r] > tq:
+                    order_t[r + 1], order_v[r + 1] = order_t[r], order_v[r]
+                    r -= 1
+                order_t[r + 1], order_v[r + 1] = tq, vq
+            for q in range(cnt[c] + 1, cnt[c + 1]):
+                if order_t[q] - order_t[q - 1] <= _END:
+                    _join(alias, order_v[q - 1], order_v[q])
+        # Vertices where edges of two carriers meet (labels may change there).
+        touched = np.zeros(n_v, dtype=np.bool_)
+        for q in range(2 * ns, nsp):
+            touched[sp_v[q]] = True
+        for w in range(n_v):
+            alias[w] = _root(alias, w)
+            if alias[w] != w:
+                touched[w] = touched[alias[w]] = True
+        # Pieces of carrier between splits, the labels of their two sides.
+        n_sub = nsp
+        be_a = np.empty(2 * n_sub, dtype=np.int64)
+        be_b = np.empty(2 * n_sub, dtype=np.int64)
+        be_c = np.empty(2 * n_sub, dtype=np.int64)
+        nb = 0
+        side = np.zeros(m, dtype=np.int64)  # +1 / -1: the piece's left / right is inside
+        # A whole edge that follows a whole edge of its polygon through a vertex no
+        # other edge meets has its labels (nothing changes along a polygon's ring
+        # between the crossings).
+        last, last_l, last_r = -1, -1, -1
+        for c in range(nc):
+            whole_edge = mem_start[c + 1] - mem_start[c] == 1 and cnt[c + 1] - cnt[c] == 2
+            if whole_edge:
+                e = mem[mem_start[c]]
+                if (
+                    last >= 0 and seg_p[e] == seg_p[last] and seg_a[e] == seg_b[last]
+                    and not touched[seg_a[e]]
+                ):  # fmt: skip
+                    last = e
+                    if last_l != last_r:
+                        if last_l >= 0:
+                            be_a[nb], be_b[nb], be_c[nb] = alias[seg_a[e]], alias[seg_b[e]], last_l
+                            nb += 1
+                        if last_r >= 0:
+                            be_a[nb], be_b[nb], be_c[nb] = alias[seg_b[e]], alias[seg_a[e]], last_r
+                            nb += 1
+                    continue
+            last = -1
+            q = cnt[c]
+            while q < cnt[c + 1] - 1:
+                prev = alias[order_v[q]]
+                r = q + 1
+                while r < cnt[c + 1] and alias[order_v[r]] == prev:
+                    r += 1
+                if r >= cnt[c + 1]:
+                    break
+                nxt = alias[order_v[r]]
+                tm = 0.5 * (order_t[q] + order_t[r])
+                q = r
+                # The members whose edge holds the piece, and on which side each is inside.
+                covered = False
+                for g in range(mem_start[c], mem_start[c + 1]):
+                    if min(mem_t0[g], mem_t1[g]) < tm < max(mem_t0[g], mem_t1[g]):
+                        p = seg_p[mem[g]]
+                        side[p] = 1 if (sign[p] > 0.0) == (mem_t1[g] > mem_t0[g]) else -1
+                        covered = True
+                if not covered:
+                    continue
+                mx, my = 0.5 * (xs[prev] + xs[nxt]), 0.5 * (ys[prev] + ys[nxt])
+                if side[0] != 0:
+                    in_face_l, in_face_r = side[0] > 0, side[0] < 0
+                else:
+                    in_face = _in_convex(xs, ys, p_v0[0], p_v0[1], sign[0], mx, my)
+                    in_face_l = in_face_r = in_face
+                lab_l = lab_r = -1
+                if in_face_l or in_face_r:
+                    for q2 in range(1, m):
+                        if side[q2] != 0:
+                            inside_l[poly_set[q2]] = side[q2] > 0
+                            inside_r[poly_set[q2]] = side[q2] < 0
+                        else:
+                            h = _in_convex(xs, ys, p_v0[q2], p_v0[q2 + 1], sign[q2], mx, my)
+                            inside_l[poly_set[q2]] = h
+                            inside_r[poly_set[q2]] = h
+                    for s in range(s0, s1):
+                        inside_l[s], inside_r[s] = inside_l[canon[s - s0]], inside_r[canon[s - s0]]
+                    if in_face_l:
+                        lab_l = _label(inside_l, c0, c1, cert_tri, cert_first, cert_sets,
+                                       completion, lift_of_bits, paper_in)  # fmt: skip
+                    if in_face_r:
+                        lab_r = _label(inside_r, c0, c1, cert_tri, cert_first, cert_sets,
+                                       completion, lift_of_bits, paper_in)  # fmt: skip
+                for g in range(mem_start[c], mem_start[c + 1]):
+                    side[seg_p[mem[g]]] = 0
+                if whole_edge:
+                    last, last_l, last_r = mem[mem_start[c]], lab_l, lab_r
+                if lab_l != lab_r:
+                    if lab_l >= 0:
+                        be_a[nb], be_b[nb], be_c[nb] = prev, nxt, lab_l
+                        nb += 1
+                    if lab_r >= 0:
+                        be_a[nb], be_b[nb], be_c[nb] = nxt, prev, lab_r
+                        nb += 1
+        # Rings per label, region on the left.
+        for code in range(n_codes):
+            ne = 0
+            for q in range(nb):
+                if be_c[q] == code:
+                    ne += 1
+            if ne == 0:
+                continue
+            ea = np.empty(ne, dtype=np.int64)
+            eb = np.empty(ne, dtype=np.int64)
+            w = 0
+            for q in range(nb):
+                if be_c[q] == code:
+                    ea[w], eb[w] = be_a[q], be_b[q]
+                    w += 1
+            deg = np.zeros(n_v, dtype=np.int64)
+            out_start = np.zeros(n_v + 1, dtype=np.int64)
+            for q in range(ne):
+                out_start[ea[q] + 1] += 1
+                deg[eb[q]] += 1
+            for q in range(n_v):
+                out_start[q + 1] += out_start[q]
+            for q in range(n_v):
+                if out_start[q + 1] - out_start[q] != deg[q]:
+                    failed = 3
+                    break
+            if failed:
+                break
+            fill_o = out_start[:-1].copy()
+            out_e = np.empty(ne, dtype=np.int64)
+            for q in range(ne):
+                out_e[fill_o[ea[q]]] = q
+                fill_o[ea[q]] += 1
+            used = np.zeros(ne, dtype=np.bool_)
+            ring_v = np.empty(ne, dtype=np.int64)
+            ring_s = np.zeros(ne + 1, dtype=np.int64)
+            n_ring = 0
+            nvr = 0
+            for e0 in range(ne):
+                if used[e0]:
+                    continue
+                e = e0
+                while True:
+                    used[e] = True
+                    ring_v[nvr] = ea[e]
+                    nvr += 1
+                    here = eb[e]
+                    rx, ry = xs[ea[e]] - xs[here], ys[ea[e]] - ys[here]
+                    ref = math.atan2(ry, rx)
+                    best, best_turn = -1, math.inf
+                    for o in range(out_start[here], out_start[here + 1]):
+                        cand = out_e[o]
+                        ang = math.atan2(ys[eb[cand]] - ys[here], xs[eb[cand]] - xs[here])
+                        turn = ref - ang
+                        while turn <= 0.0:
+                            turn += 2.0 * math.pi
+                        while turn > 2.0 * math.pi:
+                            turn -= 2.0 * math.pi
+                        if turn < best_turn:
+                            best, best_turn = cand, turn
+                    if best == e0:
+                        break
+                    if best < 0 or used[best]:
+                        failed = 4
+                        break
+                    e = best
+                if failed:
+                    break
+                n_ring += 1
+                ring_s[n_ring] = nvr
+            if failed:
+                break
+            # Outer rings (counter-clockwise) and holes; each hole in the smallest
+            # outer ring holding the midpoint of its first edge.
+            area = np.empty(n_ring)
+            for r in range(n_ring):
+                a2 = 0.0
+                for q in range(ring_s[r], ring_s[r + 1]):
+                    q2 = q + 1 if q + 1 < ring_s[r + 1] else ring_s[r]
+                    a2 += xs[ring_v[q]] * ys[ring_v[q2]] - xs[ring_v[q2]] * ys[ring_v[q]]
+                area[r] = 0.5 * a2
+            owner = np.full(n_ring, -1, dtype=np.int64)
+            for r in range(n_ring):
+                if area[r] >= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
+                    continue
+                va, vb = ring_v[ring_s[r]], ring_v[ring_s[r] + 1]
+                mx, my = 0.5 * (xs[va] + xs[vb]), 0.5 * (ys[va] + ys[vb])
+                best_a = math.inf
+                for r2 in range(n_ring):
+                    if area[r2] > 0.0 and area[r2] < best_a:
+                        if _in_ring(xs, ys, ring_v, ring_s[r2], ring_s[r2 + 1], mx, my):
+                            owner[r], best_a = r2, area[r2]
+                if owner[r] < 0:
+                    failed = 5
+                    break
+            if failed:
+                break
+            for r in range(n_ring):
+                if area[r] <= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
+                    continue
+                total = area[r]
+                for r2 in range(n_ring):
+                    if owner[r2] == r:
+                        total += area[r2]
+                if total <= min_area:
+                    continue
+                need_v = nv_out
+                for r2 in range(n_ring):
+                    if r2 == r or owner[r2] == r:
+                        need_v += ring_s[r2 + 1] - ring_s[r2]
+                out_xy = _grow_xy(out_xy, need_v)
+                p_face, p_code = _grow_i(p_face, np_out + 1), _grow_i(p_code, np_out + 1)
+                p_area = _grow_f(p_area, np_out + 1)
+                for r3 in range(-1, n_ring):  # the outer ring, then its holes
+                    r2 = r if r3 < 0 else r3
+                    if r3 >= 0 and owner[r3] != r:
+                        continue
+                    out_rs = _grow_i(out_rs, nr_out + 2)
+                    out_rp = _grow_i(out_rp, nr_out + 1)
+                    for q in range(ring_s[r2], ring_s[r2 + 1]):
+                        out_xy[nv_out, 0] = xs[ring_v[q]]
+                        out_xy[nv_out, 1] = ys[ring_v[q]]
+                        nv_out += 1
+                    out_rp[nr_out] = np_out
+                    nr_out += 1
+                    out_rs[nr_out] = nv_out
+                p_face[np_out], p_code[np_out], p_area[np_out] = k, code, total
+                np_out += 1
+        if failed:
+            why[k] = failed
+            # Drop what this face wrote.
+            while np_out > 0 and p_face[np_out - 1] == k:
+                np_out -= 1
+            while nr_out > 0 and out_rp[nr_out - 1] >= np_out:
+                nr_out -= 1
+            nv_out = out_rs[nr_out]
+    return (
+        why, out_xy[:nv_out].copy(), out_rs[: nr_out + 1].copy(), out_rp[:nr_out].copy(),
+        p_face[:np_out].copy(), p_code[:np_out].copy(), p_area[:np_out].copy(),
+    )  # fmt: skip
