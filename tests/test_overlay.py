@@ -1,0 +1,244 @@
+"""The compiled overlay of convex faces (``handgrasp._overlay_jit``).
+
+The kernel labels the pieces of the face's set polygon edges and links the
+boundaries into rings. References: the label of points computed from the set
+memberships by the definitions (random faces), and ``regions._decompose``, the
+GEOS overlays of the certificates' pieces, on the objects' own faces. They may
+differ in ring order and by rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+import trimesh
+
+from handgrasp import objects
+from handgrasp import regions as reg
+from handgrasp._fc3 import compiled
+from handgrasp.initial import find_initial_grasps
+from handgrasp.polyhedron import Polyhedron
+from handgrasp.regions import contact_regions
+
+MU = 0.36
+KERNEL = compiled("_overlay_jit")
+pytestmark = pytest.mark.skipif(KERNEL is None, reason="numba is not installed: only GEOS")
+
+
+def _rings(polys: list[shapely.Polygon]) -> tuple[np.ndarray, np.ndarray]:
+    xy = [np.asarray(p.exterior.coords)[:-1] for p in polys]
+    start = np.r_[0, np.cumsum([len(x) for x in xy])].astype(np.int64)
+    return np.vstack(xy) if xy else np.zeros((0, 2)), start
+
+
+def _kernel_regions(face, sets, certs, completion, min_area):
+    """Run the kernel on one face: {(lift index, source, i): geometry}, and its ``why``."""
+    face_xy, face_start = _rings([face])
+    set_xy, set_start = _rings(sets)
+    cert_sets = np.full((len(certs), 3), -1, dtype=np.int64)
+    for k, (_, _, s) in enumerate(certs):
+        cert_sets[k, : len(s)] = s
+    why, xy, ring_start, ring_poly, p_face, p_code, p_area = KERNEL.convex_face_regions(
+        face_xy, face_start, np.zeros(1, dtype=np.int64), set_xy, set_start,
+        np.array([0, len(sets)], dtype=np.int64), np.array([0, len(certs)], dtype=np.int64),
+        np.array([c[0] for c in certs], dtype=np.int64),
+        np.array([c[1] for c in certs], dtype=np.int64), cert_sets, completion, min_area,
+        reg._LIFT_OF_BITS, reg._PAPER_IN_TABLE,
+    )  # fmt: skip
+    out: dict[tuple[int, int, int], list] = {}
+    for p in range(len(p_face)):
+        rings = [xy[ring_start[r] : ring_start[r + 1]] for r in np.flatnonzero(ring_poly == p)]
+        poly = shapely.Polygon(rings[0], rings[1:])
+        assert poly.is_valid
+        assert poly.area == pytest.approx(p_area[p], rel=1e-9)
+        li, i = divmod(int(p_code[p]), 4)
+        key = (li, 1, -1) if i == 3 else (li, 0, i)
+        out.setdefault(key, []).append(poly)
+    return int(why[0]), {k: shapely.union_all(v) for k, v in out.items()}
+
+
+def _random_case(rng):
+    """A convex face, convex sets (arcs, copies, edges on one line, shared corners)
+    and certificates over them."""
+    face = shapely.MultiPoint(rng.uniform(-1, 1, (int(rng.integers(3, 9)), 2))).convex_hull
+    sets = []
+    for _ in range(int(rng.integers(2, 7))):
+        kind = rng.random()
+        if kind < 0.5:  # a sampled ellipse, like a conic set's polygon
+            n = int(rng.integers(12, 60))
+            t = np.sort(rng.uniform(0, 2 * np.pi, n))
+            c, r = rng.uniform(-0.8, 0.8, 2), rng.uniform(0.3, 1.2, 2)
+            s = shapely.Polygon(np.c_[c[0] + r[0] * np.cos(t), c[1] + r[1] * np.sin(t)])
+            s = s.convex_hull
+        else:
+            s = shapely.MultiPoint(rng.uniform(-1.3, 1.3, (int(rng.integers(3, 12)), 2)))
+            s = s.convex_hull
+        if rng.random() < 0.3:  # cut by a line some other set is cut by too
+            a = rng.uniform(0, 2 * np.pi)
+            half = shapely.affinity.rotate(shapely.box(-5, -5, 5, rng.uniform(-0.5, 0.5)), a,
+                                           origin=(0, 0), use_radians=True)  # fmt: skip
+            s = s.intersection(half)
+            if sets and rng.random() < 0.7:
+                sets[-1] = sets[-1].intersection(half) or sets[-1]
+        if s.geom_type == "Polygon" and s.area > 1e-3:
+            sets.append(shapely.Polygon(s.exterior))
+        if sets and rng.random() < 0.2:  # the very same polygon twice
+            sets.append(sets[-1])
+    sets = [s for s in sets if s.geom_type == "Polygon" and not s.is_empty]
+    if rng.random() < 0.2 and sets:  # a set with a corner of the face
+        corner = np.asarray(face.exterior.coords)[0]
+        pts = np.vstack([np.asarray(sets[0].exterior.coords)[:-1], corner])
+        sets[0] = shapely.Polygon(shapely.MultiPoint(pts).convex_hull.exterior)
+    certs = []
+    for _ in range(int(rng.integers(3, 12))):
+        tri = int(rng.integers(0, 3))
+        first = int(rng.choice([-1, *[x for x in range(3) if x != tri]]))
+        size = int(rng.integers(0, min(3, len(sets)) + 1)) if rng.random() < 0.9 else 0
+        s = [int(x) for x in rng.choice(len(sets), size=size, replace=False)] if size else []
+        certs.append((tri, first, s))
+    return face, sets, certs
+
+
+def _labels_at(face, sets, certs, completion, pts):
+    """The label of each point (key as :func:`_kernel_regions`'s, None: no region),
+    straight from the definitions: a certificate holds a point in all its sets; the
+    paper's R_i needs one of triple j and one of triple k with the pair (i, X); the
+    lift set is the triples held (by any certificate, or without the completion by
+    an R_i of a pair in them); its source the first R_i it lies in, else completion."""
+    inside = np.array([shapely.contains_xy(s, pts[:, 0], pts[:, 1]) for s in sets])
+    out = []
+    for n in range(len(pts)):
+        held = [all(inside[j, n] for j in s) for _, _, s in certs]
+        full = [any(h for h, c in zip(held, certs, strict=True) if c[0] == t) for t in range(3)]
+        paper = []
+        for i in range(3):
+            j, k = (x for x in range(3) if x != i)
+            paper.append(
+                all(
+                    any(h for h, c in zip(held, certs, strict=True) if c[0] == t and c[1] == i)
+                    for t in (j, k)
+                )
+            )
+        if not completion:
+            full = [any(paper[i] for i in range(3) if i != t) for t in range(3)]
+        lift = tuple(t for t in range(3) if full[t])
+        if len(lift) < 2:
+            out.append(None)
+            continue
+        li = reg.LIFT_SETS.index(lift)
+        src = [i for i in range(3) if paper[i] and set(lift) >= {x for x in range(3) if x != i}]
+        out.append((li, 0, src[0]) if src else ((li, 1, -1) if completion else None))
+    return out
+
+
+@pytest.mark.parametrize("completion", [True, False])
+def test_random_faces_get_the_regions_of_the_definitions(completion):
+    """On random convex faces and sets (sampled arcs, exact copies, edges that share a
+    line, a corner shared with the face) every point of the face away from the
+    polygons' edges lies in the kernel's region of its label (computed from the set
+    memberships directly) and in no other; where the kernel cannot trace a face it
+    says so and writes nothing. (GEOS is no reference here: on one of these cases it
+    returns points for the intersection of two overlapping, nearly equal polygons.)"""
+    rng = np.random.default_rng(20261221)
+    traced = checked = labelled = failed = 0
+    for _ in range(300):
+        face, sets, certs = _random_case(rng)
+        if not sets:
+            continue
+        why, got = _kernel_regions(face, sets, certs, completion, 1e-12 * face.area)
+        if why:
+            failed += 1
+            assert got == {}
+            continue
+        traced += 1
+        x0, y0, x1, y1 = face.bounds
+        pts = rng.uniform((x0, y0), (x1, y1), (300, 2))
+        pts = pts[shapely.contains_xy(face, pts[:, 0], pts[:, 1])]
+        edges = shapely.union_all([face.boundary, *[s.boundary for s in sets]])
+        pts = pts[shapely.distance(edges, shapely.points(pts)) > 1e-7]
+        want = _labels_at(face, sets, certs, completion, pts)
+        for key, g in got.items():
+            held = shapely.contains_xy(g, pts[:, 0], pts[:, 1])
+            assert all((w == key) == h for w, h in zip(want, held, strict=True))
+        unlabelled = [w for w in want if w is not None and w not in got]
+        assert not unlabelled
+        checked += len(pts)
+        labelled += sum(w is not None for w in want)
+    assert traced >= 250 and checked >= 20000 and labelled >= 5000
+    assert failed <= 30
+
+
+def _cases():
+    polys = [objects.get(name) for name in objects.names()]
+    polys.append(Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05)))
+    polys.append(
+        Polyhedron.from_trimesh(trimesh.creation.capsule(height=0.08, radius=0.02, count=[8, 8]))
+    )
+    return polys
+
+
+def test_objects_get_the_geos_regions(monkeypatch):
+    """On the built-ins and two curved meshes the regions with the overlay are those the
+    GEOS decomposition gives (same keys, same sets to rounding), with most crossed convex
+    faces traced by the kernel and the others (failures, non-convex faces) by GEOS."""
+    real = KERNEL.convex_face_regions
+    whys: list[np.ndarray] = []
+
+    def recorded(*args):
+        out = real(*args)
+        whys.append(out[0])
+        return out
+
+    monkeypatch.setattr(KERNEL, "convex_face_regions", recorded)
+    diffs: list[float] = []
+    for poly in _cases():
+        for g in find_initial_grasps(poly, MU, np.random.default_rng(2), count=2,
+                                     check_regions=False):  # fmt: skip
+            for completion in (True, False):
+                got = contact_regions(poly, g, MU, completion=completion)
+                with monkeypatch.context() as m:
+                    m.setattr(reg._Assembly, "_convex_face_regions",
+                              lambda self, geo_faces, rest, *a: (reg._NO_BLOCK, rest))  # fmt: skip
+                    want = contact_regions(poly, g, MU, completion=completion)
+                assert [_key(r) for r in got.regions] == [_key(r) for r in want.regions]
+                areas = poly.face_arrays.areas
+                # Parts of a region smaller than tol^2 are dropped; GEOS sometimes joins
+                # such a part to a larger one by a strip of no width along a face edge,
+                # and keeps it (a corner of an icosphere face: 4e-11 m^2, tol^2 1e-8).
+                slack = 4 * got.tolerance**2
+                for a, b in zip(got.regions, want.regions, strict=True):
+                    diff = a.polygon.symmetric_difference(b.polygon).area
+                    assert diff <= 1e-9 * areas[a.face] + slack
+                    diffs.append(diff / areas[a.face])
+                assert [r.patch for r in got.regions] == [r.patch for r in want.regions]
+    why = np.concatenate(whys)
+    assert len(why) >= 200 and (why == 0).mean() > 0.9 and (why != 0).any()
+    # Nearly all regions are the same sets to rounding.
+    assert np.mean(np.array(diffs) <= 1e-9) > 0.99
+
+
+def _key(r):
+    return (r.face, r.lift, r.source, r.case)
+
+
+def test_kernel_failures_fall_back_to_geos(monkeypatch):
+    """A face the kernel reports failed is decomposed by GEOS: with every face failed
+    the regions are those of the GEOS path exactly."""
+    poly = objects.get("pentakis60")
+    g = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
+    with monkeypatch.context() as m:
+        m.setattr(reg._Assembly, "_convex_face_regions",
+                  lambda self, geo_faces, rest, *a: (reg._NO_BLOCK, rest))  # fmt: skip
+        want = contact_regions(poly, g, MU)
+    real = KERNEL.convex_face_regions
+
+    def all_fail(*args):
+        out = real(*args)
+        return (np.full_like(out[0], 4), *out[1:])
+
+    monkeypatch.setattr(KERNEL, "convex_face_regions", all_fail)
+    got = contact_regions(poly, g, MU)
+    assert [(_key(r), shapely.to_wkb(r.polygon)) for r in got.regions] == [
+        (_key(r), shapely.to_wkb(r.polygon)) for r in want.regions
+    ]
