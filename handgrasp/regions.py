@@ -1112,34 +1112,28 @@ class _Assembly:
         return faces[at[order]], li[order], src[order], i[order], polys[order]
 
     def _convex_face_regions(
-        self,
-        geo_faces: np.ndarray,
-        rest: np.ndarray,
-        starts: np.ndarray,
-        ends: np.ndarray,
-        idx: np.ndarray,
-        convex: np.ndarray,
-        completion: bool,
+        self, faces: np.ndarray, certs: np.ndarray, completion: bool
     ) -> tuple[_Block, np.ndarray]:
-        """The regions of the convex faces among ``geo_faces[rest]`` by the compiled
+        """The regions of the convex faces ``faces`` (ascending) by the compiled
         boundary evaluation (:func:`handgrasp._overlay_jit.convex_face_regions`) of
-        their PART set polygons and certificates ``idx[starts:ends]``.
+        their PART set polygons and live certificates ``certs`` (grouped by face, in
+        the order of ``faces``).
 
-        Returns the regions' block and the faces of ``rest`` left to :func:`_decompose`:
-        the non-convex ones and those the kernel reports failed or whose polygons
-        GEOS finds invalid.
+        Returns the regions' block and the faces left to :func:`_decompose`: those the
+        kernel reports failed or whose polygons GEOS finds invalid (all of them where
+        the kernel is missing).
         """
         kernel = compiled("_overlay_jit")
-        todo = rest[convex[rest]]
-        if kernel is None or not len(todo):
-            return _NO_BLOCK, rest
-        pos, k = expand_ranges(starts[todo], ends[todo] - starts[todo])
-        certs = idx[k]
+        if kernel is None or not len(faces):
+            return _NO_BLOCK, faces
+        pos = np.searchsorted(faces, self.face[certs])
+        todo = np.arange(len(faces))
         sets = self.sets[certs]
         part = sets >= 0
         part[part] = self.status[sets[part]] == PART
-        if (self.polys[sets[part]] == None).any():  # noqa: E711 (elementwise)
-            return _NO_BLOCK, rest
+        used = sets[part]
+        if ((self.ring_at[used] < 0) & (self.polys[used] == None)).any():  # noqa: E711
+            return _NO_BLOCK, faces
         # Each face's PART sets (rows are per face), numbered face after face.
         n_rows = len(self.table.kind)
         key = np.where(part, pos[:, None] * n_rows + np.maximum(sets, 0), -1)
@@ -1150,7 +1144,6 @@ class _Assembly:
         set_xy, set_start = self.set_rings(rows)
         face_xy, face_start = _face_exteriors(self.fa)
         cert_start = np.searchsorted(pos, np.arange(len(todo) + 1)).astype(np.int64)
-        faces = geo_faces[todo]
         why, xy, ring_start, ring_poly, p_face, p_code, _ = kernel.convex_face_regions(
             face_xy, face_start.astype(np.int64), faces.astype(np.int64), set_xy,
             set_start.astype(np.int64), face_sets, cert_start,
@@ -1183,9 +1176,7 @@ class _Assembly:
             g_face, g_code, geoms = g_face[keep], g_code[keep], geoms[keep]
             li, i = g_code // 4, g_code % 4
             block = (faces[g_face], li, (i == 3).astype(int), np.where(i == 3, -1, i), geoms)
-        done = np.zeros(len(geo_faces), dtype=bool)
-        done[todo[ok]] = True
-        return block, rest[~done[rest]]
+        return block, faces[~ok]
 
     def _chains(self) -> None:
         """Keep the chain sets that certify face samples the exact certificates do not.
@@ -1398,6 +1389,17 @@ class _Assembly:
         out.add(fast, index_of_code[code], (i_paper < 0).astype(int), i_paper, fa.polygons[fast])
         # The rest: clip the certificates' sets to the face.
         geo_faces = np.flatnonzero(candidate & ~decided)
+        if len(geo_faces) and rs_.convex_kernel_available():
+            # Convex faces by the compiled overlay of their sets (no pieces needed);
+            # the faces it leaves, and the non-convex ones, by GEOS below.
+            conv = _convex_faces(self.poly, geo_faces)
+            at_conv = np.zeros(n_faces, dtype=bool)
+            at_conv[geo_faces[conv]] = True
+            ov = live[at_conv[face]]
+            ov = ov[np.argsort(self.face[ov], kind="stable")]
+            block, left = self._convex_face_regions(geo_faces[conv], ov, completion)
+            out.add(*block)
+            geo_faces = np.union1d(geo_faces[~conv], left)
         if len(geo_faces):
             at_geo = np.zeros(n_faces, dtype=bool)
             at_geo[geo_faces] = True
@@ -1423,11 +1425,6 @@ class _Assembly:
                 )
             )
             rest = np.flatnonzero(~pair & (ends - starts >= 2))
-            if len(rest) and rs_.convex_kernel_available():
-                block, rest = self._convex_face_regions(
-                    geo_faces, rest, starts, ends, idx, convex, completion
-                )
-                out.add(*block)
             is_poly = shapely.get_type_id(geoms) == 3
             if len(rest) >= _BATCH_FACES:
                 try:

@@ -199,7 +199,7 @@ def test_objects_get_the_geos_regions(monkeypatch):
                 got = contact_regions(poly, g, MU, completion=completion)
                 with monkeypatch.context() as m:
                     m.setattr(reg._Assembly, "_convex_face_regions",
-                              lambda self, geo_faces, rest, *a: (reg._NO_BLOCK, rest))  # fmt: skip
+                              lambda self, faces, *a: (reg._NO_BLOCK, faces))  # fmt: skip
                     want = contact_regions(poly, g, MU, completion=completion)
                 assert [_key(r) for r in got.regions] == [_key(r) for r in want.regions]
                 areas = poly.face_arrays.areas
@@ -208,7 +208,7 @@ def test_objects_get_the_geos_regions(monkeypatch):
                 # and keeps it (a corner of an icosphere face: 4e-11 m^2, tol^2 1e-8).
                 slack = 4 * got.tolerance**2
                 for a, b in zip(got.regions, want.regions, strict=True):
-                    diff = a.polygon.symmetric_difference(b.polygon).area
+                    diff = _difference(a.polygon, b.polygon)
                     assert diff <= 1e-9 * areas[a.face] + slack
                     diffs.append(diff / areas[a.face])
                 assert [r.patch for r in got.regions] == [r.patch for r in want.regions]
@@ -216,6 +216,14 @@ def test_objects_get_the_geos_regions(monkeypatch):
     assert len(why) >= 200 and (why == 0).mean() > 0.9 and (why != 0).any()
     # Nearly all regions are the same sets to rounding.
     assert np.mean(np.array(diffs) <= 1e-9) > 0.99
+
+
+def _difference(a, b) -> float:
+    """Area of the symmetric difference, 0 for polygons with the very same vertices in
+    some order (GEOS's overlay of two equal polygons can return garbage)."""
+    if shapely.normalize(a).equals_exact(shapely.normalize(b), 0.0):
+        return 0.0
+    return float(a.symmetric_difference(b).area)
 
 
 def _key(r):
@@ -229,7 +237,7 @@ def test_kernel_failures_fall_back_to_geos(monkeypatch):
     g = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
     with monkeypatch.context() as m:
         m.setattr(reg._Assembly, "_convex_face_regions",
-                  lambda self, geo_faces, rest, *a: (reg._NO_BLOCK, rest))  # fmt: skip
+                  lambda self, faces, *a: (reg._NO_BLOCK, faces))  # fmt: skip
         want = contact_regions(poly, g, MU)
     real = KERNEL.convex_face_regions
 

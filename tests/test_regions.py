@@ -383,11 +383,11 @@ def test_regions_of_chosen_faces_are_those_of_all_faces_there(seed):
         contact_regions(poly, grasp, 0.36, only=[poly.n_faces])
 
 
-def _no_overlay(self, geo_faces, rest, *args):
+def _no_overlay(self, faces, *args):
     """``_Assembly._convex_face_regions`` that leaves every face to ``_decompose``."""
     from handgrasp import regions as reg
 
-    return reg._NO_BLOCK, rest
+    return reg._NO_BLOCK, faces
 
 
 def _region_keys(rs):
@@ -466,6 +466,8 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
     assert len(fa_cases) == len(labels)
     calls = {"pair": 0, "whole": 0}
     real_pairs = reg._Assembly._pair_faces
+    # The GEOS path (the compiled overlay takes convex faces, pair faces too, first).
+    monkeypatch.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
 
     def counted(self, idx, geoms, starts, ends):
         got = real_pairs(self, idx, geoms, starts, ends)
