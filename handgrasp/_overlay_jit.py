@@ -277,7 +277,8 @@ def convex_face_regions(
     every outer ring; ring vertices (v, 2), ring starts (r + 1),
     each ring's polygon (outer ring first, then its holes); each polygon's face
     position, label ``4 * li + (i or 3)`` and area), polygons in the order face,
-    label.
+    label. A polygon is dropped when it and the polygons touching it at a vertex
+    have an area of at most ``min_area`` together.
     """
     n_f = faces.shape[0]
     why = np.zeros(n_f, dtype=np.int64)
@@ -712,14 +713,33 @@ def convex_face_regions(
                     break
             if failed:
                 break
+            # Outer rings that touch at a vertex are one part for the area test (GEOS
+            # gives such lobes as one polygon, and the regions keep parts above
+            # min_area): each polygon's area with its holes, summed per part.
+            net = np.zeros(n_ring)
+            lobe = np.arange(n_ring)
+            seen = np.full(n_v, -1, dtype=np.int64)
             for r in range(n_ring):
                 if area[r] <= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
                     continue
-                total = area[r]
-                for r2 in range(n_ring):
-                    if owner[r2] == r:
-                        total += area[r2]
-                if total <= min_area:
+                net[r] += area[r]
+                for q in range(ring_s[r], ring_s[r + 1]):
+                    w = ring_v[q]
+                    if seen[w] < 0:
+                        seen[w] = r
+                    else:
+                        _join(lobe, r, seen[w])
+            for r in range(n_ring):
+                if owner[r] >= 0:
+                    net[owner[r]] += area[r]
+            part_area = np.zeros(n_ring)
+            for r in range(n_ring):
+                part_area[_root(lobe, r)] += net[r]
+            for r in range(n_ring):
+                if area[r] <= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
+                    continue
+                total = net[r]
+                if part_area[_root(lobe, r)] <= min_area:
                     continue
                 need_v = nv_out
                 for r2 in range(n_ring):

@@ -219,9 +219,10 @@ def test_objects_get_the_geos_regions(monkeypatch):
 
 
 def _difference(a, b) -> float:
-    """Area of the symmetric difference, 0 for polygons with the very same vertices in
-    some order (GEOS's overlay of two equal polygons can return garbage)."""
-    if shapely.normalize(a).equals_exact(shapely.normalize(b), 0.0):
+    """Area of the symmetric difference; 0 for polygons whose boundaries are within
+    rounding of each other (GEOS's overlay of two such can return garbage)."""
+    x0, y0, x1, y1 = a.bounds
+    if a.hausdorff_distance(b) <= 1e-12 * max(x1 - x0, y1 - y0):
         return 0.0
     return float(a.symmetric_difference(b).area)
 
