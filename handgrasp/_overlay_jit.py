@@ -200,6 +200,31 @@ def _boxes(
 
 
 @_jit
+def _near_pairs(
+    lo_x: np.ndarray, hi_x: np.ndarray, lo_y: np.ndarray, hi_y: np.ndarray, pad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i, j) of boxes that overlap or lie within ``pad`` of each other, by a
+    sweep along x: in the sweep's order (i by its low x, then its partners j)."""
+    n = lo_x.shape[0]
+    order = np.argsort(lo_x)
+    first = np.empty(4 * n + 16, dtype=np.int64)
+    second = np.empty(4 * n + 16, dtype=np.int64)
+    k = 0
+    for oi in range(n):
+        i = order[oi]
+        for oj in range(oi + 1, n):
+            j = order[oj]
+            if lo_x[j] > hi_x[i] + pad:
+                break
+            if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
+                continue
+            first, second = _grow_i(first, k + 1), _grow_i(second, k + 1)
+            first[k], second[k] = i, j
+            k += 1
+    return first[:k], second[:k]
+
+
+@_jit
 def _carriers(
     xs: np.ndarray,
     ys: np.ndarray,
@@ -213,29 +238,24 @@ def _carriers(
     line (within ``1e-10 ext`` of it, sharing more than an end) share one."""
     parent = np.arange(ns)
     near = 1e-10 * ext
-    lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, seg_a, seg_b, ns)
-    order = np.argsort(lo_x)
-    for oi in range(ns):
-        i = order[oi]
+    first, second = _near_pairs(*_boxes(xs, ys, seg_a, seg_b, ns), near)
+    for q in range(first.shape[0]):
+        i, j = first[q], second[q]
+        if seg_p[j] == seg_p[i]:
+            continue
         ax, ay = xs[seg_a[i]], ys[seg_a[i]]
         dx, dy = xs[seg_b[i]] - ax, ys[seg_b[i]] - ay
         li = math.hypot(dx, dy)
-        for oj in range(oi + 1, ns):
-            j = order[oj]
-            if lo_x[j] > hi_x[i] + near:
-                break
-            if lo_y[j] > hi_y[i] + near or hi_y[j] < lo_y[i] - near or seg_p[j] == seg_p[i]:
-                continue
-            bx, by = xs[seg_a[j]], ys[seg_a[j]]
-            cx, cy = xs[seg_b[j]], ys[seg_b[j]]
-            if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
-                continue
-            if abs((cx - ax) * dy - (cy - ay) * dx) > near * li:
-                continue
-            t0 = ((bx - ax) * dx + (by - ay) * dy) / (li * li)
-            t1 = ((cx - ax) * dx + (cy - ay) * dy) / (li * li)
-            if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
-                _join(parent, i, j)
+        bx, by = xs[seg_a[j]], ys[seg_a[j]]
+        cx, cy = xs[seg_b[j]], ys[seg_b[j]]
+        if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
+            continue
+        if abs((cx - ax) * dy - (cy - ay) * dx) > near * li:
+            continue
+        t0 = ((bx - ax) * dx + (by - ay) * dy) / (li * li)
+        t1 = ((cx - ax) * dx + (cy - ay) * dy) / (li * li)
+        if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
+            _join(parent, i, j)
     for i in range(ns):
         parent[i] = _root(parent, i)
     return parent
@@ -429,72 +449,63 @@ def convex_face_regions(
                 sp_e[2 * q + 1], sp_t[2 * q + 1], sp_v[2 * q + 1] = c, mem_t1[q], seg_b[e]
         alias = np.arange(cap)
         failed = 0
-        lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, ca, cb, nc)
-        order = np.argsort(lo_x)  # a sweep along x over the carriers' bounds
-        for oi in range(nc):
-            i = order[oi]
+        first, second = _near_pairs(*_boxes(xs, ys, ca, cb, nc), pad)
+        for q_pair in range(first.shape[0]):
+            i, j = first[q_pair], second[q_pair]
             ax, ay = xs[ca[i]], ys[ca[i]]
             dx, dy = xs[cb[i]] - ax, ys[cb[i]] - ay
             li_ = math.hypot(dx, dy)
-            for oj in range(oi + 1, nc):
-                j = order[oj]
-                if lo_x[j] > hi_x[i] + pad:
-                    break
-                if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
-                    continue
-                bx, by = xs[ca[j]], ys[ca[j]]
-                ex, ey = xs[cb[j]] - bx, ys[cb[j]] - by
-                lj = math.hypot(ex, ey)
-                den = dx * ey - dy * ex
-                qx, qy = bx - ax, by - ay
-                if abs(den) <= _PARALLEL * li_ * lj:
-                    # Parallel: overlaps on one line share a carrier; one left here
-                    # (nearly on one line, not within the carrier test) is not handled.
-                    if abs(qx * dy - qy * dx) <= 1e-9 * li_ * ext:
-                        t0 = (qx * dx + qy * dy) / (li_ * li_)
-                        t1 = ((qx + ex) * dx + (qy + ey) * dy) / (li_ * li_)
-                        if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
-                            failed = 1
-                            break
-                    # Ends that meet are one vertex.
-                    for wi in (ca[i], cb[i]):
-                        for wj in (ca[j], cb[j]):
-                            if math.hypot(xs[wi] - xs[wj], ys[wi] - ys[wj]) <= _END * min(li_, lj):
-                                _join(alias, wi, wj)
-                    continue
-                t = (qx * ey - qy * ex) / den
-                s = (qx * dy - qy * dx) / den
-                if t < -_END or t > 1.0 + _END or s < -_END or s > 1.0 + _END:
-                    continue
-                t_end = t <= _END or t >= 1.0 - _END
-                s_end = s <= _END or s >= 1.0 - _END
-                wi = ca[i] if t <= 0.5 else cb[i]
-                wj = ca[j] if s <= 0.5 else cb[j]
-                if t_end and s_end:
-                    _join(alias, wi, wj)
-                    continue
-                sp_e, sp_v = _grow_i(sp_e, nsp + 2), _grow_i(sp_v, nsp + 2)
-                sp_t = _grow_f(sp_t, nsp + 2)
-                if t_end:  # an end of carrier i on carrier j
-                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
-                    nsp += 1
-                elif s_end:  # an end of carrier j on carrier i
-                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, wj
-                    nsp += 1
-                else:
-                    if v >= cap:
-                        cap = 2 * cap
-                        xs, ys = _grow_f(xs, cap), _grow_f(ys, cap)
-                        grown = np.arange(cap)
-                        grown[: alias.shape[0]] = alias
-                        alias = grown
-                    xs[v], ys[v] = ax + t * dx, ay + t * dy
-                    sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, v
-                    sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1] = j, s, v
-                    nsp += 2
-                    v += 1
-            if failed:
-                break
+            bx, by = xs[ca[j]], ys[ca[j]]
+            ex, ey = xs[cb[j]] - bx, ys[cb[j]] - by
+            lj = math.hypot(ex, ey)
+            den = dx * ey - dy * ex
+            qx, qy = bx - ax, by - ay
+            if abs(den) <= _PARALLEL * li_ * lj:
+                # Parallel: overlaps on one line share a carrier; one left here
+                # (nearly on one line, not within the carrier test) is not handled.
+                if abs(qx * dy - qy * dx) <= 1e-9 * li_ * ext:
+                    t0 = (qx * dx + qy * dy) / (li_ * li_)
+                    t1 = ((qx + ex) * dx + (qy + ey) * dy) / (li_ * li_)
+                    if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
+                        failed = 1
+                        break
+                # Ends that meet are one vertex.
+                for wi in (ca[i], cb[i]):
+                    for wj in (ca[j], cb[j]):
+                        if math.hypot(xs[wi] - xs[wj], ys[wi] - ys[wj]) <= _END * min(li_, lj):
+                            _join(alias, wi, wj)
+                continue
+            t = (qx * ey - qy * ex) / den
+            s = (qx * dy - qy * dx) / den
+            if t < -_END or t > 1.0 + _END or s < -_END or s > 1.0 + _END:
+                continue
+            t_end = t <= _END or t >= 1.0 - _END
+            s_end = s <= _END or s >= 1.0 - _END
+            wi = ca[i] if t <= 0.5 else cb[i]
+            wj = ca[j] if s <= 0.5 else cb[j]
+            if t_end and s_end:
+                _join(alias, wi, wj)
+                continue
+            sp_e, sp_v = _grow_i(sp_e, nsp + 2), _grow_i(sp_v, nsp + 2)
+            sp_t = _grow_f(sp_t, nsp + 2)
+            if t_end:  # an end of carrier i on carrier j
+                sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
+                nsp += 1
+            elif s_end:  # an end of carrier j on carrier i
+                sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, wj
+                nsp += 1
+            else:
+                if v >= cap:
+                    cap = 2 * cap
+                    xs, ys = _grow_f(xs, cap), _grow_f(ys, cap)
+                    grown = np.arange(cap)
+                    grown[: alias.shape[0]] = alias
+                    alias = grown
+                xs[v], ys[v] = ax + t * dx, ay + t * dy
+                sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, v
+                sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1] = j, s, v
+                nsp += 2
+                v += 1
         if failed:
             why[k] = failed
             continue
