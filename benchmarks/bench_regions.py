@@ -1,6 +1,7 @@
 """Fourth-finger regions: construction time against brute force, and coverage.
 
     python benchmarks/bench_regions.py [--runs N] [--grid MM] [--cpu] [--no-coverage]
+                                       [--first-call]
 
 Timing: all regions for the 60-face built-in object (and the box and the
 frame) and a fixed initial FCG (found with seed 1), median of N runs, with and
@@ -13,6 +14,11 @@ every grid point; its time is reported as measured, and scaled by
 of the object size), where the two maps resolve region edges equally well.
 With ``--cpu`` every time (the LP baseline too) is the process's CPU time
 instead of wall time, which other processes on a shared machine disturb less.
+
+With ``--first-call`` it also reports the numba first-call cost of the regions in
+fresh processes (import, pentakis60, one initial grasp and all its regions): with
+an empty kernel cache (the kernels compile and are written), with the cache
+filled, and on the NumPy path.
 
 Coverage: for two initial grasps per built-in object, the share of valid P4
 (points where at least two of the three triples with P4 are FC), sampled
@@ -38,6 +44,15 @@ from handgrasp.initial import find_initial_grasps
 from handgrasp.regions import contact_regions
 
 MU = 0.36
+#: A fresh process's first regions: import, object, initial grasp, one construction.
+_FIRST_CALL = (
+    "import time; t0 = time.perf_counter(); import numpy as np; "
+    "from handgrasp import objects; from handgrasp.initial import find_initial_grasps; "
+    "from handgrasp.regions import contact_regions; poly = objects.get('pentakis60'); "
+    "g = find_initial_grasps(poly, 0.36, np.random.default_rng(1), count=1, "
+    "check_regions=False)[0]; contact_regions(poly, g, 0.36); "
+    "print(time.perf_counter() - t0)"
+)
 #: The clock of every timing (``--cpu`` switches it to process time).
 CLOCK = time.perf_counter
 
@@ -159,11 +174,23 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=10000)
     parser.add_argument("--no-coverage", action="store_true")
     parser.add_argument("--cpu", action="store_true", help="time CPU instead of wall time")
+    parser.add_argument(
+        "--first-call", action="store_true", help="also time the first call in fresh processes"
+    )
     args = parser.parse_args()
     if args.cpu:
         global CLOCK
         CLOCK = time.process_time
     timing(args.runs, args.grid)
+    if args.first_call:
+        from _first_call import first_call_costs
+
+        cold, warm, numpy_only = first_call_costs(_FIRST_CALL)
+        print(
+            f"\nfirst regions in a fresh process (import, pentakis60, its initial grasp, all "
+            f"regions): {cold:.2f} s compiling into an empty numba cache, {warm:.2f} s "
+            f"loading it, {numpy_only:.2f} s on the NumPy path"
+        )
     if not args.no_coverage:
         coverage(args.samples)
 
