@@ -90,7 +90,7 @@ _OTHERS = ((1, 2), (0, 2), (0, 1))
 #: Per lift set, the contacts i whose paper R_i (which lifts the two others) it holds.
 _PAPER_IN = tuple(tuple(i for i in range(3) if set(_OTHERS[i]) <= set(lift)) for lift in LIFT_SETS)
 #: The lift index of each bit set of triples (-1: fewer than two), and per lift set
-#: whether it holds each paper R_i, for the compiled overlay (``_overlay_jit``).
+#: whether it holds each paper R_i (for the compiled overlay, ``_overlay_jit``).
 _LIFT_OF_BITS = np.full(8, -1, dtype=np.int64)
 for _k, _lift in enumerate(LIFT_SETS):
     _LIFT_OF_BITS[sum(1 << _c for _c in _lift)] = _k
@@ -1127,7 +1127,6 @@ class _Assembly:
         if kernel is None or not len(faces):
             return _NO_BLOCK, faces
         pos = np.searchsorted(faces, self.face[certs])
-        todo = np.arange(len(faces))
         sets = self.sets[certs]
         part = sets >= 0
         part[part] = self.status[sets[part]] == PART
@@ -1140,10 +1139,10 @@ class _Assembly:
         uniq = np.unique(key[part])
         local = np.where(part, np.searchsorted(uniq, key), -1).astype(np.int64)
         rows = uniq % n_rows
-        face_sets = np.searchsorted(uniq // n_rows, np.arange(len(todo) + 1)).astype(np.int64)
+        face_sets = np.searchsorted(uniq // n_rows, np.arange(len(faces) + 1)).astype(np.int64)
         set_xy, set_start = self.set_rings(rows)
         face_xy, face_start = _face_exteriors(self.fa)
-        cert_start = np.searchsorted(pos, np.arange(len(todo) + 1)).astype(np.int64)
+        cert_start = np.searchsorted(pos, np.arange(len(faces) + 1)).astype(np.int64)
         why, xy, ring_start, ring_poly, p_face, p_code, _ = kernel.convex_face_regions(
             face_xy, face_start.astype(np.int64), faces.astype(np.int64), set_xy,
             set_start.astype(np.int64), face_sets, cert_start,
@@ -1169,7 +1168,7 @@ class _Assembly:
                 geoms[many] = shapely.multipolygons(
                     polys[sel], indices=np.searchsorted(many, which[sel])
                 )
-            bad = np.zeros(len(todo), dtype=bool)
+            bad = np.zeros(len(faces), dtype=bool)
             bad[g_face[~shapely.is_valid(geoms)]] = True
             ok &= ~bad
             keep = ok[g_face]
@@ -1381,12 +1380,9 @@ class _Assembly:
         )
         i_paper = np.where(paper_ok.any(axis=1), np.argmax(paper_ok, axis=1), -1)
         code = lifted @ np.array([1, 2, 4])
-        index_of_code = np.zeros(8, dtype=int)
-        for k, lift in enumerate(LIFT_SETS):
-            index_of_code[sum(1 << c for c in lift)] = k
         keep = (i_paper >= 0) | completion
         fast, code, i_paper = fast[keep], code[keep], i_paper[keep]
-        out.add(fast, index_of_code[code], (i_paper < 0).astype(int), i_paper, fa.polygons[fast])
+        out.add(fast, _LIFT_OF_BITS[code], (i_paper < 0).astype(int), i_paper, fa.polygons[fast])
         # The rest: clip the certificates' sets to the face.
         geo_faces = np.flatnonzero(candidate & ~decided)
         if len(geo_faces) and rs_.convex_kernel_available():
