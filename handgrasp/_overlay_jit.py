@@ -32,28 +32,11 @@ _PARALLEL = 1e-12
 
 
 @_jit
-def _grow_f(a: np.ndarray, need: int) -> np.ndarray:
+def _grow(a: np.ndarray, need: int) -> np.ndarray:
+    """``a``, or a copy with room for at least ``need`` rows (twice its length or more)."""
     if need <= a.shape[0]:
         return a
-    out = np.empty(max(need, 2 * a.shape[0]))
-    out[: a.shape[0]] = a
-    return out
-
-
-@_jit
-def _grow_xy(a: np.ndarray, need: int) -> np.ndarray:
-    if need <= a.shape[0]:
-        return a
-    out = np.empty((max(need, 2 * a.shape[0]), 2))
-    out[: a.shape[0]] = a
-    return out
-
-
-@_jit
-def _grow_i(a: np.ndarray, need: int) -> np.ndarray:
-    if need <= a.shape[0]:
-        return a
-    out = np.empty(max(need, 2 * a.shape[0]), dtype=a.dtype)
+    out = np.empty((max(need, 2 * a.shape[0]), *a.shape[1:]), dtype=a.dtype)
     out[: a.shape[0]] = a
     return out
 
@@ -218,7 +201,7 @@ def _near_pairs(
                 break
             if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
                 continue
-            first, second = _grow_i(first, k + 1), _grow_i(second, k + 1)
+            first, second = _grow(first, k + 1), _grow(second, k + 1)
             first[k], second[k] = i, j
             k += 1
     return first[:k], second[:k]
@@ -486,8 +469,8 @@ def convex_face_regions(
             if t_end and s_end:
                 _join(alias, wi, wj)
                 continue
-            sp_e, sp_v = _grow_i(sp_e, nsp + 2), _grow_i(sp_v, nsp + 2)
-            sp_t = _grow_f(sp_t, nsp + 2)
+            sp_e, sp_v = _grow(sp_e, nsp + 2), _grow(sp_v, nsp + 2)
+            sp_t = _grow(sp_t, nsp + 2)
             if t_end:  # an end of carrier i on carrier j
                 sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
                 nsp += 1
@@ -497,7 +480,7 @@ def convex_face_regions(
             else:
                 if v >= cap:
                     cap = 2 * cap
-                    xs, ys = _grow_f(xs, cap), _grow_f(ys, cap)
+                    xs, ys = _grow(xs, cap), _grow(ys, cap)
                     grown = np.arange(cap)
                     grown[: alias.shape[0]] = alias
                     alias = grown
@@ -756,15 +739,15 @@ def convex_face_regions(
                 for r2 in range(n_ring):
                     if r2 == r or owner[r2] == r:
                         need_v += ring_s[r2 + 1] - ring_s[r2]
-                out_xy = _grow_xy(out_xy, need_v)
-                p_face, p_code = _grow_i(p_face, np_out + 1), _grow_i(p_code, np_out + 1)
-                p_area = _grow_f(p_area, np_out + 1)
+                out_xy = _grow(out_xy, need_v)
+                p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
+                p_area = _grow(p_area, np_out + 1)
                 for r3 in range(-1, n_ring):  # the outer ring, then its holes
                     r2 = r if r3 < 0 else r3
                     if r3 >= 0 and owner[r3] != r:
                         continue
-                    out_rs = _grow_i(out_rs, nr_out + 2)
-                    out_rp = _grow_i(out_rp, nr_out + 1)
+                    out_rs = _grow(out_rs, nr_out + 2)
+                    out_rp = _grow(out_rp, nr_out + 1)
                     for q in range(ring_s[r2], ring_s[r2 + 1]):
                         out_xy[nv_out, 0] = xs[ring_v[q]]
                         out_xy[nv_out, 1] = ys[ring_v[q]]
