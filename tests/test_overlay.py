@@ -198,8 +198,7 @@ def test_objects_get_the_geos_regions(monkeypatch):
             for completion in (True, False):
                 got = contact_regions(poly, g, MU, completion=completion)
                 with monkeypatch.context() as m:
-                    m.setattr(reg._Assembly, "_convex_face_regions",
-                              lambda self, faces, *a: (reg._NO_BLOCK, faces))  # fmt: skip
+                    m.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
                     want = contact_regions(poly, g, MU, completion=completion)
                 assert [_key(r) for r in got.regions] == [_key(r) for r in want.regions]
                 areas = poly.face_arrays.areas
@@ -216,6 +215,11 @@ def test_objects_get_the_geos_regions(monkeypatch):
     assert len(why) >= 200 and (why == 0).mean() > 0.9 and (why != 0).any()
     # Nearly all regions are the same sets to rounding.
     assert np.mean(np.array(diffs) <= 1e-9) > 0.99
+
+
+def _no_overlay(self, faces, *args):
+    """``_Assembly._convex_face_regions`` that leaves every face to GEOS."""
+    return reg._NO_BLOCK, faces
 
 
 def _difference(a, b) -> float:
@@ -237,8 +241,7 @@ def test_kernel_failures_fall_back_to_geos(monkeypatch):
     poly = objects.get("pentakis60")
     g = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
     with monkeypatch.context() as m:
-        m.setattr(reg._Assembly, "_convex_face_regions",
-                  lambda self, faces, *a: (reg._NO_BLOCK, faces))  # fmt: skip
+        m.setattr(reg._Assembly, "_convex_face_regions", _no_overlay)
         want = contact_regions(poly, g, MU)
     real = KERNEL.convex_face_regions
 
