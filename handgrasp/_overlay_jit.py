@@ -55,8 +55,9 @@ def _label(
 ) -> int:
     """Label (``4 * lift index + i``, i the paper contact or 3 for the completion;
     -1 none) of a point of the face that lies in the local sets ``inside``."""
-    f0 = f1 = f2 = False
-    p01 = p02 = p10 = p12 = p20 = p21 = False  # p_ic: a certificate of triple c, pair (i, X)
+    # Bit c set: a certificate of triple c holds the point; per pair contact i, of the
+    # certificates with the pair (i, X).
+    held = q0 = q1 = q2 = 0
     for k in range(c0, c1):
         ok = True
         for level in range(3):
@@ -66,32 +67,20 @@ def _label(
                 break
         if not ok:
             continue
-        c, i = cert_tri[k], cert_first[k]
-        if c == 0:
-            f0 = True
-        elif c == 1:
-            f1 = True
-        else:
-            f2 = True
+        bit = 1 << cert_tri[k]
+        held |= bit
+        i = cert_first[k]
         if i == 0:
-            if c == 1:
-                p01 = True
-            elif c == 2:
-                p02 = True
+            q0 |= bit
         elif i == 1:
-            if c == 0:
-                p10 = True
-            elif c == 2:
-                p12 = True
+            q1 |= bit
         elif i == 2:
-            if c == 0:
-                p20 = True
-            elif c == 1:
-                p21 = True
-    r0, r1, r2 = p01 and p02, p10 and p12, p20 and p21  # the paper's R_i
-    if not completion:
-        f0, f1, f2 = r1 or r2, r0 or r2, r0 or r1
-    li = lift_of_bits[(1 if f0 else 0) + (2 if f1 else 0) + (4 if f2 else 0)]
+            q2 |= bit
+    # The paper's R_i: the pair (i, X) in both triples without i (bits of the others).
+    r0, r1, r2 = (q0 & 6) == 6, (q1 & 5) == 5, (q2 & 3) == 3
+    if not completion:  # triple c held by the R_i of the two other i
+        held = (6 if r0 else 0) | (5 if r1 else 0) | (3 if r2 else 0)
+    li = lift_of_bits[held]
     if li < 0:
         return -1
     if paper_in[li, 0] and r0:
