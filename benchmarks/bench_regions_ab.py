@@ -5,7 +5,10 @@
 
 The revision's ``handgrasp/regions.py`` and ``handgrasp/region_sets.py`` are read
 from git (default ``f54b2f5``) and imported beside the current package (the
-rest of handgrasp, the compiled kernels included, is shared). For each object
+rest of handgrasp is shared). Where the revision's compiled kernels
+(``handgrasp/_sets_jit.py``, ``handgrasp/_overlay_jit.py``) differ from this tree's,
+its own are written under the user cache (``handgrasp-ab/REV``, where numba keeps
+their compiled code for the next run) and its modules call those. For each object
 (built-in names, or mesh files) and with and without the completion, the two
 constructions run on the same initial grasp in turns, N times each after a
 warm-up, and the medians are compared. Alternating in one process keeps the two
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import statistics
 import subprocess
 import sys
@@ -47,8 +51,51 @@ def _git_show(rev: str, path: str) -> str:
     ).stdout
 
 
+#: The compiled kernels a revision's regions and region_sets call (``compiled(name)``).
+KERNELS = ("_sets_jit", "_overlay_jit")
+
+
+def baseline_kernels(rev: str) -> dict[str, ModuleType]:
+    """The revision's kernel modules that differ from this tree's, loaded from files
+    under the user cache (so that numba's on-disk cache of them is reused)."""
+    out: dict[str, ModuleType] = {}
+    folder = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "handgrasp-ab" / rev
+    for name in KERNELS:
+        try:
+            src = _git_show(rev, f"handgrasp/{name}.py")
+        except subprocess.CalledProcessError:
+            continue  # the revision has no such kernel: nothing calls it
+        if src == (ROOT / "handgrasp" / f"{name}.py").read_text():
+            continue
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{name}.py"
+        if not path.exists() or path.read_text() != src:
+            path.write_text(src)
+        mod_name = f"handgrasp._baseline{name}"
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+        sys.modules[mod_name] = module
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+        out[name] = module
+    return out
+
+
+def _with_kernels(module: ModuleType, kernels: dict[str, ModuleType]) -> None:
+    """Make ``module``'s ``compiled(name)`` return the revision's kernels where given."""
+    real = vars(module).get("compiled")
+    if real is None or not kernels:
+        return
+
+    def compiled(name: str) -> Any:
+        got = real(name)
+        return kernels.get(name, got) if got is not None else None
+
+    vars(module)["compiled"] = compiled
+
+
 def baseline_regions(rev: str) -> ModuleType:
-    """The revision's regions module, using the revision's region_sets."""
+    """The revision's regions module, using the revision's region_sets and kernels."""
+    kernels = baseline_kernels(rev)
     sets_name = "handgrasp._baseline_region_sets"
     spec = importlib.util.spec_from_loader(sets_name, loader=None)
     sets = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
@@ -57,6 +104,7 @@ def baseline_regions(rev: str) -> ModuleType:
         compile(_git_show(rev, "handgrasp/region_sets.py"), "region_sets@" + rev, "exec"),
         vars(sets),
     )
+    _with_kernels(sets, kernels)
     src = _git_show(rev, "handgrasp/regions.py")
     src = src.replace("from handgrasp import region_sets as rs_", f"import {sets_name} as rs_")
     src = src.replace("from handgrasp.region_sets import", f"from {sets_name} import")
@@ -64,6 +112,7 @@ def baseline_regions(rev: str) -> ModuleType:
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))  # type: ignore[arg-type]
     sys.modules[name] = module
     exec(compile(src, "regions@" + rev, "exec"), vars(module))
+    _with_kernels(module, kernels)
     return module
 
 

@@ -189,6 +189,26 @@ def chain_open_faces(
 
 
 @_jit
+def in_convex_ring(xy: np.ndarray, start: np.ndarray, r: int, px: float, py: float) -> bool:
+    """Whether (px, py) lies in the closed convex ring ``xy[start[r]:start[r + 1]]``:
+    :func:`handgrasp.region_sets.in_convex_rings` for one point (no two edges see it
+    on opposite sides), with the same arithmetic."""
+    lo, hi = start[r], start[r + 1]
+    neg = pos = False
+    for k in range(lo, hi):
+        n = k + 1 if k + 1 < hi else lo
+        ax, ay = xy[k, 0], xy[k, 1]
+        cross = (xy[n, 0] - ax) * (py - ay) - (xy[n, 1] - ay) * (px - ax)
+        if cross < 0.0:
+            neg = True
+        elif cross > 0.0:
+            pos = True
+        if neg and pos:
+            return False
+    return True
+
+
+@_jit
 def chain_cover_tests(
     cov: np.ndarray,
     s_start: np.ndarray,
@@ -196,22 +216,21 @@ def chain_cover_tests(
     xyz: np.ndarray,
     cert_face: np.ndarray,
     cert_tri: np.ndarray,
-    cert_whole: np.ndarray,
+    cert_rings: np.ndarray,
     xy: np.ndarray,
     ring_start: np.ndarray,
-    geom_ring: np.ndarray,
     chain_face: np.ndarray,
     chain_tri: np.ndarray,
     chain: np.ndarray,
     chain_rows: np.ndarray,
     cos2: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The coverage by clipped certificates and the pair tests of ``_Assembly._chains``.
+    """The coverage by exact certificates and the pair tests of ``_Assembly._chains``.
 
-    Certificate ``i`` (face position ``cert_face``, triple ``cert_tri``, geometry ``i``
-    of the rings ``xy, ring_start, geom_ring``) covers the samples of its face inside
-    its geometry (every one where ``cert_whole``), OR-ed into ``cov`` in place, as
-    :func:`cover_in_rings` does on the (certificate, sample) pairs. Then
+    Certificate ``i`` (face position ``cert_face``, triple ``cert_tri``) covers the
+    samples of its face that lie in each of its set polygons ``cert_rings[i]`` (convex
+    rings ``xy, ring_start``; -1: a set holding the whole face), closed, as
+    :func:`in_convex_ring` tests them; OR-ed into ``cov`` in place. Then
     :func:`chain_sample_tests` on the pairs (chain ``k``, each sample of its face in
     order), chain after chain: the same (tested, inside, useful) over those pairs.
     """
@@ -221,7 +240,13 @@ def chain_cover_tests(
             key = 3 * s + t
             if cov[key]:
                 continue
-            if cert_whole[i] or _inside(xy, ring_start, geom_ring, i, uv[s, 0], uv[s, 1]):
+            held = True
+            for level in range(cert_rings.shape[1]):
+                r = cert_rings[i, level]
+                if r >= 0 and not in_convex_ring(xy, ring_start, r, uv[s, 0], uv[s, 1]):
+                    held = False
+                    break
+            if held:
                 cov[key] = True
     n_chain = chain_face.shape[0]
     has_chain = np.zeros(3 * (s_start.shape[0] - 1), dtype=np.bool_)
@@ -887,27 +912,6 @@ def points_in_rings(
     for i in range(n):
         out[i] = _inside(xy, ring_start, geom_ring, geom[i], pts[i, 0], pts[i, 1])
     return out
-
-
-@_jit
-def cover_in_rings(
-    xy: np.ndarray,
-    ring_start: np.ndarray,
-    geom_ring: np.ndarray,
-    geom: np.ndarray,
-    pts: np.ndarray,
-    key: np.ndarray,
-    covered: np.ndarray,
-) -> None:
-    """``covered[key[i]] |= pts[i] inside geometry geom[i]`` (the even-odd test of
-    :func:`points_in_rings`), in place; a point whose key is already covered is
-    not tested (the OR cannot change)."""
-    n = geom.shape[0]
-    for i in range(n):
-        if covered[key[i]]:
-            continue
-        if _inside(xy, ring_start, geom_ring, geom[i], pts[i, 0], pts[i, 1]):
-            covered[key[i]] = True
 
 
 @_jit

@@ -43,7 +43,7 @@ import shapely
 
 from handgrasp._fc3 import compiled
 from handgrasp.cones import direction_in_cone, tangent_basis
-from handgrasp.polyhedron import FaceArrays
+from handgrasp.polyhedron import FaceArrays, expand_ranges
 
 CONE, RAY, LINE, CHAIN = 0, 1, 2, 3
 _CHAIN_CONES = 3
@@ -283,24 +283,37 @@ def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.
     )  # fmt: skip
 
 
-def cover_points(
-    geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray, key: np.ndarray, covered: np.ndarray
-) -> None:
-    """``covered[key[i]] = True`` where ``xy[i]`` lies inside ``geoms[owner[i]]`` (in place).
+def in_convex_rings(
+    xy: np.ndarray, start: np.ndarray, ring: np.ndarray, pts: np.ndarray, chunk: int = 1 << 18
+) -> np.ndarray:
+    """Whether ``pts[i]`` lies in the closed convex polygon ``ring[i]`` (boundary included).
 
-    :func:`contains_points` OR-ed into ``covered``; compiled, a point whose key
-    is covered already (before the call or by an earlier point) is not tested.
+    Ring ``r`` is ``xy[start[r]:start[r + 1]]`` (not closed, either orientation, at
+    least three vertices). A point is inside when no two edges see it on opposite
+    sides: the signs of the cross products (b - a) x (p - a) over the edges (a, b).
+    The arithmetic of ``_sets_jit.in_convex_ring``, so both give the same booleans;
+    the (point, edge) pairs are made ``chunk`` at a time.
     """
-    kernel = _chain_kernel()
-    if kernel is None or not len(owner):
-        covered[key[contains_points(geoms, owner, xy)]] = True
-        return
-    coords, ring_start, geom_ring = ring_arrays(geoms)
-    kernel.cover_in_rings(
-        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
-        np.ascontiguousarray(xy, dtype=float), np.ascontiguousarray(key, dtype=np.int64),
-        covered,
-    )  # fmt: skip
+    out = np.zeros(len(ring), dtype=bool)
+    count = np.diff(start)[ring]
+    ends = np.cumsum(count)
+    lo = 0
+    while lo < len(ring):
+        base = ends[lo - 1] if lo else 0
+        hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
+        pair, k = expand_ranges(start[ring[lo:hi]], count[lo:hi])
+        first = start[ring[lo:hi]][pair]
+        nxt = np.where(k + 1 == first + count[lo:hi][pair], first, k + 1)
+        p = pts[lo:hi][pair]
+        cross = (xy[nxt, 0] - xy[k, 0]) * (p[:, 1] - xy[k, 1]) - (xy[nxt, 1] - xy[k, 1]) * (
+            p[:, 0] - xy[k, 0]
+        )
+        n = hi - lo
+        neg = np.bincount(pair[cross < 0.0], minlength=n) > 0
+        pos = np.bincount(pair[cross > 0.0], minlength=n) > 0
+        out[lo:hi] = ~(neg & pos)
+        lo = hi
+    return out
 
 
 def ring_arrays(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -974,6 +974,19 @@ class _Assembly:
         _, idx = expand_ranges(self.ring_at[rows], self.ring_count[rows])
         return self.ring_xy[idx], np.r_[0, np.cumsum(self.ring_count[rows])]
 
+    def _part_rings(self, certs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The PART set polygons of each certificate as rings: (ring of each of its three
+        sets, -1 where a set is FULL or absent, (c, 3); the rings' vertices; their starts),
+        :meth:`set_rings` of the distinct sets."""
+        sets = self.sets[certs]
+        part = sets >= 0
+        part[part] = self.status[sets[part]] == PART
+        rows, inv = np.unique(sets[part], return_inverse=True)
+        cert_rings = np.full(sets.shape, -1, dtype=np.int64)
+        cert_rings[part] = inv.ravel()
+        xy, start = self.set_rings(rows)
+        return cert_rings, xy, start
+
     def cert_status(self) -> np.ndarray:
         return _least_status(self.status, self.sets)
 
@@ -1245,16 +1258,17 @@ class _Assembly:
                 open_face[f_of[c_own[need]]] = True
                 live = live[open_face[np.searchsorted(uface, self.face[live])]]
             if len(live):
-                geoms = self._geometries(live)
+                # A sample (inside its face) is covered where it lies in each PART set
+                # polygon of a certificate (the closed polygons, as the kernel tests).
+                cert_rings, xy, start = self._part_rings(live)
                 e_own, e_smp = pairs(np.searchsorted(uface, self.face[live]))
-                # Samples are inside their face: only clipped geometries need the test.
-                inside_e = self.whole[live][e_own]
                 key = 3 * e_smp + self.tri[live][e_own]
-                cov[key[inside_e]] = True
-                test = np.flatnonzero(~inside_e)
-                if len(test):
-                    # A (sample, triple) one certificate covers needs no other's test.
-                    rs_.cover_points(geoms, e_own[test], suv[e_smp[test]], key[test], cov)
+                held = np.ones(len(e_own), dtype=bool)
+                for level in range(3):
+                    ring = cert_rings[e_own, level]
+                    at = np.flatnonzero(held & (ring >= 0))
+                    held[at] = rs_.in_convex_rings(xy, start, ring[at], suv[e_smp[at]])
+                cov[key[held]] = True
             # A chain's sample is useful only where another triple covers it too: by an
             # exact certificate (``cov``) or by some chain of that triple on the face.
             # Where neither can, its membership is not needed (``useful`` is False
@@ -1326,14 +1340,12 @@ class _Assembly:
         live, pos = live[~whole], pos[~whole]
         keep = open_face[pos]
         live, pos = live[keep], pos[keep]
-        if len(live):
-            rings = rs_.ring_arrays(self._geometries(live))
-        else:
-            rings = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+        cert_rings, xy, start = self._part_rings(live)
         return kernel.chain_cover_tests(  # type: ignore[no-any-return]
             cov, s_start, np.ascontiguousarray(suv, dtype=float),
             np.ascontiguousarray(sxyz, dtype=float), pos, self.tri[live].astype(np.int64),
-            self.whole[live], *rings, f_of, tris, self.table.chain,
+            cert_rings, np.ascontiguousarray(xy, dtype=float), start.astype(np.int64),
+            f_of, tris, self.table.chain,
             np.ascontiguousarray(self.table.chain_of[rows], dtype=np.int64),
             math.cos(self.table.alpha) ** 2,
         )  # fmt: skip

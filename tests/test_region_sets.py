@@ -725,31 +725,45 @@ def test_ray_refinement_asks_only_new_arcs_and_finds_every_arcs_points(rounds):
         assert calls["new"] == calls["every"], calls
 
 
-@pytest.mark.parametrize("jit", ["1", "0"])
-def test_cover_points_is_contains_points_or_ed_into_the_keys(monkeypatch, jit):
-    """cover_points sets ``covered[key]`` exactly where some point of that key is
-    inside its geometry (the OR of contains_points), keeps keys covered before
-    the call, and touches no other key; both paths, holes and multipolygons."""
-    monkeypatch.setenv("HANDGRASP_JIT", jit)
-    rng = np.random.default_rng(17)
-    geoms = np.array(_holed_geometries(rng, 30), dtype=object)
-    owner = rng.integers(0, len(geoms), 6000)
-    lo, hi = shapely.bounds(geoms[owner])[:, :2], shapely.bounds(geoms[owner])[:, 2:]
-    xy = lo + rng.uniform(-0.05, 1.05, (len(owner), 2)) * (hi - lo)
-    far = shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
-    owner, xy = owner[far], xy[far]
-    n_keys = 4000
-    key = rng.integers(0, n_keys, len(owner))
-    before = rng.random(n_keys) < 0.2
-    inside = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
-    want = before.copy()
-    for k, ins in zip(key.tolist(), inside.tolist(), strict=True):
-        want[k] |= ins
-    covered = before.copy()
-    rs.cover_points(geoms, owner, xy, key, covered)
-    np.testing.assert_array_equal(covered, want)
-    # Both outcomes occur among the keys not covered before.
-    assert 0.1 < want[~before].mean() < 0.9
+def test_in_convex_rings_is_the_closed_polygon_on_both_paths():
+    """in_convex_rings (NumPy, in chunks) and its kernel give the same booleans on
+    random convex rings of both orientations, at random points, the rings' vertices
+    and points on their edges; and GEOS's answer (``intersects_xy``: the closed
+    polygon) wherever a point is not within rounding of the boundary (fixed seed)."""
+    rng = np.random.default_rng(29)
+    rings, starts = [], [0]
+    for _ in range(40):
+        pts = rng.normal(size=(rng.integers(3, 30), 2)) * rng.uniform(0.01, 2.0)
+        hull = shapely.convex_hull(shapely.multipoints(pts))
+        xy = shapely.get_coordinates(hull.exterior)[:-1]
+        rings.append(xy if rng.random() < 0.5 else xy[::-1])
+        starts.append(starts[-1] + len(xy))
+    xy, start = np.vstack(rings), np.array(starts)
+    polys = np.array([shapely.Polygon(r) for r in rings], dtype=object)
+    ring = rng.integers(0, len(rings), 8000)
+    lo, hi = shapely.bounds(polys[ring])[:, :2], shapely.bounds(polys[ring])[:, 2:]
+    pts = lo + rng.uniform(-0.1, 1.1, (len(ring), 2)) * (hi - lo)
+    # Vertices and edge points of the rings (on the boundary, to rounding).
+    v = rng.choice(len(ring), 1000, replace=False)
+    k = start[ring[v]] + rng.integers(0, np.diff(start)[ring[v]])
+    pts[v[:500]] = xy[k[:500]]
+    nxt = np.where(k + 1 == start[ring[v] + 1], start[ring[v]], k + 1)
+    t = rng.random(len(v))[:, None]
+    pts[v[500:]] = ((1 - t) * xy[k] + t * xy[nxt])[500:]
+    got = rs.in_convex_rings(xy, start, ring, pts, chunk=997)
+    assert got[v[:500]].mean() > 0.95, got[v[:500]].mean()  # vertices: on the boundary
+    near = shapely.distance(shapely.boundary(polys[ring]), shapely.points(pts)) < 1e-9
+    want = shapely.intersects_xy(polys[ring], pts[:, 0], pts[:, 1])
+    np.testing.assert_array_equal(got[~near], want[~near])
+    assert 0.2 < got[~near].mean() < 0.8 and near.sum() >= 1000
+    kernel = rs._chain_kernel()
+    if kernel is not None:
+        one = [
+            kernel.in_convex_ring(xy, start, r, x, y) for r, (x, y) in zip(ring, pts, strict=True)
+        ]
+        np.testing.assert_array_equal(np.array(one), got)
+    # One chunk or many: the same.
+    np.testing.assert_array_equal(rs.in_convex_rings(xy, start, ring, pts), got)
 
 
 def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):

@@ -692,7 +692,7 @@ def test_status_tables_equal_the_numpy_reductions_they_replace():
 def test_compiled_chain_tests_give_the_numpy_coverage_and_pair_tests(monkeypatch):
     """The chain selection's coverage and (chain, sample) tests compiled in two kernels
     (``_Assembly._chain_tests_compiled``) give the very booleans of the NumPy steps
-    (pair arrays, ``cover_points``, ``_chain_sample_tests``) on built-ins and a curved
+    (pair arrays, ``in_convex_rings``, ``_chain_sample_tests``) on built-ins and a curved
     mesh, chains kept or not, and so the same regions, polygon for polygon (WKB)."""
     from handgrasp import regions as reg
 
