@@ -256,8 +256,9 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
     res = np.full(len(counts), EMPTY, dtype=object)
     ok = np.flatnonzero(counts >= 3)
     if len(ok):
-        polys = shapely.polygons(
-            shapely.linearrings(xy, indices=np.repeat(np.arange(len(ok)), counts[ok]))
+        # Ragged arrays: the rings of ``ok`` hold every vertex (the others none).
+        polys = shapely.from_ragged_array(
+            shapely.GeometryType.POLYGON, xy, (np.r_[start[ok], start[-1]], np.arange(len(ok) + 1))
         )
         keep = shapely.area(polys) > 0.0
         res[ok[keep]] = polys[keep]

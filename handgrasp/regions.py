@@ -1165,10 +1165,11 @@ class _Assembly:
         ok = why == 0
         block = _NO_BLOCK
         if len(p_face):
-            rings = shapely.linearrings(
-                xy, indices=np.repeat(np.arange(len(ring_poly)), np.diff(ring_start))
+            # Rings (closed) and polygons (outer ring, then holes) as ragged arrays.
+            ring_of = np.searchsorted(ring_poly, np.arange(len(p_face) + 1))
+            polys = shapely.from_ragged_array(
+                shapely.GeometryType.POLYGON, xy, (ring_start, ring_of)
             )
-            polys = shapely.polygons(rings, indices=ring_poly)
             # Parts of one (face, label): one polygon, or a MultiPolygon of them in order.
             group = np.flatnonzero(np.r_[True, (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
             g_face, g_code = p_face[group], p_code[group]
@@ -1177,7 +1178,7 @@ class _Assembly:
             many = np.flatnonzero(sizes >= 2)
             if len(many):
                 which = np.repeat(np.arange(len(group)), sizes)
-                sel = np.isin(which, many)
+                sel = np.repeat(sizes >= 2, sizes)
                 geoms[many] = shapely.multipolygons(
                     polys[sel], indices=np.searchsorted(many, which[sel])
                 )
