@@ -738,6 +738,40 @@ def clip_convex(
 
 
 @_jit
+def _hull_into(xy: np.ndarray, lo: int, hi: int, out: np.ndarray, base: int) -> int:
+    """The monotone-chain hull of ``xy[lo:hi]`` (sorted by (y, x)) written to
+    ``out[base:]`` (room for ``2 (hi - lo) + 1`` vertices) as :func:`convex_hulls`
+    orders it; returns its vertex count (0 for fewer than three)."""
+    k = 0
+    # Lower chain, then upper chain (the last point of each is the first of the other).
+    for half in range(2):
+        floor = k + 2  # this chain holds at least two points before a pop
+        for step in range(hi - lo):
+            v = lo + step if half == 0 else hi - 1 - step
+            x, y = xy[v, 0], xy[v, 1]
+            while k >= floor:
+                ax, ay = out[base + k - 2, 0], out[base + k - 2, 1]
+                bx, by = out[base + k - 1, 0], out[base + k - 1, 1]
+                if (bx - ax) * (y - ay) - (by - ay) * (x - ax) > 0.0:
+                    break
+                k -= 1
+            out[base + k, 0] = x
+            out[base + k, 1] = y
+            k += 1
+        k -= 1  # the chain's last point starts the next one
+    if k < 3:
+        k = 0
+    # Counter-clockwise from the lowest point: reverse all but that one.
+    a, b = base + 1, base + k - 1
+    while a < b:
+        for c in range(2):
+            out[a, c], out[b, c] = out[b, c], out[a, c]
+        a += 1
+        b -= 1
+    return k
+
+
+@_jit
 def convex_hulls(xy: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Convex hull of each run ``xy[start[k]:start[k + 1]]``, each run sorted by (y, x).
 
@@ -752,37 +786,105 @@ def convex_hulls(xy: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndar
     out_start = np.zeros(n + 1, dtype=np.int64)
     used = 0
     for r in range(n):
-        lo, hi = start[r], start[r + 1]
-        base = used
-        k = 0
-        # Lower chain, then upper chain (the last point of each is the first of the other).
-        for half in range(2):
-            floor = k + 2  # this chain holds at least two points before a pop
-            for step in range(hi - lo):
-                v = lo + step if half == 0 else hi - 1 - step
-                x, y = xy[v, 0], xy[v, 1]
-                while k >= floor:
-                    ax, ay = out[base + k - 2, 0], out[base + k - 2, 1]
-                    bx, by = out[base + k - 1, 0], out[base + k - 1, 1]
-                    if (bx - ax) * (y - ay) - (by - ay) * (x - ax) > 0.0:
-                        break
-                    k -= 1
-                out[base + k, 0] = x
-                out[base + k, 1] = y
-                k += 1
-            k -= 1  # the chain's last point starts the next one
-        if k < 3:
-            k = 0
-        # Counter-clockwise from the lowest point: reverse all but that one.
-        a, b = base + 1, base + k - 1
-        while a < b:
-            for c in range(2):
-                out[a, c], out[b, c] = out[b, c], out[a, c]
-            a += 1
-            b -= 1
-        used += k
+        used += _hull_into(xy, start[r], start[r + 1], out, used)
         out_start[r + 1] = used
     return out[:used].copy(), out_start
+
+
+@_jit
+def inner_hulls(
+    prow: np.ndarray,
+    uv: np.ndarray,
+    n_pulled: int,
+    m: int,
+    keep_frac: float,
+    rows: np.ndarray,
+    faces: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    cos_a: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The last steps of ``region_sets.inner_polygons`` in one pass.
+
+    Points ``uv[i]`` belong to row ``prow[i]`` (of ``m``; set ``rows[prow[i]]`` on
+    face ``faces[prow[i]]``, frames ``origins``, ``axes``). The first ``n_pulled``
+    are pulled towards their row's mean of them, ``mean + keep_frac (uv - mean)``;
+    the rest (box corners) stay. Points the set's oracle (:func:`set_member`)
+    rejects are dropped; each row's points are sorted by (y, x), ties in their
+    order (a stable sort, as NumPy's lexsort) and hulled (:func:`convex_hulls`).
+    Returns (the rows with points left, ascending; hull vertices; hull starts).
+    """
+    n = prow.shape[0]
+    sums = np.zeros((m, 2))
+    counts = np.zeros(m, dtype=np.int64)
+    for i in range(n_pulled):
+        r = prow[i]
+        sums[r, 0] += uv[i, 0]
+        sums[r, 1] += uv[i, 1]
+        counts[r] += 1
+    pts = np.empty((n, 2))
+    x3 = np.empty((n, 3))
+    sets = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        r = prow[i]
+        u, v = uv[i, 0], uv[i, 1]
+        if i < n_pulled:
+            c = max(counts[r], 1)
+            mu, mv = sums[r, 0] / c, sums[r, 1] / c
+            u = mu + keep_frac * (u - mu)
+            v = mv + keep_frac * (v - mv)
+        pts[i, 0], pts[i, 1] = u, v
+        f = faces[r]
+        for j in range(3):
+            x3[i, j] = origins[f, j] + (u * axes[f, 0, j] + v * axes[f, 1, j])
+        sets[i] = rows[r]
+    keep = set_member(kind, apex, axis, other, sense, chain, chain_of, sets, x3, cos_a)
+    # Kept points grouped by row (in order), then each group sorted by x, then by y
+    # (two stable passes: by (y, x), ties in order).
+    per_row = np.zeros(m + 1, dtype=np.int64)
+    for i in range(n):
+        if keep[i]:
+            per_row[prow[i] + 1] += 1
+    for r in range(m):
+        per_row[r + 1] += per_row[r]
+    fill = per_row[:-1].copy()
+    order = np.empty(per_row[m], dtype=np.int64)
+    for i in range(n):
+        if keep[i]:
+            order[fill[prow[i]]] = i
+            fill[prow[i]] += 1
+    xy = np.empty((per_row[m], 2))
+    for r in range(m):
+        lo, hi = per_row[r], per_row[r + 1]
+        if hi - lo > 1:
+            grp = order[lo:hi]
+            by_x = grp[np.argsort(pts[grp, 0], kind="mergesort")]
+            order[lo:hi] = by_x[np.argsort(pts[by_x, 1], kind="mergesort")]
+        for q in range(lo, hi):
+            xy[q, 0], xy[q, 1] = pts[order[q], 0], pts[order[q], 1]
+    n_present = 0
+    for r in range(m):
+        if per_row[r + 1] > per_row[r]:
+            n_present += 1
+    present = np.empty(n_present, dtype=np.int64)
+    hull = np.empty((2 * per_row[m] + 1, 2))
+    hull_start = np.zeros(n_present + 1, dtype=np.int64)
+    used = 0
+    p = 0
+    for r in range(m):
+        if per_row[r + 1] > per_row[r]:
+            used += _hull_into(xy, per_row[r], per_row[r + 1], hull, used)
+            present[p] = r
+            p += 1
+            hull_start[p] = used
+    return present, hull[:used].copy(), hull_start
 
 
 @_jit

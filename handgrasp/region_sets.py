@@ -1148,6 +1148,25 @@ def inner_polygons(
         puv.append(cuv)
     prow = np.concatenate(pr) if pr else np.zeros(0, int)
     uv = np.vstack(puv) if puv else np.zeros((0, 2))
+    kernel = _chain_kernel()
+    if kernel is not None:
+        # The steps below (pull, oracle, sort, monotone-chain hulls) in one pass.
+        n_pulled = len(prow)
+        if len(conic):
+            prow, uv = np.r_[prow, corner_row], np.vstack([uv, corner_uv])
+        if not len(prow):
+            return out
+        present, hull_xy, hull_start = kernel.inner_hulls(
+            prow.astype(np.int64), np.ascontiguousarray(uv, dtype=float), n_pulled, m,
+            1.0 - _SHRINK, rows.astype(np.int64), faces.astype(np.int64), fa.origins,
+            fa.axes, table.kind, table.apex, table.axis, table.other, table.sense,
+            table.chain, table.chain_of, math.cos(table.alpha),
+        )  # fmt: skip
+        if len(present):
+            out[present] = _ring_polygons(hull_xy, hull_start)
+            if rings is not None:
+                rings.append((present, hull_xy, hull_start))
+        return out
     # Pull the boundary points towards the mean of their row's (a point of the
     # closed convex set), then keep what the oracle accepts: a vertex it
     # rejects is a rounding casualty, dropped.
@@ -1163,18 +1182,6 @@ def inner_polygons(
     keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))
     prow, uv = prow[keep], uv[keep]
     if not len(prow):
-        return out
-    kernel = _chain_kernel()
-    if kernel is not None:
-        # Compiled monotone chain: each row's points sorted by (y, x).
-        order = np.lexsort((uv[:, 0], uv[:, 1], prow))
-        prow, uv = prow[order], np.ascontiguousarray(uv[order])
-        present = np.unique(prow)
-        start = np.searchsorted(prow, np.r_[present, m])
-        hull_xy, hull_start = kernel.convex_hulls(uv, start)
-        out[present] = _ring_polygons(hull_xy, hull_start)
-        if rings is not None:
-            rings.append((present, hull_xy, hull_start))
         return out
     order = np.argsort(prow, kind="stable")
     prow, uv = prow[order], uv[order]

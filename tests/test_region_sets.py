@@ -507,6 +507,50 @@ def test_compiled_convex_hulls_equal_geos():
         )
 
 
+def test_compiled_inner_hulls_are_the_numpy_steps():
+    """The fused kernel of inner_polygons' last steps (pull towards each row's mean,
+    the oracle, the (y, x) sort, the hulls) gives, vertex for vertex, the NumPy steps
+    followed by the hull kernel: real set tables, random points about their faces
+    (rounded so that ties and duplicates occur), some rows with no point (fixed seed)."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(8)
+    hulls = 0
+    for _, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind != rs.CHAIN)
+        m = len(rows)
+        faces = table.face[rows]
+        prow = rng.integers(0, m, 40 * m)
+        lo, hi = fa.bounds[faces[prow], :2], fa.bounds[faces[prow], 2:]
+        uv = lo + np.round(rng.uniform(-0.2, 1.2, (len(prow), 2)) * 16.0) / 16.0 * (hi - lo)
+        n_pulled = int(0.8 * len(prow))
+        got = kernel.inner_hulls(
+            prow, uv, n_pulled, m, 1.0 - rs._SHRINK, rows, faces, fa.origins, fa.axes,
+            table.kind, table.apex, table.axis, table.other, table.sense, table.chain,
+            table.chain_of, math.cos(table.alpha),
+        )  # fmt: skip
+        # The NumPy steps.
+        p, q = prow[:n_pulled], uv[:n_pulled]
+        counts = np.bincount(p, minlength=m)
+        sums = np.column_stack([np.bincount(p, weights=q[:, k], minlength=m) for k in range(2)])
+        mean = sums / np.maximum(counts, 1)[:, None]
+        pts = np.vstack([mean[p] + (1.0 - rs._SHRINK) * (q - mean[p]), uv[n_pulled:]])
+        keep = table.member(rows[prow], fa.from_plane(faces[prow], pts))
+        kp, kuv = prow[keep], pts[keep]
+        order = np.lexsort((kuv[:, 0], kuv[:, 1], kp))
+        kp, kuv = kp[order], np.ascontiguousarray(kuv[order])
+        present = np.unique(kp)
+        want = kernel.convex_hulls(kuv, np.searchsorted(kp, np.r_[present, m]))
+        np.testing.assert_array_equal(got[0], present)
+        np.testing.assert_array_equal(got[1], want[0])
+        np.testing.assert_array_equal(got[2], want[1])
+        assert 0 < len(present) < m
+        hulls += int((np.diff(want[1]) >= 3).sum())
+    assert hulls > 200
+
+
 def test_inner_polygons_of_the_compiled_hull_are_the_numpy_paths(monkeypatch):
     """Inner polygons with the compiled hull and with GEOS's are the same polygons."""
     if rs._chain_kernel() is None:
