@@ -480,7 +480,11 @@ def _conic_at1(
     lo: np.ndarray,
     hi: np.ndarray,
 ) -> tuple[float, float, bool]:
-    """One point of :func:`conic_at`: (u, v, accepted)."""
+    """The conic point of row ``j`` at generator angle ``th``: (u, v, accepted), the
+    arithmetic of the NumPy ``at`` of ``region_sets._conic_points`` in the same order
+    (IEEE division: ``t`` is infinite or NaN where the generator is parallel to the
+    plane), so the two give the same bits; accepted where t > 0 is finite and (u, v)
+    inside the row's box [lo, hi]."""
     c = math.cos(th)
     s = math.sin(th)
     ng = ca * nk[j] + sa * (c * nb1[j] + s * nb2[j])
@@ -492,10 +496,121 @@ def _conic_at1(
     return u, v, ok
 
 
+@_jit
+def _dot3(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> float:
+    """A 3-term dot product summed as NumPy's ``einsum`` sums it here: (x z) first."""
+    return (ax * bx + az * bz) + ay * by
+
+
 @jit_with(error_model="numpy")
-def conic_at(
-    r: np.ndarray,
-    th: np.ndarray,
+def conic_setup(
+    apex: np.ndarray,
+    axis: np.ndarray,
+    origin: np.ndarray,
+    frame: np.ndarray,
+    normal: np.ndarray,
+    offset: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    cos2: float,
+) -> tuple[np.ndarray, ...]:
+    """The set-up of ``region_sets._conic_points`` per row, in its arithmetic.
+
+    Returns the per-row terms of :func:`_conic_at1` (nk, nb1, nb2, h (m,); k2, b12,
+    b22, a2 (m, 2)) and the crossings of the conic with the box edges: their rows
+    and the two components (along b2, along b1) of each crossing's unit generator,
+    whose ``arctan2`` (NumPy's, taken by the caller) is its angle. The tangent basis
+    is ``cones.tangent_basis``'s, the box edges and the roots of the edge quadratics
+    are the NumPy lines', in the same order (crossings by row, edge, root); dot
+    products of three terms are summed as :func:`_dot3`.
+    """
+    m = apex.shape[0]
+    nk, nb1, nb2, h = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    k2, b12, b22, a2 = np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2))
+    b1 = np.empty((m, 3))
+    b2 = np.empty((m, 3))
+    g_row = np.empty(8 * m, dtype=np.int64)
+    g_y = np.empty(8 * m)
+    g_x = np.empty(8 * m)
+    n_g = 0
+    corner = np.empty((4, 2))
+    w0 = np.empty(3)
+    e = np.empty(3)
+    for i in range(m):
+        a0, a1, a3 = axis[i, 0], axis[i, 1], axis[i, 2]
+        # cones.tangent_basis: t1 = a x helper normalised, t2 = a x t1 (np.cross's terms).
+        h0, h1, h2 = (1.0, 0.0, 0.0) if abs(a0) < 0.9 else (0.0, 1.0, 0.0)
+        t0 = a1 * h2 - a3 * h1
+        t1 = a3 * h0 - a0 * h2
+        t2 = a0 * h1 - a1 * h0
+        norm = math.sqrt((t0 * t0 + t1 * t1) + t2 * t2)
+        t0, t1, t2 = t0 / norm, t1 / norm, t2 / norm
+        b1[i, 0], b1[i, 1], b1[i, 2] = t0, t1, t2
+        b2[i, 0] = a1 * t2 - a3 * t1
+        b2[i, 1] = a3 * t0 - a0 * t2
+        b2[i, 2] = a0 * t1 - a1 * t0
+        nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
+        h[i] = offset[i] - _dot3(nx, ny, nz, apex[i, 0], apex[i, 1], apex[i, 2])
+        nk[i] = _dot3(nx, ny, nz, a0, a1, a3)
+        nb1[i] = _dot3(nx, ny, nz, b1[i, 0], b1[i, 1], b1[i, 2])
+        nb2[i] = _dot3(nx, ny, nz, b2[i, 0], b2[i, 1], b2[i, 2])
+        dx, dy, dz = apex[i, 0] - origin[i, 0], apex[i, 1] - origin[i, 1], apex[i, 2] - origin[i, 2]
+        for k in range(2):
+            fx, fy, fz = frame[i, k, 0], frame[i, k, 1], frame[i, k, 2]
+            a2[i, k] = _dot3(dx, dy, dz, fx, fy, fz)
+            k2[i, k] = _dot3(a0, a1, a3, fx, fy, fz)
+            b12[i, k] = _dot3(b1[i, 0], b1[i, 1], b1[i, 2], fx, fy, fz)
+            b22[i, k] = _dot3(b2[i, 0], b2[i, 1], b2[i, 2], fx, fy, fz)
+        corner[0, 0], corner[0, 1] = lo[i, 0], lo[i, 1]
+        corner[1, 0], corner[1, 1] = hi[i, 0], lo[i, 1]
+        corner[2, 0], corner[2, 1] = hi[i, 0], hi[i, 1]
+        corner[3, 0], corner[3, 1] = lo[i, 0], hi[i, 1]
+        for ed in range(4):
+            p0u, p0v = corner[ed, 0], corner[ed, 1]
+            du = corner[(ed + 1) % 4, 0] - p0u
+            dv = corner[(ed + 1) % 4, 1] - p0v
+            for j in range(3):
+                w0[j] = (origin[i, j] + (p0u * frame[i, 0, j] + p0v * frame[i, 1, j])) - apex[i, j]
+                e[j] = du * frame[i, 0, j] + dv * frame[i, 1, j]
+            ke = _dot3(a0, a1, a3, e[0], e[1], e[2])
+            kw = _dot3(a0, a1, a3, w0[0], w0[1], w0[2])
+            qa = ke * ke - cos2 * _dot3(e[0], e[1], e[2], e[0], e[1], e[2])
+            qb = 2.0 * (kw * ke - cos2 * _dot3(w0[0], w0[1], w0[2], e[0], e[1], e[2]))
+            qc = kw * kw - cos2 * _dot3(w0[0], w0[1], w0[2], w0[0], w0[1], w0[2])
+            disc = qb * qb - 4.0 * qa * qc
+            sq = math.sqrt(disc if disc > 0.0 else 0.0)
+            valid = qa != 0.0 and disc >= 0.0
+            r0 = (-qb - sq) / (2.0 * qa) if valid else math.nan
+            r1 = (-qb + sq) / (2.0 * qa) if valid else math.nan
+            if math.isnan(r0):
+                r0 = -qc / qb if qa == 0.0 else math.nan
+            for root in (r0, r1):
+                if not (root >= 0.0 and root <= 1.0):
+                    continue
+                wx, wy, wz = w0[0] + root * e[0], w0[1] + root * e[1], w0[2] + root * e[2]
+                if not _dot3(wx, wy, wz, a0, a1, a3) > 0.0:
+                    continue
+                norm = math.sqrt((wx * wx + wy * wy) + wz * wz)
+                norm = max(norm, 1e-300)
+                wx, wy, wz = wx / norm, wy / norm, wz / norm
+                g_row[n_g] = i
+                g_y[n_g] = _dot3(wx, wy, wz, b2[i, 0], b2[i, 1], b2[i, 2])
+                g_x[n_g] = _dot3(wx, wy, wz, b1[i, 0], b1[i, 1], b1[i, 2])
+                n_g += 1
+    return (
+        nk, nb1, nb2, h, k2, b12, b22, a2,
+        g_row[:n_g].copy(), g_y[:n_g].copy(), g_x[:n_g].copy(),
+    )  # fmt: skip
+
+
+@jit_with(error_model="numpy")
+def conic_start(
+    theta0: np.ndarray,
+    g_row: np.ndarray,
+    g_theta: np.ndarray,
+    m: int,
+    rounds: int,
+    tol: float,
     ca: float,
     sa: float,
     nk: np.ndarray,
@@ -509,21 +624,31 @@ def conic_at(
     lo: np.ndarray,
     hi: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The conic points of ``region_sets._conic_points`` at angles ``th`` of rows ``r``.
+    """The first points of ``region_sets._conic_points`` and their refinement.
 
-    Per point the arithmetic of the NumPy ``at`` in the same order (IEEE division:
-    ``t`` is infinite or NaN where the generator is parallel to the plane), so the
-    two give the same bits; returns (uv (n, 2), whether t > 0 is finite and uv
-    inside the row's box [lo, hi]).
+    The angles ``theta0`` on every row, then the box crossings (rows ``g_row``,
+    angles ``g_theta``); the first kept where :func:`_conic_at1` accepts them, the
+    crossings as they are; then :func:`conic_refine`.
     """
-    n = r.shape[0]
+    n0 = theta0.shape[0]
+    n = m * n0 + g_row.shape[0]
+    rows = np.empty(n, dtype=np.int64)
+    theta = np.empty(n)
     uv = np.empty((n, 2))
-    ok = np.empty(n, dtype=np.bool_)
+    k = 0
     for i in range(n):
-        uv[i, 0], uv[i, 1], ok[i] = _conic_at1(
-            r[i], th[i], ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi
-        )
-    return uv, ok
+        if i < m * n0:
+            j, th = i // n0, theta0[i % n0]
+        else:
+            j, th = g_row[i - m * n0], g_theta[i - m * n0]
+        u, v, ok = _conic_at1(j, th, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+        if ok or i >= m * n0:
+            rows[k], theta[k], uv[k, 0], uv[k, 1] = j, th, u, v
+            k += 1
+    return conic_refine(  # type: ignore[no-any-return]
+        rows[:k].copy(), theta[:k].copy(), uv[:k].copy(), m, rounds, tol,
+        ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi,
+    )  # fmt: skip
 
 
 @jit_with(error_model="numpy")

@@ -60,6 +60,8 @@ _SHRINK = 1e-4
 #: Generator angles sampled first on every conic before refinement.
 _THETA0 = 24
 _REFINE_ROUNDS = 10
+#: Those first angles.
+_THETA0_ANGLES = np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False)
 #: Rays and search steps of the oracle-only polygons (``CHAIN``).
 _RAYS = 20
 _SEARCH_ROUNDS = 6
@@ -784,6 +786,21 @@ def _conic_points(
     """
     m = len(apex)
     ca, sa = math.cos(alpha), math.sin(alpha)
+    kernel = _chain_kernel()
+    if kernel is not None:
+        # The lines below in two compiled passes (set-up and box crossings; first
+        # points and refinement), NumPy's arctan2 of the crossings between them.
+        f64 = np.ascontiguousarray
+        lo_c, hi_c = f64(lo, dtype=float), f64(hi, dtype=float)
+        *terms, g_row, g_y, g_x = kernel.conic_setup(
+            f64(apex, dtype=float), f64(axis, dtype=float), f64(origin, dtype=float),
+            f64(frame, dtype=float), f64(normal, dtype=float), f64(offset, dtype=float),
+            lo_c, hi_c, ca * ca,
+        )  # fmt: skip
+        g_theta = np.arctan2(g_y, g_x) % (2.0 * math.pi)
+        return kernel.conic_start(  # type: ignore[no-any-return]
+            _THETA0_ANGLES, g_row, g_theta, m, _REFINE_ROUNDS, tol, ca, sa, *terms, lo_c, hi_c
+        )
     b1, b2 = tangent_basis(axis)
     h = offset - _dot(normal, apex)
     nk, nb1, nb2 = _dot(normal, axis), _dot(normal, b1), _dot(normal, b2)
@@ -792,19 +809,7 @@ def _conic_points(
     b12 = np.einsum("mj,mkj->mk", b1, frame)
     b22 = np.einsum("mj,mkj->mk", b2, frame)
 
-    kernel = _chain_kernel()
-    if kernel is not None:
-        nk, nb1, nb2, h = (np.ascontiguousarray(x, dtype=float) for x in (nk, nb1, nb2, h))
-        k2, b12, b22, a2 = (np.ascontiguousarray(x, dtype=float) for x in (k2, b12, b22, a2))
-        lo_c, hi_c = np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
-
     def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if kernel is not None:
-            # The same arithmetic per point, without the temporaries.
-            return kernel.conic_at(  # type: ignore[no-any-return]
-                np.ascontiguousarray(r, dtype=np.int64), np.ascontiguousarray(th, dtype=float),
-                ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
-            )  # fmt: skip
         c, s = np.cos(th), np.sin(th)
         ng = ca * nk[r] + sa * (c * nb1[r] + s * nb2[r])
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -851,14 +856,6 @@ def _conic_points(
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
     rows, theta, uv = rows[ok], theta[ok], uv[ok]
-    if kernel is not None:
-        # The rounds below row by row in compiled code: each row's points come
-        # back in the order the loop leaves them (rows grouped), the same values.
-        return kernel.conic_refine(  # type: ignore[no-any-return]
-            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(theta, dtype=float),
-            np.ascontiguousarray(uv, dtype=float), m, _REFINE_ROUNDS, tol,
-            ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo_c, hi_c,
-        )  # fmt: skip
     for _ in range(_REFINE_ROUNDS):
         if not len(rows):
             break

@@ -405,7 +405,12 @@ def test_compiled_conic_samples_of_parallel_generators_are_rejected():
     r = np.repeat(np.arange(m), 5)
     th = rng.uniform(0.0, 2.0 * np.pi, len(r))
     ca, sa = np.cos(0.3), np.sin(0.3)
-    uv, ok = kernel.conic_at(r, th, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+    got = [
+        kernel._conic_at1(j, t, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
+        for j, t in zip(r.tolist(), th.tolist(), strict=True)
+    ]
+    uv = np.array([(u, v) for u, v, _ in got])
+    ok = np.array([k for _, _, k in got])
     c, s = np.cos(th), np.sin(th)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = h[r] / (ca * nk[r] + sa * (c * nb1[r] + s * nb2[r]))
