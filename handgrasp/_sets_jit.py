@@ -498,7 +498,7 @@ def _conic_at1(
 
 @_jit
 def _dot3(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> float:
-    """A 3-term dot product summed as NumPy's ``einsum`` sums it here: (x z) first."""
+    """A 3-term dot product summed in ``region_sets._dot3``'s order: (x z) first."""
     return (ax * bx + az * bz) + ay * by
 
 

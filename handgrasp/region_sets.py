@@ -74,6 +74,13 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products over the last axis (length 3) summed in a fixed order, (x z) first:
+    the order of ``_sets_jit._dot3`` (and of NumPy's ``einsum`` on x86-64), so that
+    the compiled and NumPy conic points agree bit for bit on any machine."""
+    return (a[..., 0] * b[..., 0] + a[..., 2] * b[..., 2]) + a[..., 1] * b[..., 1]
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
 
@@ -802,12 +809,12 @@ def _conic_points(
             _THETA0_ANGLES, g_row, g_theta, m, _REFINE_ROUNDS, tol, ca, sa, *terms, lo_c, hi_c
         )
     b1, b2 = tangent_basis(axis)
-    h = offset - _dot(normal, apex)
-    nk, nb1, nb2 = _dot(normal, axis), _dot(normal, b1), _dot(normal, b2)
-    a2 = np.einsum("mj,mkj->mk", apex - origin, frame)
-    k2 = np.einsum("mj,mkj->mk", axis, frame)
-    b12 = np.einsum("mj,mkj->mk", b1, frame)
-    b22 = np.einsum("mj,mkj->mk", b2, frame)
+    h = offset - _dot3(normal, apex)
+    nk, nb1, nb2 = _dot3(normal, axis), _dot3(normal, b1), _dot3(normal, b2)
+    a2 = _dot3((apex - origin)[:, None, :], frame)
+    k2 = _dot3(axis[:, None, :], frame)
+    b12 = _dot3(b1[:, None, :], frame)
+    b22 = _dot3(b2[:, None, :], frame)
 
     def at(r: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c, s = np.cos(th), np.sin(th)
@@ -834,9 +841,9 @@ def _conic_points(
     e = np.einsum("mek,mkj->mej", p1 - p0, frame)
     kk = axis[:, None, :]
     cos2 = ca * ca
-    qa = _dot(kk, e) ** 2 - cos2 * _dot(e, e)
-    qb = 2.0 * (_dot(kk, w0) * _dot(kk, e) - cos2 * _dot(w0, e))
-    qc = _dot(kk, w0) ** 2 - cos2 * _dot(w0, w0)
+    qa = _dot3(kk, e) ** 2 - cos2 * _dot3(e, e)
+    qb = 2.0 * (_dot3(kk, w0) * _dot3(kk, e) - cos2 * _dot3(w0, e))
+    qc = _dot3(kk, w0) ** 2 - cos2 * _dot3(w0, w0)
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = qb * qb - 4.0 * qa * qc
         sq = np.sqrt(np.maximum(disc, 0.0))
@@ -845,11 +852,11 @@ def _conic_points(
     roots = np.where((qa != 0.0)[..., None] & (disc >= 0.0)[..., None], roots, np.nan)
     roots[..., 0] = np.where(np.isnan(roots[..., 0]), lin, roots[..., 0])
     wr = w0[..., None, :] + roots[..., None] * e[..., None, :]  # (m, 4, 2, 3)
-    good = (roots >= 0.0) & (roots <= 1.0) & (_dot(wr, kk[:, :, None, :]) > 0.0)
+    good = (roots >= 0.0) & (roots <= 1.0) & (_dot3(wr, kk[:, :, None, :]) > 0.0)
     gm, ge, gr = np.nonzero(good)
     if len(gm):
         w = _unit(wr[gm, ge, gr])
-        th = np.arctan2(_dot(w, b2[gm]), _dot(w, b1[gm])) % (2.0 * math.pi)
+        th = np.arctan2(_dot3(w, b2[gm]), _dot3(w, b1[gm])) % (2.0 * math.pi)
         rows = np.r_[rows, gm]
         theta = np.r_[theta, th]
     uv, ok = at(rows, theta)
