@@ -1700,8 +1700,9 @@ def _patch_ids(
     return rank[label]  # type: ignore[no-any-return]
 
 
-#: Graphs up to this many edges get their components by a union-find in Python
-#: (scipy's set-up costs more on the few regions of small objects).
+#: Without the compiled kernels, graphs up to this many edges get their components
+#: by a union-find in Python (scipy's set-up costs more on the few regions of small
+#: objects).
 _SMALL_GRAPH = 2000
 
 
@@ -1710,6 +1711,11 @@ def _components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
 
     Labels are numbered by each component's lowest node (as scipy numbers them).
     """
+    kernel = compiled("_sets_jit")
+    if kernel is not None:
+        return kernel.graph_components(  # type: ignore[no-any-return]
+            n, np.ascontiguousarray(s, dtype=np.int64), np.ascontiguousarray(d, dtype=np.int64)
+        )
     if len(s) > _SMALL_GRAPH:
         graph = coo_matrix((np.ones(len(s)), (s, d)), shape=(n, n))
         return connected_components(graph, directed=False)[1]  # type: ignore[no-any-return]

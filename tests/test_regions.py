@@ -498,9 +498,12 @@ def test_faces_of_two_pieces_done_in_one_batch_match_the_general_decomposition(
         assert calls["whole"] >= 5, calls
 
 
-def test_small_graph_components_number_like_scipy():
-    """The union-find used for the patches of few regions labels components as
-    scipy's connected_components does (numbered by their lowest node)."""
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_small_graph_components_number_like_scipy(monkeypatch, jit):
+    """The union-finds used for the patches (compiled, and in Python for few regions)
+    label components as scipy's connected_components does (numbered by their
+    lowest node)."""
+    monkeypatch.setenv("HANDGRASP_JIT", jit)
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -519,6 +522,11 @@ def test_small_graph_components_number_like_scipy():
         sizes.add(int(want.max()) + 1 if n else 0)
     # Graphs with one component, with many and in between were compared.
     assert 1 in sizes and max(sizes) > 20 and len(sizes) > 20
+    for n in (3000, 20000):  # above the Python union-find's size (scipy without numba)
+        s, d = rng.integers(0, n, n), rng.integers(0, n, n)
+        want = connected_components(coo_matrix((np.ones(n), (s, d)), shape=(n, n)), directed=False)
+        np.testing.assert_array_equal(reg._components(n, s, d), want[1])
+        assert 10 < want[0] < n
 
 
 def _same_regions(got, want) -> None:
