@@ -113,6 +113,8 @@ def chain_sample_tests(
     chain_rows: np.ndarray,
     xyz: np.ndarray,
     cos2: float,
+    uv: np.ndarray,
+    disk: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The chain-sample pair tests of ``regions._Assembly._chains`` in one pass.
 
@@ -125,6 +127,12 @@ def chain_sample_tests(
     (tested, inside, useful: inside where another triple covers the sample, by
     an exact certificate or by a chain found inside it), the booleans the NumPy
     lines compute.
+
+    ``disk[k] = (u, v, r2)`` with ``r2 >= 0`` bounds chain ``k`` by a disk of its
+    face (samples' face coordinates ``uv``): a sample farther than ``sqrt(r2)``
+    from (u, v) is outside the chain, as its membership would find (see
+    ``regions._chain_disks``), and is not evaluated; ``r2 < 0``: no bound (``uv``
+    is then not read).
     """
     n = own.shape[0]
     tested = np.zeros(n, dtype=np.bool_)
@@ -142,6 +150,11 @@ def chain_sample_tests(
         if not (cov[b + t1] or cov[b + t2] or has_chain[f3 + t1] or has_chain[f3 + t2]):
             continue
         tested[i] = True
+        r2 = disk[o, 2]
+        if r2 >= 0.0:
+            du, dv = uv[s, 0] - disk[o, 0], uv[s, 1] - disk[o, 1]
+            if du * du + dv * dv > r2:
+                continue
         if _in_chain(chain[chain_rows[o]], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
             inside[i] = True
             chain_cov[b + t] = True
@@ -224,6 +237,7 @@ def chain_cover_tests(
     chain: np.ndarray,
     chain_rows: np.ndarray,
     cos2: float,
+    disk: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The coverage by exact certificates and the pair tests of ``_Assembly._chains``.
 
@@ -232,7 +246,8 @@ def chain_cover_tests(
     rings ``xy, ring_start``; -1: a set holding the whole face), closed, as
     :func:`in_convex_ring` tests them; OR-ed into ``cov`` in place. Then
     :func:`chain_sample_tests` on the pairs (chain ``k``, each sample of its face in
-    order), chain after chain: the same (tested, inside, useful) over those pairs.
+    order), chain after chain: the same (tested, inside, useful) over those pairs
+    (``disk``: its bounds of the chains).
     """
     for i in range(cert_face.shape[0]):
         f, t = cert_face[i], cert_tri[i]
@@ -263,7 +278,7 @@ def chain_cover_tests(
             smp[i] = s
             i += 1
     return chain_sample_tests(
-        own, smp, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2
+        own, smp, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2, uv, disk
     )
 
 

@@ -1348,7 +1348,7 @@ class _Assembly:
             cert_rings, np.ascontiguousarray(xy, dtype=float), start.astype(np.int64),
             f_of, tris, self.table.chain,
             np.ascontiguousarray(self.table.chain_of[rows], dtype=np.int64),
-            math.cos(self.table.alpha) ** 2,
+            math.cos(self.table.alpha) ** 2, _chain_disks(self.table, self.fa, rows, uface[f_of]),
         )  # fmt: skip
 
     def regions(self, inside: dict[tuple[int, int], bool], completion: bool) -> tuple[Region, ...]:
@@ -1494,6 +1494,52 @@ def _unique_faces(n_faces: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.flatnonzero(seen), (np.cumsum(seen) - 1)[faces]
 
 
+#: Relative slack of the chains' disk bounds (:func:`_chain_disks`): far above the
+#: rounding of the membership test, far below any distance that matters.
+_DISK_SLACK = 1e-9
+
+
+def _chain_disks(
+    table: rs_.SetTable, fa: FaceArrays, rows: np.ndarray, faces: np.ndarray
+) -> np.ndarray:
+    """Disks of the faces bounding the chain sets ``rows`` (on ``faces``) where one cone
+    of the chain is static: (u, v, r2) per row, ``r2 = -1`` where there is none.
+
+    A concurrent chain (:func:`_chain_rows`) holds X only where X - z lies in the
+    cone of half-angle alpha about the face's normal n (its first cone, the same for
+    every t). For X on the face's plane, with H = n . (X - z) the same for all X and
+    rho the distance from X to the foot of z, that is H > 0 and rho^2 < H^2 tan^2
+    alpha: a disk about the foot. The bound is taken larger, by ``_DISK_SLACK`` of
+    its radius squared and of the squared magnitude of the points' coordinates (z,
+    the face's origin and extent, which bound every distance involved), than the
+    rounding of the membership test (relative 1e-15 of those squares) and of the
+    samples' face coordinates: a sample outside it is outside the chain, as the
+    membership test finds it, and needs no test.
+    """
+    out = np.full((len(rows), 3), -1.0)
+    blk = table.chain[table.chain_of[rows]]
+    normal = fa.normals[faces]
+    static = (blk[:, 4:8] == 0.0).all(axis=1) & (blk[:, 3] == 1.0)
+    static &= (blk[:, 8:11] == normal).all(axis=1)
+    k = np.flatnonzero(static)
+    if not len(k):
+        return out
+    z, f = -blk[k, 0:3], faces[k]
+    origin = fa.origins[f]
+    height = fa.offsets[f] - np.einsum("ij,ij->i", normal[k], z)
+    cos2 = math.cos(table.alpha) ** 2
+    r2 = np.where(height > 0.0, height * height * (1.0 - cos2) / cos2, 0.0)
+    ext = fa.bounds[f, 2:] - fa.bounds[f, :2]
+    scale = (
+        np.einsum("ij,ij->i", z, z)
+        + np.einsum("ij,ij->i", origin, origin)
+        + np.einsum("ij,ij->i", ext, ext)
+    )
+    out[k, :2] = fa.to_plane(f, z)
+    out[k, 2] = r2 * (1.0 + _DISK_SLACK) + _DISK_SLACK * scale
+    return out
+
+
 def _chain_sample_tests(
     table: rs_.SetTable,
     rows: np.ndarray,
@@ -1525,6 +1571,7 @@ def _chain_sample_tests(
             np.ascontiguousarray(f_of, dtype=np.int64), cov, has_chain, table.chain,
             np.ascontiguousarray(table.chain_of[rows], dtype=np.int64),
             np.ascontiguousarray(sxyz, dtype=float), math.cos(table.alpha) ** 2,
+            np.zeros((0, 2)), np.full((len(rows), 3), -1.0),  # no disk bounds
         )  # fmt: skip
     tri_p = tris[c_own]
     at_p = 3 * c_smp + tri_p

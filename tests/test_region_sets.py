@@ -855,6 +855,40 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
     assert compared > 1000 and inside > 20 and useful > 5, (compared, inside, useful)
 
 
+def test_chain_disks_bound_the_chain_sets():
+    """Where a chain set has a disk bound (_chain_disks), no point of its face's plane
+    outside the disk is in the set: points at random, and on circles about the disk's
+    centre at radii within 1e-12 of its radius and within the slack; the bound is
+    tight (points just inside are members) and holds for most concurrent chains."""
+    rng = np.random.default_rng(21)
+    bounded = near_in = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind == rs.CHAIN)
+        if not len(rows):
+            continue
+        faces = table.face[rows]
+        disk = reg._chain_disks(table, fa, rows, faces)
+        has = np.flatnonzero(disk[:, 2] >= 0.0)
+        bounded += len(has)
+        for k in has:
+            u, v, r2 = disk[k]
+            r = math.sqrt(r2)
+            ang = rng.uniform(0.0, 2.0 * math.pi, 64)
+            scale = rng.choice([1.0 + 1e-12, 1.0 + 3e-10, 1.0 + 1e-6, 1.5, 4.0], 64)
+            uv = np.column_stack([u + r * scale * np.cos(ang), v + r * scale * np.sin(ang)])
+            uv = np.vstack([uv, rng.normal([u, v], 3.0 * r + 1e-9, size=(64, 2))])
+            out = ((uv - [u, v]) ** 2).sum(axis=1) > r2
+            x = fa.from_plane(np.full(len(uv), faces[k]), uv)
+            member = table.member(np.full(len(uv), rows[k]), x)
+            assert not (member & out).any()
+            # Just inside the bound's circle (by 1e-3 of it): members where the rest holds.
+            inner = np.column_stack([u + 0.999 * r * np.cos(ang), v + 0.999 * r * np.sin(ang)])
+            near_in += int(table.member(np.full(64, rows[k]), fa.from_plane(
+                np.full(64, faces[k]), inner)).sum())  # fmt: skip
+    assert bounded > 50 and near_in > 0, (bounded, near_in)
+
+
 def test_libm_atan2_is_math_atan2_element_by_element():
     """The NumPy path's atan2 for the chain rays is the C library's, bit for bit
     (NumPy's own SIMD arctan2 can differ from it by an ulp on AVX-512 processors),
