@@ -440,6 +440,33 @@ def chain_row(
     return row
 
 
+def chain_template(
+    cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]],
+    t_min: float,
+    t_max: float,
+) -> np.ndarray:
+    """One row of :func:`chain_row` from up to three cones of 3-vectors and scalars.
+
+    The same numbers in the same places, without the per-row broadcasting: the
+    template of blocks whose rows differ only in a few columns.
+    """
+    pieces: list[Any] = []
+    for c, sc, d, g, k in cones:
+        pieces += [c, (sc,), d, (g,), k]
+    pieces += [_VOID_CONE] * (_CHAIN_CONES - len(cones)) + [(t_min, t_max)]
+    return np.concatenate(pieces).astype(float, copy=False)
+
+
+#: :func:`chain_template`'s void cone (``w = (0, 0, 1)`` static, axis +z: always inside).
+_VOID_CONE = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+#: Multiplier of chain rows of three (non-void) cones that negates every cone axis
+#: and keeps the rest: exactly the rows of the same cones with axes ``-k``.
+CHAIN_NEGATE_AXES = np.ones(CHAIN_WIDTH)
+for _j in range(_CHAIN_CONES):
+    CHAIN_NEGATE_AXES[11 * _j + 8 : 11 * _j + 11] = -1.0
+del _j
+
+
 # --------------------------------------------------------------------------- #
 # The table of sets of one construction.
 # --------------------------------------------------------------------------- #

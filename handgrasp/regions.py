@@ -576,19 +576,31 @@ def contact_regions(
     )
 
 
-def _orientation(pts: np.ndarray, u: np.ndarray, alpha: float, a: int, b: int) -> int:
-    """+1 when the pair (a, b) is antipodal pushing together, -1 pushing apart, else 0.
+def _pair_tests(
+    pts: np.ndarray, u: np.ndarray, alpha: float
+) -> tuple[dict[tuple[int, int], bool], dict[tuple[int, int], int]]:
+    """The cone tests of the contact pairs, in one batch: (inside, orientation).
 
-    Either way a small force at a third contact whose cone (or its mirror
-    image through the apex: that force then has the other sign) meets the
-    pair's line completes an FC internal force.
+    ``inside[(a, b)]``: P_a lies inside the double cone at P_b, so every line
+    through P_a meets it (case 3.1). ``orientation[(a, b)]`` (a < b): +1 when
+    the pair is antipodal pushing together, -1 pushing apart, else 0; either
+    way a small force at a third contact whose cone (or its mirror image
+    through the apex: that force then has the other sign) meets the pair's
+    line completes an FC internal force.
     """
-    d = pts[b] - pts[a]
-    if direction_in_cone(d, u[a], alpha) and direction_in_cone(-d, u[b], alpha):
-        return 1
-    if direction_in_cone(-d, u[a], alpha) and direction_in_cone(d, u[b], alpha):
-        return -1
-    return 0
+    pairs = [(a, b) for a in range(3) for b in range(3) if a != b]
+    first, second = [a for a, _ in pairs], [b for _, b in pairs]
+    d = pts[second] - pts[first]  # P_b - P_a; its negation is exactly P_a - P_b
+    ok = direction_in_cone(
+        np.concatenate([d, -d, d, -d]), u[second + second + first + first], alpha
+    ).reshape(4, len(pairs))
+    inside, orientation = {}, {}
+    for k, (a, b) in enumerate(pairs):
+        d_b, nd_b, d_a, nd_a = (bool(x) for x in ok[:, k])
+        inside[(a, b)] = nd_b or d_b
+        if a < b:
+            orientation[(a, b)] = 1 if d_a and nd_b else -1 if nd_a and d_b else 0
+    return inside, orientation
 
 
 def _construct(
@@ -607,22 +619,15 @@ def _construct(
     all_faces = np.flatnonzero(allowed)
     size = poly.size
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-    # P_a inside the double cone at P_b: every line through P_a meets it (case 3.1).
-    inside = {
-        (a, b): bool(
-            direction_in_cone(pts[a] - pts[b], u[b], alpha)
-            or direction_in_cone(pts[b] - pts[a], u[b], alpha)
-        )
-        for a in range(3)
-        for b in range(3)
-        if a != b
-    }
+    inside, orient = _pair_tests(pts, u, alpha)
     rows, certs = _Rows(), _Certs()
     orients = (1.0, -1.0) if completion else (1.0,)
     # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l (or
     # of both -u_a and -n_l for a pair spread apart). C_fo (X - P_a within
     # alpha of o n_l) cuts the face plane in a disk about the foot of P_a:
-    # skip the orientation on faces it misses. All (a, o) in one batch.
+    # skip the orientation on faces it misses. All (a, o) in one batch, with
+    # the concurrent certificates' disk tests of every pair's points z on small
+    # objects (on large ones, one pair at a time bounds the memory).
     bases = [
         np.flatnonzero(
             (fa.normals @ u[a] > cos_2a)
@@ -632,12 +637,24 @@ def _construct(
         for a in range(3)
     ]
     keys = [(a, o) for a in range(3) for o in orients]
-    b_faces = np.concatenate([bases[a] for a, _ in keys])
-    b_len = [len(bases[a]) for a, _ in keys]
+    b_faces = [bases[a] for a, _ in keys]
+    b_len = [len(f) for f in b_faces]
     b_apex = np.repeat(pts[[a for a, _ in keys]], b_len, axis=0)
     b_sign = np.repeat([o for _, o in keys], b_len)
-    meets = np.split(disk_meets_faces(fa, b_faces, b_apex, b_sign, alpha), np.cumsum(b_len)[:-1])
-    disk_ok = dict(zip(keys, meets, strict=True))
+    nt = len(_CONCURRENT_T)
+    zs = [
+        pts[a] + np.asarray(_CONCURRENT_T)[:, None] * (pts[b] - pts[a])
+        for a, b in (((1, 2), (0, 2), (0, 1)) if completion else ())
+    ]
+    z_batch = completion and 3 * nt * len(all_faces) <= _BATCH_DISKS
+    if z_batch:
+        z_all = np.vstack(zs)
+        n_z = len(z_all) * len(all_faces)
+        b_faces.append(np.tile(all_faces, len(z_all)))
+        b_apex = np.concatenate([b_apex, np.repeat(z_all, len(all_faces), axis=0)])
+        b_sign = np.concatenate([b_sign, np.ones(n_z)])
+    meets = disk_meets_faces(fa, np.concatenate(b_faces), b_apex, b_sign, alpha)
+    disk_ok = dict(zip(keys, np.split(meets, np.cumsum(b_len)), strict=False))
     for a in range(3):
         base = bases[a]
         per_o = {o: base[disk_ok[(a, o)]] for o in orients}
@@ -645,65 +662,72 @@ def _construct(
         if not per_o:
             continue
         f_any = np.unique(np.concatenate(list(per_o.values())))
-        m_rows: dict[int, np.ndarray | None] = {}
-        for b in range(3):
-            if b == a:
-                continue
-            if inside[(a, b)]:
-                m_rows[b] = None
-                continue
-            m_rows[b] = np.column_stack(
-                [
-                    rows.add(RAY, f_any, apex=pts[a], other=pts[b], axis=sb * u[b], sense=sense)
-                    for sb in (1.0, -1.0)
-                    for sense in (1.0, -1.0)
-                ]
+        n_any = len(f_any)
+        # M_ab (b not inside): four RAY rows per face, (sb, sense) in order, one block.
+        far = [b for b in range(3) if b != a and not inside[(a, b)]]
+        m_at: dict[int, int] = {}
+        if far:
+            m_at = {b: rows.n + 4 * i * n_any for i, b in enumerate(far)}
+            rows.add(
+                RAY,
+                np.tile(f_any, 4 * len(far)),
+                apex=pts[a],
+                other=np.repeat(pts[far], 4 * n_any, axis=0),
+                axis=np.repeat(
+                    np.array([sb * u[b] for b in far for sb in (1.0, -1.0) for _ in range(2)]),
+                    n_any,
+                    axis=0,
+                ),
+                sense=np.repeat(np.tile([1.0, -1.0], 2 * len(far)), n_any),
             )
+        # C_fi and C_fo of every orientation: one block, (o, cone) in order.
+        k_at: dict[float, int] = {}
+        faces: list[np.ndarray] = []
+        axes: list[np.ndarray] = []
         for o, f in per_o.items():
-            k_id = rows.add(CONE, f, apex=pts[a], axis=o * u[a])
-            o_id = rows.add(CONE, f, apex=pts[a], axis=o * fa.normals[f])
+            k_at[o] = rows.n + sum(len(g) for g in faces)
+            faces += [f, f]
+            axes += [np.broadcast_to(o * u[a], (len(f), 3)), o * fa.normals[f]]
+        rows.add(CONE, np.concatenate(faces), apex=pts[a], axis=np.concatenate(axes))
+        for o, f in per_o.items():
+            k_id = k_at[o] + np.arange(len(f))
+            o_id = k_id + len(f)
             pos = np.searchsorted(f_any, f)
             first = a if o > 0 else -1
-            for b, m_id in m_rows.items():
+            for b in range(3):
+                if b == a:
+                    continue
                 c = 3 - a - b
-                if m_id is None:
+                if b not in m_at:
                     certs.add(f, c, first, k_id, o_id)
                 else:
-                    for j in range(4):
-                        certs.add(f, c, first, k_id, o_id, m_id[pos, j])
+                    m_id = m_at[b] + pos + n_any * np.arange(4)[:, None]
+                    certs.add(
+                        np.tile(f, 4), c, first, np.tile(k_id, 4), np.tile(o_id, 4), m_id.ravel()
+                    )
     if completion:
+        nrm_all = fa.normals[all_faces]
         for a, b in itertools.combinations(range(3), 2):
-            if not _orientation(pts, u, alpha, a, b):
+            if not orient[(a, b)]:
                 continue
-            for sx in (1.0, -1.0):
-                q = rows.add(
-                    LINE,
-                    all_faces,
-                    apex=pts[a],
-                    other=pts[b] - pts[a],
-                    axis=-sx * fa.normals[all_faces],
-                )
-                certs.add(all_faces, 3 - a - b, -1, q)
-        # The concurrent certificates' disk test of every pair's points z in one
-        # batch on small objects (on large ones, one pair at a time bounds the memory).
-        zs = [
-            pts[a] + np.asarray(_CONCURRENT_T)[:, None] * (pts[b] - pts[a])
-            for a, b in ((1, 2), (0, 2), (0, 1))
-        ]
-        nt = len(_CONCURRENT_T)
+            q = rows.add(
+                LINE,
+                np.tile(all_faces, 2),
+                apex=pts[a],
+                other=pts[b] - pts[a],
+                axis=np.concatenate([-sx * nrm_all for sx in (1.0, -1.0)]),
+            )
+            certs.add(np.tile(all_faces, 2), 3 - a - b, -1, q)
         z_faces: list[list[np.ndarray] | None] = [None, None, None]
-        if 3 * nt * len(all_faces) <= _BATCH_DISKS:
-            z_all = np.vstack(zs)
-            z_ok = disk_meets_faces(
-                fa, np.tile(all_faces, len(z_all)), np.repeat(z_all, len(all_faces), axis=0),
-                1.0, alpha,
-            ).reshape(len(z_all), len(all_faces))  # fmt: skip
+        if z_batch:
+            z_ok = meets[len(meets) - n_z :].reshape(len(z_all), len(all_faces))
             z_faces = [[all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]] for c in range(3)]
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
-            for f, chain in _chain_rows(
+            f, chain = _chain_rows(
                 fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces[c]
-            ):
+            )
+            if len(f):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
     table = rs_.build_table(rows.blocks, alpha)
     return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
@@ -719,7 +743,7 @@ def _chain_rows(
     allowed: np.ndarray | None = None,
     zs: np.ndarray | None = None,
     z_faces: list[np.ndarray] | None = None,
-) -> list[tuple[np.ndarray, np.ndarray]]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Chain certificates that the triple (A, B, X) is FC, X on face f, for all faces.
 
     Parallel forces (the paper's Fig. 2, case 2), for each middle contact and
@@ -736,16 +760,18 @@ def _chain_rows(
     contact points back through it: y meets the mirror image of its cone).
     Each set is convex; z is sampled (``zs``, the points ``_CONCURRENT_T`` of
     AB, and ``z_faces``, the faces whose disk test each passes, may be given
-    precomputed). Returns (faces, rows) blocks.
+    precomputed). Returns (faces, rows), the blocks in the order above.
     """
     n = fa.normals
     n_faces = len(n)
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-    out = []
+    faces: list[np.ndarray] = []
+    blocks: list[np.ndarray] = []
     ok0 = np.ones(n_faces, dtype=bool) if allowed is None else allowed
     # w(t) = X - A + t (A - B), t in (0, 1): X middle; w(k) = X - B + k (B - A),
     # k > 1: A middle; w(k) = X - A + k (A - B), k > 1: B middle. Each has two
     # fixed cone axes p, q and one per face, ``sx * u_X`` with u_X = -n.
+    placeholder = np.zeros(3)
     for base, step, p, q, sx, at, t0, t1 in (
         (pa, pa - pb, ua, ub, -1.0, 2, 0.0, 1.0),  # (ua, ub, -ux)
         (pb, pb - pa, ub, -ua, 1.0, 1, 1.0, np.inf),  # (ub, ux, -ua)
@@ -760,11 +786,16 @@ def _chain_rows(
         f = np.flatnonzero(meet)
         if not len(f):
             continue
-        for sig in (1.0, -1.0):
-            axes: list[Any] = [sig * p, sig * q]
-            axes.insert(at, sig * kx[f])
-            cones = [(-base, 1.0, step, 0.0, k) for k in axes]
-            out.append((f, rs_.chain_row(cones, t0, t1, len(f))))
+        # Sense +1 from one template row and the face's axes; sense -1 is the
+        # same rows with every axis negated (exactly sig * axis).
+        axes = [p, q]
+        axes.insert(at, placeholder)
+        template = rs_.chain_template([(-base, 1.0, step, 0.0, k) for k in axes], t0, t1)
+        plus = np.empty((len(f), rs_.CHAIN_WIDTH))
+        plus[:] = template
+        plus[:, 11 * at + 8 : 11 * at + 11] = kx[f]
+        faces += [f, f]
+        blocks += [plus, plus * rs_.CHAIN_NEGATE_AXES]
     zero = np.zeros(3)
     # X - z must be inside the cone about n on this face (all z in one batch).
     if zs is None or z_faces is None:
@@ -781,12 +812,18 @@ def _chain_rows(
         # force points from y back through its contact (A - y inside C_A).
         sa, sb = math.copysign(1.0, 1.0 - t), math.copysign(1.0, t)
         cones = [
-            (-z, 1.0, zero, 0.0, n[f]),  # X - z inside the reversed cone at X
+            (-z, 1.0, zero, 0.0, placeholder),  # X - z inside the reversed cone at X (n_f)
             (z - pa, 0.0, -z, 1.0, sa * ua),  # sa (y - A) inside C_A
             (z - pb, 0.0, -z, 1.0, sb * ub),  # sb (y - B) inside C_B
         ]
-        out.append((f, rs_.chain_row(cones, 0.0, 1.0, len(f))))
-    return out
+        block = np.empty((len(f), rs_.CHAIN_WIDTH))
+        block[:] = rs_.chain_template(cones, 0.0, 1.0)
+        block[:, 8:11] = n[f]
+        faces.append(f)
+        blocks.append(block)
+    if not faces:
+        return np.zeros(0, dtype=int), np.zeros((0, rs_.CHAIN_WIDTH))
+    return np.concatenate(faces), np.concatenate(blocks)
 
 
 def _face_samples(fa: FaceArrays, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
