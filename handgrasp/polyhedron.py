@@ -365,9 +365,9 @@ class Polyhedron:
         """Number of maximal planar faces."""
         return len(self.faces)
 
-    @property
+    @functools.cached_property
     def size(self) -> float:
-        """Diagonal of the axis-aligned bounding box [m]."""
+        """Diagonal of the axis-aligned bounding box [m] (computed once, then kept)."""
         return float(np.linalg.norm(self.mesh.bounds[1] - self.mesh.bounds[0]))
 
     @property
