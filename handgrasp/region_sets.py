@@ -59,6 +59,9 @@ OUT, PART, FULL = 0, 1, 2
 _SHRINK = 1e-4
 #: Generator angles sampled first on every conic before refinement.
 _THETA0 = 24
+#: Those angles, and each box corner's successor (counter-clockwise) in :func:`_conic_points`.
+_THETA_GRID = np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False)
+_NEXT_CORNER = np.array([1, 2, 3, 0])
 _REFINE_ROUNDS = 10
 #: Rays and search steps of the oracle-only polygons (``CHAIN``).
 _RAYS = 20
@@ -650,22 +653,30 @@ def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     active = np.zeros((m, 3), dtype=bool)
     kind = table.kind[rows]
     ray = kind == RAY
-    if ray.any():
-        r = rows[ray]
-        d = table.other[r] - table.apex[r]
-        m1, m2, g1, g2, ok = _tangent_planes(d, table.axis[r], table.alpha)
-        n3 = _cross(g1, g2)
+    line = kind == LINE
+    r, q = rows[ray], rows[line]
+    n_ray = len(r)
+    if not n_ray + len(q):
+        return normals, active
+    # The tangent planes of both kinds in one pass (row by row, the same arithmetic):
+    # RAY through d = other - apex to K(axis); LINE, span(d) - K(k) = span(d) + K(-k),
+    # through d = other to K(-axis).
+    d = table.other[r] - table.apex[r]
+    m1, m2, g1, g2, ok = _tangent_planes(
+        np.concatenate([d, table.other[q]]),
+        np.concatenate([table.axis[r], -table.axis[q]]),
+        table.alpha,
+    )
+    if n_ray:
+        g1r, g2r = g1[:n_ray], g2[:n_ray]
+        n3 = _cross(g1r, g2r)
         n3 *= np.sign(_dot(n3, d))[:, None]
         s = table.sense[r][:, None, None]
-        normals[ray] = s * np.stack([m1, m2, n3], axis=1)
-        active[ray] = ok[:, None]
-    line = kind == LINE
-    if line.any():
-        r = rows[line]
-        # span(d) - K(k) = span(d) + K(-k): tangent planes of K(-k) through d.
-        m1, m2, _, _, ok = _tangent_planes(table.other[r], -table.axis[r], table.alpha)
-        normals[line, 0], normals[line, 1] = m1, m2
-        active[line, :2] = ok[:, None]
+        normals[ray] = s * np.stack([m1[:n_ray], m2[:n_ray], n3], axis=1)
+        active[ray] = ok[:n_ray, None]
+    if len(q):
+        normals[line, 0], normals[line, 1] = m1[n_ray:], m2[n_ray:]
+        active[line, :2] = ok[n_ray:, None]
     return normals, active
 
 
@@ -829,7 +840,7 @@ def _conic_points(
         return uv, ok
 
     rows = np.repeat(np.arange(m), _THETA0)
-    theta = np.tile(np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False), m)
+    theta = np.tile(_THETA_GRID, m)
     # Box edges: uv = p0 + s (p1 - p0); on the cone surface where
     # (k . w)^2 = cos^2(a) |w|^2, w = X - apex, with k . w > 0.
     corners = np.stack(
@@ -837,7 +848,7 @@ def _conic_points(
         axis=1,
     )  # (m, 4, 2)
     p0 = corners
-    p1 = np.roll(corners, -1, axis=1)
+    p1 = corners[:, _NEXT_CORNER]
     w0 = origin[:, None, :] + np.einsum("mek,mkj->mej", p0, frame) - apex[:, None, :]
     e = np.einsum("mek,mkj->mej", p1 - p0, frame)
     kk = axis[:, None, :]
@@ -858,8 +869,8 @@ def _conic_points(
     if len(gm):
         w = _unit(wr[gm, ge, gr])
         th = np.arctan2(_dot(w, b2[gm]), _dot(w, b1[gm])) % (2.0 * math.pi)
-        rows = np.r_[rows, gm]
-        theta = np.r_[theta, th]
+        rows = np.concatenate([rows, gm])
+        theta = np.concatenate([theta, th])
     uv, ok = at(rows, theta)
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
@@ -1170,7 +1181,7 @@ def inner_polygons(
     uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
     if len(conic):
         # Box corners are candidates the oracle decides as they are.
-        prow, uv = np.r_[prow, corner_row], np.vstack([uv, corner_uv])
+        prow, uv = np.concatenate([prow, corner_row]), np.vstack([uv, corner_uv])
     if not len(prow):
         return out
     keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))
@@ -1182,8 +1193,8 @@ def inner_polygons(
         # Compiled monotone chain: each row's points sorted by (y, x).
         order = np.lexsort((uv[:, 0], uv[:, 1], prow))
         prow, uv = prow[order], np.ascontiguousarray(uv[order])
-        present = np.unique(prow)
-        start = np.searchsorted(prow, np.r_[present, m])
+        present = prow[np.concatenate([[True], prow[1:] != prow[:-1]])]  # sorted: np.unique
+        start = np.searchsorted(prow, np.concatenate([present, [m]]))
         hull_xy, hull_start = kernel.convex_hulls(uv, start)
         out[present] = _ring_polygons(hull_xy, hull_start)
         if rings is not None:
