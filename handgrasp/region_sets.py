@@ -735,13 +735,11 @@ def _all_vertices_reject(
         uniform = bool(len(counts)) and bool(np.all(counts == counts[0]))
     if uniform:
         vidx = fa.ring_start[faces][:, None] + np.arange(int(counts[0]))
-        d = fa.ring_points[vidx] - apex[:, None, :]
-        out = np.ones((len(faces), 3), dtype=bool)
-        for i in range(3):
-            n_i = normals[:, None, i, :]
-            vals = d[..., 0] * n_i[..., 0] + d[..., 1] * n_i[..., 1] + d[..., 2] * n_i[..., 2]
-            out[:, i] = (vals <= 0.0).all(axis=1)
-        return out & active
+        d = (fa.ring_points[vidx] - apex[:, None, :])[:, :, None, :]  # (m, v, 1, 3)
+        n = normals[:, None, :, :]  # (m, 1, 3, 3)
+        # All three planes at once, each value the same products and sums in order.
+        vals = d[..., 0] * n[..., 0] + d[..., 1] * n[..., 1] + d[..., 2] * n[..., 2]
+        return (vals <= 0.0).all(axis=1) & active  # type: ignore[no-any-return]
     vrow, vidx = fa.ring_rows(faces)
     vals = np.einsum("vij,vj->vi", normals[vrow], fa.ring_points[vidx] - apex[vrow])
     rejects = (vals <= 0.0) & active[vrow]

@@ -390,8 +390,9 @@ def disk_meets_faces(
     radius = h * math.tan(alpha)
     foot = fa.to_plane(faces, apex)
     b = fa.bounds[faces]
-    dx = np.maximum.reduce([b[:, 0] - foot[:, 0], np.zeros(len(faces)), foot[:, 0] - b[:, 2]])
-    dy = np.maximum.reduce([b[:, 1] - foot[:, 1], np.zeros(len(faces)), foot[:, 1] - b[:, 3]])
+    # max(lo - x, 0, x - hi) in that order (np.maximum.reduce of the three, without the stack).
+    dx = np.maximum(np.maximum(b[:, 0] - foot[:, 0], 0.0), foot[:, 0] - b[:, 2])
+    dy = np.maximum(np.maximum(b[:, 1] - foot[:, 1], 0.0), foot[:, 1] - b[:, 3])
     out = (h > 0.0) & (dx * dx + dy * dy < radius * radius)
     # The face's enclosing circle decides most faces: inside the disk, or clear of it.
     centre = _face_centres_uv(fa)[faces]
@@ -899,8 +900,9 @@ def _convex_faces(poly: Polyhedron, faces: np.ndarray) -> np.ndarray:
     known = _CONVEX.get(poly)
     if known is None:
         known = _CONVEX[poly] = np.full(poly.n_faces, -1, dtype=np.int8)
-    todo = np.unique(faces[known[faces] < 0])
-    if len(todo):
+    unknown = known[faces] < 0
+    if unknown.any():
+        todo = np.unique(faces[unknown])
         polys = poly.face_arrays.polygons[todo]
         hull = shapely.area(shapely.convex_hull(polys))
         known[todo] = (shapely.get_num_interior_rings(polys) == 0) & (
@@ -1194,14 +1196,16 @@ class _Assembly:
             )
             polys = shapely.polygons(rings, indices=ring_poly)
             # Parts of one (face, label): one polygon, or a MultiPolygon of them in order.
-            group = np.flatnonzero(np.r_[True, (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
+            group = np.flatnonzero(
+                np.concatenate([[True], (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
+            )
             g_face, g_code = p_face[group], p_code[group]
-            sizes = np.diff(np.r_[group, len(p_face)])
+            sizes = np.diff(np.concatenate([group, [len(p_face)]]))
             geoms = polys[group]
             many = np.flatnonzero(sizes >= 2)
             if len(many):
                 which = np.repeat(np.arange(len(group)), sizes)
-                sel = np.isin(which, many)
+                sel = (sizes >= 2)[which]  # np.isin(which, many)
                 geoms[many] = shapely.multipolygons(
                     polys[sel], indices=np.searchsorted(many, which[sel])
                 )
