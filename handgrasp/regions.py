@@ -384,7 +384,9 @@ def disk_meets_faces(
     signed height of the plane above ``apex`` along ``sign * n``. ``apex`` is
     one point (3,) or one per face (m, 3); ``sign`` one value or one per face (m,).
     """
-    apex = np.broadcast_to(np.asarray(apex, dtype=float), (len(faces), 3))
+    apex = np.asarray(apex, dtype=float)
+    if apex.shape != (len(faces), 3):
+        apex = np.broadcast_to(apex, (len(faces), 3))
     nrm = fa.normals[faces]
     h = sign * (fa.offsets[faces] - np.einsum("ij,ij->i", nrm, apex))
     radius = h * math.tan(alpha)
@@ -596,8 +598,7 @@ def _pair_tests(
         np.concatenate([d, -d, d, -d]), u[second + second + first + first], alpha
     ).reshape(4, len(pairs))
     inside, orientation = {}, {}
-    for k, (a, b) in enumerate(pairs):
-        d_b, nd_b, d_a, nd_a = (bool(x) for x in ok[:, k])
+    for (a, b), (d_b, nd_b, d_a, nd_a) in zip(pairs, ok.T.tolist(), strict=True):
         inside[(a, b)] = nd_b or d_b
         if a < b:
             orientation[(a, b)] = 1 if d_a and nd_b else -1 if nd_a and d_b else 0
@@ -655,14 +656,16 @@ def _construct(
         b_apex = np.concatenate([b_apex, np.repeat(z_all, len(all_faces), axis=0)])
         b_sign = np.concatenate([b_sign, np.ones(n_z)])
     meets = disk_meets_faces(fa, np.concatenate(b_faces), b_apex, b_sign, alpha)
-    disk_ok = dict(zip(keys, np.split(meets, np.cumsum(b_len)), strict=False))
+    ends = np.cumsum(b_len).tolist()
+    disk_ok = {k: meets[e - m : e] for k, m, e in zip(keys, b_len, ends, strict=True)}
     for a in range(3):
         base = bases[a]
         per_o = {o: base[disk_ok[(a, o)]] for o in orients}
         per_o = {o: f for o, f in per_o.items() if len(f)}
         if not per_o:
             continue
-        f_any = np.unique(np.concatenate(list(per_o.values())))
+        # The faces of either orientation: a subset of the ascending base, as np.unique gives it.
+        f_any = base[np.logical_or.reduce([disk_ok[(a, o)] for o in orients])]
         n_any = len(f_any)
         # M_ab (b not inside): four RAY rows per face, (sb, sense) in order, one block.
         far = [b for b in range(3) if b != a and not inside[(a, b)]]
