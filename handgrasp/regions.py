@@ -1752,7 +1752,8 @@ def _components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
             x = parent[x]
         return x
 
-    for a, b in zip(s.tolist(), d.tolist(), strict=True):
+    link = s != d  # a self-loop joins nothing
+    for a, b in zip(s[link].tolist(), d[link].tolist(), strict=True):
         ra, rb = root(a), root(b)
         if ra != rb:
             parent[max(ra, rb)] = min(ra, rb)
