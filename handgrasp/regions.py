@@ -800,7 +800,6 @@ def _chain_rows(
         plus[:, 11 * at + 8 : 11 * at + 11] = kx[f]
         faces += [f, f]
         blocks += [plus, plus * rs_.CHAIN_NEGATE_AXES]
-    zero = np.zeros(3)
     # X - z must be inside the cone about n on this face (all z in one batch).
     if zs is None or z_faces is None:
         zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
@@ -808,20 +807,24 @@ def _chain_rows(
             fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
         ).reshape(len(zs), n_faces)
         z_faces = [np.flatnonzero(ok & ok0) for ok in z_ok]
-    for t, z, f in zip(_CONCURRENT_T, zs, z_faces, strict=True):
-        if not len(f):
-            continue
-        # Barycentric signs of y = z + tau (X - z), tau in (0, 1): lambda_A has
-        # the sign of 1 - t, lambda_B that of t; a negative one means that
-        # force points from y back through its contact (A - y inside C_A).
-        sa, sb = math.copysign(1.0, 1.0 - t), math.copysign(1.0, t)
-        cones = [
-            (-z, 1.0, zero, 0.0, placeholder),  # X - z inside the reversed cone at X (n_f)
-            (z - pa, 0.0, -z, 1.0, sa * ua),  # sa (y - A) inside C_A
-            (z - pb, 0.0, -z, 1.0, sb * ub),  # sb (y - B) inside C_B
-        ]
-        block = np.empty((len(f), rs_.CHAIN_WIDTH))
-        block[:] = rs_.chain_template(cones, 0.0, 1.0)
+    live = [k for k, f in enumerate(z_faces) if len(f)]
+    if live:
+        # One row per point z (the layout of rs_.chain_row), then one per face:
+        # X - z inside the reversed cone at X (axis n_f), sa (y - A) inside C_A and
+        # sb (y - B) inside C_B. Barycentric signs of y = z + tau (X - z), tau in
+        # (0, 1): lambda_A has the sign of 1 - t, lambda_B that of t; a negative one
+        # means that force points from y back through its contact (A - y inside C_A).
+        z = np.asarray(zs)[live]
+        t = np.asarray(_CONCURRENT_T)[live][:, None]
+        sa, sb = np.copysign(1.0, 1.0 - t), np.copysign(1.0, t)
+        rows = np.zeros((len(live), rs_.CHAIN_WIDTH))
+        rows[:, 0:3], rows[:, 3] = -z, 1.0  # (c, s, d, g) = (-z, 1, 0, 0)
+        rows[:, 11:14], rows[:, 15:18], rows[:, 18], rows[:, 19:22] = z - pa, -z, 1.0, sa * ua
+        rows[:, 22:25], rows[:, 26:29], rows[:, 29], rows[:, 30:33] = z - pb, -z, 1.0, sb * ub
+        rows[:, 33], rows[:, 34] = 0.0, 1.0  # t in (0, 1)
+        fz = [z_faces[k] for k in live]
+        block = np.repeat(rows, [len(f) for f in fz], axis=0)
+        f = np.concatenate(fz)
         block[:, 8:11] = n[f]
         faces.append(f)
         blocks.append(block)
