@@ -1200,7 +1200,10 @@ class _Assembly:
             rings = shapely.linearrings(
                 xy, indices=np.repeat(np.arange(len(ring_poly)), np.diff(ring_start))
             )
-            polys = shapely.polygons(rings, indices=ring_poly)
+            if np.array_equal(ring_poly, np.arange(len(ring_poly))):  # one ring each
+                polys = shapely.polygons(rings)  # the same polygons, without the grouping
+            else:
+                polys = shapely.polygons(rings, indices=ring_poly)
             # Parts of one (face, label): one polygon, or a MultiPolygon of them in order.
             group = np.flatnonzero(
                 np.concatenate([[True], (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
