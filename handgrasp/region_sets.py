@@ -59,9 +59,10 @@ OUT, PART, FULL = 0, 1, 2
 _SHRINK = 1e-4
 #: Generator angles sampled first on every conic before refinement.
 _THETA0 = 24
+#: Those angles, and each box corner's successor (counter-clockwise) in :func:`_conic_points`.
+_THETA_GRID = np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False)
+_NEXT_CORNER = np.array([1, 2, 3, 0])
 _REFINE_ROUNDS = 10
-#: Those first angles.
-_THETA0_ANGLES = np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False)
 #: Rays and search steps of the oracle-only polygons (``CHAIN``).
 _RAYS = 20
 _SEARCH_ROUNDS = 6
@@ -463,6 +464,33 @@ def chain_row(
     return row
 
 
+def chain_template(
+    cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]],
+    t_min: float,
+    t_max: float,
+) -> np.ndarray:
+    """One row of :func:`chain_row` from up to three cones of 3-vectors and scalars.
+
+    The same numbers in the same places, without the per-row broadcasting: the
+    template of blocks whose rows differ only in a few columns.
+    """
+    pieces: list[Any] = []
+    for c, sc, d, g, k in cones:
+        pieces += [c, (sc,), d, (g,), k]
+    pieces += [_VOID_CONE] * (_CHAIN_CONES - len(cones)) + [(t_min, t_max)]
+    return np.concatenate(pieces).astype(float, copy=False)
+
+
+#: :func:`chain_template`'s void cone (``w = (0, 0, 1)`` static, axis +z: always inside).
+_VOID_CONE = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+#: Multiplier of chain rows of three (non-void) cones that negates every cone axis
+#: and keeps the rest: exactly the rows of the same cones with axes ``-k``.
+CHAIN_NEGATE_AXES = np.ones(CHAIN_WIDTH)
+for _j in range(_CHAIN_CONES):
+    CHAIN_NEGATE_AXES[11 * _j + 8 : 11 * _j + 11] = -1.0
+del _j
+
+
 # --------------------------------------------------------------------------- #
 # The table of sets of one construction.
 # --------------------------------------------------------------------------- #
@@ -646,22 +674,30 @@ def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     active = np.zeros((m, 3), dtype=bool)
     kind = table.kind[rows]
     ray = kind == RAY
-    if ray.any():
-        r = rows[ray]
-        d = table.other[r] - table.apex[r]
-        m1, m2, g1, g2, ok = _tangent_planes(d, table.axis[r], table.alpha)
-        n3 = _cross(g1, g2)
+    line = kind == LINE
+    r, q = rows[ray], rows[line]
+    n_ray = len(r)
+    if not n_ray + len(q):
+        return normals, active
+    # The tangent planes of both kinds in one pass (row by row, the same arithmetic):
+    # RAY through d = other - apex to K(axis); LINE, span(d) - K(k) = span(d) + K(-k),
+    # through d = other to K(-axis).
+    d = table.other[r] - table.apex[r]
+    m1, m2, g1, g2, ok = _tangent_planes(
+        np.concatenate([d, table.other[q]]),
+        np.concatenate([table.axis[r], -table.axis[q]]),
+        table.alpha,
+    )
+    if n_ray:
+        g1r, g2r = g1[:n_ray], g2[:n_ray]
+        n3 = _cross(g1r, g2r)
         n3 *= np.sign(_dot(n3, d))[:, None]
         s = table.sense[r][:, None, None]
-        normals[ray] = s * np.stack([m1, m2, n3], axis=1)
-        active[ray] = ok[:, None]
-    line = kind == LINE
-    if line.any():
-        r = rows[line]
-        # span(d) - K(k) = span(d) + K(-k): tangent planes of K(-k) through d.
-        m1, m2, _, _, ok = _tangent_planes(table.other[r], -table.axis[r], table.alpha)
-        normals[line, 0], normals[line, 1] = m1, m2
-        active[line, :2] = ok[:, None]
+        normals[ray] = s * np.stack([m1[:n_ray], m2[:n_ray], n3], axis=1)
+        active[ray] = ok[:n_ray, None]
+    if len(q):
+        normals[line, 0], normals[line, 1] = m1[n_ray:], m2[n_ray:]
+        active[line, :2] = ok[n_ray:, None]
     return normals, active
 
 
@@ -720,13 +756,11 @@ def _all_vertices_reject(
         uniform = bool(len(counts)) and bool(np.all(counts == counts[0]))
     if uniform:
         vidx = fa.ring_start[faces][:, None] + np.arange(int(counts[0]))
-        d = fa.ring_points[vidx] - apex[:, None, :]
-        out = np.ones((len(faces), 3), dtype=bool)
-        for i in range(3):
-            n_i = normals[:, None, i, :]
-            vals = d[..., 0] * n_i[..., 0] + d[..., 1] * n_i[..., 1] + d[..., 2] * n_i[..., 2]
-            out[:, i] = (vals <= 0.0).all(axis=1)
-        return out & active
+        d = (fa.ring_points[vidx] - apex[:, None, :])[:, :, None, :]  # (m, v, 1, 3)
+        n = normals[:, None, :, :]  # (m, 1, 3, 3)
+        # All three planes at once, each value the same products and sums in order.
+        vals = d[..., 0] * n[..., 0] + d[..., 1] * n[..., 1] + d[..., 2] * n[..., 2]
+        return (vals <= 0.0).all(axis=1) & active  # type: ignore[no-any-return]
     vrow, vidx = fa.ring_rows(faces)
     vals = np.einsum("vij,vj->vi", normals[vrow], fa.ring_points[vidx] - apex[vrow])
     rejects = (vals <= 0.0) & active[vrow]
@@ -806,7 +840,7 @@ def _conic_points(
         )  # fmt: skip
         g_theta = np.arctan2(g_y, g_x) % (2.0 * math.pi)
         return kernel.conic_start(  # type: ignore[no-any-return]
-            _THETA0_ANGLES, g_row, g_theta, m, _REFINE_ROUNDS, tol, ca, sa, *terms, lo_c, hi_c
+            _THETA_GRID, g_row, g_theta, m, _REFINE_ROUNDS, tol, ca, sa, *terms, lo_c, hi_c
         )
     b1, b2 = tangent_basis(axis)
     h = offset - _dot3(normal, apex)
@@ -828,7 +862,7 @@ def _conic_points(
         return uv, ok
 
     rows = np.repeat(np.arange(m), _THETA0)
-    theta = np.tile(np.linspace(0.0, 2.0 * math.pi, _THETA0, endpoint=False), m)
+    theta = np.tile(_THETA_GRID, m)
     # Box edges: uv = p0 + s (p1 - p0); on the cone surface where
     # (k . w)^2 = cos^2(a) |w|^2, w = X - apex, with k . w > 0.
     corners = np.stack(
@@ -836,7 +870,7 @@ def _conic_points(
         axis=1,
     )  # (m, 4, 2)
     p0 = corners
-    p1 = np.roll(corners, -1, axis=1)
+    p1 = corners[:, _NEXT_CORNER]
     w0 = origin[:, None, :] + np.einsum("mek,mkj->mej", p0, frame) - apex[:, None, :]
     e = np.einsum("mek,mkj->mej", p1 - p0, frame)
     kk = axis[:, None, :]
@@ -857,8 +891,8 @@ def _conic_points(
     if len(gm):
         w = _unit(wr[gm, ge, gr])
         th = np.arctan2(_dot3(w, b2[gm]), _dot3(w, b1[gm])) % (2.0 * math.pi)
-        rows = np.r_[rows, gm]
-        theta = np.r_[theta, th]
+        rows = np.concatenate([rows, gm])
+        theta = np.concatenate([theta, th])
     uv, ok = at(rows, theta)
     # Box crossings are on the box up to rounding: accept them as they are.
     ok[m * _THETA0 :] = True
@@ -1180,7 +1214,7 @@ def inner_polygons(
     uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
     if len(conic):
         # Box corners are candidates the oracle decides as they are.
-        prow, uv = np.r_[prow, corner_row], np.vstack([uv, corner_uv])
+        prow, uv = np.concatenate([prow, corner_row]), np.vstack([uv, corner_uv])
     if not len(prow):
         return out
     keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))
