@@ -958,8 +958,9 @@ def inner_hulls(
     are pulled towards their row's mean of them, ``mean + keep_frac (uv - mean)``;
     the rest (box corners) stay. Points the set's oracle (:func:`set_member`)
     rejects are dropped; each row's points are sorted by (y, x), ties in their
-    order (a stable sort, as NumPy's lexsort) and hulled (:func:`convex_hulls`).
-    Returns (the rows with points left, ascending; hull vertices; hull starts).
+    order (a stable sort, as NumPy's lexsort) and hulled (:func:`convex_hulls`);
+    a hull of no area (:func:`_ring_area_sum`) is left empty, as a polygon of no
+    area is. Returns (the rows with points left, ascending; hull vertices; hull starts).
     """
     n = prow.shape[0]
     sums = np.zeros((m, 2))
@@ -1020,11 +1021,27 @@ def inner_hulls(
     p = 0
     for r in range(m):
         if per_row[r + 1] > per_row[r]:
-            used += _hull_into(xy, per_row[r], per_row[r + 1], hull, used)
+            k = _hull_into(xy, per_row[r], per_row[r + 1], hull, used)
+            if k and not _ring_area_sum(hull, used, k) != 0.0:
+                k = 0  # no area (GEOS's measure): an empty polygon
+            used += k
             present[p] = r
             p += 1
             hull_start[p] = used
     return present, hull[:used].copy(), hull_start
+
+
+@_jit
+def _ring_area_sum(xy: np.ndarray, lo: int, k: int) -> float:
+    """Twice the signed area of the ring ``xy[lo:lo + k]`` (not closed), summed as
+    GEOS sums it (``Area::ofRingSigned``: x relative to the first vertex, times the
+    difference of its neighbours' y): zero exactly where shapely's area is."""
+    x0 = xy[lo, 0]
+    total = 0.0
+    for i in range(1, k):
+        nxt = lo + i + 1 if i + 1 < k else lo
+        total += (xy[lo + i, 0] - x0) * (xy[lo + i - 1, 1] - xy[nxt, 1])
+    return total
 
 
 @_jit

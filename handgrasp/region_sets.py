@@ -1132,7 +1132,8 @@ def inner_polygons(
     only shrink a polygon). Returns a shapely array (empty polygons where
     nothing is left). With ``rings`` (a list) and the compiled hulls, their rings
     are appended to it as (positions in ``rows``, vertices (v, 2), ring starts),
-    the polygons' exteriors without the closing vertex.
+    the polygons' exteriors without the closing vertex, and the polygons are not
+    made: None where a ring has an area (``_ring_polygons`` of it gives the polygon).
     """
     m = len(rows)
     out = np.full(m, EMPTY, dtype=object)
@@ -1201,8 +1202,10 @@ def inner_polygons(
             table.chain, table.chain_of, math.cos(table.alpha),
         )  # fmt: skip
         if len(present):
-            out[present] = _ring_polygons(hull_xy, hull_start)
-            if rings is not None:
+            if rings is None:
+                out[present] = _ring_polygons(hull_xy, hull_start)
+            else:  # the caller makes the polygons from the rings where it needs them
+                out[present[np.diff(hull_start) >= 3]] = None
                 rings.append((present, hull_xy, hull_start))
         return out
     # Pull the boundary points towards the mean of their row's (a point of the

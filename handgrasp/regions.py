@@ -1010,6 +1010,15 @@ class _Assembly:
             self.ring_count[rows[at]] = np.diff(start)
             self.ring_xy = np.vstack([self.ring_xy, xy]) if len(self.ring_xy) else xy
 
+    def set_polygons(self, rows: np.ndarray) -> np.ndarray:
+        """The polygons of the sets ``rows``, made from their rings where not yet made
+        (:meth:`_polygonise` keeps the compiled hulls' rings only)."""
+        todo = rows[(self.polys[rows] == None) & (self.ring_at[rows] >= 0)]  # noqa: E711
+        if len(todo):
+            todo = np.unique(todo)
+            self.polys[todo] = rs_._ring_polygons(*self.set_rings(todo))
+        return self.polys[rows]  # type: ignore[no-any-return]
+
     def set_rings(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The exterior rings of the set polygons ``rows`` (vertices, starts), as
         :func:`region_sets.exterior_rings` gives them: kept from their hulls where
@@ -1042,7 +1051,7 @@ class _Assembly:
             s = self.sets[certs, level]
             m = s >= 0
             m[m] = self.status[s[m]] == PART
-            clips[m, level] = self.polys[s[m]]
+            clips[m, level] = self.set_polygons(s[m])
         whole = (clips == None).all(axis=1)  # noqa: E711 (elementwise)
         f = self.face[certs]
         convex = _convex_faces(self.poly, f) & ~whole

@@ -512,6 +512,37 @@ def test_compiled_convex_hulls_equal_geos():
         )
 
 
+def test_compiled_ring_area_is_zero_where_shapely_finds_no_area():
+    """The hull kernel's area test (_ring_area_sum) is zero exactly where shapely's
+    polygon of the ring has no area, on random rings, rings with repeated and
+    collinear vertices, and thin rings down to a few ulps wide; otherwise twice the
+    area to rounding (fixed seed)."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the GEOS path exists")
+    rng = np.random.default_rng(12)
+    zero = 0
+    for trial in range(3000):
+        k = int(rng.integers(3, 9))
+        xy = rng.normal(size=(k, 2)) * 10.0 ** rng.uniform(-6, 2)
+        kind = trial % 4
+        if kind == 1:  # all on one line, some points repeated
+            t = rng.integers(0, 3, k).astype(float)
+            xy = np.column_stack([1.0 + t * 0.1, 2.0 - t * 0.3])
+        elif kind == 2:  # a few ulps off one line
+            t = rng.uniform(0.0, 1.0, k)
+            xy = np.column_stack([0.3 + t, 0.7 + 3.0 * t])
+            xy[rng.integers(0, k), 1] += rng.integers(-3, 4) * np.spacing(1.0)
+        elif kind == 3:  # repeated vertices
+            xy[1] = xy[0]
+        got = kernel._ring_area_sum(np.ascontiguousarray(xy), 0, k)
+        area = shapely.area(shapely.Polygon(xy))
+        assert (got != 0.0) == (area > 0.0), (trial, got, area)
+        np.testing.assert_allclose(abs(got) / 2.0, area, rtol=1e-9, atol=1e-300)
+        zero += got == 0.0
+    assert zero > 300
+
+
 def test_compiled_inner_hulls_are_the_numpy_steps():
     """The fused kernel of inner_polygons' last steps (pull towards each row's mean,
     the oracle, the (y, x) sort, the hulls) gives, vertex for vertex, the NumPy steps
