@@ -190,7 +190,8 @@ def _near_pairs(
                 break
             if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
                 continue
-            first, second = _grow(first, k + 1), _grow(second, k + 1)
+            if k == first.shape[0]:
+                first, second = _grow(first, k + 1), _grow(second, k + 1)
             first[k], second[k] = i, j
             k += 1
     return first[:k], second[:k]
@@ -210,27 +211,48 @@ def _carriers(
     line (within ``1e-10 ext`` of it, sharing more than an end) share one."""
     parent = np.arange(ns)
     near = 1e-10 * ext
-    first, second = _near_pairs(*_boxes(xs, ys, seg_a, seg_b, ns), near)
-    for q in range(first.shape[0]):
-        i, j = first[q], second[q]
-        if seg_p[j] == seg_p[i]:
-            continue
-        ax, ay = xs[seg_a[i]], ys[seg_a[i]]
-        dx, dy = xs[seg_b[i]] - ax, ys[seg_b[i]] - ay
-        li = math.hypot(dx, dy)
-        bx, by = xs[seg_a[j]], ys[seg_a[j]]
-        cx, cy = xs[seg_b[j]], ys[seg_b[j]]
-        if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
-            continue
-        if abs((cx - ax) * dy - (cy - ay) * dx) > near * li:
-            continue
-        t0 = ((bx - ax) * dx + (by - ay) * dy) / (li * li)
-        t1 = ((cx - ax) * dx + (cy - ay) * dy) / (li * li)
-        if min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END:
-            _join(parent, i, j)
+    # The pairs of _near_pairs, tested as the sweep finds them (the joins' order does
+    # not matter: each component's root is its lowest edge).
+    lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, seg_a, seg_b, ns)
+    order = np.argsort(lo_x)
+    for oi in range(ns):
+        i = order[oi]
+        for oj in range(oi + 1, ns):
+            j = order[oj]
+            if lo_x[j] > hi_x[i] + near:
+                break
+            if lo_y[j] > hi_y[i] + near or hi_y[j] < lo_y[i] - near:
+                continue
+            if seg_p[j] != seg_p[i] and _on_one_line(xs, ys, seg_a, seg_b, i, j, near):
+                _join(parent, i, j)
     for i in range(ns):
         parent[i] = _root(parent, i)
     return parent
+
+
+@_jit
+def _on_one_line(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    seg_a: np.ndarray,
+    seg_b: np.ndarray,
+    i: int,
+    j: int,
+    near: float,
+) -> bool:
+    """Whether edge j lies on edge i's line (within ``near``) and they share more than an end."""
+    ax, ay = xs[seg_a[i]], ys[seg_a[i]]
+    dx, dy = xs[seg_b[i]] - ax, ys[seg_b[i]] - ay
+    li = math.hypot(dx, dy)
+    bx, by = xs[seg_a[j]], ys[seg_a[j]]
+    cx, cy = xs[seg_b[j]], ys[seg_b[j]]
+    if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
+        return False
+    if abs((cx - ax) * dy - (cy - ay) * dx) > near * li:
+        return False
+    t0 = ((bx - ax) * dx + (by - ay) * dy) / (li * li)
+    t1 = ((cx - ax) * dx + (cy - ay) * dy) / (li * li)
+    return min(max(t0, t1), 1.0) - max(min(t0, t1), 0.0) > _END
 
 
 @_jit
@@ -458,8 +480,9 @@ def convex_face_regions(
             if t_end and s_end:
                 _join(alias, wi, wj)
                 continue
-            sp_e, sp_v = _grow(sp_e, nsp + 2), _grow(sp_v, nsp + 2)
-            sp_t = _grow(sp_t, nsp + 2)
+            if nsp + 2 > sp_e.shape[0]:
+                sp_e, sp_v = _grow(sp_e, nsp + 2), _grow(sp_v, nsp + 2)
+                sp_t = _grow(sp_t, nsp + 2)
             if t_end:  # an end of carrier i on carrier j
                 sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
                 nsp += 1
