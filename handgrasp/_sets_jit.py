@@ -1309,3 +1309,90 @@ def _find(parent: np.ndarray, x: int) -> int:
         parent[x] = parent[parent[x]]
         x = parent[x]
     return x
+
+
+@_jit
+def _np_max(a: float, b: float) -> float:
+    """``np.maximum`` of two floats (NaN if either is)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+@_jit
+def _unit3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``region_sets._unit`` of one vector: divided by its norm (summed in order) or 1e-300."""
+    n = _np_max(math.sqrt((x * x + y * y) + z * z), 1e-300)
+    return x / n, y / n, z / n
+
+
+@_jit
+def _tangent_planes1(
+    dx: float, dy: float, dz: float, ax: float, ay: float, az: float, sa: float, sa_ok: float
+) -> tuple[
+    float, float, float, float, float, float, float, float, float, float, float, float, bool
+]:
+    """``region_sets._tangent_planes`` of one row: (m1, m2, g1, g2, ok), the same arithmetic."""
+    dx, dy, dz = _unit3(dx, dy, dz)
+    p = _dot3(ax, ay, az, dx, dy, dz)
+    kx, ky, kz = ax - p * dx, ay - p * dy, az - p * dz
+    kpn = math.sqrt((kx * kx + ky * ky) + kz * kz)
+    ok = kpn > sa_ok
+    den = _np_max(kpn, 1e-300)
+    e1x, e1y, e1z = kx / den, ky / den, kz / den
+    e2x, e2y, e2z = dy * e1z - dz * e1y, dz * e1x - dx * e1z, dx * e1y - dy * e1x
+    c = sa / den if ok else 1.0
+    s = math.sqrt(_np_max(1.0 - c * c, 0.0))
+    m1x, m1y, m1z = c * e1x + s * e2x, c * e1y + s * e2y, c * e1z + s * e2z
+    m2x, m2y, m2z = c * e1x - s * e2x, c * e1y - s * e2y, c * e1z - s * e2z
+    g1x, g1y, g1z = _unit3(ax - sa * m1x, ay - sa * m1y, az - sa * m1z)
+    g2x, g2y, g2z = _unit3(ax - sa * m2x, ay - sa * m2y, az - sa * m2z)
+    return m1x, m1y, m1z, m2x, m2y, m2z, g1x, g1y, g1z, g2x, g2y, g2z, ok
+
+
+@_jit
+def half_planes(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    rows: np.ndarray,
+    sa: float,
+    sa_ok: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``region_sets._half_planes`` of ``rows`` (kinds 1 RAY, 2 LINE), row by row in
+    its arithmetic: (normals (m, 3, 3), active (m, 3))."""
+    m = rows.shape[0]
+    normals = np.zeros((m, 3, 3))
+    active = np.zeros((m, 3), dtype=np.bool_)
+    for i in range(m):
+        r = rows[i]
+        k = kind[r]
+        if k == 1:
+            dx, dy, dz = (
+                other[r, 0] - apex[r, 0],
+                other[r, 1] - apex[r, 1],
+                other[r, 2] - apex[r, 2],
+            )
+            m1x, m1y, m1z, m2x, m2y, m2z, g1x, g1y, g1z, g2x, g2y, g2z, ok = _tangent_planes1(
+                dx, dy, dz, axis[r, 0], axis[r, 1], axis[r, 2], sa, sa_ok
+            )
+            nx, ny, nz = g1y * g2z - g1z * g2y, g1z * g2x - g1x * g2z, g1x * g2y - g1y * g2x
+            q = _dot3(nx, ny, nz, dx, dy, dz)
+            sg = 1.0 if q > 0.0 else (-1.0 if q < 0.0 else (0.0 if q == 0.0 else math.nan))
+            nx, ny, nz = nx * sg, ny * sg, nz * sg
+            s = sense[r]
+            normals[i, 0, 0], normals[i, 0, 1], normals[i, 0, 2] = s * m1x, s * m1y, s * m1z
+            normals[i, 1, 0], normals[i, 1, 1], normals[i, 1, 2] = s * m2x, s * m2y, s * m2z
+            normals[i, 2, 0], normals[i, 2, 1], normals[i, 2, 2] = s * nx, s * ny, s * nz
+            active[i, 0] = active[i, 1] = active[i, 2] = ok
+        elif k == 2:
+            m1x, m1y, m1z, m2x, m2y, m2z, _, _, _, _, _, _, ok = _tangent_planes1(
+                other[r, 0], other[r, 1], other[r, 2], -axis[r, 0], -axis[r, 1], -axis[r, 2],
+                sa, sa_ok,
+            )  # fmt: skip
+            normals[i, 0, 0], normals[i, 0, 1], normals[i, 0, 2] = m1x, m1y, m1z
+            normals[i, 1, 0], normals[i, 1, 1], normals[i, 1, 2] = m2x, m2y, m2z
+            active[i, 0] = active[i, 1] = ok
+    return normals, active

@@ -620,7 +620,7 @@ def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.n
     Returns (m1, m2, g1, g2, ok) with g the generators where the planes touch K.
     """
     d = _unit(d)
-    kp = axis - _dot(axis, d)[:, None] * d
+    kp = axis - _dot3(axis, d)[:, None] * d
     kpn = np.linalg.norm(kp, axis=1)
     sa = math.sin(alpha)
     ok = kpn > sa * (1.0 + 1e-12)
@@ -670,6 +670,13 @@ def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     planes get none active and an empty polyhedral part.
     """
     m = len(rows)
+    kernel = _chain_kernel()
+    if kernel is not None:  # the lines below row by row, in the same arithmetic
+        sa = math.sin(table.alpha)
+        return kernel.half_planes(  # type: ignore[no-any-return]
+            table.kind, table.apex, table.axis, table.other, table.sense,
+            np.ascontiguousarray(rows, dtype=np.int64), sa, sa * (1.0 + 1e-12),
+        )  # fmt: skip
     normals = np.zeros((m, 3, 3))
     active = np.zeros((m, 3), dtype=bool)
     kind = table.kind[rows]
@@ -691,7 +698,7 @@ def _half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     if n_ray:
         g1r, g2r = g1[:n_ray], g2[:n_ray]
         n3 = _cross(g1r, g2r)
-        n3 *= np.sign(_dot(n3, d))[:, None]
+        n3 *= np.sign(_dot3(n3, d))[:, None]
         s = table.sense[r][:, None, None]
         normals[ray] = s * np.stack([m1[:n_ray], m2[:n_ray], n3], axis=1)
         active[ray] = ok[:n_ray, None]

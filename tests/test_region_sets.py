@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -510,6 +511,34 @@ def test_compiled_convex_hulls_equal_geos():
         np.testing.assert_array_equal(
             hull_xy[start[r] : start[r + 1]], shapely.get_coordinates(want[r].exterior)[:-1]
         )
+
+
+def test_compiled_half_planes_are_the_numpy_paths_bit_for_bit(monkeypatch):
+    """The half-planes of the RAY and LINE rows (tangent planes, the generators' plane,
+    which are active) compiled and in NumPy: the same bytes, on real tables and on
+    rows with directions inside the double cone or of zero length (fixed seed)."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(31)
+    compared = inactive = 0
+    for _name, _poly, table in TABLES:
+        rows = np.flatnonzero((table.kind == rs.RAY) | (table.kind == rs.LINE))
+        t = table
+        if len(rows) > 4:  # some directions along the axis (no planes) or of no length
+            t = dataclasses.replace(table, other=table.other.copy(), planes=None)
+            pick = rng.choice(rows, 4, replace=False)
+            t.other[pick[:2]] = t.apex[pick[:2]] + 0.01 * t.axis[pick[:2]]
+            t.other[pick[2]] = t.axis[pick[2]]
+            t.other[pick[3]] = t.apex[pick[3]]
+        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
+        fast = rs._half_planes(t, rows)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        slow = rs._half_planes(t, rows)
+        assert fast[0].tobytes() == slow[0].tobytes()
+        np.testing.assert_array_equal(fast[1], slow[1])
+        compared += len(rows)
+        inactive += int((~slow[1][:, 0]).sum())
+    assert compared > 500 and inactive > 5, (compared, inactive)
 
 
 def test_compiled_ring_area_is_zero_where_shapely_finds_no_area():
