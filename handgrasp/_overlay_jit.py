@@ -160,6 +160,27 @@ def _join(parent: np.ndarray, x: int, y: int) -> None:
 
 
 @_jit
+def graph_components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Connected components of the undirected graph on ``n`` nodes with edges (s, d):
+    the union-find of the carriers (each root the lowest node of its component),
+    components numbered in the order of their lowest nodes (as scipy's
+    ``connected_components``)."""
+    parent = np.arange(n)
+    for e in range(s.shape[0]):
+        _join(parent, s[e], d[e])
+    label = np.empty(n, dtype=np.int64)
+    n_comp = 0
+    for x in range(n):
+        r = _root(parent, x)
+        if r == x:
+            label[x] = n_comp
+            n_comp += 1
+        else:
+            label[x] = label[r]
+    return label
+
+
+@_jit
 def _boxes(
     xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarray, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

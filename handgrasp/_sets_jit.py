@@ -1282,36 +1282,6 @@ def distances_to_rings(
 
 
 @_jit
-def graph_components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Connected components of the undirected graph on ``n`` nodes with edges (s, d):
-    a union-find whose roots are each component's lowest node, components numbered
-    in the order of their lowest nodes (as scipy's ``connected_components``)."""
-    parent = np.arange(n)
-    for e in range(s.shape[0]):
-        ra, rb = _find(parent, s[e]), _find(parent, d[e])
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    label = np.empty(n, dtype=np.int64)
-    n_comp = 0
-    for x in range(n):
-        r = _find(parent, x)
-        if r == x:
-            label[x] = n_comp
-            n_comp += 1
-        else:
-            label[x] = label[r]
-    return label
-
-
-@_jit
-def _find(parent: np.ndarray, x: int) -> int:
-    while parent[x] != x:
-        parent[x] = parent[parent[x]]
-        x = parent[x]
-    return x
-
-
-@_jit
 def _np_max(a: float, b: float) -> float:
     """``np.maximum`` of two floats (NaN if either is)."""
     if a != a or b != b:

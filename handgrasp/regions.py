@@ -1814,7 +1814,7 @@ def _components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
 
     Labels are numbered by each component's lowest node (as scipy numbers them).
     """
-    kernel = compiled("_sets_jit")
+    kernel = compiled("_overlay_jit")
     if kernel is not None:
         return kernel.graph_components(  # type: ignore[no-any-return]
             n, np.ascontiguousarray(s, dtype=np.int64), np.ascontiguousarray(d, dtype=np.int64)
