@@ -442,37 +442,16 @@ def _chain_member_numpy(x: np.ndarray, chain: np.ndarray, cos2: float) -> np.nda
     return out
 
 
-def chain_row(
-    cones: list[tuple[np.ndarray, Any, np.ndarray, Any, np.ndarray]],
-    t_min: float,
-    t_max: float,
-    n: int,
-) -> np.ndarray:
-    """Pack up to three cones (c, s, d, g, axis), each (n, 3) or scalar, into (n, CHAIN_WIDTH).
-
-    Unused cones are void (``w = (0, 0, 1)`` static, axis +z: always inside).
-    """
-    row = np.zeros((n, CHAIN_WIDTH))
-    for j in range(_CHAIN_CONES):
-        blk = row[:, 11 * j : 11 * (j + 1)]
-        if j < len(cones):
-            c, sc, d, g, k = cones[j]
-            blk[:, 0:3], blk[:, 3], blk[:, 4:7], blk[:, 7], blk[:, 8:11] = c, sc, d, g, k
-        else:
-            blk[:, 2], blk[:, 10] = 1.0, 1.0
-    row[:, -2], row[:, -1] = t_min, t_max
-    return row
-
-
 def chain_template(
     cones: list[tuple[np.ndarray, float, np.ndarray, float, np.ndarray]],
     t_min: float,
     t_max: float,
 ) -> np.ndarray:
-    """One row of :func:`chain_row` from up to three cones of 3-vectors and scalars.
-
-    The same numbers in the same places, without the per-row broadcasting: the
-    template of blocks whose rows differ only in a few columns.
+    """A chain row (CHAIN_WIDTH numbers) of up to three cones (c, s, d, g, axis), 3-vectors
+    and scalars: per cone its 11 numbers in that order (``w = c + s X + t (d + g X)``
+    in the cone about ``axis``), unused cones void (``w = (0, 0, 1)`` static, axis +z:
+    always inside), then the interval (t_min, t_max). The template of blocks whose
+    rows differ only in a few columns.
     """
     pieces: list[Any] = []
     for c, sc, d, g, k in cones:

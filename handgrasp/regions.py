@@ -809,19 +809,23 @@ def _chain_rows(
         z_faces = [np.flatnonzero(ok & ok0) for ok in z_ok]
     live = [k for k, f in enumerate(z_faces) if len(f)]
     if live:
-        # One row per point z (the layout of rs_.chain_row), then one per face:
+        # One row per point z, then one per face:
         # X - z inside the reversed cone at X (axis n_f), sa (y - A) inside C_A and
         # sb (y - B) inside C_B. Barycentric signs of y = z + tau (X - z), tau in
         # (0, 1): lambda_A has the sign of 1 - t, lambda_B that of t; a negative one
         # means that force points from y back through its contact (A - y inside C_A).
-        z = np.asarray(zs)[live]
-        t = np.asarray(_CONCURRENT_T)[live][:, None]
-        sa, sb = np.copysign(1.0, 1.0 - t), np.copysign(1.0, t)
-        rows = np.zeros((len(live), rs_.CHAIN_WIDTH))
-        rows[:, 0:3], rows[:, 3] = -z, 1.0  # (c, s, d, g) = (-z, 1, 0, 0)
-        rows[:, 11:14], rows[:, 15:18], rows[:, 18], rows[:, 19:22] = z - pa, -z, 1.0, sa * ua
-        rows[:, 22:25], rows[:, 26:29], rows[:, 29], rows[:, 30:33] = z - pb, -z, 1.0, sb * ub
-        rows[:, 33], rows[:, 34] = 0.0, 1.0  # t in (0, 1)
+        zero = np.zeros(3)
+        templates = []
+        for k in live:
+            z, t = zs[k], _CONCURRENT_T[k]
+            sa, sb = math.copysign(1.0, 1.0 - t), math.copysign(1.0, t)
+            cones = [
+                (-z, 1.0, zero, 0.0, zero),  # its axis, n_f, is set per face below
+                (z - pa, 0.0, -z, 1.0, sa * ua),
+                (z - pb, 0.0, -z, 1.0, sb * ub),
+            ]
+            templates.append(rs_.chain_template(cones, 0.0, 1.0))
+        rows = np.array(templates)
         fz = [z_faces[k] for k in live]
         block = np.repeat(rows, [len(f) for f in fz], axis=0)
         f = np.concatenate(fz)

@@ -54,9 +54,24 @@ def test_pair_tests_match_the_pairwise_cone_tests():
     assert min(seen_orient.values()) > 10, seen_orient
 
 
+def _chain_row(cones, t_min, t_max, n):
+    """The chain rows as the set-up packed them before the templates, one cone block of
+    11 columns after another (broadcast over n rows), void blocks after the cones."""
+    row = np.zeros((n, rs.CHAIN_WIDTH))
+    for j in range(3):
+        blk = row[:, 11 * j : 11 * (j + 1)]
+        if j < len(cones):
+            c, sc, d, g, k = cones[j]
+            blk[:, 0:3], blk[:, 3], blk[:, 4:7], blk[:, 7], blk[:, 8:11] = c, sc, d, g, k
+        else:
+            blk[:, 2], blk[:, 10] = 1.0, 1.0
+    row[:, -2], row[:, -1] = t_min, t_max
+    return row
+
+
 def test_chain_template_is_a_row_of_chain_row():
-    """The same numbers in the same places as chain_row, for one to three cones; the
-    axis negation equals chain_row of the negated axes."""
+    """The same numbers in the same places as the per-row packing (_chain_row), for one
+    to three cones; the axis negation equals the packing of the negated axes."""
     rng = np.random.default_rng(11)
     for trial in range(200):
         k = 1 + trial % 3
@@ -72,10 +87,10 @@ def test_chain_template_is_a_row_of_chain_row():
         ]
         t0, t1 = float(rng.uniform(-1, 1)), float(rng.choice([1.0, np.inf]))
         row = rs.chain_template(cones, t0, t1)
-        want = rs.chain_row(cones, t0, t1, 1)[0]
+        want = _chain_row(cones, t0, t1, 1)[0]
         assert row.shape == (rs.CHAIN_WIDTH,)
         assert row.tobytes() == want.tobytes()
         if k == 3:
             negated = [(c, s, d, g, -1.0 * ax) for c, s, d, g, ax in cones]
-            want_neg = rs.chain_row(negated, t0, t1, 1)[0]
+            want_neg = _chain_row(negated, t0, t1, 1)[0]
             assert (row * rs.CHAIN_NEGATE_AXES).tobytes() == want_neg.tobytes()
