@@ -879,9 +879,13 @@ def clip_convex(
 
 @_jit
 def _hull_into(xy: np.ndarray, lo: int, hi: int, out: np.ndarray, base: int) -> int:
-    """The monotone-chain hull of ``xy[lo:hi]`` (sorted by (y, x)) written to
-    ``out[base:]`` (room for ``2 (hi - lo) + 1`` vertices) as :func:`convex_hulls`
-    orders it; returns its vertex count (0 for fewer than three)."""
+    """The convex hull of ``xy[lo:hi]`` (sorted by (y, x)) written to ``out[base:]``
+    (room for ``2 (hi - lo) + 1`` vertices); returns its vertex count.
+
+    Andrew's monotone chain (along y); points on a hull edge (collinear, to rounding)
+    are dropped. The hull starts at its lowest point (least y, then least x) and runs
+    clockwise, the vertex order of GEOS's hulls; one of fewer than three vertices (all
+    points collinear) is empty (count 0)."""
     k = 0
     # Lower chain, then upper chain (the last point of each is the first of the other).
     for half in range(2):
@@ -912,26 +916,6 @@ def _hull_into(xy: np.ndarray, lo: int, hi: int, out: np.ndarray, base: int) -> 
 
 
 @_jit
-def convex_hulls(xy: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Convex hull of each run ``xy[start[k]:start[k + 1]]``, each run sorted by (y, x).
-
-    Andrew's monotone chain (along y); points on a hull edge (collinear, to
-    rounding) are dropped. Returns (vertices (V, 2), start (n + 1,)); each hull
-    starts at its lowest point (least y, then least x) and runs clockwise, the
-    vertex order of GEOS's hulls. A hull of fewer than three vertices (all points
-    collinear) is empty.
-    """
-    n = start.shape[0] - 1
-    out = np.empty((2 * xy.shape[0] + 1, 2))
-    out_start = np.zeros(n + 1, dtype=np.int64)
-    used = 0
-    for r in range(n):
-        used += _hull_into(xy, start[r], start[r + 1], out, used)
-        out_start[r + 1] = used
-    return out[:used].copy(), out_start
-
-
-@_jit
 def inner_hulls(
     prow: np.ndarray,
     uv: np.ndarray,
@@ -958,7 +942,7 @@ def inner_hulls(
     are pulled towards their row's mean of them, ``mean + keep_frac (uv - mean)``;
     the rest (box corners) stay. Points the set's oracle (:func:`set_member`)
     rejects are dropped; each row's points are sorted by (y, x), ties in their
-    order (a stable sort, as NumPy's lexsort) and hulled (:func:`convex_hulls`);
+    order (a stable sort, as NumPy's lexsort) and hulled (:func:`_hull_into`);
     a hull of no area (:func:`_ring_area_sum`) is left empty, as a polygon of no
     area is. Returns (the rows with points left, ascending; hull vertices; hull starts).
     """

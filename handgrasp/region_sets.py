@@ -275,25 +275,6 @@ def _ring_polygons(xy: np.ndarray, start: np.ndarray) -> np.ndarray:
     return res
 
 
-def contains_points(geoms: np.ndarray, owner: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Whether ``xy[i]`` lies inside ``geoms[owner[i]]`` (shapely polygons or multipolygons).
-
-    Compiled even-odd crossing counts where numba is installed, else GEOS's
-    ``contains_xy``; the two may differ only for points on a boundary.
-    """
-    kernel = _chain_kernel()
-    if kernel is None or not len(owner):
-        used = np.zeros(len(geoms), dtype=bool)
-        used[owner] = True
-        shapely.prepare(geoms[used])
-        return shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])  # type: ignore[no-any-return]
-    coords, ring_start, geom_ring = ring_arrays(geoms)
-    return kernel.points_in_rings(  # type: ignore[no-any-return]
-        coords, ring_start, geom_ring, np.ascontiguousarray(owner, dtype=np.int64),
-        np.ascontiguousarray(xy, dtype=float),
-    )  # fmt: skip
-
-
 def in_convex_rings(
     xy: np.ndarray, start: np.ndarray, ring: np.ndarray, pts: np.ndarray, chunk: int = 1 << 18
 ) -> np.ndarray:

@@ -269,6 +269,25 @@ def _holed_geometries(rng: np.random.Generator, count: int) -> list:
     return geoms
 
 
+def _points_in(geoms, owner, xy):
+    """The compiled even-odd test of ``xy[i]`` against ``geoms[owner[i]]`` (the rings
+    ``ring_arrays`` reads, ``points_in_rings``), as the selection runs it."""
+    coords, ring_start, geom_ring = rs.ring_arrays(geoms)
+    return rs._chain_kernel().points_in_rings(
+        coords, ring_start, geom_ring, owner.astype(np.int64), np.ascontiguousarray(xy)
+    )
+
+
+def _hulls(kernel, xy, start):
+    """The monotone-chain hull (``_hull_into``) of each run ``xy[start[k]:start[k + 1]]``:
+    (vertices, starts)."""
+    out = np.empty((2 * len(xy) + 1, 2))
+    ends = [0]
+    for a, b in zip(start[:-1].tolist(), start[1:].tolist(), strict=True):
+        ends.append(ends[-1] + kernel._hull_into(xy, a, b, out, ends[-1]))
+    return out[: ends[-1]].copy(), np.array(ends, dtype=np.int64)
+
+
 def test_compiled_point_in_geometry_equals_geos(monkeypatch):
     """The compiled even-odd test agrees with GEOS's contains_xy on polygons with
     holes and on multipolygons, for points off their boundaries."""
@@ -286,11 +305,9 @@ def test_compiled_point_in_geometry_equals_geos(monkeypatch):
     far = shapely.distance(shapely.get_exterior_ring(geoms[owner]), shapely.points(xy)) > 1e-9
     far &= shapely.distance(shapely.boundary(geoms[owner]), shapely.points(xy)) > 1e-9
     monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-    fast = rs.contains_points(geoms, owner, xy)
+    fast = _points_in(geoms, owner, xy)
     want = shapely.contains_xy(geoms[owner], xy[:, 0], xy[:, 1])
     np.testing.assert_array_equal(fast[far], want[far])
-    monkeypatch.setenv("HANDGRASP_JIT", "0")
-    np.testing.assert_array_equal(rs.contains_points(geoms, owner, xy), want)
     kinds = shapely.get_type_id(geoms[owner[want]])
     # Points inside and outside, in polygons with holes and in multipolygons.
     assert 0.1 < want.mean() < 0.9 and {3, 6} <= set(kinds.tolist())
@@ -500,7 +517,7 @@ def test_compiled_convex_hulls_equal_geos():
     xy, row = np.vstack(xy_l), np.concatenate(row_l)
     order = np.lexsort((xy[:, 0], xy[:, 1], row))
     xy, row = np.ascontiguousarray(xy[order]), row[order]
-    hull_xy, start = kernel.convex_hulls(xy, np.searchsorted(row, np.arange(301)))
+    hull_xy, start = _hulls(kernel, xy, np.searchsorted(row, np.arange(301)))
     want = shapely.convex_hull(shapely.multipoints(xy, indices=row))
     polygonal = shapely.get_type_id(want) == 3
     counts = np.diff(start)
@@ -607,7 +624,7 @@ def test_compiled_inner_hulls_are_the_numpy_steps():
         order = np.lexsort((kuv[:, 0], kuv[:, 1], kp))
         kp, kuv = kp[order], np.ascontiguousarray(kuv[order])
         present = np.unique(kp)
-        want = kernel.convex_hulls(kuv, np.searchsorted(kp, np.r_[present, m]))
+        want = _hulls(kernel, kuv, np.searchsorted(kp, np.r_[present, m]))
         np.testing.assert_array_equal(got[0], present)
         np.testing.assert_array_equal(got[1], want[0])
         np.testing.assert_array_equal(got[2], want[1])
@@ -711,7 +728,7 @@ def test_ring_tables_with_empty_polygons_test_points_as_the_general_path(monkeyp
     ext_f = rs.exterior_rings(geoms)
     owner = rng.integers(0, len(geoms), 600)
     pts = rng.uniform(-0.2, 1.2, (600, 2))
-    fast_in = rs.contains_points(geoms, owner, pts)
+    fast_in = _points_in(geoms, owner, pts)
     fast_d = rs.distances(geoms, owner, pts)
     monkeypatch.setattr(rs, "_simple_polygons", lambda g: False)
     xy_s, start_s, geom_s = rs.ring_arrays(geoms)
@@ -726,7 +743,7 @@ def test_ring_tables_with_empty_polygons_test_points_as_the_general_path(monkeyp
         else:
             assert len(rings_f) == len(rings_s) == 1
             np.testing.assert_array_equal(rings_f[0], rings_s[0])
-    np.testing.assert_array_equal(fast_in, rs.contains_points(geoms, owner, pts))
+    np.testing.assert_array_equal(fast_in, _points_in(geoms, owner, pts))
     np.testing.assert_array_equal(fast_d, rs.distances(geoms, owner, pts))
     assert not fast_in[empty[owner]].any() and np.isinf(fast_d[empty[owner]]).all()
     # Against GEOS, away from the boundaries (where the two may differ).
