@@ -1620,19 +1620,9 @@ def _chain_sample_tests(
     tested where its own triple is not covered and another triple is or has a
     chain on the face. Returns (tested, inside (tested pairs only), useful: inside
     where another triple covers the sample, exactly or by a chain found inside it).
-    Compiled in one pass where numba is installed; the same booleans either way.
+    The NumPy path (:meth:`_Assembly._chain_tests_compiled` runs the kernels, which
+    give the same booleans: ``_sets_jit.chain_sample_tests``).
     """
-    kernel = compiled("_sets_jit")
-    if kernel is not None and bool(np.all(table.kind[rows] == CHAIN)):
-        return kernel.chain_sample_tests(  # type: ignore[no-any-return]
-            np.ascontiguousarray(c_own, dtype=np.int64),
-            np.ascontiguousarray(c_smp, dtype=np.int64),
-            np.ascontiguousarray(tris, dtype=np.int64),
-            np.ascontiguousarray(f_of, dtype=np.int64), cov, has_chain, table.chain,
-            np.ascontiguousarray(table.chain_of[rows], dtype=np.int64),
-            np.ascontiguousarray(sxyz, dtype=float), math.cos(table.alpha) ** 2,
-            np.zeros((0, 2)), np.full((len(rows), 3), -1.0),  # no disk bounds
-        )  # fmt: skip
     tri_p = tris[c_own]
     at_p = 3 * c_smp + tri_p
     base = 3 * c_smp

@@ -892,10 +892,11 @@ def test_in_convex_rings_is_the_closed_polygon_on_both_paths():
     np.testing.assert_array_equal(rs.in_convex_rings(xy, start, ring, pts), got)
 
 
-def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
+def test_compiled_chain_sample_tests_equal_the_numpy_path():
     """The compiled (chain, sample) pair tests of the chain selection give the NumPy
-    lines' booleans, on the chain sets of real constructions, random samples
-    near their faces and random coverage tables (fixed seed)."""
+    lines' booleans, without and with the chains' disk bounds, on the chain sets of
+    real constructions, random samples near their faces and random coverage tables
+    (fixed seed)."""
     if rs._chain_kernel() is None:
         pytest.skip("numba is not installed: only the NumPy path exists")
     rng = np.random.default_rng(11)
@@ -917,13 +918,18 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path(monkeypatch):
         has_chain = np.zeros(3 * len(faces), dtype=bool)
         has_chain[3 * f_of + tris] = True
         has_chain |= rng.random(len(has_chain)) < 0.3
-        args = (table, chains, tris, f_of, c_own, c_smp, cov, has_chain, sxyz)
-        monkeypatch.delenv("HANDGRASP_JIT", raising=False)
-        fast = reg._chain_sample_tests(*args)
-        monkeypatch.setenv("HANDGRASP_JIT", "0")
-        slow = reg._chain_sample_tests(*args)
-        for a, b in zip(fast, slow, strict=True):
-            np.testing.assert_array_equal(a, b)
+        slow = reg._chain_sample_tests(
+            table, chains, tris, f_of, c_own, c_smp, cov, has_chain, sxyz
+        )
+        disks = reg._chain_disks(table, poly.face_arrays, chains, faces[f_of])
+        for disk in (np.full((len(chains), 3), -1.0), disks):
+            fast = rs._chain_kernel().chain_sample_tests(
+                c_own, c_smp, tris, f_of, cov, has_chain, table.chain, table.chain_of[chains],
+                sxyz, math.cos(table.alpha) ** 2, uv, disk,
+            )  # fmt: skip
+            for a, b in zip(fast, slow, strict=True):
+                np.testing.assert_array_equal(a, b)
+        assert (disks[:, 2] >= 0.0).any()
         # An untested pair is never inside, and a useful pair is inside.
         assert not (fast[1] & ~fast[0]).any() and not (fast[2] & ~fast[1]).any()
         compared += len(c_own)
