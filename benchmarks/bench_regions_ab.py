@@ -6,7 +6,7 @@
 The revision's ``handgrasp/regions.py`` and ``handgrasp/region_sets.py`` are read
 from git (default ``f54b2f5``) and imported beside the current package (the
 rest of handgrasp is shared). Where the revision's compiled kernels
-(``handgrasp/_sets_jit.py``, ``handgrasp/_overlay_jit.py``) differ from this tree's,
+(``handgrasp/_sets_jit.py``, ``_overlay_jit.py``, ``_setup_jit.py``) differ from this tree's,
 its own are written under the user cache (``handgrasp-ab/REV``, where numba keeps
 their compiled code for the next run) and its modules call those. For each object
 (built-in names, or mesh files) and with and without the completion, the two
@@ -52,7 +52,7 @@ def _git_show(rev: str, path: str) -> str:
 
 
 #: The compiled kernels a revision's regions and region_sets call (``compiled(name)``).
-KERNELS = ("_sets_jit", "_overlay_jit")
+KERNELS = ("_sets_jit", "_overlay_jit", "_setup_jit")
 
 
 def baseline_kernels(rev: str) -> dict[str, ModuleType]:

@@ -61,7 +61,7 @@ import time
 import weakref
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -622,7 +622,6 @@ def _construct(
     size = poly.size
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
     inside, orient = _pair_tests(pts, u, alpha)
-    rows, certs = _Rows(), _Certs()
     orients = (1.0, -1.0) if completion else (1.0,)
     # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l (or
     # of both -u_a and -n_l for a pair spread apart). C_fo (X - P_a within
@@ -630,11 +629,10 @@ def _construct(
     # skip the orientation on faces it misses. All (a, o) in one batch, with
     # the concurrent certificates' disk tests of every pair's points z on small
     # objects (on large ones, one pair at a time bounds the memory).
+    nu = [fa.normals @ u[a] for a in range(3)]
     bases = [
         np.flatnonzero(
-            (fa.normals @ u[a] > cos_2a)
-            & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * size)
-            & allowed
+            (nu[a] > cos_2a) & (np.abs(fa.offsets - fa.normals @ pts[a]) >= 1e-12 * size) & allowed
         )
         for a in range(3)
     ]
@@ -649,6 +647,7 @@ def _construct(
         for a, b in (((1, 2), (0, 2), (0, 1)) if completion else ())
     ]
     z_batch = completion and 3 * nt * len(all_faces) <= _BATCH_DISKS
+    n_z = 0
     if z_batch:
         z_all = np.vstack(zs)
         n_z = len(z_all) * len(all_faces)
@@ -656,8 +655,105 @@ def _construct(
         b_apex = np.concatenate([b_apex, np.repeat(z_all, len(all_faces), axis=0)])
         b_sign = np.concatenate([b_sign, np.ones(n_z)])
     meets = disk_meets_faces(fa, np.concatenate(b_faces), b_apex, b_sign, alpha)
+    z_ok = None
+    if z_batch:
+        z_ok = np.zeros((3 * nt, n_faces), dtype=bool)
+        z_ok[:, all_faces] = meets[len(meets) - n_z :].reshape(3 * nt, len(all_faces))
+    step1 = _Step1(nu, bases, meets, zs, z_ok)
+    table, certs = _setup(fa, pts, u, alpha, completion, allowed, step1, inside, orient)
+    return _Assembly(poly, table, certs, tol).regions(inside, completion)
+
+
+class _Step1(NamedTuple):
+    """The step-1 tests of one construction, shared by both set-ups.
+
+    ``nu[a]``: the face normals' dot products with u_a; ``bases[a]``: the faces
+    passing contact a's angle test; ``meets``: their disk tests, (a, orientation)
+    after (a, orientation), then (on small objects) those of the concurrent points
+    ``zs`` as ``z_ok`` (3 * len(_CONCURRENT_T), n_faces), else None.
+    """
+
+    nu: list[np.ndarray]
+    bases: list[np.ndarray]
+    meets: np.ndarray
+    zs: list[np.ndarray]
+    z_ok: np.ndarray | None
+
+
+def _z_faces(fa: FaceArrays, zs: np.ndarray, alpha: float, allowed: np.ndarray) -> np.ndarray:
+    """Whether X - z can lie in the cone about n_f on face f, (len(zs), n_faces)."""
+    n_faces = len(fa.normals)
+    z_ok = disk_meets_faces(
+        fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
+    ).reshape(len(zs), n_faces)
+    return z_ok & allowed  # type: ignore[no-any-return]
+
+
+def _setup(
+    fa: FaceArrays,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+    step1: _Step1,
+    inside: dict[tuple[int, int], bool],
+    orient: dict[tuple[int, int], int],
+) -> tuple[rs_.SetTable, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The set table and certificates (face, triple, pair contact or -1, three set rows)
+    of one construction: compiled where numba is installed, else in NumPy blocks
+    (:func:`_setup_numpy`); the two give the same arrays bit for bit."""
+    kernel = compiled("_setup_jit")
+    if kernel is None:
+        return _setup_numpy(fa, pts, u, alpha, completion, allowed, step1, inside, orient)
+    n_faces = len(fa.normals)
+    nt = len(_CONCURRENT_T)
+    base = np.zeros((3, n_faces), dtype=bool)
+    for a in range(3):
+        base[a, step1.bases[a]] = True
+    zmask = np.zeros((3, nt if completion else 0, n_faces), dtype=bool)
+    zs = np.zeros((3, zmask.shape[1], 3))
+    if completion:
+        zs = np.stack(step1.zs)
+        if step1.z_ok is not None:
+            zmask = step1.z_ok.reshape(3, nt, n_faces)
+        else:
+            for c in range(3):
+                zmask[c] = _z_faces(fa, zs[c], alpha, allowed)
+    # u_a @ u_b of the pair without c, as the NumPy set-up's ``p @ q`` (ua @ ub).
+    dots = np.array([float(u[a] @ u[b]) for a, b in ((1, 2), (0, 2), (0, 1))])
+    ins = np.array([[inside.get((a, b), False) for b in range(3)] for a in range(3)])
+    ori = np.array([[orient.get((a, b), 0) for b in range(3)] for a in range(3)], dtype=np.int64)
+    kind, face, apex, axis, other, sense, chain, chain_of, *certs = kernel.construct_rows(
+        pts, u, zs, np.asarray(_CONCURRENT_T, dtype=float), fa.normals,
+        np.column_stack(step1.nu), dots, allowed, base, step1.meets, zmask, ins, ori,
+        completion, math.cos(min(2.0 * alpha, math.pi)),
+    )  # fmt: skip
+    table = rs_.SetTable(kind, face, apex, axis, other, sense, chain, chain_of, alpha)
+    return table, tuple(certs)  # type: ignore[return-value]
+
+
+def _setup_numpy(
+    fa: FaceArrays,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+    step1: _Step1,
+    inside: dict[tuple[int, int], bool],
+    orient: dict[tuple[int, int], int],
+) -> tuple[rs_.SetTable, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`_setup` in NumPy blocks."""
+    rows, certs = _Rows(), _Certs()
+    orients = (1.0, -1.0) if completion else (1.0,)
+    all_faces = np.flatnonzero(allowed)
+    bases, meets = step1.bases, step1.meets
+    keys = [(a, o) for a in range(3) for o in orients]
+    b_len = [len(bases[a]) for a, _ in keys]
     ends = np.cumsum(b_len).tolist()
     disk_ok = {k: meets[e - m : e] for k, m, e in zip(keys, b_len, ends, strict=True)}
+
     for a in range(3):
         base = bases[a]
         per_o = {o: base[disk_ok[(a, o)]] for o in orients}
@@ -722,19 +818,20 @@ def _construct(
                 axis=np.concatenate([-sx * nrm_all for sx in (1.0, -1.0)]),
             )
             certs.add(np.tile(all_faces, 2), 3 - a - b, -1, q)
+        nt = len(_CONCURRENT_T)
         z_faces: list[list[np.ndarray] | None] = [None, None, None]
-        if z_batch:
-            z_ok = meets[len(meets) - n_z :].reshape(len(z_all), len(all_faces))
-            z_faces = [[all_faces[ok] for ok in z_ok[c * nt : (c + 1) * nt]] for c in range(3)]
+        if step1.z_ok is not None:
+            z_faces = [
+                [np.flatnonzero(ok) for ok in step1.z_ok[c * nt : (c + 1) * nt]] for c in range(3)
+            ]
         for c in range(3):
             a, b = (x for x in range(3) if x != c)
             f, chain = _chain_rows(
-                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, zs[c], z_faces[c]
+                fa, pts[a], pts[b], u[a], u[b], alpha, allowed, step1.zs[c], z_faces[c]
             )
             if len(f):
                 certs.add(f, c, -1, rows.add(CHAIN, f, chain=chain))
-    table = rs_.build_table(rows.blocks, alpha)
-    return _Assembly(poly, table, certs.arrays(), tol).regions(inside, completion)
+    return rs_.build_table(rows.blocks, alpha), certs.arrays()
 
 
 def _chain_rows(
@@ -803,10 +900,7 @@ def _chain_rows(
     # X - z must be inside the cone about n on this face (all z in one batch).
     if zs is None or z_faces is None:
         zs = pa + np.asarray(_CONCURRENT_T)[:, None] * (pb - pa)
-        z_ok = disk_meets_faces(
-            fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
-        ).reshape(len(zs), n_faces)
-        z_faces = [np.flatnonzero(ok & ok0) for ok in z_ok]
+        z_faces = [np.flatnonzero(ok) for ok in _z_faces(fa, zs, alpha, ok0)]
     live = [k for k, f in enumerate(z_faces) if len(f)]
     if live:
         # One row per point z, then one per face:

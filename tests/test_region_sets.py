@@ -20,7 +20,7 @@ MU = 0.36
 def _construction_tables():
     """Set tables of real constructions (built-ins, two initial grasps each)."""
     out = []
-    real_build = rs.build_table
+    real_setup = reg._setup
     for name in ("box", "pentakis60", "l_block", "frame", "frustum14"):
         poly = objects.get(name)
         for g in find_initial_grasps(
@@ -28,16 +28,16 @@ def _construction_tables():
         ):
             captured = []
 
-            def spy(blocks, alpha, captured=captured):
-                table = real_build(blocks, alpha)
+            def spy(*args, captured=captured):
+                table, certs = real_setup(*args)
                 captured.append(table)
-                return table
+                return table, certs
 
-            rs.build_table = spy
+            reg._setup = spy
             try:
                 reg.contact_regions(poly, g, MU)
             finally:
-                rs.build_table = real_build
+                reg._setup = real_setup
             out.append((name, poly, captured[0]))
     return out
 

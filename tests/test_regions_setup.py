@@ -1,14 +1,19 @@
-"""The batched set-up of a regions construction against the per-item code it replaced."""
+"""The batched and compiled set-ups of a regions construction against the code they replaced."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
+import trimesh
 
+from handgrasp import objects
 from handgrasp import region_sets as rs
 from handgrasp import regions as reg
 from handgrasp.cones import direction_in_cone
+from handgrasp.initial import find_initial_grasps
+from handgrasp.polyhedron import Polyhedron
 
 
 def _unit_rows(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -94,3 +99,71 @@ def test_chain_template_is_a_row_of_chain_row():
             negated = [(c, s, d, g, -1.0 * ax) for c, s, d, g, ax in cones]
             want_neg = _chain_row(negated, t0, t1, 1)[0]
             assert (row * rs.CHAIN_NEGATE_AXES).tobytes() == want_neg.tobytes()
+
+
+class _SetupReached(Exception):
+    pass
+
+
+def _setup_inputs(poly, grasp, completion, only=None):
+    """The arguments contact_regions passes to _setup (the construction stops there)."""
+    seen = []
+
+    def stop(*args):
+        seen.append(args)
+        raise _SetupReached
+
+    real, reg._setup = reg._setup, stop
+    try:
+        reg.contact_regions(poly, grasp, MU_SETUP, completion=completion, only=only)
+    except _SetupReached:
+        pass
+    finally:
+        reg._setup = real
+    return seen[0]
+
+
+MU_SETUP = 0.36
+
+
+def _same_setup(args):
+    table, certs = reg._setup(*args)
+    want_table, want_certs = reg._setup_numpy(*args)
+    for name in ("kind", "face", "apex", "axis", "other", "sense", "chain", "chain_of"):
+        got, want = getattr(table, name), getattr(want_table, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        assert got.tobytes() == want.tobytes(), name  # bit for bit, signs of zeros included
+    for got, want in zip(certs, want_certs, strict=True):
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    return table
+
+
+@pytest.mark.skipif(reg.compiled("_setup_jit") is None, reason="numba is not installed")
+def test_compiled_setup_equals_the_numpy_blocks():
+    """Rows, chain rows and certificates of the compiled set-up are the NumPy set-up's,
+    byte for byte: built-ins, three seeds, two grasps each, with and without the
+    completion, on every face and on every other face."""
+    kinds = set()
+    for name in objects.names():
+        poly = objects.get(name)
+        for seed in range(3):
+            rng = np.random.default_rng(seed)
+            for g in find_initial_grasps(poly, MU_SETUP, rng, count=2, check_regions=False):
+                for completion in (True, False):
+                    for only in (None, np.arange(0, poly.n_faces, 2)):
+                        table = _same_setup(_setup_inputs(poly, g, completion, only))
+                        kinds |= set(table.kind.tolist())
+    assert kinds == {rs.CONE, rs.RAY, rs.LINE, rs.CHAIN}
+
+
+@pytest.mark.skipif(reg.compiled("_setup_jit") is None, reason="numba is not installed")
+def test_compiled_setup_equals_numpy_on_a_large_mesh():
+    """Above _BATCH_DISKS the concurrent points' disk tests run pair by pair in both
+    set-ups; the arrays still agree (an icosphere of 20 480 faces)."""
+    poly = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=5, radius=0.05))
+    assert 3 * len(reg._CONCURRENT_T) * poly.n_faces > reg._BATCH_DISKS
+    g = find_initial_grasps(poly, MU_SETUP, np.random.default_rng(0), count=1, check_regions=False)
+    args = _setup_inputs(poly, g[0], True)
+    assert args[6].z_ok is None
+    table = _same_setup(args)
+    assert (table.kind == rs.CHAIN).sum() > 0
