@@ -181,6 +181,36 @@ def graph_components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def _before(a: float, b: float) -> bool:
+    """numba's sort order of floats: ascending, NaN last."""
+    return a < b or (math.isnan(b) and not math.isnan(a))
+
+
+#: numba's ``np.argsort`` (quicksort) sorts fewer elements than this by insertion.
+_SMALL_SORT = 16
+
+
+@_jit
+def _argsort(x: np.ndarray) -> np.ndarray:
+    """``np.argsort(x)`` as numba computes it, the same permutation (ties included):
+    below ``_SMALL_SORT`` elements its quicksort is one insertion pass, done here
+    without its set-up (which costs more than the sort on the few edges of a face)."""
+    n = x.shape[0]
+    if n >= _SMALL_SORT:
+        return np.argsort(x)
+    r = np.arange(n)
+    for i in range(1, n):
+        k = r[i]
+        v = x[k]
+        j = i
+        while j > 0 and _before(v, x[r[j - 1]]):
+            r[j] = r[j - 1]
+            j -= 1
+        r[j] = k
+    return r
+
+
+@_jit
 def _boxes(
     xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarray, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -199,7 +229,7 @@ def _near_pairs(
     """The pairs (i, j) of boxes that overlap or lie within ``pad`` of each other, by a
     sweep along x: in the sweep's order (i by its low x, then its partners j)."""
     n = lo_x.shape[0]
-    order = np.argsort(lo_x)
+    order = _argsort(lo_x)
     first = np.empty(4 * n + 16, dtype=np.int64)
     second = np.empty(4 * n + 16, dtype=np.int64)
     k = 0
@@ -235,7 +265,7 @@ def _carriers(
     # The pairs of _near_pairs, tested as the sweep finds them (the joins' order does
     # not matter: each component's root is its lowest edge).
     lo_x, hi_x, lo_y, hi_y = _boxes(xs, ys, seg_a, seg_b, ns)
-    order = np.argsort(lo_x)
+    order = _argsort(lo_x)
     for oi in range(ns):
         i = order[oi]
         for oj in range(oi + 1, ns):
@@ -690,6 +720,16 @@ def convex_face_regions(
                     ring_v[nvr] = ea[e]
                     nvr += 1
                     here = eb[e]
+                    if out_start[here + 1] - out_start[here] == 1:
+                        # One way on: the turn's angle cannot change the choice.
+                        best = out_e[out_start[here]]
+                        if best == e0:
+                            break
+                        if used[best]:
+                            failed = 4
+                            break
+                        e = best
+                        continue
                     rx, ry = xs[ea[e]] - xs[here], ys[ea[e]] - ys[here]
                     ref = math.atan2(ry, rx)
                     best, best_turn = -1, math.inf

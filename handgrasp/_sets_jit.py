@@ -1350,3 +1350,45 @@ def half_planes(
             normals[i, 1, 0], normals[i, 1, 1], normals[i, 1, 2] = m2x, m2y, m2z
             active[i, 0] = active[i, 1] = ok
     return normals, active
+
+
+@_jit
+def chain_disks(
+    chain: np.ndarray,
+    chain_rows: np.ndarray,
+    faces: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    bounds: np.ndarray,
+    cos2: float,
+    slack: float,
+) -> np.ndarray:
+    """``regions._chain_disks``: (u, v, r2) per chain row ``chain[chain_rows[i]]`` on
+    ``faces[i]``, ``r2 = -1`` where its first cone is not the static cone about the
+    face's normal. The same formulas; the sums may round differently in the last
+    bit, which the slack (far above rounding) absorbs."""
+    out = np.full((chain_rows.shape[0], 3), -1.0)
+    for i in range(chain_rows.shape[0]):
+        row = chain[chain_rows[i]]
+        f = faces[i]
+        n = normals[f]
+        if not (
+            row[4] == 0.0 and row[5] == 0.0 and row[6] == 0.0 and row[7] == 0.0 and row[3] == 1.0
+        ):
+            continue
+        if not (row[8] == n[0] and row[9] == n[1] and row[10] == n[2]):
+            continue
+        z0, z1, z2 = -row[0], -row[1], -row[2]
+        o = origins[f]
+        height = offsets[f] - (n[0] * z0 + n[2] * z2 + n[1] * z1)
+        r2 = height * height * (1.0 - cos2) / cos2 if height > 0.0 else 0.0
+        e0, e1 = bounds[f, 2] - bounds[f, 0], bounds[f, 3] - bounds[f, 1]
+        scale = (z0 * z0 + z2 * z2 + z1 * z1) + (o[0] * o[0] + o[2] * o[2] + o[1] * o[1])
+        scale += e0 * e0 + e1 * e1
+        d0, d1, d2 = z0 - o[0], z1 - o[1], z2 - o[2]
+        out[i, 0] = d0 * axes[f, 0, 0] + d1 * axes[f, 0, 1] + d2 * axes[f, 0, 2]
+        out[i, 1] = d0 * axes[f, 1, 0] + d1 * axes[f, 1, 1] + d2 * axes[f, 1, 2]
+        out[i, 2] = r2 * (1.0 + slack) + slack * scale
+    return out

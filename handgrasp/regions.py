@@ -1670,6 +1670,20 @@ def _chain_disks(
     samples' face coordinates: a sample outside it is outside the chain, as the
     membership test finds it, and needs no test.
     """
+    kernel = compiled("_sets_jit")
+    if kernel is not None:
+        return kernel.chain_disks(  # type: ignore[no-any-return]
+            table.chain, np.ascontiguousarray(table.chain_of[rows], dtype=np.int64),
+            np.ascontiguousarray(faces, dtype=np.int64), fa.normals, fa.offsets, fa.origins,
+            fa.axes, fa.bounds, math.cos(table.alpha) ** 2, _DISK_SLACK,
+        )  # fmt: skip
+    return _chain_disks_numpy(table, fa, rows, faces)
+
+
+def _chain_disks_numpy(
+    table: rs_.SetTable, fa: FaceArrays, rows: np.ndarray, faces: np.ndarray
+) -> np.ndarray:
+    """:func:`_chain_disks` in NumPy."""
     out = np.full((len(rows), 3), -1.0)
     blk = table.chain[table.chain_of[rows]]
     normal = fa.normals[faces]

@@ -254,3 +254,21 @@ def test_kernel_failures_fall_back_to_geos(monkeypatch):
     assert [(_key(r), shapely.to_wkb(r.polygon)) for r in got.regions] == [
         (_key(r), shapely.to_wkb(r.polygon)) for r in want.regions
     ]
+
+
+def test_small_argsort_is_numbas_argsort():
+    """The kernel's sort of a face's few edges gives numba's own np.argsort permutation,
+    ties and NaNs included, on both sides of the insertion-sort bound."""
+    import numba
+
+    @numba.njit
+    def numba_argsort(x):
+        return np.argsort(x)
+
+    rng = np.random.default_rng(5)
+    for trial in range(600):
+        n = trial % 40
+        x = rng.integers(0, 4 if trial % 3 else 1000, n).astype(float)  # many ties
+        if trial % 5 == 0 and n:
+            x[rng.integers(0, n, max(1, n // 4))] = np.nan
+        np.testing.assert_array_equal(KERNEL._argsort(x), numba_argsort(x))

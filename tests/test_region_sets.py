@@ -942,7 +942,8 @@ def test_chain_disks_bound_the_chain_sets():
     """Where a chain set has a disk bound (_chain_disks), no point of its face's plane
     outside the disk is in the set: points at random, and on circles about the disk's
     centre at radii within 1e-12 of its radius and within the slack; the bound is
-    tight (points just inside are members) and holds for most concurrent chains."""
+    tight (points just inside are members) and holds for most concurrent chains. The
+    compiled disks agree with the NumPy ones; each row is tested with one of them."""
     rng = np.random.default_rng(21)
     bounded = near_in = 0
     for _name, poly, table in TABLES:
@@ -952,6 +953,11 @@ def test_chain_disks_bound_the_chain_sets():
             continue
         faces = table.face[rows]
         disk = reg._chain_disks(table, fa, rows, faces)
+        want = reg._chain_disks_numpy(table, fa, rows, faces)
+        # The compiled disks are the NumPy ones up to the rounding the slack absorbs.
+        np.testing.assert_array_equal(disk[:, 2] < 0.0, want[:, 2] < 0.0)
+        np.testing.assert_allclose(disk, want, rtol=1e-13, atol=1e-18)
+        disk = np.where(rng.random((len(rows), 1)) < 0.5, disk, want)
         has = np.flatnonzero(disk[:, 2] >= 0.0)
         bounded += len(has)
         for k in has:
