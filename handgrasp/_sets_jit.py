@@ -1090,30 +1090,137 @@ def set_member(
     out = np.zeros(n, dtype=np.bool_)
     cos2 = cos_a * cos_a
     for i in range(n):
+        out[i] = _member1(
+            kind, apex, axis, other, sense, chain, chain_of, rows[i],
+            x[i, 0], x[i, 1], x[i, 2], cos_a, cos2,
+        )  # fmt: skip
+    return out
+
+
+@_jit
+def _member1(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    r: int,
+    px: float,
+    py: float,
+    pz: float,
+    cos_a: float,
+    cos2: float,
+) -> bool:
+    """:func:`set_member` of one point (px, py, pz) and set ``r``."""
+    k = kind[r]
+    if k == 3:
+        return _in_chain(chain[chain_of[r]], px, py, pz, cos2)  # type: ignore[no-any-return]
+    qx, qy, qz = apex[r, 0], apex[r, 1], apex[r, 2]
+    kx, ky, kz = axis[r, 0], axis[r, 1], axis[r, 2]
+    if k == 0:
+        dx, dy, dz = px - qx, py - qy, pz - qz
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        return (dx * kx + dy * ky + dz * kz > cos_a * norm) and norm > 0.0
+    if k == 1:
+        s = sense[r]
+        return _line_cone(  # type: ignore[no-any-return]
+            qx, qy, qz, (px - qx) * s, (py - qy) * s, (pz - qz) * s,
+            other[r, 0], other[r, 1], other[r, 2], kx, ky, kz, cos2, True,
+        )  # fmt: skip
+    return _line_cone(  # type: ignore[no-any-return]
+        qx, qy, qz, other[r, 0], other[r, 1], other[r, 2],
+        px, py, pz, kx, ky, kz, cos2, False,
+    )  # fmt: skip
+
+
+@_jit
+def classify_rows(
+    kind: np.ndarray,
+    face: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    rows: np.ndarray,
+    cone_out: np.ndarray,
+    normals: np.ndarray,
+    active: np.ndarray,
+    plane_of: np.ndarray,
+    ring_start: np.ndarray,
+    ring_points: np.ndarray,
+    cos_a: float,
+) -> np.ndarray:
+    """``region_sets.classify`` of ``rows`` given the cone bound ``cone_out`` (per row):
+    OUT (0) where a bound proves the set misses its face, else FULL (2) where every
+    outer-ring vertex of the face is in the set, PART (1) otherwise.
+
+    The polyhedral bound (rows LINE, and RAY where the cone bound holds) reads the
+    half-planes ``normals[plane_of[i]], active[plane_of[i]]``; its products are summed
+    in ``_all_vertices_reject``'s order: in ring order where every face of those rows
+    has one vertex count, else as its einsum (``_dot3``).
+    """
+    n = rows.shape[0]
+    status = np.zeros(n, dtype=np.int64)
+    cos2 = cos_a * cos_a
+    count = -1
+    uniform = True
+    for i in range(n):
+        k = kind[rows[i]]
+        if k == 2 or (k == 1 and cone_out[i]):
+            f = face[rows[i]]
+            c = ring_start[f + 1] - ring_start[f]
+            if count < 0:
+                count = c
+            elif c != count:
+                uniform = False
+    for i in range(n):
         r = rows[i]
         k = kind[r]
-        px, py, pz = x[i, 0], x[i, 1], x[i, 2]
-        if k == 3:
-            out[i] = _in_chain(chain[chain_of[r]], px, py, pz, cos2)
-            continue
-        qx, qy, qz = apex[r, 0], apex[r, 1], apex[r, 2]
-        kx, ky, kz = axis[r, 0], axis[r, 1], axis[r, 2]
+        f = face[r]
+        v0, v1 = ring_start[f], ring_start[f + 1]
+        out = False
         if k == 0:
-            dx, dy, dz = px - qx, py - qy, pz - qz
-            norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-            out[i] = (dx * kx + dy * ky + dz * kz > cos_a * norm) and norm > 0.0
-        elif k == 1:
-            s = sense[r]
-            out[i] = _line_cone(
-                qx, qy, qz, (px - qx) * s, (py - qy) * s, (pz - qz) * s,
-                other[r, 0], other[r, 1], other[r, 2], kx, ky, kz, cos2, True,
-            )  # fmt: skip
-        else:
-            out[i] = _line_cone(
-                qx, qy, qz, other[r, 0], other[r, 1], other[r, 2],
-                px, py, pz, kx, ky, kz, cos2, False,
-            )  # fmt: skip
-    return out
+            out = cone_out[i]
+        elif (k == 1 and cone_out[i]) or k == 2:
+            p = plane_of[i]
+            any_active = active[p, 0] or active[p, 1] or active[p, 2]
+            plane_out = False
+            for j in range(3):
+                if not active[p, j]:
+                    continue
+                nx, ny, nz = normals[p, j, 0], normals[p, j, 1], normals[p, j, 2]
+                rejects = True
+                for v in range(v0, v1):
+                    dx = ring_points[v, 0] - apex[r, 0]
+                    dy = ring_points[v, 1] - apex[r, 1]
+                    dz = ring_points[v, 2] - apex[r, 2]
+                    if uniform:
+                        val = dx * nx + dy * ny + dz * nz
+                    else:
+                        val = _dot3(nx, ny, nz, dx, dy, dz)
+                    if not val <= 0.0:
+                        rejects = False
+                        break
+                if rejects:
+                    plane_out = True
+                    break
+            out = plane_out or (k == 1 and not any_active)
+        if out:
+            continue
+        full = True
+        for v in range(v0, v1):
+            if not _member1(
+                kind, apex, axis, other, sense, chain, chain_of, r,
+                ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
+            ):  # fmt: skip
+                full = False
+                break
+        status[i] = 2 if full else 1
+    return status
 
 
 @_jit

@@ -681,6 +681,9 @@ def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
     holds the face. PART otherwise (which may still turn out empty). Bounds
     first, the oracle only on the rows they leave, in batches.
     """
+    kernel = _chain_kernel()
+    if kernel is not None:
+        return _classify_compiled(kernel, table, fa, rows)
     out = np.zeros(len(rows), dtype=bool)
     for lo in range(0, len(rows), _CHUNK // 4):
         sl = slice(lo, lo + _CHUNK // 4)
@@ -699,6 +702,31 @@ def classify(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
         n_out = np.bincount(vrow[~inside], minlength=len(part))
         status[part] = np.where(n_out == 0, FULL, PART)
         start = stop
+    return status
+
+
+def _classify_compiled(
+    kernel: Any, table: SetTable, fa: FaceArrays, rows: np.ndarray
+) -> np.ndarray:
+    """:func:`classify` by ``_sets_jit.classify_rows``, in the same batches of rows (the
+    polyhedral bound's order of sums is decided per batch, as :func:`_all_vertices_reject`
+    decides it), with the cone bound from :func:`_cone_bound`."""
+    status = np.empty(len(rows), dtype=int)
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    for lo in range(0, len(rows), _CHUNK // 4):
+        r = rows[lo : lo + _CHUNK // 4]
+        if table.n <= _PLANES_CACHE_ROWS:
+            half_planes(table, r[:0])  # every row's, once per table
+            normals, active = table.planes  # type: ignore[misc]
+            plane_of = r
+        else:
+            normals, active = _half_planes(table, r)
+            plane_of = np.arange(len(r))
+        status[lo : lo + len(r)] = kernel.classify_rows(
+            table.kind, table.face, table.apex, table.axis, table.other, table.sense,
+            table.chain, table.chain_of, r, _cone_bound(table, fa, r), normals, active,
+            plane_of, fa.ring_start, fa.ring_points, math.cos(table.alpha),
+        )  # fmt: skip
     return status
 
 
@@ -737,19 +765,27 @@ def _all_vertices_reject(
     )
 
 
+def _cone_bound(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
+    """CONE and RAY rows whose cone (RAY: oriented by its sense) misses the face's
+    enclosing ball (:func:`_cone_misses_disk`); False for the other kinds."""
+    faces = table.face[rows]
+    kind = table.kind[rows]
+    cone_out = np.zeros(len(rows), dtype=bool)
+    conic = (kind == CONE) | (kind == RAY)
+    if conic.any():
+        r, f = rows[conic], faces[conic]
+        axis = table.axis[r] * np.where(kind[conic] == RAY, table.sense[r], 1.0)[:, None]
+        cone_out[conic] = _cone_misses_disk(
+            table.apex[r], axis, fa.centres[f], fa.radii[f], table.alpha
+        )
+    return cone_out
+
+
 def _bounded_out(table: SetTable, fa: FaceArrays, rows: np.ndarray) -> np.ndarray:
     """Rows whose set a bound proves to miss the face."""
     faces = table.face[rows]
     kind = table.kind[rows]
-    centre, radius = fa.centres[faces], fa.radii[faces]
-    cone_out = np.zeros(len(rows), dtype=bool)
-    conic = (kind == CONE) | (kind == RAY)
-    if conic.any():
-        r = rows[conic]
-        axis = table.axis[r] * np.where(kind[conic] == RAY, table.sense[r], 1.0)[:, None]
-        cone_out[conic] = _cone_misses_disk(
-            table.apex[r], axis, centre[conic], radius[conic], table.alpha
-        )
+    cone_out = _cone_bound(table, fa, rows)
     poly_out = np.zeros(len(rows), dtype=bool)
     flat = np.flatnonzero((kind == LINE) | ((kind == RAY) & cone_out))
     if len(flat):

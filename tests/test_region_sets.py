@@ -109,6 +109,30 @@ def test_classification_agrees_with_the_oracle_at_face_vertices(kind):
                 assert not table.member(np.full(len(uv), r), pts).any()
 
 
+def test_compiled_classification_equals_the_numpy_path(monkeypatch):
+    """classify_rows gives the NumPy bounds' and oracle's status on every exact row
+    (all three statuses occur), on triangle meshes (one vertex count: sums in ring
+    order) and on faces of several counts (einsum's order), in batches and whole."""
+    if rs._chain_kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(13)
+    seen = np.zeros(3, dtype=int)
+    counts = set()
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = np.flatnonzero(table.kind != rs.CHAIN)
+        rows = np.concatenate([rows, rng.permutation(rows)[: len(rows) // 2]])
+        fast = rs.classify(table, fa, rows)
+        with monkeypatch.context() as m:
+            m.setattr(rs, "_chain_kernel", lambda: None)
+            slow = rs.classify(table, fa, rows)
+        np.testing.assert_array_equal(fast, slow)
+        seen += np.bincount(slow, minlength=3)
+        counts.add(len(set(fa.ring_counts[table.face[rows]].tolist())) > 1)
+    assert (seen > 20).all(), seen
+    assert counts == {True, False}  # both orders of the polyhedral bound's sums
+
+
 def test_compiled_chain_membership_equals_the_numpy_path():
     """The numba chain oracle gives the NumPy oracle's answer on every tested point."""
     if rs._chain_kernel() is None:
