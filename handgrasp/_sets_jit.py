@@ -1136,6 +1136,40 @@ def _member1(
 
 
 @_jit
+def holds_faces(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    rows: np.ndarray,
+    faces: np.ndarray,
+    ring_start: np.ndarray,
+    ring_points: np.ndarray,
+    cos_a: float,
+) -> np.ndarray:
+    """Whether set ``rows[i]`` holds every outer-ring vertex of ``faces[i]`` (the
+    :func:`set_member` test of each, stopping at the first vertex outside)."""
+    n = rows.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    cos2 = cos_a * cos_a
+    for i in range(n):
+        f = faces[i]
+        full = True
+        for v in range(ring_start[f], ring_start[f + 1]):
+            if not _member1(
+                kind, apex, axis, other, sense, chain, chain_of, rows[i],
+                ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
+            ):  # fmt: skip
+                full = False
+                break
+        out[i] = full
+    return out
+
+
+@_jit
 def classify_rows(
     kind: np.ndarray,
     face: np.ndarray,
@@ -1307,37 +1341,103 @@ def half_plane_points(
     uv = np.empty((cap, 2))
     n = 0
     for r in range(m):
-        for i in range(k):
-            if not use[r, i]:
-                continue
-            for j in range(i + 1, k):
-                if not use[r, j]:
-                    continue
-                a0, a1, a2 = lines[r, i, 0], lines[r, i, 1], lines[r, i, 2]
-                b0, b1, b2 = lines[r, j, 0], lines[r, j, 1], lines[r, j, 2]
-                det = a0 * b1 - a1 * b0
-                if not abs(det) > 1e-300:
-                    continue
-                u = (-a2 * b1 + b2 * a1) / det
-                v = (-a0 * b2 + b0 * a2) / det
-                if not (math.isfinite(u) and math.isfinite(v)):
-                    continue
-                ok = True
-                for q in range(k):
-                    if not use[r, q]:
-                        continue
-                    c0, c1 = lines[r, q, 0], lines[r, q, 1]
-                    val = (u * c0 + v * c1) + lines[r, q, 2]
-                    norm = max(math.sqrt(c0 * c0 + c1 * c1), 1e-300)
-                    if not val >= -1e-9 * scale[r] * norm:
-                        ok = False
-                        break
-                if ok:
-                    rows[n] = r
-                    uv[n, 0] = u
-                    uv[n, 1] = v
-                    n += 1
+        n = _row_points(lines[r], use[r], scale[r], r, rows, uv, n)
     return rows[:n], uv[:n]
+
+
+@_jit
+def _row_points(
+    lines: np.ndarray,
+    use: np.ndarray,
+    scale: float,
+    r: int,
+    rows: np.ndarray,
+    uv: np.ndarray,
+    n: int,
+) -> int:
+    """:func:`half_plane_points` of one row (lines (k, 3), use (k,)): its points are
+    written from ``n`` on as row ``r``; returns the new count."""
+    k = lines.shape[0]
+    for i in range(k):
+        if not use[i]:
+            continue
+        for j in range(i + 1, k):
+            if not use[j]:
+                continue
+            a0, a1, a2 = lines[i, 0], lines[i, 1], lines[i, 2]
+            b0, b1, b2 = lines[j, 0], lines[j, 1], lines[j, 2]
+            det = a0 * b1 - a1 * b0
+            if not abs(det) > 1e-300:
+                continue
+            u = (-a2 * b1 + b2 * a1) / det
+            v = (-a0 * b2 + b0 * a2) / det
+            if not (math.isfinite(u) and math.isfinite(v)):
+                continue
+            ok = True
+            for q in range(k):
+                if not use[q]:
+                    continue
+                c0, c1 = lines[q, 0], lines[q, 1]
+                val = (u * c0 + v * c1) + lines[q, 2]
+                norm = max(math.sqrt(c0 * c0 + c1 * c1), 1e-300)
+                if not val >= -1e-9 * scale * norm:
+                    ok = False
+                    break
+            if ok:
+                rows[n] = r
+                uv[n, 0] = u
+                uv[n, 1] = v
+                n += 1
+    return n
+
+
+@_jit
+def flat_set_points(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    rows: np.ndarray,
+    faces: np.ndarray,
+    normals: np.ndarray,
+    active: np.ndarray,
+    plane_of: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The polyhedral parts' vertices of RAY / LINE ``rows`` on ``faces``, boxed by
+    (lo, hi): ``region_sets.inner_polygons``' half-plane lines (the planes in the face
+    frame, their products summed as ``_dot3``) and :func:`half_plane_points` row by
+    row, the box first. RAY rows with no active plane have none. Returns (position
+    in ``rows``, uv)."""
+    m = rows.shape[0]
+    cap = m * 21
+    out_rows = np.empty(cap, dtype=np.int64)
+    uv = np.empty((cap, 2))
+    lines = np.zeros((7, 3))
+    use = np.ones(7, dtype=np.bool_)
+    lines[0, 0], lines[1, 0], lines[2, 1], lines[3, 1] = 1.0, -1.0, 1.0, -1.0
+    n = 0
+    for i in range(m):
+        r, f, p = rows[i], faces[i], plane_of[i]
+        if kind[r] == 1 and not (active[p, 0] or active[p, 1] or active[p, 2]):
+            continue
+        lines[0, 2], lines[1, 2] = -lo[i, 0], hi[i, 0]
+        lines[2, 2], lines[3, 2] = -lo[i, 1], hi[i, 1]
+        dx, dy, dz = (
+            origins[f, 0] - apex[r, 0],
+            origins[f, 1] - apex[r, 1],
+            origins[f, 2] - apex[r, 2],
+        )
+        for j in range(3):
+            nx, ny, nz = normals[p, j, 0], normals[p, j, 1], normals[p, j, 2]
+            lines[4 + j, 0] = _dot3(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], nx, ny, nz)
+            lines[4 + j, 1] = _dot3(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], nx, ny, nz)
+            lines[4 + j, 2] = _dot3(nx, ny, nz, dx, dy, dz)
+            use[4 + j] = active[p, j]
+        scale = _np_max(_np_max(abs(hi[i, 0] - lo[i, 0]), abs(hi[i, 1] - lo[i, 1])), 1e-300)
+        n = _row_points(lines, use, scale, i, out_rows, uv, n)
+    return out_rows[:n], uv[:n]
 
 
 @_jit

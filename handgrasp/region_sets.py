@@ -1167,12 +1167,29 @@ def inner_polygons(
         ).reshape(-1, 2)  # fmt: skip
         corner_row = np.repeat(conic, 4)
     flat = np.flatnonzero((kind == RAY) | (kind == LINE))
-    if len(flat):
+    kernel = _chain_kernel()
+    if len(flat) and kernel is not None:
+        # The lines and vertices below, row by row in the same arithmetic.
+        if table.n <= _PLANES_CACHE_ROWS:
+            half_planes(table, rows[:0])  # every row's, once per table
+            normals, active = table.planes  # type: ignore[misc]
+            plane_of = rows[flat]
+        else:
+            normals, active = half_planes(table, rows[flat])
+            plane_of = np.arange(len(flat))
+        hr, huv = kernel.flat_set_points(
+            table.kind, table.apex, rows[flat].astype(np.int64), faces[flat].astype(np.int64),
+            normals, active, plane_of.astype(np.int64), fa.origins, fa.axes,
+            np.ascontiguousarray(lo[flat]), np.ascontiguousarray(hi[flat]),
+        )  # fmt: skip
+        pr.append(flat[hr])
+        puv.append(huv)
+    elif len(flat):
         normals, active = half_planes(table, rows[flat])
         f = faces[flat]
         # m . (origin + uv A - apex) > 0  ->  (A m) . uv + m . (origin - apex) > 0
-        a_uv = np.einsum("mkj,mij->mik", fa.axes[f], normals)
-        b = np.einsum("mij,mj->mi", normals, fa.origins[f] - table.apex[rows[flat]])
+        a_uv = _dot3(fa.axes[f][:, None, :, :], normals[:, :, None, :])
+        b = _dot3(normals, (fa.origins[f] - table.apex[rows[flat]])[:, None, :])
         lines = np.concatenate([a_uv, b[..., None]], axis=-1)
         # RAY rows without tangent planes have an empty polyhedral part.
         has = ~((kind[flat] == RAY) & ~active.any(axis=1))
@@ -1190,7 +1207,6 @@ def inner_polygons(
         puv.append(cuv)
     prow = np.concatenate(pr) if pr else np.zeros(0, int)
     uv = np.vstack(puv) if puv else np.zeros((0, 2))
-    kernel = _chain_kernel()
     if kernel is not None:
         # The steps below (pull, oracle, sort, monotone-chain hulls) in one pass.
         n_pulled = len(prow)

@@ -1365,9 +1365,17 @@ class _Assembly:
         if not len(ch):
             return
         rows, faces, tris = self.sets[ch, 0], self.face[ch], self.tri[ch]
-        vrow, vidx = fa.ring_rows(faces)
-        ins = table.member(rows[vrow], fa.ring_points[vidx])
-        all_in = np.bincount(vrow[~ins], minlength=len(ch)) == 0
+        kernel = compiled("_sets_jit")
+        if kernel is not None:
+            all_in = kernel.holds_faces(
+                table.kind, table.apex, table.axis, table.other, table.sense, table.chain,
+                table.chain_of, rows.astype(np.int64), faces.astype(np.int64), fa.ring_start,
+                fa.ring_points, math.cos(table.alpha),
+            )  # fmt: skip
+        else:
+            vrow, vidx = fa.ring_rows(faces)
+            ins = table.member(rows[vrow], fa.ring_points[vidx])
+            all_in = np.bincount(vrow[~ins], minlength=len(ch)) == 0
         self.status[rows[all_in]] = FULL
         rows, faces, tris = rows[~all_in], faces[~all_in], tris[~all_in]
         if not len(rows):
@@ -1383,7 +1391,6 @@ class _Assembly:
         sampled = np.zeros(n_faces, dtype=bool)
         sampled[uface] = True
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & sampled[self.face])
-        kernel = compiled("_sets_jit")
         if kernel is not None and bool(np.all(table.kind[rows] == CHAIN)):
             # The same steps compiled, without the (chain, sample) and (certificate,
             # sample) pair arrays: made below only when some chain holds a sample.

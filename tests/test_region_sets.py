@@ -133,6 +133,30 @@ def test_compiled_classification_equals_the_numpy_path(monkeypatch):
     assert counts == {True, False}  # both orders of the polyhedral bound's sums
 
 
+def test_holds_faces_is_the_vertex_oracle():
+    """holds_faces (every outer-ring vertex of the face in the set) agrees with the
+    member test of each vertex, for chain and exact rows, both answers occurring."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    rng = np.random.default_rng(17)
+    counts = np.zeros(2, dtype=int)
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        rows = rng.permutation(table.n)[:400]
+        faces = table.face[rows]
+        got = kernel.holds_faces(
+            table.kind, table.apex, table.axis, table.other, table.sense, table.chain,
+            table.chain_of, rows, faces, fa.ring_start, fa.ring_points, math.cos(table.alpha),
+        )  # fmt: skip
+        vrow, vidx = fa.ring_rows(faces)
+        inside = table.member(rows[vrow], fa.ring_points[vidx])
+        want = np.bincount(vrow[~inside], minlength=len(rows)) == 0
+        np.testing.assert_array_equal(got, want)
+        counts += np.bincount(want.astype(int), minlength=2)
+    assert (counts > 20).all(), counts
+
+
 def test_compiled_chain_membership_equals_the_numpy_path():
     """The numba chain oracle gives the NumPy oracle's answer on every tested point."""
     if rs._chain_kernel() is None:
@@ -388,6 +412,38 @@ def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
         sr, suv = rs._half_plane_points(lines, active, lo, hi)
         np.testing.assert_array_equal(fr, sr)
         np.testing.assert_array_equal(fuv, suv)
+        compared += len(sr)
+    assert compared > 1000, compared
+
+
+def test_fused_flat_set_points_are_the_numpy_lines_and_points(monkeypatch):
+    """flat_set_points (lines in the face frame and their vertices in one pass) gives
+    the NumPy path's points, in its order and bit for bit: the lines from _dot3, the
+    RAY rows without planes dropped, then _half_plane_points."""
+    kernel = rs._chain_kernel()
+    if kernel is None:
+        pytest.skip("numba is not installed: only the NumPy path exists")
+    compared = 0
+    for _name, poly, table in TABLES:
+        fa = poly.face_arrays
+        tol = reg.DEFAULT_TOLERANCE * poly.size
+        rows = np.flatnonzero((table.kind == rs.RAY) | (table.kind == rs.LINE))
+        normals, active = rs.half_planes(table, rows)
+        f = table.face[rows]
+        lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
+        a_uv = rs._dot3(fa.axes[f][:, None, :, :], normals[:, :, None, :])
+        b = rs._dot3(normals, (fa.origins[f] - table.apex[rows])[:, None, :])
+        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        has = ~((table.kind[rows] == rs.RAY) & ~active.any(axis=1))
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        sr, suv = rs._half_plane_points(lines[has], active[has], lo[has], hi[has])
+        monkeypatch.delenv("HANDGRASP_JIT")
+        fr, fuv = kernel.flat_set_points(
+            table.kind, table.apex, rows, f, normals, active, np.arange(len(rows)),
+            fa.origins, fa.axes, lo, hi,
+        )  # fmt: skip
+        np.testing.assert_array_equal(fr, np.flatnonzero(has)[sr])
+        assert fuv.tobytes() == suv.tobytes()
         compared += len(sr)
     assert compared > 1000, compared
 
