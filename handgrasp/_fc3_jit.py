@@ -12,13 +12,18 @@ to this file when its folder is writable, else in numba's user cache folder
 from __future__ import annotations
 
 import math
+import sys
+import types
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numba
+import numba.core.event
 import numpy as np
 
 from handgrasp._fc3 import ALPHA_MAX, COLLINEAR_TOL, ITP_KAPPA1, ITP_SLACK_STEPS
+from handgrasp.exceptions import KernelCompileWarning
 
 
 def jit_with(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -37,6 +42,43 @@ def jit_with(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any
 
 def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
     return jit_with()(fn)
+
+
+class _FirstCompile(numba.core.event.Listener):
+    """Warns once per process when numba starts compiling a handgrasp kernel (a compile
+    is a miss of the on-disk cache: loading cached code raises no such event)."""
+
+    told = False
+
+    def on_start(self, event: Any) -> None:
+        if self.told:
+            return
+        data = event.data if isinstance(event.data, dict) else {}
+        module = getattr(getattr(data.get("dispatcher"), "py_func", None), "__module__", "")
+        if not str(module).startswith("handgrasp."):
+            return
+        self.told = True
+        # Point at the caller's line: the first frame outside numba, handgrasp and the
+        # context managers numba triggers its events in.
+        level = 1
+        frame: types.FrameType | None = sys._getframe(1)
+        while frame is not None and str(frame.f_globals.get("__name__", "")).startswith(
+            ("numba", "handgrasp", "contextlib")
+        ):
+            level, frame = level + 1, frame.f_back
+        warnings.warn(
+            "handgrasp is compiling its numba kernels for this machine: once, as they are "
+            "cached on disk, but this first call can take a minute or two (set "
+            "HANDGRASP_JIT=0 to use the NumPy paths instead)",
+            KernelCompileWarning,
+            stacklevel=level + 1,
+        )
+
+    def on_end(self, event: Any) -> None:
+        pass
+
+
+numba.core.event.register("numba:compile", _FirstCompile())
 
 
 # Frame layout per triple, shape (16,): edges e01, e02, e12 (x, y) at 0..5,

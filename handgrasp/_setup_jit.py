@@ -363,8 +363,10 @@ def construct_rows(
     e1 = np.zeros(0)
     i1 = np.zeros(0, dtype=np.int64)
     i2 = np.zeros((0, 3), dtype=np.int64)
+    # One compiled _pass for both (a literal True / False would make two).
+    fill = pts.shape[0] < 0
     n, m, nc = _pass(
-        False, pts, u, zs, ts, normals, nu, dots, allowed, base, meets, zmask, inside,
+        fill, pts, u, zs, ts, normals, nu, dots, allowed, base, meets, zmask, inside,
         orient, completion, cos_2a, i1, i1, e2, e2, e2, e1, np.zeros((0, _WIDTH)), i1,
         i1, i1, i1, i2,
     )  # fmt: skip
@@ -379,7 +381,7 @@ def construct_rows(
     c_first = np.zeros(nc, dtype=np.int64)
     c_sets = np.full((nc, 3), -1, dtype=np.int64)
     _pass(
-        True, pts, u, zs, ts, normals, nu, dots, allowed, base, meets, zmask, inside,
+        not fill, pts, u, zs, ts, normals, nu, dots, allowed, base, meets, zmask, inside,
         orient, completion, cos_2a, kind, face, apex, axis, other, sense, chain, chain_of,
         c_face, c_tri, c_first, c_sets,
     )  # fmt: skip

@@ -174,3 +174,12 @@ def _fmt_point(point: Any) -> str:
         return "(" + ", ".join(f"{float(v):.6g}" for v in point) + ")"
     except (TypeError, ValueError):
         return repr(point)
+
+
+class KernelCompileWarning(UserWarning):
+    """handgrasp's numba kernels are being compiled (once per machine: the compiled code
+    is cached on disk), which takes a minute or two.
+
+    Filter it to silence the notice; set ``HANDGRASP_JIT=0`` to use the NumPy paths
+    instead of compiling.
+    """
