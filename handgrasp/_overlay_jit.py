@@ -211,6 +211,65 @@ def _argsort(x: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def patch_ids(
+    face: np.ndarray,
+    lift_id: np.ndarray,
+    area: np.ndarray,
+    adjacency: np.ndarray,
+    n_faces: int,
+    n_lifts: int,
+    rel_tie: float,
+) -> np.ndarray:
+    """``regions._patch_ids``: regions (face, lift index, area) joined where they share
+    a face or two faces are adjacent (``adjacency`` rows) with the same lift index,
+    each patch numbered by its total area, largest first; totals within ``rel_tie`` of
+    the previous one keep the order of their first regions. The same steps: the
+    totals summed region by region, the sort stable."""
+    n = face.shape[0]
+    first = np.full((n_faces, n_lifts), -1, dtype=np.int64)
+    for k in range(n - 1, -1, -1):
+        first[face[k], lift_id[k]] = k
+    parent = np.arange(n)
+    for k in range(n):
+        _join(parent, k, first[face[k], lift_id[k]])
+    for lid in range(n_lifts):
+        for e in range(adjacency.shape[0]):
+            a, b = first[adjacency[e, 0], lid], first[adjacency[e, 1], lid]
+            if a >= 0 and b >= 0:
+                _join(parent, a, b)
+    label = np.empty(n, dtype=np.int64)
+    n_comp = 0
+    for x in range(n):
+        r = _root(parent, x)
+        if r == x:
+            label[x] = n_comp
+            n_comp += 1
+        else:
+            label[x] = label[r]
+    total = np.zeros(n_comp)
+    for k in range(n):
+        total[label[k]] += area[k]
+    desc = np.argsort(-total, kind="mergesort")
+    # Runs of totals within rel_tie of their predecessor: their first regions' order.
+    rank = np.empty(n_comp, dtype=np.int64)
+    lo = 0
+    while lo < n_comp:
+        hi = lo + 1
+        while hi < n_comp and not (
+            total[desc[hi - 1]] - total[desc[hi]] > rel_tie * abs(total[desc[hi - 1]])
+        ):
+            hi += 1
+        group = np.sort(desc[lo:hi])
+        for q in range(hi - lo):
+            rank[group[q]] = lo + q
+        lo = hi
+    out = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        out[k] = rank[label[k]]
+    return out
+
+
+@_jit
 def _boxes(
     xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarray, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -168,6 +168,29 @@ def chain_sample_tests(
 
 
 @_jit
+def gather_ranges(
+    uv: np.ndarray, xyz: np.ndarray, start: np.ndarray, count: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``start[p] .. start[p] + count[p] - 1`` of ``uv`` (n, 2) and ``xyz`` (n, 3),
+    range after range, and where each range starts in the copies (len(start) + 1)."""
+    at = np.zeros(start.shape[0] + 1, dtype=np.int64)
+    for p in range(start.shape[0]):
+        at[p + 1] = at[p] + count[p]
+    out_uv = np.empty((at[-1], 2))
+    out_xyz = np.empty((at[-1], 3))
+    for p in range(start.shape[0]):
+        for q in range(count[p]):
+            src, dst = start[p] + q, at[p] + q
+            out_uv[dst, 0], out_uv[dst, 1] = uv[src, 0], uv[src, 1]
+            out_xyz[dst, 0], out_xyz[dst, 1], out_xyz[dst, 2] = (
+                xyz[src, 0],
+                xyz[src, 1],
+                xyz[src, 2],
+            )
+    return out_uv, out_xyz, at
+
+
+@_jit
 def chain_open_faces(
     s_start: np.ndarray,
     whole_face: np.ndarray,

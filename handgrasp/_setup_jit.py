@@ -386,3 +386,94 @@ def construct_rows(
         c_face, c_tri, c_first, c_sets,
     )  # fmt: skip
     return kind, face, apex, axis, other, sense, chain, chain_of, c_face, c_tri, c_first, c_sets
+
+
+@_jit
+def face_decisions(
+    status: np.ndarray,
+    sets: np.ndarray,
+    face: np.ndarray,
+    tri: np.ndarray,
+    first: np.ndarray,
+    n_faces: int,
+    completion: bool,
+    areas: np.ndarray,
+    min_area: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``regions._Assembly.regions``' decisions from the set statuses (OUT 0 < PART 1 <
+    FULL 2), in its integer steps.
+
+    A certificate's status is the least of its sets' (FULL where unused); per face
+    and triple the greatest of its live (above OUT) certificates', and per face, pair
+    contact i and triple that of the certificates with the pair (i, X); the paper's
+    R_i the least over i's two triples. Returns (certificate statuses; the faces
+    decided whole, ascending, with two lifted triples and, without the completion, a
+    paper R_i: their lift bits (bit c: triple c FULL) and paper contact i or -1; the
+    candidate faces some status left PART).
+    """
+    n = face.shape[0]
+    cstat = np.empty(n, dtype=np.int64)
+    f_stat = np.zeros((n_faces, 3), dtype=np.int64)
+    p_stat = np.zeros((n_faces, 3, 3), dtype=np.int64)
+    n_pieces = np.zeros(n_faces, dtype=np.int64)
+    for k in range(n):
+        st = 2
+        for j in range(3):
+            s = sets[k, j]
+            if s >= 0 and status[s] < st:
+                st = status[s]
+        cstat[k] = st
+        if st == 0:
+            continue
+        f = face[k]
+        n_pieces[f] += 1
+        f_stat[f, tri[k]] = max(f_stat[f, tri[k]], st)
+        if first[k] >= 0:
+            p_stat[f, first[k], tri[k]] = max(p_stat[f, first[k], tri[k]], st)
+    fast = np.empty(n_faces, dtype=np.int64)
+    code = np.empty(n_faces, dtype=np.int64)
+    i_paper = np.empty(n_faces, dtype=np.int64)
+    geo = np.empty(n_faces, dtype=np.int64)
+    n_fast = n_geo = 0
+    paper = np.empty(3, dtype=np.int64)
+    full = np.empty(3, dtype=np.int64)
+    for f in range(n_faces):
+        for i in range(3):
+            j, k = (1, 2) if i == 0 else (0, 2) if i == 1 else (0, 1)
+            paper[i] = min(p_stat[f, i, k], p_stat[f, i, j])
+        for c in range(3):
+            if completion:
+                full[c] = f_stat[f, c]
+            else:
+                a, b = (1, 2) if c == 0 else (0, 2) if c == 1 else (0, 1)
+                full[c] = max(paper[a], paper[b])
+        above = (full[0] > 0) + (full[1] > 0) + (full[2] > 0)
+        if not (n_pieces[f] >= 2 and above >= 2):
+            continue
+        if (
+            full[0] == 1
+            or full[1] == 1
+            or full[2] == 1
+            or paper[0] == 1
+            or paper[1] == 1
+            or paper[2] == 1
+        ):
+            geo[n_geo] = f
+            n_geo += 1
+            continue
+        if not areas[f] > min_area:
+            continue
+        bits = (1 if full[0] == 2 else 0) | (2 if full[1] == 2 else 0) | (4 if full[2] == 2 else 0)
+        if (full[0] == 2) + (full[1] == 2) + (full[2] == 2) < 2:
+            continue
+        ip = -1
+        for i in range(3):
+            others = 7 & ~(1 << i)
+            if paper[i] == 2 and (bits & others) == others:
+                ip = i
+                break
+        if ip < 0 and not completion:
+            continue
+        fast[n_fast], code[n_fast], i_paper[n_fast] = f, bits, ip
+        n_fast += 1
+    return cstat, fast[:n_fast], code[:n_fast], i_paper[:n_fast], geo[:n_geo]

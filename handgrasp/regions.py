@@ -975,6 +975,12 @@ class _SampleStore:
 
         Returns (row of each sample in ``faces``, uv (n, 2), the same points in 3-D (n, 3)).
         """
+        self.ensure(fa, faces, tol)
+        rows, idx = expand_ranges(self.start[faces], self.count[faces])
+        return rows, self.uv[idx], self.xyz[idx]
+
+    def ensure(self, fa: FaceArrays, faces: np.ndarray, tol: float) -> None:
+        """Compute the samples of those of ``faces`` (unique) not yet known."""
         missing = faces[self.start[faces] < 0]
         if len(missing):
             srow, suv = _face_samples(fa, missing, tol)
@@ -984,8 +990,6 @@ class _SampleStore:
             self.count[missing] = np.bincount(srow, minlength=len(missing))
             self.uv = np.vstack([self.uv, suv])
             self.xyz = np.vstack([self.xyz, fa.from_plane(missing[srow], suv)])
-        rows, idx = expand_ranges(self.start[faces], self.count[faces])
-        return rows, self.uv[idx], self.xyz[idx]
 
 
 #: Per object (weakly held) and face: 1 convex without holes, 0 not, -1 not yet known.
@@ -1021,16 +1025,21 @@ _SAMPLES: weakref.WeakKeyDictionary[Polyhedron, dict[float, _SampleStore]] = (
 )
 
 
-def _cached_face_samples(
-    poly: Polyhedron, faces: np.ndarray, tol: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_face_samples` of ``faces`` (unique), sorted by row, computed once per object."""
+def _sample_store(poly: Polyhedron, tol: float) -> _SampleStore:
+    """The object's :class:`_SampleStore` of tolerance ``tol`` (the last four kept)."""
     per_tol = _SAMPLES.setdefault(poly, {})
     if tol not in per_tol:
         if len(per_tol) >= 4:
             per_tol.pop(next(iter(per_tol)))
         per_tol[tol] = _SampleStore(poly.n_faces)
-    return per_tol[tol].get(poly.face_arrays, faces, tol)
+    return per_tol[tol]
+
+
+def _cached_face_samples(
+    poly: Polyhedron, faces: np.ndarray, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_face_samples` of ``faces`` (unique), sorted by row, computed once per object."""
+    return _sample_store(poly, tol).get(poly.face_arrays, faces, tol)
 
 
 class _Assembly:
@@ -1382,8 +1391,15 @@ class _Assembly:
             return
         # Samples once per face (cached per object); pairs (chain, sample of its face).
         uface, f_of = _unique_faces(n_faces, faces)
-        srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
-        s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
+        if kernel is not None:  # the store's ranges copied in compiled code
+            store = _sample_store(self.poly, self.tol)
+            store.ensure(fa, uface, self.tol)
+            suv, sxyz, s_start = kernel.gather_ranges(
+                store.uv, store.xyz, store.start[uface], store.count[uface]
+            )
+        else:
+            srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
+            s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
 
         def pairs(owner_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return expand_ranges(s_start[owner_face], np.diff(s_start)[owner_face])
@@ -1512,12 +1528,14 @@ class _Assembly:
             math.cos(self.table.alpha) ** 2, _chain_disks(self.table, self.fa, rows, uface[f_of]),
         )  # fmt: skip
 
-    def regions(self, inside: dict[tuple[int, int], bool], completion: bool) -> tuple[Region, ...]:
-        """Whole faces where every status is decided, clipping where some set crosses."""
-        fa, tol = self.fa, self.tol
+    def _decisions(
+        self, live: np.ndarray, cstat: np.ndarray, completion: bool, min_area: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`regions`' decisions in NumPy (``_setup_jit.face_decisions`` compiled):
+        the faces decided whole with their lift bits and paper contact (or -1), and the
+        faces left to clip."""
+        fa = self.fa
         n_faces = len(fa.normals)
-        cstat = self.cert_status()
-        live = np.flatnonzero(cstat > OUT)
         face, tri, first, st = self.face[live], self.tri[live], self.first[live], cstat[live]
         f_stat = _greatest_status(3 * n_faces, 3 * face + tri, st).reshape(n_faces, 3)
         paper = first >= 0
@@ -1538,8 +1556,6 @@ class _Assembly:
         n_pieces = np.bincount(face, minlength=n_faces)
         candidate = (n_pieces >= 2) & ((full_stat > OUT).sum(axis=1) >= 2)
         decided = ~(full_stat == PART).any(axis=1) & ~(paper_stat == PART).any(axis=1)
-        out = _Found(inside)
-        min_area = tol * tol
         # Faces whose statuses are all decided: the whole face, one lift set.
         fast = np.flatnonzero(candidate & decided & (fa.areas > min_area))
         lifted = full_stat[fast] == FULL
@@ -1556,9 +1572,29 @@ class _Assembly:
         code = lifted @ np.array([1, 2, 4])
         keep = (i_paper >= 0) | completion
         fast, code, i_paper = fast[keep], code[keep], i_paper[keep]
+        return fast, code, i_paper, np.flatnonzero(candidate & ~decided)
+
+    def regions(self, inside: dict[tuple[int, int], bool], completion: bool) -> tuple[Region, ...]:
+        """Whole faces where every status is decided, clipping where some set crosses."""
+        fa, tol = self.fa, self.tol
+        n_faces = len(fa.normals)
+        out = _Found(inside)
+        min_area = tol * tol
+        kernel = compiled("_setup_jit")
+        if kernel is not None:
+            # The decisions of _decisions in one compiled pass.
+            cstat, fast, code, i_paper, geo_faces = kernel.face_decisions(
+                self.status, self.sets, self.face, self.tri, self.first, n_faces,
+                completion, fa.areas, min_area,
+            )  # fmt: skip
+            live = np.flatnonzero(cstat > OUT)
+        else:
+            cstat = self.cert_status()
+            live = np.flatnonzero(cstat > OUT)
+            fast, code, i_paper, geo_faces = self._decisions(live, cstat, completion, min_area)
+        face = self.face[live]
         out.add(fast, _LIFT_OF_BITS[code], (i_paper < 0).astype(int), i_paper, fa.polygons[fast])
         # The rest: clip the certificates' sets to the face.
-        geo_faces = np.flatnonzero(candidate & ~decided)
         if len(geo_faces) and rs_.convex_kernel_available():
             # Convex faces by the compiled overlay of their sets (no pieces needed);
             # the faces it leaves, and the non-convex ones, by GEOS below.
@@ -1880,6 +1916,10 @@ def _with_patches(fa: FaceArrays, regions: list[Region]) -> tuple[Region, ...]:
     )
 
 
+#: Patch totals within this fraction of the previous (larger) one count as equal.
+_PATCH_TIE = 1e-9
+
+
 def _patch_ids(
     fa: FaceArrays, face: np.ndarray, lift_id: np.ndarray, area: np.ndarray
 ) -> np.ndarray:
@@ -1887,6 +1927,14 @@ def _patch_ids(
     same or adjacent faces, numbered largest first."""
     n = len(face)
     n_faces = len(fa.normals)
+    kernel = compiled("_overlay_jit")
+    if kernel is not None:
+        return kernel.patch_ids(  # type: ignore[no-any-return]
+            np.ascontiguousarray(face, dtype=np.int64),
+            np.ascontiguousarray(lift_id, dtype=np.int64), np.ascontiguousarray(area, dtype=float),
+            np.ascontiguousarray(fa.adjacency, dtype=np.int64), n_faces, len(LIFT_SETS),
+            _PATCH_TIE,
+        )  # fmt: skip
     first = np.full((n_faces, len(LIFT_SETS)), -1)
     # The first region of each (face, lift) stands for the others there.
     ks = np.arange(n)[::-1]
@@ -1906,7 +1954,7 @@ def _patch_ids(
     # NumPy paths differ there) cannot swap their numbers.
     desc = np.lexsort((np.arange(len(total)), -total))
     t = total[desc]
-    tie_group = np.cumsum(np.r_[True, t[:-1] - t[1:] > 1e-9 * np.abs(t[:-1])])
+    tie_group = np.cumsum(np.r_[True, t[:-1] - t[1:] > _PATCH_TIE * np.abs(t[:-1])])
     rank = np.empty(len(total), dtype=int)
     rank[desc[np.lexsort((desc, tie_group))]] = np.arange(len(total))
     return rank[label]  # type: ignore[no-any-return]

@@ -167,3 +167,92 @@ def test_compiled_setup_equals_numpy_on_a_large_mesh():
     assert args[6].z_ok is None
     table = _same_setup(args)
     assert (table.kind == rs.CHAIN).sum() > 0
+
+
+@pytest.mark.skipif(reg.compiled("_setup_jit") is None, reason="numba is not installed")
+def test_compiled_face_decisions_equal_the_numpy_steps(monkeypatch):
+    """face_decisions gives _decisions' faces, lift bits, paper contacts and faces to
+    clip, and the certificates' statuses, on real assemblies with their own statuses
+    and with random ones (fixed seed), with and without the completion."""
+    kernel = reg.compiled("_setup_jit")
+    assemblies = []
+    real = reg._Assembly.regions
+
+    def keep(self, inside, completion):
+        assemblies.append(self)
+        return real(self, inside, completion)
+
+    monkeypatch.setattr(reg._Assembly, "regions", keep)
+    for name in ("pentakis60", "box", "l_block", "frustum14"):
+        poly = objects.get(name)
+        rng = np.random.default_rng(2)
+        for g in find_initial_grasps(poly, MU_SETUP, rng, count=2, check_regions=False):
+            reg.contact_regions(poly, g, MU_SETUP)
+    rng = np.random.default_rng(23)
+    fast_faces = geo_faces = 0
+    for a in assemblies:
+        n_faces = len(a.fa.normals)
+        min_area = a.tol * a.tol
+        for trial in range(12):
+            status = a.status if trial == 0 else rng.integers(0, 3, len(a.status))
+            a_status, a.status = a.status, status
+            try:
+                for completion in (True, False):
+                    cstat, fast, code, i_paper, geo = kernel.face_decisions(
+                        a.status, a.sets, a.face, a.tri, a.first, n_faces, completion,
+                        a.fa.areas, min_area,
+                    )  # fmt: skip
+                    want_cstat = a.cert_status()
+                    np.testing.assert_array_equal(cstat, want_cstat)
+                    live = np.flatnonzero(want_cstat > rs.OUT)
+                    want = a._decisions(live, want_cstat, completion, min_area)
+                    for got, exp in zip((fast, code, i_paper, geo), want, strict=True):
+                        np.testing.assert_array_equal(got, exp)
+                    fast_faces += len(fast)
+                    geo_faces += len(geo)
+            finally:
+                a.status = a_status
+    assert fast_faces > 50 and geo_faces > 50, (fast_faces, geo_faces)
+
+
+@pytest.mark.skipif(reg.compiled("_overlay_jit") is None, reason="numba is not installed")
+def test_compiled_patch_ids_equal_the_numpy_numbering(monkeypatch):
+    """patch_ids numbers the patches as the NumPy steps do (components of same-lift
+    regions on one face or adjacent faces, largest total first, near-equal totals in
+    the order of their first regions): random regions on an icosphere, with exact ties
+    and totals within the tie bound (fixed seeds)."""
+    poly = Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05))
+    fa = poly.face_arrays
+    rng = np.random.default_rng(31)
+    patches = 0
+    for trial in range(200):
+        n = int(rng.integers(1, 120))
+        face = np.sort(rng.integers(0, poly.n_faces, n))
+        lift_id = rng.integers(0, len(reg.LIFT_SETS), n)
+        area = rng.choice([1e-4, 2e-4, 1e-4 * (1 + 1e-11)], n) if trial % 2 else rng.random(n)
+        got = reg._patch_ids(fa, face, lift_id, area)
+        monkeypatch.setenv("HANDGRASP_JIT", "0")
+        want = reg._patch_ids(fa, face, lift_id, area)
+        monkeypatch.delenv("HANDGRASP_JIT")
+        np.testing.assert_array_equal(got, want)
+        patches += int(want.max()) + 1
+    assert patches > 2000
+
+
+@pytest.mark.skipif(reg.compiled("_sets_jit") is None, reason="numba is not installed")
+def test_gathered_samples_are_the_stores_ranges():
+    """The compiled copy of a sample store's ranges is the NumPy gather (expand_ranges
+    and indexing): the same points, faces in the order asked, and their starts."""
+    kernel = reg.compiled("_sets_jit")
+    poly = objects.get("pentakis60")
+    tol = reg.DEFAULT_TOLERANCE * poly.size
+    store = reg._SampleStore(poly.n_faces)
+    rng = np.random.default_rng(41)
+    for _ in range(20):
+        faces = np.sort(rng.choice(poly.n_faces, int(rng.integers(1, 30)), replace=False))
+        rows, uv, xyz = store.get(poly.face_arrays, faces, tol)
+        guv, gxyz, start = kernel.gather_ranges(
+            store.uv, store.xyz, store.start[faces], store.count[faces]
+        )
+        assert guv.tobytes() == uv.tobytes() and gxyz.tobytes() == xyz.tobytes()
+        np.testing.assert_array_equal(start, np.searchsorted(rows, np.arange(len(faces) + 1)))
