@@ -1120,7 +1120,7 @@ def set_member(
     return out
 
 
-@_jit
+@jit_with(inline="always")  # as a call, its seven arrays cost more than the test
 def _member1(
     kind: np.ndarray,
     apex: np.ndarray,

@@ -14,14 +14,16 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit
+from handgrasp._fc3_jit import _jit, jit_with
 
 # Kinds of :mod:`handgrasp.region_sets` (CONE, RAY, LINE, CHAIN).
 _CONE, _RAY, _LINE, _CHAIN = 0, 1, 2, 3
 _WIDTH = 35  # region_sets.CHAIN_WIDTH: three cones of 11 numbers, then (t_min, t_max)
 
 
-@_jit
+# The two writers are inlined where they are called: as calls, passing their many
+# arrays cost more than the writes (three times the set-up's time on pentakis60).
+@jit_with(inline="always")
 def _set_row(
     fill: bool,
     r: int,
@@ -52,7 +54,7 @@ def _set_row(
     other[r, 0], other[r, 1], other[r, 2] = o0, o1, o2
 
 
-@_jit
+@jit_with(inline="always")
 def _set_cert(
     fill: bool,
     k: int,
@@ -279,7 +281,8 @@ def _pass(
                             if j != at:
                                 cone += 1
                         row[33], row[34] = t0, t1
-                        chain[ch] = row
+                        for i in range(_WIDTH):
+                            chain[ch, i] = row[i]
                     _set_row(
                         fill, r, kind, face, apex, axis, other, sense, chain_of,
                         _CHAIN, f, zero, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
@@ -319,7 +322,8 @@ def _pass(
                         1.0,
                     )
                     row[33], row[34] = 0.0, 1.0
-                    chain[ch] = row
+                    for i in range(_WIDTH):
+                        chain[ch, i] = row[i]
                 _set_row(
                     fill, r, kind, face, apex, axis, other, sense, chain_of,
                     _CHAIN, f, zero, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
