@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import tempfile
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,15 +55,35 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
             "the file exists and was not written by handgrasp; choose another path "
             "or pass --force to replace it",
         )
-    try:
-        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputFileError(
-            str(p), f"the folder {str(parent)!r} is not writable ({_reason(exc)})"
-        ) from None
+    with _interrupts_held():  # a Ctrl-C now would leave the probe behind
+        try:
+            fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
+        except OSError as exc:
+            raise OutputFileError(
+                str(p), f"the folder {str(parent)!r} is not writable ({_reason(exc)})"
+            ) from None
+        try:
+            os.close(fd)
+        finally:
+            _unlink(probe)
     return p
+
+
+@contextlib.contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) back while a few file operations run: it is delivered, and
+    raises, right after them. POSIX main thread only; elsewhere nothing is held (the
+    callers also clean up on any exception)."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
+        threading.main_thread()
+    ):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def check_output_paths(
@@ -110,21 +133,24 @@ def write_all(texts: Sequence[tuple[Path, str]]) -> None:
     temps: list[tuple[str, Path]] = []
     placed: list[Path] = []
     current: Path | None = None
-    try:
-        for path, text in texts:
-            current = path
-            temps.append((_write_temp(path, text), path))
-        for tmp, path in temps:
-            current = path
-            os.replace(tmp, path)
-            placed.append(path)
-    except OSError as exc:
-        for tmp, path in temps:
-            if path not in placed:
-                _unlink(tmp)
-        for path in placed:
-            _unlink(path)
-        raise OutputFileError(str(current), _reason(exc)) from None
+    with _interrupts_held():
+        try:
+            for path, text in texts:
+                current = path
+                temps.append((_write_temp(path, text), path))
+            for tmp, path in temps:
+                current = path
+                os.replace(tmp, path)
+                placed.append(path)
+        except BaseException as exc:  # OS errors, and an interrupt where none is held
+            for tmp, path in temps:
+                if path not in placed:
+                    _unlink(tmp)
+            for path in placed:
+                _unlink(path)
+            if isinstance(exc, OSError):
+                raise OutputFileError(str(current), _reason(exc)) from None
+            raise
 
 
 def _parent(p: Path) -> Path:

@@ -143,3 +143,58 @@ def test_a_process_started_with_ctrl_c_ignored_keeps_it_ignored():
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_during_the_output_probe_or_writes_lands_after_them(tmp_path, default_sigint):
+    """A Ctrl-C that arrives while the output folder is probed or the outputs are
+    renamed into place is held back and raised right after: no probe or temporary
+    file is left, and the outputs land whole (as in the Ctrl-C test above, where the
+    retried interrupt once hit the probe)."""
+    real_close, real_replace = os.close, os.replace
+    fired = []
+
+    def close_then_interrupt(fd):
+        real_close(fd)
+        if not fired:
+            fired.append("probe")
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(_io.os, "close", close_then_interrupt)
+        with pytest.raises(KeyboardInterrupt):
+            _io.check_output_path(tmp_path / "plan.json")
+            time.sleep(1.0)  # not reached: the held interrupt is raised on leaving
+    assert fired == ["probe"] and list(tmp_path.iterdir()) == []
+
+    def replace_then_interrupt(src, dst):
+        real_replace(src, dst)
+        if len(fired) == 1:
+            fired.append("write")
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(_io.os, "replace", replace_then_interrupt)
+        with pytest.raises(KeyboardInterrupt):
+            _io.write_all([(tmp_path / "a.json", "{}"), (tmp_path / "b.html", "<p>")])
+    assert fired == ["probe", "write"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.html"]
+    assert (tmp_path / "b.html").read_text() == "<p>"
+
+
+def test_an_interrupt_raised_inside_the_writes_leaves_nothing(tmp_path):
+    """Where the interrupt is not held (a raised KeyboardInterrupt, another thread),
+    the temporary files and the outputs already renamed are removed."""
+    real_replace = os.replace
+    calls = []
+
+    def replace_once_then_raise(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(_io.os, "replace", replace_once_then_raise)
+        with pytest.raises(KeyboardInterrupt):
+            _io.write_all([(tmp_path / "a.json", "{}"), (tmp_path / "b.html", "<p>")])
+    assert len(calls) == 2 and list(tmp_path.iterdir()) == []
