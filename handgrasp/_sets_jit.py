@@ -1473,25 +1473,76 @@ def distances_to_rings(
     n = geom.shape[0]
     out = np.empty(n)
     for i in range(n):
-        g = geom[i]
-        px, py = pts[i, 0], pts[i, 1]
-        odd = False
-        best = math.inf
-        for k in range(geom_ring[g], geom_ring[g + 1]):
-            for v in range(ring_start[k], ring_start[k + 1] - 1):
-                x0, y0 = xy[v, 0], xy[v, 1]
-                x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
-                if _crosses(px, py, x0, y0, x1, y1):
-                    odd = not odd
-                ex, ey = x1 - x0, y1 - y0
-                dx, dy = px - x0, py - y0
-                ee = ex * ex + ey * ey
-                t = 0.0
-                if ee > 0.0:
-                    t = min(max((dx * ex + dy * ey) / ee, 0.0), 1.0)
-                qx, qy = dx - t * ex, dy - t * ey
-                best = min(best, qx * qx + qy * qy)
-        out[i] = 0.0 if odd else math.sqrt(best)
+        out[i] = _distance1(xy, ring_start, geom_ring, geom[i], pts[i, 0], pts[i, 1])
+    return out
+
+
+@_jit
+def _distance1(
+    xy: np.ndarray, ring_start: np.ndarray, geom_ring: np.ndarray, g: int, px: float, py: float
+) -> float:
+    """:func:`distances_to_rings` of one point (px, py) and geometry ``g``."""
+    odd = False
+    best = math.inf
+    for k in range(geom_ring[g], geom_ring[g + 1]):
+        for v in range(ring_start[k], ring_start[k + 1] - 1):
+            x0, y0 = xy[v, 0], xy[v, 1]
+            x1, y1 = xy[v + 1, 0], xy[v + 1, 1]
+            if _crosses(px, py, x0, y0, x1, y1):
+                odd = not odd
+            ex, ey = x1 - x0, y1 - y0
+            dx, dy = px - x0, py - y0
+            ee = ex * ex + ey * ey
+            t = 0.0
+            if ee > 0.0:
+                t = min(max((dx * ex + dy * ey) / ee, 0.0), 1.0)
+            qx, qy = dx - t * ex, dy - t * ey
+            best = min(best, qx * qx + qy * qy)
+    return 0.0 if odd else math.sqrt(best)
+
+
+@_jit
+def disks_meet_faces(
+    faces: np.ndarray,
+    apex: np.ndarray,
+    sign: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    bounds: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    tan_a: float,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+) -> np.ndarray:
+    """``regions.disk_meets_faces`` row by row, in its arithmetic: the height ``h`` of
+    face ``faces[i]``'s plane above ``apex[i]`` along ``sign[i] n``, the foot in the
+    face's frame (sums as ``_dot3``), the box test, the enclosing circle (``centres``
+    in the frames, ``radii``) and, where it leaves the answer open, the distance to
+    the face's rings (``xy, ring_start, geom_ring`` of every face)."""
+    m = faces.shape[0]
+    out = np.zeros(m, dtype=np.bool_)
+    for i in range(m):
+        f = faces[i]
+        ax, ay, az = apex[i, 0], apex[i, 1], apex[i, 2]
+        h = sign[i] * (offsets[f] - _dot3(normals[f, 0], normals[f, 1], normals[f, 2], ax, ay, az))
+        radius = h * tan_a
+        dx, dy, dz = ax - origins[f, 0], ay - origins[f, 1], az - origins[f, 2]
+        fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
+        fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
+        gx = _np_max(_np_max(bounds[f, 0] - fu, 0.0), fu - bounds[f, 2])
+        gy = _np_max(_np_max(bounds[f, 1] - fv, 0.0), fv - bounds[f, 3])
+        if not (h > 0.0 and gx * gx + gy * gy < radius * radius):
+            continue
+        cu, cv = fu - centres[f, 0], fv - centres[f, 1]
+        gap = math.sqrt(cu * cu + cv * cv)
+        if gap + radii[f] < radius:
+            out[i] = True
+        elif gap - radii[f] < radius:
+            out[i] = _distance1(xy, ring_start, geom_ring, f, fu, fv) < radius
     return out
 
 

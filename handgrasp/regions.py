@@ -387,10 +387,20 @@ def disk_meets_faces(
     apex = np.asarray(apex, dtype=float)
     if apex.shape != (len(faces), 3):
         apex = np.broadcast_to(apex, (len(faces), 3))
+    kernel = compiled("_sets_jit")
+    if kernel is not None and len(faces):
+        return kernel.disks_meet_faces(  # type: ignore[no-any-return]
+            np.ascontiguousarray(faces, dtype=np.int64), np.ascontiguousarray(apex),
+            np.ascontiguousarray(np.broadcast_to(sign, len(faces)), dtype=float), fa.normals,
+            fa.offsets, fa.origins, fa.axes, fa.bounds, _face_centres_uv(fa), fa.radii,
+            math.tan(alpha), *_face_rings(fa),
+        )  # fmt: skip
     nrm = fa.normals[faces]
-    h = sign * (fa.offsets[faces] - np.einsum("ij,ij->i", nrm, apex))
+    h = sign * (fa.offsets[faces] - rs_._dot3(nrm, apex))
     radius = h * math.tan(alpha)
-    foot = fa.to_plane(faces, apex)
+    # The foot in the face's frame, summed as the kernel sums (fa.to_plane's einsum
+    # sums in this order on x86-64).
+    foot = rs_._dot3((apex - fa.origins[faces])[:, None, :], fa.axes[faces])
     b = fa.bounds[faces]
     # max(lo - x, 0, x - hi) in that order (np.maximum.reduce of the three, without the stack).
     dx = np.maximum(np.maximum(b[:, 0] - foot[:, 0], 0.0), foot[:, 0] - b[:, 2])

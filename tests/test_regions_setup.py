@@ -256,3 +256,30 @@ def test_gathered_samples_are_the_stores_ranges():
         )
         assert guv.tobytes() == uv.tobytes() and gxyz.tobytes() == xyz.tobytes()
         np.testing.assert_array_equal(start, np.searchsorted(rows, np.arange(len(faces) + 1)))
+
+
+@pytest.mark.skipif(reg.compiled("_sets_jit") is None, reason="numba is not installed")
+def test_compiled_disk_tests_equal_the_numpy_path(monkeypatch):
+    """disks_meet_faces answers as the NumPy disk test on every (face, apex, sign): apexes
+    around the built-ins (non-convex faces included) at random, the face's enclosing
+    circle deciding some and the ring distances others; both answers occur."""
+    rng = np.random.default_rng(43)
+    answers = np.zeros(2, dtype=int)
+    for name in objects.names():
+        poly = objects.get(name)
+        fa = poly.face_arrays
+        n = 4000
+        faces = rng.integers(0, poly.n_faces, n)
+        apex = fa.centres[faces] + rng.normal(scale=0.6 * poly.size, size=(n, 3))
+        sign = rng.choice([1.0, -1.0], n)
+        for alpha in (0.2, math.atan(0.36), 1.2):
+            got = reg.disk_meets_faces(fa, faces, apex, sign, alpha)
+            one = reg.disk_meets_faces(fa, faces, apex, 1.0, alpha)
+            monkeypatch.setenv("HANDGRASP_JIT", "0")
+            want = reg.disk_meets_faces(fa, faces, apex, sign, alpha)
+            want_one = reg.disk_meets_faces(fa, faces, apex, 1.0, alpha)
+            monkeypatch.delenv("HANDGRASP_JIT")
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(one, want_one)
+            answers += np.bincount(want.astype(int), minlength=2)
+    assert (answers > 1000).all(), answers
