@@ -25,6 +25,9 @@ import numpy as np
 from handgrasp._fc3 import ALPHA_MAX, COLLINEAR_TOL, ITP_KAPPA1, ITP_SLACK_STEPS
 from handgrasp.exceptions import KernelCompileWarning
 
+#: Kernels compiled without a disk cache (no writable cache folder): each process compiles them.
+_UNCACHED: list[str] = []
+
 
 def jit_with(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """``numba.njit(cache=True, nogil=True, **options)``, uncached where no cache can be written."""
@@ -35,6 +38,7 @@ def jit_with(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any
         except RuntimeError:
             # No writable cache folder anywhere (read-only install, no user cache,
             # no NUMBA_CACHE_DIR): compile once per process instead.
+            _UNCACHED.append(fn.__name__)
             return numba.njit(nogil=True, **options)(fn)  # type: ignore[no-any-return]
 
     return wrap
@@ -66,10 +70,17 @@ class _FirstCompile(numba.core.event.Listener):
             ("numba", "handgrasp", "contextlib")
         ):
             level, frame = level + 1, frame.f_back
+        if _UNCACHED:
+            how = (
+                "in every process, as no cache folder is writable (set NUMBA_CACHE_DIR to a "
+                "writable folder to compile them once)"
+            )
+        else:
+            how = "once, as they are cached on disk"
         warnings.warn(
-            "handgrasp is compiling its numba kernels for this machine: once, as they are "
-            "cached on disk, but this first call can take a minute or two (set "
-            "HANDGRASP_JIT=0 to use the NumPy paths instead)",
+            f"handgrasp is compiling its numba kernels for this machine: {how}, but this "
+            "first call can take a minute or two (set HANDGRASP_JIT=0 to use the NumPy "
+            "paths instead)",
             KernelCompileWarning,
             stacklevel=level + 1,
         )

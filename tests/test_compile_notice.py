@@ -40,3 +40,15 @@ def test_a_compile_warns_once_and_a_cached_load_does_not(tmp_path):
     assert "<string>:3" in first.stderr, first.stderr
     again = _run(tmp_path)
     assert "KernelCompileWarning" not in again.stderr, again.stderr
+
+
+def test_without_a_writable_cache_the_notice_says_every_process_compiles(tmp_path):
+    """Where no cache folder could be written (kernels built uncached), the notice says
+    that each process compiles them, and how to give numba a folder."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=str(ROOT))
+    env.pop("HANDGRASP_JIT", None)
+    script = "import handgrasp._fc3_jit as j\nj._UNCACHED.append('a kernel')\n" + SCRIPT
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    )
+    assert "in every process" in out.stderr and "NUMBA_CACHE_DIR" in out.stderr, out.stderr
