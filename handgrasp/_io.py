@@ -55,7 +55,7 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
             "the file exists and was not written by handgrasp; choose another path "
             "or pass --force to replace it",
         )
-    with _interrupts_held():  # a Ctrl-C now would leave the probe behind
+    with _interrupts_held():  # a Ctrl-C in here would leave the probe behind
         try:
             fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
         except OSError as exc:
@@ -71,19 +71,30 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
 
 @contextlib.contextmanager
 def _interrupts_held() -> Iterator[None]:
-    """Hold Ctrl-C (SIGINT) back while a few file operations run: it is delivered, and
-    raises, right after them. POSIX main thread only; elsewhere nothing is held (the
-    callers also clean up on any exception)."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
-        threading.main_thread()
-    ):
+    """Hold Ctrl-C back while a few file operations run: a SIGINT that arrives meanwhile
+    is recorded and handed to the previous handler right after them (so it raises
+    there). Python runs signal handlers in the main thread whichever thread the signal
+    reaches, so the handler is swapped there; elsewhere, or where the handler was not
+    set from Python, nothing is held (the callers also clean up on any exception)."""
+    previous = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or previous is None:
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    caught: list[Any] = []
+
+    def hold(signum: int, frame: Any) -> None:
+        caught.append(frame)
+
+    signal.signal(signal.SIGINT, hold)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            if callable(previous):
+                previous(signal.SIGINT, caught[0])
+            elif previous == signal.SIG_DFL:
+                os.kill(os.getpid(), signal.SIGINT)
 
 
 def check_output_paths(

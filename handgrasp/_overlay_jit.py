@@ -168,6 +168,14 @@ def graph_components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
     parent = np.arange(n)
     for e in range(s.shape[0]):
         _join(parent, s[e], d[e])
+    return _labels(parent)[0]
+
+
+@_jit
+def _labels(parent: np.ndarray) -> tuple[np.ndarray, int]:
+    """Component labels of a union-find whose roots are their components' lowest nodes,
+    numbered in the order of those nodes; and the number of components."""
+    n = parent.shape[0]
     label = np.empty(n, dtype=np.int64)
     n_comp = 0
     for x in range(n):
@@ -177,7 +185,7 @@ def graph_components(n: int, s: np.ndarray, d: np.ndarray) -> np.ndarray:
             n_comp += 1
         else:
             label[x] = label[r]
-    return label
+    return label, n_comp
 
 
 @_jit
@@ -237,15 +245,7 @@ def patch_ids(
             a, b = first[adjacency[e, 0], lid], first[adjacency[e, 1], lid]
             if a >= 0 and b >= 0:
                 _join(parent, a, b)
-    label = np.empty(n, dtype=np.int64)
-    n_comp = 0
-    for x in range(n):
-        r = _root(parent, x)
-        if r == x:
-            label[x] = n_comp
-            n_comp += 1
-        else:
-            label[x] = label[r]
+    label, n_comp = _labels(parent)
     total = np.zeros(n_comp)
     for k in range(n):
         total[label[k]] += area[k]

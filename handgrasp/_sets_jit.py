@@ -1180,16 +1180,37 @@ def holds_faces(
     cos2 = cos_a * cos_a
     for i in range(n):
         f = faces[i]
-        full = True
-        for v in range(ring_start[f], ring_start[f + 1]):
-            if not _member1(
-                kind, apex, axis, other, sense, chain, chain_of, rows[i],
-                ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
-            ):  # fmt: skip
-                full = False
-                break
-        out[i] = full
+        out[i] = _holds_ring(
+            kind, apex, axis, other, sense, chain, chain_of, rows[i], ring_points,
+            ring_start[f], ring_start[f + 1], cos_a, cos2,
+        )  # fmt: skip
     return out
+
+
+@jit_with(inline="always")
+def _holds_ring(
+    kind: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+    r: int,
+    ring_points: np.ndarray,
+    v0: int,
+    v1: int,
+    cos_a: float,
+    cos2: float,
+) -> bool:
+    """Whether set ``r`` holds the points ``ring_points[v0:v1]`` (stops at the first out)."""
+    for v in range(v0, v1):
+        if not _member1(
+            kind, apex, axis, other, sense, chain, chain_of, r,
+            ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
+        ):  # fmt: skip
+            return False
+    return True
 
 
 @_jit
@@ -1268,14 +1289,9 @@ def classify_rows(
             out = plane_out or (k == 1 and not any_active)
         if out:
             continue
-        full = True
-        for v in range(v0, v1):
-            if not _member1(
-                kind, apex, axis, other, sense, chain, chain_of, r,
-                ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
-            ):  # fmt: skip
-                full = False
-                break
+        full = _holds_ring(
+            kind, apex, axis, other, sense, chain, chain_of, r, ring_points, v0, v1, cos_a, cos2
+        )
         status[i] = 2 if full else 1
     return status
 
