@@ -611,6 +611,31 @@ def half_planes(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return normals[rows], active[rows]
 
 
+def half_plane_table(table: SetTable, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The half-planes the compiled kernels read for ``rows``: (normals, active, the index
+    of each row's in them). On a table small enough to cache, its cached planes of every
+    row, indexed by the rows themselves; else the planes of ``rows``, in order."""
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    if table.n <= _PLANES_CACHE_ROWS:
+        half_planes(table, rows[:0])  # every row's, once per table
+        normals, active = table.planes  # type: ignore[misc]
+        return normals, active, rows
+    normals, active = _half_planes(table, rows)
+    return normals, active, np.arange(len(rows))
+
+
+def half_plane_lines(
+    table: SetTable, fa: FaceArrays, rows: np.ndarray, normals: np.ndarray
+) -> np.ndarray:
+    """The half-planes ``normals`` (m, 3, 3) of RAY / LINE ``rows`` as lines (a_u, a_v, b)
+    of their faces' frames, ``a . uv + b > 0``, (m, 3, 3): m . (origin + uv A - apex) > 0
+    is (A m) . uv + m . (origin - apex) > 0, summed as :func:`_dot3`."""
+    f = table.face[rows]
+    a_uv = _dot3(fa.axes[f][:, None, :, :], normals[:, :, None, :])
+    b = _dot3(normals, (fa.origins[f] - table.apex[rows])[:, None, :])
+    return np.concatenate([a_uv, b[..., None]], axis=-1)
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross products of (n, 3) arrays (``np.cross`` without its overhead)."""
     out = np.empty_like(a)
@@ -715,13 +740,7 @@ def _classify_compiled(
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     for lo in range(0, len(rows), _CHUNK // 4):
         r = rows[lo : lo + _CHUNK // 4]
-        if table.n <= _PLANES_CACHE_ROWS:
-            half_planes(table, r[:0])  # every row's, once per table
-            normals, active = table.planes  # type: ignore[misc]
-            plane_of = r
-        else:
-            normals, active = _half_planes(table, r)
-            plane_of = np.arange(len(r))
+        normals, active, plane_of = half_plane_table(table, r)
         status[lo : lo + len(r)] = kernel.classify_rows(
             table.kind, table.face, table.apex, table.axis, table.other, table.sense,
             table.chain, table.chain_of, r, _cone_bound(table, fa, r), normals, active,
@@ -1170,27 +1189,17 @@ def inner_polygons(
     kernel = _chain_kernel()
     if len(flat) and kernel is not None:
         # The lines and vertices below, row by row in the same arithmetic.
-        if table.n <= _PLANES_CACHE_ROWS:
-            half_planes(table, rows[:0])  # every row's, once per table
-            normals, active = table.planes  # type: ignore[misc]
-            plane_of = rows[flat]
-        else:
-            normals, active = half_planes(table, rows[flat])
-            plane_of = np.arange(len(flat))
+        normals, active, plane_of = half_plane_table(table, rows[flat])
         hr, huv = kernel.flat_set_points(
             table.kind, table.apex, rows[flat].astype(np.int64), faces[flat].astype(np.int64),
-            normals, active, plane_of.astype(np.int64), fa.origins, fa.axes,
+            normals, active, plane_of, fa.origins, fa.axes,
             np.ascontiguousarray(lo[flat]), np.ascontiguousarray(hi[flat]),
         )  # fmt: skip
         pr.append(flat[hr])
         puv.append(huv)
     elif len(flat):
         normals, active = half_planes(table, rows[flat])
-        f = faces[flat]
-        # m . (origin + uv A - apex) > 0  ->  (A m) . uv + m . (origin - apex) > 0
-        a_uv = _dot3(fa.axes[f][:, None, :, :], normals[:, :, None, :])
-        b = _dot3(normals, (fa.origins[f] - table.apex[rows[flat]])[:, None, :])
-        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        lines = half_plane_lines(table, fa, rows[flat], normals)
         # RAY rows without tangent planes have an empty polyhedral part.
         has = ~((kind[flat] == RAY) & ~active.any(axis=1))
         hr, huv = _half_plane_points(lines[has], active[has], lo[flat][has], hi[flat][has])

@@ -402,9 +402,7 @@ def test_compiled_half_plane_vertices_equal_the_numpy_path(monkeypatch):
         rows = np.flatnonzero((table.kind == rs.RAY) | (table.kind == rs.LINE))
         normals, active = rs.half_planes(table, rows)
         f = table.face[rows]
-        a_uv = np.einsum("mkj,mij->mik", fa.axes[f], normals)
-        b = np.einsum("mij,mj->mi", normals, fa.origins[f] - table.apex[rows])
-        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        lines = rs.half_plane_lines(table, fa, rows, normals)
         lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
         monkeypatch.delenv("HANDGRASP_JIT", raising=False)
         fr, fuv = rs._half_plane_points(lines, active, lo, hi)
@@ -431,9 +429,7 @@ def test_fused_flat_set_points_are_the_numpy_lines_and_points(monkeypatch):
         normals, active = rs.half_planes(table, rows)
         f = table.face[rows]
         lo, hi = fa.bounds[f, :2] - 2 * tol, fa.bounds[f, 2:] + 2 * tol
-        a_uv = rs._dot3(fa.axes[f][:, None, :, :], normals[:, :, None, :])
-        b = rs._dot3(normals, (fa.origins[f] - table.apex[rows])[:, None, :])
-        lines = np.concatenate([a_uv, b[..., None]], axis=-1)
+        lines = rs.half_plane_lines(table, fa, rows, normals)
         has = ~((table.kind[rows] == rs.RAY) & ~active.any(axis=1))
         monkeypatch.setenv("HANDGRASP_JIT", "0")
         sr, suv = rs._half_plane_points(lines[has], active[has], lo[has], hi[has])
