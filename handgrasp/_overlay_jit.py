@@ -23,7 +23,13 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit
+from handgrasp._fc3_jit import jit_with
+from handgrasp._sets_jit import _before
+
+#: The kernels divide as NumPy does (inf or nan, no ZeroDivisionError): the NumPy
+#: paths they equal do the same, and without the raising branches numba's refcount
+#: pruning can drop the arrays' atomic reference counts around calls and loops.
+_jit = jit_with(error_model="numpy")
 
 #: Crossings within this fraction of an edge's length from its end count as at it.
 _END = 1e-9
@@ -81,13 +87,17 @@ def _label(
     if not completion:  # triple c held by the R_i of the two other i
         held = (6 if r0 else 0) | (5 if r1 else 0) | (3 if r2 else 0)
     li = lift_of_bits[held]
+    # The table read once, before the branches: an array last read on several paths
+    # costs two atomic reference counts per call (numba's pruning leaves them).
+    lj = max(li, 0)
+    p0, p1, p2 = paper_in[lj, 0], paper_in[lj, 1], paper_in[lj, 2]
     if li < 0:
         return -1
-    if paper_in[li, 0] and r0:
+    if p0 and r0:
         return 4 * li
-    if paper_in[li, 1] and r1:
+    if p1 and r1:
         return 4 * li + 1
-    if paper_in[li, 2] and r2:
+    if p2 and r2:
         return 4 * li + 2
     return 4 * li + 3 if completion else -1
 
@@ -186,12 +196,6 @@ def _labels(parent: np.ndarray) -> tuple[np.ndarray, int]:
         else:
             label[x] = label[r]
     return label, n_comp
-
-
-@_jit
-def _before(a: float, b: float) -> bool:
-    """numba's sort order of floats: ascending, NaN last."""
-    return a < b or (math.isnan(b) and not math.isnan(a))
 
 
 #: numba's ``np.argsort`` (quicksort) sorts fewer elements than this by insertion.
@@ -871,15 +875,20 @@ def convex_face_regions(
                 for r2 in range(n_ring):
                     if r2 == r or owner[r2] == r:
                         need_v += ring_s[r2 + 1] - ring_s[r2]
-                out_xy = _grow(out_xy, need_v)
-                p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
-                p_area = _grow(p_area, np_out + 1)
+                # Grown only when full: a call returning the same array costs its counts.
+                if need_v > out_xy.shape[0]:
+                    out_xy = _grow(out_xy, need_v)
+                if np_out + 1 > p_face.shape[0]:
+                    p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
+                    p_area = _grow(p_area, np_out + 1)
                 for r3 in range(-1, n_ring):  # the outer ring, then its holes
                     r2 = r if r3 < 0 else r3
                     if r3 >= 0 and owner[r3] != r:
                         continue
-                    out_rs = _grow(out_rs, nr_out + 2)
-                    out_rp = _grow(out_rp, nr_out + 1)
+                    if nr_out + 2 > out_rs.shape[0]:
+                        out_rs = _grow(out_rs, nr_out + 2)
+                    if nr_out + 1 > out_rp.shape[0]:
+                        out_rp = _grow(out_rp, nr_out + 1)
                     for q in range(ring_s[r2], ring_s[r2 + 1]):
                         out_xy[nv_out, 0] = xs[ring_v[q]]
                         out_xy[nv_out, 1] = ys[ring_v[q]]

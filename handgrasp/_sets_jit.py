@@ -13,12 +13,21 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit, jit_with
+from handgrasp._fc3_jit import jit_with
+
+#: The kernels divide as NumPy does (inf or nan, no ZeroDivisionError): the NumPy
+#: paths they equal do the same, and without the raising branches numba's refcount
+#: pruning can drop the arrays' atomic reference counts around calls and loops.
+_jit = jit_with(error_model="numpy")
+#: Small tests inlined where they are called (in numba's IR): a call to a kernel
+#: function is checked for an exception on return, and that branch keeps the
+#: caller's arrays' reference counts, one atomic pair per array and call.
+_inline = jit_with(inline="always", error_model="numpy")
 
 _CHAIN_CONES = 3
 
 
-@_jit
+@_inline
 def _interval(
     w0x: float,
     w0y: float,
@@ -59,35 +68,50 @@ def _interval(
     return math.inf, -math.inf
 
 
-@_jit
-def _in_chain(c: np.ndarray, px: float, py: float, pz: float, cos2: float) -> bool:
-    """Whether the point (px, py, pz) is in the chain set of row ``c``."""
-    width = c.shape[0]
-    lo = c[width - 2]
-    hi = c[width - 1]
+@_inline
+def _in_chain(chain: np.ndarray, row: int, px: float, py: float, pz: float, cos2: float) -> bool:
+    """Whether the point (px, py, pz) is in the chain set ``chain[row]``.
+
+    The table and a row number, not a row view, and one way out of the loop: a
+    view or a second exit costs an atomic reference count per call (numba's
+    refcount pruning leaves them), more than the test on a few cones.
+    """
+    width = chain.shape[1]
+    lo = chain[row, width - 2]
+    hi = chain[row, width - 1]
     for j in range(_CHAIN_CONES):
-        if not lo < hi:
-            break
-        b = 11 * j
-        s, g = c[b + 3], c[b + 7]
-        a, t = _interval(
-            c[b] + s * px, c[b + 1] + s * py, c[b + 2] + s * pz,
-            c[b + 4] + g * px, c[b + 5] + g * py, c[b + 6] + g * pz,
-            c[b + 8], c[b + 9], c[b + 10], cos2,
-        )  # fmt: skip
-        lo = max(lo, a)
-        hi = min(hi, t)
+        if lo < hi:  # once empty, the interval stays empty
+            b = 11 * j
+            s, g = chain[row, b + 3], chain[row, b + 7]
+            a, t = _interval(
+                chain[row, b] + s * px, chain[row, b + 1] + s * py, chain[row, b + 2] + s * pz,
+                chain[row, b + 4] + g * px, chain[row, b + 5] + g * py,
+                chain[row, b + 6] + g * pz, chain[row, b + 8], chain[row, b + 9],
+                chain[row, b + 10], cos2,
+            )  # fmt: skip
+            lo = max(lo, a)
+            hi = min(hi, t)
     return lo < hi
 
 
-@_jit
+@_inline
 def _in_chain_uv(
-    c: np.ndarray, o: np.ndarray, a: np.ndarray, u: float, v: float, cos2: float
+    chain: np.ndarray,
+    row: int,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    f: int,
+    u: float,
+    v: float,
+    cos2: float,
 ) -> bool:
-    """:func:`_in_chain` of the point (u, v) of the face plane with origin o and frame a."""
+    """:func:`_in_chain` of the point (u, v) of face ``f``'s plane (frame ``origins[f]``,
+    ``axes[f]``)."""
     return _in_chain(
-        c, o[0] + (u * a[0, 0] + v * a[1, 0]), o[1] + (u * a[0, 1] + v * a[1, 1]),
-        o[2] + (u * a[0, 2] + v * a[1, 2]), cos2,
+        chain, row,
+        origins[f, 0] + (u * axes[f, 0, 0] + v * axes[f, 1, 0]),
+        origins[f, 1] + (u * axes[f, 0, 1] + v * axes[f, 1, 1]),
+        origins[f, 2] + (u * axes[f, 0, 2] + v * axes[f, 1, 2]), cos2,
     )  # fmt: skip
 
 
@@ -97,7 +121,7 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
     n = x.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     for i in range(n):
-        out[i] = _in_chain(chain[rows[i]], x[i, 0], x[i, 1], x[i, 2], cos2)
+        out[i] = _in_chain(chain, rows[i], x[i, 0], x[i, 1], x[i, 2], cos2)
     return out
 
 
@@ -155,7 +179,7 @@ def chain_sample_tests(
             du, dv = uv[s, 0] - disk[o, 0], uv[s, 1] - disk[o, 1]
             if du * du + dv * dv > r2:
                 continue
-        if _in_chain(chain[chain_rows[o]], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
+        if _in_chain(chain, chain_rows[o], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
             inside[i] = True
             chain_cov[b + t] = True
     for i in range(n):
@@ -335,7 +359,7 @@ def chain_radii(
     for i in range(n):
         f = faces[i]
         out[i] = _chain_radius(
-            chain[rows[i]], origins[f], axes[f], centre[i, 0], centre[i, 1], ang[i],
+            chain, rows[i], origins, axes, f, centre[i, 0], centre[i, 1], ang[i],
             lo[i, 0], lo[i, 1], hi[i, 0], hi[i, 1], cos2, tol, split, rounds,
         )  # fmt: skip
     return out
@@ -343,9 +367,11 @@ def chain_radii(
 
 @_jit
 def _chain_radius(
-    c: np.ndarray,
-    o: np.ndarray,
-    a: np.ndarray,
+    chain: np.ndarray,
+    row: int,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    f: int,
     cu: float,
     cv: float,
     ang: float,
@@ -358,7 +384,11 @@ def _chain_radius(
     split: int,
     rounds: int,
 ) -> float:
-    """One ray of :func:`chain_radii` (chain row ``c``, face frame ``o``, ``a``)."""
+    """One ray of :func:`chain_radii` (chain ``chain[row]``, on face ``f``).
+
+    Written with one way out (flags where a search would break), as
+    :func:`_in_chain` is, so that its arrays cost no reference counts.
+    """
     eu, ev = math.cos(ang), math.sin(ang)
     r_box = math.inf
     if eu > 0:
@@ -371,24 +401,26 @@ def _chain_radius(
         r_box = min(r_box, (lo_v - cv) / ev)
     r_box = max(r_box, 0.0)
     u, v = cu + r_box * eu, cv + r_box * ev
-    if _in_chain_uv(c, o, a, u, v, cos2):
-        return r_box
+    whole = _in_chain_uv(chain, row, origins, axes, f, u, v, cos2)
     r_lo, r_hi = 0.0, r_box
-    for _ in range(rounds):
-        if not r_hi - r_lo > 0.25 * tol:
-            break
-        width = r_hi - r_lo
-        new_lo, new_hi = r_lo, r_hi
-        for k in range(1, split):
-            r = r_lo + width * (k / split)
-            u, v = cu + r * eu, cv + r * ev
-            if _in_chain_uv(c, o, a, u, v, cos2):
-                new_lo = r
-            else:
-                new_hi = r
-                break
-        r_lo, r_hi = new_lo, new_hi
-    return r_lo
+    if not whole:
+        for _ in range(rounds):
+            # Once the bracket is narrow it stays as it is: the remaining rounds are idle.
+            if r_hi - r_lo > 0.25 * tol:
+                width = r_hi - r_lo
+                new_lo, new_hi = r_lo, r_hi
+                probing = True
+                for k in range(1, split):
+                    if probing:
+                        r = r_lo + width * (k / split)
+                        u, v = cu + r * eu, cv + r * ev
+                        if _in_chain_uv(chain, row, origins, axes, f, u, v, cos2):
+                            new_lo = r
+                        else:
+                            new_hi = r
+                            probing = False
+                r_lo, r_hi = new_lo, new_hi
+    return r_box if whole else r_lo
 
 
 @_jit
@@ -428,9 +460,8 @@ def chain_polygon_points(
     out_uv = np.empty((cap, 2))
     n_out = 0
     for j in range(m):
-        c = chain[rows[j]]
+        row = rows[j]
         f = faces[j]
-        o, a = origins[f], axes[f]
         c0, c1 = centre[j, 0], centre[j, 1]
         l0, l1, h0, h1 = lo[j, 0], lo[j, 1], hi[j, 0], hi[j, 1]
         k = n_rays[j]
@@ -442,8 +473,9 @@ def chain_polygon_points(
         for q in range(k):
             ang[q] = two_pi * q / k
             rad[q] = _chain_radius(
-                c, o, a, c0, c1, ang[q], l0, l1, h0, h1, cos2, tol, split, search_rounds
-            )
+                chain, row, origins, axes, f, c0, c1, ang[q], l0, l1, h0, h1, cos2, tol, split,
+                search_rounds,
+            )  # fmt: skip
             pid[q] = q
         n_id = k
         for _ in range(refine_rounds):
@@ -468,8 +500,9 @@ def chain_polygon_points(
                 mid_ang = math.atan2(dv, du) % two_pi
                 mid_r = math.sqrt(du * du + dv * dv)
                 b_r = _chain_radius(
-                    c, o, a, c0, c1, mid_ang, l0, l1, h0, h1, cos2, tol, split, search_rounds
-                )
+                    chain, row, origins, axes, f, c0, c1, mid_ang, l0, l1, h0, h1, cos2, tol,
+                    split, search_rounds,
+                )  # fmt: skip
                 if b_r - mid_r > tol:
                     add_a[added], add_r[added] = mid_ang, b_r
                     added += 1
@@ -501,7 +534,28 @@ def chain_polygon_points(
     return out_r[:n_out], out_uv[:n_out]
 
 
-@jit_with(error_model="numpy")
+@_inline
+def _before(a: float, b: float) -> bool:
+    """The order of numba's float sorts (``lt_floats``): ascending, NaN last."""
+    return a < b or (math.isnan(b) and not math.isnan(a))
+
+
+@_jit
+def _sort_three(key: np.ndarray, b: np.ndarray, c: np.ndarray, k: int) -> None:
+    """Sort ``key[:k]`` in place, stably, ``b[:k]`` and ``c[:k]`` along: the order of
+    ``np.argsort(key[:k], kind="mergesort")`` (a stable sort under numba's float order
+    has one result), by insertion, which on the nearly sorted angles of a refinement
+    round costs little and needs no arrays."""
+    for q in range(1, k):
+        kq, bq, cq = key[q], b[q], c[q]
+        w = q
+        while w > 0 and _before(kq, key[w - 1]):
+            key[w], b[w], c[w] = key[w - 1], b[w - 1], c[w - 1]
+            w -= 1
+        key[w], b[w], c[w] = kq, bq, cq
+
+
+@_inline
 def _conic_at1(
     j: int,
     th: float,
@@ -529,8 +583,9 @@ def _conic_at1(
     t = h[j] / ng
     u = a2[j, 0] + t * (ca * k2[j, 0] + sa * (c * b12[j, 0] + s * b22[j, 0]))
     v = a2[j, 1] + t * (ca * k2[j, 1] + sa * (c * b12[j, 1] + s * b22[j, 1]))
+    l0, l1, h0, h1 = lo[j, 0], lo[j, 1], hi[j, 0], hi[j, 1]  # read on every path
     ok = t > 0.0 and math.isfinite(t)
-    ok = ok and u >= lo[j, 0] and u <= hi[j, 0] and v >= lo[j, 1] and v <= hi[j, 1]
+    ok = ok and u >= l0 and u <= h0 and v >= l1 and v <= h1
     return u, v, ok
 
 
@@ -746,37 +801,35 @@ def conic_refine(
         for q in range(k):
             i = by_row[start[j] + q]
             th[q], pu[q], pv[q] = theta[i], uv[i, 0], uv[i, 1]
+        done = False  # a row's rounds end once nothing is added
         for _ in range(rounds):
-            order = np.argsort(th[:k], kind="mergesort")
-            th[:k], pu[:k], pv[:k] = th[:k][order], pu[:k][order], pv[:k][order]
-            added = 0
-            add_th = np.empty(k)
-            add_u = np.empty(k)
-            add_v = np.empty(k)
-            for i in range(k):
-                last = i == k - 1
-                nx = 0 if last else i + 1
-                th1 = th[nx] + (two_pi if last else 0.0)
-                mid = 0.5 * (th[i] + th1)
-                mu, mv, mok = _conic_at1(j, mid, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi)
-                cu, cv = pu[nx] - pu[i], pv[nx] - pv[i]
-                length = math.sqrt(cu * cu + cv * cv)
-                ou, ov = mu - pu[i], mv - pv[i]
-                dev = abs(cu * ov - cv * ou) / max(length, 1e-300)
-                if mok and dev > 0.5 * tol and nx != i:
-                    add_th[added] = mid % two_pi  # mid >= 0: NumPy's remainder
-                    add_u[added], add_v[added] = mu, mv
-                    added += 1
-            if added == 0:
-                break
-            if k + added > size:
-                size = 2 * (k + added)
-                th2, pu2, pv2 = np.empty(size), np.empty(size), np.empty(size)
-                th2[:k], pu2[:k], pv2[:k] = th[:k], pu[:k], pv[:k]
-                th, pu, pv = th2, pu2, pv2
-            th[k : k + added], pu[k : k + added] = add_th[:added], add_u[:added]
-            pv[k : k + added] = add_v[:added]
-            k += added
+            if not done:
+                _sort_three(th, pu, pv, k)
+                if 2 * k > size:  # room for the k arcs' middles after the k points
+                    size = 4 * k
+                    th2, pu2, pv2 = np.empty(size), np.empty(size), np.empty(size)
+                    th2[:k], pu2[:k], pv2[:k] = th[:k], pu[:k], pv[:k]
+                    th, pu, pv = th2, pu2, pv2
+                added = 0
+                for i in range(k):
+                    last = i == k - 1
+                    nx = 0 if last else i + 1
+                    th1 = th[nx] + (two_pi if last else 0.0)
+                    mid = 0.5 * (th[i] + th1)
+                    mu, mv, mok = _conic_at1(
+                        j, mid, ca, sa, nk, nb1, nb2, h, k2, b12, b22, a2, lo, hi
+                    )
+                    cu, cv = pu[nx] - pu[i], pv[nx] - pv[i]
+                    length = math.sqrt(cu * cu + cv * cv)
+                    ou, ov = mu - pu[i], mv - pv[i]
+                    dev = abs(cu * ov - cv * ou) / max(length, 1e-300)
+                    if mok and dev > 0.5 * tol and nx != i:
+                        # After the k points: the loop reads only th[:k], pu[:k], pv[:k].
+                        th[k + added] = mid % two_pi  # mid >= 0: NumPy's remainder
+                        pu[k + added], pv[k + added] = mu, mv
+                        added += 1
+                done = added == 0
+                k += added
         if n_out + k > cap:
             cap = 2 * (n_out + k)
             r2, uv2 = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
@@ -938,6 +991,11 @@ def _hull_into(xy: np.ndarray, lo: int, hi: int, out: np.ndarray, base: int) -> 
     return k
 
 
+#: Point groups up to this size are sorted by insertion (larger ones by two mergesorts;
+#: kept points are never NaN, the oracle rejects those, so plain comparisons agree).
+_SMALL_GROUP = 32
+
+
 @_jit
 def inner_hulls(
     prow: np.ndarray,
@@ -1011,10 +1069,23 @@ def inner_hulls(
     xy = np.empty((per_row[m], 2))
     for r in range(m):
         lo, hi = per_row[r], per_row[r + 1]
-        if hi - lo > 1:
+        if hi - lo > _SMALL_GROUP:
             grp = order[lo:hi]
             by_x = grp[np.argsort(pts[grp, 0], kind="mergesort")]
             order[lo:hi] = by_x[np.argsort(pts[by_x, 1], kind="mergesort")]
+        else:  # the same order by one stable insertion pass, without the sorts' arrays
+            for q in range(lo + 1, hi):
+                cur = order[q]
+                cx, cy = pts[cur, 0], pts[cur, 1]
+                w = q
+                while w > lo:
+                    prev = order[w - 1]
+                    px, py = pts[prev, 0], pts[prev, 1]
+                    if not (cy < py or (cy == py and cx < px)):
+                        break
+                    order[w] = prev
+                    w -= 1
+                order[w] = cur
         for q in range(lo, hi):
             xy[q, 0], xy[q, 1] = pts[order[q], 0], pts[order[q], 1]
     n_present = 0
@@ -1051,7 +1122,7 @@ def _ring_area_sum(xy: np.ndarray, lo: int, k: int) -> float:
     return total
 
 
-@_jit
+@_inline
 def _line_cone(
     px: float, py: float, pz: float, dx: float, dy: float, dz: float,
     ax: float, ay: float, az: float, kx: float, ky: float, kz: float,
@@ -1120,7 +1191,7 @@ def set_member(
     return out
 
 
-@jit_with(inline="always")  # as a call, its seven arrays cost more than the test
+@_inline  # as a call, its seven arrays cost more than the test
 def _member1(
     kind: np.ndarray,
     apex: np.ndarray,
@@ -1136,26 +1207,32 @@ def _member1(
     cos_a: float,
     cos2: float,
 ) -> bool:
-    """:func:`set_member` of one point (px, py, pz) and set ``r``."""
+    """:func:`set_member` of one point (px, py, pz) and set ``r``.
+
+    The row's columns are read first and there is one return: inlined into a loop,
+    an array last read on one of several paths costs an atomic reference count pair
+    per point (numba's pruning leaves them), more than the test itself.
+    """
     k = kind[r]
-    if k == 3:
-        return _in_chain(chain[chain_of[r]], px, py, pz, cos2)  # type: ignore[no-any-return]
     qx, qy, qz = apex[r, 0], apex[r, 1], apex[r, 2]
     kx, ky, kz = axis[r, 0], axis[r, 1], axis[r, 2]
-    if k == 0:
+    ox, oy, oz = other[r, 0], other[r, 1], other[r, 2]
+    s = sense[r]
+    c = chain_of[r]
+    if k == 3:
+        held = _in_chain(chain, c, px, py, pz, cos2)
+    elif k == 0:
         dx, dy, dz = px - qx, py - qy, pz - qz
         norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-        return (dx * kx + dy * ky + dz * kz > cos_a * norm) and norm > 0.0
-    if k == 1:
-        s = sense[r]
-        return _line_cone(  # type: ignore[no-any-return]
+        held = (dx * kx + dy * ky + dz * kz > cos_a * norm) and norm > 0.0
+    elif k == 1:
+        held = _line_cone(
             qx, qy, qz, (px - qx) * s, (py - qy) * s, (pz - qz) * s,
-            other[r, 0], other[r, 1], other[r, 2], kx, ky, kz, cos2, True,
+            ox, oy, oz, kx, ky, kz, cos2, True,
         )  # fmt: skip
-    return _line_cone(  # type: ignore[no-any-return]
-        qx, qy, qz, other[r, 0], other[r, 1], other[r, 2],
-        px, py, pz, kx, ky, kz, cos2, False,
-    )  # fmt: skip
+    else:
+        held = _line_cone(qx, qy, qz, ox, oy, oz, px, py, pz, kx, ky, kz, cos2, False)
+    return held
 
 
 @_jit
@@ -1187,7 +1264,7 @@ def holds_faces(
     return out
 
 
-@jit_with(inline="always")
+@_inline
 def _holds_ring(
     kind: np.ndarray,
     apex: np.ndarray,
@@ -1203,14 +1280,17 @@ def _holds_ring(
     cos_a: float,
     cos2: float,
 ) -> bool:
-    """Whether set ``r`` holds the points ``ring_points[v0:v1]`` (stops at the first out)."""
-    for v in range(v0, v1):
-        if not _member1(
+    """Whether set ``r`` holds the points ``ring_points[v0:v1]`` (stops at the first
+    out; one way out of the loop, as :func:`_member1` has one return)."""
+    held = True
+    v = v0
+    while held and v < v1:
+        held = _member1(
             kind, apex, axis, other, sense, chain, chain_of, r,
             ring_points[v, 0], ring_points[v, 1], ring_points[v, 2], cos_a, cos2,
-        ):  # fmt: skip
-            return False
-    return True
+        )  # fmt: skip
+        v += 1
+    return held
 
 
 @_jit

@@ -14,7 +14,12 @@ import math
 
 import numpy as np
 
-from handgrasp._fc3_jit import _jit, jit_with
+from handgrasp._fc3_jit import jit_with
+
+#: The kernels divide as NumPy does (inf or nan, no ZeroDivisionError): the NumPy
+#: paths they equal do the same, and without the raising branches numba's refcount
+#: pruning can drop the arrays' atomic reference counts around calls and loops.
+_jit = jit_with(error_model="numpy")
 
 # Kinds of :mod:`handgrasp.region_sets` (CONE, RAY, LINE, CHAIN).
 _CONE, _RAY, _LINE, _CHAIN = 0, 1, 2, 3
@@ -23,7 +28,7 @@ _WIDTH = 35  # region_sets.CHAIN_WIDTH: three cones of 11 numbers, then (t_min, 
 
 # The two writers are inlined where they are called: as calls, passing their many
 # arrays cost more than the writes (three times the set-up's time on pentakis60).
-@jit_with(inline="always")
+@jit_with(inline="always", error_model="numpy")
 def _set_row(
     fill: bool,
     r: int,
@@ -54,7 +59,7 @@ def _set_row(
     other[r, 0], other[r, 1], other[r, 2] = o0, o1, o2
 
 
-@jit_with(inline="always")
+@jit_with(inline="always", error_model="numpy")
 def _set_cert(
     fill: bool,
     k: int,
