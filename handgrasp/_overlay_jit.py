@@ -293,22 +293,27 @@ def _near_pairs(
     sweep along x: in the sweep's order (i by its low x, then its partners j)."""
     n = lo_x.shape[0]
     order = _argsort(lo_x)
-    first = np.empty(4 * n + 16, dtype=np.int64)
-    second = np.empty(4 * n + 16, dtype=np.int64)
-    k = 0
-    for oi in range(n):
-        i = order[oi]
-        for oj in range(oi + 1, n):
-            j = order[oj]
-            if lo_x[j] > hi_x[i] + pad:
-                break
-            if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
-                continue
-            if k == first.shape[0]:
-                first, second = _grow(first, k + 1), _grow(second, k + 1)
-            first[k], second[k] = i, j
-            k += 1
-    return first[:k], second[:k]
+    # Two sweeps, one counting and one writing, rather than arrays grown (reassigned)
+    # inside the loops, which would cost reference counts at every step.
+    first = np.empty(0, dtype=np.int64)
+    second = np.empty(0, dtype=np.int64)
+    for sweep in range(2):
+        k = 0
+        for oi in range(n):
+            i = order[oi]
+            for oj in range(oi + 1, n):
+                j = order[oj]
+                if lo_x[j] > hi_x[i] + pad:
+                    break
+                if lo_y[j] > hi_y[i] + pad or hi_y[j] < lo_y[i] - pad:
+                    continue
+                if sweep == 1:
+                    first[k], second[k] = i, j
+                k += 1
+        if sweep == 0:
+            first = np.empty(k, dtype=np.int64)
+            second = np.empty(k, dtype=np.int64)
+    return first, second
 
 
 @_jit
@@ -545,19 +550,25 @@ def convex_face_regions(
                 e = mem[q]
                 mem_t0[q] = ((xs[seg_a[e]] - ax) * dx + (ys[seg_a[e]] - ay) * dy - lo) / span
                 mem_t1[q] = ((xs[seg_b[e]] - ax) * dx + (ys[seg_b[e]] - ay) * dy - lo) / span
+        first, second = _near_pairs(*_boxes(xs, ys, ca, cb, nc), pad)
         # Splits of the carriers: (carrier, parameter, vertex id); members' ends first.
+        # Each pair adds at most two splits and one vertex: room for all of them, so
+        # that no array is reassigned in the loop (that costs reference counts there).
+        n_pairs = first.shape[0]
         nsp = 2 * ns
-        sp_e = np.empty(nsp + 64, dtype=np.int64)
-        sp_t = np.empty(nsp + 64)
-        sp_v = np.empty(nsp + 64, dtype=np.int64)
+        sp_e = np.empty(nsp + 2 * n_pairs, dtype=np.int64)
+        sp_t = np.empty(nsp + 2 * n_pairs)
+        sp_v = np.empty(nsp + 2 * n_pairs, dtype=np.int64)
         for c in range(nc):
             for q in range(mem_start[c], mem_start[c + 1]):
                 e = mem[q]
                 sp_e[2 * q], sp_t[2 * q], sp_v[2 * q] = c, mem_t0[q], seg_a[e]
                 sp_e[2 * q + 1], sp_t[2 * q + 1], sp_v[2 * q + 1] = c, mem_t1[q], seg_b[e]
+        if v + n_pairs > cap:
+            cap = v + n_pairs
+            xs, ys = _grow(xs, cap), _grow(ys, cap)
         alias = np.arange(cap)
         failed = 0
-        first, second = _near_pairs(*_boxes(xs, ys, ca, cb, nc), pad)
         for q_pair in range(first.shape[0]):
             i, j = first[q_pair], second[q_pair]
             ax, ay = xs[ca[i]], ys[ca[i]]
@@ -594,9 +605,6 @@ def convex_face_regions(
             if t_end and s_end:
                 _join(alias, wi, wj)
                 continue
-            if nsp + 2 > sp_e.shape[0]:
-                sp_e, sp_v = _grow(sp_e, nsp + 2), _grow(sp_v, nsp + 2)
-                sp_t = _grow(sp_t, nsp + 2)
             if t_end:  # an end of carrier i on carrier j
                 sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
                 nsp += 1
@@ -604,12 +612,6 @@ def convex_face_regions(
                 sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, wj
                 nsp += 1
             else:
-                if v >= cap:
-                    cap = 2 * cap
-                    xs, ys = _grow(xs, cap), _grow(ys, cap)
-                    grown = np.arange(cap)
-                    grown[: alias.shape[0]] = alias
-                    alias = grown
                 xs[v], ys[v] = ax + t * dx, ay + t * dy
                 sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, v
                 sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1] = j, s, v
@@ -736,6 +738,18 @@ def convex_face_regions(
                     if lab_r >= 0:
                         be_a[nb], be_b[nb], be_c[nb] = nxt, prev, lab_r
                         nb += 1
+        # Room for all this face's polygons: each ring vertex starts one boundary edge, so
+        # a face adds at most nb vertices, rings and polygons. Grown here, once per face:
+        # an array reassigned inside a loop costs reference counts at every iteration.
+        if nv_out + nb > out_xy.shape[0]:
+            out_xy = _grow(out_xy, nv_out + nb)
+        if nr_out + nb + 1 > out_rs.shape[0]:
+            out_rs = _grow(out_rs, nr_out + nb + 1)
+        if nr_out + nb > out_rp.shape[0]:
+            out_rp = _grow(out_rp, nr_out + nb)
+        if np_out + nb > p_face.shape[0]:
+            p_face, p_code = _grow(p_face, np_out + nb), _grow(p_code, np_out + nb)
+            p_area = _grow(p_area, np_out + nb)
         # Rings per label, region on the left.
         for code in range(n_codes):
             ne = 0
@@ -871,24 +885,10 @@ def convex_face_regions(
                 total = net[r]
                 if part_area[_root(lobe, r)] <= min_area:
                     continue
-                need_v = nv_out
-                for r2 in range(n_ring):
-                    if r2 == r or owner[r2] == r:
-                        need_v += ring_s[r2 + 1] - ring_s[r2]
-                # Grown only when full: a call returning the same array costs its counts.
-                if need_v > out_xy.shape[0]:
-                    out_xy = _grow(out_xy, need_v)
-                if np_out + 1 > p_face.shape[0]:
-                    p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
-                    p_area = _grow(p_area, np_out + 1)
                 for r3 in range(-1, n_ring):  # the outer ring, then its holes
                     r2 = r if r3 < 0 else r3
                     if r3 >= 0 and owner[r3] != r:
                         continue
-                    if nr_out + 2 > out_rs.shape[0]:
-                        out_rs = _grow(out_rs, nr_out + 2)
-                    if nr_out + 1 > out_rp.shape[0]:
-                        out_rp = _grow(out_rp, nr_out + 1)
                     for q in range(ring_s[r2], ring_s[r2 + 1]):
                         out_xy[nv_out, 0] = xs[ring_v[q]]
                         out_xy[nv_out, 1] = ys[ring_v[q]]

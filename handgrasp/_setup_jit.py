@@ -30,7 +30,6 @@ _WIDTH = 35  # region_sets.CHAIN_WIDTH: three cones of 11 numbers, then (t_min, 
 # arrays cost more than the writes (three times the set-up's time on pentakis60).
 @jit_with(inline="always", error_model="numpy")
 def _set_row(
-    fill: bool,
     r: int,
     kind: np.ndarray,
     face: np.ndarray,
@@ -41,7 +40,9 @@ def _set_row(
     chain_of: np.ndarray,
     k: int,
     f: int,
-    p: np.ndarray,
+    p0: float,
+    p1: float,
+    p2: float,
     ax0: float,
     ax1: float,
     ax2: float,
@@ -51,17 +52,16 @@ def _set_row(
     s: float,
     ch: int,
 ) -> None:
-    if not fill:
-        return
+    # Straight-line, no views: inlined (under the caller's ``if fill``), its arrays'
+    # reference counts fall in one block, where numba's pruning removes them.
     kind[r], face[r], sense[r], chain_of[r] = k, f, s, ch
-    apex[r, 0], apex[r, 1], apex[r, 2] = p[0], p[1], p[2]
+    apex[r, 0], apex[r, 1], apex[r, 2] = p0, p1, p2
     axis[r, 0], axis[r, 1], axis[r, 2] = ax0, ax1, ax2
     other[r, 0], other[r, 1], other[r, 2] = o0, o1, o2
 
 
 @jit_with(inline="always", error_model="numpy")
 def _set_cert(
-    fill: bool,
     k: int,
     c_face: np.ndarray,
     c_tri: np.ndarray,
@@ -74,8 +74,6 @@ def _set_cert(
     s1: int,
     s2: int,
 ) -> None:
-    if not fill:
-        return
     c_face[k], c_tri[k], c_first[k] = f, c, first
     c_sets[k, 0], c_sets[k, 1], c_sets[k, 2] = s0, s1, s2
 
@@ -124,7 +122,6 @@ def _pass(
                     at += 1
     pos = np.zeros(n_faces, dtype=np.int64)
     r = ch = k = 0
-    zero = np.zeros(3)
     for a in range(3):
         n_of = np.zeros(n_o, dtype=np.int64)
         n_any = 0
@@ -149,11 +146,13 @@ def _pass(
                 for sn in (1.0, -1.0):
                     for f in range(n_faces):
                         if dok[a, 0, f] or (n_o == 2 and dok[a, 1, f]):
-                            _set_row(
-                                fill, r, kind, face, apex, axis, other, sense, chain_of,
-                                _RAY, f, pts[a], sb * u[b, 0], sb * u[b, 1], sb * u[b, 2],
-                                pts[b, 0], pts[b, 1], pts[b, 2], sn, -1,
-                            )  # fmt: skip
+                            if fill:
+                                _set_row(
+                                    r, kind, face, apex, axis, other, sense, chain_of,
+                                    _RAY, f, pts[a, 0], pts[a, 1], pts[a, 2],
+                                    sb * u[b, 0], sb * u[b, 1], sb * u[b, 2],
+                                    pts[b, 0], pts[b, 1], pts[b, 2], sn, -1,
+                                )  # fmt: skip
                             r += 1
         # C_fi and C_fo of every orientation with faces.
         k_at = np.full(n_o, -1, dtype=np.int64)
@@ -164,19 +163,22 @@ def _pass(
             k_at[oi] = r
             for f in range(n_faces):
                 if dok[a, oi, f]:
-                    _set_row(
-                        fill, r, kind, face, apex, axis, other, sense, chain_of,
-                        _CONE, f, pts[a], o * u[a, 0], o * u[a, 1], o * u[a, 2],
-                        0.0, 0.0, 0.0, 1.0, -1,
-                    )  # fmt: skip
+                    if fill:
+                        _set_row(
+                            r, kind, face, apex, axis, other, sense, chain_of,
+                            _CONE, f, pts[a, 0], pts[a, 1], pts[a, 2],
+                            o * u[a, 0], o * u[a, 1], o * u[a, 2], 0.0, 0.0, 0.0, 1.0, -1,
+                        )  # fmt: skip
                     r += 1
             for f in range(n_faces):
                 if dok[a, oi, f]:
-                    _set_row(
-                        fill, r, kind, face, apex, axis, other, sense, chain_of,
-                        _CONE, f, pts[a], o * normals[f, 0], o * normals[f, 1],
-                        o * normals[f, 2], 0.0, 0.0, 0.0, 1.0, -1,
-                    )  # fmt: skip
+                    if fill:
+                        _set_row(
+                            r, kind, face, apex, axis, other, sense, chain_of,
+                            _CONE, f, pts[a, 0], pts[a, 1], pts[a, 2],
+                            o * normals[f, 0], o * normals[f, 1], o * normals[f, 2],
+                            0.0, 0.0, 0.0, 1.0, -1,
+                        )  # fmt: skip
                     r += 1
         for oi in range(n_o):
             m = n_of[oi]
@@ -193,10 +195,11 @@ def _pass(
                     for f in range(n_faces):
                         if dok[a, oi, f]:
                             s2 = -1 if m_at[b] < 0 else m_at[b] + pos[f] + n_any * j
-                            _set_cert(
-                                fill, k, c_face, c_tri, c_first, c_sets, f, c, first,
-                                k_at[oi] + p, k_at[oi] + m + p, s2,
-                            )  # fmt: skip
+                            if fill:
+                                _set_cert(
+                                    k, c_face, c_tri, c_first, c_sets, f, c, first,
+                                    k_at[oi] + p, k_at[oi] + m + p, s2,
+                                )  # fmt: skip
                             k += 1
                             p += 1
     if not completion:
@@ -209,17 +212,20 @@ def _pass(
         for sx in (1.0, -1.0):
             for f in range(n_faces):
                 if allowed[f]:
-                    _set_row(
-                        fill, r, kind, face, apex, axis, other, sense, chain_of,
-                        _LINE, f, pts[a], -sx * normals[f, 0], -sx * normals[f, 1],
-                        -sx * normals[f, 2], d0, d1, d2, 1.0, -1,
-                    )  # fmt: skip
+                    if fill:
+                        _set_row(
+                            r, kind, face, apex, axis, other, sense, chain_of,
+                            _LINE, f, pts[a, 0], pts[a, 1], pts[a, 2],
+                            -sx * normals[f, 0], -sx * normals[f, 1], -sx * normals[f, 2],
+                            d0, d1, d2, 1.0, -1,
+                        )  # fmt: skip
                     r += 1
         for f in range(2 * n_faces):
             if allowed[f % n_faces]:
-                _set_cert(
-                    fill, k, c_face, c_tri, c_first, c_sets, f % n_faces, 3 - a - b, -1, q, -1, -1
-                )
+                if fill:
+                    _set_cert(
+                        k, c_face, c_tri, c_first, c_sets, f % n_faces, 3 - a - b, -1, q, -1, -1
+                    )
                 k += 1
                 q += 1
     row = np.zeros(_WIDTH)
@@ -288,15 +294,16 @@ def _pass(
                         row[33], row[34] = t0, t1
                         for i in range(_WIDTH):
                             chain[ch, i] = row[i]
-                    _set_row(
-                        fill, r, kind, face, apex, axis, other, sense, chain_of,
-                        _CHAIN, f, zero, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
-                    )  # fmt: skip
+                    if fill:
+                        _set_row(
+                            r, kind, face, apex, axis, other, sense, chain_of,
+                            _CHAIN, f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
+                        )  # fmt: skip
                     r += 1
                     ch += 1
             for j in range(start, r):
                 if fill:
-                    _set_cert(fill, k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
+                    _set_cert(k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
                 k += 1
         # Concurrent forces through z = A + t (B - A).
         start = r
@@ -329,15 +336,16 @@ def _pass(
                     row[33], row[34] = 0.0, 1.0
                     for i in range(_WIDTH):
                         chain[ch, i] = row[i]
-                _set_row(
-                    fill, r, kind, face, apex, axis, other, sense, chain_of,
-                    _CHAIN, f, zero, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
-                )  # fmt: skip
+                if fill:
+                    _set_row(
+                        r, kind, face, apex, axis, other, sense, chain_of,
+                        _CHAIN, f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
+                    )  # fmt: skip
                 r += 1
                 ch += 1
         for j in range(start, r):
             if fill:
-                _set_cert(fill, k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
+                _set_cert(k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
             k += 1
     return r, ch, k
 
