@@ -910,3 +910,129 @@ def convex_face_regions(
         why, out_xy[:nv_out].copy(), out_rs[: nr_out + 1].copy(), out_rp[:nr_out].copy(),
         p_face[:np_out].copy(), p_code[:np_out].copy(), p_area[:np_out].copy(),
     )  # fmt: skip
+
+
+@_jit
+def _put_u32(buf: np.ndarray, at: int, value: int, u4: np.ndarray, u4b: np.ndarray) -> int:
+    u4[0] = value
+    for b in range(4):
+        buf[at + b] = u4b[b]
+    return at + 4
+
+
+@_jit
+def _put_f64(buf: np.ndarray, at: int, value: float, f8: np.ndarray, f8b: np.ndarray) -> int:
+    f8[0] = value
+    for b in range(8):
+        buf[at + b] = f8b[b]
+    return at + 8
+
+
+@_jit
+def _ring_closed(xy: np.ndarray, r0: int, r1: int) -> bool:
+    """Whether the ring ``xy[r0:r1]`` ends on its first vertex (shapely closes it if not)."""
+    return bool(xy[r1 - 1, 0] == xy[r0, 0] and xy[r1 - 1, 1] == xy[r0, 1])
+
+
+@_jit
+def _polygon_wkb(
+    buf: np.ndarray,
+    at: int,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    q0: int,
+    q1: int,
+    u4: np.ndarray,
+    u4b: np.ndarray,
+    f8: np.ndarray,
+    f8b: np.ndarray,
+) -> int:
+    """Little-endian WKB of the Polygon of rings ``q0:q1`` written at ``at`` (or, with an
+    empty ``buf``, only measured); returns the position after it."""
+    write = buf.shape[0] > 0
+    if write:
+        buf[at] = 1
+        at = _put_u32(buf, at + 1, 3, u4, u4b)
+        at = _put_u32(buf, at, q1 - q0, u4, u4b)
+    else:
+        at += 9
+    for q in range(q0, q1):
+        r0, r1 = ring_start[q], ring_start[q + 1]
+        closed = _ring_closed(xy, r0, r1)
+        n = r1 - r0 + (0 if closed else 1)
+        if not write:
+            at += 4 + 16 * n
+            continue
+        at = _put_u32(buf, at, n, u4, u4b)
+        for w in range(r0, r1):
+            at = _put_f64(buf, at, xy[w, 0], f8, f8b)
+            at = _put_f64(buf, at, xy[w, 1], f8, f8b)
+        if not closed:
+            at = _put_f64(buf, at, xy[r0, 0], f8, f8b)
+            at = _put_f64(buf, at, xy[r0, 1], f8, f8b)
+    return at
+
+
+@_jit
+def grouped_wkb(
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    ring_poly: np.ndarray,
+    p_face: np.ndarray,
+    p_code: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The polygons of :func:`convex_face_regions` (rings ``xy, ring_start``, ring
+    ``r`` of polygon ``ring_poly[r]``, outer ring first) as little-endian WKB, one
+    geometry per run of polygons with the same (face, label): a Polygon for one, a
+    MultiPolygon of them in order for more; rings closed as shapely's
+    ``from_ragged_array`` closes them (the first vertex repeated where the last is
+    not it). Returns (the bytes, each geometry's start and end (g + 1), each run's
+    first polygon). ``shapely.from_wkb`` of the pieces gives the geometries that
+    ``from_ragged_array`` and ``multipolygons`` make, coordinate for coordinate.
+    """
+    n_p = p_face.shape[0]
+    p_ring = np.zeros(n_p + 1, dtype=np.int64)
+    for r in range(ring_poly.shape[0]):
+        p_ring[ring_poly[r] + 1] += 1
+    for p in range(n_p):
+        p_ring[p + 1] += p_ring[p]
+    n_g = 0
+    for p in range(n_p):
+        if p == 0 or p_face[p] != p_face[p - 1] or p_code[p] != p_code[p - 1]:
+            n_g += 1
+    first = np.empty(n_g, dtype=np.int64)
+    g = 0
+    for p in range(n_p):
+        if p == 0 or p_face[p] != p_face[p - 1] or p_code[p] != p_code[p - 1]:
+            first[g] = p
+            g += 1
+    u4 = np.empty(1, dtype=np.uint32)
+    u4b = u4.view(np.uint8)
+    f8 = np.empty(1)
+    f8b = f8.view(np.uint8)
+    starts = np.zeros(n_g + 1, dtype=np.int64)
+    buf = np.empty(0, dtype=np.uint8)
+    for sweep in range(2):  # measure, then write
+        at = 0
+        for g in range(n_g):
+            p0 = first[g]
+            p1 = first[g + 1] if g + 1 < n_g else n_p
+            if p1 - p0 == 1:
+                at = _polygon_wkb(
+                    buf, at, xy, ring_start, p_ring[p0], p_ring[p0 + 1], u4, u4b, f8, f8b
+                )
+            else:
+                if sweep == 1:
+                    buf[at] = 1
+                    at = _put_u32(buf, at + 1, 6, u4, u4b)
+                    at = _put_u32(buf, at, p1 - p0, u4, u4b)
+                else:
+                    at += 9
+                for p in range(p0, p1):
+                    at = _polygon_wkb(
+                        buf, at, xy, ring_start, p_ring[p], p_ring[p + 1], u4, u4b, f8, f8b
+                    )
+            starts[g + 1] = at
+        if sweep == 0:
+            buf = np.empty(at, dtype=np.uint8)
+    return buf, starts, first

@@ -1336,25 +1336,12 @@ class _Assembly:
         ok = why == 0
         block = _NO_BLOCK
         if len(p_face):
-            # Rings (closed) and polygons (outer ring, then holes) as ragged arrays.
-            ring_of = np.searchsorted(ring_poly, np.arange(len(p_face) + 1))
-            polys = shapely.from_ragged_array(
-                shapely.GeometryType.POLYGON, xy, (ring_start, ring_of)
-            )
-            # Parts of one (face, label): one polygon, or a MultiPolygon of them in order.
-            group = np.flatnonzero(
-                np.concatenate([[True], (np.diff(p_face) != 0) | (np.diff(p_code) != 0)])
-            )
+            # Parts of one (face, label): one polygon, or a MultiPolygon of them in order,
+            # written as WKB by the kernel (rings closed, outer ring, then holes).
+            raw, at, group = kernel.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
+            raw = raw.tobytes()
+            geoms = shapely.from_wkb([raw[at[g] : at[g + 1]] for g in range(len(group))])
             g_face, g_code = p_face[group], p_code[group]
-            sizes = np.diff(np.concatenate([group, [len(p_face)]]))
-            geoms = polys[group]
-            many = np.flatnonzero(sizes >= 2)
-            if len(many):
-                which = np.repeat(np.arange(len(group)), sizes)
-                sel = np.repeat(sizes >= 2, sizes)
-                geoms[many] = shapely.multipolygons(
-                    polys[sel], indices=np.searchsorted(many, which[sel])
-                )
             bad = np.zeros(len(faces), dtype=bool)
             bad[g_face[~shapely.is_valid(geoms)]] = True
             ok &= ~bad

@@ -272,3 +272,59 @@ def test_small_argsort_is_numbas_argsort():
         if trial % 5 == 0 and n:
             x[rng.integers(0, n, max(1, n // 4))] = np.nan
         np.testing.assert_array_equal(KERNEL._argsort(x), numba_argsort(x))
+
+
+def _ragged_reference(xy, ring_start, ring_poly, p_face, p_code):
+    """What the kernel's WKB replaced: shapely's ragged-array polygons, grouped per
+    (face, label) run into MultiPolygons with ``shapely.multipolygons``."""
+    ring_of = np.searchsorted(ring_poly, np.arange(len(p_face) + 1))
+    polys = shapely.from_ragged_array(shapely.GeometryType.POLYGON, xy, (ring_start, ring_of))
+    new = np.r_[True, (np.diff(p_face) != 0) | (np.diff(p_code) != 0)]
+    group = np.flatnonzero(new)
+    sizes = np.diff(np.r_[group, len(p_face)])
+    geoms = polys[group]
+    many = np.flatnonzero(sizes >= 2)
+    if len(many):
+        which = np.repeat(np.arange(len(group)), sizes)
+        sel = np.repeat(sizes >= 2, sizes)
+        geoms[many] = shapely.multipolygons(polys[sel], indices=np.searchsorted(many, which[sel]))
+    return geoms, group
+
+
+def test_grouped_wkb_equals_ragged_arrays_and_multipolygons():
+    # Random star-shaped rings (some with a hole, some given closed), random runs of
+    # (face, label): the WKB geometries equal shapely's own, byte for byte.
+    rng = np.random.default_rng(7)
+    xy, ring_start, ring_poly = [], [0], []
+    n_poly = 40
+    for p in range(n_poly):
+        for hole in range(1 + (p % 3 == 0)):
+            n = int(rng.integers(3, 9))
+            ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+            rad = (0.3 if hole else 1.0) * rng.uniform(0.5, 1.0, n)
+            ring = np.column_stack([np.cos(ang) * rad, np.sin(ang) * rad]) + p
+            if hole:
+                ring = ring[::-1]
+            if p % 5 == 1:
+                ring = np.vstack([ring, ring[:1]])  # already closed: not closed again
+            xy.append(ring)
+            ring_start.append(ring_start[-1] + len(ring))
+            ring_poly.append(p)
+    xy = np.vstack(xy)
+    ring_start = np.array(ring_start, dtype=np.int64)
+    ring_poly = np.array(ring_poly, dtype=np.int64)
+    p_face = np.repeat(np.arange(10), 4).astype(np.int64)
+    p_code = rng.integers(0, 2, n_poly).astype(np.int64)
+    raw, at, group = KERNEL.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
+    raw = raw.tobytes()
+    got = shapely.from_wkb([raw[at[g] : at[g + 1]] for g in range(len(group))])
+    want, want_group = _ragged_reference(xy, ring_start, ring_poly, p_face, p_code)
+    assert list(group) == list(want_group)
+    assert (shapely.get_type_id(want) == 6).any() and (shapely.get_type_id(want) == 3).any()
+    assert list(shapely.to_wkb(got)) == list(shapely.to_wkb(want))
+
+
+def test_grouped_wkb_of_nothing():
+    e = np.zeros(0, dtype=np.int64)
+    raw, at, group = KERNEL.grouped_wkb(np.zeros((0, 2)), np.zeros(1, dtype=np.int64), e, e, e)
+    assert len(raw) == 0 and list(at) == [0] and len(group) == 0
