@@ -197,21 +197,27 @@ def gather_ranges(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows ``start[p] .. start[p] + count[p] - 1`` of ``uv`` (n, 2) and ``xyz`` (n, 3),
     range after range, and where each range starts in the copies (len(start) + 1)."""
+    out_uv, at = gather_rows(uv, start, count)
+    out_xyz, _ = gather_rows(xyz, start, count)
+    return out_uv, out_xyz, at
+
+
+@_jit
+def gather_rows(
+    a: np.ndarray, start: np.ndarray, count: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``start[p] .. start[p] + count[p] - 1`` of ``a`` (n, k), range after range,
+    and where each range starts in the copy (len(start) + 1): ``a[idx]`` of
+    ``polyhedron.expand_ranges``' indices, and the cumulative counts."""
     at = np.zeros(start.shape[0] + 1, dtype=np.int64)
     for p in range(start.shape[0]):
         at[p + 1] = at[p] + count[p]
-    out_uv = np.empty((at[-1], 2))
-    out_xyz = np.empty((at[-1], 3))
+    out = np.empty((at[-1], a.shape[1]))
     for p in range(start.shape[0]):
         for q in range(count[p]):
-            src, dst = start[p] + q, at[p] + q
-            out_uv[dst, 0], out_uv[dst, 1] = uv[src, 0], uv[src, 1]
-            out_xyz[dst, 0], out_xyz[dst, 1], out_xyz[dst, 2] = (
-                xyz[src, 0],
-                xyz[src, 1],
-                xyz[src, 2],
-            )
-    return out_uv, out_xyz, at
+            for c in range(a.shape[1]):
+                out[at[p] + q, c] = a[start[p] + q, c]
+    return out, at
 
 
 @_jit

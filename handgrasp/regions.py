@@ -1142,6 +1142,11 @@ class _Assembly:
         known, else read from the polygons."""
         if not len(rows) or (self.ring_at[rows] < 0).any():
             return rs_.exterior_rings(self.polys[rows])
+        kernel = compiled("_sets_jit")
+        if kernel is not None:  # the same copy in one compiled pass
+            return kernel.gather_rows(  # type: ignore[no-any-return]
+                self.ring_xy, self.ring_at[rows], self.ring_count[rows]
+            )
         _, idx = expand_ranges(self.ring_at[rows], self.ring_count[rows])
         return self.ring_xy[idx], np.r_[0, np.cumsum(self.ring_count[rows])]
 
