@@ -1006,7 +1006,9 @@ _SMALL_GROUP = 32
 def inner_hulls(
     prow: np.ndarray,
     uv: np.ndarray,
-    n_pulled: int,
+    corner_rows: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
     m: int,
     keep_frac: float,
     rows: np.ndarray,
@@ -1025,15 +1027,17 @@ def inner_hulls(
     """The last steps of ``region_sets.inner_polygons`` in one pass.
 
     Points ``uv[i]`` belong to row ``prow[i]`` (of ``m``; set ``rows[prow[i]]`` on
-    face ``faces[prow[i]]``, frames ``origins``, ``axes``). The first ``n_pulled``
-    are pulled towards their row's mean of them, ``mean + keep_frac (uv - mean)``;
-    the rest (box corners) stay. Points the set's oracle (:func:`set_member`)
+    face ``faces[prow[i]]``, frames ``origins``, ``axes``); they are pulled towards
+    their row's mean of them, ``mean + keep_frac (uv - mean)``. After them come the
+    four corners of the box ``[lo[r], hi[r]]`` of each row ``r`` of ``corner_rows``
+    (lo, (hi_u, lo_v), hi, (lo_u, hi_v)), as they are. Points the set's oracle (:func:`set_member`)
     rejects are dropped; each row's points are sorted by (y, x), ties in their
     order (a stable sort, as NumPy's lexsort) and hulled (:func:`_hull_into`);
     a hull of no area (:func:`_ring_area_sum`) is left empty, as a polygon of no
     area is. Returns (the rows with points left, ascending; hull vertices; hull starts).
     """
-    n = prow.shape[0]
+    n_pulled = prow.shape[0]
+    n = n_pulled + 4 * corner_rows.shape[0]
     sums = np.zeros((m, 2))
     counts = np.zeros(m, dtype=np.int64)
     for i in range(n_pulled):
@@ -1044,14 +1048,20 @@ def inner_hulls(
     pts = np.empty((n, 2))
     x3 = np.empty((n, 3))
     sets = np.empty(n, dtype=np.int64)
+    row_of = np.empty(n, dtype=np.int64)
     for i in range(n):
-        r = prow[i]
-        u, v = uv[i, 0], uv[i, 1]
         if i < n_pulled:
+            r = prow[i]
             c = max(counts[r], 1)
             mu, mv = sums[r, 0] / c, sums[r, 1] / c
-            u = mu + keep_frac * (u - mu)
-            v = mv + keep_frac * (v - mv)
+            u = mu + keep_frac * (uv[i, 0] - mu)
+            v = mv + keep_frac * (uv[i, 1] - mv)
+        else:
+            r = corner_rows[(i - n_pulled) // 4]
+            q = (i - n_pulled) % 4
+            u = hi[r, 0] if q == 1 or q == 2 else lo[r, 0]
+            v = hi[r, 1] if q >= 2 else lo[r, 1]
+        row_of[i] = r
         pts[i, 0], pts[i, 1] = u, v
         f = faces[r]
         for j in range(3):
@@ -1063,15 +1073,15 @@ def inner_hulls(
     per_row = np.zeros(m + 1, dtype=np.int64)
     for i in range(n):
         if keep[i]:
-            per_row[prow[i] + 1] += 1
+            per_row[row_of[i] + 1] += 1
     for r in range(m):
         per_row[r + 1] += per_row[r]
     fill = per_row[:-1].copy()
     order = np.empty(per_row[m], dtype=np.int64)
     for i in range(n):
         if keep[i]:
-            order[fill[prow[i]]] = i
-            fill[prow[i]] += 1
+            order[fill[row_of[i]]] = i
+            fill[row_of[i]] += 1
     xy = np.empty((per_row[m], 2))
     for r in range(m):
         lo, hi = per_row[r], per_row[r + 1]

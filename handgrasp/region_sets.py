@@ -1179,12 +1179,6 @@ def inner_polygons(
         )  # fmt: skip
         pr.append(conic[cr])
         puv.append(cuv)
-        # Box corners inside the set (the conic may leave the box).
-        corner_uv = np.stack(
-            [lo[conic], np.column_stack([hi[conic, 0], lo[conic, 1]]), hi[conic],
-             np.column_stack([lo[conic, 0], hi[conic, 1]])], axis=1,
-        ).reshape(-1, 2)  # fmt: skip
-        corner_row = np.repeat(conic, 4)
     flat = np.flatnonzero((kind == RAY) | (kind == LINE))
     kernel = _chain_kernel()
     if len(flat) and kernel is not None:
@@ -1217,14 +1211,12 @@ def inner_polygons(
     prow = np.concatenate(pr) if pr else np.zeros(0, int)
     uv = np.vstack(puv) if puv else np.zeros((0, 2))
     if kernel is not None:
-        # The steps below (pull, oracle, sort, monotone-chain hulls) in one pass.
-        n_pulled = len(prow)
-        if len(conic):
-            prow, uv = np.r_[prow, corner_row], np.vstack([uv, corner_uv])
-        if not len(prow):
+        # The steps below (pull, box corners, oracle, sort, monotone-chain hulls) in one pass.
+        if not len(prow) and not len(conic):
             return out
         present, hull_xy, hull_start = kernel.inner_hulls(
-            prow.astype(np.int64), np.ascontiguousarray(uv, dtype=float), n_pulled, m,
+            prow.astype(np.int64), np.ascontiguousarray(uv, dtype=float),
+            conic.astype(np.int64), np.ascontiguousarray(lo), np.ascontiguousarray(hi), m,
             1.0 - _SHRINK, rows.astype(np.int64), faces.astype(np.int64), fa.origins,
             fa.axes, table.kind, table.apex, table.axis, table.other, table.sense,
             table.chain, table.chain_of, math.cos(table.alpha),
@@ -1244,8 +1236,14 @@ def inner_polygons(
     mean = sums / np.maximum(counts, 1)[:, None]
     uv = mean[prow] + (1.0 - _SHRINK) * (uv - mean[prow])
     if len(conic):
-        # Box corners are candidates the oracle decides as they are.
-        prow, uv = np.concatenate([prow, corner_row]), np.vstack([uv, corner_uv])
+        # Box corners inside the set (the conic may leave the box): candidates the
+        # oracle decides as they are.
+        corner_uv = np.stack(
+            [lo[conic], np.column_stack([hi[conic, 0], lo[conic, 1]]), hi[conic],
+             np.column_stack([lo[conic, 0], hi[conic, 1]])], axis=1,
+        ).reshape(-1, 2)  # fmt: skip
+        prow = np.concatenate([prow, np.repeat(conic, 4)])
+        uv = np.vstack([uv, corner_uv])
     if not len(prow):
         return out
     keep = table.member(rows[prow], fa.from_plane(faces[prow], uv))

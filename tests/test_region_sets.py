@@ -667,9 +667,10 @@ def test_compiled_ring_area_is_zero_where_shapely_finds_no_area():
 
 def test_compiled_inner_hulls_are_the_numpy_steps():
     """The fused kernel of inner_polygons' last steps (pull towards each row's mean,
-    the oracle, the (y, x) sort, the hulls) gives, vertex for vertex, the NumPy steps
-    followed by the hull kernel: real set tables, random points about their faces
-    (rounded so that ties and duplicates occur), some rows with no point (fixed seed)."""
+    the box corners of some rows, the oracle, the (y, x) sort, the hulls) gives, vertex
+    for vertex, the NumPy steps followed by the hull kernel: real set tables, random
+    points about their faces (rounded so that ties and duplicates occur), some rows with
+    no point (fixed seed)."""
     kernel = rs._chain_kernel()
     if kernel is None:
         pytest.skip("numba is not installed: only the NumPy path exists")
@@ -680,23 +681,29 @@ def test_compiled_inner_hulls_are_the_numpy_steps():
         rows = np.flatnonzero(table.kind != rs.CHAIN)
         m = len(rows)
         faces = table.face[rows]
-        prow = rng.integers(0, m, 40 * m)
+        prow = rng.integers(0, m, 32 * m)
         lo, hi = fa.bounds[faces[prow], :2], fa.bounds[faces[prow], 2:]
         uv = lo + np.round(rng.uniform(-0.2, 1.2, (len(prow), 2)) * 16.0) / 16.0 * (hi - lo)
-        n_pulled = int(0.8 * len(prow))
+        box_lo = fa.bounds[faces, :2] - 0.1 * (fa.bounds[faces, 2:] - fa.bounds[faces, :2])
+        box_hi = fa.bounds[faces, 2:]
+        corners = np.sort(rng.choice(m, m // 2, replace=False))
         got = kernel.inner_hulls(
-            prow, uv, n_pulled, m, 1.0 - rs._SHRINK, rows, faces, fa.origins, fa.axes,
-            table.kind, table.apex, table.axis, table.other, table.sense, table.chain,
-            table.chain_of, math.cos(table.alpha),
+            prow, uv, corners, box_lo, box_hi, m, 1.0 - rs._SHRINK, rows, faces, fa.origins,
+            fa.axes, table.kind, table.apex, table.axis, table.other, table.sense,
+            table.chain, table.chain_of, math.cos(table.alpha),
         )  # fmt: skip
-        # The NumPy steps.
-        p, q = prow[:n_pulled], uv[:n_pulled]
-        counts = np.bincount(p, minlength=m)
-        sums = np.column_stack([np.bincount(p, weights=q[:, k], minlength=m) for k in range(2)])
+        # The NumPy steps: the pulled points, then each corner row's four corners.
+        counts = np.bincount(prow, minlength=m)
+        sums = np.column_stack([np.bincount(prow, weights=uv[:, k], minlength=m) for k in range(2)])
         mean = sums / np.maximum(counts, 1)[:, None]
-        pts = np.vstack([mean[p] + (1.0 - rs._SHRINK) * (q - mean[p]), uv[n_pulled:]])
-        keep = table.member(rows[prow], fa.from_plane(faces[prow], pts))
-        kp, kuv = prow[keep], pts[keep]
+        corner_uv = np.stack(
+            [box_lo[corners], np.column_stack([box_hi[corners, 0], box_lo[corners, 1]]),
+             box_hi[corners], np.column_stack([box_lo[corners, 0], box_hi[corners, 1]])], axis=1,
+        ).reshape(-1, 2)  # fmt: skip
+        pts = np.vstack([mean[prow] + (1.0 - rs._SHRINK) * (uv - mean[prow]), corner_uv])
+        all_rows = np.r_[prow, np.repeat(corners, 4)]
+        keep = table.member(rows[all_rows], fa.from_plane(faces[all_rows], pts))
+        kp, kuv = all_rows[keep], pts[keep]
         order = np.lexsort((kuv[:, 0], kuv[:, 1], kp))
         kp, kuv = kp[order], np.ascontiguousarray(kuv[order])
         present = np.unique(kp)
@@ -705,6 +712,7 @@ def test_compiled_inner_hulls_are_the_numpy_steps():
         np.testing.assert_array_equal(got[1], want[0])
         np.testing.assert_array_equal(got[2], want[1])
         assert 0 < len(present) < m
+        assert keep[len(prow) :].any()  # some corners are kept
         hulls += int((np.diff(want[1]) >= 3).sum())
     assert hulls > 200
 
