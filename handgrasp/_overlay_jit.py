@@ -1036,3 +1036,63 @@ def grouped_wkb(
         if sweep == 0:
             buf = np.empty(at, dtype=np.uint8)
     return buf, starts, first
+
+
+@_jit
+def face_part_sets(
+    faces: np.ndarray,
+    cert_face: np.ndarray,
+    sets: np.ndarray,
+    status: np.ndarray,
+    ring_at: np.ndarray,
+    part_status: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The inputs :func:`convex_face_regions` takes from ``regions._Assembly``: the
+    certificates ``cert_face`` (grouped by face, in the order of ``faces``, ascending)
+    with their set rows ``sets`` (-1 unused) of statuses ``status``; a set counts where
+    its status is ``part_status``. Returns (each certificate's sets as local ids, -1
+    where not PART; the rows of the local ids, face after face and ascending within a
+    face (a row belongs to one face); where each face's local ids start (len(faces) +
+    1); where each face's certificates start (len(faces) + 1); whether some PART set has
+    no ring kept (``ring_at`` < 0), for the caller to look at its polygon)."""
+    n_f = faces.shape[0]
+    n_c = cert_face.shape[0]
+    local = np.full((n_c, 3), -1, dtype=np.int64)
+    cert_start = np.zeros(n_f + 1, dtype=np.int64)
+    face_sets = np.zeros(n_f + 1, dtype=np.int64)
+    rows = np.empty(3 * n_c, dtype=np.int64)
+    n_rows = 0
+    unkept = False
+    c = 0
+    for k in range(n_f):
+        c0 = c
+        while c < n_c and cert_face[c] == faces[k]:
+            c += 1
+        cert_start[k + 1] = c
+        r0 = n_rows
+        for q in range(c0, c):  # this face's distinct PART rows, sorted by insertion
+            for level in range(3):
+                s = sets[q, level]
+                if s < 0 or status[s] != part_status:
+                    continue
+                unkept = unkept or ring_at[s] < 0
+                w = n_rows
+                while w > r0 and rows[w - 1] > s:
+                    w -= 1
+                if w > r0 and rows[w - 1] == s:
+                    continue
+                for z in range(n_rows, w, -1):
+                    rows[z] = rows[z - 1]
+                rows[w] = s
+                n_rows += 1
+        face_sets[k + 1] = n_rows
+        for q in range(c0, c):
+            for level in range(3):
+                s = sets[q, level]
+                if s < 0 or status[s] != part_status:
+                    continue
+                w = r0
+                while rows[w] != s:
+                    w += 1
+                local[q, level] = w
+    return local, rows[:n_rows].copy(), face_sets, cert_start, unkept

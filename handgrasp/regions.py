@@ -1315,23 +1315,18 @@ class _Assembly:
         kernel = compiled("_overlay_jit")
         if kernel is None or not len(faces):
             return _NO_BLOCK, faces
-        pos = np.searchsorted(faces, self.face[certs])
-        sets = self.sets[certs]
-        part = sets >= 0
-        part[part] = self.status[sets[part]] == PART
-        used = sets[part]
-        if ((self.ring_at[used] < 0) & (self.polys[used] == None)).any():  # noqa: E711
-            return _NO_BLOCK, faces
         # Each face's PART sets (rows are per face), numbered face after face.
-        n_rows = len(self.table.kind)
-        key = np.where(part, pos[:, None] * n_rows + np.maximum(sets, 0), -1)
-        uniq = np.unique(key[part])
-        local = np.where(part, np.searchsorted(uniq, key), -1).astype(np.int64)
-        rows = uniq % n_rows
-        face_sets = np.searchsorted(uniq // n_rows, np.arange(len(faces) + 1)).astype(np.int64)
+        faces = faces.astype(np.int64, copy=False)
+        local, rows, face_sets, cert_start, unkept = kernel.face_part_sets(
+            faces, self.face[certs].astype(np.int64, copy=False),
+            self.sets[certs].astype(np.int64, copy=False),
+            self.status.astype(np.int64, copy=False), self.ring_at.astype(np.int64, copy=False),
+            PART,
+        )  # fmt: skip
+        if unkept and (self.polys[rows[self.ring_at[rows] < 0]] == None).any():  # noqa: E711
+            return _NO_BLOCK, faces
         set_xy, set_start = self.set_rings(rows)
         face_xy, face_start = _face_exteriors(self.fa)
-        cert_start = np.searchsorted(pos, np.arange(len(faces) + 1)).astype(np.int64)
         why, xy, ring_start, ring_poly, p_face, p_code, _ = kernel.convex_face_regions(
             face_xy, face_start.astype(np.int64), faces.astype(np.int64), set_xy,
             set_start.astype(np.int64), face_sets, cert_start,

@@ -328,3 +328,33 @@ def test_grouped_wkb_of_nothing():
     e = np.zeros(0, dtype=np.int64)
     raw, at, group = KERNEL.grouped_wkb(np.zeros((0, 2)), np.zeros(1, dtype=np.int64), e, e, e)
     assert len(raw) == 0 and list(at) == [0] and len(group) == 0
+
+
+def test_face_part_sets_are_the_numpy_lines():
+    # Random certificates grouped by face, sets of random statuses: the kernel's local
+    # ids, rows and starts are what the NumPy lines it replaced computed.
+    rng = np.random.default_rng(3)
+    for trial in range(50):
+        n_rows = int(rng.integers(1, 40))
+        status = rng.integers(0, 3, n_rows).astype(np.int64)
+        ring_at = np.where(rng.uniform(size=n_rows) < 0.1, -1, 0).astype(np.int64)
+        faces = np.sort(rng.choice(100, int(rng.integers(1, 8)), replace=False)).astype(np.int64)
+        per = rng.integers(0, 5, len(faces))
+        cert_face = np.repeat(faces, per).astype(np.int64)
+        sets = rng.integers(-1, n_rows, (len(cert_face), 3)).astype(np.int64)
+        local, rows, face_sets, cert_start, unkept = KERNEL.face_part_sets(
+            faces, cert_face, sets, status, ring_at, reg.PART
+        )
+        pos = np.searchsorted(faces, cert_face)
+        part = sets >= 0
+        part[part] = status[sets[part]] == reg.PART
+        key = np.where(part, pos[:, None] * n_rows + np.maximum(sets, 0), -1)
+        uniq = np.unique(key[part])
+        want_local = np.where(part, np.searchsorted(uniq, key), -1)
+        np.testing.assert_array_equal(local, want_local)
+        np.testing.assert_array_equal(rows, uniq % n_rows)
+        np.testing.assert_array_equal(
+            face_sets, np.searchsorted(uniq // n_rows, np.arange(len(faces) + 1))
+        )
+        np.testing.assert_array_equal(cert_start, np.searchsorted(pos, np.arange(len(faces) + 1)))
+        assert unkept == bool((ring_at[sets[part]] < 0).any()), trial
