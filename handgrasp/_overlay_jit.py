@@ -490,6 +490,15 @@ def convex_face_regions(
             fx1, fy1 = max(fx1, xs[w]), max(fy1, ys[w])
         ext = math.hypot(fx1 - fx0, fy1 - fy0)
         pad = 1e-9 * ext
+        # Each polygon's box, grown by pad: a point outside it is outside the polygon
+        # (by far more than rounding), so the labels skip its fan test there.
+        box = np.empty((m, 4))
+        for p in range(m):
+            bx0, by0, bx1, by1 = math.inf, math.inf, -math.inf, -math.inf
+            for w in range(p_v0[p], p_v0[p + 1]):
+                bx0, by0 = min(bx0, xs[w]), min(by0, ys[w])
+                bx1, by1 = max(bx1, xs[w]), max(by1, ys[w])
+            box[p, 0], box[p, 1], box[p, 2], box[p, 3] = bx0 - pad, by0 - pad, bx1 + pad, by1 + pad
         # Edges that can reach the face: (owner, start id, end id).
         seg_p = np.empty(n_poly_v, dtype=np.int64)
         seg_a = np.empty(n_poly_v, dtype=np.int64)
@@ -716,7 +725,10 @@ def convex_face_regions(
                             inside_l[poly_set[q2]] = side[q2] > 0
                             inside_r[poly_set[q2]] = side[q2] < 0
                         else:
-                            h = _in_convex(xs, ys, p_v0[q2], p_v0[q2 + 1], sign[q2], mx, my)
+                            h = (
+                                box[q2, 0] <= mx <= box[q2, 2] and box[q2, 1] <= my <= box[q2, 3]
+                                and _in_convex(xs, ys, p_v0[q2], p_v0[q2 + 1], sign[q2], mx, my)
+                            )  # fmt: skip
                             inside_l[poly_set[q2]] = h
                             inside_r[poly_set[q2]] = h
                     for s in range(s0, s1):
