@@ -341,12 +341,16 @@ def initial_contacts(
         return polyhedron.snap(pts)
     face_idx = np.asarray(faces).reshape(-1)
     n_faces = polyhedron.n_faces
-    if (
-        face_idx.shape != (3,)
-        or not np.all(np.isfinite(face_idx.astype(float)))
-        or np.any(face_idx != np.round(face_idx.astype(float)))
-        or np.any((face_idx < 0) | (face_idx >= n_faces))
-    ):
+    if face_idx.dtype.kind in "iu":  # integers: only the count and the range to check
+        bad = face_idx.shape != (3,) or not bool(((face_idx >= 0) & (face_idx < n_faces)).all())
+    else:
+        bad = bool(
+            face_idx.shape != (3,)
+            or not np.all(np.isfinite(face_idx.astype(float)))
+            or np.any(face_idx != np.round(face_idx.astype(float)))
+            or np.any((face_idx < 0) | (face_idx >= n_faces))
+        )
+    if bad:
         raise InvalidArgumentError(
             "faces", face_idx.tolist(), f"three face indices in 0..{n_faces - 1}"
         )
