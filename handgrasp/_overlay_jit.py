@@ -924,7 +924,7 @@ def convex_face_regions(
     )  # fmt: skip
 
 
-@_jit
+@jit_with(inline="always", error_model="numpy")
 def _put_u32(buf: np.ndarray, at: int, value: int, u4: np.ndarray, u4b: np.ndarray) -> int:
     u4[0] = value
     for b in range(4):
@@ -932,7 +932,7 @@ def _put_u32(buf: np.ndarray, at: int, value: int, u4: np.ndarray, u4b: np.ndarr
     return at + 4
 
 
-@_jit
+@jit_with(inline="always", error_model="numpy")
 def _put_f64(buf: np.ndarray, at: int, value: float, f8: np.ndarray, f8b: np.ndarray) -> int:
     f8[0] = value
     for b in range(8):
@@ -940,13 +940,24 @@ def _put_f64(buf: np.ndarray, at: int, value: float, f8: np.ndarray, f8b: np.nda
     return at + 8
 
 
-@_jit
-def _ring_closed(xy: np.ndarray, r0: int, r1: int) -> bool:
-    """Whether the ring ``xy[r0:r1]`` ends on its first vertex (shapely closes it if not)."""
-    return bool(xy[r1 - 1, 0] == xy[r0, 0] and xy[r1 - 1, 1] == xy[r0, 1])
+@jit_with(inline="always", error_model="numpy")
+def _ring_points(xy: np.ndarray, r0: int, r1: int) -> int:
+    """The ring ``xy[r0:r1]``'s point count in WKB: shapely closes a ring whose last
+    vertex is not its first by repeating the first."""
+    closed = xy[r1 - 1, 0] == xy[r0, 0] and xy[r1 - 1, 1] == xy[r0, 1]
+    return r1 - r0 + (0 if closed else 1)
 
 
-@_jit
+@jit_with(inline="always", error_model="numpy")
+def _polygon_size(xy: np.ndarray, ring_start: np.ndarray, q0: int, q1: int) -> int:
+    """Bytes of the little-endian WKB Polygon of rings ``q0:q1``."""
+    size = 9
+    for q in range(q0, q1):
+        size += 4 + 16 * _ring_points(xy, ring_start[q], ring_start[q + 1])
+    return size
+
+
+@jit_with(inline="always", error_model="numpy")
 def _polygon_wkb(
     buf: np.ndarray,
     at: int,
@@ -959,29 +970,23 @@ def _polygon_wkb(
     f8: np.ndarray,
     f8b: np.ndarray,
 ) -> int:
-    """Little-endian WKB of the Polygon of rings ``q0:q1`` written at ``at`` (or, with an
-    empty ``buf``, only measured); returns the position after it."""
-    write = buf.shape[0] > 0
-    if write:
-        buf[at] = 1
-        at = _put_u32(buf, at + 1, 3, u4, u4b)
-        at = _put_u32(buf, at, q1 - q0, u4, u4b)
-    else:
-        at += 9
+    """The WKB Polygon of rings ``q0:q1`` written at ``at``; returns the position after
+    it. Straight-line array use (the first vertex read before the closing test), inlined:
+    no reference counts per call."""
+    buf[at] = 1
+    at = _put_u32(buf, at + 1, 3, u4, u4b)
+    at = _put_u32(buf, at, q1 - q0, u4, u4b)
     for q in range(q0, q1):
         r0, r1 = ring_start[q], ring_start[q + 1]
-        closed = _ring_closed(xy, r0, r1)
-        n = r1 - r0 + (0 if closed else 1)
-        if not write:
-            at += 4 + 16 * n
-            continue
+        n = _ring_points(xy, r0, r1)
+        x0, y0 = xy[r0, 0], xy[r0, 1]
         at = _put_u32(buf, at, n, u4, u4b)
         for w in range(r0, r1):
             at = _put_f64(buf, at, xy[w, 0], f8, f8b)
             at = _put_f64(buf, at, xy[w, 1], f8, f8b)
-        if not closed:
-            at = _put_f64(buf, at, xy[r0, 0], f8, f8b)
-            at = _put_f64(buf, at, xy[r0, 1], f8, f8b)
+        if n > r1 - r0:
+            at = _put_f64(buf, at, x0, f8, f8b)
+            at = _put_f64(buf, at, y0, f8, f8b)
     return at
 
 
@@ -1023,30 +1028,24 @@ def grouped_wkb(
     f8 = np.empty(1)
     f8b = f8.view(np.uint8)
     starts = np.zeros(n_g + 1, dtype=np.int64)
-    buf = np.empty(0, dtype=np.uint8)
-    for sweep in range(2):  # measure, then write
-        at = 0
-        for g in range(n_g):
-            p0 = first[g]
-            p1 = first[g + 1] if g + 1 < n_g else n_p
-            if p1 - p0 == 1:
-                at = _polygon_wkb(
-                    buf, at, xy, ring_start, p_ring[p0], p_ring[p0 + 1], u4, u4b, f8, f8b
-                )
-            else:
-                if sweep == 1:
-                    buf[at] = 1
-                    at = _put_u32(buf, at + 1, 6, u4, u4b)
-                    at = _put_u32(buf, at, p1 - p0, u4, u4b)
-                else:
-                    at += 9
-                for p in range(p0, p1):
-                    at = _polygon_wkb(
-                        buf, at, xy, ring_start, p_ring[p], p_ring[p + 1], u4, u4b, f8, f8b
-                    )
-            starts[g + 1] = at
-        if sweep == 0:
-            buf = np.empty(at, dtype=np.uint8)
+    for g in range(n_g):  # the sizes, then the bytes
+        p0 = first[g]
+        p1 = first[g + 1] if g + 1 < n_g else n_p
+        size = 0 if p1 - p0 == 1 else 9
+        for p in range(p0, p1):
+            size += _polygon_size(xy, ring_start, p_ring[p], p_ring[p + 1])
+        starts[g + 1] = starts[g] + size
+    buf = np.empty(starts[n_g], dtype=np.uint8)
+    for g in range(n_g):
+        p0 = first[g]
+        p1 = first[g + 1] if g + 1 < n_g else n_p
+        at = starts[g]
+        if p1 - p0 > 1:
+            buf[at] = 1
+            at = _put_u32(buf, at + 1, 6, u4, u4b)
+            at = _put_u32(buf, at, p1 - p0, u4, u4b)
+        for p in range(p0, p1):
+            at = _polygon_wkb(buf, at, xy, ring_start, p_ring[p], p_ring[p + 1], u4, u4b, f8, f8b)
     return buf, starts, first
 
 
