@@ -925,19 +925,13 @@ def convex_face_regions(
 
 
 @jit_with(inline="always", error_model="numpy")
-def _put_u32(buf: np.ndarray, at: int, value: int, u4: np.ndarray, u4b: np.ndarray) -> int:
-    u4[0] = value
-    for b in range(4):
-        buf[at + b] = u4b[b]
-    return at + 4
-
-
-@jit_with(inline="always", error_model="numpy")
-def _put_f64(buf: np.ndarray, at: int, value: float, f8: np.ndarray, f8b: np.ndarray) -> int:
-    f8[0] = value
-    for b in range(8):
-        buf[at + b] = f8b[b]
-    return at + 8
+def _put(buf: np.ndarray, at: int, value: float, cell: np.ndarray, cell_bytes: np.ndarray) -> int:
+    """``value`` written at ``at`` as the bytes of ``cell`` (a one-element array of the
+    WKB field's type, ``cell_bytes`` its uint8 view); returns the position after them."""
+    cell[0] = value
+    for b in range(cell_bytes.shape[0]):
+        buf[at + b] = cell_bytes[b]
+    return at + cell_bytes.shape[0]
 
 
 @jit_with(inline="always", error_model="numpy")
@@ -974,19 +968,19 @@ def _polygon_wkb(
     it. Straight-line array use (the first vertex read before the closing test), inlined:
     no reference counts per call."""
     buf[at] = 1
-    at = _put_u32(buf, at + 1, 3, u4, u4b)
-    at = _put_u32(buf, at, q1 - q0, u4, u4b)
+    at = _put(buf, at + 1, 3, u4, u4b)
+    at = _put(buf, at, q1 - q0, u4, u4b)
     for q in range(q0, q1):
         r0, r1 = ring_start[q], ring_start[q + 1]
         n = _ring_points(xy, r0, r1)
         x0, y0 = xy[r0, 0], xy[r0, 1]
-        at = _put_u32(buf, at, n, u4, u4b)
+        at = _put(buf, at, n, u4, u4b)
         for w in range(r0, r1):
-            at = _put_f64(buf, at, xy[w, 0], f8, f8b)
-            at = _put_f64(buf, at, xy[w, 1], f8, f8b)
+            at = _put(buf, at, xy[w, 0], f8, f8b)
+            at = _put(buf, at, xy[w, 1], f8, f8b)
         if n > r1 - r0:
-            at = _put_f64(buf, at, x0, f8, f8b)
-            at = _put_f64(buf, at, y0, f8, f8b)
+            at = _put(buf, at, x0, f8, f8b)
+            at = _put(buf, at, y0, f8, f8b)
     return at
 
 
@@ -1042,8 +1036,8 @@ def grouped_wkb(
         at = starts[g]
         if p1 - p0 > 1:
             buf[at] = 1
-            at = _put_u32(buf, at + 1, 6, u4, u4b)
-            at = _put_u32(buf, at, p1 - p0, u4, u4b)
+            at = _put(buf, at + 1, 6, u4, u4b)
+            at = _put(buf, at, p1 - p0, u4, u4b)
         for p in range(p0, p1):
             at = _polygon_wkb(buf, at, xy, ring_start, p_ring[p], p_ring[p + 1], u4, u4b, f8, f8b)
     return buf, starts, first
