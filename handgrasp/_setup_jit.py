@@ -78,6 +78,48 @@ def _set_cert(
     c_sets[k, 0], c_sets[k, 1], c_sets[k, 2] = s0, s1, s2
 
 
+@jit_with(inline="always", error_model="numpy")
+def _set_chain(
+    r: int,
+    ch: int,
+    f: int,
+    row: np.ndarray,
+    kind: np.ndarray,
+    face: np.ndarray,
+    apex: np.ndarray,
+    axis: np.ndarray,
+    other: np.ndarray,
+    sense: np.ndarray,
+    chain: np.ndarray,
+    chain_of: np.ndarray,
+) -> None:
+    """The CHAIN row ``r`` on face ``f``, its cones ``row`` copied to chain row ``ch``
+    (straight-line, as :func:`_set_row`)."""
+    for i in range(_WIDTH):
+        chain[ch, i] = row[i]
+    _set_row(
+        r, kind, face, apex, axis, other, sense, chain_of,
+        _CHAIN, f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
+    )  # fmt: skip
+
+
+@jit_with(inline="always", error_model="numpy")
+def _set_chain_certs(
+    k: int,
+    start: int,
+    stop: int,
+    c: int,
+    face: np.ndarray,
+    c_face: np.ndarray,
+    c_tri: np.ndarray,
+    c_first: np.ndarray,
+    c_sets: np.ndarray,
+) -> None:
+    """One certificate of triple ``c`` per CHAIN row ``start:stop``, from ``k`` on."""
+    for j in range(start, stop):
+        _set_cert(k + j - start, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
+
+
 @_jit
 def _pass(
     fill: bool,
@@ -292,19 +334,14 @@ def _pass(
                             if j != at:
                                 cone += 1
                         row[33], row[34] = t0, t1
-                        for i in range(_WIDTH):
-                            chain[ch, i] = row[i]
-                    if fill:
-                        _set_row(
-                            r, kind, face, apex, axis, other, sense, chain_of,
-                            _CHAIN, f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
-                        )  # fmt: skip
+                        _set_chain(
+                            r, ch, f, row, kind, face, apex, axis, other, sense, chain, chain_of
+                        )
                     r += 1
                     ch += 1
-            for j in range(start, r):
-                if fill:
-                    _set_cert(k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
-                k += 1
+            if fill:
+                _set_chain_certs(k, start, r, c, face, c_face, c_tri, c_first, c_sets)
+            k += r - start
         # Concurrent forces through z = A + t (B - A).
         start = r
         for kz in range(zs.shape[1]):
@@ -334,19 +371,12 @@ def _pass(
                         1.0,
                     )
                     row[33], row[34] = 0.0, 1.0
-                    for i in range(_WIDTH):
-                        chain[ch, i] = row[i]
-                if fill:
-                    _set_row(
-                        r, kind, face, apex, axis, other, sense, chain_of,
-                        _CHAIN, f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ch,
-                    )  # fmt: skip
+                    _set_chain(r, ch, f, row, kind, face, apex, axis, other, sense, chain, chain_of)
                 r += 1
                 ch += 1
-        for j in range(start, r):
-            if fill:
-                _set_cert(k, c_face, c_tri, c_first, c_sets, face[j], c, -1, j, -1, -1)
-            k += 1
+        if fill:
+            _set_chain_certs(k, start, r, c, face, c_face, c_tri, c_first, c_sets)
+        k += r - start
     return r, ch, k
 
 
