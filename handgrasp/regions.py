@@ -1332,7 +1332,7 @@ class _Assembly:
         set_xy, set_start = self.set_rings(rows)
         face_xy, face_start = _face_exteriors(self.fa)
         why, xy, ring_start, ring_poly, p_face, p_code, _ = kernel.convex_face_regions(
-            face_xy, face_start.astype(np.int64), faces.astype(np.int64), set_xy,
+            face_xy, face_start.astype(np.int64), faces, set_xy,
             set_start.astype(np.int64), face_sets, cert_start,
             self.tri[certs].astype(np.int64), self.first[certs].astype(np.int64), local,
             completion, self.tol * self.tol, _LIFT_OF_BITS, _PAPER_IN_TABLE,
