@@ -254,7 +254,8 @@ def exterior_rings(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The polygons' exterior rings, not closed: (vertices (v, 2), starts (n + 1,))."""
     rings = geoms if _simple_polygons(geoms) else shapely.get_exterior_ring(geoms)
     xy, ring = shapely.get_coordinates(rings, return_index=True)
-    last = np.r_[ring[1:] != ring[:-1], True]  # the closing points
+    # The closing points (none when every polygon is empty).
+    last = np.r_[ring[1:] != ring[:-1], True][: len(ring)]
     xy, ring = xy[~last], ring[~last]
     return np.ascontiguousarray(xy), np.searchsorted(ring, np.arange(len(geoms) + 1))
 

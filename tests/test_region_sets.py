@@ -836,6 +836,49 @@ def test_ring_tables_with_empty_polygons_test_points_as_the_general_path(monkeyp
     np.testing.assert_array_equal(fast_in[clear & ~empty[owner]], inside[clear & ~empty[owner]])
 
 
+def test_exterior_rings_of_only_empty_polygons_are_empty():
+    """No coordinates at all (every polygon empty, with holes or without): no vertex and
+    every ring empty, on both paths (this once raised an IndexError)."""
+    geoms = np.array([rs.EMPTY, rs.EMPTY], dtype=object)
+    for geom in (geoms, np.array([rs.EMPTY, shapely.Polygon()], dtype=object)):
+        xy, start = rs.exterior_rings(geom)
+        assert xy.shape == (0, 2) and list(start) == [0, 0, 0]
+    none = rs.exterior_rings(np.array([], dtype=object))
+    assert none[0].shape == (0, 2) and list(none[1]) == [0]
+
+
+def test_regions_where_every_chain_set_polygon_is_empty(monkeypatch):
+    """A prism grasp whose live certificates' set polygons are all empty: no valid
+    fourth contact exists (no surface point lifts two fingers, by the exact test on a
+    0.5 mm grid), both paths find no region (the compiled one once raised an
+    IndexError on the empty rings)."""
+    from handgrasp.closure import fourth_contact_lifts
+
+    poly = objects.get("prism")
+    points = np.array(
+        [
+            [-0.011788037779025332, 0.019997038488460545, -0.01649077196887267],
+            [0.011717005156395545, 0.020120070599850198, -0.015971025648680304],
+            [-0.0011001078837263659, -0.020207259421636915, -0.01702691015700804],
+        ]
+    )
+    faces = [1, 0, 2]
+    found = []
+    for jit in ("1", "0"):
+        monkeypatch.setenv("HANDGRASP_JIT", jit)
+        found.append(reg.contact_regions(poly, points, MU, faces=faces).regions)
+    assert found == [(), ()]
+    fa = poly.face_arrays
+    rng = np.random.default_rng(3)
+    f = rng.integers(0, poly.n_faces, 20000)
+    uv = fa.bounds[f, :2] + rng.random((len(f), 2)) * (fa.bounds[f, 2:] - fa.bounds[f, :2])
+    on = shapely.contains_xy(fa.polygons[f], uv[:, 0], uv[:, 1])
+    x = fa.from_plane(f[on], uv[on])
+    snapped = reg.initial_contacts(poly, points, faces)
+    lifts = fourth_contact_lifts(snapped.points, snapped.normals, x, fa.normals[f[on]], MU)
+    assert on.sum() > 5000 and lifts.sum(axis=1).max() <= 1
+
+
 def test_row_cross_products_equal_numpys():
     """The tangent bases' cross products are np.cross's values, signed zeros too."""
     from handgrasp.cones import cross
