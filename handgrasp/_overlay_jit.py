@@ -35,6 +35,9 @@ _jit = jit_with(error_model="numpy")
 _END = 1e-9
 #: Parallel edges: ``|d1 x d2|`` below this fraction of ``|d1| |d2|``.
 _PARALLEL = 1e-12
+#: A strictly convex ring turns by more than this (``|e1 x e2| / (|e1| |e2|)``) at
+#: every vertex: far above rounding, so exact predicates see the same turns.
+_CONVEX_TURN = 1e-9
 
 
 @_jit
@@ -984,6 +987,34 @@ def _polygon_wkb(
     return at
 
 
+@jit_with(inline="always", error_model="numpy")
+def _strictly_convex(xy: np.ndarray, r0: int, r1: int) -> bool:
+    """Whether the ring ``xy[r0:r1]`` (open, or closed by a repeated first vertex) is
+    strictly convex: finite, at least three vertices, every turn the same way by more
+    than ``_CONVEX_TURN`` (the sine of the angle between neighbouring edges), and its
+    edge directions turning once around. Such a ring is simple, so a polygon of it
+    alone is valid."""
+    n = r1 - r0
+    if n >= 2 and xy[r1 - 1, 0] == xy[r0, 0] and xy[r1 - 1, 1] == xy[r0, 1]:
+        n -= 1
+    ok = n >= 3
+    turning = 0.0
+    sense = 0.0
+    w = 0
+    while ok and w < n:
+        a, b, c = r0 + (w + n - 1) % n, r0 + w, r0 + (w + 1) % n
+        ex, ey = xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1]
+        fx, fy = xy[c, 0] - xy[b, 0], xy[c, 1] - xy[b, 1]
+        cross = ex * fy - ey * fx
+        size = math.sqrt((ex * ex + ey * ey) * (fx * fx + fy * fy))
+        if w == 0:
+            sense = 1.0 if cross > 0.0 else -1.0
+        ok = sense * cross > _CONVEX_TURN * size and size < math.inf
+        turning += math.atan2(sense * cross, ex * fx + ey * fy)
+        w += 1
+    return ok and abs(turning - 2.0 * math.pi) < 1e-6
+
+
 @_jit
 def grouped_wkb(
     xy: np.ndarray,
@@ -991,15 +1022,17 @@ def grouped_wkb(
     ring_poly: np.ndarray,
     p_face: np.ndarray,
     p_code: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The polygons of :func:`convex_face_regions` (rings ``xy, ring_start``, ring
     ``r`` of polygon ``ring_poly[r]``, outer ring first) as little-endian WKB, one
     geometry per run of polygons with the same (face, label): a Polygon for one, a
     MultiPolygon of them in order for more; rings closed as shapely's
     ``from_ragged_array`` closes them (the first vertex repeated where the last is
     not it). Returns (the bytes, each geometry's start and end (g + 1), each run's
-    first polygon). ``shapely.from_wkb`` of the pieces gives the geometries that
-    ``from_ragged_array`` and ``multipolygons`` make, coordinate for coordinate.
+    first polygon, whether the geometry is one polygon of one strictly convex ring:
+    valid, no validity test needed). ``shapely.from_wkb`` of the pieces gives the
+    geometries that ``from_ragged_array`` and ``multipolygons`` make, coordinate for
+    coordinate.
     """
     n_p = p_face.shape[0]
     p_ring = np.zeros(n_p + 1, dtype=np.int64)
@@ -1022,9 +1055,13 @@ def grouped_wkb(
     f8 = np.empty(1)
     f8b = f8.view(np.uint8)
     starts = np.zeros(n_g + 1, dtype=np.int64)
+    convex = np.zeros(n_g, dtype=np.bool_)
     for g in range(n_g):  # the sizes, then the bytes
         p0 = first[g]
         p1 = first[g + 1] if g + 1 < n_g else n_p
+        if p1 - p0 == 1 and p_ring[p0 + 1] - p_ring[p0] == 1:
+            q = p_ring[p0]
+            convex[g] = _strictly_convex(xy, ring_start[q], ring_start[q + 1])
         size = 0 if p1 - p0 == 1 else 9
         for p in range(p0, p1):
             size += _polygon_size(xy, ring_start, p_ring[p], p_ring[p + 1])
@@ -1040,7 +1077,7 @@ def grouped_wkb(
             at = _put(buf, at, p1 - p0, u4, u4b)
         for p in range(p0, p1):
             at = _polygon_wkb(buf, at, xy, ring_start, p_ring[p], p_ring[p + 1], u4, u4b, f8, f8b)
-    return buf, starts, first
+    return buf, starts, first, convex
 
 
 @_jit

@@ -1342,12 +1342,14 @@ class _Assembly:
         if len(p_face):
             # Parts of one (face, label): one polygon, or a MultiPolygon of them in order,
             # written as WKB by the kernel (rings closed, outer ring, then holes).
-            raw, at, group = kernel.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
+            raw, at, group, convex = kernel.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
             raw = raw.tobytes()
             geoms = shapely.from_wkb([raw[at[g] : at[g + 1]] for g in range(len(group))])
             g_face, g_code = p_face[group], p_code[group]
             bad = np.zeros(len(faces), dtype=bool)
-            bad[g_face[~shapely.is_valid(geoms)]] = True
+            # GEOS tests the rest; one strictly convex ring is simple, so valid.
+            test = np.flatnonzero(~convex)
+            bad[g_face[test[~shapely.is_valid(geoms[test])]]] = True
             ok &= ~bad
             keep = ok[g_face]
             g_face, g_code, geoms = g_face[keep], g_code[keep], geoms[keep]

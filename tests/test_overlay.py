@@ -315,19 +315,63 @@ def test_grouped_wkb_equals_ragged_arrays_and_multipolygons():
     ring_poly = np.array(ring_poly, dtype=np.int64)
     p_face = np.repeat(np.arange(10), 4).astype(np.int64)
     p_code = rng.integers(0, 2, n_poly).astype(np.int64)
-    raw, at, group = KERNEL.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
+    raw, at, group, convex = KERNEL.grouped_wkb(xy, ring_start, ring_poly, p_face, p_code)
     raw = raw.tobytes()
     got = shapely.from_wkb([raw[at[g] : at[g + 1]] for g in range(len(group))])
     want, want_group = _ragged_reference(xy, ring_start, ring_poly, p_face, p_code)
     assert list(group) == list(want_group)
+    assert len(convex) == len(group) and shapely.is_valid(got[convex]).all()
     assert (shapely.get_type_id(want) == 6).any() and (shapely.get_type_id(want) == 3).any()
     assert list(shapely.to_wkb(got)) == list(shapely.to_wkb(want))
 
 
 def test_grouped_wkb_of_nothing():
     e = np.zeros(0, dtype=np.int64)
-    raw, at, group = KERNEL.grouped_wkb(np.zeros((0, 2)), np.zeros(1, dtype=np.int64), e, e, e)
-    assert len(raw) == 0 and list(at) == [0] and len(group) == 0
+    raw, at, group, convex = KERNEL.grouped_wkb(
+        np.zeros((0, 2)), np.zeros(1, dtype=np.int64), e, e, e
+    )
+    assert len(raw) == 0 and list(at) == [0] and len(group) == 0 and len(convex) == 0
+
+
+def _one_ring_flags(rings: list[np.ndarray]) -> np.ndarray:
+    """grouped_wkb's convexity flags of one-ring polygons, each its own (face, label)."""
+    xy = np.vstack(rings)
+    ring_start = np.r_[0, np.cumsum([len(r) for r in rings])].astype(np.int64)
+    n = np.arange(len(rings), dtype=np.int64)
+    return KERNEL.grouped_wkb(xy, ring_start, n, n, np.zeros(len(rings), dtype=np.int64))[3]
+
+
+def test_strictly_convex_rings_skip_the_validity_test():
+    # The flag spares GEOS's validity test, so it must never be set on a polygon GEOS
+    # finds invalid; and it is set on plain convex rings of either orientation.
+    rng = np.random.default_rng(11)
+    convex, other = [], []
+    for _ in range(200):
+        pts = rng.normal(size=(int(rng.integers(3, 30)), 2))
+        hull = np.asarray(shapely.convex_hull(shapely.multipoints(pts)).exterior.coords)
+        convex.append(hull[:-1] if rng.random() < 0.5 else hull[::-1])  # open, or closed
+        other.append(np.vstack([hull[:-1], hull[:-1].mean(axis=0)]))  # a dent: not convex
+    ang = np.linspace(0.0, 4.0 * np.pi, 6)[:-1]
+    star = np.column_stack([np.cos(ang), np.sin(ang)])  # turns left at every vertex, twice
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    sliver = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1e-13]])
+    twice = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # a repeated vertex
+    nan = np.array([[0.0, 0.0], [1.0, 0.0], [np.nan, 1.0]])
+    flags = _one_ring_flags(convex + other + [star, line, sliver, twice, nan])
+    assert flags[: len(convex)].all()
+    assert not flags[len(convex) :].any()
+    rings = [*convex, *other, star, line, sliver, twice, nan]
+    polys = np.array([shapely.Polygon(r) for r in rings])
+    assert shapely.is_valid(polys[flags]).all()
+    assert not shapely.is_valid(polys[len(convex) + len(other)])  # the star: GEOS agrees
+    # Several parts of one (face, label), or a hole: no flag (GEOS tests those).
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    xy = np.vstack([sq, sq + 3.0, sq, 0.25 + 0.5 * sq[::-1]])
+    ring_start = np.array([0, 4, 8, 12, 16], dtype=np.int64)
+    ring_poly = np.array([0, 1, 2, 2], dtype=np.int64)
+    p_face = np.array([0, 0, 1], dtype=np.int64)
+    got = KERNEL.grouped_wkb(xy, ring_start, ring_poly, p_face, np.zeros(3, dtype=np.int64))
+    assert list(got[2]) == [0, 2] and not got[3].any()
 
 
 def test_face_part_sets_are_the_numpy_lines():
