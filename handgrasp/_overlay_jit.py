@@ -339,20 +339,24 @@ def _carriers(
     order = _argsort(lo_x)
     for oi in range(ns):
         i = order[oi]
+        li = -1.0  # edge i's length, once it is needed
         for oj in range(oi + 1, ns):
             j = order[oj]
             if lo_x[j] > hi_x[i] + near:
                 break
             if lo_y[j] > hi_y[i] + near or hi_y[j] < lo_y[i] - near:
                 continue
-            if seg_p[j] != seg_p[i] and _on_one_line(xs, ys, seg_a, seg_b, i, j, near):
-                _join(parent, i, j)
+            if seg_p[j] != seg_p[i]:
+                if li < 0.0:
+                    li = math.hypot(xs[seg_b[i]] - xs[seg_a[i]], ys[seg_b[i]] - ys[seg_a[i]])
+                if _on_one_line(xs, ys, seg_a, seg_b, i, j, li, near):
+                    _join(parent, i, j)
     for i in range(ns):
         parent[i] = _root(parent, i)
     return parent
 
 
-@_jit
+@jit_with(inline="always", error_model="numpy")
 def _on_one_line(
     xs: np.ndarray,
     ys: np.ndarray,
@@ -360,12 +364,13 @@ def _on_one_line(
     seg_b: np.ndarray,
     i: int,
     j: int,
+    li: float,
     near: float,
 ) -> bool:
-    """Whether edge j lies on edge i's line (within ``near``) and they share more than an end."""
+    """Whether edge j lies on edge i's line (within ``near``) and they share more than an
+    end; ``li`` edge i's length."""
     ax, ay = xs[seg_a[i]], ys[seg_a[i]]
     dx, dy = xs[seg_b[i]] - ax, ys[seg_b[i]] - ay
-    li = math.hypot(dx, dy)
     bx, by = xs[seg_a[j]], ys[seg_a[j]]
     cx, cy = xs[seg_b[j]], ys[seg_b[j]]
     if abs((bx - ax) * dy - (by - ay) * dx) > near * li:
@@ -580,15 +585,18 @@ def convex_face_regions(
             cap = v + n_pairs
             xs, ys = _grow(xs, cap), _grow(ys, cap)
         alias = np.arange(cap)
+        c_len = np.empty(nc)  # the carriers' lengths
+        for c in range(nc):
+            c_len[c] = math.hypot(xs[cb[c]] - xs[ca[c]], ys[cb[c]] - ys[ca[c]])
         failed = 0
         for q_pair in range(first.shape[0]):
             i, j = first[q_pair], second[q_pair]
             ax, ay = xs[ca[i]], ys[ca[i]]
             dx, dy = xs[cb[i]] - ax, ys[cb[i]] - ay
-            li_ = math.hypot(dx, dy)
+            li_ = c_len[i]
             bx, by = xs[ca[j]], ys[ca[j]]
             ex, ey = xs[cb[j]] - bx, ys[cb[j]] - by
-            lj = math.hypot(ex, ey)
+            lj = c_len[j]
             den = dx * ey - dy * ex
             qx, qy = bx - ax, by - ay
             if abs(den) <= _PARALLEL * li_ * lj:
@@ -765,23 +773,35 @@ def convex_face_regions(
         if np_out + nb > p_face.shape[0]:
             p_face, p_code = _grow(p_face, np_out + nb), _grow(p_code, np_out + nb)
             p_area = _grow(p_area, np_out + nb)
-        # Rings per label, region on the left.
+        # Rings per label, region on the left. The work arrays are the face's, sized for
+        # every label (a label has at most nb edges and rings), and reset per label.
+        ea = np.empty(nb, dtype=np.int64)
+        eb = np.empty(nb, dtype=np.int64)
+        out_e = np.empty(nb, dtype=np.int64)
+        used = np.empty(nb, dtype=np.bool_)
+        ring_v = np.empty(nb, dtype=np.int64)
+        ring_s = np.empty(nb + 1, dtype=np.int64)
+        area = np.empty(nb)
+        owner = np.empty(nb, dtype=np.int64)
+        net = np.empty(nb)
+        lobe = np.empty(nb, dtype=np.int64)
+        part_area = np.empty(nb)
+        deg = np.empty(n_v, dtype=np.int64)
+        seen = np.empty(n_v, dtype=np.int64)
+        out_start = np.empty(n_v + 1, dtype=np.int64)
+        fill_o = np.empty(n_v, dtype=np.int64)
         for code in range(n_codes):
             ne = 0
             for q in range(nb):
                 if be_c[q] == code:
+                    ea[ne], eb[ne] = be_a[q], be_b[q]
                     ne += 1
             if ne == 0:
                 continue
-            ea = np.empty(ne, dtype=np.int64)
-            eb = np.empty(ne, dtype=np.int64)
-            w = 0
-            for q in range(nb):
-                if be_c[q] == code:
-                    ea[w], eb[w] = be_a[q], be_b[q]
-                    w += 1
-            deg = np.zeros(n_v, dtype=np.int64)
-            out_start = np.zeros(n_v + 1, dtype=np.int64)
+            for q in range(n_v):
+                deg[q] = 0
+                out_start[q] = 0
+            out_start[n_v] = 0
             for q in range(ne):
                 out_start[ea[q] + 1] += 1
                 deg[eb[q]] += 1
@@ -793,14 +813,14 @@ def convex_face_regions(
                     break
             if failed:
                 break
-            fill_o = out_start[:-1].copy()
-            out_e = np.empty(ne, dtype=np.int64)
+            for q in range(n_v):
+                fill_o[q] = out_start[q]
             for q in range(ne):
                 out_e[fill_o[ea[q]]] = q
                 fill_o[ea[q]] += 1
-            used = np.zeros(ne, dtype=np.bool_)
-            ring_v = np.empty(ne, dtype=np.int64)
-            ring_s = np.zeros(ne + 1, dtype=np.int64)
+            for q in range(ne):
+                used[q] = False
+            ring_s[0] = 0
             n_ring = 0
             nvr = 0
             for e0 in range(ne):
@@ -849,14 +869,14 @@ def convex_face_regions(
                 break
             # Outer rings (counter-clockwise) and holes; each hole in the smallest
             # outer ring holding the midpoint of its first edge.
-            area = np.empty(n_ring)
             for r in range(n_ring):
                 a2 = 0.0
                 for q in range(ring_s[r], ring_s[r + 1]):
                     q2 = q + 1 if q + 1 < ring_s[r + 1] else ring_s[r]
                     a2 += xs[ring_v[q]] * ys[ring_v[q2]] - xs[ring_v[q2]] * ys[ring_v[q]]
                 area[r] = 0.5 * a2
-            owner = np.full(n_ring, -1, dtype=np.int64)
+            for r in range(n_ring):
+                owner[r] = -1
             for r in range(n_ring):
                 if area[r] >= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
                     continue
@@ -875,9 +895,12 @@ def convex_face_regions(
             # Outer rings that touch at a vertex are one part for the area test (GEOS
             # gives such lobes as one polygon, and the regions keep parts above
             # min_area): each polygon's area with its holes, summed per part.
-            net = np.zeros(n_ring)
-            lobe = np.arange(n_ring)
-            seen = np.full(n_v, -1, dtype=np.int64)
+            for r in range(n_ring):
+                net[r] = 0.0
+                lobe[r] = r
+                part_area[r] = 0.0
+            for q in range(n_v):
+                seen[q] = -1
             for r in range(n_ring):
                 if area[r] <= 0.0 or ring_s[r + 1] - ring_s[r] < 3:
                     continue
@@ -891,7 +914,6 @@ def convex_face_regions(
             for r in range(n_ring):
                 if owner[r] >= 0:
                     net[owner[r]] += area[r]
-            part_area = np.zeros(n_ring)
             for r in range(n_ring):
                 part_area[_root(lobe, r)] += net[r]
             for r in range(n_ring):
