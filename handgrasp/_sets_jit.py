@@ -1320,17 +1320,22 @@ def classify_rows(
     chain: np.ndarray,
     chain_of: np.ndarray,
     rows: np.ndarray,
-    cone_out: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
     normals: np.ndarray,
     active: np.ndarray,
     plane_of: np.ndarray,
     ring_start: np.ndarray,
     ring_points: np.ndarray,
     cos_a: float,
+    sin_a: float,
 ) -> np.ndarray:
-    """``region_sets.classify`` of ``rows`` given the cone bound ``cone_out`` (per row):
-    OUT (0) where a bound proves the set misses its face, else FULL (2) where every
-    outer-ring vertex of the face is in the set, PART (1) otherwise.
+    """``region_sets.classify`` of ``rows``: OUT (0) where a bound proves the set misses
+    its face, else FULL (2) where every outer-ring vertex of the face is in the set,
+    PART (1) otherwise.
+
+    The cone bound of CONE and RAY rows is ``region_sets._cone_misses_disk`` of the
+    face's enclosing ball (``centres``, ``radii``), with its arithmetic in its order.
 
     The polyhedral bound (rows LINE, and RAY where the cone bound holds) reads the
     half-planes ``normals[plane_of[i]], active[plane_of[i]]``; its products are summed
@@ -1340,6 +1345,25 @@ def classify_rows(
     n = rows.shape[0]
     status = np.zeros(n, dtype=np.int64)
     cos2 = cos_a * cos_a
+    cone_out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        r = rows[i]
+        k = kind[r]
+        if k == 0 or k == 1:
+            f = face[r]
+            sign = sense[r] if k == 1 else 1.0
+            w0, w1, w2 = (
+                centres[f, 0] - apex[r, 0],
+                centres[f, 1] - apex[r, 1],
+                centres[f, 2] - apex[r, 2],
+            )
+            dist = max(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), 1e-300)
+            cosang = (
+                w0 * (axis[r, 0] * sign) + w1 * (axis[r, 1] * sign) + w2 * (axis[r, 2] * sign)
+            ) / dist
+            rho = radii[f] / dist
+            edge = cos_a * math.sqrt(max(1.0 - rho * rho, 0.0)) - sin_a * rho
+            cone_out[i] = rho < 1.0 and cosang <= edge
     count = -1
     uniform = True
     for i in range(n):

@@ -560,17 +560,21 @@ def _cone_misses_disk(
 ) -> np.ndarray:
     """True where the cone (apex, axis) surely misses the ball (centre, radius).
 
-    The ball subtends at most ``asin(radius / |centre - apex|)`` from the apex;
-    if its centre is farther than alpha plus that from the axis, no point of
-    it is inside.
+    The ball subtends at most ``s = asin(rho)``, ``rho = radius / |centre - apex|``,
+    from the apex; if its centre is farther than ``alpha + s`` from the axis, no
+    point of it is inside. Both angles lie in [0, pi) (alpha < pi / 2, s < pi / 2
+    where rho < 1; rho >= 1 puts the apex in the ball), where the cosine decreases,
+    so that is ``cos(angle) <= cos(alpha) sqrt(1 - rho^2) - sin(alpha) rho``: no
+    inverse cosine, whose NumPy (SIMD) and libm values differ in the last bits,
+    and the same products and sums, in order, as ``_sets_jit.classify_rows``.
     """
     w = centre - apex
-    dist = np.linalg.norm(w, axis=1)
-    cosang = _dot(w, axis) / np.maximum(dist, 1e-300)
-    ang = np.arccos(np.clip(cosang, -1.0, 1.0))
-    ratio = radius / np.maximum(dist, 1e-300)
-    spread = np.where(ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), np.pi)
-    return ang - spread >= alpha
+    w0, w1, w2 = w[:, 0], w[:, 1], w[:, 2]
+    dist = np.maximum(np.sqrt(w0 * w0 + w1 * w1 + w2 * w2), 1e-300)
+    cosang = (w0 * axis[:, 0] + w1 * axis[:, 1] + w2 * axis[:, 2]) / dist
+    rho = radius / dist
+    edge = math.cos(alpha) * np.sqrt(np.maximum(1.0 - rho * rho, 0.0)) - math.sin(alpha) * rho
+    return (rho < 1.0) & (cosang <= edge)  # type: ignore[no-any-return]
 
 
 def _tangent_planes(d: np.ndarray, axis: np.ndarray, alpha: float) -> tuple[np.ndarray, ...]:
@@ -736,7 +740,7 @@ def _classify_compiled(
 ) -> np.ndarray:
     """:func:`classify` by ``_sets_jit.classify_rows``, in the same batches of rows (the
     polyhedral bound's order of sums is decided per batch, as :func:`_all_vertices_reject`
-    decides it), with the cone bound from :func:`_cone_bound`."""
+    decides it), with :func:`_cone_bound`'s bound computed there."""
     status = np.empty(len(rows), dtype=int)
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     for lo in range(0, len(rows), _CHUNK // 4):
@@ -744,8 +748,9 @@ def _classify_compiled(
         normals, active, plane_of = half_plane_table(table, r)
         status[lo : lo + len(r)] = kernel.classify_rows(
             table.kind, table.face, table.apex, table.axis, table.other, table.sense,
-            table.chain, table.chain_of, r, _cone_bound(table, fa, r), normals, active,
+            table.chain, table.chain_of, r, fa.centres, fa.radii, normals, active,
             plane_of, fa.ring_start, fa.ring_points, math.cos(table.alpha),
+            math.sin(table.alpha),
         )  # fmt: skip
     return status
 

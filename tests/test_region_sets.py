@@ -109,6 +109,36 @@ def test_classification_agrees_with_the_oracle_at_face_vertices(kind):
                 assert not table.member(np.full(len(uv), r), pts).any()
 
 
+def test_cone_bound_misses_the_ball_and_is_the_angle_test():
+    """Where the bound says the cone misses the ball, no sampled point of the ball is in
+    the cone; and it is the angle test ``angle - asin(rho) >= alpha`` wherever the two
+    sides differ by more than rounding."""
+    from handgrasp.cones import point_in_cone
+
+    rng = np.random.default_rng(17)
+    n = 4000
+    apex = rng.normal(size=(n, 3))
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    centre = apex + rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, (n, 1))
+    radius = rng.uniform(0.0, 1.5, n)
+    alpha = math.atan(MU)
+    miss = rs._cone_misses_disk(apex, axis, centre, radius, alpha)
+    w = centre - apex
+    dist = np.linalg.norm(w, axis=1)
+    ang = np.arccos(np.clip(np.sum(w * axis, axis=1) / dist, -1.0, 1.0))
+    rho = radius / dist
+    spread = np.where(rho < 1.0, np.arcsin(np.minimum(rho, 1.0)), np.pi)
+    margin = ang - spread - alpha
+    clear = np.abs(margin) > 1e-9
+    np.testing.assert_array_equal(miss[clear], margin[clear] >= 0.0)
+    assert 0.2 < miss.mean() < 0.8
+    for i in np.flatnonzero(miss)[:300]:
+        d = rng.normal(size=(300, 3))
+        d *= (radius[i] * rng.random(300) ** (1 / 3) / np.linalg.norm(d, axis=1))[:, None]
+        assert not point_in_cone(centre[i] + d, apex[i], axis[i], alpha).any()
+
+
 def test_compiled_classification_equals_the_numpy_path(monkeypatch):
     """classify_rows gives the NumPy bounds' and oracle's status on every exact row
     (all three statuses occur), on triangle meshes (one vertex count: sums in ring
