@@ -1637,6 +1637,44 @@ def _distance1(
     return 0.0 if odd else math.sqrt(best)
 
 
+@_inline
+def _disk_meets(
+    f: int,
+    ax: float,
+    ay: float,
+    az: float,
+    sign: float,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    bounds: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    tan_a: float,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+) -> bool:
+    """One row of :func:`disks_meet_faces` (inlined, one exit)."""
+    h = sign * (offsets[f] - _dot3(normals[f, 0], normals[f, 1], normals[f, 2], ax, ay, az))
+    radius = h * tan_a
+    dx, dy, dz = ax - origins[f, 0], ay - origins[f, 1], az - origins[f, 2]
+    fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
+    fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
+    gx = _np_max(_np_max(bounds[f, 0] - fu, 0.0), fu - bounds[f, 2])
+    gy = _np_max(_np_max(bounds[f, 1] - fv, 0.0), fv - bounds[f, 3])
+    out = False
+    if h > 0.0 and gx * gx + gy * gy < radius * radius:
+        cu, cv = fu - centres[f, 0], fv - centres[f, 1]
+        gap = math.sqrt(cu * cu + cv * cv)
+        if gap + radii[f] < radius:
+            out = True
+        elif gap - radii[f] < radius:
+            out = _distance1(xy, ring_start, geom_ring, f, fu, fv) < radius
+    return out
+
+
 @_jit
 def disks_meet_faces(
     faces: np.ndarray,
@@ -1662,24 +1700,104 @@ def disks_meet_faces(
     m = faces.shape[0]
     out = np.zeros(m, dtype=np.bool_)
     for i in range(m):
-        f = faces[i]
-        ax, ay, az = apex[i, 0], apex[i, 1], apex[i, 2]
-        h = sign[i] * (offsets[f] - _dot3(normals[f, 0], normals[f, 1], normals[f, 2], ax, ay, az))
-        radius = h * tan_a
-        dx, dy, dz = ax - origins[f, 0], ay - origins[f, 1], az - origins[f, 2]
-        fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
-        fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
-        gx = _np_max(_np_max(bounds[f, 0] - fu, 0.0), fu - bounds[f, 2])
-        gy = _np_max(_np_max(bounds[f, 1] - fv, 0.0), fv - bounds[f, 3])
-        if not (h > 0.0 and gx * gx + gy * gy < radius * radius):
-            continue
-        cu, cv = fu - centres[f, 0], fv - centres[f, 1]
-        gap = math.sqrt(cu * cu + cv * cv)
-        if gap + radii[f] < radius:
-            out[i] = True
-        elif gap - radii[f] < radius:
-            out[i] = _distance1(xy, ring_start, geom_ring, f, fu, fv) < radius
+        out[i] = _disk_meets(
+            faces[i], apex[i, 0], apex[i, 1], apex[i, 2], sign[i], normals, offsets,
+            origins, axes, bounds, centres, radii, tan_a, xy, ring_start, geom_ring,
+        )  # fmt: skip
     return out
+
+
+@_inline
+def _in_cone3(dx: float, dy: float, dz: float, u: np.ndarray, b: int, cos_a: float) -> bool:
+    """``cones.direction_in_cone`` of one direction and axis ``u[b]``, in its arithmetic:
+    the norm summed in order, the dot product as its einsum sums (x z first)."""
+    norm = math.sqrt((dx * dx + dy * dy) + dz * dz)
+    return (dx * u[b, 0] + dz * u[b, 2]) + dy * u[b, 1] > cos_a * norm and norm > 0.0
+
+
+@_jit
+def step_one(
+    pts: np.ndarray,
+    u: np.ndarray,
+    nu: np.ndarray,
+    npl: np.ndarray,
+    allowed: np.ndarray,
+    cos_2a: float,
+    plane_eps: float,
+    cos_a: float,
+    completion: bool,
+    ts: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    bounds: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    tan_a: float,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pair tests and step 1 of ``regions._construct`` in one pass, in their
+    arithmetic (``nu[f, a] = n_f @ u_a`` and ``npl[f, a] = n_f @ P_a`` as the caller's
+    NumPy products).
+
+    Returns (inside (3, 3): P_a in the double cone at P_b; orientation (3, 3), a < b;
+    base (3, F): contact a's angle test on the allowed faces; meets: the disk tests of
+    those faces, (a, orientation +1 then -1 with the completion, face) in order; the
+    concurrent points zs (3, len(ts), 3), P_a + t (P_b - P_a) of the pair without c;
+    their faces' disk tests (3, len(ts), F), False off the allowed faces).
+    """
+    n = nu.shape[0]
+    inside = np.zeros((3, 3), dtype=np.bool_)
+    orient = np.zeros((3, 3), dtype=np.int64)
+    for a in range(3):
+        for b in range(3):
+            if a != b:
+                dx, dy, dz = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1], pts[b, 2] - pts[a, 2]
+                d_b = _in_cone3(dx, dy, dz, u, b, cos_a)
+                nd_b = _in_cone3(-dx, -dy, -dz, u, b, cos_a)
+                inside[a, b] = nd_b or d_b
+                if a < b:
+                    d_a = _in_cone3(dx, dy, dz, u, a, cos_a)
+                    nd_a = _in_cone3(-dx, -dy, -dz, u, a, cos_a)
+                    orient[a, b] = 1 if d_a and nd_b else -1 if nd_a and d_b else 0
+    base = np.zeros((3, n), dtype=np.bool_)
+    n_base = 0
+    for a in range(3):
+        for f in range(n):
+            if nu[f, a] > cos_2a and abs(offsets[f] - npl[f, a]) >= plane_eps and allowed[f]:
+                base[a, f] = True
+                n_base += 1
+    n_orient = 2 if completion else 1
+    meets = np.zeros(n_orient * n_base, dtype=np.bool_)
+    i = 0
+    for a in range(3):
+        for o in range(n_orient):
+            sign = 1.0 if o == 0 else -1.0
+            for f in range(n):
+                if base[a, f]:
+                    meets[i] = _disk_meets(
+                        f, pts[a, 0], pts[a, 1], pts[a, 2], sign, normals, offsets, origins,
+                        axes, bounds, centres, radii, tan_a, xy, ring_start, geom_ring,
+                    )  # fmt: skip
+                    i += 1
+    nt = ts.shape[0] if completion else 0
+    zs = np.zeros((3, nt, 3))
+    zmask = np.zeros((3, nt, n), dtype=np.bool_)
+    for c in range(3):
+        a, b = (1, 2) if c == 0 else (0, 2) if c == 1 else (0, 1)
+        for k in range(nt):
+            for j in range(3):
+                zs[c, k, j] = pts[a, j] + ts[k] * (pts[b, j] - pts[a, j])
+            for f in range(n):
+                if allowed[f]:
+                    zmask[c, k, f] = _disk_meets(
+                        f, zs[c, k, 0], zs[c, k, 1], zs[c, k, 2], 1.0, normals, offsets,
+                        origins, axes, bounds, centres, radii, tan_a, xy, ring_start, geom_ring,
+                    )  # fmt: skip
+    return inside, orient, base, meets, zs, zmask
 
 
 @_jit

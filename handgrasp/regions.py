@@ -61,7 +61,7 @@ import time
 import weakref
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -619,6 +619,10 @@ def _pair_tests(
     return inside, orientation
 
 
+#: Certificates of a construction: (face, triple, pair contact or -1, three set rows).
+_CertArrays: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 def _construct(
     poly: Polyhedron,
     pts: np.ndarray,
@@ -628,14 +632,62 @@ def _construct(
     completion: bool,
     allowed: np.ndarray | None = None,
 ) -> tuple[Region, ...]:
+    if allowed is None:
+        allowed = np.ones(poly.n_faces, dtype=bool)
+    table, certs, inside = _set_table(poly, pts, u, alpha, completion, allowed)
+    return _Assembly(poly, table, certs, tol).regions(inside, completion)
+
+
+def _set_table(
+    poly: Polyhedron,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+) -> tuple[rs_.SetTable, _CertArrays, dict[tuple[int, int], bool]]:
+    """The set table, the certificates (face, triple, pair contact or -1, three set rows)
+    and the pair tests' ``inside`` of one construction: by two compiled passes where
+    numba is installed (:func:`_setup_compiled`), else in NumPy blocks
+    (:func:`_set_table_numpy`); the two give the same arrays bit for bit."""
+    setup_kernel, sets_kernel = compiled("_setup_jit"), compiled("_sets_jit")
+    if setup_kernel is not None and sets_kernel is not None:
+        return _setup_compiled(setup_kernel, sets_kernel, poly, pts, u, alpha, completion, allowed)
+    return _set_table_numpy(poly, pts, u, alpha, completion, allowed)
+
+
+def _set_table_numpy(
+    poly: Polyhedron,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+) -> tuple[rs_.SetTable, _CertArrays, dict[tuple[int, int], bool]]:
+    """:func:`_set_table` in NumPy: the pair tests, step 1 (:func:`_step1`) and
+    :func:`_setup_numpy`."""
+    inside, orient = _pair_tests(pts, u, alpha)
+    step1 = _step1(poly, pts, u, alpha, completion, allowed)
+    table, certs = _setup_numpy(
+        poly.face_arrays, pts, u, alpha, completion, allowed, step1, inside, orient
+    )
+    return table, certs, inside
+
+
+def _step1(
+    poly: Polyhedron,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+) -> _Step1:
+    """The step-1 tests of one construction in NumPy (``_sets_jit.step_one`` compiled)."""
     fa = poly.face_arrays
     n_faces = poly.n_faces
-    if allowed is None:
-        allowed = np.ones(n_faces, dtype=bool)
     all_faces = np.flatnonzero(allowed)
     size = poly.size
     cos_2a = math.cos(min(2.0 * alpha, math.pi))
-    inside, orient = _pair_tests(pts, u, alpha)
     orients = (1.0, -1.0) if completion else (1.0,)
     # Step 1 (gamma test): X - P_a must be within alpha of both u_a and n_l (or
     # of both -u_a and -n_l for a pair spread apart). C_fo (X - P_a within
@@ -673,9 +725,43 @@ def _construct(
     if z_batch:
         z_ok = np.zeros((3 * nt, n_faces), dtype=bool)
         z_ok[:, all_faces] = meets[len(meets) - n_z :].reshape(3 * nt, len(all_faces))
-    step1 = _Step1(nu, bases, meets, zs, z_ok)
-    table, certs = _setup(fa, pts, u, alpha, completion, allowed, step1, inside, orient)
-    return _Assembly(poly, table, certs, tol).regions(inside, completion)
+    return _Step1(nu, bases, meets, zs, z_ok)
+
+
+def _setup_compiled(
+    setup_kernel: Any,
+    sets_kernel: Any,
+    poly: Polyhedron,
+    pts: np.ndarray,
+    u: np.ndarray,
+    alpha: float,
+    completion: bool,
+    allowed: np.ndarray,
+) -> tuple[rs_.SetTable, _CertArrays, dict[tuple[int, int], bool]]:
+    """:func:`_construct`'s pair tests, step 1 and set-up by two compiled passes
+    (``_sets_jit.step_one``, ``_setup_jit.construct_rows``): the set table, the
+    certificates and the pair tests' ``inside``, as the NumPy blocks give them, bit for
+    bit. The products with the face normals are NumPy's (BLAS), as there."""
+    fa = poly.face_arrays
+    nu = np.column_stack([fa.normals @ u[a] for a in range(3)])
+    npl = np.column_stack([fa.normals @ pts[a] for a in range(3)])
+    cos_2a = math.cos(min(2.0 * alpha, math.pi))
+    ts = np.asarray(_CONCURRENT_T, dtype=float)
+    ins, ori, base, meets, zs, zmask = sets_kernel.step_one(
+        pts, u, nu, npl, allowed, cos_2a, 1e-12 * poly.size, math.cos(alpha), completion, ts,
+        fa.normals, fa.offsets, fa.origins, fa.axes, fa.bounds, _face_centres_uv(fa), fa.radii,
+        math.tan(alpha), *_face_rings(fa),
+    )  # fmt: skip
+    # u_a @ u_b of the pair without c, as the NumPy set-up's ``p @ q`` (ua @ ub).
+    dots = np.array([float(u[a] @ u[b]) for a, b in ((1, 2), (0, 2), (0, 1))])
+    kind, face, apex, axis, other, sense, chain, chain_of, *certs = setup_kernel.construct_rows(
+        pts, u, zs, ts, fa.normals, nu, dots, allowed, base, meets, zmask, ins, ori,
+        completion, cos_2a,
+    )  # fmt: skip
+    table = rs_.SetTable(kind, face, apex, axis, other, sense, chain, chain_of, alpha)
+    inside = {(a, b): bool(ins[a, b]) for a in range(3) for b in range(3) if a != b}
+    c_face, c_tri, c_first, c_sets = certs
+    return table, (c_face, c_tri, c_first, c_sets), inside
 
 
 class _Step1(NamedTuple):
@@ -701,50 +787,6 @@ def _z_faces(fa: FaceArrays, zs: np.ndarray, alpha: float, allowed: np.ndarray) 
         fa, np.tile(np.arange(n_faces), len(zs)), np.repeat(zs, n_faces, axis=0), 1.0, alpha
     ).reshape(len(zs), n_faces)
     return z_ok & allowed  # type: ignore[no-any-return]
-
-
-def _setup(
-    fa: FaceArrays,
-    pts: np.ndarray,
-    u: np.ndarray,
-    alpha: float,
-    completion: bool,
-    allowed: np.ndarray,
-    step1: _Step1,
-    inside: dict[tuple[int, int], bool],
-    orient: dict[tuple[int, int], int],
-) -> tuple[rs_.SetTable, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """The set table and certificates (face, triple, pair contact or -1, three set rows)
-    of one construction: compiled where numba is installed, else in NumPy blocks
-    (:func:`_setup_numpy`); the two give the same arrays bit for bit."""
-    kernel = compiled("_setup_jit")
-    if kernel is None:
-        return _setup_numpy(fa, pts, u, alpha, completion, allowed, step1, inside, orient)
-    n_faces = len(fa.normals)
-    nt = len(_CONCURRENT_T)
-    base = np.zeros((3, n_faces), dtype=bool)
-    for a in range(3):
-        base[a, step1.bases[a]] = True
-    zmask = np.zeros((3, nt if completion else 0, n_faces), dtype=bool)
-    zs = np.zeros((3, zmask.shape[1], 3))
-    if completion:
-        zs = np.stack(step1.zs)
-        if step1.z_ok is not None:
-            zmask = step1.z_ok.reshape(3, nt, n_faces)
-        else:
-            for c in range(3):
-                zmask[c] = _z_faces(fa, zs[c], alpha, allowed)
-    # u_a @ u_b of the pair without c, as the NumPy set-up's ``p @ q`` (ua @ ub).
-    dots = np.array([float(u[a] @ u[b]) for a, b in ((1, 2), (0, 2), (0, 1))])
-    ins = np.array([[inside.get((a, b), False) for b in range(3)] for a in range(3)])
-    ori = np.array([[orient.get((a, b), 0) for b in range(3)] for a in range(3)], dtype=np.int64)
-    kind, face, apex, axis, other, sense, chain, chain_of, *certs = kernel.construct_rows(
-        pts, u, zs, np.asarray(_CONCURRENT_T, dtype=float), fa.normals,
-        np.column_stack(step1.nu), dots, allowed, base, step1.meets, zmask, ins, ori,
-        completion, math.cos(min(2.0 * alpha, math.pi)),
-    )  # fmt: skip
-    table = rs_.SetTable(kind, face, apex, axis, other, sense, chain, chain_of, alpha)
-    return table, tuple(certs)  # type: ignore[return-value]
 
 
 def _setup_numpy(

@@ -20,7 +20,7 @@ MU = 0.36
 def _construction_tables():
     """Set tables of real constructions (built-ins, two initial grasps each)."""
     out = []
-    real_setup = reg._setup
+    real_setup = reg._set_table
     for name in ("box", "pentakis60", "l_block", "frame", "frustum14"):
         poly = objects.get(name)
         for g in find_initial_grasps(
@@ -29,15 +29,15 @@ def _construction_tables():
             captured = []
 
             def spy(*args, captured=captured):
-                table, certs = real_setup(*args)
+                table, certs, inside = real_setup(*args)
                 captured.append(table)
-                return table, certs
+                return table, certs, inside
 
-            reg._setup = spy
+            reg._set_table = spy
             try:
                 reg.contact_regions(poly, g, MU)
             finally:
-                reg._setup = real_setup
+                reg._set_table = real_setup
             out.append((name, poly, captured[0]))
     return out
 

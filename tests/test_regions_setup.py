@@ -101,25 +101,55 @@ def test_chain_template_is_a_row_of_chain_row():
             assert (row * rs.CHAIN_NEGATE_AXES).tobytes() == want_neg.tobytes()
 
 
+@pytest.mark.skipif(reg.compiled("_sets_jit") is None, reason="numba is not installed")
+def test_compiled_pair_tests_are_the_numpy_ones():
+    """step_one's inside and orientation tables are _pair_tests' dictionaries on random
+    and near-boundary contacts (any faces: the pair tests read only the contacts)."""
+    rng = np.random.default_rng(8)
+    fa = objects.get("box").face_arrays
+    kernel = reg.compiled("_sets_jit")
+    seen = set()
+    for trial in range(300):
+        pts = rng.standard_normal((3, 3)) * 0.05
+        u = _unit_rows(rng, 3)
+        if trial % 3:
+            u = (pts.mean(axis=0) - pts) * (-1.0) ** trial + 0.02 * rng.standard_normal((3, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+        alpha = math.atan(rng.uniform(0.1, 1.2))
+        inside, orient = reg._pair_tests(pts, u, alpha)
+        n = len(fa.normals)
+        ins, ori, *_ = kernel.step_one(
+            pts, u, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=bool), 1.0, 0.0,
+            math.cos(alpha), False, np.zeros(0), fa.normals, fa.offsets, fa.origins, fa.axes,
+            fa.bounds, reg._face_centres_uv(fa), fa.radii, math.tan(alpha),
+            *reg._face_rings(fa),
+        )  # fmt: skip
+        assert {k: bool(ins[k]) for k in inside} == inside
+        assert {k: int(ori[k]) for k in orient} == orient
+        seen |= {(bool(ins[k]), int(ori[k])) for k in orient}
+    # Every outcome (an antipodal pair has P_a in the double cone at P_b).
+    assert seen == {(False, 0), (True, 0), (True, 1), (True, -1)}, seen
+
+
 class _SetupReached(Exception):
     pass
 
 
 def _setup_inputs(poly, grasp, completion, only=None):
-    """The arguments contact_regions passes to _setup (the construction stops there)."""
+    """The arguments contact_regions passes to _set_table (the construction stops there)."""
     seen = []
 
     def stop(*args):
         seen.append(args)
         raise _SetupReached
 
-    real, reg._setup = reg._setup, stop
+    real, reg._set_table = reg._set_table, stop
     try:
         reg.contact_regions(poly, grasp, MU_SETUP, completion=completion, only=only)
     except _SetupReached:
         pass
     finally:
-        reg._setup = real
+        reg._set_table = real
     return seen[0]
 
 
@@ -127,14 +157,17 @@ MU_SETUP = 0.36
 
 
 def _same_setup(args):
-    table, certs = reg._setup(*args)
-    want_table, want_certs = reg._setup_numpy(*args)
+    """The compiled pair tests, step 1 and set-up (``_set_table``) against the NumPy
+    ones (``_set_table_numpy``): the table bit for bit, the certificates, ``inside``."""
+    table, certs, inside = reg._set_table(*args)
+    want_table, want_certs, want_inside = reg._set_table_numpy(*args)
     for name in ("kind", "face", "apex", "axis", "other", "sense", "chain", "chain_of"):
         got, want = getattr(table, name), getattr(want_table, name)
         assert got.dtype == want.dtype and got.shape == want.shape, name
         assert got.tobytes() == want.tobytes(), name  # bit for bit, signs of zeros included
     for got, want in zip(certs, want_certs, strict=True):
         assert got.dtype == want.dtype and np.array_equal(got, want)
+    assert inside == want_inside
     return table
 
 
@@ -164,7 +197,7 @@ def test_compiled_setup_equals_numpy_on_a_large_mesh():
     assert 3 * len(reg._CONCURRENT_T) * poly.n_faces > reg._BATCH_DISKS
     g = find_initial_grasps(poly, MU_SETUP, np.random.default_rng(0), count=1, check_regions=False)
     args = _setup_inputs(poly, g[0], True)
-    assert args[6].z_ok is None
+    assert reg._step1(*args).z_ok is None  # the NumPy step 1 goes pair by pair
     table = _same_setup(args)
     assert (table.kind == rs.CHAIN).sum() > 0
 
