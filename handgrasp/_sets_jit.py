@@ -1707,6 +1707,41 @@ def disks_meet_faces(
     return out
 
 
+@_jit
+def snap_to_faces(
+    pts: np.ndarray,
+    faces: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    origins: np.ndarray,
+    axes: np.ndarray,
+    xy: np.ndarray,
+    ring_start: np.ndarray,
+    geom_ring: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points ``pts[i]`` projected on the planes of their faces ``faces[i]``, as
+    ``regions.initial_contacts`` projects them (the height summed as NumPy's einsum
+    sums, x z first): (the projections, the faces' normals, the distance from each
+    point to its face polygon: the height and the in-plane distance to the face's
+    rings ``xy, ring_start, geom_ring`` (0 inside), GEOS's up to rounding)."""
+    m = pts.shape[0]
+    on = np.empty((m, 3))
+    nrm = np.empty((m, 3))
+    dist = np.empty(m)
+    for i in range(m):
+        f = faces[i]
+        n0, n1, n2 = normals[f, 0], normals[f, 1], normals[f, 2]
+        h = _dot3(pts[i, 0], pts[i, 1], pts[i, 2], n0, n1, n2) - offsets[f]
+        x, y, z = pts[i, 0] - h * n0, pts[i, 1] - h * n1, pts[i, 2] - h * n2
+        on[i, 0], on[i, 1], on[i, 2] = x, y, z
+        nrm[i, 0], nrm[i, 1], nrm[i, 2] = n0, n1, n2
+        dx, dy, dz = x - origins[f, 0], y - origins[f, 1], z - origins[f, 2]
+        fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
+        fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
+        dist[i] = math.hypot(h, _distance1(xy, ring_start, geom_ring, f, fu, fv))
+    return on, nrm, dist
+
+
 @_inline
 def _in_cone3(dx: float, dy: float, dz: float, u: np.ndarray, b: int, cos_a: float) -> bool:
     """``cones.direction_in_cone`` of one direction and axis ``u[b]``, in its arithmetic:

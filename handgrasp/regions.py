@@ -356,17 +356,24 @@ def initial_contacts(
         )
     face_idx = face_idx.astype(int)
     fa = polyhedron.face_arrays
-    nrm = fa.normals[face_idx]
-    height = np.einsum("ij,ij->i", pts, nrm) - fa.offsets[face_idx]
-    on_plane = pts - height[:, None] * nrm
-    uv = fa.to_plane(face_idx, on_plane)
-    off_face = shapely.distance(fa.polygons[face_idx], shapely.points(uv))
-    dist = np.hypot(height, off_face)
+    kernel = compiled("_sets_jit")
+    if kernel is not None:  # the lines below in one pass (the in-plane distance by rounding)
+        on_plane, nrm, dist = kernel.snap_to_faces(
+            pts, face_idx.astype(np.int64, copy=False), fa.normals, fa.offsets, fa.origins,
+            fa.axes, *_face_rings(fa),
+        )  # fmt: skip
+    else:
+        nrm = fa.normals[face_idx].copy()
+        height = np.einsum("ij,ij->i", pts, nrm) - fa.offsets[face_idx]
+        on_plane = pts - height[:, None] * nrm
+        uv = fa.to_plane(face_idx, on_plane)
+        off_face = shapely.distance(fa.polygons[face_idx], shapely.points(uv))
+        dist = np.hypot(height, off_face)
     tol = polyhedron.contact_tolerance
     for i in range(3):
         if dist[i] > tol:
             raise ContactOffSurfaceError(i, pts[i], float(dist[i]), tol)
-    return Contacts(readonly(on_plane), readonly(face_idx), readonly(nrm.copy()), readonly(dist))
+    return Contacts(readonly(on_plane), readonly(face_idx), readonly(nrm), readonly(dist))
 
 
 # --------------------------------------------------------------------------- #

@@ -235,6 +235,49 @@ def test_contacts_keep_the_face_they_were_chosen_on():
         initial_contacts(box, pts, [0, 1, 99])
 
 
+def test_contacts_on_given_faces_are_the_same_on_both_paths(monkeypatch):
+    """The compiled projection onto given faces is the NumPy one: points and normals bit
+    for bit, the distance to the face polygon GEOS's up to rounding; points just off
+    their face (in the plane or along the normal, inside the tolerance) pass and points
+    beyond it fail, on both paths."""
+    rng = np.random.default_rng(5)
+    passed = 0
+    for name in ("frame", "l_block", "pentakis60"):
+        poly = objects.get(name)
+        fa = poly.face_arrays
+        tol = poly.contact_tolerance
+        for trial in range(40):
+            faces = rng.integers(0, poly.n_faces, 3)
+            pts = np.empty((3, 3))
+            for i, f in enumerate(faces):
+                ring = fa.ring_points[fa.ring_start[f] : fa.ring_start[f + 1]]
+                k = rng.integers(len(ring))
+                edge = ring[k] + rng.random() * (ring[(k + 1) % len(ring)] - ring[k])
+                side = rng.normal(size=3)
+                side -= (side @ fa.normals[f]) * fa.normals[f]  # in the face's plane
+                side *= rng.uniform(0.0, 0.6) * tol / np.linalg.norm(side)
+                far = 3.0 if trial % 10 == 9 and i == 0 else rng.uniform(-0.6, 0.6)
+                pts[i] = edge + side + far * tol * fa.normals[f]  # near the face's edge
+            got = []
+            for jit in ("1", "0"):
+                monkeypatch.setenv("HANDGRASP_JIT", jit)
+                try:
+                    got.append(initial_contacts(poly, pts, faces))
+                except ContactOffSurfaceError as e:
+                    got.append((e.index,))
+            if trial % 10 == 9:
+                assert got[0] == got[1] == (0,)  # contact 0 is 3 tolerances off: refused
+                continue
+            fast, slow = got
+            assert fast.points.tobytes() == slow.points.tobytes()
+            assert fast.normals.tobytes() == slow.normals.tobytes()
+            assert fast.faces.tolist() == slow.faces.tolist()
+            atol = 1e-12 * poly.size
+            np.testing.assert_allclose(fast.distances, slow.distances, rtol=0, atol=atol)
+            passed += 1
+    assert passed == 108
+
+
 def test_initial_grasps_pass_their_faces_to_the_regions():
     poly = objects.get("l_block")
     grasp = find_initial_grasps(poly, MU, np.random.default_rng(4), count=1, check_regions=False)[0]
