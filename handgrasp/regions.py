@@ -1210,7 +1210,7 @@ class _Assembly:
         sets = self.sets[certs]
         part = sets >= 0
         part[part] = self.status[sets[part]] == PART
-        rows, inv = np.unique(sets[part], return_inverse=True)
+        rows, inv = _unique_faces(self.table.n, sets[part])  # rows as faces: a mask, no sort
         cert_rings = np.full(sets.shape, -1, dtype=np.int64)
         cert_rings[part] = inv.ravel()
         xy, start = self.set_rings(rows)
@@ -1657,7 +1657,10 @@ class _Assembly:
             ov = ov[np.argsort(self.face[ov], kind="stable")]
             block, left = self._convex_face_regions(geo_faces[conv], ov, completion)
             out.add(*block)
-            geo_faces = np.union1d(geo_faces[~conv], left)
+            at_conv[:] = False  # now: the faces GEOS takes (np.union1d by a mask)
+            at_conv[geo_faces[~conv]] = True
+            at_conv[left] = True
+            geo_faces = np.flatnonzero(at_conv)
         if len(geo_faces):
             at_geo = np.zeros(n_faces, dtype=bool)
             at_geo[geo_faces] = True
@@ -1736,8 +1739,8 @@ def _greatest_status(n: int, key: np.ndarray, status: np.ndarray) -> np.ndarray:
 
 
 def _unique_faces(n_faces: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(faces, return_inverse=True)`` for face indices in ``[0, n_faces)``,
-    by a mask over the faces instead of a sort."""
+    """``np.unique(faces, return_inverse=True)`` for face indices (or any indices) in
+    ``[0, n_faces)``, by a mask over them instead of a sort."""
     seen = np.zeros(n_faces, dtype=bool)
     seen[faces] = True
     return np.flatnonzero(seen), (np.cumsum(seen) - 1)[faces]
