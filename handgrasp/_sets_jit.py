@@ -79,7 +79,11 @@ def _in_chain(chain: np.ndarray, row: int, px: float, py: float, pz: float, cos2
     width = chain.shape[1]
     lo = chain[row, width - 2]
     hi = chain[row, width - 1]
-    for j in range(_CHAIN_CONES):
+    # The last cone first: the first (about the face's normal, the same for every t) is
+    # what the callers' disk bounds already test, so it is the least likely to empty the
+    # interval; max and min are exact, so the order does not change the answer.
+    for jj in range(_CHAIN_CONES):
+        j = _CHAIN_CONES - 1 - jj
         if lo < hi:  # once empty, the interval stays empty
             b = 11 * j
             s, g = chain[row, b + 3], chain[row, b + 7]
