@@ -1,12 +1,18 @@
 """Fourth-finger regions: construction time against brute force, and coverage.
 
-    python benchmarks/bench_regions.py [--runs N] [--grid MM] [--cpu] [--no-coverage]
-                                       [--first-call]
+    python benchmarks/bench_regions.py [--rounds R] [--runs N] [--grid MM] [--cpu]
+                                       [--no-coverage] [--first-call]
 
 Timing: all regions for the 60-face built-in object (and the box and the
-frame) and a fixed initial FCG (found with seed 1), median of N runs, with and
-without the completion, as a ratio to one per-grasp LP force-closure test
-(8-edge inscribed pyramids, scipy HiGHS) timed in the same run. A brute-force
+frame) and a fixed initial FCG (found with seed 1), with and without the
+completion, against one per-grasp LP force-closure test (8-edge inscribed
+pyramids, scipy HiGHS) timed in the same rounds. Each of R rounds (default 9)
+times 40 LP tests, then N calls (default 5) of each construction; the times
+printed are the medians of all R x N calls (all LP tests), the ratio ``x LP``
+the median over the rounds of each round's median over its LP median. A round
+takes a fraction of a second, so its two sides see the machine in one state;
+on a shared machine whose speed moves by tens of percent within minutes, the
+ratio is then steadier than one of two blocks timed apart. A brute-force
 map, run in the same process, lays a square grid of the given spacing on every
 face and runs the exact batched force-closure test on the three triples of
 every grid point; its time is reported as measured, and scaled by
@@ -75,8 +81,12 @@ def face_grid(poly, spacing):
     return np.vstack(pts), np.vstack(nrm)
 
 
-def lp_time(poly, grasp, repeats: int = 200) -> float:
-    """Median time [s] of one per-grasp LP force-closure test (8-edge pyramids)."""
+#: LP force-closure tests timed per round of :func:`timing`.
+LP_PER_ROUND = 40
+
+
+def lp_times(poly, grasp, repeats: int = LP_PER_ROUND) -> list[float]:
+    """Times [s] of ``repeats`` per-grasp LP force-closure tests (8-edge pyramids)."""
     from bench_closure import lp_force_closure
 
     times = []
@@ -84,13 +94,14 @@ def lp_time(poly, grasp, repeats: int = 200) -> float:
         t0 = CLOCK()
         lp_force_closure(grasp.points, grasp.normals, MU)
         times.append(CLOCK() - t0)
-    return statistics.median(times)
+    return times
 
 
-def timing(runs: int, grid_mm: float) -> None:
+def timing(runs: int, grid_mm: float, rounds: int = 9) -> None:
     clock = "CPU time" if CLOCK is time.process_time else "wall time"
     print(
-        f"regions, mu={MU}, median of {runs} calls ({clock}); baseline: one LP force-closure test"
+        f"regions, mu={MU}, median of {rounds} rounds x {runs} calls ({clock}); baseline: one "
+        f"LP force-closure test ({LP_PER_ROUND} per round); x LP: median of the rounds' ratios"
     )
     print(
         f"{'object':<12} {'faces':>5} {'construction':<20} {'regions':>7} {'time':>9} "
@@ -102,18 +113,32 @@ def timing(runs: int, grid_mm: float) -> None:
             poly, MU, np.random.default_rng(1), count=1, check_regions=False
         )[0]
         contact_regions(poly, grasp, MU)  # warm caches (face arrays)
-        lp = lp_time(poly, grasp)
+        lp_times(poly, grasp, 20)  # and the LP's
+        lps: list[float] = []
+        times: dict[bool, list[float]] = {True: [], False: []}
+        ratios: dict[bool, list[float]] = {True: [], False: []}
+        found: dict[bool, int] = {}
+        for _ in range(rounds):
+            lp_round = lp_times(poly, grasp)
+            lps += lp_round
+            for completion in (True, False):
+                round_times = []
+                for _ in range(runs):
+                    t0 = CLOCK()
+                    rs = contact_regions(poly, grasp, MU, completion=completion)
+                    round_times.append(CLOCK() - t0)
+                found[completion] = len(rs.regions)
+                times[completion] += round_times
+                ratios[completion].append(
+                    statistics.median(round_times) / statistics.median(lp_round)
+                )
+        lp = statistics.median(lps)
         for completion in (True, False):
-            times = []
-            for _ in range(runs):
-                t0 = CLOCK()
-                rs = contact_regions(poly, grasp, MU, completion=completion)
-                times.append(CLOCK() - t0)
-            t = statistics.median(times)
+            t = statistics.median(times[completion])
             kind = "paper + completion" if completion else "paper only"
             print(
-                f"{name:<12} {poly.n_faces:>5} {kind:<20} {len(rs.regions):>7} "
-                f"{t * 1e3:7.2f} ms {lp * 1e3:6.2f} ms {t / lp:6.1f}"
+                f"{name:<12} {poly.n_faces:>5} {kind:<20} {found[completion]:>7} "
+                f"{t * 1e3:7.2f} ms {lp * 1e3:6.2f} ms {statistics.median(ratios[completion]):6.2f}"
             )
     poly = objects.get("pentakis60")
     grasp = find_initial_grasps(poly, MU, np.random.default_rng(1), count=1, check_regions=False)[0]
@@ -169,7 +194,8 @@ def coverage(samples: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[1])
-    parser.add_argument("--runs", type=int, default=15)
+    parser.add_argument("--rounds", type=int, default=9, help="rounds of LP tests and calls")
+    parser.add_argument("--runs", type=int, default=5, help="calls of each construction per round")
     parser.add_argument("--grid", type=float, default=0.5, help="brute-force grid spacing [mm]")
     parser.add_argument("--samples", type=int, default=10000)
     parser.add_argument("--no-coverage", action="store_true")
@@ -181,7 +207,9 @@ def main() -> None:
     if args.cpu:
         global CLOCK
         CLOCK = time.process_time
-    timing(args.runs, args.grid)
+    if args.rounds < 1 or args.runs < 1:
+        parser.error("--rounds and --runs must be at least 1")
+    timing(args.runs, args.grid, args.rounds)
     if args.first_call:
         from _first_call import first_call_costs
 

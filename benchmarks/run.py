@@ -24,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 BENCHMARKS: dict[str, tuple[list[str], list[str]]] = {
     "bench_startup.py": (["--runs", "21"], ["--runs", "5"]),
     "bench_closure.py": ([], ["--triples", "2000", "--repeats", "3"]),
-    "bench_regions.py": ([], ["--runs", "3", "--grid", "2", "--no-coverage"]),
+    "bench_regions.py": ([], ["--rounds", "2", "--runs", "3", "--grid", "2", "--no-coverage"]),
     "bench_ik.py": (["--count", "100"], ["--count", "10", "--backends", "pinocchio"]),
     "bench_plan.py": (["--runs", "7"], ["--runs", "1", "--objects", "box:1.5"]),
     "bench_multibody.py": ([], ["--skip-plan"]),
