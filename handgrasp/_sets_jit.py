@@ -131,8 +131,7 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
 
 @_jit
 def chain_sample_tests(
-    own: np.ndarray,
-    smp: np.ndarray,
+    s_start: np.ndarray,
     tri: np.ndarray,
     face_of: np.ndarray,
     cov: np.ndarray,
@@ -146,15 +145,16 @@ def chain_sample_tests(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The chain-sample pair tests of ``regions._Assembly._chains`` in one pass.
 
-    Pair ``i`` is chain ``own[i]`` (triple ``tri``, face ``face_of`` among the
-    sampled faces, set ``chain[chain_rows]``) and sample ``smp[i]`` (3-D ``xyz``);
-    ``cov`` (3 * samples) and ``has_chain`` (3 * faces) are the flat (sample,
-    triple) coverage by exact certificates and (face, triple) presence of chains.
-    A pair is tested when its (sample, triple) is not covered and another triple
-    covers the sample or has a chain on the face; then its membership. Returns
-    (tested, inside, useful: inside where another triple covers the sample, by
-    an exact certificate or by a chain found inside it), the booleans the NumPy
-    lines compute.
+    The pairs are chain ``k`` (triple ``tri``, face ``face_of`` among the sampled
+    faces, set ``chain[chain_rows]``) with each sample of its face in order
+    (``s_start[face_of[k]]:s_start[face_of[k] + 1]``, 3-D ``xyz``), chain after chain,
+    as ``regions.expand_ranges`` lists them; ``cov`` (3 * samples) and ``has_chain``
+    (3 * faces) are the flat (sample, triple) coverage by exact certificates and
+    (face, triple) presence of chains. A pair is tested when its (sample, triple) is
+    not covered and another triple covers the sample or has a chain on the face; then
+    its membership. Returns (tested, inside, useful: inside where another triple
+    covers the sample, by an exact certificate or by a chain found inside it) per
+    pair, the booleans the NumPy lines compute.
 
     ``disk[k] = (u, v, r2)`` with ``r2 >= 0`` bounds chain ``k`` by a disk of its
     face (samples' face coordinates ``uv``): a sample farther than ``sqrt(r2)``
@@ -162,36 +162,43 @@ def chain_sample_tests(
     ``regions._chain_disks``), and is not evaluated; ``r2 < 0``: no bound (``uv``
     is then not read).
     """
-    n = own.shape[0]
+    n_chain = tri.shape[0]
+    n = 0
+    for k in range(n_chain):
+        n += s_start[face_of[k] + 1] - s_start[face_of[k]]
     tested = np.zeros(n, dtype=np.bool_)
     inside = np.zeros(n, dtype=np.bool_)
     useful = np.zeros(n, dtype=np.bool_)
     chain_cov = np.zeros(cov.shape[0], dtype=np.bool_)
-    for i in range(n):
-        o, s = own[i], smp[i]
-        t = tri[o]
-        b = 3 * s
-        if cov[b + t]:
-            continue
-        f3 = 3 * face_of[o]
+    i = 0
+    for k in range(n_chain):
+        t = tri[k]
         t1, t2 = (t + 1) % 3, (t + 2) % 3
-        if not (cov[b + t1] or cov[b + t2] or has_chain[f3 + t1] or has_chain[f3 + t2]):
-            continue
-        tested[i] = True
-        r2 = disk[o, 2]
-        if r2 >= 0.0:
-            du, dv = uv[s, 0] - disk[o, 0], uv[s, 1] - disk[o, 1]
-            if du * du + dv * dv > r2:
-                continue
-        if _in_chain(chain, chain_rows[o], xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
-            inside[i] = True
-            chain_cov[b + t] = True
-    for i in range(n):
-        if inside[i]:
-            b = 3 * smp[i]
-            t = tri[own[i]]
-            t1, t2 = (t + 1) % 3, (t + 2) % 3
-            useful[i] = cov[b + t1] or chain_cov[b + t1] or cov[b + t2] or chain_cov[b + t2]
+        f3 = 3 * face_of[k]
+        other_chain = has_chain[f3 + t1] or has_chain[f3 + t2]
+        row = chain_rows[k]
+        du0, dv0, r2 = disk[k, 0], disk[k, 1], disk[k, 2]
+        for s in range(s_start[face_of[k]], s_start[face_of[k] + 1]):
+            b = 3 * s
+            if not cov[b + t] and (other_chain or cov[b + t1] or cov[b + t2]):
+                tested[i] = True
+                near = True
+                if r2 >= 0.0:
+                    du, dv = uv[s, 0] - du0, uv[s, 1] - dv0
+                    near = not du * du + dv * dv > r2
+                if near and _in_chain(chain, row, xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
+                    inside[i] = True
+                    chain_cov[b + t] = True
+            i += 1
+    i = 0
+    for k in range(n_chain):
+        t = tri[k]
+        t1, t2 = (t + 1) % 3, (t + 2) % 3
+        for s in range(s_start[face_of[k]], s_start[face_of[k] + 1]):
+            if inside[i]:
+                b = 3 * s
+                useful[i] = cov[b + t1] or chain_cov[b + t1] or cov[b + t2] or chain_cov[b + t2]
+            i += 1
     return tested, inside, useful
 
 
@@ -322,20 +329,10 @@ def chain_cover_tests(
                 cov[key] = True
     n_chain = chain_face.shape[0]
     has_chain = np.zeros(3 * (s_start.shape[0] - 1), dtype=np.bool_)
-    n = 0
     for k in range(n_chain):
         has_chain[3 * chain_face[k] + chain_tri[k]] = True
-        n += s_start[chain_face[k] + 1] - s_start[chain_face[k]]
-    own = np.empty(n, dtype=np.int64)
-    smp = np.empty(n, dtype=np.int64)
-    i = 0
-    for k in range(n_chain):
-        for s in range(s_start[chain_face[k]], s_start[chain_face[k] + 1]):
-            own[i] = k
-            smp[i] = s
-            i += 1
     return chain_sample_tests(
-        own, smp, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2, uv, disk
+        s_start, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2, uv, disk
     )
 
 

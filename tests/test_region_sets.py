@@ -13,6 +13,7 @@ from handgrasp import objects
 from handgrasp import region_sets as rs
 from handgrasp import regions as reg
 from handgrasp.initial import find_initial_grasps
+from handgrasp.polyhedron import expand_ranges
 
 MU = 0.36
 
@@ -1069,8 +1070,9 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path():
         smp_face = np.repeat(np.arange(len(faces)), per)
         uv = rng.normal(scale=0.3 * poly.size, size=(len(smp_face), 2))
         sxyz = poly.face_arrays.from_plane(faces[smp_face], uv)
-        c_own = np.repeat(np.arange(len(chains)), per)
-        c_smp = per * f_of[c_own] + np.tile(np.arange(per), len(chains))
+        s_start = (per * np.arange(len(faces) + 1)).astype(np.int64)
+        # The pairs as the kernel takes them: chain after chain, each sample of its face.
+        c_own, c_smp = expand_ranges(s_start[f_of], np.diff(s_start)[f_of])
         cov = rng.random(3 * len(smp_face)) < 0.4
         has_chain = np.zeros(3 * len(faces), dtype=bool)
         has_chain[3 * f_of + tris] = True
@@ -1081,7 +1083,7 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path():
         disks = reg._chain_disks(table, poly.face_arrays, chains, faces[f_of])
         for disk in (np.full((len(chains), 3), -1.0), disks):
             fast = rs._chain_kernel().chain_sample_tests(
-                c_own, c_smp, tris, f_of, cov, has_chain, table.chain, table.chain_of[chains],
+                s_start, tris, f_of, cov, has_chain, table.chain, table.chain_of[chains],
                 sxyz, math.cos(table.alpha) ** 2, uv, disk,
             )  # fmt: skip
             for a, b in zip(fast, slow, strict=True):
