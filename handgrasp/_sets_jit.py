@@ -132,6 +132,7 @@ def chain_member(x: np.ndarray, chain: np.ndarray, rows: np.ndarray, cos2: float
 @_jit
 def chain_sample_tests(
     s_start: np.ndarray,
+    off: np.ndarray,
     tri: np.ndarray,
     face_of: np.ndarray,
     cov: np.ndarray,
@@ -148,7 +149,9 @@ def chain_sample_tests(
     The pairs are chain ``k`` (triple ``tri``, face ``face_of`` among the sampled
     faces, set ``chain[chain_rows]``) with each sample of its face in order
     (``s_start[face_of[k]]:s_start[face_of[k] + 1]``, 3-D ``xyz``), chain after chain,
-    as ``regions.expand_ranges`` lists them; ``cov`` (3 * samples) and ``has_chain``
+    as ``regions.expand_ranges`` lists them; sample ``s`` of face position ``p`` is row
+    ``s + off[p]`` of ``xyz`` and ``uv`` (the sample store's, not copied); ``cov``
+    (3 * samples) and ``has_chain``
     (3 * faces) are the flat (sample, triple) coverage by exact certificates and
     (face, triple) presence of chains. A pair is tested when its (sample, triple) is
     not covered and another triple covers the sample or has a chain on the face; then
@@ -178,15 +181,17 @@ def chain_sample_tests(
         other_chain = has_chain[f3 + t1] or has_chain[f3 + t2]
         row = chain_rows[k]
         du0, dv0, r2 = disk[k, 0], disk[k, 1], disk[k, 2]
+        o = off[face_of[k]]
         for s in range(s_start[face_of[k]], s_start[face_of[k] + 1]):
             b = 3 * s
             if not cov[b + t] and (other_chain or cov[b + t1] or cov[b + t2]):
                 tested[i] = True
                 near = True
+                g = s + o
                 if r2 >= 0.0:
-                    du, dv = uv[s, 0] - du0, uv[s, 1] - dv0
+                    du, dv = uv[g, 0] - du0, uv[g, 1] - dv0
                     near = not du * du + dv * dv > r2
-                if near and _in_chain(chain, row, xyz[s, 0], xyz[s, 1], xyz[s, 2], cos2):
+                if near and _in_chain(chain, row, xyz[g, 0], xyz[g, 1], xyz[g, 2], cos2):
                     inside[i] = True
                     chain_cov[b + t] = True
             i += 1
@@ -289,6 +294,7 @@ def in_convex_ring(xy: np.ndarray, start: np.ndarray, r: int, px: float, py: flo
 def chain_cover_tests(
     cov: np.ndarray,
     s_start: np.ndarray,
+    off: np.ndarray,
     uv: np.ndarray,
     xyz: np.ndarray,
     cert_face: np.ndarray,
@@ -305,8 +311,10 @@ def chain_cover_tests(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The coverage by exact certificates and the pair tests of ``_Assembly._chains``.
 
-    Certificate ``i`` (face position ``cert_face``, triple ``cert_tri``) covers the
-    samples of its face that lie in each of its set polygons ``cert_rings[i]`` (convex
+    Face position ``p`` owns samples ``s_start[p]:s_start[p + 1]``, rows ``s + off[p]``
+    of ``uv`` and ``xyz``. Certificate ``i`` (face position ``cert_face``, triple
+    ``cert_tri``) covers the samples of its face that lie in each of its set polygons
+    ``cert_rings[i]`` (convex
     rings ``xy, ring_start``; -1: a set holding the whole face), closed, as
     :func:`in_convex_ring` tests them; OR-ed into ``cov`` in place. Then
     :func:`chain_sample_tests` on the pairs (chain ``k``, each sample of its face in
@@ -315,6 +323,7 @@ def chain_cover_tests(
     """
     for i in range(cert_face.shape[0]):
         f, t = cert_face[i], cert_tri[i]
+        o = off[f]
         for s in range(s_start[f], s_start[f + 1]):
             key = 3 * s + t
             if cov[key]:
@@ -322,7 +331,7 @@ def chain_cover_tests(
             held = True
             for level in range(cert_rings.shape[1]):
                 r = cert_rings[i, level]
-                if r >= 0 and not in_convex_ring(xy, ring_start, r, uv[s, 0], uv[s, 1]):
+                if r >= 0 and not in_convex_ring(xy, ring_start, r, uv[s + o, 0], uv[s + o, 1]):
                     held = False
                     break
             if held:
@@ -332,8 +341,9 @@ def chain_cover_tests(
     for k in range(n_chain):
         has_chain[3 * chain_face[k] + chain_tri[k]] = True
     return chain_sample_tests(
-        s_start, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2, uv, disk
-    )
+        s_start, off, chain_tri, chain_face, cov, has_chain, chain, chain_rows, xyz, cos2, uv,
+        disk,
+    )  # fmt: skip
 
 
 @_jit

@@ -1443,12 +1443,12 @@ class _Assembly:
             return
         # Samples once per face (cached per object); pairs (chain, sample of its face).
         uface, f_of = _unique_faces(n_faces, faces)
-        if kernel is not None:  # the store's ranges copied in compiled code
+        if kernel is not None:  # the store's rows read in place (copied below if needed)
             store = _sample_store(self.poly, self.tol)
             store.ensure(fa, uface, self.tol)
-            suv, sxyz, s_start = kernel.gather_ranges(
-                store.uv, store.xyz, store.start[uface], store.count[uface]
-            )
+            s_start = np.zeros(len(uface) + 1, dtype=np.int64)
+            np.cumsum(store.count[uface], out=s_start[1:])
+            s_off = (store.start[uface] - s_start[:-1]).astype(np.int64)
         else:
             srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
             s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
@@ -1461,14 +1461,22 @@ class _Assembly:
         live = np.flatnonzero(~self.is_chain & (cstat > OUT) & sampled[self.face])
         if kernel is not None and bool(np.all(table.kind[rows] == CHAIN)):
             # The same steps compiled, without the (chain, sample) and (certificate,
-            # sample) pair arrays: made below only when some chain holds a sample.
+            # sample) pair arrays, on the store's samples in place: the pairs and the
+            # samples' copies are made below only when some chain holds a sample.
             tested, c_in, useful = self._chain_tests_compiled(
-                kernel, live, cstat, uface, f_of, s_start, suv, sxyz, rows, tris
+                kernel, live, cstat, uface, f_of, s_start, s_off, store, rows, tris
             )
             if not c_in.any():
                 return
             c_own, c_smp = pairs(f_of)
+            suv, sxyz, _ = kernel.gather_ranges(
+                store.uv, store.xyz, store.start[uface], store.count[uface]
+            )
         else:
+            if kernel is not None:
+                suv, sxyz, _ = kernel.gather_ranges(
+                    store.uv, store.xyz, store.start[uface], store.count[uface]
+                )
             c_own, c_smp = pairs(f_of)
             # Coverage of each sample per triple by the exact certificates first:
             # a chain is tested only on the samples its triple's exact ones miss.
@@ -1549,8 +1557,8 @@ class _Assembly:
         uface: np.ndarray,
         f_of: np.ndarray,
         s_start: np.ndarray,
-        suv: np.ndarray,
-        sxyz: np.ndarray,
+        s_off: np.ndarray,
+        store: Any,
         rows: np.ndarray,
         tris: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1572,8 +1580,7 @@ class _Assembly:
         live, pos = live[keep], pos[keep]
         cert_rings, xy, start = self._part_rings(live)
         return kernel.chain_cover_tests(  # type: ignore[no-any-return]
-            cov, s_start, np.ascontiguousarray(suv, dtype=float),
-            np.ascontiguousarray(sxyz, dtype=float), pos, self.tri[live].astype(np.int64),
+            cov, s_start, s_off, store.uv, store.xyz, pos, self.tri[live].astype(np.int64),
             cert_rings, np.ascontiguousarray(xy, dtype=float), start.astype(np.int64),
             f_of, tris, self.table.chain,
             np.ascontiguousarray(self.table.chain_of[rows], dtype=np.int64),

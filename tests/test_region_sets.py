@@ -1082,9 +1082,13 @@ def test_compiled_chain_sample_tests_equal_the_numpy_path():
         )
         disks = reg._chain_disks(table, poly.face_arrays, chains, faces[f_of])
         for disk in (np.full((len(chains), 3), -1.0), disks):
+            # The samples as rows of a larger store (they start at row 5 there).
+            store_xyz = np.vstack([np.full((5, 3), np.nan), sxyz])
+            store_uv = np.vstack([np.full((5, 2), np.nan), uv])
+            off = np.full(len(faces), 5, dtype=np.int64)
             fast = rs._chain_kernel().chain_sample_tests(
-                s_start, tris, f_of, cov, has_chain, table.chain, table.chain_of[chains],
-                sxyz, math.cos(table.alpha) ** 2, uv, disk,
+                s_start, off, tris, f_of, cov, has_chain, table.chain,
+                table.chain_of[chains], store_xyz, math.cos(table.alpha) ** 2, store_uv, disk,
             )  # fmt: skip
             for a, b in zip(fast, slow, strict=True):
                 np.testing.assert_array_equal(a, b)
