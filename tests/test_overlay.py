@@ -361,7 +361,8 @@ def test_strictly_convex_rings_skip_the_validity_test():
     assert flags[: len(convex)].all()
     assert not flags[len(convex) :].any()
     rings = [*convex, *other, star, line, sliver, twice, nan]
-    polys = np.array([shapely.Polygon(r) for r in rings])
+    with np.errstate(invalid="ignore"):  # the NaN ring (shapely's linearrings warns)
+        polys = np.array([shapely.Polygon(r) for r in rings])
     assert shapely.is_valid(polys[flags]).all()
     assert not shapely.is_valid(polys[len(convex) + len(other)])  # the star: GEOS agrees
     # Several parts of one (face, label), or a hole: no flag (GEOS tests those).
