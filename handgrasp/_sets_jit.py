@@ -1649,6 +1649,19 @@ def _distance1(
 
 
 @_inline
+def _in_frame(
+    origins: np.ndarray, axes: np.ndarray, f: int, x: float, y: float, z: float
+) -> tuple[float, float]:
+    """The point (x, y, z) in face ``f``'s frame (``origins[f]``, ``axes[f]``), each
+    coordinate summed as ``_dot3``."""
+    dx, dy, dz = x - origins[f, 0], y - origins[f, 1], z - origins[f, 2]
+    return (
+        _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2]),
+        _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2]),
+    )
+
+
+@_inline
 def _disk_meets(
     f: int,
     ax: float,
@@ -1670,9 +1683,7 @@ def _disk_meets(
     """One row of :func:`disks_meet_faces` (inlined, one exit)."""
     h = sign * (offsets[f] - _dot3(normals[f, 0], normals[f, 1], normals[f, 2], ax, ay, az))
     radius = h * tan_a
-    dx, dy, dz = ax - origins[f, 0], ay - origins[f, 1], az - origins[f, 2]
-    fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
-    fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
+    fu, fv = _in_frame(origins, axes, f, ax, ay, az)
     gx = _np_max(_np_max(bounds[f, 0] - fu, 0.0), fu - bounds[f, 2])
     gy = _np_max(_np_max(bounds[f, 1] - fv, 0.0), fv - bounds[f, 3])
     out = False
@@ -1746,9 +1757,7 @@ def snap_to_faces(
         x, y, z = pts[i, 0] - h * n0, pts[i, 1] - h * n1, pts[i, 2] - h * n2
         on[i, 0], on[i, 1], on[i, 2] = x, y, z
         nrm[i, 0], nrm[i, 1], nrm[i, 2] = n0, n1, n2
-        dx, dy, dz = x - origins[f, 0], y - origins[f, 1], z - origins[f, 2]
-        fu = _dot3(dx, dy, dz, axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2])
-        fv = _dot3(dx, dy, dz, axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2])
+        fu, fv = _in_frame(origins, axes, f, x, y, z)
         dist[i] = math.hypot(h, _distance1(xy, ring_start, geom_ring, f, fu, fv))
     return on, nrm, dist
 
