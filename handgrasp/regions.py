@@ -363,7 +363,7 @@ def initial_contacts(
             fa.axes, *_face_rings(fa),
         )  # fmt: skip
     else:
-        nrm = fa.normals[face_idx].copy()
+        nrm = fa.normals[face_idx]  # fancy indexing: a copy
         height = np.einsum("ij,ij->i", pts, nrm) - fa.offsets[face_idx]
         on_plane = pts - height[:, None] * nrm
         uv = fa.to_plane(face_idx, on_plane)
@@ -1210,7 +1210,7 @@ class _Assembly:
         sets = self.sets[certs]
         part = sets >= 0
         part[part] = self.status[sets[part]] == PART
-        rows, inv = _unique_faces(self.table.n, sets[part])  # rows as faces: a mask, no sort
+        rows, inv = _unique_indices(self.table.n, sets[part])
         cert_rings = np.full(sets.shape, -1, dtype=np.int64)
         cert_rings[part] = inv.ravel()
         xy, start = self.set_rings(rows)
@@ -1442,13 +1442,20 @@ class _Assembly:
         if not len(rows):
             return
         # Samples once per face (cached per object); pairs (chain, sample of its face).
-        uface, f_of = _unique_faces(n_faces, faces)
+        uface, f_of = _unique_indices(n_faces, faces)
         if kernel is not None:  # the store's rows read in place (copied below if needed)
             store = _sample_store(self.poly, self.tol)
             store.ensure(fa, uface, self.tol)
             s_start = np.zeros(len(uface) + 1, dtype=np.int64)
             np.cumsum(store.count[uface], out=s_start[1:])
             s_off = (store.start[uface] - s_start[:-1]).astype(np.int64)
+
+            def store_samples() -> tuple[np.ndarray, np.ndarray]:
+                """The sampled faces' samples copied, face after face (uv, xyz)."""
+                suv, sxyz, _ = kernel.gather_ranges(
+                    store.uv, store.xyz, store.start[uface], store.count[uface]
+                )
+                return suv, sxyz
         else:
             srow, suv, sxyz = _cached_face_samples(self.poly, uface, self.tol)
             s_start = np.searchsorted(srow, np.arange(len(uface) + 1))
@@ -1469,14 +1476,10 @@ class _Assembly:
             if not c_in.any():
                 return
             c_own, c_smp = pairs(f_of)
-            suv, sxyz, _ = kernel.gather_ranges(
-                store.uv, store.xyz, store.start[uface], store.count[uface]
-            )
+            suv, sxyz = store_samples()
         else:
             if kernel is not None:
-                suv, sxyz, _ = kernel.gather_ranges(
-                    store.uv, store.xyz, store.start[uface], store.count[uface]
-                )
+                suv, sxyz = store_samples()
             c_own, c_smp = pairs(f_of)
             # Coverage of each sample per triple by the exact certificates first:
             # a chain is tested only on the samples its triple's exact ones miss.
@@ -1664,10 +1667,7 @@ class _Assembly:
             ov = ov[np.argsort(self.face[ov], kind="stable")]
             block, left = self._convex_face_regions(geo_faces[conv], ov, completion)
             out.add(*block)
-            at_conv[:] = False  # now: the faces GEOS takes (np.union1d by a mask)
-            at_conv[geo_faces[~conv]] = True
-            at_conv[left] = True
-            geo_faces = np.flatnonzero(at_conv)
+            geo_faces, _ = _unique_indices(n_faces, np.concatenate([geo_faces[~conv], left]))
         if len(geo_faces):
             at_geo = np.zeros(n_faces, dtype=bool)
             at_geo[geo_faces] = True
@@ -1745,12 +1745,12 @@ def _greatest_status(n: int, key: np.ndarray, status: np.ndarray) -> np.ndarray:
     return out
 
 
-def _unique_faces(n_faces: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(faces, return_inverse=True)`` for face indices (or any indices) in
-    ``[0, n_faces)``, by a mask over them instead of a sort."""
-    seen = np.zeros(n_faces, dtype=bool)
-    seen[faces] = True
-    return np.flatnonzero(seen), (np.cumsum(seen) - 1)[faces]
+def _unique_indices(n: int, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(idx, return_inverse=True)`` for indices in ``[0, n)`` (faces, set
+    rows), by a mask over them instead of a sort."""
+    seen = np.zeros(n, dtype=bool)
+    seen[idx] = True
+    return np.flatnonzero(seen), (np.cumsum(seen) - 1)[idx]
 
 
 #: Relative slack of the chains' disk bounds (:func:`_chain_disks`): far above the

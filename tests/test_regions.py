@@ -734,7 +734,7 @@ def test_status_tables_equal_the_numpy_reductions_they_replace():
 
         faces = rng.integers(0, n, int(rng.integers(1, 200)))
         u_want, inv_want = np.unique(faces, return_inverse=True)
-        u_got, inv_got = reg._unique_faces(n, faces)
+        u_got, inv_got = reg._unique_indices(n, faces)
         np.testing.assert_array_equal(u_got, u_want)
         np.testing.assert_array_equal(inv_got, inv_want)
     assert seen_unused > 200 and seen_empty > 100
