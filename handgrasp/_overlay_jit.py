@@ -35,6 +35,9 @@ _jit = jit_with(error_model="numpy")
 _END = 1e-9
 #: Parallel edges: ``|d1 x d2|`` below this fraction of ``|d1| |d2|``.
 _PARALLEL = 1e-12
+#: Most polygons (the face and its distinct sets) on one face the kernel traces: the
+#: labels take the sets a point lies in as bits of one int64. More are left to GEOS.
+_MAX_POLYGONS = 63
 #: A strictly convex ring turns by more than this (``|e1 x e2| / (|e1| |e2|)``) at
 #: every vertex: far above rounding, so exact predicates see the same turns.
 _CONVEX_TURN = 1e-9
@@ -52,29 +55,27 @@ def _grow(a: np.ndarray, need: int) -> np.ndarray:
 
 @_jit
 def _label(
-    inside: np.ndarray,
+    inside: int,
+    need: np.ndarray,
     c0: int,
     c1: int,
     cert_tri: np.ndarray,
     cert_first: np.ndarray,
-    cert_sets: np.ndarray,
     completion: bool,
     lift_of_bits: np.ndarray,
     paper_in: np.ndarray,
 ) -> int:
     """Label (``4 * lift index + i``, i the paper contact or 3 for the completion;
-    -1 none) of a point of the face that lies in the local sets ``inside``."""
+    -1 none) of a point of the face that lies in the polygons of bit mask ``inside``
+    (bit p - 1 for the face's polygon p); certificate k needs those of ``need[k]``.
+
+    A point in more polygons never has label -1 where one in fewer has another: the
+    triples held only gain, and so do the paper's R_i (each lifts two triples)."""
     # Bit c set: a certificate of triple c holds the point; per pair contact i, of the
     # certificates with the pair (i, X).
     held = q0 = q1 = q2 = 0
     for k in range(c0, c1):
-        ok = True
-        for level in range(3):
-            s = cert_sets[k, level]
-            if s >= 0 and not inside[s]:
-                ok = False
-                break
-        if not ok:
+        if need[k] & ~inside:
             continue
         bit = 1 << cert_tri[k]
         held |= bit
@@ -383,6 +384,55 @@ def _on_one_line(
 
 
 @_jit
+def _clip_face(
+    xs: np.ndarray, ys: np.ndarray, p_v0: np.ndarray, sign: np.ndarray, m: int, merge: float
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Polygon 0 of the vertex table (the face) clipped by the half-plane of every edge
+    of polygons ``1:m`` (all convex, orientations ``sign``): its ``n`` vertices, in the
+    face's orientation, consecutive ones within ``merge`` of each other merged."""
+    cap = p_v0[m] + 1
+    cx, cy = np.empty(cap), np.empty(cap)
+    nx, ny = np.empty(cap), np.empty(cap)
+    n = p_v0[1] - p_v0[0]
+    for w in range(n):
+        cx[w], cy[w] = xs[p_v0[0] + w], ys[p_v0[0] + w]
+    for p in range(1, m):
+        a, b = p_v0[p], p_v0[p + 1]
+        for w in range(a, b):
+            u = w + 1 if w + 1 < b else a
+            ax, ay = xs[w], ys[w]
+            dx, dy = xs[u] - ax, ys[u] - ay
+            if dx == 0.0 and dy == 0.0:
+                continue
+            # Keep the side the polygon lies on (left of its edges when counter-clockwise).
+            k = 0
+            px, py = cx[n - 1], cy[n - 1]
+            dp = sign[p] * (dx * (py - ay) - dy * (px - ax))
+            for q in range(n):
+                qx, qy = cx[q], cy[q]
+                dq = sign[p] * (dx * (qy - ay) - dy * (qx - ax))
+                if (dp >= 0.0) != (dq >= 0.0):
+                    t = dp / (dp - dq)
+                    ix, iy = px + t * (qx - px), py + t * (qy - py)
+                    if k == 0 or abs(ix - nx[k - 1]) > merge or abs(iy - ny[k - 1]) > merge:
+                        nx[k], ny[k] = ix, iy
+                        k += 1
+                if dq >= 0.0:
+                    if k == 0 or abs(qx - nx[k - 1]) > merge or abs(qy - ny[k - 1]) > merge:
+                        nx[k], ny[k] = qx, qy
+                        k += 1
+                px, py, dp = qx, qy, dq
+            while k > 1 and abs(nx[k - 1] - nx[0]) <= merge and abs(ny[k - 1] - ny[0]) <= merge:
+                k -= 1
+            n = k
+            if n < 3:
+                return cx, cy, 0
+            for q in range(n):
+                cx[q], cy[q] = nx[q], ny[q]
+    return cx, cy, n
+
+
+@_jit
 def convex_face_regions(
     face_xy: np.ndarray,
     face_start: np.ndarray,
@@ -415,8 +465,8 @@ def convex_face_regions(
     ``_END`` of its length are one. Returns (per face 0, or why it failed: 1
     edges nearly on one line that overlap but share no carrier, 3 a vertex with
     unbalanced boundary edges, 4 rings that cannot be followed, 5 a hole outside
-    every outer ring; ring vertices (v, 2), ring starts (r + 1),
-    each ring's polygon (outer ring first, then its holes); each polygon's face
+    every outer ring, 6 more than ``_MAX_POLYGONS`` polygons; ring vertices (v, 2),
+    ring starts (r + 1), each ring's polygon (outer ring first, then its holes); each polygon's face
     position, label ``4 * li + (i or 3)`` and area), polygons in the order face,
     label. A polygon is dropped when it and the polygons touching it at a vertex
     have an area of at most ``min_area`` together.
@@ -432,9 +482,7 @@ def convex_face_regions(
     nv_out = 0
     nr_out = 0
     np_out = 0
-    n_sets = set_start.shape[0] - 1
-    inside_l = np.zeros(max(n_sets, 1), dtype=np.bool_)
-    inside_r = np.zeros(max(n_sets, 1), dtype=np.bool_)
+    need = np.zeros(cert_tri.shape[0], dtype=np.int64)
     n_codes = 4 * lift_of_bits.max() + 4
     for k in range(n_f):
         f = faces[k]
@@ -492,12 +540,66 @@ def convex_face_regions(
             sign[p] = 1.0 if _ring_area2(src, a, b) > 0.0 else -1.0
         p_v0[m] = v
         n_poly_v = v
+        if m > _MAX_POLYGONS:
+            why[k] = 6
+            continue
+        # Each certificate's polygons as a bit mask (bit p - 1: polygon p).
+        for c in range(c0, c1):
+            need[c] = 0
+            for level in range(3):
+                s = cert_sets[c, level]
+                if s >= 0:
+                    t = canon[s - s0]
+                    p = 1
+                    while poly_set[p] != t:
+                        p += 1
+                    need[c] |= 1 << (p - 1)
         fx0, fy0, fx1, fy1 = math.inf, math.inf, -math.inf, -math.inf
         for w in range(p_v0[0], p_v0[1]):
             fx0, fy0 = min(fx0, xs[w]), min(fy0, ys[w])
             fx1, fy1 = max(fx1, xs[w]), max(fy1, ys[w])
         ext = math.hypot(fx1 - fx0, fy1 - fy0)
         pad = 1e-9 * ext
+        # A face whose points lose their label when any one polygon leaves them has one
+        # region, the face clipped by all its polygons (labels only gain from a polygon
+        # more: -1 without one polygon is -1 without any more), or none.
+        every = (1 << (m - 1)) - 1
+        lab = _label(every, need, c0, c1, cert_tri, cert_first, completion, lift_of_bits,
+                     paper_in)  # fmt: skip
+        single = True
+        if lab >= 0:
+            for p in range(1, m):
+                if _label(every & ~(1 << (p - 1)), need, c0, c1, cert_tri, cert_first,
+                          completion, lift_of_bits, paper_in) >= 0:  # fmt: skip
+                    single = False
+                    break
+        if single:
+            if lab < 0:
+                continue
+            cx, cy, n_c = _clip_face(xs, ys, p_v0, sign, m, _END * ext)
+            a2 = 0.0
+            for q in range(n_c):
+                q2 = q + 1 if q + 1 < n_c else 0
+                a2 += cx[q] * cy[q2] - cx[q2] * cy[q]
+            if n_c < 3 or 0.5 * abs(a2) <= min_area:
+                continue
+            if nv_out + n_c > out_xy.shape[0]:
+                out_xy = _grow(out_xy, nv_out + n_c)
+            if nr_out + 2 > out_rs.shape[0]:
+                out_rs, out_rp = _grow(out_rs, nr_out + 2), _grow(out_rp, nr_out + 2)
+            if np_out + 1 > p_face.shape[0]:
+                p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
+                p_area = _grow(p_area, np_out + 1)
+            for q in range(n_c):  # counter-clockwise
+                w = q if a2 > 0.0 else n_c - 1 - q
+                out_xy[nv_out, 0], out_xy[nv_out, 1] = cx[w], cy[w]
+                nv_out += 1
+            out_rp[nr_out] = np_out
+            nr_out += 1
+            out_rs[nr_out] = nv_out
+            p_face[np_out], p_code[np_out], p_area[np_out] = k, lab, 0.5 * abs(a2)
+            np_out += 1
+            continue
         # Each polygon's box, grown by pad: a point outside it is outside the polygon
         # (by far more than rounding), so the labels skip its fan test there.
         box = np.empty((m, 4))
@@ -576,11 +678,14 @@ def convex_face_regions(
         sp_e = np.empty(nsp + 2 * n_pairs, dtype=np.int64)
         sp_t = np.empty(nsp + 2 * n_pairs)
         sp_v = np.empty(nsp + 2 * n_pairs, dtype=np.int64)
+        # The other carrier that meets the carrier there (-1: a member's end).
+        sp_o = np.empty(nsp + 2 * n_pairs, dtype=np.int64)
         for c in range(nc):
             for q in range(mem_start[c], mem_start[c + 1]):
                 e = mem[q]
                 sp_e[2 * q], sp_t[2 * q], sp_v[2 * q] = c, mem_t0[q], seg_a[e]
                 sp_e[2 * q + 1], sp_t[2 * q + 1], sp_v[2 * q + 1] = c, mem_t1[q], seg_b[e]
+                sp_o[2 * q] = sp_o[2 * q + 1] = -1
         if v + n_pairs > cap:
             cap = v + n_pairs
             xs, ys = _grow(xs, cap), _grow(ys, cap)
@@ -626,15 +731,15 @@ def convex_face_regions(
                 _join(alias, wi, wj)
                 continue
             if t_end:  # an end of carrier i on carrier j
-                sp_e[nsp], sp_t[nsp], sp_v[nsp] = j, s, wi
+                sp_e[nsp], sp_t[nsp], sp_v[nsp], sp_o[nsp] = j, s, wi, i
                 nsp += 1
             elif s_end:  # an end of carrier j on carrier i
-                sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, wj
+                sp_e[nsp], sp_t[nsp], sp_v[nsp], sp_o[nsp] = i, t, wj, j
                 nsp += 1
             else:
                 xs[v], ys[v] = ax + t * dx, ay + t * dy
-                sp_e[nsp], sp_t[nsp], sp_v[nsp] = i, t, v
-                sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1] = j, s, v
+                sp_e[nsp], sp_t[nsp], sp_v[nsp], sp_o[nsp] = i, t, v, j
+                sp_e[nsp + 1], sp_t[nsp + 1], sp_v[nsp + 1], sp_o[nsp + 1] = j, s, v, i
                 nsp += 2
                 v += 1
         if failed:
@@ -650,19 +755,22 @@ def convex_face_regions(
         fill = cnt[:-1].copy()
         order_t = np.empty(nsp)
         order_v = np.empty(nsp, dtype=np.int64)
+        order_o = np.empty(nsp, dtype=np.int64)
         for q in range(nsp):
             e = sp_e[q]
             order_t[fill[e]] = sp_t[q]
             order_v[fill[e]] = sp_v[q]
+            order_o[fill[e]] = sp_o[q]
             fill[e] += 1
         for c in range(nc):
             for q in range(cnt[c] + 1, cnt[c + 1]):  # insertion sort
-                tq, vq = order_t[q], order_v[q]
+                tq, vq, oq = order_t[q], order_v[q], order_o[q]
                 r = q - 1
                 while r >= cnt[c] and order_t[r] > tq:
                     order_t[r + 1], order_v[r + 1] = order_t[r], order_v[r]
+                    order_o[r + 1] = order_o[r]
                     r -= 1
-                order_t[r + 1], order_v[r + 1] = tq, vq
+                order_t[r + 1], order_v[r + 1], order_o[r + 1] = tq, vq, oq
             for q in range(cnt[c] + 1, cnt[c + 1]):
                 if order_t[q] - order_t[q - 1] <= _END:
                     _join(alias, order_v[q - 1], order_v[q])
@@ -703,6 +811,12 @@ def convex_face_regions(
                             nb += 1
                     continue
             last = -1
+            # Which polygons hold the last labelled piece's midpoint (``known``; a member
+            # there is not strictly inside, nor anywhere on the carrier: a convex
+            # polygon's edge line supports it), and the splits since: only a polygon
+            # with an edge there can have changed (its boundary meets the carrier only
+            # at splits).
+            known, z_last = 0, -1
             q = cnt[c]
             while q < cnt[c + 1] - 1:
                 prev = alias[order_v[q]]
@@ -731,25 +845,43 @@ def convex_face_regions(
                     in_face_l = in_face_r = in_face
                 lab_l = lab_r = -1
                 if in_face_l or in_face_r:
+                    stale = -1  # every polygon, unless a labelled piece came before
+                    if z_last >= 0:
+                        stale = 0
+                        for z in range(z_last, r):
+                            o = order_o[z]
+                            if o >= 0:
+                                for g in range(mem_start[o], mem_start[o + 1]):
+                                    stale |= 1 << seg_p[mem[g]]
+                        stale >>= 1  # bit p - 1 for polygon p; the face is tested anyway
+                    mask_l = mask_r = 0
                     for q2 in range(1, m):
+                        bit = 1 << (q2 - 1)
                         if side[q2] != 0:
-                            inside_l[poly_set[q2]] = side[q2] > 0
-                            inside_r[poly_set[q2]] = side[q2] < 0
-                        else:
-                            h = (
+                            if side[q2] > 0:
+                                mask_l |= bit
+                            else:
+                                mask_r |= bit
+                            known &= ~bit
+                            continue
+                        if stale & bit:
+                            if (
                                 box[q2, 0] <= mx <= box[q2, 2] and box[q2, 1] <= my <= box[q2, 3]
                                 and _in_convex(xs, ys, p_v0[q2], p_v0[q2 + 1], sign[q2], mx, my)
-                            )  # fmt: skip
-                            inside_l[poly_set[q2]] = h
-                            inside_r[poly_set[q2]] = h
-                    for s in range(s0, s1):
-                        inside_l[s], inside_r[s] = inside_l[canon[s - s0]], inside_r[canon[s - s0]]
+                            ):  # fmt: skip
+                                known |= bit
+                            else:
+                                known &= ~bit
+                        if known & bit:
+                            mask_l |= bit
+                            mask_r |= bit
                     if in_face_l:
-                        lab_l = _label(inside_l, c0, c1, cert_tri, cert_first, cert_sets,
-                                       completion, lift_of_bits, paper_in)  # fmt: skip
+                        lab_l = _label(mask_l, need, c0, c1, cert_tri, cert_first, completion,
+                                       lift_of_bits, paper_in)  # fmt: skip
                     if in_face_r:
-                        lab_r = _label(inside_r, c0, c1, cert_tri, cert_first, cert_sets,
-                                       completion, lift_of_bits, paper_in)  # fmt: skip
+                        lab_r = _label(mask_r, need, c0, c1, cert_tri, cert_first, completion,
+                                       lift_of_bits, paper_in)  # fmt: skip
+                    z_last = r
                 for g in range(mem_start[c], mem_start[c + 1]):
                     side[seg_p[mem[g]]] = 0
                 if whole_edge:

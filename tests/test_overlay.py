@@ -169,6 +169,64 @@ def test_random_faces_get_the_regions_of_the_definitions(completion):
     assert failed <= 30
 
 
+def test_labels_only_gain_from_more_polygons():
+    # The kernel clips a face by all its polygons where the label is -1 without any one
+    # of them; that needs label -1 without several too. Every mask of up to six
+    # polygons, random certificates: a label other than -1 stays so with a bit more.
+    rng = np.random.default_rng(23)
+    checked = 0
+    for trial in range(300):
+        n_poly = int(rng.integers(1, 7))
+        n_cert = int(rng.integers(1, 10))
+        tri = rng.integers(0, 3, n_cert).astype(np.int64)
+        first = np.array([rng.choice([-1, *[x for x in range(3) if x != t]]) for t in tri],
+                         dtype=np.int64)  # fmt: skip
+        need = rng.integers(0, 1 << n_poly, n_cert) & rng.integers(0, 1 << n_poly, n_cert)
+        need = need.astype(np.int64)
+        completion = bool(trial % 2)
+        args = (need, 0, n_cert, tri, first, completion, reg._LIFT_OF_BITS, reg._PAPER_IN_TABLE)
+        labels = [KERNEL._label(mask, *args) for mask in range(1 << n_poly)]
+        for mask in range(1 << n_poly):
+            for p in range(n_poly):
+                if labels[mask] >= 0:
+                    assert labels[mask | (1 << p)] >= 0, (trial, mask, p)
+                    checked += 1
+    assert checked > 5000
+
+
+@pytest.mark.parametrize("completion", [True, False])
+def test_faces_of_one_region_are_the_clipped_face(completion):
+    # Certificates that need every set polygon (or one set each, for two triples): the
+    # one region is the face cut by all the sets, the convex clip, as GEOS gives it;
+    # none where the sets miss each other.
+    rng = np.random.default_rng(29)
+    clipped = empty = 0
+    for _ in range(200):
+        face, sets, _ = _random_case(rng)
+        sets = [s for s in sets if s.area > 1e-3][:3]  # a certificate has up to three
+        if not sets:
+            continue
+        n = len(sets)
+        if rng.random() < 0.5:
+            certs = [(t, i, list(range(n))) for t, i in ((0, 2), (1, 2), (0, 1), (2, 1))]
+        else:  # two triples, each held in its own set; the paper's pair for R_2
+            half = max(1, n // 2)
+            certs = [(0, 2, list(range(half))), (1, 2, list(range(half, n)) or [0])]
+        why, got = _kernel_regions(face, sets, certs, completion, 1e-12 * face.area)
+        assert why == 0
+        want = shapely.intersection_all([face, *sets])
+        if want.area <= 1e-9 * face.area:
+            assert not got
+            empty += 1
+            continue
+        assert len(got) == 1
+        (poly,) = got.values()
+        assert shapely.get_num_interior_rings(poly) == 0
+        assert _difference(poly, want) <= 1e-9 * face.area
+        clipped += 1
+    assert clipped >= 60 and empty >= 10
+
+
 def _cases():
     polys = [objects.get(name) for name in objects.names()]
     polys.append(Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05)))
