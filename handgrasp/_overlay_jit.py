@@ -793,6 +793,8 @@ def convex_face_regions(
         # other edge meets has its labels (nothing changes along a polygon's ring
         # between the crossings).
         last, last_l, last_r = -1, -1, -1
+        memo_m0 = memo_m1 = -1  # no mask (masks are >= 0)
+        memo_l0 = memo_l1 = -1
         for c in range(nc):
             whole_edge = mem_start[c + 1] - mem_start[c] == 1 and cnt[c + 1] - cnt[c] == 2
             if whole_edge:
@@ -875,12 +877,25 @@ def convex_face_regions(
                         if known & bit:
                             mask_l |= bit
                             mask_r |= bit
+                    # The last two masks' labels are kept: neighbouring pieces share them.
                     if in_face_l:
-                        lab_l = _label(mask_l, need, c0, c1, cert_tri, cert_first, completion,
-                                       lift_of_bits, paper_in)  # fmt: skip
+                        if mask_l == memo_m0:
+                            lab_l = memo_l0
+                        elif mask_l == memo_m1:
+                            lab_l = memo_l1
+                        else:
+                            lab_l = _label(mask_l, need, c0, c1, cert_tri, cert_first,
+                                           completion, lift_of_bits, paper_in)  # fmt: skip
+                            memo_m1, memo_l1, memo_m0, memo_l0 = memo_m0, memo_l0, mask_l, lab_l
                     if in_face_r:
-                        lab_r = _label(mask_r, need, c0, c1, cert_tri, cert_first, completion,
-                                       lift_of_bits, paper_in)  # fmt: skip
+                        if mask_r == memo_m0:
+                            lab_r = memo_l0
+                        elif mask_r == memo_m1:
+                            lab_r = memo_l1
+                        else:
+                            lab_r = _label(mask_r, need, c0, c1, cert_tri, cert_first,
+                                           completion, lift_of_bits, paper_in)  # fmt: skip
+                            memo_m1, memo_l1, memo_m0, memo_l0 = memo_m0, memo_l0, mask_r, lab_r
                     z_last = r
                 for g in range(mem_start[c], mem_start[c + 1]):
                     side[seg_p[mem[g]]] = 0
