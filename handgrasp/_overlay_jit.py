@@ -9,7 +9,10 @@ by that function at its midpoint, and links the pieces whose two sides differ
 into rings, each label on its left: outer rings counter-clockwise, holes
 clockwise. It is the overlay :func:`handgrasp.regions._decompose` does with
 GEOS, without GEOS's noding: the vertices are the polygons' own and their edge
-crossings, each computed once.
+crossings, each computed once. Labels only gain from a polygon more, so where a
+point loses its label without any one of the face's polygons the face has one
+region, their intersection: those faces are clipped by each polygon in turn
+instead.
 
 A face whose edges touch in ways the tracing does not handle (collinear
 overlaps, coincident vertices of two polygons, a vertex with unbalanced

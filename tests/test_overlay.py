@@ -227,6 +227,19 @@ def test_faces_of_one_region_are_the_clipped_face(completion):
     assert clipped >= 60 and empty >= 10
 
 
+def test_faces_with_too_many_polygons_are_left_to_geos():
+    # The labels hold a point's polygons as bits of one int64: a face with more distinct
+    # set polygons than that is reported (6) and writes nothing, for GEOS to decompose.
+    face = shapely.box(0.0, 0.0, 1.0, 1.0)
+    many = [shapely.Point(0.5, 0.5).buffer(0.1 + 0.005 * k, 8) for k in range(70)]
+    certs = [(0, 2, [k]) for k in range(len(many))] + [(1, 2, [0])]
+    why, got = _kernel_regions(face, many, certs, True, 1e-12)
+    assert why == 6 and got == {}
+    few = many[: KERNEL._MAX_POLYGONS - 1]  # the face is one more
+    why, got = _kernel_regions(face, few, [*certs[: len(few)], (1, 2, [0])], True, 1e-12)
+    assert why == 0 and len(got) == 1
+
+
 def _cases():
     polys = [objects.get(name) for name in objects.names()]
     polys.append(Polyhedron.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05)))
