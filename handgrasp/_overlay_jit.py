@@ -392,7 +392,12 @@ def _clip_face(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Polygon 0 of the vertex table (the face) clipped by the half-plane of every edge
     of polygons ``1:m`` (all convex, orientations ``sign``): its ``n`` vertices, in the
-    face's orientation, consecutive ones within ``merge`` of each other merged."""
+    face's orientation, consecutive ones within ``merge`` of each other merged.
+
+    A half-plane adds at most one vertex to a convex ring, so ``p_v0[m]`` vertices are
+    room enough; ``n = -1`` where rounding made the ring cross a line more than twice
+    (and it would need more).
+    """
     cap = p_v0[m] + 1
     cx, cy = np.empty(cap), np.empty(cap)
     nx, ny = np.empty(cap), np.empty(cap)
@@ -414,6 +419,8 @@ def _clip_face(
             for q in range(n):
                 qx, qy = cx[q], cy[q]
                 dq = sign[p] * (dx * (qy - ay) - dy * (qx - ax))
+                if k + 2 > cap:
+                    return cx, cy, -1
                 if (dp >= 0.0) != (dq >= 0.0):
                     t = dp / (dp - dq)
                     ix, iy = px + t * (qx - px), py + t * (qy - py)
@@ -580,29 +587,32 @@ def convex_face_regions(
             if lab < 0:
                 continue
             cx, cy, n_c = _clip_face(xs, ys, p_v0, sign, m, _END * ext)
-            a2 = 0.0
-            for q in range(n_c):
-                q2 = q + 1 if q + 1 < n_c else 0
-                a2 += cx[q] * cy[q2] - cx[q2] * cy[q]
-            if n_c < 3 or 0.5 * abs(a2) <= min_area:
+            if n_c >= 0:  # (else rounding bent the clipped ring: traced below)
+                a2 = 0.0
+                for q in range(n_c):
+                    q2 = q + 1 if q + 1 < n_c else 0
+                    a2 += cx[q] * cy[q2] - cx[q2] * cy[q]
+                if n_c < 3 or 0.5 * abs(a2) <= min_area:
+                    continue
+                if nv_out + n_c > out_xy.shape[0]:
+                    out_xy = _grow(out_xy, nv_out + n_c)
+                if nr_out + 2 > out_rs.shape[0]:
+                    out_rs = _grow(out_rs, nr_out + 2)
+                if nr_out + 1 > out_rp.shape[0]:
+                    out_rp = _grow(out_rp, nr_out + 1)
+                if np_out + 1 > p_face.shape[0]:
+                    p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
+                    p_area = _grow(p_area, np_out + 1)
+                for q in range(n_c):  # counter-clockwise
+                    w = q if a2 > 0.0 else n_c - 1 - q
+                    out_xy[nv_out, 0], out_xy[nv_out, 1] = cx[w], cy[w]
+                    nv_out += 1
+                out_rp[nr_out] = np_out
+                nr_out += 1
+                out_rs[nr_out] = nv_out
+                p_face[np_out], p_code[np_out], p_area[np_out] = k, lab, 0.5 * abs(a2)
+                np_out += 1
                 continue
-            if nv_out + n_c > out_xy.shape[0]:
-                out_xy = _grow(out_xy, nv_out + n_c)
-            if nr_out + 2 > out_rs.shape[0]:
-                out_rs, out_rp = _grow(out_rs, nr_out + 2), _grow(out_rp, nr_out + 2)
-            if np_out + 1 > p_face.shape[0]:
-                p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
-                p_area = _grow(p_area, np_out + 1)
-            for q in range(n_c):  # counter-clockwise
-                w = q if a2 > 0.0 else n_c - 1 - q
-                out_xy[nv_out, 0], out_xy[nv_out, 1] = cx[w], cy[w]
-                nv_out += 1
-            out_rp[nr_out] = np_out
-            nr_out += 1
-            out_rs[nr_out] = nv_out
-            p_face[np_out], p_code[np_out], p_area[np_out] = k, lab, 0.5 * abs(a2)
-            np_out += 1
-            continue
         # Each polygon's box, grown by pad: a point outside it is outside the polygon
         # (by far more than rounding), so the labels skip its fan test there.
         box = np.empty((m, 4))

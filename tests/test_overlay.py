@@ -227,6 +227,51 @@ def test_faces_of_one_region_are_the_clipped_face(completion):
     assert clipped >= 60 and empty >= 10
 
 
+def test_many_faces_in_one_call_are_each_face_alone():
+    # The outputs grow as faces add polygons (the clipped faces', then both kinds): 400
+    # random faces in one call give what each face gives alone, in order.
+    rng = np.random.default_rng(31)
+    cases = []
+    while len(cases) < 400:
+        face, sets, certs = _random_case(rng)
+        if sets:
+            if len(cases) < 200 or rng.random() < 0.5:  # the one-region clip
+                sets = sets[:3]
+                certs = [(0, 2, list(range(len(sets)))), (1, 2, list(range(len(sets))))]
+            cases.append((face, sets, certs))
+    face_xy, face_start = _rings([c[0] for c in cases])
+    set_xy, set_start = _rings([s for c in cases for s in c[1]])
+    face_sets = np.r_[0, np.cumsum([len(c[1]) for c in cases])].astype(np.int64)
+    cert_start = np.r_[0, np.cumsum([len(c[2]) for c in cases])].astype(np.int64)
+    certs = [(t, i, [face_sets[k] + x for x in ss]) for k, c in enumerate(cases)
+             for t, i, ss in c[2]]  # fmt: skip
+    cert_sets = np.full((len(certs), 3), -1, dtype=np.int64)
+    for k, (_, _, ss) in enumerate(certs):
+        cert_sets[k, : len(ss)] = ss
+    got = KERNEL.convex_face_regions(
+        face_xy, face_start, np.arange(len(cases), dtype=np.int64), set_xy, set_start,
+        face_sets, cert_start, np.array([c[0] for c in certs], dtype=np.int64),
+        np.array([c[1] for c in certs], dtype=np.int64), cert_sets, True, 1e-12,
+        reg._LIFT_OF_BITS, reg._PAPER_IN_TABLE,
+    )  # fmt: skip
+    why, xy, ring_start, ring_poly, p_face, p_code, p_area = got
+    assert len(p_face) > 300 and len(ring_start) > 300
+    for k, (face, sets, cc) in enumerate(cases):
+        w, alone = _kernel_regions(face, sets, cc, True, 1e-12)
+        assert why[k] == w
+        mine = np.flatnonzero(p_face == k)
+        assert sorted({int(c) for c in p_code[mine]}) == sorted(
+            4 * li + (3 if src else i) for li, src, i in alone
+        )
+        for p in mine:
+            rings = [xy[ring_start[r] : ring_start[r + 1]] for r in np.flatnonzero(ring_poly == p)]
+            assert shapely.Polygon(rings[0], rings[1:]).area == pytest.approx(p_area[p])
+        for (li, src, i), g in alone.items():
+            code = 4 * li + (3 if src else i)
+            area = sum(p_area[p] for p in mine if p_code[p] == code)
+            assert area == pytest.approx(g.area, rel=1e-12)
+
+
 def test_faces_with_too_many_polygons_are_left_to_geos():
     # The labels hold a point's polygons as bits of one int64: a face with more distinct
     # set polygons than that is reported (6) and writes nothing, for GEOS to decompose.
