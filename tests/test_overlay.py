@@ -227,6 +227,35 @@ def test_faces_of_one_region_are_the_clipped_face(completion):
     assert clipped >= 60 and empty >= 10
 
 
+def _clip(face_ring, polys):
+    rings = [np.asarray(face_ring, float), *[np.asarray(p, float) for p in polys]]
+    p_v0 = np.r_[0, np.cumsum([len(r) for r in rings])].astype(np.int64)
+    xy = np.vstack(rings)
+    sign = np.array([1.0 if shapely.Polygon(r).exterior.is_ccw else -1.0 for r in rings])
+    cx, cy, n = KERNEL._clip_face(xy[:, 0].copy(), xy[:, 1].copy(), p_v0, sign, len(rings), 1e-12)
+    return n, np.c_[cx[: max(n, 0)], cy[: max(n, 0)]]
+
+
+def test_clip_is_the_intersection_or_says_it_cannot():
+    # Convex rings of either orientation: the clip is shapely's intersection. A ring that
+    # crosses a clipping line more than twice (rounding could bend one so) needs more
+    # room than a convex one: -1, and the face is traced instead.
+    rng = np.random.default_rng(37)
+    for _ in range(100):
+        hulls = [shapely.MultiPoint(rng.normal(size=(8, 2))).convex_hull for _ in range(3)]
+        rings = [np.asarray(h.exterior.coords)[:-1] for h in hulls]
+        rings = [r if rng.random() < 0.5 else r[::-1] for r in rings]
+        n, got = _clip(rings[0], rings[1:])
+        want = shapely.intersection_all(hulls)
+        if want.area < 1e-9:
+            continue
+        assert n >= 3
+        assert _difference(shapely.Polygon(got), want) <= 1e-12 * want.area
+    zigzag = [(x, 1.0 if x % 2 else -1.0) for x in range(10)] + [(9.0, 5.0), (0.0, 5.0)]
+    band = [(-1.0, -0.1), (11.0, -0.1), (11.0, 0.1), (-1.0, 0.1)]
+    assert _clip(zigzag, [band])[0] == -1
+
+
 def test_many_faces_in_one_call_are_each_face_alone():
     # The outputs grow as faces add polygons (the clipped faces', then both kinds): 400
     # random faces in one call give what each face gives alone, in order.
