@@ -56,6 +56,35 @@ def _grow(a: np.ndarray, need: int) -> np.ndarray:
     return out
 
 
+@jit_with(inline="always", error_model="numpy")
+def _room(
+    out_xy: np.ndarray,
+    out_rs: np.ndarray,
+    out_rp: np.ndarray,
+    p_face: np.ndarray,
+    p_code: np.ndarray,
+    p_area: np.ndarray,
+    nv_out: int,
+    nr_out: int,
+    np_out: int,
+    n_v: int,
+    n_r: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The outputs of :func:`convex_face_regions` (ring vertices, ring starts, ring
+    polygons; polygon faces, labels, areas), each grown to hold ``n_v`` vertices and
+    ``n_r`` rings and polygons more than written (``nv_out``, ``nr_out``, ``np_out``)."""
+    if nv_out + n_v > out_xy.shape[0]:
+        out_xy = _grow(out_xy, nv_out + n_v)
+    if nr_out + n_r + 1 > out_rs.shape[0]:
+        out_rs = _grow(out_rs, nr_out + n_r + 1)
+    if nr_out + n_r > out_rp.shape[0]:
+        out_rp = _grow(out_rp, nr_out + n_r)
+    if np_out + n_r > p_face.shape[0]:
+        p_face, p_code = _grow(p_face, np_out + n_r), _grow(p_code, np_out + n_r)
+        p_area = _grow(p_area, np_out + n_r)
+    return out_xy, out_rs, out_rp, p_face, p_code, p_area
+
+
 @_jit
 def _label(
     inside: int,
@@ -594,15 +623,10 @@ def convex_face_regions(
                     a2 += cx[q] * cy[q2] - cx[q2] * cy[q]
                 if n_c < 3 or 0.5 * abs(a2) <= min_area:
                     continue
-                if nv_out + n_c > out_xy.shape[0]:
-                    out_xy = _grow(out_xy, nv_out + n_c)
-                if nr_out + 2 > out_rs.shape[0]:
-                    out_rs = _grow(out_rs, nr_out + 2)
-                if nr_out + 1 > out_rp.shape[0]:
-                    out_rp = _grow(out_rp, nr_out + 1)
-                if np_out + 1 > p_face.shape[0]:
-                    p_face, p_code = _grow(p_face, np_out + 1), _grow(p_code, np_out + 1)
-                    p_area = _grow(p_area, np_out + 1)
+                out_xy, out_rs, out_rp, p_face, p_code, p_area = _room(
+                    out_xy, out_rs, out_rp, p_face, p_code, p_area, nv_out, nr_out, np_out,
+                    n_c, 1,
+                )  # fmt: skip
                 for q in range(n_c):  # counter-clockwise
                     w = q if a2 > 0.0 else n_c - 1 - q
                     out_xy[nv_out, 0], out_xy[nv_out, 1] = cx[w], cy[w]
@@ -924,15 +948,9 @@ def convex_face_regions(
         # Room for all this face's polygons: each ring vertex starts one boundary edge, so
         # a face adds at most nb vertices, rings and polygons. Grown here, once per face:
         # an array reassigned inside a loop costs reference counts at every iteration.
-        if nv_out + nb > out_xy.shape[0]:
-            out_xy = _grow(out_xy, nv_out + nb)
-        if nr_out + nb + 1 > out_rs.shape[0]:
-            out_rs = _grow(out_rs, nr_out + nb + 1)
-        if nr_out + nb > out_rp.shape[0]:
-            out_rp = _grow(out_rp, nr_out + nb)
-        if np_out + nb > p_face.shape[0]:
-            p_face, p_code = _grow(p_face, np_out + nb), _grow(p_code, np_out + nb)
-            p_area = _grow(p_area, np_out + nb)
+        out_xy, out_rs, out_rp, p_face, p_code, p_area = _room(
+            out_xy, out_rs, out_rp, p_face, p_code, p_area, nv_out, nr_out, np_out, nb, nb
+        )
         # Rings per label, region on the left. The work arrays are the face's, sized for
         # every label (a label has at most nb edges and rings), and reset per label.
         ea = np.empty(nb, dtype=np.int64)
